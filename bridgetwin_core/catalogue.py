@@ -1,0 +1,55 @@
+"""Precast girder catalogues (reference data in ``data/girder_catalogue.json``, sources per section)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from functools import lru_cache
+from importlib import resources
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class GirderSection:
+    """One published precast section; ``profile`` is its outline (soffit centre origin, y up, CCW)."""
+
+    name: str
+    family: str
+    depth: float
+    bottom_flange_width: float | None
+    top_flange_width: float | None
+    web_width: float | None
+    profile: np.ndarray | None      # (M, 2) metres, or None when only dimensions are published
+    source: str
+    confidence: str
+
+    @property
+    def has_profile(self) -> bool:
+        return self.profile is not None
+
+
+@lru_cache(maxsize=1)
+def load_catalogue() -> tuple[GirderSection, ...]:
+    """Every section of the shipped catalogue, in file order."""
+    text = resources.files("bridgetwin_core").joinpath("data/girder_catalogue.json").read_text("utf-8")
+    out = []
+    for s in json.loads(text)["sections"]:
+        pts = s.get("profile_points")
+        out.append(GirderSection(
+            name=s["name"], family=s["family"], depth=float(s["depth"]),
+            bottom_flange_width=s.get("bottom_flange_width"),
+            top_flange_width=s.get("top_flange_width"), web_width=s.get("web_width"),
+            profile=None if pts is None else np.asarray(pts, dtype=np.float64),
+            source=s.get("source", ""), confidence=s.get("confidence", ""),
+        ))
+    return tuple(out)
+
+
+def get_section(name: str) -> GirderSection:
+    """The section called ``name`` (case-insensitive), e.g. "AASHTO Type IV", "WF50G", "SY2"."""
+    key = name.strip().lower()
+    for s in load_catalogue():
+        if s.name.lower() == key:
+            return s
+    raise KeyError(f"no girder section named {name!r} in the catalogue")
