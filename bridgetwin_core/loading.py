@@ -1,0 +1,682 @@
+"""Reading labelled point clusters: folders of cluster files, or one labelled cloud.
+
+Two ways to hand a bridge over:
+
+* **A folder (or a list of files), one file per cluster**, named ``<label>_<anything>.<ext>``:
+  ``slab_1.ply``, ``Column-3.las``, ``pier_cap_2.xyz``.  Labels are case-insensitive and have
+  aliases (see :data:`bridgetwin_core.clusters.LABEL_ALIASES`); the cluster is named
+  ``<canonical label>_<anything>`` in lower case (``column_3.ply`` -> ``pier_3``).  Files of other
+  kinds are ignored; point files whose label we do not fit (``abutment_1.ply``) are listed as skipped.
+* **One labelled cloud**: a PLY/LAS/LAZ/text/NPZ file with a per-point label field (LAS
+  ``classification`` or a named scalar field) plus a mapping such as ``"1=slab,2=pier"``.  The
+  instances of one label are separated into clusters by spatial connected components (``gap``).
+
+Every cluster comes out in float64 metres in a local frame (``global = local + origin``), validated:
+anything wrong raises :class:`~bridgetwin_core.errors.InputError` (or
+:class:`~bridgetwin_core.errors.FitError` for a cluster that cannot be fitted) naming the file.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+
+from .clusters import LABEL_ALIASES, LABELS, Cluster, ClusterSet, SkippedCluster, canonical_label
+from .errors import FitError, InputError
+from .progress import ProgressCallback, report
+
+#: Length units accepted for ``units`` and their size in metres (usft: the US survey foot).
+UNITS = {"mm": 0.001, "cm": 0.01, "m": 1.0, "ft": 0.3048, "usft": 1200.0 / 3937.0}
+
+#: Point-file extensions we read (lower case).
+POINT_EXTENSIONS = (".ply", ".las", ".laz", ".xyz", ".txt", ".csv", ".asc", ".pts", ".npy", ".npz",
+                    ".e57")
+
+#: Field names searched, in this order (case-insensitive), for the per-point label of a labelled cloud.
+LABEL_FIELDS = ("classification", "label", "class", "scalar_label", "scalar_classification")
+
+#: Coordinates farther than this from 0 (metres) are georeferenced and shifted to a local origin.
+ORIGIN_SHIFT_THRESHOLD = 10_000.0
+
+#: A cluster whose smallest principal extent is below this (metres) is flat: it has no volume.
+MIN_THICKNESS = 0.005
+
+#: Plausible extent of a whole bridge along its largest direction, metres.
+PLAUSIBLE_SPAN = (0.5, 5000.0)
+
+_UNIT_ALIASES = {
+    "mm": "mm", "millimetre": "mm", "millimetres": "mm", "millimeter": "mm", "millimeters": "mm",
+    "cm": "cm", "centimetre": "cm", "centimetres": "cm", "centimeter": "cm", "centimeters": "cm",
+    "m": "m", "metre": "m", "metres": "m", "meter": "m", "meters": "m",
+    "ft": "ft", "foot": "ft", "feet": "ft",
+    "usft": "usft", "us_ft": "usft", "us-ft": "usft", "ftus": "usft", "survey_ft": "usft",
+    "us_survey_foot": "usft", "us_survey_feet": "usft",
+}
+
+_CONVENTION = ("name each cluster file <label>_<anything>.<ext>, label one of slab (deck, deck_slab), "
+               "pier (column, pierstem), piercap (pier_cap, cap, crosshead) or girder (beam), "
+               "e.g. pier_1.ply; or give one labelled cloud with --labels 1=slab,2=pier,3=piercap,4=girder")
+
+_STAGE = "reading point clouds"
+_EXAMPLE_LABELS = ("slab", "pier", "piercap", "girder")
+
+
+# --------------------------------------------------------------------------------------------------
+# single files
+# --------------------------------------------------------------------------------------------------
+
+def read_points(path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Read any supported point file: ``(xyz (N, 3) float64 in the file's units, fields)``.
+
+    Dispatches on the extension: .ply, .las/.laz, .xyz/.txt/.csv/.asc/.pts, .npy/.npz, .e57.
+    Raises :class:`InputError` naming the file when it is missing, of an unknown kind or unreadable.
+    """
+    path = Path(path)
+    where = str(path)
+    if not path.exists():
+        raise InputError("file not found", where=where, hint="check the path")
+    if path.is_dir():
+        raise InputError("is a folder, not a point file", where=where)
+    ext = path.suffix.lower()
+    if ext == ".ply":
+        from .formats.ply import read_ply
+        return read_ply(path)
+    if ext in (".las", ".laz"):
+        from .formats.las import read_las
+        return read_las(path)
+    if ext in (".xyz", ".txt", ".csv", ".asc", ".pts"):
+        from .formats.text import read_text
+        return read_text(path)
+    if ext == ".npy":
+        from .formats.arrays import read_npy
+        return read_npy(path)
+    if ext == ".npz":
+        from .formats.arrays import read_npz
+        return read_npz(path)
+    if ext == ".e57":
+        from .formats.e57 import read_e57
+        return read_e57(path)
+    raise InputError(f"unknown point-file kind {ext or '(no extension)'!r}", where=where,
+                     hint="supported: " + ", ".join(POINT_EXTENSIONS))
+
+
+def _cheap_point_count(path: Path) -> int:
+    """The point count from a file header when that is cheap (PLY, LAS, NPY), else 0."""
+    ext = path.suffix.lower()
+    try:
+        if ext == ".ply":
+            from .formats.ply import ply_vertex_count
+            return ply_vertex_count(path) or 0
+        if ext in (".las", ".laz"):
+            from .formats.las import las_point_count
+            return las_point_count(path) or 0
+        if ext == ".npy":
+            return int(np.load(path, mmap_mode="r", allow_pickle=False).shape[0])
+    except Exception:  # noqa: BLE001 - only a count for the skipped list
+        return 0
+    return 0
+
+
+def parse_cluster_name(stem: str) -> tuple[str | None, str, str]:
+    """``(canonical label or None, label text, cluster name)`` of a file name without extension.
+
+    ``"Column_3"`` -> ``("pier", "column", "pier_3")``; ``"pier_cap_2"`` -> ``("piercap", "pier_cap",
+    "piercap_2")``; ``"Pier3"`` -> ``("pier", "pier", "pier_3")``; ``"abutment_1"`` ->
+    ``(None, "abutment", "abutment_1")``.
+    """
+    s = stem.strip().lower()
+    parts = [p for p in re.split(r"[_\-\s.]+", s) if p]
+    if not parts:
+        return None, s, s
+    for k in range(len(parts), 0, -1):
+        lab = canonical_label("_".join(parts[:k]))
+        if lab is not None:
+            rest = "_".join(parts[k:])
+            return lab, "_".join(parts[:k]), f"{lab}_{rest}" if rest else lab
+    m = re.fullmatch(r"([a-z]+)(\d\w*)", parts[0])
+    if m and canonical_label(m.group(1)) is not None:
+        lab = canonical_label(m.group(1))
+        rest = "_".join([m.group(2), *parts[1:]])
+        return lab, m.group(1), f"{lab}_{rest}"
+    m = re.match(r"[a-z]+", parts[0])
+    return None, (m.group(0) if m else parts[0]), "_".join(parts)
+
+
+def parse_units(units: str) -> str:
+    """The canonical unit name (``mm``, ``cm``, ``m``, ``ft``, ``usft``) of ``units``."""
+    key = str(units).strip().lower().replace(" ", "_")
+    if key not in _UNIT_ALIASES:
+        raise InputError(f"unknown units {units!r}", where="--units",
+                         hint="use one of " + ", ".join(UNITS))
+    return _UNIT_ALIASES[key]
+
+
+def parse_label_mapping(labels) -> dict:
+    """A label mapping {field value: label text} from ``"1=slab,2=pier"``, a dict or a JSON file.
+
+    Keys become floats when they are numbers (so ``"2"`` matches a float scalar field holding 2.0)
+    and lower-case strings otherwise.  Values are kept as given (canonicalised later; a value that is
+    not one of our labels, e.g. ``abutment``, makes those points skipped).
+    """
+    if labels is None:
+        return {}
+    where = "--labels"
+    if isinstance(labels, (str, Path)):
+        text = str(labels).strip()
+        p = Path(text)
+        if text.lower().endswith(".json") or (p.suffix and p.is_file()):
+            where = text
+            try:
+                labels = json.loads(p.read_text(encoding="utf-8"))
+            except FileNotFoundError:
+                raise InputError("label-mapping file not found", where=where,
+                                 hint="check the path, or give the mapping as 1=slab,2=pier") from None
+            except (OSError, ValueError) as err:
+                raise InputError(f"the label-mapping file is not valid JSON ({err})", where=where,
+                                 hint='write it as {"1": "slab", "2": "pier"}') from None
+            if not isinstance(labels, dict):
+                raise InputError("the label-mapping file must hold one JSON object", where=where,
+                                 hint='write it as {"1": "slab", "2": "pier"}')
+        else:
+            pairs = {}
+            for item in re.split(r"[,;]", text):
+                item = item.strip()
+                if not item:
+                    continue
+                m = re.fullmatch(r"([^=:]+)[=:](.+)", item)
+                if not m:
+                    raise InputError(f"cannot read {item!r} in the label mapping {text!r}", where=where,
+                                     hint="write it as 1=slab,2=pier,3=piercap,4=girder")
+                pairs[m.group(1).strip()] = m.group(2).strip()
+            labels = pairs
+    if not isinstance(labels, Mapping) or not labels:
+        raise InputError("the label mapping is empty", where=where,
+                         hint="write it as 1=slab,2=pier,3=piercap,4=girder")
+    out = {}
+    for k, v in labels.items():
+        out[_mapping_key(k)] = str(v).strip()
+    return out
+
+
+def _mapping_key(k):
+    if isinstance(k, (int, float, np.integer, np.floating)):
+        return float(k)
+    s = str(k).strip()
+    try:
+        return float(s)
+    except ValueError:
+        return s.lower()
+
+
+def _fmt_value(v) -> str:
+    if isinstance(v, (float, np.floating)) and float(v).is_integer():
+        return str(int(v))
+    return str(v)
+
+
+# --------------------------------------------------------------------------------------------------
+# instance separation
+# --------------------------------------------------------------------------------------------------
+
+def connected_components(points: np.ndarray, gap: float) -> tuple[int, np.ndarray]:
+    """Spatial connected components of ``points`` (N, 3): ``(n_components, component index per point)``.
+
+    Points are binned in cubic voxels of edge ``gap``; occupied voxels touching by a face, an edge or
+    a corner are connected.  Two points closer than ``gap`` are therefore always in one component, and
+    groups of points more than ``2*sqrt(3)*gap`` apart always in different ones.  Components are
+    numbered by their first voxel in lexicographic order.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components as cc
+
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(pts) == 0:
+        return 0, np.zeros(0, dtype=np.int64)
+    if not gap > 0:
+        raise InputError(f"the instance gap must be positive (got {gap})", where="--gap",
+                         hint="use a gap of a few tenths of a metre, e.g. --gap 0.3")
+    ijk = np.floor((pts - pts.min(axis=0)) / gap).astype(np.int64) + 1
+    dims = ijk.max(axis=0) + 2
+    if float(dims[0]) * float(dims[1]) * float(dims[2]) > 4e18:
+        raise InputError(f"the gap {gap} m is too small for a cloud this large", where="--gap",
+                         hint="use a larger --gap")
+    key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    uniq, inv = np.unique(key, return_inverse=True)
+    m = len(uniq)
+    rows, cols = [np.arange(m)], [np.arange(m)]
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            for dz in (-1, 0, 1):
+                if (dx, dy, dz) <= (0, 0, 0):
+                    continue                     # half of the 26 neighbours is enough (undirected)
+                nk = uniq + (dx * dims[1] + dy) * dims[2] + dz
+                pos = np.searchsorted(uniq, nk)
+                pos[pos >= m] = m - 1
+                hit = uniq[pos] == nk
+                rows.append(np.flatnonzero(hit))
+                cols.append(pos[hit])
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    graph = coo_matrix((np.ones(len(r), dtype=np.int8), (r, c)), shape=(m, m)).tocsr()
+    n, lab = cc(graph, directed=False)
+    return int(n), lab[inv.reshape(-1)].astype(np.int64)
+
+
+def principal_horizontal_direction(points: np.ndarray) -> np.ndarray:
+    """The unit (x, y, 0) direction of largest horizontal spread, signed so x > 0 (or y > 0)."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    step = max(1, len(pts) // 200_000)
+    xy = pts[::step, :2] - pts[::step, :2].mean(axis=0)
+    if len(xy) < 2:
+        return np.array([1.0, 0.0, 0.0])
+    w, v = np.linalg.eigh(xy.T @ xy)
+    d = v[:, int(np.argmax(w))]
+    if d[0] < -1e-12 or (abs(d[0]) <= 1e-12 and d[1] < 0):
+        d = -d
+    return np.array([d[0], d[1], 0.0])
+
+
+# --------------------------------------------------------------------------------------------------
+# the loader
+# --------------------------------------------------------------------------------------------------
+
+def _collect_inputs(path) -> tuple[list[Path], str, bool]:
+    """(point files, description of the source, was it a folder)."""
+    if isinstance(path, (list, tuple)):
+        if not path:
+            raise InputError("no input given", hint="give a cluster folder, cluster files or one "
+                                                    "labelled cloud")
+        files = []
+        for p in path:
+            p = Path(p)
+            if not p.exists():
+                raise InputError("file not found", where=str(p), hint="check the path")
+            if p.is_dir():
+                raise InputError("a folder in a list of files", where=str(p),
+                                 hint="give either one folder or a list of files")
+            files.append(p)
+        return files, "; ".join(str(p) for p in path), False
+    p = Path(path)
+    if not p.exists():
+        raise InputError("no such file or folder", where=str(p), hint="check the path")
+    if p.is_file():
+        return [p], str(p), False
+    entries = sorted(e for e in p.iterdir() if not e.name.startswith("."))
+    if not entries:
+        raise InputError("the folder is empty", where=str(p), hint=_CONVENTION)
+    files = [e for e in entries if e.is_file() and e.suffix.lower() in POINT_EXTENSIONS]
+    if not files:
+        found = ", ".join(e.name + ("/" if e.is_dir() else "") for e in entries[:15])
+        more = f" and {len(entries) - 15} more" if len(entries) > 15 else ""
+        raise InputError(f"the folder holds no point files (found: {found}{more})", where=str(p),
+                         hint="supported: " + ", ".join(POINT_EXTENSIONS) + "; " + _CONVENTION)
+    return files, str(p), True
+
+
+def _drop_invalid(xyz: np.ndarray, fields: dict, where: str, max_invalid_fraction: float,
+                  warnings_out: list[str]) -> tuple[np.ndarray, dict]:
+    ok = np.isfinite(xyz).all(axis=1)
+    n_bad = int(len(ok) - ok.sum())
+    if n_bad == 0:
+        return xyz, fields
+    frac = n_bad / len(ok)
+    if frac > max_invalid_fraction:
+        raise InputError(
+            f"{n_bad} of {len(ok)} points ({100 * frac:.3g} %) have NaN or infinite coordinates, "
+            f"more than the {100 * max_invalid_fraction:.3g} % allowed", where=where,
+            hint="clean the file (remove the invalid points) or allow more with max_invalid_fraction")
+    warnings_out.append(f"{where}: dropped {n_bad} of {len(ok)} points with NaN or infinite "
+                        "coordinates")
+    return xyz[ok], {k: v[ok] for k, v in fields.items()
+                     if isinstance(v, np.ndarray) and v.shape[:1] == ok.shape}
+
+
+def _find_label_field(fields: dict, label_field: str | None, where: str) -> str | None:
+    lower = {k.lower(): k for k in fields}
+    if label_field:
+        if label_field in fields:
+            return label_field
+        if label_field.lower() in lower:
+            return lower[label_field.lower()]
+        raise InputError(f"no per-point field {label_field!r} (fields: "
+                         f"{', '.join(fields) or 'none'})", where=where,
+                         hint="choose the label field with --label-field NAME")
+    for name in LABEL_FIELDS:
+        if name in lower:
+            return lower[name]
+    return None
+
+
+def _label_values(values: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+    """(unique keys, inverse index, are they strings) of a label field."""
+    if values.dtype.kind in "USO":
+        keys = np.char.lower(np.char.strip(values.astype(str)))
+        u, inv = np.unique(keys, return_inverse=True)
+        return u, inv, True
+    u, inv = np.unique(values.astype(np.float64), return_inverse=True)
+    return u, inv, False
+
+
+def _missing_mapping_error(where: str, field_name: str, u: np.ndarray, counts: np.ndarray):
+    shown = ", ".join(f"{_fmt_value(v)} ({c} points)" for v, c in list(zip(u, counts))[:20])
+    more = f" and {len(u) - 20} more" if len(u) > 20 else ""
+    example = ",".join(f"{_fmt_value(v)}={_EXAMPLE_LABELS[i % 4]}" for i, v in enumerate(u[:4]))
+    return InputError(
+        f"a single labelled cloud needs a label mapping; field {field_name!r} holds the values "
+        f"{shown}{more}", where=where,
+        hint=f"say what each value is, e.g. --labels {example} (values not mapped are skipped)")
+
+
+def _split_labelled(xyz: np.ndarray, fields: dict, where: str, mapping: dict, label_field: str | None,
+                    gap: float, min_points: int, warnings_out: list[str],
+                    skipped: list[SkippedCluster], progress) -> list[Cluster]:
+    """Clusters of one labelled cloud (xyz already in metres, invalid points dropped)."""
+    name = _find_label_field(fields, label_field, where)
+    if name is None:
+        raise InputError(
+            "this file is not named after a cluster label and has no per-point label field "
+            f"(looked for {', '.join(LABEL_FIELDS)}; fields: {', '.join(fields) or 'none'})",
+            where=where, hint=_CONVENTION + "; or name its label field with --label-field")
+    values = np.asarray(fields[name]).reshape(-1)
+    u, inv, is_text = _label_values(values)
+    counts = np.bincount(inv, minlength=len(u))
+    if not mapping:
+        if not is_text:
+            raise _missing_mapping_error(where, name, u, counts)
+        mapping = {str(v): str(v) for v in u}
+    # which label does each unique value get?
+    by_label: dict[str, list[int]] = {}
+    for j, v in enumerate(u):
+        key = str(v) if is_text else float(v)
+        text = mapping.get(key)
+        if text is None and not is_text:
+            text = mapping.get(_fmt_value(v).lower())
+        src = f"{where} [{name}={_fmt_value(v)}]"
+        if text is None:
+            skipped.append(SkippedCluster(label=f"{name}={_fmt_value(v)}", name=f"{name}_{_fmt_value(v)}",
+                                          source=src, n_points=int(counts[j])))
+            continue
+        lab = canonical_label(text)
+        if lab is None:
+            skipped.append(SkippedCluster(label=text.lower(), name=text.lower(), source=src,
+                                          n_points=int(counts[j])))
+            continue
+        by_label.setdefault(lab, []).append(j)
+    unknown_keys = [k for k in mapping if not any(
+        (str(v) if is_text else float(v)) == k for v in u)]
+    if unknown_keys:
+        warnings_out.append(f"{where}: label value(s) {', '.join(_fmt_value(k) for k in unknown_keys)} "
+                            f"of the mapping do not occur in field {name!r}")
+
+    direction = principal_horizontal_direction(xyz)
+    clusters = []
+    for i, lab in enumerate(sorted(by_label, key=LABELS.index)):
+        report(progress, "separating instances", i / max(1, len(by_label)))
+        sel = np.flatnonzero(np.isin(inv, by_label[lab]))
+        pts = xyz[sel]
+        n, comp = connected_components(pts, gap)
+        sizes = np.bincount(comp, minlength=n)
+        keep = np.flatnonzero(sizes >= min_points)
+        small = n - len(keep)
+        if small:
+            warnings_out.append(
+                f"{where}: {lab}: dropped {small} group(s) of fewer than {min_points} points "
+                f"({int(sizes[sizes < min_points].sum())} points in all; raise --gap to join them)")
+        if len(keep) == 0:
+            warnings_out.append(f"{where}: no {lab} instance has {min_points} points or more")
+            continue
+        order = np.argsort(comp, kind="stable")
+        starts = np.concatenate([[0], np.cumsum(sizes)])
+        groups = [order[starts[k]:starts[k + 1]] for k in keep]
+        # order the instances along the cloud's principal horizontal direction (ties: by x, y, z)
+        cents = np.array([pts[g].mean(axis=0) for g in groups])
+        s = cents @ direction
+        rank = np.lexsort((cents[:, 2], cents[:, 1], cents[:, 0], np.round(s, 6)))
+        values_text = ",".join(_fmt_value(u[j]) for j in by_label[lab])
+        for k, r in enumerate(rank, start=1):
+            clusters.append(Cluster(label=lab, name=f"{lab}_{k}", points=pts[groups[r]],
+                                    source=f"{where} [{name}={values_text}]"))
+    report(progress, "separating instances", 1.0)
+    return clusters
+
+
+def _to_metres(xyz: np.ndarray, units: str) -> np.ndarray:
+    f = UNITS[units]
+    return xyz if f == 1.0 else xyz * f
+
+
+def _check_span(clusters: list[Cluster], units: str, source: str) -> None:
+    lo = np.min([c.points.min(axis=0) for c in clusters], axis=0)
+    hi = np.max([c.points.max(axis=0) for c in clusters], axis=0)
+    span = float(np.max(hi - lo))
+    if PLAUSIBLE_SPAN[0] <= span <= PLAUSIBLE_SPAN[1]:
+        return
+    raw = span / UNITS[units]
+    best, best_score = None, None
+    for cand in ("mm", "cm", "m", "ft"):
+        s = raw * UNITS[cand]
+        if cand != units and PLAUSIBLE_SPAN[0] <= s <= PLAUSIBLE_SPAN[1]:
+            score = abs(np.log(s / 50.0))
+            if best_score is None or score < best_score:
+                best, best_score = cand, score
+    what = "small" if span < PLAUSIBLE_SPAN[0] else "large"
+    hint = (f"with --units {best} it would span {raw * UNITS[best]:.4g} m" if best
+            else "check the coordinates")
+    raise InputError(
+        f"read in {units}, the bridge spans {span:.4g} m along its largest extent: too {what} for a "
+        f"bridge (expected {PLAUSIBLE_SPAN[0]:g} m to {PLAUSIBLE_SPAN[1] / 1000:g} km); are the units "
+        "right?", where=source, hint=hint)
+
+
+def _local_origin(clusters: list[Cluster]) -> np.ndarray:
+    lo = np.min([c.points.min(axis=0) for c in clusters], axis=0)
+    hi = np.max([c.points.max(axis=0) for c in clusters], axis=0)
+    big = np.maximum(np.abs(lo), np.abs(hi)) > ORIGIN_SHIFT_THRESHOLD
+    origin = np.zeros(3)
+    centre = np.round(0.5 * (lo + hi))
+    if big[0] or big[1]:
+        origin[:2] = centre[:2]
+    if big[2]:
+        origin[2] = centre[2]
+    return origin
+
+
+def _principal_extents(points: np.ndarray) -> np.ndarray:
+    step = max(1, len(points) // 200_000)
+    p = points[::step]
+    c = p - p.mean(axis=0)
+    _, _, vt = np.linalg.svd(c, full_matrices=False)
+    proj = c @ vt.T
+    return proj.max(axis=0) - proj.min(axis=0)
+
+
+def validate_cluster(cluster: Cluster, min_points: int = 30) -> None:
+    """Raise :class:`FitError` if ``cluster`` has too few points or no volume (flat or a line)."""
+    where = cluster.source or cluster.name
+    if cluster.n_points < max(min_points, 4):
+        raise FitError(f"cluster {cluster.name!r} has {cluster.n_points} points; at least "
+                       f"{max(min_points, 4)} "
+                       "are needed to fit it", where=where,
+                       hint="check the file holds the whole element, or remove it from the input")
+    ext = _principal_extents(cluster.points)
+    if ext[2] < MIN_THICKNESS:
+        shape = "lie on a line" if ext[1] < MIN_THICKNESS else "lie in a plane"
+        raise FitError(
+            f"the points of cluster {cluster.name!r} {shape} (thickness {1000 * ext[2]:.2g} mm across "
+            f"{ext[0]:.4g} m): a {cluster.label} needs a volume", where=where,
+            hint="the file should hold the whole scanned element (all its faces), not one face; "
+                 "check also the units")
+
+
+def _natural_key(name: str):
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", name)]
+
+
+def load_clusters(path, *, units: str = "m", labels=None, label_field: str | None = None,
+                  gap: float = 0.3, min_points: int = 30, max_invalid_fraction: float = 0.01,
+                  progress: ProgressCallback | None = None) -> ClusterSet:
+    """Read the labelled clusters of one bridge.
+
+    ``path`` is a folder of cluster files, one file, or a list of files (see the module docstring).
+    ``units`` (mm, cm, m, ft, usft) are those of the files; points come out in metres, shifted to a
+    local origin when georeferenced (``ClusterSet.origin``, whole metres).  ``labels`` (a
+    ``"1=slab,2=pier"`` string, a dict or a JSON file) maps the values of the per-point label field
+    (``label_field``, default the first of :data:`LABEL_FIELDS`) of a single labelled cloud; its
+    instances are split by connected components with ``gap`` metres.  Points with NaN/inf coordinates
+    are dropped (an error above ``max_invalid_fraction``).  ``progress(stage, fraction)`` is called per
+    file.  Raises :class:`InputError` / :class:`FitError` with a message naming the file.
+    """
+    units = parse_units(units)
+    mapping = parse_label_mapping(labels)
+    min_points = max(int(min_points), 4)
+    files, source, from_folder = _collect_inputs(path)
+
+    # decide what every file is
+    plan: list[tuple[Path, str, str | None]] = []        # (file, kind, cluster name)
+    skipped: list[SkippedCluster] = []
+    names: dict[str, Path] = {}
+    for f in files:
+        lab, text, name = parse_cluster_name(f.stem)
+        single = not from_folder and len(files) == 1
+        if (mapping and (lab is None or single)) or (lab is None and single):
+            plan.append((f, "labelled", None))
+        elif lab is not None:
+            if name in names:
+                raise InputError(f"two files give the same cluster name {name!r}: {names[name].name} "
+                                 f"and {f.name}", where=str(f),
+                                 hint="rename one of them (e.g. pier_1 / pier_2)")
+            names[name] = f
+            plan.append((f, "cluster", name))
+        elif f.suffix.lower() not in POINT_EXTENSIONS:
+            raise InputError(f"unknown point-file kind {f.suffix!r}", where=str(f),
+                             hint="supported: " + ", ".join(POINT_EXTENSIONS))
+        else:
+            skipped.append(SkippedCluster(label=text, name=name, source=str(f),
+                                          n_points=_cheap_point_count(f)))
+    if not plan:
+        found = ", ".join(f.name for f in files[:15]) + (f" and {len(files) - 15} more"
+                                                          if len(files) > 15 else "")
+        raise InputError(f"no recognisable cluster: none of the point files is named after a label "
+                         f"we fit (found: {found})", where=source, hint=_CONVENTION)
+
+    warnings_out: list[str] = []
+    clusters: list[Cluster] = []
+    labelled_xyz, labelled_fields, labelled_where = [], [], []
+    n_files = len(plan)
+    for i, (f, kind, name) in enumerate(plan):
+        report(progress, _STAGE, i / n_files)
+        xyz, fields = read_points(f)
+        xyz, fields = _drop_invalid(xyz, fields, str(f), max_invalid_fraction, warnings_out)
+        xyz = _to_metres(xyz, units)
+        if kind == "cluster":
+            lab = parse_cluster_name(f.stem)[0]
+            clusters.append(Cluster(label=lab, name=name, points=xyz, source=str(f)))
+        else:
+            labelled_xyz.append(xyz)
+            labelled_fields.append(fields)
+            labelled_where.append(str(f))
+    report(progress, _STAGE, 1.0)
+
+    if labelled_xyz:
+        if len(labelled_xyz) == 1:
+            xyz, fields, where = labelled_xyz[0], labelled_fields[0], labelled_where[0]
+        else:
+            where = "; ".join(labelled_where)
+            fname = None
+            per_file = []
+            for fl, w in zip(labelled_fields, labelled_where):
+                n = _find_label_field(fl, label_field, w)
+                if n is None:
+                    raise InputError("no per-point label field (looked for "
+                                     f"{', '.join(LABEL_FIELDS)}; fields: {', '.join(fl) or 'none'})",
+                                     where=w, hint="name its label field with --label-field")
+                per_file.append(np.asarray(fl[n]).reshape(-1))
+                fname = fname or n
+            xyz = np.concatenate(labelled_xyz)
+            fields = {fname: np.concatenate(per_file)}
+            label_field = fname
+        new = _split_labelled(xyz, fields, where, mapping, label_field, gap, min_points,
+                              warnings_out, skipped, progress)
+        for c in new:
+            if c.name in names:
+                raise InputError(f"two inputs give the same cluster name {c.name!r}: "
+                                 f"{names[c.name].name} and {where}", where=where,
+                                 hint="rename the cluster file or leave it out")
+        clusters += new
+
+    if not clusters:
+        raise InputError("no recognisable cluster: no points carry a label we fit", where=source,
+                         hint=_CONVENTION)
+
+    # enough points, plausible units, the local origin, then a volume for every cluster
+    for c in clusters:
+        if c.n_points < min_points:
+            validate_cluster(c, min_points)
+    _check_span(clusters, units, source)
+    origin = _local_origin(clusters)
+    if np.any(origin != 0):
+        for c in clusters:
+            c.points = c.points - origin
+        warnings_out.append(
+            f"coordinates are georeferenced: shifted to a local origin ({origin[0]:.0f}, "
+            f"{origin[1]:.0f}, {origin[2]:.0f}) m; global = local + origin")
+    for c in clusters:
+        validate_cluster(c, min_points)
+
+    clusters.sort(key=lambda c: (LABELS.index(c.label), _natural_key(c.name)))
+    return ClusterSet(clusters=clusters, origin=origin, units=units, source=source, skipped=skipped,
+                      warnings=warnings_out)
+
+
+# --------------------------------------------------------------------------------------------------
+# inspect
+# --------------------------------------------------------------------------------------------------
+
+def format_cluster_table(cs: ClusterSet) -> str:
+    """The text of ``bridgetwin inspect``: the clusters, the origin shift, skipped clusters, warnings."""
+    lines = [f"Clusters read from {cs.source or '(memory)'} (units: {cs.units}, {len(cs)} clusters, "
+             f"{cs.n_points} points; coordinates in metres, local frame)"]
+    head = ("label", "name", "points", "extent x", "extent y", "extent z",
+            "centroid x", "centroid y", "centroid z")
+    rows = []
+    for c in cs.clusters:
+        ext, cen = c.extent, c.centroid
+        rows.append((c.label, c.name, str(c.n_points), *(f"{v:.3f}" for v in ext),
+                     *(f"{v:.3f}" for v in cen)))
+    widths = [max(len(h), *(len(r[j]) for r in rows)) if rows else len(h) for j, h in enumerate(head)]
+
+    def fmt(row):
+        return "  ".join(v.ljust(w) if j < 2 else v.rjust(w) for j, (v, w) in enumerate(zip(row, widths)))
+
+    lines.append(fmt(head))
+    lines.append("  ".join("-" * w for w in widths))
+    lines += [fmt(r) for r in rows]
+    counts = {lab: len(cs.by_label(lab)) for lab in LABELS}
+    lines.append("by label: " + ", ".join(f"{lab} {n}" for lab, n in counts.items()))
+    if np.any(cs.origin != 0):
+        o = cs.origin
+        lines.append(f"origin shift: ({o[0]:.3f}, {o[1]:.3f}, {o[2]:.3f}) m  (global = local + origin)")
+    else:
+        lines.append("origin shift: none (coordinates as in the files)")
+    if cs.skipped:
+        lines.append(f"skipped (not fitted): {len(cs.skipped)}")
+        for s in cs.skipped:
+            pts = f", {s.n_points} points" if s.n_points else ""
+            lines.append(f"  {s.name} (label {s.label}{pts}) from {s.source}")
+    else:
+        lines.append("skipped (not fitted): none")
+    if cs.warnings:
+        lines.append(f"warnings: {len(cs.warnings)}")
+        lines += [f"  - {w}" for w in cs.warnings]
+    else:
+        lines.append("warnings: none")
+    return "\n".join(lines)
+
+
+__all__ = ["UNITS", "POINT_EXTENSIONS", "LABEL_FIELDS", "read_points", "load_clusters",
+           "format_cluster_table", "parse_cluster_name", "parse_label_mapping", "parse_units",
+           "connected_components", "principal_horizontal_direction", "validate_cluster",
+           "LABEL_ALIASES"]
