@@ -5,9 +5,13 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from functools import lru_cache
-from importlib import resources
+from pathlib import Path
 
 import numpy as np
+
+
+#: The shipped catalogue (read beside this module, so it works however the package was installed).
+CATALOGUE_PATH = Path(__file__).resolve().parent / "data" / "girder_catalogue.json"
 
 
 @dataclass(frozen=True)
@@ -32,7 +36,7 @@ class GirderSection:
 @lru_cache(maxsize=1)
 def load_catalogue() -> tuple[GirderSection, ...]:
     """Every section of the shipped catalogue, in file order."""
-    text = resources.files("bridgetwin_core").joinpath("data/girder_catalogue.json").read_text("utf-8")
+    text = CATALOGUE_PATH.read_text("utf-8")
     out = []
     for s in json.loads(text)["sections"]:
         pts = s.get("profile_points")
@@ -53,3 +57,16 @@ def get_section(name: str) -> GirderSection:
         if s.name.lower() == key:
             return s
     raise KeyError(f"no girder section named {name!r} in the catalogue")
+
+
+def profiled_sections() -> tuple[GirderSection, ...]:
+    """The sections that have a profile polygon (the ones template matching can use)."""
+    return tuple(s for s in load_catalogue() if s.has_profile)
+
+
+def families() -> tuple[str, ...]:
+    """The section families in the catalogue, in file order."""
+    seen: dict[str, None] = {}
+    for s in load_catalogue():
+        seen.setdefault(s.family, None)
+    return tuple(seen)

@@ -1,0 +1,543 @@
+"""2D concave hulls of noisy scanned outlines (cross-sections and plan projections).
+
+Every fitter describes an outline by a concave hull of 2D points, as the method does (paper 3.4).
+A literal concave hull of scanned points is biased and fragile, so :func:`fit_hull` runs a small
+pipeline (see /work/shared/reference/algorithm-notes.md for the measurements behind it):
+
+1. **cell-mean grid reduction** (``grid``, 1 cm): a dense slice of 10^5-10^6 points becomes a few
+   thousand cell means, with equal or better accuracy and ~100x faster triangulation;
+2. **moving-least-squares de-biasing**: each point is projected onto the line fitted through its
+   ~8 nearest neighbours, where that neighbourhood is line-like.  A hull of raw points follows the
+   outermost noisy points (1.6-3.7 sigma outside the surface); after the projection it follows the
+   surface itself;
+3. **concave hull by length** with GEOS (``shapely.concave_hull``): the hull keeps Delaunay border
+   edges up to ``length`` metres.  GEOS takes a *ratio* of the triangulation's edge range, so the
+   ratio is derived from the exact min/max Delaunay edge lengths to honour the length in metres;
+4. **collapse guard**: scanned outlines are rings of surface points with an empty interior.  Where
+   a face was occluded the ring has a gap, and a short length lets the erosion run through the gap
+   and eat the interior (the result is a thin band).  The length then grows (x1.6 per step) until
+   the outline is a solid region again; the gap is bridged by a straight edge (flag
+   ``hull_length_increased``).  Too few points or no solid region at any length fall back to the
+   convex hull (flag ``hull_convex_fallback``);
+5. **simplify** (Douglas-Peucker, 1 cm): ~1,000-vertex outlines become 5-30 vertices with < 1 mm
+   change; the result is always a valid simple polygon (the largest part if anything split),
+   counter-clockwise.
+
+The paper's ``alpha = 0.98`` (a kNN concave hull parameter) read as an alpha-shape radius fills the
+inside corners of a deck section; here the hull parameter is a **maximum boundary edge length in
+metres** (``length``; the fitters call it ``alpha``), ``None`` meaning adaptive: a few times the
+point spacing, a few cm on dense scans.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+from scipy.spatial import cKDTree
+from shapely.geometry import MultiPoint, Polygon
+from shapely.geometry.polygon import orient
+
+from ..errors import FitError
+
+__all__ = ["Hull", "fit_hull", "concave_hull", "hull_polygon", "polygon_ring",
+           "grid_reduce", "mls_project"]
+
+#: Default cell of the grid reduction (m).
+DEFAULT_GRID = 0.01
+#: Point counts above which the grid reduction is applied.
+GRID_MIN_POINTS = 1500
+#: Neighbours of the moving-least-squares projection.
+MLS_NEIGHBOURS = 8
+#: A neighbourhood counts as line-like (and is projected) below this eigenvalue ratio.
+MLS_LINEARITY = 1.0
+#: Growth factor of the length when the outline collapsed into a band.
+LENGTH_GROWTH = 1.6
+#: A hull is collapsed when more of its boundary than this is a thin band.
+THIN_FRACTION = 0.03
+
+
+@dataclass
+class Hull:
+    """A fitted outline: the polygon, its CCW ring and how it was obtained."""
+
+    polygon: Polygon                      # valid, simple, CCW exterior, no holes
+    length: float                         # boundary edge length used (m); inf for convex hulls
+    spacing: float                        # point spacing estimated after the grid reduction (m)
+    n_points: int                         # input points
+    n_used: int                           # points after reduction that went into the hull
+    flags: list[str] = field(default_factory=list)
+
+    @property
+    def ring(self) -> np.ndarray:
+        """(M, 2) counter-clockwise outer ring, not closed."""
+        return polygon_ring(self.polygon)
+
+    @property
+    def area(self) -> float:
+        return float(self.polygon.area)
+
+
+def polygon_ring(polygon: Polygon) -> np.ndarray:
+    """The exterior of ``polygon`` as an (M, 2) counter-clockwise ring, last point not repeated."""
+    poly = orient(polygon, 1.0)
+    ring = np.asarray(poly.exterior.coords, dtype=np.float64)[:-1, :2]
+    return np.ascontiguousarray(ring)
+
+
+def grid_reduce(points: np.ndarray, cell: float) -> np.ndarray:
+    """Cell means of ``points`` (N, 2) on a square grid of ``cell`` metres (one point per cell)."""
+    pts = np.asarray(points, dtype=np.float64)
+    if cell <= 0 or len(pts) == 0:
+        return pts
+    lo = pts.min(axis=0)
+    ij = np.floor((pts - lo) / cell).astype(np.int64)
+    key = ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1]
+    _, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+    sx = np.bincount(inv, weights=pts[:, 0])
+    sy = np.bincount(inv, weights=pts[:, 1])
+    return np.column_stack([sx / counts, sy / counts])
+
+
+def _mls(pts: np.ndarray, idx: np.ndarray, linearity: float) -> tuple[np.ndarray, np.ndarray]:
+    """MLS projection given neighbour indices (n, k+1); returns (projected points, line directions)."""
+    nb = pts[idx]                                     # (n, k+1, 2) including the point itself
+    c = nb.mean(axis=1)
+    d = nb - c[:, None, :]
+    sxx = np.einsum("ij,ij->i", d[:, :, 0], d[:, :, 0])
+    syy = np.einsum("ij,ij->i", d[:, :, 1], d[:, :, 1])
+    sxy = np.einsum("ij,ij->i", d[:, :, 0], d[:, :, 1])
+    tr = sxx + syy
+    disc = np.sqrt(np.maximum((0.5 * (sxx - syy)) ** 2 + sxy ** 2, 0.0))
+    lmax = 0.5 * tr + disc
+    lmin = 0.5 * tr - disc
+    theta = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)  # direction of the major axis
+    u = np.column_stack([np.cos(theta), np.sin(theta)])
+    rel = pts - c
+    t = np.einsum("ij,ij->i", rel, u)
+    proj = c + t[:, None] * u
+    linear = lmin < linearity * np.maximum(lmax, 1e-300)
+    out = pts.copy()
+    out[linear] = proj[linear]
+    return out, u
+
+
+def mls_project(points: np.ndarray, k: int = MLS_NEIGHBOURS, linearity: float = MLS_LINEARITY,
+                tree: cKDTree | None = None) -> np.ndarray:
+    """Project every point onto the line fitted through its ``k`` nearest neighbours.
+
+    Only where the neighbourhood is line-like (minor/major eigenvalue ratio below ``linearity``;
+    1.0 = everywhere): that collapses the noise band of a scanned outline onto the surface.
+    Vectorised (closed-form 2x2 eigenvectors).
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    k = min(k, len(pts) - 1)
+    if k < 3:
+        return pts.copy()
+    tree = tree if tree is not None else cKDTree(pts)
+    _, idx = tree.query(pts, k=k + 1)
+    return _mls(pts, idx, linearity)[0]
+
+
+def _gap_seals(pts: np.ndarray, idx: np.ndarray, u: np.ndarray, gap: float, max_gap: float,
+               step: float) -> np.ndarray:
+    """Points along straight seals across the occlusion gaps of a scanned outline.
+
+    A point is an *end* of the point band when, along its local line direction, it has no
+    neighbour within ``gap`` on one side.  Each end is joined to the nearest other end that lies
+    farther than ``gap``, within ``max_gap``, and not behind it (relative to its open side); the
+    joins are sampled every ``step``.  A missing face then becomes a straight edge instead of a
+    channel the hull erodes into.
+    """
+    rel = pts[idx[:, 1:]] - pts[:, None, :]
+    t = np.einsum("ijk,ik->ij", rel, u)
+    big = np.where(t > 0, t, np.inf).min(axis=1)
+    small = np.where(t < 0, -t, np.inf).min(axis=1)
+    open_pos = big > gap
+    open_neg = small > gap
+    ends = np.flatnonzero(open_pos ^ open_neg)
+    if len(ends) < 2:
+        return np.zeros((0, 2))
+    E = pts[ends]
+    odir = u[ends] * np.where(open_pos[ends], 1.0, -1.0)[:, None]
+    k = min(len(ends), 16)
+    dd, jj = cKDTree(E).query(E, k=k)
+    dd = np.atleast_2d(dd)
+    jj = np.atleast_2d(jj)
+    vec = E[jj] - E[:, None, :]
+    dots = np.einsum("ijk,ik->ij", vec, odir) / np.maximum(dd, 1e-300)
+    valid = (dd > gap) & (dd <= max_gap) & (dots > -0.25) & np.isfinite(dd)
+    if not np.any(valid):
+        return np.zeros((0, 2))
+    first = np.where(valid.any(axis=1), np.argmax(valid, axis=1), -1)
+    has = first >= 0
+    a = E[has]
+    b = E[jj[has, first[has]]]
+    seg_len = np.linalg.norm(b - a, axis=1)
+    n_samples = np.maximum(1, np.ceil(seg_len / step).astype(np.int64))
+    total = int(n_samples.sum())
+    if total > 50 * len(pts):  # implausible: do not flood the hull
+        return np.zeros((0, 2))
+    rep = np.repeat(np.arange(len(a)), n_samples)
+    offs = np.arange(total) - np.repeat(np.cumsum(n_samples) - n_samples, n_samples)
+    frac = (offs + 0.5) / n_samples[rep]
+    return a[rep] + frac[:, None] * (b[rep] - a[rep])
+
+
+def _largest_polygon(geom) -> Polygon | None:
+    """The largest polygonal part of ``geom`` (made valid, holes dropped), or None."""
+    if geom is None or geom.is_empty:
+        return None
+    if not geom.is_valid:
+        geom = shapely.make_valid(geom)
+    polys = []
+    for g in getattr(geom, "geoms", [geom]):
+        if g.geom_type == "Polygon":
+            polys.append(g)
+        elif g.geom_type in ("MultiPolygon", "GeometryCollection"):
+            polys.extend(p for p in g.geoms if p.geom_type == "Polygon")
+    polys = [p for p in polys if p.area > 0]
+    if not polys:
+        return None
+    best = max(polys, key=lambda p: p.area)
+    return Polygon(best.exterior)
+
+
+def _validate(points2d) -> np.ndarray:
+    try:
+        pts = np.asarray(points2d, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise FitError(f"concave hull: points are not numeric ({exc})") from None
+    if pts.ndim != 2 or pts.shape[1] < 2:
+        raise FitError(f"concave hull: expected an (N, 2) array of points, got shape {pts.shape}")
+    pts = pts[:, :2]
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    return pts
+
+
+def _check_not_degenerate(pts: np.ndarray, what: str) -> None:
+    if len(pts) < 3:
+        raise FitError(f"{what}: only {len(pts)} point(s); an outline needs at least 3 distinct points",
+                       hint="the cluster is too sparse or too small to fit")
+    c = pts - pts.mean(axis=0)
+    s = np.linalg.svd(c[:: max(1, len(c) // 200000)], compute_uv=False)
+    extent = float(np.ptp(pts, axis=0).max())
+    if extent <= 0 or s[0] <= 0:
+        raise FitError(f"{what}: all {len(pts)} points coincide", hint="the cluster is degenerate")
+    if s[1] <= 1e-9 * s[0] or s[1] / np.sqrt(len(c)) < 1e-9 * max(extent, 1.0):
+        raise FitError(f"{what}: the {len(pts)} points are collinear; an outline needs an area",
+                       hint="the cluster is degenerate (a single scan line?)")
+
+
+def _delaunay_edge_range(mp: MultiPoint) -> tuple[float, float]:
+    edges = shapely.delaunay_triangles(mp, only_edges=True)
+    co = shapely.get_coordinates(edges).reshape(-1, 2, 2)
+    if len(co) == 0:
+        return 0.0, 0.0
+    lengths = np.hypot(co[:, 0, 0] - co[:, 1, 0], co[:, 0, 1] - co[:, 1, 1])
+    return float(lengths.min()), float(lengths.max())
+
+
+def _triangulable(pts: np.ndarray, spacing: float) -> tuple[MultiPoint, float, float]:
+    """The points as a MultiPoint GEOS can triangulate, with its min/max Delaunay edge lengths.
+
+    GEOS' incremental Delaunay can fail on (near-)duplicate points ("Could not locate vertex"):
+    retry with duplicates removed on a 0.1 mm grid, then with a deterministic 0.05 mm jitter.
+    """
+    last = None
+    for attempt in range(3):
+        if attempt == 1:
+            q = np.round(pts / 1e-4).astype(np.int64)
+            _, keep = np.unique(q, axis=0, return_index=True)
+            pts = pts[np.sort(keep)]
+        elif attempt == 2:
+            pts = pts + np.random.default_rng(0).normal(0, 5e-5, pts.shape)
+        mp = MultiPoint(pts)
+        try:
+            emin, emax = _delaunay_edge_range(mp)
+            return mp, emin, emax
+        except shapely.errors.GEOSException as exc:
+            last = exc
+    raise FitError(f"the points cannot be triangulated ({last})")
+
+
+def _geos_hull(mp: MultiPoint, length: float, emin: float, emax: float) -> Polygon | None:
+    if emax <= emin:
+        ratio = 1.0
+    else:
+        ratio = float(np.clip((length - emin) / (emax - emin), 0.0, 1.0))
+    return _largest_polygon(shapely.concave_hull(mp, ratio=ratio))
+
+
+def _boundary_samples(poly: Polygon, step: float, max_n: int = 4000) -> np.ndarray:
+    """Points evenly spaced (about ``step``) along the exterior of ``poly``."""
+    ring = np.asarray(poly.exterior.coords)[:, :2]
+    seg = np.hypot(*np.diff(ring, axis=0).T)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    n = int(np.clip(cum[-1] / step, 50, max_n))
+    s = np.linspace(0.0, cum[-1], n, endpoint=False)
+    return np.column_stack([np.interp(s, cum, ring[:, 0]), np.interp(s, cum, ring[:, 1])])
+
+
+def _thin_fraction(poly: Polygon, delta: float) -> float:
+    """Fraction of the boundary of ``poly`` along which the polygon is thinner than ~2 ``delta``.
+
+    A concave hull that ran through an occlusion gap into the (empty) interior of a scanned ring
+    keeps a band of the width of the point band along both sides of the ring: that boundary is far
+    from ``poly.buffer(-delta)``.  A solid outline is thin only at sharp corners.
+    """
+    inner = poly.buffer(-delta, quad_segs=2)
+    if inner.is_empty:
+        return 1.0
+    samples = _boundary_samples(poly, delta)
+    dense = shapely.get_coordinates(shapely.segmentize(inner.boundary, 0.5 * delta))
+    d, _ = cKDTree(dense).query(samples)
+    return float(np.mean(d > 2.5 * delta))
+
+
+def _channel_fraction(poly: Polygon, width: float, step: float) -> float:
+    """Fraction of the boundary of ``poly`` lying in narrow channels (slits) eroded into it.
+
+    A closing (buffer out, buffer back) by ``width`` fills channels narrower than ~2 ``width``; the
+    boundary inside them is then deep inside the closed polygon.  Re-entrant 90-degree corners stay
+    within 0.41 ``width`` of it.
+    """
+    closed = poly.buffer(width, quad_segs=3).buffer(-width, quad_segs=3)
+    if closed.is_empty:
+        return 0.0
+    samples = _boundary_samples(poly, step)
+    dense = shapely.get_coordinates(shapely.segmentize(closed.boundary, 0.5 * step))
+    d, _ = cKDTree(dense).query(samples)
+    inside = shapely.contains_xy(closed, samples[:, 0], samples[:, 1])
+    return float(np.mean(inside & (d > 0.6 * width)))
+
+
+def _refine_edges(poly: Polygon, pts: np.ndarray, band: float) -> Polygon:
+    """Re-fit every edge of a simplified outline to the points along it; corners by intersection.
+
+    Douglas-Peucker keeps vertices of the dense hull, which sit on rounded, noisy corners; the chords
+    between them lie a few mm inside.  Each edge is re-fitted as a total-least-squares line to the
+    (de-biased) points within ``band`` of it, away from its corners, and consecutive lines are
+    intersected.  Falls back to the input when the result is not a plausible valid polygon.
+    """
+    V = polygon_ring(poly)
+    m = len(V)
+    if m < 3 or len(pts) < 3 * m:
+        return poly
+    A = V
+    B = np.roll(V, -1, axis=0)
+    E = B - A
+    L2 = np.einsum("ij,ij->i", E, E)
+    if np.any(L2 <= 0):
+        return poly
+    # distance of every point to every edge (n x m), chunked to bound memory
+    best_d = np.full(len(pts), np.inf)
+    best_i = np.zeros(len(pts), dtype=np.int64)
+    best_t = np.zeros(len(pts))
+    chunk = max(1, 2_000_000 // m)
+    for s in range(0, len(pts), chunk):
+        P = pts[s:s + chunk]
+        rel = P[:, None, :] - A[None, :, :]
+        t = np.clip(np.einsum("ijk,jk->ij", rel, E) / L2, 0.0, 1.0)
+        diff = rel - t[:, :, None] * E[None, :, :]
+        d = np.einsum("ijk,ijk->ij", diff, diff)
+        i = np.argmin(d, axis=1)
+        r = np.arange(len(P))
+        best_d[s:s + chunk] = np.sqrt(d[r, i])
+        best_i[s:s + chunk] = i
+        best_t[s:s + chunk] = t[r, i]
+    lengths = np.sqrt(L2)
+    margin = np.minimum(0.25, 2.0 * band / lengths)
+    ok = (best_d < band) & (best_t > margin[best_i]) & (best_t < 1.0 - margin[best_i])
+    centres = 0.5 * (A + B)
+    dirs = E / lengths[:, None]
+    order = np.argsort(best_i[ok], kind="stable")
+    sel_i = best_i[ok][order]
+    sel_p = pts[ok][order]
+    bounds = np.searchsorted(sel_i, np.arange(m + 1))
+    for j in range(m):
+        q = sel_p[bounds[j]:bounds[j + 1]]
+        if len(q) < 5:
+            continue
+        c = q.mean(axis=0)
+        d = q - c
+        cov = d.T @ d
+        w, vec = np.linalg.eigh(cov)
+        u = vec[:, 1]
+        if np.dot(u, dirs[j]) < 0:
+            u = -u
+        if abs(np.dot(u, dirs[j])) < np.cos(np.radians(15.0)):
+            continue  # the points disagree with the edge: keep the chord
+        centres[j] = c
+        dirs[j] = u
+    new = V.copy()
+    for j in range(m):
+        p0, u0 = centres[j - 1], dirs[j - 1]
+        p1, u1 = centres[j], dirs[j]
+        cross = u0[0] * u1[1] - u0[1] * u1[0]
+        if abs(cross) > np.sin(np.radians(20.0)):
+            # p0 + a u0 = p1 + b u1
+            rhs = p1 - p0
+            a = (rhs[0] * u1[1] - rhs[1] * u1[0]) / cross
+            x = p0 + a * u0
+        else:
+            # nearly straight through: project the vertex onto both lines, average
+            x0 = p0 + np.dot(V[j] - p0, u0) * u0
+            x1 = p1 + np.dot(V[j] - p1, u1) * u1
+            x = 0.5 * (x0 + x1)
+        if np.hypot(*(x - V[j])) > 3.0 * band:
+            x = V[j]
+        new[j] = x
+    cand = Polygon(new)
+    if not cand.is_valid or cand.area <= 0 or abs(cand.area / poly.area - 1.0) > 0.05:
+        return poly
+    return orient(cand, 1.0)
+
+
+def fit_hull(points2d, *, length: float | None = None, simplify: float = 0.01,
+             grid: float = DEFAULT_GRID, debias: bool = True, what: str = "concave hull") -> Hull:
+    """Fit the outline of 2D scanned points; see the module docstring for the pipeline.
+
+    ``length``: maximum boundary edge length in metres (the fitters' ``alpha``); ``None`` = adaptive
+    (4x the point spacing after the grid reduction, at least 2 cm).  It grows automatically when the
+    outline would collapse through an occlusion gap (flag ``hull_length_increased``).
+    ``simplify``: Douglas-Peucker tolerance in metres (0 = none); the simplified edges are re-fitted
+    to the points.  ``grid``: cell of the cell-mean reduction in metres (0 = none).  ``debias``:
+    moving-least-squares projection and edge re-fit on/off.  ``what`` names the outline in error
+    messages.  Raises FitError for fewer than 3 distinct points or collinear input.
+    """
+    pts = _validate(points2d)
+    n_in = len(pts)
+    _check_not_degenerate(pts, what)
+    shift = np.round(pts.mean(axis=0), 3)     # work near the origin: GEOS robustness
+    pts = pts - shift
+    hull = _fit_centred(pts, n_in, length, simplify, grid, debias, what)
+    if np.any(shift != 0):
+        hull.polygon = shapely.transform(hull.polygon, lambda c: c + shift)
+    return hull
+
+
+def _fit_centred(pts: np.ndarray, n_in: int, length, simplify, grid, debias, what) -> Hull:
+    flags: list[str] = []
+    extent = np.ptp(pts, axis=0)
+    diag = float(np.hypot(*extent))
+
+    work = pts
+    if grid and grid > 0 and len(pts) > GRID_MIN_POINTS:
+        cell = min(grid, 0.02 * diag)
+        work = grid_reduce(pts, cell)
+
+    if len(work) < 8:
+        poly = _largest_polygon(MultiPoint(work).convex_hull)
+        if poly is None:
+            raise FitError(f"{what}: the points do not enclose an area")
+        flags.append("hull_convex_fallback")
+        return _finish(poly, np.inf, 0.0, n_in, len(work), flags, 0.0, what)
+
+    tree = cKDTree(work)
+    k = min(MLS_NEIGHBOURS, len(work) - 1)
+    dist, idx = tree.query(work, k=k + 1)
+    spacing = float(np.median(dist[:, 2]))  # 2nd neighbour: ~ the spacing along a scanned curve
+    if length is None:
+        length0 = max(4.0 * spacing, 0.02)
+    else:
+        length0 = float(length)
+        if not np.isfinite(length0) or length0 <= 0:
+            raise FitError(f"{what}: the hull length (alpha) must be a positive number of metres, "
+                           f"got {length!r}")
+    hull_pts = work
+    if debias:
+        work, u = _mls(work, idx, MLS_LINEARITY)
+        seals = _gap_seals(work, idx, u, gap=length0, max_gap=min(3.0, 0.5 * diag),
+                           step=0.5 * length0)
+        hull_pts = np.concatenate([work, seals]) if len(seals) else work
+        if len(seals):
+            flags.append("hull_gaps_sealed")
+
+    mp, emin, emax = _triangulable(hull_pts, spacing)
+    delta = float(np.clip(1.5 * spacing, 0.01, 0.05))
+    delta = min(delta, 0.02 * diag)
+    cur = length0
+    poly = None
+    jittered = False
+    while True:
+        try:
+            cand = _geos_hull(mp, cur, emin, emax)
+        except shapely.errors.GEOSException:
+            if jittered:
+                raise FitError(f"{what}: the points cannot be triangulated") from None
+            jittered = True
+            hull_pts = hull_pts + np.random.default_rng(0).normal(0, 5e-5, hull_pts.shape)
+            mp, emin, emax = _triangulable(hull_pts, spacing)
+            continue
+        if cand is not None:
+            test = cand.simplify(0.25 * delta, preserve_topology=True)   # fewer vertices: faster
+            if test.geom_type != "Polygon" or test.is_empty:
+                test = cand
+            if (_thin_fraction(test, delta) <= THIN_FRACTION
+                    and _channel_fraction(test, max(0.75 * cur, delta), delta) <= THIN_FRACTION):
+                poly = cand
+                break
+        if cur >= emax:  # already the convex hull
+            break
+        cur *= LENGTH_GROWTH
+    if poly is None:
+        poly = _largest_polygon(mp.convex_hull)
+        if poly is None:
+            raise FitError(f"{what}: the points do not enclose an area")
+        flags.append("hull_convex_fallback")
+        cur = np.inf
+    elif cur > length0 * 1.0001:
+        flags.append("hull_length_increased")
+
+    # outline samples (a scanned ring) or a filled area (e.g. a visible top face)?
+    filled = False
+    if debias:
+        # the concave hull contains every point: "deep inside" = far from its boundary
+        dense = shapely.get_coordinates(shapely.segmentize(poly.exterior, delta))
+        far, _ = cKDTree(dense).query(work, distance_upper_bound=3.0 * delta)
+        filled = float(np.mean(~np.isfinite(far))) > 0.2
+    if filled:
+        flags.append("hull_filled_area")
+    refine = debias and not filled and simplify and simplify > 0
+    return _finish(poly, cur, spacing, n_in, len(work), flags, simplify, what,
+                   refine_points=work if refine else None,
+                   band=max(1.5 * simplify, 2.0 * spacing) if refine else 0.0)
+
+
+def _finish(poly: Polygon, length: float, spacing: float, n_in: int, n_used: int,
+            flags: list[str], simplify: float, what: str, refine_points: np.ndarray | None = None,
+            band: float = 0.0) -> Hull:
+    if simplify and simplify > 0:
+        simp = _largest_polygon(poly.simplify(simplify, preserve_topology=True))
+        if simp is not None and len(simp.exterior.coords) >= 4 and simp.area > 0.5 * poly.area:
+            poly = simp
+            if refine_points is not None:
+                poly = _refine_edges(poly, refine_points, band)
+    poly = orient(Polygon(poly.exterior), 1.0)
+    if not poly.is_valid or poly.area <= 0:
+        fixed = _largest_polygon(poly)
+        if fixed is None:
+            raise FitError(f"{what}: could not build a valid outline")
+        poly = orient(fixed, 1.0)
+    return Hull(polygon=poly, length=float(length), spacing=spacing, n_points=n_in,
+                n_used=n_used, flags=flags)
+
+
+def hull_polygon(points2d, *, length: float | None = None, simplify: float = 0.01) -> Polygon:
+    """The outline of 2D points as a shapely Polygon (CCW, valid, simple); see :func:`fit_hull`."""
+    return fit_hull(points2d, length=length, simplify=simplify).polygon
+
+
+def concave_hull(points2d, *, length: float | None = None, simplify: float = 0.01) -> np.ndarray:
+    """The concave hull of 2D points: an (M, 2) counter-clockwise outer ring, not closed.
+
+    ``length`` is the maximum boundary edge length in metres (the fitters' ``alpha``; ``None`` =
+    adaptive from the point spacing, a few cm on dense scans).  ``simplify`` is the Douglas-Peucker
+    tolerance in metres.  Robust to noise (grid reduction + moving-least-squares de-biasing),
+    occlusion gaps and sparse points; see :func:`fit_hull`.  Raises FitError for fewer than 3
+    distinct points or collinear input.
+    """
+    return fit_hull(points2d, length=length, simplify=simplify).ring

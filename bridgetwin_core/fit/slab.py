@@ -1,0 +1,418 @@
+"""Deck slab: J straight slices along the fitted horizontal and vertical alignment (paper 3.4.1).
+
+1. Horizontal alignment: the principal direction of the deck (PCA of the XY projection), then a
+   2nd-degree polynomial v = a u^2 + b u + c fitted by least squares on a random ``sample_fraction``
+   of the points in that (u, v) frame (the paper's Eq. 1-3).
+2. Every point is projected onto the parabola (vectorised Newton steps on the foot point): its
+   *station* s (arc length) and its signed *offset* w (left of the direction of travel).
+3. Vertical alignment: the deck's height profile z(s), a cubic in station fitted robustly to the
+   highest point of station x offset cells (the top surface, or the soffit where the top is hidden;
+   any parallel datum works) with a quadratic crossfall term.
+4. J slices cut along the *normals* of the alignment (equal station intervals).  Each slice's
+   cross-section is the concave hull (:mod:`.hull`) of (offset, height above the profile) of its
+   points, so neither the curvature nor the grade smears the section.
+5. Each slice becomes one straight extrusion along the chord of the alignment between its cut
+   stations: the placement frame has z = horizontal chord direction, x = horizontal left normal,
+   y = up; the sweep is *oblique* (direction (0, grade, 1)) so the solid follows the vertical
+   alignment and consecutive slices meet on the alignment at the cut planes (no staircase).  The
+   profile is shifted by half the chord's mid-ordinate (horizontal and vertical) so the straight
+   solid straddles the curved deck.
+6. Slices with too few points (or a section much smaller than the others: an occluded slice)
+   borrow the nearest good slice's profile and are flagged, never dropped.
+
+Per-slice properties (the paper's Pset_SlabSliceProperties) are in ``Element.slice_properties``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..clusters import Cluster
+from ..errors import FitError
+from ..model import Element, Extrusion, Profile
+from ..progress import ProgressCallback, report
+from .hull import fit_hull
+
+__all__ = ["fit_slab", "SlabAlignment", "fit_slab_with_alignment"]
+
+UP = np.array([0.0, 0.0, 1.0])
+#: Minimum points of a slice for its own section.
+MIN_SLICE_POINTS = 30
+
+
+@dataclass
+class SlabAlignment:
+    """The fitted deck alignment: parabola v = a u^2 + b u + c in a PCA frame plus z(s).
+
+    ``origin``/``axis`` define the (u, v) frame in the local XY plane (v = left of ``axis``);
+    ``profile`` holds the polynomial coefficients of z(s) (numpy.polyval order) in the normalised
+    station t = (s - s_mid) / s_half.
+    """
+
+    origin: np.ndarray              # (2,)
+    axis: np.ndarray                # (2,) unit, +u
+    coeffs: np.ndarray              # (a, b, c)
+    x_range: tuple[float, float]    # u range of the station table
+    table_x: np.ndarray
+    table_s: np.ndarray
+    s_start: float
+    s_end: float
+    profile: np.ndarray             # z(s) polynomial in normalised station
+    s_mid: float
+    s_half: float
+
+    @property
+    def normal(self) -> np.ndarray:
+        return np.array([-self.axis[1], self.axis[0]])
+
+    # --- horizontal -----------------------------------------------------------------------
+    def _f(self, x):
+        a, b, c = self.coeffs
+        return (a * x + b) * x + c
+
+    def _fp(self, x):
+        a, b, _ = self.coeffs
+        return 2.0 * a * x + b
+
+    def to_uv(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        rel = np.asarray(xy, dtype=np.float64)[..., :2] - self.origin
+        return rel @ self.axis, rel @ self.normal
+
+    def foot(self, u: np.ndarray, v: np.ndarray, iterations: int = 6) -> np.ndarray:
+        """The parameter x of the foot point on the parabola of each (u, v) (Newton steps)."""
+        a = self.coeffs[0]
+        x = np.array(u, dtype=np.float64, copy=True)
+        for _ in range(iterations):
+            f = self._f(x)
+            fp = self._fp(x)
+            r = f - v
+            g = (x - u) + r * fp
+            gp = 1.0 + fp * fp + r * 2.0 * a
+            gp = np.where(gp > 0.1, gp, 1.0 + fp * fp)   # stay a descent step far from the curve
+            step = g / gp
+            x -= step
+            if float(np.max(np.abs(step), initial=0.0)) < 1e-9:
+                break
+        return x
+
+    def station_offset(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Station s (arc length, m) and signed left offset w (m) of plan points (N, 2)."""
+        u, v = self.to_uv(xy)
+        x = self.foot(u, v)
+        fp = self._fp(x)
+        norm = np.sqrt(1.0 + fp * fp)
+        w = (-(u - x) * fp + (v - self._f(x))) / norm
+        s = np.interp(x, self.table_x, self.table_s, left=np.nan, right=np.nan)
+        lo = x < self.table_x[0]
+        hi = x > self.table_x[-1]
+        if np.any(lo | hi):   # linear extrapolation outside the table
+            s = np.where(lo, self.table_s[0] - (self.table_x[0] - x) * norm, s)
+            s = np.where(hi, self.table_s[-1] + (x - self.table_x[-1]) * norm, s)
+        return s, w
+
+    def x_at(self, s) -> np.ndarray:
+        return np.interp(s, self.table_s, self.table_x)
+
+    def point_xy(self, s) -> np.ndarray:
+        """Plan position (N, 2) of the alignment at stations ``s``."""
+        x = self.x_at(np.atleast_1d(s))
+        return self.origin + x[:, None] * self.axis + self._f(x)[:, None] * self.normal
+
+    def tangent_xy(self, s) -> np.ndarray:
+        x = self.x_at(np.atleast_1d(s))
+        t = self.axis[None, :] + self._fp(x)[:, None] * self.normal[None, :]
+        return t / np.linalg.norm(t, axis=1, keepdims=True)
+
+    def curvature(self, s) -> np.ndarray:
+        """Signed plan curvature (1/m), positive turning left."""
+        x = self.x_at(np.atleast_1d(s))
+        fp = self._fp(x)
+        return 2.0 * self.coeffs[0] / (1.0 + fp * fp) ** 1.5
+
+    # --- vertical ---------------------------------------------------------------------------
+    def z(self, s) -> np.ndarray:
+        return np.polyval(self.profile, (np.asarray(s, dtype=np.float64) - self.s_mid) / self.s_half)
+
+    def grade(self, s) -> np.ndarray:
+        d = np.polyder(self.profile)
+        return np.polyval(d, (np.asarray(s, dtype=np.float64) - self.s_mid) / self.s_half) / self.s_half
+
+    def z_curvature(self, s) -> np.ndarray:
+        d = np.polyder(self.profile, 2)
+        return np.polyval(d, (np.asarray(s, dtype=np.float64) - self.s_mid) / self.s_half) / self.s_half ** 2
+
+
+def _pca_axis(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    c = xy.mean(axis=0)
+    cov = np.cov((xy - c).T)
+    w, vec = np.linalg.eigh(cov)
+    axis = vec[:, 1]
+    if axis[0] < 0 or (axis[0] == 0 and axis[1] < 0):
+        axis = -axis
+    return c, axis
+
+
+def _robust_lstsq(A: np.ndarray, y: np.ndarray, iterations: int = 4, floor: float = 0.02):
+    keep = np.ones(len(y), dtype=bool)
+    coef = None
+    for _ in range(iterations):
+        if keep.sum() < A.shape[1] + 1:
+            break
+        coef, *_ = np.linalg.lstsq(A[keep], y[keep], rcond=None)
+        r = y - A @ coef
+        sig = 1.4826 * np.median(np.abs(r[keep] - np.median(r[keep])))
+        new = np.abs(r) < max(3.0 * sig, floor)
+        if np.array_equal(new, keep):
+            break
+        keep = new
+    if coef is None:
+        coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+    return coef
+
+
+def _fit_alignment(points: np.ndarray, sample: np.ndarray, where: str) -> SlabAlignment:
+    xy = points[sample, :2]
+    origin, axis = _pca_axis(xy)
+    normal = np.array([-axis[1], axis[0]])
+    rel = xy - origin
+    u, v = rel @ axis, rel @ normal
+    if np.ptp(u) <= 1e-6:
+        raise FitError("slab: the points have no horizontal extent", where=where)
+    # paper Eq. 1-3: least squares 2nd-degree polynomial (scaled for conditioning)
+    scale = max(np.abs(u).max(), 1e-9)
+    coef = np.polyfit(u / scale, v, 2)
+    a, b, c = coef[0] / scale ** 2, coef[1] / scale, coef[2]
+    all_u = (points[:, :2] - origin) @ axis
+    u_range = (float(all_u.min()), float(all_u.max()))
+    al = _alignment_from(origin, axis, np.array([a, b, c]), u_range)
+    # The least-squares fit to the points is biased on a wide curved deck: near its ends the
+    # (radial) end faces truncate the point band asymmetrically, with the largest leverage on the
+    # quadratic term (R = 200 m came out as ~260 m).  Refine: fit the parabola to the middle of
+    # the lateral extent of station bins (the deck centreline), ends excluded, twice.
+    sxy = points[sample]
+    for _ in range(2):
+        s, w = al.station_offset(sxy[:, :2])
+        length = float(s.max() - s.min())
+        n_bins = int(np.clip(length / 1.0, 5, 200))
+        i = np.clip(((s - s.min()) / (length / n_bins)).astype(np.int64), 0, n_bins - 1)
+        order = np.lexsort((w, i))
+        bounds = np.searchsorted(i[order], np.arange(n_bins + 1))
+        mids, stations = [], []
+        for k in range(1, n_bins - 1):
+            ws = w[order[bounds[k]:bounds[k + 1]]]
+            if len(ws) < 10:
+                continue
+            lo_w, hi_w = ws[int(0.005 * (len(ws) - 1))], ws[int(np.ceil(0.995 * (len(ws) - 1)))]
+            mids.append(0.5 * (lo_w + hi_w))
+            stations.append(float(np.mean(s[order[bounds[k]:bounds[k + 1]]])))
+        if len(mids) < 5:
+            break
+        st = np.asarray(stations)
+        centre = al.point_xy(st) + np.asarray(mids)[:, None] * _left_normals(al, st)
+        rel = centre - origin
+        cu, cv = rel @ axis, rel @ normal
+        coef = np.polyfit(cu / scale, cv, 2)
+        al = _alignment_from(origin, axis, np.array([coef[0] / scale ** 2, coef[1] / scale, coef[2]]),
+                             u_range)
+    return al
+
+
+def _left_normals(al: "SlabAlignment", s: np.ndarray) -> np.ndarray:
+    t = al.tangent_xy(s)
+    return np.column_stack([-t[:, 1], t[:, 0]])
+
+
+def _alignment_from(origin: np.ndarray, axis: np.ndarray, coeffs: np.ndarray,
+                    u_range: tuple[float, float]) -> SlabAlignment:
+    """The alignment with a station table over the u extent ``u_range`` (plus a margin)."""
+    a, b, _ = coeffs
+    lo, hi = u_range
+    margin = 0.05 * (hi - lo) + 1.0
+    tx = np.linspace(lo - margin, hi + margin, 4097)
+    ds = np.sqrt(1.0 + (2 * a * tx + b) ** 2)
+    ts = np.concatenate([[0.0], np.cumsum(0.5 * (ds[1:] + ds[:-1]) * np.diff(tx))])
+    return SlabAlignment(origin=origin, axis=axis, coeffs=np.asarray(coeffs, dtype=np.float64),
+                         x_range=(lo, hi), table_x=tx, table_s=ts, s_start=0.0, s_end=0.0,
+                         profile=np.zeros(1), s_mid=0.0, s_half=1.0)
+
+
+def _fit_profile(al: SlabAlignment, s: np.ndarray, w: np.ndarray, z: np.ndarray, n_slices: int) -> None:
+    """Fit z(s) (cubic, robust) to the highest point of station x offset cells; sets al.profile."""
+    length = al.s_end - al.s_start
+    al.s_mid = 0.5 * (al.s_start + al.s_end)
+    al.s_half = max(0.5 * length, 1e-6)
+    n_sb = int(np.clip(round(length / 0.5), 1, max(4 * n_slices, 8)))
+    ds = length / n_sb if length > 0 else 1.0
+    i_s = np.clip(((s - al.s_start) / ds).astype(np.int64), 0, n_sb - 1)
+    w_lo = float(np.min(w))
+    i_w = ((w - w_lo) / 0.5).astype(np.int64)
+    key = i_s * (int(i_w.max()) + 1) + i_w
+    order = np.lexsort((z, key))
+    ks = key[order]
+    last = np.flatnonzero(np.r_[ks[1:] != ks[:-1], True])
+    top = order[last]            # index of the highest point per cell
+    cs, cw, cz = s[top], w[top], z[top]
+    n_bins = len(np.unique(i_s[top]))
+    deg = int(min(3, max(0, n_bins - 1)))
+    t = (cs - al.s_mid) / al.s_half
+    cols = [t ** k for k in range(deg, -1, -1)]
+    w_sd = float(np.std(cw))
+    if len(np.unique(i_w[top])) >= 3 and w_sd > 0:
+        wn = (cw - cw.mean()) / w_sd
+        cols += [wn, wn * wn]
+    A = np.column_stack(cols)
+    coef = _robust_lstsq(A, cz)
+    al.profile = np.asarray(coef[:deg + 1], dtype=np.float64)
+    if len(cols) > deg + 1:  # put the crossfall's value at the centreline into the constant
+        wn0 = (0.0 - cw.mean()) / w_sd
+        al.profile[-1] += coef[deg + 1] * wn0 + coef[deg + 2] * wn0 * wn0
+
+
+def _fmt(values) -> str:
+    return ",".join(f"{float(x):.10g}" for x in np.ravel(values))
+
+
+def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
+                            sample_fraction: float = 0.1, seed: int = 0,
+                            progress: ProgressCallback | None = None
+                            ) -> tuple[Element, SlabAlignment, list]:
+    """:func:`fit_slab` plus the fitted :class:`SlabAlignment` and the slice profiles (for twin())."""
+    where = cluster.source or cluster.name
+    pts = cluster.points
+    n = len(pts)
+    if not isinstance(slices, (int, np.integer)) or slices < 1:
+        raise FitError(f"slab {cluster.name}: the number of slices must be a positive integer, "
+                       f"got {slices!r}", where=where)
+    if n < max(50, 3 * slices):
+        raise FitError(f"slab {cluster.name}: only {n} points, too few for {slices} slices",
+                       where=where, hint="use fewer slices or check the cluster")
+    if not np.all(np.isfinite(pts)):
+        raise FitError(f"slab {cluster.name}: the points contain NaN or infinite coordinates",
+                       where=where)
+    if not 0 < sample_fraction <= 1:
+        raise FitError(f"slab: sample_fraction must be in (0, 1], got {sample_fraction!r}")
+    report(progress, "slab", 0.0)
+    rng = np.random.default_rng(seed)
+    m = int(min(n, max(2000, round(n * sample_fraction))))
+    sample = rng.choice(n, size=m, replace=False) if m < n else np.arange(n)
+
+    al = _fit_alignment(pts, sample, where)
+    s, w = al.station_offset(pts[:, :2])
+    al.s_start, al.s_end = float(s.min()), float(s.max())
+    length = al.s_end - al.s_start
+    if length <= 0.01:
+        raise FitError(f"slab {cluster.name}: the deck has no length along its alignment", where=where)
+    _fit_profile(al, s[sample], w[sample], pts[sample, 2], slices)
+    h = pts[:, 2] - al.z(s)
+    report(progress, "slab", 0.1)
+
+    edges = np.linspace(al.s_start, al.s_end, slices + 1)
+    j = np.clip(((s - al.s_start) / (length / slices)).astype(np.int64), 0, slices - 1)
+    order = np.argsort(j, kind="stable")
+    bounds = np.searchsorted(j[order], np.arange(slices + 1))
+    counts = np.diff(bounds)
+    median_count = float(np.median(counts))
+    hulls: list = [None] * slices
+    notes: list[str] = [""] * slices
+    for k in range(slices):
+        idx = order[bounds[k]:bounds[k + 1]]
+        if len(idx) < max(MIN_SLICE_POINTS, 0.05 * median_count):
+            notes[k] = "sparse"
+        else:
+            try:
+                hulls[k] = fit_hull(np.column_stack([w[idx], h[idx]]), length=alpha,
+                                    what=f"slab {cluster.name} slice {k}")
+            except FitError:
+                notes[k] = "degenerate"
+        report(progress, "slab", 0.1 + 0.85 * (k + 1) / slices)
+    areas = np.array([hh.area if hh is not None else np.nan for hh in hulls])
+    if np.all(np.isnan(areas)):
+        raise FitError(f"slab {cluster.name}: no slice has enough points for a cross-section "
+                       f"({n} points in {slices} slices)", where=where,
+                       hint="use fewer slices or check the cluster")
+    med_area = float(np.nanmedian(areas))
+    for k in range(slices):
+        if hulls[k] is not None and areas[k] < 0.5 * med_area:
+            hulls[k] = None
+            notes[k] = "incomplete"
+    good = np.array([hh is not None for hh in hulls])
+    good_idx = np.flatnonzero(good)
+    source = np.array([good_idx[np.argmin(np.abs(good_idx - k))] for k in range(slices)])
+
+    solids: list[Extrusion] = []
+    props: list[dict] = []
+    profiles: list[np.ndarray] = []
+    flags: list[str] = []
+    A = al.point_xy(edges)
+    Z = al.z(edges)
+    for k in range(slices):
+        src = int(source[k])
+        hull = hulls[src]
+        chord = A[k + 1] - A[k]
+        L = float(np.hypot(*chord))
+        if L <= 0:
+            raise FitError(f"slab {cluster.name}: slice {k} has zero length", where=where)
+        t = np.array([chord[0] / L, chord[1] / L, 0.0])
+        x_axis = np.cross(UP, t)
+        grade = float((Z[k + 1] - Z[k]) / L)
+        s_mid = 0.5 * (edges[k] + edges[k + 1])
+        shift = np.array([-float(al.curvature(s_mid)[0]) * L * L / 16.0,
+                          -float(al.z_curvature(s_mid)) * L * L / 16.0])
+        ring = hull.ring + shift
+        profiles.append(ring)
+        profile = Profile("polygon", points=ring, name=f"{cluster.name} slice {k}")
+        origin = np.array([A[k, 0], A[k, 1], Z[k]])
+        direction = np.array([0.0, grade, 1.0])
+        depth = L * float(np.sqrt(1.0 + grade * grade))
+        solids.append(Extrusion(profile=profile, origin=origin, x_axis=x_axis, z_axis=t,
+                                depth=depth, direction=direction))
+        borrowed = src != k
+        if borrowed:
+            flags.append(f"slab_slice_borrowed:{k}:{notes[k]}:from:{src}")
+        for f in hull.flags:
+            if not borrowed and f != "hull_gaps_sealed":
+                flags.append(f"slab_slice_{f}:{k}")
+        azimuth = float(np.degrees(np.arctan2(t[1], t[0])) % 360.0)
+        props.append({
+            "Area": float(profile.area), "Length": depth, "Orientation": azimuth, "Slope": grade,
+            "PointCount": int(counts[k]), "Station": float(edges[k]),
+            "StationEnd": float(edges[k + 1]), "Borrowed": bool(borrowed),
+            "ProfileSource": src, "HullLength": float(hull.length),
+        })
+    volume = float(sum(p["Area"] * p["Length"] for p in props))
+    grades = np.array([p["Slope"] for p in props])
+    curv = np.abs(al.curvature(edges))
+    psets = {"Pset_SlabProperties": {
+        "Slices": int(slices), "PointCount": int(n),
+        "Length": float(sum(p["Length"] for p in props)),
+        "StationStart": al.s_start, "StationEnd": al.s_end,
+        "MeanArea": float(np.mean([p["Area"] for p in props])), "Volume": volume,
+        "MeanSlope": float(np.mean(grades)), "MaxSlope": float(np.max(np.abs(grades))),
+        "MinRadius": float(1.0 / curv.max()) if curv.max() > 0 else float("inf"),
+        "AlignmentOrigin": _fmt(al.origin), "AlignmentAxis": _fmt(al.axis),
+        "AlignmentCoefficients": _fmt(al.coeffs),
+        "VerticalProfileCoefficients": _fmt(al.profile),
+        "VerticalProfileStationScale": _fmt([al.s_mid, al.s_half]),
+        "BorrowedSlices": int(np.sum(source != np.arange(slices))),
+        "SampleFraction": float(sample_fraction), "Seed": int(seed),
+    }}
+    element = Element(kind="slab", name=cluster.name, cluster=cluster.name, solids=solids,
+                      slice_properties=props, psets=psets, flags=flags)
+    report(progress, "slab", 1.0)
+    return element, al, profiles
+
+
+def fit_slab(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
+             sample_fraction: float = 0.1, seed: int = 0,
+             progress: ProgressCallback | None = None) -> Element:
+    """Fit a deck slab cluster as ``slices`` straight extrusions along its alignment (kind "slab").
+
+    ``alpha`` is the concave hull's maximum boundary edge length in metres (``None`` = adaptive, a
+    few cm on dense scans; see :mod:`.hull`).  ``sample_fraction`` of the points (at least 2,000),
+    drawn with ``seed``, fit the horizontal parabola.  ``progress("slab", fraction)`` is called per
+    slice.  See the module docstring for the method; raises FitError for too few / degenerate points.
+    """
+    return fit_slab_with_alignment(cluster, slices=slices, alpha=alpha,
+                                   sample_fraction=sample_fraction, seed=seed, progress=progress)[0]

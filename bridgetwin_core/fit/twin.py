@@ -1,0 +1,252 @@
+"""Twinning: fit every labelled cluster with its label's fitter (paper 3.3-3.4).
+
+Order: deck slabs first (their alignment is the context the girder matcher needs), then pier caps,
+piers and girders.  ``BridgeModel.timings`` holds seconds per label and ``total``.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from ..clusters import LABELS, Cluster, ClusterSet
+from ..errors import Cancelled, FitError
+from ..model import BridgeModel, Element
+from ..progress import ProgressCallback, report
+from .piercap import face_level, fit_piercap
+from .slab import SlabAlignment, fit_slab_with_alignment
+
+__all__ = ["twin", "slab_context", "girder_context", "SlabSoffit"]
+
+#: Supports (pier caps / piers) closer than this along the alignment are one support (m).
+SUPPORT_MERGE = 3.0
+
+
+def _optional(module: str, name: str):
+    try:
+        mod = __import__(f"{__package__}.{module}", fromlist=[name])
+        return getattr(mod, name)
+    except (ImportError, AttributeError):
+        return None
+
+
+class SlabSoffit:
+    """``soffit(xy) -> z``: the underside of a fitted slab at plan points (N, 2); NaN off the deck."""
+
+    def __init__(self, alignment: SlabAlignment, edges: np.ndarray, profiles: list[np.ndarray]):
+        self.alignment = alignment
+        self.edges = np.asarray(edges, dtype=np.float64)
+        self.profiles = profiles
+
+    def __call__(self, xy) -> np.ndarray:
+        xy = np.atleast_2d(np.asarray(xy, dtype=np.float64))[:, :2]
+        s, w = self.alignment.station_offset(xy)
+        out = np.full(len(xy), np.nan)
+        n = len(self.profiles)
+        k = np.floor((s - self.edges[0]) / (self.edges[-1] - self.edges[0]) * n).astype(np.int64)
+        inside = (s >= self.edges[0]) & (s <= self.edges[-1])
+        k = np.clip(k, 0, n - 1)
+        for j in np.unique(k[inside]):
+            sel = np.flatnonzero(inside & (k == j))
+            ring = self.profiles[j]
+            a, b = ring, np.roll(ring, -1, axis=0)
+            ww = w[sel][:, None]
+            lo = np.minimum(a[:, 0], b[:, 0])[None, :]
+            hi = np.maximum(a[:, 0], b[:, 0])[None, :]
+            span = (b[:, 0] - a[:, 0])[None, :]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = (ww - a[None, :, 0]) / span
+                y = a[None, :, 1] + t * (b[:, 1] - a[:, 1])[None, :]
+            y = np.where((ww >= lo) & (ww <= hi) & (span != 0), y, np.inf)
+            low = y.min(axis=1)
+            out[sel] = np.where(np.isfinite(low), low + self.alignment.z(s[sel]), np.nan)
+        return out
+
+
+def _support_stations(al: SlabAlignment, clusters: list[Cluster], half_width: float) -> list[float]:
+    stations = []
+    for c in clusters:
+        s, w = al.station_offset(c.centroid[None, :2])
+        if abs(float(w[0])) <= half_width + 5.0 and al.s_start - 5.0 <= s[0] <= al.s_end + 5.0:
+            stations.append(float(s[0]))
+    stations.sort()
+    merged: list[list[float]] = []
+    for s in stations:
+        if merged and s - merged[-1][-1] <= SUPPORT_MERGE:
+            merged[-1].append(s)
+        else:
+            merged.append([s])
+    return [float(np.mean(g)) for g in merged]
+
+
+def slab_context(element: Element, alignment: SlabAlignment, profiles: list[np.ndarray],
+                 supports: list[Cluster]) -> dict[str, Any]:
+    """What the girder matcher may want from a fitted deck slab.
+
+    ``span_lengths``: distances between consecutive supports (deck ends, then pier caps / piers
+    projected onto the alignment, merged within 3 m), m.  ``support_stations``: their stations.
+    ``slab_slope``: mean grade (m/m).  ``slab_soffit``: callable xy (N, 2) -> z of the slab
+    underside (NaN off the deck).  ``station_offset``: callable xy -> (station, left offset).
+    ``alignment``: the :class:`SlabAlignment`.  ``slab``: the slab element's name.
+    """
+    props = element.slice_properties
+    edges = np.array([p["Station"] for p in props] + [props[-1]["StationEnd"]])
+    half_width = max(float(np.max(np.abs(r[:, 0]))) for r in profiles)
+    inner = _support_stations(alignment, supports, half_width)
+    inner = [s for s in inner if alignment.s_start + SUPPORT_MERGE < s < alignment.s_end - SUPPORT_MERGE]
+    stations = [alignment.s_start] + inner + [alignment.s_end]
+    return {
+        "span_lengths": [float(b - a) for a, b in zip(stations[:-1], stations[1:])],
+        "support_stations": [float(s) for s in stations],
+        "slab_slope": float(element.psets["Pset_SlabProperties"]["MeanSlope"]),
+        "slab_soffit": SlabSoffit(alignment, edges, profiles),
+        "station_offset": alignment.station_offset,
+        "alignment": alignment,
+        "slab": element.name,
+    }
+
+
+def _nearest_context(cluster: Cluster, contexts: list[dict]) -> dict | None:
+    if not contexts:
+        return None
+    if len(contexts) == 1:
+        return contexts[0]
+    best, best_d = None, np.inf
+    for ctx in contexts:
+        s, w = ctx["alignment"].station_offset(cluster.centroid[None, :2])
+        al = ctx["alignment"]
+        ds = max(al.s_start - s[0], 0.0, s[0] - al.s_end)
+        d = float(np.hypot(ds, w[0]))
+        if d < best_d:
+            best, best_d = ctx, d
+    return best
+
+
+def girder_context(cluster: Cluster, ctx: dict | None) -> dict | None:
+    """The slab context plus this girder's ``span_length`` and ``depth`` (slab soffit above the
+    girder's bottom face at its middle, m), the keys :func:`fit_girder` reads."""
+    if ctx is None:
+        return None
+    out = dict(ctx)
+    pts = cluster.points
+    if len(pts) < 10:
+        return out
+    al: SlabAlignment = ctx["alignment"]
+    centre = cluster.centroid
+    s_g = float(al.station_offset(centre[None, :2])[0][0])
+    st = ctx["support_stations"]
+    i = int(np.clip(np.searchsorted(st, s_g) - 1, 0, len(st) - 2))
+    out["span_length"] = float(st[i + 1] - st[i])
+    out["girder_station"] = s_g
+    xy = pts[:, :2] - centre[:2]
+    _, vec = np.linalg.eigh(np.cov(xy.T))
+    along = xy @ vec[:, 1]
+    mid = np.abs(along) <= max(1.5, 0.05 * np.ptp(along))
+    if mid.sum() >= 20:
+        bottom, _ = face_level(pts[mid, 2], "bottom")
+        soffit = float(ctx["slab_soffit"](centre[None, :2])[0])
+        if np.isfinite(soffit) and soffit > bottom:
+            out["depth"] = soffit - bottom
+    return out
+
+
+def twin(clusters: ClusterSet, *, slices: int = 20, pier_slices: int = 20,
+         alpha: float | None = None, seed: int = 0, progress: ProgressCallback | None = None,
+         name: str | None = None) -> BridgeModel:
+    """Fit every cluster of ``clusters`` and return the bridge model (paper 3.3-3.4).
+
+    ``slices``: deck slab slices; ``pier_slices``: slices of sliced piers; ``alpha``: the concave
+    hull's maximum boundary edge length in metres for every outline (``None`` = adaptive, a few cm
+    on dense scans); ``seed``: the slab's random 10 % sample.  ``progress("twin", fraction)`` is
+    called after every element (fraction by points); it may raise Cancelled.  A cluster that cannot
+    be fitted raises FitError naming the cluster and its source file.
+    """
+    t_start = time.perf_counter()
+    if len(clusters) == 0:
+        raise FitError("there are no clusters to fit", where=clusters.source or None,
+                       hint="the input needs labelled slab / piercap / pier / girder clusters")
+    fit_pier = _optional("pier", "fit_pier")
+    fit_girder = _optional("girder", "fit_girder")
+    total_points = max(clusters.n_points, 1)
+    done = 0
+    timings = {label: 0.0 for label in LABELS}
+    warnings = list(clusters.warnings)
+    elements: list[Element] = []
+    contexts: list[dict] = []
+    supports = clusters.by_label("piercap") + clusters.by_label("pier")
+    report(progress, "twin", 0.0)
+
+    def fail(c: Cluster, exc: FitError) -> FitError:
+        msg = exc.message
+        if c.name not in msg:
+            msg = f"{c.label} cluster {c.name!r}: {msg}"
+        return FitError(f"cannot fit {msg} ({c.n_points} points)",
+                        where=c.source or exc.where or clusters.source or None, hint=exc.hint)
+
+    def run(c: Cluster, fn: Callable[[], Element]) -> Element:
+        nonlocal done
+        t0 = time.perf_counter()
+        try:
+            el = fn()
+        except Cancelled:
+            raise
+        except FitError as exc:
+            raise fail(c, exc) from None
+        timings[c.label] += time.perf_counter() - t0
+        done += c.n_points
+        report(progress, "twin", done / total_points)
+        return el
+
+    for c in clusters.by_label("slab"):
+        base = done
+
+        def sub(stage, fraction, base=base, n=c.n_points):
+            report(progress, "twin", (base + fraction * n) / total_points)
+
+        holder: dict = {}
+
+        def fit(c=c, holder=holder, sub=sub):
+            el, al, profiles = fit_slab_with_alignment(c, slices=slices, alpha=alpha, seed=seed,
+                                                       progress=sub if progress else None)
+            holder["ctx"] = (el, al, profiles)
+            return el
+
+        elements.append(run(c, fit))
+        el, al, profiles = holder["ctx"]
+        contexts.append(slab_context(el, al, profiles, supports))
+    for c in clusters.by_label("piercap"):
+        elements.append(run(c, lambda c=c: fit_piercap(c, alpha=alpha)))
+    for c in clusters.by_label("pier"):
+        if fit_pier is None:
+            warnings.append(f"pier cluster {c.name!r} skipped: the pier fitter is not available")
+            done += c.n_points
+            continue
+        elements.append(run(c, lambda c=c: fit_pier(c, slices=pier_slices, alpha=alpha)))
+    for c in clusters.by_label("girder"):
+        if fit_girder is None:
+            warnings.append(f"girder cluster {c.name!r} skipped: the girder fitter is not available")
+            done += c.n_points
+            continue
+        ctx = girder_context(c, _nearest_context(c, contexts))
+        elements.append(run(c, lambda c=c, ctx=ctx: fit_girder(c, alpha=alpha, slices=slices,
+                                                                context=ctx)))
+    for c in clusters:
+        if c.label not in LABELS:
+            warnings.append(f"cluster {c.name!r} has label {c.label!r}, which is not fitted")
+    for el in elements:
+        for f in el.flags:
+            warnings.append(f"{el.name}: {f}")
+    timings = {k: v for k, v in timings.items() if clusters.by_label(k)}
+    timings["total"] = time.perf_counter() - t_start
+    report(progress, "twin", 1.0)
+    src = clusters.source or ""
+    model_name = name or (Path(src).stem if src else "Bridge") or "Bridge"
+    return BridgeModel(
+        elements=elements, origin=clusters.origin.copy(), name=model_name, source=src,
+        parameters={"slices": int(slices), "pier_slices": int(pier_slices),
+                    "alpha": float(alpha) if alpha is not None else "adaptive",
+                    "seed": int(seed), "sample_fraction": 0.1},
+        timings=timings, warnings=warnings)

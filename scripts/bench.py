@@ -1,0 +1,194 @@
+#!/usr/bin/env python
+"""Speed and accuracy of twinning on every synth preset.
+
+For each preset: points, twinning time (load + fit, and the IFC write), mean surface distance
+model->truth and truth->model per component measured against the exact ground-truth meshes, and
+whether every pier class and girder type came out right.  With ``--c2c`` it also runs the paper's
+evaluation (C2C both ways, their max and the matched-point percentages, as the paper's Tables 5/7)
+and prints that as one Markdown table.
+
+    python scripts/bench.py                    # every preset but 'large'
+    python scripts/bench.py --presets mini curved --c2c
+    python scripts/bench.py --all --c2c        # 'large' too (about 4 M points)
+
+Generated bridges are cached in build/bench/<preset>-s<seed>/.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+
+from bridgetwin_core import synth  # noqa: E402
+from bridgetwin_core.evaluation import point_to_mesh_distance, sample_surface  # noqa: E402
+from bridgetwin_core.fit import twin  # noqa: E402
+from bridgetwin_core.formats.ply import read_ply_mesh  # noqa: E402
+from bridgetwin_core.ifc import write_ifc  # noqa: E402
+from bridgetwin_core.loading import load_clusters  # noqa: E402
+from bridgetwin_core.mesh import element_mesh  # noqa: E402
+
+SAMPLES = 20_000          # surface samples per component and direction
+
+
+def bridge_dir(preset: str, seed: int, cache: Path) -> Path:
+    d = cache / f"{preset}-s{seed}"
+    meta = d / "metadata.json"
+    if meta.exists():
+        m = json.loads(meta.read_text())
+        if m.get("preset") == preset and m.get("seed") == seed:
+            return d
+    t0 = time.perf_counter()
+    m = synth.generate(preset, d, seed=seed)
+    print(f"  generated {preset}: {m['n_points']:,} points in {time.perf_counter() - t0:.1f} s",
+          file=sys.stderr)
+    return d
+
+
+def surface_distances(model_vf, truth_vf, seed: int = 0) -> tuple[float, float]:
+    """Mean distance model surface -> truth surface and truth surface -> model surface (metres)."""
+    (mv, mf), (tv, tf) = model_vf, truth_vf
+    m_pts = sample_surface(mv, mf, SAMPLES, seed=seed)
+    t_pts = sample_surface(tv, tf, SAMPLES, seed=seed + 1)
+    return (float(point_to_mesh_distance(m_pts, tv, tf).mean()),
+            float(point_to_mesh_distance(t_pts, mv, mf).mean()))
+
+
+def pset_value(element, key):
+    for props in element.psets.values():
+        if key in props:
+            return props[key]
+    return None
+
+
+def bench_preset(preset: str, seed: int, cache: Path, c2c: bool) -> dict:
+    d = bridge_dir(preset, seed, cache)
+    meta = json.loads((d / "metadata.json").read_text())
+    truth_by_name = {c["name"]: c for c in meta["components"]}
+
+    t0 = time.perf_counter()
+    clusters = load_clusters(d)
+    t_load = time.perf_counter() - t0
+    model = twin(clusters, seed=seed)
+    t_fit = time.perf_counter() - t0 - t_load
+    with tempfile.TemporaryDirectory() as tmp:
+        ifc_path = Path(tmp) / f"{preset}.ifc"
+        t1 = time.perf_counter()
+        write_ifc(model, ifc_path)
+        t_ifc = time.perf_counter() - t1
+        evaluation = None
+        if c2c:
+            from bridgetwin_core.evaluation import evaluate
+            t2 = time.perf_counter()
+            evaluation = evaluate(ifc_path, clusters, seed=seed)
+            evaluation["_time_s"] = time.perf_counter() - t2
+
+    rows, wrong = [], []
+    for e in model.elements:
+        truth = truth_by_name.get(e.cluster)
+        if truth is None:
+            continue
+        tv, tf = read_ply_mesh(d / truth["truth"])
+        tv = tv - clusters.origin
+        m2t, t2m = surface_distances(element_mesh(e), (tv, tf), seed=seed)
+        expect = got = None
+        if e.kind == "pier":
+            expect, got = truth.get("pier_class"), pset_value(e, "ShapeClass")
+        elif e.kind == "girder":
+            expect, got = truth.get("section"), pset_value(e, "GirderType")
+        if expect is not None and str(expect).lower() != str(got).lower():
+            wrong.append(f"{e.name}: {got} (truth {expect})")
+        rows.append(dict(name=e.name, kind=e.kind, m2t=m2t, t2m=t2m, expect=expect, got=got))
+
+    n = clusters.n_points
+    m2t_all = np.array([r["m2t"] for r in rows])
+    t2m_all = np.array([r["t2m"] for r in rows])
+    return dict(preset=preset, points=n, t_load=t_load, t_fit=t_fit, t_ifc=t_ifc,
+                s_per_mpt=(t_load + t_fit) / n * 1e6, rows=rows, wrong=wrong,
+                m2t_mean=float(m2t_all.mean()), m2t_max=float(m2t_all.max()),
+                t2m_mean=float(t2m_all.mean()), t2m_max=float(t2m_all.max()),
+                n_piers=sum(r["kind"] == "pier" for r in rows),
+                n_girders=sum(r["kind"] == "girder" for r in rows), evaluation=evaluation)
+
+
+def print_components(res: dict) -> None:
+    print(f"\n### {res['preset']}  ({res['points']:,} points)\n")
+    print("| component | kind | model->truth mean (mm) | truth->model mean (mm) | class/type | right |")
+    print("|---|---|---:|---:|---|---|")
+    for r in res["rows"]:
+        ok = "" if r["expect"] is None else ("yes" if str(r["expect"]).lower() == str(r["got"]).lower() else "NO")
+        ct = "" if r["expect"] is None else f"{r['got']} (truth {r['expect']})"
+        print(f"| {r['name']} | {r['kind']} | {r['m2t'] * 1e3:.1f} | {r['t2m'] * 1e3:.1f} | {ct} | {ok} |")
+
+
+def print_summary(results: list[dict]) -> None:
+    print("\n## Twinning: speed and accuracy against the exact truth\n")
+    print("| preset | points | load+fit (s) | s per M points | IFC write (s) | model->truth mean / worst component (mm) "
+          "| truth->model mean / worst (mm) | piers right | girders right |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for r in results:
+        wp = sum(1 for w in r["wrong"] if "pier" in w)
+        wg = len(r["wrong"]) - wp
+        print(f"| {r['preset']} | {r['points']:,} | {r['t_load'] + r['t_fit']:.2f} | {r['s_per_mpt']:.2f} "
+              f"| {r['t_ifc']:.2f} | {r['m2t_mean'] * 1e3:.1f} / {r['m2t_max'] * 1e3:.1f} "
+              f"| {r['t2m_mean'] * 1e3:.1f} / {r['t2m_max'] * 1e3:.1f} "
+              f"| {r['n_piers'] - wp}/{r['n_piers']} | {r['n_girders'] - wg}/{r['n_girders']} |")
+    for r in results:
+        for w in r["wrong"]:
+            print(f"- {r['preset']}: wrong {w}")
+
+
+def print_paper_table(results: list[dict]) -> None:
+    rows = [r for r in results if r["evaluation"]]
+    if not rows:
+        return
+    print("\n## The paper's Table 5/7 layout (C2C with the local quadric model, 0.3 m)\n")
+    print("| preset | twinning (s) | Auto/Real (cm) | Real/Auto (cm) | C2C (cm) | NN C2C (cm) "
+          "| < 10 cm | < 7.5 cm | < 5 cm | < 2.5 cm | real->model exact (cm) | covered model->real (cm) | evaluation (s) |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for r in rows:
+        ev = r["evaluation"]
+        q, nn, pct = ev["c2c_quadric"], ev["c2c_nn"], ev["pct_within"]
+        exact = ev.get("real_to_model_exact", {}).get("mean")
+        cov = ev.get("model_to_real_covered", {}).get("mean")
+        fmt = (lambda v: "" if v is None else f"{v * 100:.2f}")
+        print(f"| {r['preset']} | {r['t_load'] + r['t_fit']:.2f} | {q['model_to_real']['mean'] * 100:.2f} "
+              f"| {q['real_to_model']['mean'] * 100:.2f} | {q['c2c'] * 100:.2f} | {nn['c2c'] * 100:.2f} "
+              f"| {pct['10cm']:.1f}% | {pct['7.5cm']:.1f}% | {pct['5cm']:.1f}% | {pct['2.5cm']:.1f}% "
+              f"| {fmt(exact)} | {fmt(cov)} | {ev['_time_s']:.1f} |")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--presets", nargs="*", help="presets to run (default: all but 'large')")
+    ap.add_argument("--all", action="store_true", help="include the ~4 M point 'large' preset")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--c2c", action="store_true", help="also run the paper's C2C evaluation")
+    ap.add_argument("--components", action="store_true", help="print the per-component tables")
+    ap.add_argument("--cache", type=Path, default=ROOT / "build" / "bench")
+    ap.add_argument("--json", type=Path, help="write all figures as JSON")
+    args = ap.parse_args(argv)
+    names = args.presets or [p.name for p in synth.list_presets() if args.all or p.name != "large"]
+    results = []
+    for name in names:
+        print(f"bench: {name} ...", file=sys.stderr, flush=True)
+        res = bench_preset(name, args.seed, args.cache, args.c2c)
+        results.append(res)
+        if args.components:
+            print_components(res)
+    print_summary(results)
+    print_paper_table(results)
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=1, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,142 @@
+"""Girder fitter: catalogue matching on synthetic scans of catalogue sections, and the fallback."""
+
+import numpy as np
+import pytest
+
+from bridgetwin_core.catalogue import get_section, load_catalogue
+from bridgetwin_core.clusters import Cluster
+from bridgetwin_core.errors import FitError
+from bridgetwin_core.fit.girder import fit_girder
+
+SIGMA = 0.0025
+START = np.array([12.0, -3.0, 7.5])
+
+
+def scan_girder(ring, length, n, rng, *, mode="full", azim_deg=20.0, slope=0.02):
+    """Surface points of a straight prismatic girder with section ``ring`` (soffit-centre frame).
+
+    The top face is hidden under the slab.  ``mode``: "full" (every other face), "one_side" (the
+    soffit and the faces of one side), "soffit_web" (the soffit and one web, no top flange).
+    """
+    ring = np.asarray(ring, dtype=np.float64)
+    nxt = np.roll(ring, -1, axis=0)
+    depth = ring[:, 1].max()
+    e = nxt - ring
+    el = np.linalg.norm(e, axis=1)
+    u = e / el[:, None]
+    nrm = np.column_stack([u[:, 1], -u[:, 0]])
+    mid = 0.5 * (ring + nxt)
+    top = (np.abs(ring[:, 1] - depth) < 1e-9) & (np.abs(nxt[:, 1] - depth) < 1e-9)
+    soffit = nrm[:, 1] < -0.9
+    keep = {"full": ~top,
+            "one_side": ~top & (((mid[:, 0] > -1e-9) & (nrm[:, 0] > -0.05)) | soffit),
+            "soffit_web": soffit | ((mid[:, 0] > 0) & (nrm[:, 0] > 0.05) & (mid[:, 1] < 0.85 * depth)),
+            }[mode]
+    w = el * keep
+    k = rng.choice(len(ring), n, p=w / w.sum())
+    xy = ring[k] + rng.uniform(0, 1, n)[:, None] * e[k]
+    s = rng.uniform(0, length, n)
+    a = np.radians(azim_deg)
+    t = np.array([np.cos(a), np.sin(a), slope])
+    t /= np.linalg.norm(t)
+    h = np.cross([0.0, 0.0, 1.0], t)
+    h /= np.linalg.norm(h)
+    v = np.cross(t, h)
+    pts = START + s[:, None] * t + xy[:, :1] * h + xy[:, 1:2] * v
+    return pts + rng.normal(0, SIGMA, pts.shape), t
+
+
+CASES = [("AASHTO Type IV", "AASHTO I-beam"), ("AASHTO Type II", "AASHTO I-beam"),
+         ("BT-63", "AASHTO-PCI bulb-tee"), ("WF50G", "WSDOT wide-flange girder"),
+         ("Y4", "Y beam (IE/UK)"), ("SY2", "SY beam (IE/UK)")]
+
+
+@pytest.mark.parametrize("mode", ["full", "one_side"])
+@pytest.mark.parametrize("name,family", CASES)
+def test_catalogue_section_is_recognised(name, family, mode):
+    rng = np.random.default_rng(len(name) * 7 + len(mode))
+    sec = get_section(name)
+    length = 24.0
+    pts, t = scan_girder(sec.profile, length, 8000, rng, mode=mode)
+    el = fit_girder(Cluster("girder", "girder_1", pts))
+    p = el.psets["Pset_GirderProperties"]
+    assert el.kind == "girder" and not el.flags
+    assert p["GirderType"] == name and p["Family"] == family
+    assert p["MatchResidual"] < 0.006                  # ~ the 2.5 mm noise
+    assert p["Length"] == pytest.approx(length, abs=0.03)
+    assert p["Slope"] == pytest.approx(0.02, abs=0.002)
+    assert p["Source"] == sec.source
+    assert set(p) >= {"GirderType", "Family", "Length", "Slope", "MatchResidual",
+                      "BottomFlangeWidth", "Depth", "Source"}
+    solid, = el.solids
+    assert np.degrees(np.arccos(min(1.0, float(solid.z_axis @ t)))) < 0.1
+    assert np.linalg.norm(solid.origin - START) < 0.02        # start bottom-middle point
+    assert abs(solid.x_axis[2]) < 1e-9                        # x horizontal, across
+    assert solid.y_axis[2] > 0.99                             # y up
+    assert solid.depth == pytest.approx(length, abs=0.03)
+    np.testing.assert_allclose(solid.profile.points, sec.profile)
+    # the placed profile reproduces the scanned surface: the end soffit centre
+    end = solid.to_world([0.0, 0.0, solid.depth])
+    assert np.linalg.norm(end - (START + length * t)) < 0.03
+
+
+@pytest.mark.parametrize("name", ["AASHTO Type IV", "WF50G", "BT-63"])
+def test_soffit_and_one_web_only(name):
+    rng = np.random.default_rng(5)
+    pts, _ = scan_girder(get_section(name).profile, 20.0, 6000, rng, mode="soffit_web")
+    el = fit_girder(Cluster("girder", "g", pts))
+    assert el.psets["Pset_GirderProperties"]["GirderType"] == name
+
+
+def test_soffit_and_web_of_sy_beam_needs_the_depth_to_tell_sizes_apart():
+    rng = np.random.default_rng(6)
+    pts, _ = scan_girder(get_section("SY2").profile, 28.0, 6000, rng, mode="soffit_web")
+    p = fit_girder(Cluster("girder", "g", pts)).psets["Pset_GirderProperties"]
+    assert p["Family"] == "SY beam (IE/UK)"           # SY1..SY6 share everything below the top
+    p = fit_girder(Cluster("girder", "g", pts), context={"depth": 1.6, "span_length": 28.0}
+                   ).psets["Pset_GirderProperties"]
+    assert p["GirderType"] == "SY2" and p["SpanLength"] == 28.0
+
+
+def test_box_beam_falls_back_to_stacked_slices():
+    rng = np.random.default_rng(9)
+    ring = np.array([[0.5, 0.0], [0.5, 1.0], [-0.5, 1.0], [-0.5, 0.0]])
+    pts, t = scan_girder(ring, 18.0, 8000, rng, mode="full")
+    el = fit_girder(Cluster("girder", "box", pts), slices=8)
+    p = el.psets["Pset_GirderProperties"]
+    assert "girder_catalogue_fallback" in el.flags
+    assert p["GirderType"] == "unmatched"
+    assert len(el.solids) == 8 == len(el.slice_properties)
+    for sp in el.slice_properties:
+        assert sp["Area"] == pytest.approx(1.0, rel=0.05)
+    assert sum(sp["Length"] for sp in el.slice_properties) == pytest.approx(18.0, abs=0.03)
+    assert np.linalg.norm(el.solids[0].origin - START) < 0.03
+
+
+def test_catalogue_without_the_section_falls_back_or_picks_another():
+    rng = np.random.default_rng(10)
+    pts, _ = scan_girder(get_section("WF50G").profile, 22.0, 6000, rng, mode="full")
+    only_aashto = [s for s in load_catalogue() if s.family == "AASHTO I-beam"]
+    el = fit_girder(Cluster("girder", "g", pts), catalogue=only_aashto)
+    assert "girder_catalogue_fallback" in el.flags
+    el = fit_girder(Cluster("girder", "g", pts), tolerance=0.001)   # nothing is that close
+    assert "girder_catalogue_fallback" in el.flags
+
+
+def test_too_few_or_degenerate_points_raise_fit_error():
+    rng = np.random.default_rng(11)
+    with pytest.raises(FitError, match="only 50 points"):
+        fit_girder(Cluster("girder", "g", rng.normal(size=(50, 3))))
+    blob = rng.normal(size=(2000, 3))
+    with pytest.raises(FitError, match="not elongated"):
+        fit_girder(Cluster("girder", "g", blob))
+    flat = np.column_stack([rng.uniform(0, 20, 2000), rng.uniform(0, 1, 2000), np.zeros(2000)])
+    with pytest.raises(FitError, match="no depth"):
+        fit_girder(Cluster("girder", "g", flat))
+
+
+def test_context_depth_with_a_haunch_still_picks_the_section():
+    rng = np.random.default_rng(12)
+    pts, _ = scan_girder(get_section("SY3").profile, 30.0, 6000, rng, mode="soffit_web")
+    p = fit_girder(Cluster("girder", "g", pts), context={"depth": 1.75}).psets["Pset_GirderProperties"]
+    assert p["GirderType"] == "SY3"                    # 5 cm haunch: not SY4 (1.8 m), not SY2

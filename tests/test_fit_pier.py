@@ -1,0 +1,162 @@
+"""Pier fitter on synthetic scans of known solids (surface points, 2.5 mm noise, occluded sides)."""
+
+import numpy as np
+import pytest
+import shapely
+from shapely.geometry import LineString, Point, box
+
+from bridgetwin_core.clusters import Cluster
+from bridgetwin_core.errors import FitError
+from bridgetwin_core.fit.pier import fit_pier
+
+SIGMA = 0.0025
+
+
+def _boundary(poly, n, rng):
+    ring = poly.exterior
+    if not ring.is_ccw:
+        ring = shapely.LinearRing(list(ring.coords)[::-1])
+    d = rng.uniform(0, ring.length, n)
+    p = shapely.get_coordinates(shapely.line_interpolate_point(ring, d))
+    q = shapely.get_coordinates(shapely.line_interpolate_point(ring, (d + 1e-4) % ring.length))
+    t = (q - p) / np.linalg.norm(q - p, axis=1)[:, None]
+    return p, np.column_stack([t[:, 1], -t[:, 0]])
+
+
+def _visible(normals, views):
+    if views is None:
+        return np.ones(len(normals), dtype=bool)
+    v = np.array([[np.cos(np.radians(a)), np.sin(np.radians(a))] for a in views])
+    return (normals @ v.T > 0.05).any(axis=1)
+
+
+def scan_prism(poly, z0, z1, n, rng, *, views=None, taper=0.0):
+    """Side-surface points of a vertical prism over ``poly`` (scaled by 1 - taper * height fraction)."""
+    p, nrm = _boundary(poly, n, rng)
+    z = rng.uniform(z0, z1, n)
+    c = np.asarray(poly.centroid.coords[0])
+    p = c + (p - c) * (1.0 - taper * (z - z0) / (z1 - z0))[:, None]
+    keep = _visible(nrm, views)
+    pts = np.column_stack([p, z])[keep]
+    return pts + rng.normal(0, SIGMA, pts.shape)
+
+
+def scan_face(poly, hole, z, n, rng):
+    lo, hi = np.asarray(poly.bounds[:2]), np.asarray(poly.bounds[2:])
+    xy = rng.uniform(lo, hi, (4 * n, 2))
+    ok = shapely.contains_xy(poly, xy[:, 0], xy[:, 1]) & ~shapely.contains_xy(hole, xy[:, 0], xy[:, 1])
+    xy = xy[ok][:n]
+    pts = np.column_stack([xy, np.full(len(xy), z)])
+    return pts + rng.normal(0, SIGMA, pts.shape)
+
+
+def scan_cylinder(r, h, n, rng, *, views=None, incl_deg=0.0, azim_deg=0.0, base=(10.0, -4.0, 2.0)):
+    th = rng.uniform(0, 2 * np.pi, n)
+    s = rng.uniform(0, h, n)
+    keep = _visible(np.column_stack([np.cos(th), np.sin(th)]), views)
+    i, a = np.radians(incl_deg), np.radians(azim_deg)
+    t = np.array([np.sin(i) * np.cos(a), np.sin(i) * np.sin(a), np.cos(i)])
+    e1 = np.array([1.0, 0, 0]) - t[0] * t
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(t, e1)
+    pts = np.asarray(base) + s[:, None] * t + r * (np.cos(th)[:, None] * e1 + np.sin(th)[:, None] * e2)
+    pts = pts[keep]
+    return pts + rng.normal(0, SIGMA, pts.shape), t
+
+
+@pytest.mark.parametrize("incl_deg", [0.0, 2.0])
+def test_cylinder_partly_scanned(incl_deg):
+    rng = np.random.default_rng(11)
+    r, h = 0.6, 7.0
+    pts, axis = scan_cylinder(r, h, 12000, rng, views=(-90, -20), incl_deg=incl_deg, azim_deg=35)
+    el = fit_pier(Cluster("pier", "pier_1", pts), slices=12)
+    assert el.kind == "pier" and el.psets["Pset_PierShape"]["ShapeClass"] == "circular"
+    assert len(el.solids) == 1
+    solid = el.solids[0]
+    assert solid.profile.kind == "circle"
+    assert abs(solid.profile.radius - r) < 0.01
+    angle = np.degrees(np.arccos(min(1.0, abs(float(solid.z_axis @ axis)))))
+    assert angle < 0.5
+    assert solid.depth == pytest.approx(h, abs=0.05)
+    base = np.array([10.0, -4.0, 2.0])
+    assert np.linalg.norm(solid.origin - base) < 0.03
+    cp = el.psets["Pset_CylinderProperties"]
+    assert cp["Diameter"] == pytest.approx(2 * solid.profile.radius)
+    assert cp["Length"] == pytest.approx(solid.depth)
+    assert np.allclose([float(v) for v in cp["Position"].split(",")], solid.origin, atol=1e-3)
+    assert np.allclose([float(v) for v in cp["Direction"].split(",")], solid.z_axis, atol=1e-5)
+    for key in ("ThinnessRatio", "AchOverAer", "AlqOverAer"):
+        assert np.isfinite(el.psets["Pset_PierShape"][key])
+
+
+def test_box_pier_two_faces_visible():
+    rng = np.random.default_rng(12)
+    poly = shapely.affinity.rotate(box(0, 0, 1.6, 1.0), 25)
+    pts = scan_prism(poly, 0.0, 6.0, 12000, rng, views=(-60,))
+    el = fit_pier(Cluster("pier", "pier_2", pts), slices=10)
+    assert el.psets["Pset_PierShape"]["ShapeClass"] == "quadrilateral"
+    assert len(el.solids) == 10 == len(el.slice_properties)
+    for sp, solid in zip(el.slice_properties, el.solids):
+        assert set(sp) >= {"Area", "Height", "PointCount", "Elevation"}
+        assert sp["Area"] == pytest.approx(1.6, rel=0.03)
+        assert len(solid.profile.points) == 4
+        assert sp["Height"] == pytest.approx(0.6, abs=0.01)
+    assert sum(sp["Height"] for sp in el.slice_properties) == pytest.approx(6.0, abs=0.02)
+    assert el.solids[0].origin[2] == pytest.approx(0.0, abs=0.01)
+
+
+def test_tapered_octagon_follows_the_taper():
+    rng = np.random.default_rng(13)
+    poly = Point(2, 3).buffer(0.8, quad_segs=2)
+    pts = scan_prism(poly, 0.0, 6.0, 15000, rng, views=(-90, 0, 120), taper=0.25)
+    el = fit_pier(Cluster("pier", "pier_3", pts), slices=10)
+    assert el.psets["Pset_PierShape"]["ShapeClass"] == "other"
+    for sp in el.slice_properties:
+        frac = (sp["Elevation"] + 0.5 * sp["Height"]) / 6.0
+        assert sp["Area"] == pytest.approx(poly.area * (1 - 0.25 * frac) ** 2, rel=0.05)
+
+
+def test_hammerhead_is_other_and_keeps_its_head():
+    rng = np.random.default_rng(14)
+    stem, head = box(-0.75, -0.6, 0.75, 0.6), box(-4.0, -0.8, 4.0, 0.8)
+    pts = np.vstack([scan_prism(stem, 0.0, 6.0, 8000, rng, views=(-90, -30)),
+                     scan_prism(head, 6.0, 8.0, 6000, rng, views=(-90, -30)),
+                     scan_face(head, stem, 6.0, 3000, rng)])
+    el = fit_pier(Cluster("pier", "pier_4", pts), slices=8)
+    assert el.psets["Pset_PierShape"]["ShapeClass"] == "other"
+    areas = [sp["Area"] for sp in el.slice_properties]
+    assert areas[0] == pytest.approx(stem.area, rel=0.1)
+    assert areas[-1] == pytest.approx(head.area, rel=0.1)
+
+
+def test_rounded_end_wall_is_other():
+    rng = np.random.default_rng(15)
+    wall = LineString([(-3, 0), (3, 0)]).buffer(0.5, quad_segs=16)
+    pts = scan_prism(wall, 0.0, 5.0, 15000, rng, views=(-90, -10, 190))
+    el = fit_pier(Cluster("pier", "pier_5", pts), slices=6)
+    assert el.psets["Pset_PierShape"]["ShapeClass"] == "other"
+    for sp in el.slice_properties:
+        assert sp["Area"] == pytest.approx(wall.area, rel=0.05)
+
+
+def test_default_twenty_slices_on_a_full_box():
+    rng = np.random.default_rng(16)
+    pts = scan_prism(box(5, 5, 6.2, 6.0), 1.0, 9.0, 12000, rng)
+    el = fit_pier(Cluster("pier", "pier_6", pts))
+    assert len(el.solids) == 20
+    assert el.psets["Pset_PierShape"]["ShapeClass"] == "quadrilateral"
+    assert np.median([sp["Area"] for sp in el.slice_properties]) == pytest.approx(1.2, rel=0.02)
+
+
+def test_too_few_or_degenerate_points_raise_fit_error():
+    rng = np.random.default_rng(17)
+    with pytest.raises(FitError, match="only 40 points"):
+        fit_pier(Cluster("pier", "p", rng.normal(size=(40, 3))))
+    flat = np.column_stack([rng.uniform(0, 2, 500), rng.uniform(0, 1, 500), np.zeros(500)])
+    with pytest.raises(FitError, match="flat"):
+        fit_pier(Cluster("pier", "p", flat))
+    line = np.column_stack([np.zeros(500), np.zeros(500), np.linspace(0, 5, 500)])
+    with pytest.raises(FitError):
+        fit_pier(Cluster("pier", "p", line))
+    with pytest.raises(FitError, match="slices"):
+        fit_pier(Cluster("pier", "p", rng.normal(size=(500, 3))), slices=0)

@@ -1,0 +1,217 @@
+"""Deck slab fitting on synthetic scans of known decks: alignment, slices, slope, accuracy."""
+
+import numpy as np
+import pytest
+import shapely
+from shapely.geometry import Polygon
+from shapely.geometry.polygon import orient
+
+from bridgetwin_core.clusters import Cluster
+from bridgetwin_core.errors import FitError
+from bridgetwin_core.fit import fit_slab
+from bridgetwin_core.fit.slab import fit_slab_with_alignment
+
+# cantilevered deck section in (offset left of the centreline, height above the profile), m
+CANTILEVER = orient(Polygon([(-5.0, 0.0), (-5.0, -0.2), (-3.0, -0.3), (-2.2, -1.1), (2.2, -1.1),
+                             (3.0, -0.3), (5.0, -0.2), (5.0, 0.0), (0.0, 0.12)]), 1.0)
+BOX_SECTION = orient(Polygon([(-4.0, 0.0), (4.0, 0.0), (4.0, -0.5), (-4.0, -0.5)]), 1.0)
+
+
+class Deck:
+    """A deck swept along a circular (or straight) plan alignment with a grade and vertical curve."""
+
+    def __init__(self, section, *, radius=None, length=40.0, grade=0.0, vertical_radius=None,
+                 start=(10.0, 5.0), heading=0.3, z0=12.0):
+        self.section, self.R, self.length = section, radius, length
+        self.grade, self.Rv = grade, vertical_radius
+        self.start, self.heading, self.z0 = np.asarray(start, float), heading, z0
+
+    def plan(self, s):
+        if self.R is None:
+            d = np.array([np.cos(self.heading), np.sin(self.heading)])
+            return self.start + s[:, None] * d, np.tile([-d[1], d[0]], (len(s), 1))
+        th = self.heading + s / self.R
+        x = self.start[0] + self.R * (np.sin(th) - np.sin(self.heading))
+        y = self.start[1] - self.R * (np.cos(th) - np.cos(self.heading))
+        return np.column_stack([x, y]), np.column_stack([-np.sin(th), np.cos(th)])
+
+    def z(self, s):
+        z = self.z0 + self.grade * s
+        return z + (s ** 2 / (2 * self.Rv) if self.Rv else 0.0)
+
+    def surface(self, n, rng, keep=None):
+        """(points (N, 3), station, offset, height) on the surface, optionally filtered by ``keep``."""
+        ring = self.section.exterior
+        wh = shapely.get_coordinates(shapely.line_interpolate_point(ring, rng.uniform(0, ring.length, n)))
+        s = rng.uniform(0, self.length, n)
+        if keep is not None:
+            k = keep(s, wh[:, 0], wh[:, 1])
+            s, wh = s[k], wh[k]
+        c, nrm = self.plan(s)
+        xy = c + wh[:, :1] * nrm
+        return np.column_stack([xy, self.z(s) + wh[:, 1]]), s, wh[:, 0], wh[:, 1]
+
+    def scan(self, n, rng, sigma=0.003, keep=None):
+        pts = self.surface(n, rng, keep)[0]
+        return pts + rng.normal(0, sigma, pts.shape)
+
+
+def occluded(s, w, h):
+    """Left fascia never scanned; a soffit patch under the right cantilever hidden."""
+    fascia = np.abs(w + 5.0) < 1e-9
+    patch = (h < -1.0) & (w > 0) & (s > 15) & (s < 22)
+    return ~(fascia | patch)
+
+
+def profile_distance(element, pts):
+    """Distance (m) of world points to the model surface, measured in each solid's profile plane.
+
+    Each point goes to the solid whose sweep range contains it (the nearest by sweep parameter);
+    it is moved back along the (oblique) sweep to the profile plane and its distance to the
+    profile outline is taken.  Exact for the side faces of a right/oblique prism up to the tiny
+    obliquity (grade) factor.
+    """
+    best = np.full(len(pts), np.inf)
+    best_gap = np.full(len(pts), np.inf)
+    for sol in element.solids:
+        loc = (pts - sol.origin) @ sol.rotation
+        d = sol.direction
+        tau = loc[:, 2] / d[2]
+        length = sol.depth * d[2]
+        gap = np.maximum(0.0, np.maximum(-tau, tau - length))
+        q = loc[:, :2] - (tau / 1.0)[:, None] * (d[:2] / d[2])[None, :] * 1.0
+        ring = Polygon(sol.profile.points).exterior
+        dist = shapely.distance(shapely.points(q), ring)
+        better = (gap < best_gap - 1e-9) | ((np.abs(gap - best_gap) <= 1e-9) & (dist < best))
+        best = np.where(better, dist, best)
+        best_gap = np.where(better, gap, best_gap)
+    return best, best_gap
+
+
+def check_frames(element):
+    for sol in element.solids:
+        R = sol.rotation
+        assert np.allclose(R.T @ R, np.eye(3), atol=1e-9)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+        assert sol.direction[2] > 0 and np.linalg.norm(sol.direction) == pytest.approx(1.0)
+        assert sol.y_axis[2] == pytest.approx(1.0)          # profile y is up: vertical cut planes
+        assert abs(sol.z_axis[2]) < 1e-12                    # horizontal chord
+
+
+@pytest.fixture(scope="module")
+def curved():
+    deck = Deck(CANTILEVER, radius=200.0, length=40.0, grade=0.03, vertical_radius=1500.0)
+    rng = np.random.default_rng(11)
+    pts = deck.scan(300000, rng, sigma=0.003, keep=occluded)
+    el, al, profiles = fit_slab_with_alignment(Cluster("slab", "deck", pts, "deck.ply"), slices=20)
+    return deck, el, al, profiles
+
+
+def test_straight_box_deck():
+    deck = Deck(BOX_SECTION, radius=None, length=30.0, heading=np.radians(35.0))
+    rng = np.random.default_rng(1)
+    el = fit_slab(Cluster("slab", "deck", deck.scan(120000, rng, sigma=0.002)), slices=10)
+    assert el.kind == "slab" and el.name == "deck" and len(el.solids) == 10
+    assert len(el.slice_properties) == 10
+    for p in el.slice_properties:
+        assert set(p) >= {"Area", "Length", "Orientation", "Slope", "PointCount", "Station"}
+        assert all(isinstance(v, (str, float, int, bool)) for v in p.values())
+        assert p["Area"] == pytest.approx(BOX_SECTION.area, rel=0.02)
+        assert p["Orientation"] == pytest.approx(35.0, abs=0.2)
+        assert abs(p["Slope"]) < 0.002
+        assert p["Borrowed"] is False
+    total = sum(p["Length"] for p in el.slice_properties)
+    assert total == pytest.approx(30.0, abs=0.05)
+    assert sum(p["PointCount"] for p in el.slice_properties) == 120000
+    pset = el.psets["Pset_SlabProperties"]
+    assert pset["Slices"] == 10 and pset["PointCount"] == 120000
+    assert all(isinstance(v, (str, float, int, bool)) for v in pset.values())
+    check_frames(el)
+    truth = deck.surface(20000, np.random.default_rng(2))[0]
+    dist, gap = profile_distance(el, truth)
+    assert np.mean(dist[gap < 0.01]) < 0.005
+
+
+def test_curved_sloped_alignment(curved):
+    deck, el, al, _ = curved
+    pset = el.psets["Pset_SlabProperties"]
+    assert pset["MinRadius"] == pytest.approx(200.0, rel=0.05)
+    assert pset["Length"] == pytest.approx(40.0, abs=0.1)
+    # the slices follow the grade 3 % + s / 1500 (vertical curve)
+    for p in el.slice_properties:
+        s_mid = 0.5 * (p["Station"] + p["StationEnd"]) - pset["StationStart"]
+        assert p["Slope"] == pytest.approx(0.03 + s_mid / 1500.0, abs=0.002)
+    orient_deg = [p["Orientation"] for p in el.slice_properties]
+    turn = np.radians(orient_deg[-1] - orient_deg[0])
+    assert turn == pytest.approx(38.0 / 200.0, abs=0.01)     # 19 slices of 2 m apart on R = 200 m
+    check_frames(el)
+
+
+def test_curved_sections_and_surface_accuracy(curved):
+    deck, el, _, _ = curved
+    for p in el.slice_properties:
+        assert p["Area"] == pytest.approx(CANTILEVER.area, rel=0.02)
+        assert p["Borrowed"] is False
+    truth = deck.surface(30000, np.random.default_rng(3))[0]
+    dist, gap = profile_distance(el, truth)
+    inside = gap < 0.01
+    assert inside.mean() > 0.98
+    # generous floor; measured ~1-3 mm mean with 3 mm noise and occlusions
+    assert float(np.mean(dist[inside])) < 0.01
+
+
+def test_no_staircase(curved):
+    """Consecutive slices meet: the end face of one matches the start face of the next."""
+    _, el, _, _ = curved
+    for a, b in zip(el.solids[:-1], el.solids[1:]):
+        end = a.origin + a.sweep
+        assert np.linalg.norm(end - b.origin) < 0.01
+        top_a = end[2] + a.profile.points[:, 1].max()
+        top_b = b.origin[2] + b.profile.points[:, 1].max()
+        bot_a = end[2] + a.profile.points[:, 1].min()
+        bot_b = b.origin[2] + b.profile.points[:, 1].min()
+        assert abs(top_a - top_b) < 0.01 and abs(bot_a - bot_b) < 0.01
+        assert a.direction[1] > 0.02                           # oblique sweep up the grade
+
+
+def test_sparse_region_borrows_profile():
+    """Slices 5-6 unscanned, slice 12 only seen from above: they borrow a neighbour's profile."""
+    deck = Deck(BOX_SECTION, radius=300.0, length=40.0, grade=0.02)
+    rng = np.random.default_rng(4)
+
+    def keep(s, w, h):
+        hole = (s > 9.9) & (s < 14.1)
+        top_only = (s > 23.9) & (s < 26.1) & (h < -0.01)
+        return ~(hole | top_only)
+
+    el = fit_slab(Cluster("slab", "deck", deck.scan(100000, rng, keep=keep)), slices=20)
+    assert len(el.solids) == 20
+    borrowed = [i for i, p in enumerate(el.slice_properties) if p["Borrowed"]]
+    assert borrowed == [5, 6, 12]
+    assert any(f.startswith("slab_slice_borrowed:5:sparse") for f in el.flags)
+    assert any(f.startswith("slab_slice_borrowed:12:incomplete") for f in el.flags)
+    assert el.psets["Pset_SlabProperties"]["BorrowedSlices"] == 3
+    for i in borrowed:
+        assert el.slice_properties[i]["Area"] == pytest.approx(BOX_SECTION.area, rel=0.02)
+        assert el.slice_properties[i]["ProfileSource"] not in borrowed
+    # the borrowed solids still sit on the alignment: no hole in the deck
+    for a, b in zip(el.solids[:-1], el.solids[1:]):
+        assert np.linalg.norm(a.origin + a.sweep - b.origin) < 0.01
+
+
+def test_progress_and_errors():
+    deck = Deck(BOX_SECTION, radius=None, length=20.0)
+    pts = deck.scan(20000, np.random.default_rng(5))
+    seen = []
+    fit_slab(Cluster("slab", "deck", pts), slices=5, progress=lambda st, f: seen.append((st, f)))
+    assert seen[0] == ("slab", 0.0) and seen[-1] == ("slab", 1.0)
+    assert all(b[1] >= a[1] for a, b in zip(seen, seen[1:]))
+    with pytest.raises(FitError, match="too few"):
+        fit_slab(Cluster("slab", "deck", pts[:20], "deck.ply"))
+    with pytest.raises(FitError, match="deck.ply"):
+        fit_slab(Cluster("slab", "deck", pts[:20], "deck.ply"))
+    line = np.column_stack([np.linspace(0, 10, 500), np.zeros(500), np.zeros(500)])
+    with pytest.raises(FitError):
+        fit_slab(Cluster("slab", "deck", line), slices=5)
+    with pytest.raises(FitError, match="slices"):
+        fit_slab(Cluster("slab", "deck", pts), slices=0)

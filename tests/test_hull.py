@@ -1,0 +1,145 @@
+"""Concave hull of noisy scanned outlines: accuracy, robustness to occlusion/sparsity, errors."""
+
+import time
+
+import numpy as np
+import pytest
+import shapely
+from shapely.geometry import Polygon
+
+from bridgetwin_core.errors import FitError
+from bridgetwin_core.fit import concave_hull, fit_hull, hull_polygon
+
+# a deck cross-section with two downstand beams (m): recesses a large length scale would fill
+DECK = Polygon([(-6, 0), (6, 0), (6, -0.25), (3.3, -0.25), (3.3, -1.25), (2.7, -1.25), (2.7, -0.25),
+                (-2.7, -0.25), (-2.7, -1.25), (-3.3, -1.25), (-3.3, -0.25), (-6, -0.25)])
+BOX = Polygon([(0, 0), (2, 0), (2, 1.2), (0, 1.2)])
+
+
+def ring_samples(poly, n, sigma, rng, drop=None):
+    """``n`` points uniformly on the outline of ``poly`` + Gaussian noise; ``drop`` = (from, to) arc."""
+    ring = poly.exterior
+    d = rng.uniform(0, ring.length, n)
+    if drop is not None:
+        d = d[~((d > drop[0]) & (d < drop[1]))]
+    p = shapely.get_coordinates(shapely.line_interpolate_point(ring, d))
+    return p + rng.normal(0, sigma, p.shape)
+
+
+def boundary_error(ring, truth):
+    """Mean distance (m) of points along the fitted outline to the true outline, both ways."""
+    fitted = Polygon(ring).exterior
+    a = shapely.line_interpolate_point(fitted, np.linspace(0, fitted.length, 3000))
+    b = shapely.line_interpolate_point(truth.exterior, np.linspace(0, truth.exterior.length, 3000))
+    return float(0.5 * (shapely.distance(a, truth.exterior).mean() + shapely.distance(b, fitted).mean()))
+
+
+def area_error(ring, truth):
+    return abs(Polygon(ring).area / truth.area - 1.0)
+
+
+def check_ring(ring):
+    assert ring.ndim == 2 and ring.shape[1] == 2 and len(ring) >= 3
+    assert not np.allclose(ring[0], ring[-1]), "the ring must not be closed"
+    poly = Polygon(ring)
+    assert poly.is_valid and poly.exterior.is_simple
+    assert poly.exterior.is_ccw
+
+
+@pytest.mark.parametrize("n,sigma", [(3000, 0.002), (30000, 0.003), (200000, 0.003)])
+def test_deck_section_accuracy(n, sigma):
+    rng = np.random.default_rng(n)
+    ring = concave_hull(ring_samples(DECK, n, sigma, rng))
+    check_ring(ring)
+    assert area_error(ring, DECK) < 0.02
+    assert boundary_error(ring, DECK) < 0.01
+    # simplified to a sane vertex count (the true outline has 12 corners)
+    assert 12 <= len(ring) <= 80
+
+
+def test_mls_debiasing_beats_raw_hull():
+    """The de-biased hull is closer to the true outline than a hull of the raw noisy points."""
+    rng = np.random.default_rng(5)
+    pts = ring_samples(BOX, 100000, 0.003, rng)
+    debiased = fit_hull(pts).ring
+    raw = fit_hull(pts, debias=False).ring
+    assert boundary_error(debiased, BOX) < boundary_error(raw, BOX)
+    assert boundary_error(debiased, BOX) < 0.004
+    assert area_error(debiased, BOX) < 0.005
+
+
+@pytest.mark.parametrize("drop", [(3.0, 3.6), (20.0, 20.8), (24.0, 24.3)])
+def test_occlusion_gap_does_not_collapse(drop):
+    """A missing 0.3-0.8 m stretch of the outline is bridged, not eroded into the interior."""
+    rng = np.random.default_rng(1)
+    hull = fit_hull(ring_samples(DECK, 30000, 0.003, rng, drop=drop))
+    assert area_error(hull.ring, DECK) < 0.02
+    assert boundary_error(hull.ring, DECK) < 0.01
+    assert any(f in hull.flags for f in ("hull_gaps_sealed", "hull_length_increased"))
+
+
+def test_missing_face_of_box():
+    """One whole side of a rectangle unscanned (a pier face turned away from the scanner)."""
+    rng = np.random.default_rng(2)
+    pts = ring_samples(BOX, 20000, 0.003, rng, drop=(2.0, 3.2))   # the right face x = 2
+    ring = concave_hull(pts)
+    check_ring(ring)
+    assert area_error(ring, BOX) < 0.02
+    assert boundary_error(ring, BOX) < 0.01
+
+
+def test_sparse_points_give_a_valid_polygon():
+    rng = np.random.default_rng(3)
+    hull = fit_hull(ring_samples(BOX, 150, 0.003, rng))
+    check_ring(hull.ring)
+    assert area_error(hull.ring, BOX) < 0.1
+
+
+def test_very_sparse_falls_back_to_convex_hull():
+    pts = np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0.5, 0.5]], dtype=float)
+    hull = fit_hull(pts)
+    assert "hull_convex_fallback" in hull.flags
+    assert hull.area == pytest.approx(1.0)
+    check_ring(hull.ring)
+
+
+def test_filled_area():
+    """Points covering the whole area (a visible top face) plus the outline."""
+    rng = np.random.default_rng(4)
+    inner = rng.uniform([0, 0], [2, 1.2], (20000, 2))
+    pts = np.vstack([inner, ring_samples(BOX, 5000, 0.002, rng)])
+    ring = concave_hull(pts)
+    check_ring(ring)
+    assert area_error(ring, BOX) < 0.02
+
+
+def test_length_is_metres():
+    """A long maximum edge (alpha) fills the recesses of the deck; the adaptive one does not."""
+    rng = np.random.default_rng(6)
+    pts = ring_samples(DECK, 20000, 0.003, rng)
+    fine = hull_polygon(pts)
+    coarse = hull_polygon(pts, length=3.0)
+    assert coarse.area > fine.area * 1.1
+    assert abs(fine.area / DECK.area - 1) < 0.02
+
+
+def test_errors():
+    with pytest.raises(FitError, match="at least 3"):
+        concave_hull(np.array([[0.0, 0.0], [1.0, 1.0]]))
+    with pytest.raises(FitError, match="collinear"):
+        concave_hull(np.column_stack([np.linspace(0, 5, 100), 2 * np.linspace(0, 5, 100)]))
+    with pytest.raises(FitError, match="coincide"):
+        concave_hull(np.ones((50, 2)))
+    with pytest.raises(FitError):
+        concave_hull(np.zeros((10, 3, 2)))
+    with pytest.raises(FitError, match="positive"):
+        concave_hull(np.random.default_rng(0).uniform(size=(100, 2)), length=-1.0)
+
+
+def test_speed_floor():
+    """Generous guard: a 200k-point dense slice takes well under 2 s (measured ~0.2-0.4 s)."""
+    rng = np.random.default_rng(7)
+    pts = ring_samples(DECK, 200000, 0.003, rng)
+    t = time.perf_counter()
+    concave_hull(pts)
+    assert time.perf_counter() - t < 2.0
