@@ -28,12 +28,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 
 from bridgetwin_core import synth  # noqa: E402
-from bridgetwin_core.evaluation import point_to_mesh_distance, sample_surface  # noqa: E402
+from bridgetwin_core.evaluation.distances import point_to_mesh_distance  # noqa: E402
+from bridgetwin_core.evaluation.sampling import sample_surface  # noqa: E402
 from bridgetwin_core.fit import twin  # noqa: E402
 from bridgetwin_core.formats.ply import read_ply_mesh  # noqa: E402
 from bridgetwin_core.ifc import write_ifc  # noqa: E402
 from bridgetwin_core.loading import load_clusters  # noqa: E402
-from bridgetwin_core.mesh import element_mesh  # noqa: E402
+from bridgetwin_core.mesh import extrusion_mesh  # noqa: E402
 
 SAMPLES = 20_000          # surface samples per component and direction
 
@@ -50,6 +51,30 @@ def bridge_dir(preset: str, seed: int, cache: Path) -> Path:
     print(f"  generated {preset}: {m['n_points']:,} points in {time.perf_counter() - t0:.1f} s",
           file=sys.stderr)
     return d
+
+
+def exterior_mesh(element) -> tuple[np.ndarray, np.ndarray]:
+    """The element's mesh without the cut faces between consecutive slices (they lie inside the
+    component, so they are no part of its surface): every slice's start cap but the first one's and
+    every end cap but the last one's are dropped."""
+    verts, faces, offset = [], [], 0
+    n = len(element.solids)
+    for i, ext in enumerate(element.solids):
+        v, f = extrusion_mesh(ext)
+        if n > 1:
+            tri = v[f]
+            normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+            normal /= np.linalg.norm(normal, axis=1, keepdims=True) + 1e-300
+            along = normal @ ext.z_axis
+            height = (tri.mean(axis=1) - ext.origin) @ ext.z_axis
+            cap = np.abs(along) > 0.999
+            start = cap & (height < 0.5 * (ext.sweep @ ext.z_axis))
+            drop = (start & (i > 0)) | (cap & ~start & (i < n - 1))
+            f = f[~drop]
+        verts.append(v)
+        faces.append(f + offset)
+        offset += len(v)
+    return np.concatenate(verts), np.concatenate(faces)
 
 
 def surface_distances(model_vf, truth_vf, seed: int = 0) -> tuple[float, float]:
@@ -97,7 +122,7 @@ def bench_preset(preset: str, seed: int, cache: Path, c2c: bool) -> dict:
             continue
         tv, tf = read_ply_mesh(d / truth["truth"])
         tv = tv - clusters.origin
-        m2t, t2m = surface_distances(element_mesh(e), (tv, tf), seed=seed)
+        m2t, t2m = surface_distances(exterior_mesh(e), (tv, tf), seed=seed)
         expect = got = None
         if e.kind == "pier":
             expect, got = truth.get("pier_class"), pset_value(e, "ShapeClass")
