@@ -1,0 +1,22 @@
+"""Evaluation of an IFC model against the real point cloud (paper section 4.3 and beyond).
+
+``evaluate`` / ``run_evaluation`` do the whole job; the building blocks (distances, sampling, IFC
+triangulation, the colour ramp) are public because the benchmark and the Blender add-on reuse them.
+"""
+
+from .distances import (MeshDistance, build_tree, nn_distance, point_to_mesh_distance,
+                        quadric_distance)
+from .ifc_geometry import ElementMesh, IfcGeometry, MapConversion, element_label, triangulate_ifc
+from .metrics import c2c_pair, distance_stats, pct_within
+from .pipeline import evaluate, run_evaluation
+from .report import (colour_ramp, format_summary, write_colored_ply, write_histogram_png,
+                     write_json, write_report_md)
+from .sampling import sample_surface, triangle_areas
+
+__all__ = [
+    "MeshDistance", "build_tree", "nn_distance", "point_to_mesh_distance", "quadric_distance",
+    "ElementMesh", "IfcGeometry", "MapConversion", "element_label", "triangulate_ifc",
+    "c2c_pair", "distance_stats", "pct_within", "evaluate", "run_evaluation",
+    "colour_ramp", "format_summary", "write_colored_ply", "write_histogram_png", "write_json",
+    "write_report_md", "sample_surface", "triangle_areas",
+]

@@ -1,0 +1,190 @@
+"""Triangulate the elements of any IFC file and bring them into a point cloud's local frame."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..clusters import canonical_label
+from ..errors import InputError
+from ..progress import report
+
+#: The fastest kernel for extruded solids on this kind of machine (~2 ms a shape, ~16 ms default).
+GEOMETRY_LIBRARY = "hybrid-cgal-simple-opencascade"
+
+
+@dataclass
+class ElementMesh:
+    """The triangles of one IFC element (metres, the file's engineering frame until moved)."""
+
+    guid: str
+    name: str
+    ifc_class: str
+    label: str                  # slab / pier / piercap / girder, or the IFC class for others
+    component: str              # name of the top-level element it belongs to (itself if none)
+    component_guid: str
+    vertices: np.ndarray        # (n, 3) float64
+    faces: np.ndarray           # (m, 3) int64
+
+
+@dataclass
+class MapConversion:
+    """IfcMapConversion: model (project length units) -> map coordinates -> metres."""
+
+    eastings: float = 0.0
+    northings: float = 0.0
+    height: float = 0.0
+    x_abscissa: float = 1.0
+    x_ordinate: float = 0.0
+    scale: float = 1.0
+    factors: tuple = (1.0, 1.0, 1.0)
+    map_unit_scale: float = 1.0       # metres per map unit
+    present: bool = False
+
+    def apply(self, xyz_project_units: np.ndarray) -> np.ndarray:
+        """Project-unit coordinates (N, 3) -> global coordinates in metres."""
+        theta = np.arctan2(self.x_ordinate, self.x_abscissa)
+        c, s = np.cos(theta), np.sin(theta)
+        fx, fy, fz = self.factors
+        x, y, z = xyz_project_units[:, 0], xyz_project_units[:, 1], xyz_project_units[:, 2]
+        e = self.scale * (fx * c * x - fy * s * y) + self.eastings
+        n = self.scale * (fx * s * x + fy * c * y) + self.northings
+        h = self.scale * fz * z + self.height
+        return np.column_stack([e, n, h]) * self.map_unit_scale
+
+
+@dataclass
+class IfcGeometry:
+    """Everything :func:`triangulate_ifc` read from one file."""
+
+    path: str
+    elements: list[ElementMesh]
+    unit_scale: float                  # metres per project length unit
+    map_conversion: MapConversion
+    schema: str = ""
+    warnings: list[str] = field(default_factory=list)
+
+
+def _open(path) -> "object":
+    import ifcopenshell
+    p = Path(path)
+    if not p.is_file():
+        raise InputError("IFC file not found", where=str(p), hint="check the path")
+    try:
+        return ifcopenshell.open(str(p))
+    except Exception as exc:  # ifcopenshell raises several kinds for broken files
+        raise InputError(f"cannot read the file as IFC ({type(exc).__name__}: {exc})", where=str(p),
+                         hint="is it an IFC (STEP) file? try opening it in an IFC viewer") from None
+
+
+def element_label(element) -> str:
+    """slab / pier / piercap / girder from the IFC class and (predefined or object) type; the IFC
+    class name for anything else."""
+    import ifcopenshell.util.element as ue
+    cls = element.is_a()
+    try:
+        ptype = ue.get_predefined_type(element) or ""
+    except Exception:
+        ptype = ""
+    ptype = str(ptype).upper()
+    if element.is_a("IfcSlab"):
+        return "slab"
+    if element.is_a("IfcColumn"):
+        return "pier"
+    if element.is_a("IfcBeam"):
+        if ptype == "PIERCAP":
+            return "piercap"
+        if ptype == "GIRDER_SEGMENT":
+            return "girder"
+        lab = canonical_label(ptype) if ptype else None
+        return lab or cls
+    return cls
+
+
+def _top_component(element):
+    import ifcopenshell.util.element as ue
+    top = element
+    for _ in range(32):
+        parent = ue.get_aggregate(top)
+        if parent is None or not parent.is_a("IfcElement"):
+            break
+        top = parent
+    return top
+
+
+def read_map_conversion(ifc) -> MapConversion:
+    """The file's IfcMapConversion (identity when it has none), units resolved from the file."""
+    import ifcopenshell.util.geolocation as geo
+    import ifcopenshell.util.unit as uu
+    unit = float(uu.calculate_unit_scale(ifc))
+    params = geo.get_helmert_transformation_parameters(ifc)
+    if params is None:
+        return MapConversion(map_unit_scale=unit, scale=1.0, present=False)
+    map_scale = unit                       # no MapUnit: the map is in project length units
+    ops = ifc.by_type("IfcCoordinateOperation")
+    crs = getattr(ops[0], "TargetCRS", None) if ops else None
+    mu = getattr(crs, "MapUnit", None) if crs is not None and crs.is_a("IfcProjectedCRS") else None
+    if mu is not None:
+        if mu.is_a("IfcSIUnit"):
+            map_scale = float(uu.get_prefix_multiplier(mu.Prefix))
+        elif mu.is_a("IfcConversionBasedUnit"):
+            base = mu.ConversionFactor.UnitComponent
+            map_scale = float(mu.ConversionFactor.ValueComponent.wrappedValue) * \
+                float(uu.get_prefix_multiplier(getattr(base, "Prefix", None)))
+    return MapConversion(float(params.e), float(params.n), float(params.h), float(params.xaa),
+                         float(params.xao), float(params.scale),
+                         (float(params.factor_x), float(params.factor_y), float(params.factor_z)),
+                         map_scale, True)
+
+
+def triangulate_ifc(path, *, progress=None) -> IfcGeometry:
+    """Triangulate every element with a body in the IFC file at ``path``.
+
+    Uses the ifcopenshell.geom iterator with world coordinates and the hybrid CGAL kernel (fastest
+    for extrusions; threads do not help on small machines, so one is used).  Vertices come out in
+    metres in the file's engineering frame.  Each element carries its label and the top-level
+    element it is aggregated under (slices -> their component, via IfcRelAggregates).  Raises
+    :class:`InputError` for a missing or unreadable file and for a file without geometry.
+    """
+    import ifcopenshell
+    import ifcopenshell.geom
+    import ifcopenshell.util.unit as uu
+
+    ifc = _open(path)
+    unit = float(uu.calculate_unit_scale(ifc))
+    settings = ifcopenshell.geom.settings()
+    settings.set("use-world-coords", True)
+    products = [e for e in ifc.by_type("IfcElement") if getattr(e, "Representation", None)]
+    elements: list[ElementMesh] = []
+    warnings: list[str] = []
+    if products:
+        try:
+            it = ifcopenshell.geom.iterator(settings, ifc, 1, include=products,
+                                            geometry_library=GEOMETRY_LIBRARY)
+            ok = it.initialize()
+        except Exception as exc:
+            raise InputError(f"the IFC geometry cannot be processed ({exc})", where=str(path)) from None
+        done = 0
+        while ok:
+            shape = it.get()
+            el = ifc.by_id(shape.id)
+            geom = shape.geometry
+            v = np.asarray(geom.verts, dtype=np.float64).reshape(-1, 3)
+            f = np.asarray(geom.faces, dtype=np.int64).reshape(-1, 3)
+            if len(f):
+                top = _top_component(el)
+                lab = element_label(top) if top is not el else element_label(el)
+                if lab == top.is_a() and top is not el:
+                    lab = element_label(el)
+                elements.append(ElementMesh(el.GlobalId, el.Name or f"#{el.id()}", el.is_a(), lab,
+                                            top.Name or f"#{top.id()}", top.GlobalId, v, f))
+            done += 1
+            report(progress, "triangulating the IFC", done / len(products))
+            if not it.next():
+                break
+    if not elements:
+        raise InputError("the IFC file has no element with triangulable geometry", where=str(path),
+                         hint="export the model with body representations (IfcShapeRepresentation)")
+    return IfcGeometry(str(path), elements, unit, read_map_conversion(ifc), ifc.schema, warnings)

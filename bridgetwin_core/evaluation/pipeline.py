@@ -1,0 +1,298 @@
+"""evaluate(): an IFC model against the real cloud, the paper's way and the way that does not
+mislead.
+
+The paper (Lu & Brilakis, section 4.3) samples the model's surfaces with as many random points as
+the real cloud has and compares the two clouds with CloudCompare's C2C and a local quadric model,
+both ways; C2C is the larger of the two mean distances.  We compute exactly that (``c2c_quadric``,
+and ``c2c_nn`` without the local model), and beside it two figures that do not mislead:
+
+* **real -> model, exact**: every scanned point against the model's triangles.  It has no sampling
+  error (NN to sampled model points adds about half the sample spacing) and is what a surveyor
+  means by "how far is the scan from the model".
+* **model -> real on the covered surface**: the paper's model->real direction punishes a complete
+  model.  A twin has faces no scanner can see -- girder tops buried in the slab, pier-cap tops
+  under the girders, the slab's underside between girders in shadow, pier bottoms in the ground --
+  and every sample on them is "far from the scan" although the model is right there.  We keep only
+  the model surface the scan covers: model samples within ``coverage_radius`` of the foot point
+  (closest model point) of some scanned point.  Foot points lie on the model wherever the model is,
+  so this does not favour a model that is off; the covered share of the model area is reported.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..clusters import ClusterSet
+from ..errors import InputError
+from ..progress import report
+from .distances import MeshDistance, build_tree, nn_distance, quadric_distance
+from .ifc_geometry import IfcGeometry, triangulate_ifc
+from .metrics import c2c_pair, distance_stats
+from .sampling import sample_surface, triangle_areas
+
+
+def model_in_frame(geom: IfcGeometry, origin) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Each element's (vertices, faces) in the cloud's local frame:
+    ``map_conversion(model_local) - origin``."""
+    origin = np.asarray(origin, dtype=np.float64).reshape(3)
+    out = []
+    mc = geom.map_conversion
+    for e in geom.elements:
+        v = e.vertices
+        if mc.present:
+            v = mc.apply(v / geom.unit_scale)
+        out.append((v - origin, e.faces))
+    return out
+
+
+def _bbox(p):
+    return p.min(axis=0), p.max(axis=0)
+
+
+def _overlap(a, b, tol) -> bool:
+    return bool(np.all(a[0] - tol <= b[1]) and np.all(b[0] - tol <= a[1]))
+
+
+def check_overlap(model_v: np.ndarray, real_p: np.ndarray, *, ifc_path="", geom=None, origin=None):
+    """Raise InputError when the model and the cloud do not overlap or differ wildly in size."""
+    mb, rb = _bbox(model_v), _bbox(real_p)
+    md = float(np.linalg.norm(mb[1] - mb[0]))
+    rd = float(np.linalg.norm(rb[1] - rb[0]))
+    tol = 0.1 * max(md, rd) + 1.0
+    ratio = md / rd if rd > 0 else np.inf
+    if _overlap(mb, rb, tol) and 0.2 < ratio < 5:
+        return
+    hints = []
+    if not 0.2 < ratio < 5:
+        hints.append(f"the model is {ratio:.3g} times the size of the cloud: probably a different "
+                     "length unit (check the cloud's --units and the IFC's IfcSIUnit)")
+    if geom is not None and origin is not None and np.any(origin != 0) and geom.map_conversion.present:
+        raw = np.concatenate([e.vertices for e in geom.elements])
+        if _overlap(_bbox(raw), rb, tol):
+            hints.append("the model overlaps the cloud without its IfcMapConversion: probably a "
+                         "different origin")
+    if geom is not None and not geom.map_conversion.present and np.any(origin != 0):
+        hints.append(f"the IFC has no IfcMapConversion but the cloud was shifted by "
+                     f"{np.round(origin, 3).tolist()}: probably a different origin")
+    if not hints:
+        hints.append("probably a different origin or unit")
+    raise InputError(
+        f"the model (box {np.round(mb[0], 2).tolist()} - {np.round(mb[1], 2).tolist()}) and the "
+        f"real cloud (box {np.round(rb[0], 2).tolist()} - {np.round(rb[1], 2).tolist()}, local "
+        f"coordinates) do not overlap", where=str(ifc_path), hint="; ".join(hints))
+
+
+def read_truth(truth_dir, origin) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """Ground-truth meshes DIR/*.ply (global coordinates) -> [(name, V local, F)]."""
+    from ..formats.ply import read_ply_mesh
+    d = Path(truth_dir)
+    if not d.is_dir():
+        raise InputError("ground-truth folder not found", where=str(d),
+                         hint="give the folder of *.ply truth meshes (synth writes DIR/truth)")
+    out = []
+    for p in sorted(d.glob("*.ply")):
+        V, F = read_ply_mesh(p)
+        if len(F):
+            out.append((p.stem, V - np.asarray(origin, dtype=np.float64), F))
+    if not out:
+        raise InputError("no triangle mesh (*.ply with faces) in the ground-truth folder", where=str(d))
+    return out
+
+
+def _concat(meshes):
+    vs, fs, owner, off = [], [], [], 0
+    for i, (v, f) in enumerate(meshes):
+        vs.append(v)
+        fs.append(f + off)
+        owner.append(np.full(len(f), i))
+        off += len(v)
+    return np.concatenate(vs), np.concatenate(fs), np.concatenate(owner)
+
+
+def _group(values_by_dir: dict, masks: dict) -> dict:
+    return {k: distance_stats(values_by_dir[k][masks[k]]) for k in values_by_dir}
+
+
+def evaluate(ifc_path, real: ClusterSet, *, truth_dir=None, radius: float = 0.3, k: int | None = None,
+             max_neighbours: int | None = None, seed: int = 0, coverage_radius: float = 0.05,
+             progress=None) -> dict:
+    """Compare the IFC model at ``ifc_path`` with the real cloud ``real`` (see the module text).
+
+    ``radius`` / ``k``: the local quadric's neighbourhood (a sphere of ``radius`` metres, as the
+    paper, capped at ``max_neighbours`` nearest points; or the ``k`` nearest when k is given).
+    ``seed`` fixes the model sampling.  ``truth_dir`` adds exact figures against ground-truth
+    meshes.  Returns a dict of plain numbers (see :func:`~.report.write_json`); arrays needed for the
+    pictures travel under keys starting with "_".
+    """
+    from .distances import MAX_NEIGHBOURS
+    t = {}
+    t0 = time.perf_counter()
+    real_p = real.all_points()
+    if len(real_p) == 0:
+        raise InputError("the real cloud has no points", where=str(real.source or "real cloud"))
+    geom = triangulate_ifc(ifc_path, progress=progress)
+    meshes = model_in_frame(geom, real.origin)
+    V, F, face_el = _concat(meshes)
+    check_overlap(V, real_p, ifc_path=ifc_path, geom=geom, origin=real.origin)
+    t["triangulate"] = time.perf_counter() - t0
+
+    comps = sorted({e.component for e in geom.elements})
+    comp_index = {c: i for i, c in enumerate(comps)}
+    el_comp = np.array([comp_index[e.component] for e in geom.elements])
+    comp_label = {}
+    for e in geom.elements:
+        comp_label.setdefault(e.component, e.label)
+    labels = sorted(set(comp_label.values()))
+    face_comp = el_comp[face_el]
+    area = triangle_areas(V, F)
+
+    n = len(real_p)
+    t1 = time.perf_counter()
+    samples, s_face = sample_surface(V, F, n, seed, return_faces=True)
+    s_comp = face_comp[s_face]
+    report(progress, "sampling the model", 1.0)
+    tree_real = build_tree(real_p)
+    tree_model = build_tree(samples)
+    m2r_nn = nn_distance(samples, None, tree=tree_real)
+    r2m_nn, r_nearest = nn_distance(real_p, None, tree=tree_model, return_index=True)
+    r_comp = s_comp[r_nearest]
+    t["nearest_neighbour"] = time.perf_counter() - t1
+
+    t1 = time.perf_counter()
+    mn = max_neighbours or MAX_NEIGHBOURS
+    m2r_q = quadric_distance(samples, real_p, radius=radius, k=k, max_neighbours=mn, tree=tree_real,
+                             progress=progress, stage="quadric model->real")
+    r2m_q = quadric_distance(real_p, samples, radius=radius, k=k, max_neighbours=mn, tree=tree_model,
+                             progress=progress, stage="quadric real->model")
+    t["quadric"] = time.perf_counter() - t1
+
+    t1 = time.perf_counter()
+    md = MeshDistance(V, F)
+    r2m_mesh, r_tri, foot = md.closest(real_p, progress=progress, stage="real->model exact")
+    r_comp_mesh = face_comp[r_tri]
+    covered = build_tree(foot).query(samples, k=1, distance_upper_bound=coverage_radius,
+                                     workers=-1)[0] < np.inf
+    t["exact"] = time.perf_counter() - t1
+
+    result = {
+        "ifc": str(ifc_path), "real": str(real.source),
+        "parameters": {"seed": seed, "radius": radius, "k": k, "max_neighbours": mn,
+                       "coverage_radius": coverage_radius,
+                       "neighbourhood": (f"{k} nearest neighbours" if k else
+                                         f"sphere of {radius} m, at most {mn} nearest points")},
+        "input": {"n_real_points": int(n), "n_model_points": int(len(samples)),
+                  "n_elements": len(geom.elements), "n_components": len(comps),
+                  "model_area_m2": float(area.sum()), "origin": real.origin.tolist(),
+                  "ifc_unit_scale": geom.unit_scale, "map_conversion": geom.map_conversion.present},
+        "c2c_nn": c2c_pair(m2r_nn, r2m_nn),
+        "c2c_quadric": c2c_pair(m2r_q, r2m_q),
+    }
+    result["pct_within"] = result["c2c_quadric"]["model_to_real"]["pct_within"]
+    cov_stats = distance_stats(m2r_q[covered])
+    r2m_stats = distance_stats(r2m_mesh)
+    result["exact"] = {
+        "real_to_model_mesh": r2m_stats, "model_to_real_covered": cov_stats,
+        "c2c": float(max(cov_stats["mean"], r2m_stats["mean"])) if covered.any() else r2m_stats["mean"],
+        # the samples are area-weighted, so their covered fraction is the covered area share
+        "covered_share": float(covered.mean()),
+        "covered_area_m2": float(covered.mean() * area.sum()),
+        "note": "real->model: exact point-to-triangle; model->real: quadric C2C of the model "
+                "points on the surface the scan covers (within coverage_radius of a scanned "
+                "point's closest model point)",
+    }
+
+    def group_stats(model_mask, real_mask, real_mask_mesh, face_mask):
+        a = area[face_mask].sum()
+        g = {"n_model_points": int(model_mask.sum()), "n_real_points": int(real_mask.sum()),
+             "area_m2": float(a),
+             "c2c_nn": c2c_pair(m2r_nn[model_mask], r2m_nn[real_mask]),
+             "c2c_quadric": c2c_pair(m2r_q[model_mask], r2m_q[real_mask]),
+             "real_to_model_mesh": distance_stats(r2m_mesh[real_mask_mesh]),
+             "model_to_real_covered": distance_stats(m2r_q[model_mask & covered]),
+             "covered_share": float(covered[model_mask].mean()) if model_mask.any() else 0.0}
+        g["pct_within"] = g["c2c_quadric"]["model_to_real"]["pct_within"]
+        return g
+
+    result["components"] = {}
+    for c in comps:
+        i = comp_index[c]
+        first = next(e for e in geom.elements if e.component == c)
+        g = group_stats(s_comp == i, r_comp == i, r_comp_mesh == i, face_comp == i)
+        g.update({"label": comp_label[c], "guid": first.component_guid,
+                  "n_elements": int(np.sum(el_comp == i))})
+        result["components"][c] = g
+    result["labels"] = {}
+    for lab in labels:
+        ids = np.array([comp_index[c] for c in comps if comp_label[c] == lab])
+        result["labels"][lab] = group_stats(np.isin(s_comp, ids), np.isin(r_comp, ids),
+                                            np.isin(r_comp_mesh, ids), np.isin(face_comp, ids))
+
+    if truth_dir is not None:
+        t1 = time.perf_counter()
+        truth = read_truth(truth_dir, real.origin)
+        # keep the truth of the clusters evaluated (skipped ones -- abutments, parapets -- are
+        # neither in the real cloud nor modelled) when the names match the cluster names
+        names_real = {c.name for c in real.clusters}
+        matched = [tr for tr in truth if tr[0] in names_real]
+        skipped_truth = [tr[0] for tr in truth if tr[0] not in names_real]
+        if matched:
+            truth = matched
+        else:
+            skipped_truth = []
+        TV, TF, t_owner = _concat([(v, f) for _, v, f in truth])
+        tmd = MeshDistance(TV, TF)
+        r2t, r_ttri = tmd.distance(real_p, return_triangle=True, progress=progress,
+                                   stage="real->truth exact")
+        m2t = tmd.distance(samples, progress=progress, stage="model->truth exact")
+        t_samples, t_face = sample_surface(TV, TF, n, seed + 1, return_faces=True)
+        t2m = md.distance(t_samples, progress=progress, stage="truth->model exact")
+        names = [nm for nm, _, _ in truth]
+        per = {}
+        for i, nm in enumerate(names):
+            per[nm] = {"real_to_truth": distance_stats(r2t[t_owner[r_ttri] == i]),
+                       "truth_to_model": distance_stats(t2m[t_owner[t_face] == i])}
+        result["truth"] = {"dir": str(truth_dir), "n_meshes": len(truth),
+                           "skipped_meshes": skipped_truth,
+                           "real_to_truth": distance_stats(r2t),
+                           "model_to_truth": distance_stats(m2t),
+                           "truth_to_model": distance_stats(t2m), "per_mesh": per}
+        t["truth"] = time.perf_counter() - t1
+    result["warnings"] = list(geom.warnings)
+    t["total"] = time.perf_counter() - t0
+    result["timings"] = t
+    result["_real_points"] = real_p
+    result["_origin"] = real.origin
+    result["_real_distances"] = r2m_q
+    result["_model_distances"] = m2r_q
+    return result
+
+
+def run_evaluation(ifc_path, real_input, *, truth_dir=None, json_path=None, report_path=None,
+                   histogram_path=None, ply_path=None, radius: float = 0.3, k: int | None = None,
+                   seed: int = 0, load_options: dict | None = None, progress=None) -> dict:
+    """The whole job of ``bridgetwin evaluate``: load the real clusters (a path for
+    :func:`bridgetwin_core.loading.load_clusters`, or a ClusterSet), evaluate, write the requested
+    files (JSON, Markdown report, histogram PNG of the model->real quadric distances, the real cloud
+    as a PLY coloured by its real->model quadric distance).  Returns the result dict."""
+    from .report import write_colored_ply, write_histogram_png, write_json, write_report_md
+    if isinstance(real_input, ClusterSet):
+        real = real_input
+    else:
+        from ..loading import load_clusters
+        real = load_clusters(real_input, progress=progress, **(load_options or {}))
+    result = evaluate(ifc_path, real, truth_dir=truth_dir, radius=radius, k=k, seed=seed,
+                      progress=progress)
+    if json_path:
+        write_json(result, json_path)
+    if report_path:
+        write_report_md(result, report_path)
+    if histogram_path:
+        write_histogram_png(result["_model_distances"], histogram_path,
+                            title="C2C model->real (quadric)")
+    if ply_path:
+        write_colored_ply(result["_real_points"], result["_real_distances"], ply_path,
+                          origin=result["_origin"])
+    return result

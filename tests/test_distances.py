@@ -1,0 +1,221 @@
+"""Distances: nearest neighbour, CloudCompare's local quadric, exact point-to-mesh, sampling."""
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from bridgetwin_core.evaluation import (MeshDistance, nn_distance, point_to_mesh_distance,
+                                        quadric_distance, sample_surface, triangle_areas)
+from bridgetwin_core.evaluation.distances import (_closest_on_triangles, _smallest_eigenvector,
+                                                  _solve_spd6)
+
+
+def box_mesh(lo, hi):
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    V = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    F = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                  [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    return V, F
+
+
+def brute_mesh_distance(points, V, F):
+    T = V[F]
+    out = np.empty(len(points))
+    for i, p in enumerate(points):
+        d2 = _closest_on_triangles(np.repeat(p[None], len(F), 0), T[:, 0], T[:, 1], T[:, 2])
+        out[i] = np.sqrt(d2.min())
+    return out
+
+
+def box_distance(p, lo, hi):
+    """Exact distance from points to the surface of an axis-aligned box."""
+    c, h = (lo + hi) / 2, (hi - lo) / 2
+    q = np.abs(p - c) - h
+    outside = np.linalg.norm(np.maximum(q, 0), axis=1)
+    inside = -np.max(q, axis=1)
+    return np.where(np.all(q <= 0, axis=1), inside, outside)
+
+
+# -- nearest neighbour ------------------------------------------------------------------------
+
+def test_nn_matches_direct_ckdtree():
+    rng = np.random.default_rng(1)
+    ref = rng.uniform(0, 10, (60000, 3))
+    q = rng.uniform(0, 10, (70000, 3))             # > 50k: exercises the spatially sorted path
+    d, i = nn_distance(q, ref, return_index=True)
+    d0, i0 = cKDTree(ref).query(q)
+    np.testing.assert_allclose(d, d0, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(i, i0)
+
+
+# -- quadric ----------------------------------------------------------------------------------
+
+def reference_quadric(query, ref, k):
+    """A plain per-point reimplementation of CCCoreLib's HF model (lstsq, eigh)."""
+    tree = cKDTree(ref)
+    dnn, iq = tree.query(query)
+    out = dnn.copy()
+    for j, (p, qi) in enumerate(zip(query, iq)):
+        _, nb = tree.query(ref[qi], k=k)
+        pts = ref[nb]
+        g = pts.mean(0)
+        x = pts - g
+        w, v = np.linalg.eigh(x.T @ x)
+        n = v[:, 0] ** 2
+        ax = (0 if n[0] > n[2] else 2) if n[0] > n[1] else (1 if n[1] > n[2] else 2)
+        u_i, v_i = {0: (1, 2), 1: (2, 0), 2: (0, 1)}[ax]
+        u, vv, h = x[:, u_i], x[:, v_i], x[:, ax]
+        A = np.column_stack([np.ones_like(u), u, vv, u * u, u * vv, vv * vv])
+        c = np.linalg.lstsq(A, h, rcond=None)[0]
+        y = p - g
+        z = c @ [1, y[u_i], y[v_i], y[u_i] ** 2, y[u_i] * y[v_i], y[v_i] ** 2]
+        out[j] = min(dnn[j], abs(y[ax] - z))
+    return out
+
+
+def test_quadric_matches_plain_reimplementation():
+    rng = np.random.default_rng(2)
+    n = 20000
+    x, y = rng.uniform(-3, 3, n), rng.uniform(-3, 3, n)
+    ref = np.column_stack([x, y, 0.3 * np.sin(x) * np.cos(y) + 0.002 * rng.standard_normal(n)])
+    # a tilted surface too, so that all three height axes are used
+    ref = np.concatenate([ref, ref[:, [2, 0, 1]] + [5, 0, 0], ref[:, [1, 2, 0]] + [0, 5, 0]])
+    q = ref[rng.choice(len(ref), 400, replace=False)] + rng.normal(0, 0.01, (400, 3))
+    got = quadric_distance(q, ref, k=12)
+    want = reference_quadric(q, ref, 12)
+    np.testing.assert_allclose(got, want, atol=1e-7)
+
+
+def test_quadric_plane_known_answer():
+    rng = np.random.default_rng(3)
+    g = np.linspace(0, 10, 201)
+    X, Y = np.meshgrid(g, g)
+    ref = np.column_stack([X.ravel(), Y.ravel(), np.ones(X.size)])
+    q = np.column_stack([rng.uniform(1, 9, 500), rng.uniform(1, 9, 500), np.full(500, 1.0)])
+    d = rng.uniform(0.001, 0.02, 500)
+    q[:, 2] += d
+    got = quadric_distance(q, ref, radius=0.3)
+    np.testing.assert_allclose(got, d, atol=1e-9)
+    assert np.all(nn_distance(q, ref) > got - 1e-12)
+
+
+def test_quadric_tilted_plane_measures_along_the_height_axis():
+    rng = np.random.default_rng(4)
+    n = 40000
+    u, v = rng.uniform(0, 10, n), rng.uniform(0, 10, n)
+    normal = np.array([0.3, 0.0, 1.0]) / np.linalg.norm([0.3, 0.0, 1.0])
+    ref = np.column_stack([u, v, -0.3 * u])                 # plane z = -0.3 x
+    q0 = np.column_stack([rng.uniform(2, 8, 300), rng.uniform(2, 8, 300), np.zeros(300)])
+    q0[:, 2] = -0.3 * q0[:, 0]
+    d = 0.01
+    q = q0 + d * normal
+    got, nn = quadric_distance(q, ref, k=16, return_nn=True)
+    expected = np.minimum(nn, d / normal[2])               # vertical distance, or |PQ| if smaller
+    np.testing.assert_allclose(got, expected, atol=1e-9)
+
+
+@pytest.mark.parametrize("shape", ["sphere", "cylinder"])
+def test_quadric_curved_surfaces(shape):
+    rng = np.random.default_rng(5)
+    n, R, d = 200000, 2.0, 0.01
+    if shape == "sphere":
+        dirs = rng.standard_normal((n, 3))
+        dirs /= np.linalg.norm(dirs, axis=1)[:, None]
+        ref = R * dirs
+        qd = rng.standard_normal((2000, 3))
+        qd /= np.linalg.norm(qd, axis=1)[:, None]
+        q = (R + d) * qd
+    else:
+        t = rng.uniform(0, 2 * np.pi, n)
+        ref = np.column_stack([R * np.cos(t), R * np.sin(t), rng.uniform(0, 6, n)])
+        tq = rng.uniform(0, 2 * np.pi, 2000)
+        q = np.column_stack([(R + d) * np.cos(tq), (R + d) * np.sin(tq), rng.uniform(1, 5, 2000)])
+    got, nn = quadric_distance(q, ref, radius=0.3, return_nn=True)
+    # CloudCompare's model measures along the global axis closest to the normal: on a curved face
+    # that is d / max|n_i| (it overestimates on tilted parts), never more than the NN distance
+    normal = q / np.linalg.norm(q, axis=1)[:, None] if shape == "sphere" else \
+        np.column_stack([np.cos(tq), np.sin(tq), np.zeros(len(tq))])
+    expected = np.minimum(nn, d / np.abs(normal).max(axis=1))
+    np.testing.assert_allclose(got, expected, rtol=0.05, atol=2e-4)
+    assert np.mean(got) < np.mean(nn)
+    assert np.all(got <= nn + 1e-12)
+
+
+def test_vectorised_linear_algebra_matches_numpy():
+    rng = np.random.default_rng(6)
+    A = rng.standard_normal((500, 3, 3))
+    C = A @ A.transpose(0, 2, 1)
+    v = _smallest_eigenvector(C[:, 0, 0], C[:, 1, 1], C[:, 2, 2], C[:, 0, 1], C[:, 0, 2], C[:, 1, 2])
+    ref = np.linalg.eigh(C)[1][:, :, 0]
+    np.testing.assert_allclose(np.abs(np.einsum("ij,ij->i", v, ref)), 1.0, atol=1e-6)
+    B = rng.standard_normal((300, 10, 6))
+    M = B.transpose(0, 2, 1) @ B
+    b = rng.standard_normal((300, 6))
+    x = _solve_spd6([[M[:, i, j] for j in range(i + 1)] for i in range(6)], [b[:, i] for i in range(6)])
+    np.testing.assert_allclose(x, np.linalg.solve(M, b[..., None])[..., 0], rtol=1e-6, atol=1e-8)
+
+
+def test_quadric_input_checks():
+    with pytest.raises(ValueError):
+        quadric_distance(np.zeros((3, 2)), np.zeros((10, 3)))
+    with pytest.raises(ValueError):
+        quadric_distance(np.zeros((3, 3)), np.zeros((10, 3)), radius=None, k=None)
+
+
+# -- point to mesh ----------------------------------------------------------------------------
+
+def test_point_to_mesh_box_known_answer():
+    lo, hi = np.array([0.0, 0.0, 0.0]), np.array([30.0, 2.0, 1.0])    # 30 m slivers
+    V, F = box_mesh(lo, hi)
+    rng = np.random.default_rng(7)
+    p = rng.uniform([-2, -2, -2], [32, 4, 3], (20000, 3))
+    d, tri = point_to_mesh_distance(p, V, F, return_triangle=True)
+    np.testing.assert_allclose(d, box_distance(p, lo, hi), atol=1e-9)
+    T = V[F[tri]]
+    np.testing.assert_allclose(np.sqrt(_closest_on_triangles(p, T[:, 0], T[:, 1], T[:, 2])), d, atol=1e-9)
+
+
+def test_point_to_mesh_matches_brute_force_on_random_meshes():
+    rng = np.random.default_rng(8)
+    V = rng.uniform(0, 5, (60, 3))
+    F = np.array([rng.choice(60, 3, replace=False) for _ in range(150)])
+    F[0] = [0, 0, 1]                                      # a degenerate triangle too
+    p = rng.uniform(-1, 6, (400, 3))
+    np.testing.assert_allclose(point_to_mesh_distance(p, V, F), brute_mesh_distance(p, V, F),
+                               atol=1e-9)
+
+
+def test_point_to_mesh_max_distance_clips_and_closest_points_lie_on_mesh():
+    V, F = box_mesh([0, 0, 0], [1, 1, 1])
+    rng = np.random.default_rng(9)
+    p = rng.uniform(-3, 4, (5000, 3))
+    md = MeshDistance(V, F)
+    full = md.distance(p)
+    np.testing.assert_allclose(md.distance(p, max_distance=0.5), np.minimum(full, 0.5), atol=1e-12)
+    d, tri, foot = md.closest(p)
+    np.testing.assert_allclose(np.linalg.norm(p - foot, axis=1), d, atol=1e-9)
+    np.testing.assert_allclose(box_distance(foot, np.zeros(3), np.ones(3)), 0, atol=1e-9)
+
+
+def test_point_to_mesh_input_errors():
+    with pytest.raises(ValueError):
+        point_to_mesh_distance(np.zeros((1, 3)), np.zeros((3, 3)), np.zeros((0, 3), int))
+    with pytest.raises(ValueError):
+        point_to_mesh_distance(np.zeros((1, 3)), np.zeros((3, 3)), [[0, 1, 5]])
+
+
+# -- sampling ---------------------------------------------------------------------------------
+
+def test_sampling_is_area_weighted_on_the_surface_and_seeded():
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [5, 0, 0], [8, 0, 0], [5, 2, 0]], float)
+    F = np.array([[0, 1, 2], [3, 4, 5]])                # areas 0.5 and 3
+    n = 70000
+    p, face = sample_surface(V, F, n, seed=3, return_faces=True)
+    counts = np.bincount(face, minlength=2)
+    expected = n * triangle_areas(V, F) / triangle_areas(V, F).sum()
+    assert np.all(np.abs(counts - expected) < 5 * np.sqrt(expected))
+    np.testing.assert_allclose(point_to_mesh_distance(p, V, F), 0, atol=1e-12)
+    # uniform inside the triangle: the centroid of the samples is the centroid of the triangle
+    np.testing.assert_allclose(p[face == 1].mean(0), V[3:6].mean(0), atol=0.02)
+    np.testing.assert_array_equal(sample_surface(V, F, 100, seed=3), sample_surface(V, F, 100, seed=3))
+    assert not np.array_equal(sample_surface(V, F, 100, seed=3), sample_surface(V, F, 100, seed=4))
