@@ -1,0 +1,185 @@
+"""Point clusters as Blender objects: fast vertex-only meshes drawn as points.
+
+Positions go in through ``attributes["position"].data.foreach_set("vector", float32)`` (about
+2 ms per million points); a Geometry Nodes "Mesh to Points" modifier draws them, and a material
+reads the ``bt_display`` colour attribute (label colours after import, the C2C ramp after the
+colour map) in Material Preview / Rendered.  In Solid mode the object colour (the label colour)
+shows.  For Workbench renders :func:`splat_object` builds a tiny triangle per point, because
+Workbench shows attribute colours only on faces.
+"""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+
+from . import scene as sc
+
+POINTS_GROUP = "BridgeTwin Points"
+POINTS_MATERIAL = "BridgeTwin Points"
+POINT_RADIUS = 0.02
+
+
+def _f32(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float32).reshape(-1)
+
+
+def set_color_attribute(mesh, name: str, rgb) -> None:
+    """Write an (N, 3) or (N, 4) float colour per point as a FLOAT_COLOR attribute."""
+    n = len(mesh.vertices)
+    rgb = np.asarray(rgb, dtype=np.float32).reshape(n, -1)
+    rgba = np.ones((n, 4), dtype=np.float32)
+    rgba[:, :rgb.shape[1]] = rgb[:, :4]
+    attr = mesh.color_attributes.get(name)
+    if attr is not None and (attr.data_type != 'FLOAT_COLOR' or attr.domain != 'POINT'):
+        mesh.color_attributes.remove(attr)
+        attr = None
+    if attr is None:
+        attr = mesh.color_attributes.new(name, 'FLOAT_COLOR', 'POINT')
+    attr.data.foreach_set("color", _f32(rgba))
+
+
+def get_color_attribute(mesh, name: str) -> np.ndarray | None:
+    attr = mesh.color_attributes.get(name)
+    if attr is None:
+        return None
+    out = np.empty(len(attr.data) * 4, dtype=np.float32)
+    attr.data.foreach_get("color", out)
+    return out.reshape(-1, 4)
+
+
+def set_float_attribute(mesh, name: str, values) -> None:
+    attr = mesh.attributes.get(name)
+    if attr is not None and (attr.data_type != 'FLOAT' or attr.domain != 'POINT'):
+        mesh.attributes.remove(attr)
+        attr = None
+    if attr is None:
+        attr = mesh.attributes.new(name, 'FLOAT', 'POINT')
+    attr.data.foreach_set("value", _f32(values))
+
+
+def get_float_attribute(mesh, name: str) -> np.ndarray | None:
+    attr = mesh.attributes.get(name)
+    if attr is None:
+        return None
+    out = np.empty(len(attr.data), dtype=np.float32)
+    attr.data.foreach_get("value", out)
+    return out
+
+
+def show_colors(mesh, name: str) -> None:
+    """Copy colour attribute ``name`` into the displayed one and make it active."""
+    rgba = get_color_attribute(mesh, name)
+    if rgba is not None:
+        set_color_attribute(mesh, sc.DISPLAY_ATTR, rgba)
+    disp = mesh.color_attributes.get(sc.DISPLAY_ATTR)
+    if disp is not None:
+        mesh.color_attributes.active_color = disp
+        mesh.attributes.default_color_name = sc.DISPLAY_ATTR
+
+
+def points_material():
+    """A material that shows the ``bt_display`` attribute as flat colour."""
+    mat = bpy.data.materials.get(POINTS_MATERIAL)
+    if mat is not None:
+        return mat
+    mat = bpy.data.materials.new(POINTS_MATERIAL)
+    if bpy.app.version < (5, 0, 0):
+        if bpy.app.version < (5, 0, 0):
+            mat.use_nodes = True
+    nt = mat.node_tree
+    nt.nodes.clear()
+    attr = nt.nodes.new("ShaderNodeAttribute")
+    attr.attribute_type = 'GEOMETRY'
+    attr.attribute_name = sc.DISPLAY_ATTR
+    emit = nt.nodes.new("ShaderNodeEmission")
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    attr.location, emit.location, out.location = (-400, 0), (-150, 0), (100, 0)
+    nt.links.new(attr.outputs["Color"], emit.inputs["Color"])
+    nt.links.new(emit.outputs["Emission"], out.inputs["Surface"])
+    return mat
+
+
+def points_node_group():
+    """Geometry Nodes: Mesh to Points (radius input) + Set Material."""
+    ng = bpy.data.node_groups.get(POINTS_GROUP)
+    if ng is not None:
+        return ng
+    ng = bpy.data.node_groups.new(POINTS_GROUP, 'GeometryNodeTree')
+    ng.interface.new_socket("Geometry", in_out='INPUT', socket_type='NodeSocketGeometry')
+    radius = ng.interface.new_socket("Radius", in_out='INPUT', socket_type='NodeSocketFloat')
+    radius.default_value = POINT_RADIUS
+    radius.min_value = 0.0
+    ng.interface.new_socket("Geometry", in_out='OUTPUT', socket_type='NodeSocketGeometry')
+    gin = ng.nodes.new("NodeGroupInput")
+    m2p = ng.nodes.new("GeometryNodeMeshToPoints")
+    setm = ng.nodes.new("GeometryNodeSetMaterial")
+    setm.inputs["Material"].default_value = points_material()
+    gout = ng.nodes.new("NodeGroupOutput")
+    gin.location, m2p.location, setm.location, gout.location = (-500, 0), (-250, 0), (0, 0), (250, 0)
+    ng.links.new(gin.outputs["Geometry"], m2p.inputs["Mesh"])
+    ng.links.new(gin.outputs["Radius"], m2p.inputs["Radius"])
+    ng.links.new(m2p.outputs["Points"], setm.inputs["Geometry"])
+    ng.links.new(setm.outputs["Geometry"], gout.inputs["Geometry"])
+    return ng
+
+
+def points_mesh(name: str, points: np.ndarray):
+    """A vertex-only mesh with ``points`` (float64, local) as float32 positions + residual."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    mesh = bpy.data.meshes.new(name)
+    mesh.vertices.add(len(pts))
+    p32 = np.ascontiguousarray(pts, dtype=np.float32)
+    mesh.attributes["position"].data.foreach_set("vector", p32.reshape(-1))
+    residual = (pts - p32).astype(np.float32)
+    if np.any(residual):
+        res = mesh.attributes.new(sc.RESIDUAL_ATTR, 'FLOAT_VECTOR', 'POINT')
+        res.data.foreach_set("vector", _f32(residual))
+    mesh.update()
+    return mesh
+
+
+def cluster_object(cluster, index: int, collection):
+    """One point object per cluster, coloured by label, label and name as custom properties."""
+    mesh = points_mesh(f"{cluster.name} points", cluster.points)
+    color = sc.label_color(cluster.label, index)
+    set_color_attribute(mesh, sc.LABEL_COLOR_ATTR, np.broadcast_to(color, (len(cluster.points), 4)))
+    show_colors(mesh, sc.LABEL_COLOR_ATTR)
+    obj = bpy.data.objects.new(f"{cluster.name} points", mesh)
+    obj[sc.P_ROLE] = "cluster"
+    obj[sc.P_LABEL] = cluster.label
+    obj[sc.P_NAME] = cluster.name
+    obj[sc.P_SOURCE] = str(cluster.source)
+    obj[sc.P_INDEX] = index
+    obj.color = color
+    mod = obj.modifiers.new("BridgeTwin points", 'NODES')
+    mod.node_group = points_node_group()
+    mesh.materials.append(points_material())
+    collection.objects.link(obj)
+    return obj
+
+
+def splat_object(name: str, points: np.ndarray, rgba: np.ndarray, size: float,
+                 right, up, collection):
+    """A mesh of one small triangle per point facing the camera (``right``/``up`` unit vectors),
+    the point's colour on its corners: what Workbench can render in attribute colours."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    n = len(pts)
+    r = np.asarray(right, dtype=np.float64) * size
+    u = np.asarray(up, dtype=np.float64) * size
+    corners = np.stack([pts + u, pts - 0.866 * r - 0.5 * u, pts + 0.866 * r - 0.5 * u], axis=1)
+    mesh = bpy.data.meshes.new(name)
+    mesh.vertices.add(3 * n)
+    mesh.attributes["position"].data.foreach_set("vector", _f32(corners))
+    mesh.loops.add(3 * n)
+    mesh.loops.foreach_set("vertex_index", np.arange(3 * n, dtype=np.int32))
+    mesh.polygons.add(n)
+    mesh.polygons.foreach_set("loop_start", np.arange(0, 3 * n, 3, dtype=np.int32))
+    mesh.update()
+    colors = np.repeat(np.asarray(rgba, dtype=np.float32).reshape(n, -1), 3, axis=0)
+    set_color_attribute(mesh, sc.DISPLAY_ATTR, colors)
+    mesh.color_attributes.active_color = mesh.color_attributes[sc.DISPLAY_ATTR]
+    obj = bpy.data.objects.new(name, mesh)
+    obj[sc.P_ROLE] = "c2c_render"
+    collection.objects.link(obj)
+    return obj

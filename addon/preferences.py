@@ -1,0 +1,48 @@
+"""Add-on preferences: the defaults every new scene starts from."""
+
+from __future__ import annotations
+
+import bpy
+from bpy.props import EnumProperty, FloatProperty, IntProperty
+
+from .scene import SCHEMA_ITEMS
+
+
+class BridgeTwinPreferences(bpy.types.AddonPreferences):
+    bl_idname = __package__
+
+    slices: IntProperty(name="Slices", default=20, min=1, max=500,
+                        description="Default number of deck slab slices (paper: 20)")
+    pier_slices: IntProperty(name="Pier slices", default=20, min=1, max=500,
+                             description="Default number of slices of stacked piers")
+    alpha: FloatProperty(name="Hull alpha", default=0.0, min=0.0, soft_max=5.0, unit='LENGTH',
+                         description="Default concave hull maximum edge length (m); 0 adapts it "
+                                     "to the point spacing")
+    schema: EnumProperty(name="IFC schema", items=SCHEMA_ITEMS, default="IFC4X3_ADD2")
+    c2c_min: FloatProperty(name="C2C min", default=0.0, min=0.0, unit='LENGTH')
+    c2c_max: FloatProperty(name="C2C max", default=0.05, min=0.0001, unit='LENGTH')
+
+    def draw(self, context):
+        layout = self.layout
+        col = layout.column()
+        col.use_property_split = True
+        col.prop(self, "slices")
+        col.prop(self, "pier_slices")
+        col.prop(self, "alpha")
+        col.prop(self, "schema")
+        row = col.row(align=True)
+        row.prop(self, "c2c_min")
+        row.prop(self, "c2c_max")
+
+
+classes = (BridgeTwinPreferences,)
+
+
+def register():
+    for cls in classes:
+        bpy.utils.register_class(cls)
+
+
+def unregister():
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)

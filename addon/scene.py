@@ -1,0 +1,263 @@
+"""Scene-level state of the add-on: settings, the origin shift, the in-memory model cache.
+
+The cluster objects carry everything needed to rebuild the :class:`ClusterSet` (label, name, source
+and index as custom properties, positions as float32 vertices plus a float32 residual attribute
+so that the float64 local coordinates come back to ~1e-15 m after a save and reload); the scene
+carries the origin shift (``global = local + origin``) and the input path.  The fitted
+:class:`BridgeModel` of a scene stays in memory (:data:`_CACHE`, keyed by the scene's session id)
+so that Export IFC writes exactly what Run Twinning fitted and nothing is fitted twice.
+"""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
+
+# Custom-property keys (on objects and scenes).
+P_ROLE = "bt_role"              # "cluster", "element", "slice_outline", "c2c_render"
+P_LABEL = "bt_label"
+P_NAME = "bt_name"
+P_SOURCE = "bt_source"
+P_INDEX = "bt_index"
+P_ELEMENT = "bt_element"
+P_CLUSTER = "bt_cluster"
+P_SLICE = "bt_slice"
+S_ORIGIN = "bt_origin"          # on the scene: [x, y, z] float64
+S_SOURCE = "bt_input"           # on the scene: the input that was imported
+S_UNITS = "bt_units"
+S_C2C = "bt_c2c_stats"          # on the scene: C2C statistics for the panel
+
+RESIDUAL_ATTR = "bt_residual"   # float64 position - float32 position, as float32
+DISPLAY_ATTR = "bt_display"     # the colour the points are shown in (label or C2C)
+LABEL_COLOR_ATTR = "bt_label_color"
+C2C_ATTR = "bt_c2c"             # real -> model distance per point (m)
+C2C_COLOR_ATTR = "bt_c2c_color"
+
+#: Label colours (linear RGB): slab, pier cap, pier, girder.
+LABEL_COLORS = {
+    "slab": (0.45, 0.55, 0.75),
+    "piercap": (0.90, 0.50, 0.10),
+    "pier": (0.20, 0.65, 0.30),
+    "girder": (0.65, 0.30, 0.70),
+}
+SCHEMA_ITEMS = [
+    ("IFC4X3_ADD2", "IFC4X3 ADD2", "IFC 4.3 (bridge entities, the default)"),
+    ("IFC4", "IFC4", "IFC 4 ADD2 TC1 (wider viewer support, no bridge entities)"),
+]
+UNIT_ITEMS = [
+    ("m", "Metres", ""), ("cm", "Centimetres", ""), ("mm", "Millimetres", ""),
+    ("ft", "Feet", "International feet"), ("usft", "US survey feet", ""),
+]
+
+
+def label_color(label: str, index: int = 0) -> tuple[float, float, float, float]:
+    """The display colour of a label; instances get slightly different shades."""
+    base = np.array(LABEL_COLORS.get(label, (0.6, 0.6, 0.6)))
+    shade = 1.0 + 0.12 * (((index * 7) % 5) - 2) / 2
+    r, g, b = np.clip(base * shade, 0, 1)
+    return (float(r), float(g), float(b), 1.0)
+
+
+def _prefs(context):
+    addon = context.preferences.addons.get(__package__)
+    return addon.preferences if addon else None
+
+
+class BridgeTwinSettings(bpy.types.PropertyGroup):
+    """The BridgeTwin parameters of one scene (initialised from the add-on preferences)."""
+
+    initialised: BoolProperty(default=False, options={'HIDDEN'})
+    slices: IntProperty(name="Slices", default=20, min=1, max=500,
+                        description="Number of slices of the deck slab (paper: 20)")
+    pier_slices: IntProperty(name="Pier slices", default=20, min=1, max=500,
+                             description="Number of slices of stacked (non-prismatic) piers")
+    alpha: FloatProperty(name="Hull alpha", default=0.0, min=0.0, soft_max=5.0, unit='LENGTH',
+                         description="Concave hull maximum edge length (m); 0 adapts it to the "
+                                     "point spacing")
+    schema: EnumProperty(name="Schema", items=SCHEMA_ITEMS, default="IFC4X3_ADD2")
+    c2c_min: FloatProperty(name="C2C min", default=0.0, min=0.0, unit='LENGTH',
+                           description="Distance shown in blue")
+    c2c_max: FloatProperty(name="C2C max", default=0.05, min=0.0001, unit='LENGTH',
+                           description="Distance shown in red")
+    c2c_whole_model: BoolProperty(name="Against whole model", default=False,
+                                  description="Measure each point against the whole model instead "
+                                              "of its own cluster's element")
+    show_slices: BoolProperty(name="Slices shown", default=False)
+    units: EnumProperty(name="Units", items=UNIT_ITEMS, default="m",
+                        description="Units of the input coordinates")
+
+    def init_from_prefs(self, context) -> None:
+        """Copy the add-on preference defaults once per scene."""
+        if self.initialised:
+            return
+        prefs = _prefs(context)
+        if prefs is not None:
+            for key in ("slices", "pier_slices", "alpha", "schema", "c2c_min", "c2c_max"):
+                setattr(self, key, getattr(prefs, key))
+        self.initialised = True
+
+    def twin_parameters(self) -> dict:
+        """Keyword arguments of ``bridgetwin_core.fit.twin``."""
+        return {"slices": int(self.slices), "pier_slices": int(self.pier_slices),
+                "alpha": float(self.alpha) if self.alpha > 0 else None, "seed": 0}
+
+
+def settings(context_or_scene) -> BridgeTwinSettings:
+    scene = getattr(context_or_scene, "scene", context_or_scene)
+    return scene.bridgetwin
+
+
+# ------------------------------------------------------------------------------------------------
+# the model cache
+# ------------------------------------------------------------------------------------------------
+
+_CACHE: dict[int, dict] = {}
+
+
+def _key(scene) -> int:
+    return int(scene.session_uid)
+
+
+def cache(scene) -> dict:
+    """The in-memory entry of ``scene``: {"clusters": ClusterSet, "model": BridgeModel, ...}."""
+    return _CACHE.setdefault(_key(scene), {})
+
+
+def clear_cache(scene=None) -> None:
+    if scene is None:
+        _CACHE.clear()
+    else:
+        _CACHE.pop(_key(scene), None)
+
+
+# ------------------------------------------------------------------------------------------------
+# clusters <-> objects
+# ------------------------------------------------------------------------------------------------
+
+def objects_with_role(scene, role: str) -> list:
+    return [o for o in scene.objects if o.get(P_ROLE) == role]
+
+
+def cluster_objects(scene) -> list:
+    """The cluster point objects of ``scene`` in import order."""
+    objs = [o for o in objects_with_role(scene, "cluster") if o.type == 'MESH']
+    return sorted(objs, key=lambda o: (int(o.get(P_INDEX, 0)), o.name))
+
+
+def element_objects(scene) -> list:
+    return [o for o in objects_with_role(scene, "element") if o.type == 'MESH']
+
+
+def scene_origin(scene) -> np.ndarray:
+    return np.asarray(scene.get(S_ORIGIN, (0.0, 0.0, 0.0)), dtype=np.float64).reshape(3)
+
+
+def object_points(obj) -> np.ndarray:
+    """The object's points as float64 local bridge coordinates (N, 3)."""
+    mesh = obj.data
+    n = len(mesh.vertices)
+    pos = np.empty(n * 3, dtype=np.float32)
+    mesh.attributes["position"].data.foreach_get("vector", pos)
+    pts = pos.reshape(n, 3).astype(np.float64)
+    res = mesh.attributes.get(RESIDUAL_ATTR)
+    if res is not None and res.data_type == 'FLOAT_VECTOR' and res.domain == 'POINT':
+        r = np.empty(n * 3, dtype=np.float32)
+        res.data.foreach_get("vector", r)
+        pts += r.reshape(n, 3)
+    m = np.array(obj.matrix_world, dtype=np.float64)
+    if not np.allclose(m, np.eye(4)):
+        pts = pts @ m[:3, :3].T + m[:3, 3]
+    return pts
+
+
+def clusters_from_scene(scene):
+    """Rebuild the scene's ClusterSet from its cluster objects (the cached one when unchanged)."""
+    from bridgetwin_core.clusters import Cluster, ClusterSet
+    from bridgetwin_core.errors import InputError
+
+    objs = cluster_objects(scene)
+    if not objs:
+        raise InputError("the scene has no imported clusters",
+                         hint="use File > Import > BridgeTwin Clusters first")
+    entry = cache(scene)
+    cached = entry.get("clusters")
+    clusters = [Cluster(label=str(o[P_LABEL]), name=str(o.get(P_NAME, o.name)),
+                        points=object_points(o), source=str(o.get(P_SOURCE, ""))) for o in objs]
+    if cached is not None and _same_clusters(cached, clusters):
+        return cached
+    cs = ClusterSet(clusters=clusters, origin=scene_origin(scene),
+                    units=str(scene.get(S_UNITS, "m")), source=str(scene.get(S_SOURCE, "")))
+    entry["clusters"] = cs
+    entry.pop("model", None)
+    return cs
+
+
+def _same_clusters(cached, clusters) -> bool:
+    if len(cached.clusters) != len(clusters):
+        return False
+    for a, b in zip(cached.clusters, clusters):
+        if a.name != b.name or a.label != b.label or a.n_points != b.n_points:
+            return False
+        if not np.allclose(a.points, b.points, rtol=0, atol=1e-6):
+            return False
+    return True
+
+
+def json_safe(value):
+    """numpy scalars/arrays and tuples -> plain Python for ID properties and JSON."""
+    if isinstance(value, dict):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if value is None:
+        return ""
+    return value
+
+
+def id_props(value):
+    """Like :func:`json_safe` but only what ID properties hold (bools become ints, lists of
+    mixed types become strings)."""
+    value = json_safe(value)
+    if isinstance(value, dict):
+        return {k: id_props(v) for k, v in value.items()}
+    if isinstance(value, bool):
+        return int(value)
+    if isinstance(value, list):
+        if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+            return value
+        if all(isinstance(v, str) for v in value):
+            return ", ".join(value)
+        return str(value)
+    if isinstance(value, (int, float, str)):
+        return value
+    return str(value)
+
+
+@bpy.app.handlers.persistent
+def _on_load(*_args) -> None:
+    """A new file: the cached models belong to scenes that no longer exist."""
+    clear_cache()
+
+
+classes = (BridgeTwinSettings,)
+
+
+def register():
+    for cls in classes:
+        bpy.utils.register_class(cls)
+    bpy.types.Scene.bridgetwin = bpy.props.PointerProperty(type=BridgeTwinSettings)
+    bpy.app.handlers.load_post.append(_on_load)
+
+
+def unregister():
+    if _on_load in bpy.app.handlers.load_post:
+        bpy.app.handlers.load_post.remove(_on_load)
+    del bpy.types.Scene.bridgetwin
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)
+    clear_cache()

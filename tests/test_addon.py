@@ -1,0 +1,390 @@
+"""The Blender add-on, with the real bpy module, on the "mini" synthetic bridge.
+
+Every operator runs with EXEC_DEFAULT (what headless Blender and scripts run); the results are
+checked against the core run directly on the same input.  bpy is imported once for this module
+(tests/blender_env.py points BLENDER_USER_RESOURCES at a temporary folder first).
+"""
+
+from __future__ import annotations
+
+import importlib
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import blender_env  # noqa: E402  (must come before bpy)
+
+bpy = pytest.importorskip("bpy")
+
+from bridgetwin_core.loading import load_clusters  # noqa: E402
+
+REPO = blender_env.REPO
+
+
+def _addon_module(name: str):
+    return importlib.import_module(f"{blender_env.ADDON_MODULE}.{name}")
+
+
+@pytest.fixture(scope="module")
+def addon():
+    return blender_env.enable_source_addon()
+
+
+@pytest.fixture(scope="module")
+def mini(tmp_path_factory):
+    from bridgetwin_core import synth
+    out = tmp_path_factory.mktemp("mini") / "mini"
+    synth.generate("mini", out, seed=0)
+    return out
+
+
+@pytest.fixture(scope="module")
+def mini_clusters(mini):
+    return load_clusters(str(mini))
+
+
+@pytest.fixture(scope="module")
+def mini_model(mini_clusters):
+    from bridgetwin_core.fit import twin
+    return twin(mini_clusters)
+
+
+@pytest.fixture()
+def fresh(addon):
+    blender_env.reset_scene()
+    return bpy.context.scene
+
+
+def _objects(scene, role):
+    return [o for o in scene.objects if o.get("bt_role") == role]
+
+
+def _color(mesh, name):
+    attr = mesh.color_attributes[name]
+    out = np.empty(len(attr.data) * 4, dtype=np.float32)
+    attr.data.foreach_get("color", out)
+    return out.reshape(-1, 4)
+
+
+def _float_attr(mesh, name):
+    attr = mesh.attributes[name]
+    out = np.empty(len(attr.data), dtype=np.float32)
+    attr.data.foreach_get("value", out)
+    return out
+
+
+class _FakeLayout:
+    """Records what a panel draws (UILayout cannot be made outside a running UI)."""
+
+    def __init__(self, log):
+        self.log, self.enabled, self.use_property_split = log, True, False
+
+    def _child(self, *a, **k):
+        return _FakeLayout(self.log)
+
+    box = column = row = _child
+
+    def label(self, text="", **k):
+        self.log.append(text)
+
+    def prop(self, data, name, **k):
+        assert hasattr(data, name), name
+
+    def operator(self, idname, **k):
+        assert hasattr(getattr(bpy.ops, idname.split(".")[0]), idname.split(".")[1]), idname
+        self.log.append(idname)
+        return type("OpProps", (), {})()
+
+
+def _draw_panel(context):
+    log = []
+    panel = type("P", (), {"layout": _FakeLayout(log)})()
+    bpy.types.BRIDGETWIN_PT_main.draw(panel, context)
+    return log
+
+
+def _imported(scene, mini):
+    bpy.ops.bridgetwin.import_clusters(directory=str(mini))
+    return sorted(_objects(scene, "cluster"), key=lambda o: o["bt_index"])
+
+
+# ------------------------------------------------------------------------------------------------
+
+def test_registration_preferences_and_menus(addon):
+    for op in ("import_clusters", "run_twinning", "show_slices", "c2c_colour_map", "export_ifc",
+               "render_c2c", "label_colours"):
+        assert hasattr(bpy.types, f"BRIDGETWIN_OT_{op}"), op
+    assert hasattr(bpy.types, "BRIDGETWIN_PT_main")
+    assert bpy.types.BRIDGETWIN_PT_main.bl_category == "BridgeTwin"
+    prefs = bpy.context.preferences.addons[blender_env.ADDON_MODULE].preferences
+    assert (prefs.slices, prefs.pier_slices, prefs.schema) == (20, 20, "IFC4X3_ADD2")
+    ops = _addon_module("operators")
+    assert ops.menu_import in bpy.types.TOPBAR_MT_file_import._dyn_ui_initialize()
+    assert ops.menu_export in bpy.types.TOPBAR_MT_file_export._dyn_ui_initialize()
+    for cls in (bpy.types.BRIDGETWIN_OT_import_clusters, bpy.types.BRIDGETWIN_OT_run_twinning,
+                bpy.types.BRIDGETWIN_OT_c2c_colour_map, bpy.types.BRIDGETWIN_OT_show_slices):
+        assert {"REGISTER", "UNDO"} <= set(cls.bl_options)
+
+
+def test_panel_draws_in_an_empty_scene(fresh):
+    log = _draw_panel(bpy.context)
+    assert "bridgetwin.import_clusters" in log and "bridgetwin.run_twinning" in log
+    assert not any("C2C" in line for line in log)
+
+
+def test_scene_settings_start_from_preferences(fresh, mini):
+    prefs = bpy.context.preferences.addons[blender_env.ADDON_MODULE].preferences
+    prefs.slices = 7
+    try:
+        bpy.ops.bridgetwin.import_clusters(directory=str(mini))
+        assert fresh.bridgetwin.slices == 7
+    finally:
+        prefs.slices = 20
+
+
+def test_import_makes_one_coloured_object_per_cluster(fresh, mini, mini_clusters):
+    objs = _imported(fresh, mini)
+    cs = mini_clusters
+    assert [o["bt_name"] for o in objs] == [c.name for c in cs.clusters]
+    assert [o["bt_label"] for o in objs] == [c.label for c in cs.clusters]
+    np.testing.assert_allclose(np.array(fresh["bt_origin"]), cs.origin)
+    scene_mod = _addon_module("scene")
+    for obj, cluster in zip(objs, cs.clusters):
+        assert len(obj.data.vertices) == cluster.n_points
+        # float32 vertices + residual give back the float64 local coordinates
+        np.testing.assert_allclose(scene_mod.object_points(obj), cluster.points, rtol=0, atol=1e-9)
+        pos = np.empty(cluster.n_points * 3, dtype=np.float32)
+        obj.data.attributes["position"].data.foreach_get("vector", pos)
+        np.testing.assert_allclose(pos.reshape(-1, 3), cluster.points, rtol=0, atol=1e-3)
+        shown = _color(obj.data, "bt_display")
+        np.testing.assert_allclose(shown, np.broadcast_to(obj.color, shown.shape), atol=1e-6)
+        assert any(m.type == 'NODES' and m.node_group.name == "BridgeTwin Points"
+                   for m in obj.modifiers)
+        assert obj.users_collection[0].name.endswith(" clusters")
+    label_colours = {tuple(np.round(o.color[:3], 1)) for o in objs}
+    assert len(label_colours) >= min(3, len({c.label for c in cs.clusters}))
+    # the points are drawn: Geometry Nodes turn the mesh into a point cloud carrying the colours
+    deps = bpy.context.evaluated_depsgraph_get()
+    deps.update()
+    geom = objs[0].evaluated_get(deps).evaluated_geometry()
+    assert geom.pointcloud is not None
+    assert len(geom.pointcloud.points) == cs.clusters[0].n_points
+    assert "bt_display" in [a.name for a in geom.pointcloud.attributes]
+
+
+@pytest.mark.parametrize("case", ["missing", "empty"])
+def test_import_errors_reach_the_user(fresh, tmp_path, case):
+    target = tmp_path / ("nowhere" if case == "missing" else "empty")
+    if case == "empty":
+        target.mkdir()
+    with pytest.raises(RuntimeError) as err:
+        bpy.ops.bridgetwin.import_clusters(directory=str(target))
+    text = str(err.value)
+    assert str(target) in text
+    assert ("no such" in text) if case == "missing" else ("empty" in text)
+    assert "Traceback" not in text
+    assert not _objects(fresh, "cluster")
+
+
+def test_operators_without_input_report_errors(fresh, tmp_path):
+    for call in (bpy.ops.bridgetwin.run_twinning, bpy.ops.bridgetwin.c2c_colour_map,
+                 bpy.ops.bridgetwin.show_slices):
+        with pytest.raises(RuntimeError, match="Error: "):
+            call()
+    with pytest.raises(RuntimeError, match="no imported clusters"):
+        bpy.ops.bridgetwin.export_ifc(filepath=str(tmp_path / "x.ifc"))
+    assert not (tmp_path / "x.ifc").exists()
+
+
+def test_twin_builds_element_objects_and_nothing_fits_twice(fresh, mini, mini_model, tmp_path,
+                                                            monkeypatch):
+    import bridgetwin_core.fit as fit
+    calls = []
+    real = fit.twin
+    monkeypatch.setattr(fit, "twin", lambda *a, **k: calls.append(1) or real(*a, **k))
+    _imported(fresh, mini)
+    bpy.ops.bridgetwin.run_twinning()
+    assert len(calls) == 1
+    elements = _objects(fresh, "element")
+    model = mini_model
+    assert len(elements) == sum(len(e.solids) for e in model.elements)
+    by_name = {e.name: e for e in model.elements}
+    for obj in elements:
+        el = by_name[obj["bt_element"]]
+        assert obj["ifc_class"] == el.ifc_class
+        assert obj["ifc_predefined_type"] == el.predefined_type
+        assert obj["bt_cluster"] == el.cluster
+        assert obj.users_collection[0].name == el.name            # one collection per component
+        assert len(obj.data.polygons) > 0
+        if el.psets:
+            assert set(obj["ifc_psets"].keys()) == set(el.psets)
+    # meshes are the core's meshes (same volume up to float32)
+    from bridgetwin_core.mesh import extrusion_mesh, mesh_volume
+    meshes_mod = _addon_module("meshes")
+    first = model.elements[0]
+    objs = sorted((o for o in elements if o["bt_element"] == first.name), key=lambda o: o["bt_slice"])
+    V, F = meshes_mod.world_triangles(objs[:1])
+    assert mesh_volume(V, F) == pytest.approx(mesh_volume(*extrusion_mesh(first.solids[0])), rel=1e-4)
+    # export and a second run reuse the cached model
+    bpy.ops.bridgetwin.export_ifc(filepath=str(tmp_path / "a.ifc"))
+    bpy.ops.bridgetwin.run_twinning()
+    assert len(calls) == 1
+    # a changed parameter refits
+    fresh.bridgetwin.slices = 5
+    bpy.ops.bridgetwin.run_twinning()
+    assert len(calls) == 2
+    slab = [e for e in model.elements if e.kind == "slab"]
+    if slab:
+        assert len([o for o in _objects(fresh, "element") if o["bt_label"] == "slab"]) == 5 * len(slab)
+
+
+def test_show_slices_toggles_outlines_and_colours(fresh, mini, mini_model):
+    _imported(fresh, mini)
+    bpy.ops.bridgetwin.run_twinning()
+    bpy.ops.bridgetwin.show_slices()
+    assert fresh.bridgetwin.show_slices
+    outlines = _objects(fresh, "slice_outline")
+    n_solids = sum(len(e.solids) for e in mini_model.elements)
+    assert len(outlines) == n_solids
+    assert all(o.type == 'CURVE' and len(o.data.splines) == 2 for o in outlines)
+    sliced = max(mini_model.elements, key=lambda e: len(e.solids))
+    objs = [o for o in _objects(fresh, "element") if o["bt_element"] == sliced.name]
+    if len(objs) > 1:
+        assert len({tuple(np.round(o.color[:3], 3)) for o in objs}) == len(objs)
+    # an outline lies on its solid's profile: its first ring at the extrusion origin's plane
+    ext = sliced.solids[0]
+    o0 = next(o for o in outlines if o["bt_element"] == sliced.name and o["bt_slice"] == 0)
+    co = np.empty(len(o0.data.splines[0].points) * 4, dtype=np.float32)
+    o0.data.splines[0].points.foreach_get("co", co)
+    ring = co.reshape(-1, 4)[:, :3]
+    np.testing.assert_allclose((ring - ext.origin) @ ext.z_axis, 0, atol=1e-3)
+    bpy.ops.bridgetwin.show_slices()
+    assert not fresh.bridgetwin.show_slices
+    assert not _objects(fresh, "slice_outline")
+
+
+def test_c2c_colour_map(fresh, mini, mini_clusters, mini_model):
+    from bridgetwin_core.evaluation import colour_ramp, point_to_mesh_distance
+    from bridgetwin_core.mesh import element_mesh
+    objs = _imported(fresh, mini)
+    bpy.ops.bridgetwin.run_twinning()
+    s = fresh.bridgetwin
+    s.c2c_min, s.c2c_max = 0.0, 0.05
+    bpy.ops.bridgetwin.c2c_colour_map()
+    by_cluster = {e.cluster: e for e in mini_model.elements}
+    all_d = []
+    for obj, cluster in zip(objs, mini_clusters.clusters):
+        d = _float_attr(obj.data, "bt_c2c")
+        assert d.shape == (cluster.n_points,) and np.all(d >= 0)
+        el = by_cluster.get(cluster.name)
+        if el is not None:
+            V, F = element_mesh(el)
+            ref = point_to_mesh_distance(cluster.points, V, F)
+            np.testing.assert_allclose(d, ref, atol=2e-4)
+        rgb = _color(obj.data, "bt_display")[:, :3]
+        np.testing.assert_allclose(rgb, colour_ramp(d, 0.0, 0.05), atol=1e-5)
+        np.testing.assert_allclose(_color(obj.data, "bt_c2c_color")[:, :3], rgb, atol=1e-6)
+        all_d.append(d)
+    all_d = np.concatenate(all_d)
+    stats = fresh["bt_c2c_stats"].to_dict()        # a copy: the operator replaces it
+    r2m = stats["real_to_model"]
+    assert r2m["n"] == len(all_d)
+    assert r2m["mean"] == pytest.approx(float(all_d.mean()), rel=1e-4)
+    assert r2m["pct_within"]["5cm"] == pytest.approx(100 * np.mean(all_d < 0.05), abs=1e-3)
+    assert stats["model_to_real"]["n"] == len(all_d)
+    assert stats["c2c"] == pytest.approx(max(r2m["mean"], stats["model_to_real"]["mean"]))
+    assert 0 < r2m["mean"] < 0.1                               # the fit is close to the scan
+    # recolour with a new range, without measuring again
+    s.c2c_max = 0.5
+    bpy.ops.bridgetwin.c2c_colour_map(recompute=False)
+    d0 = _float_attr(objs[0].data, "bt_c2c")
+    np.testing.assert_allclose(_color(objs[0].data, "bt_display")[:, :3],
+                               colour_ramp(d0, 0.0, 0.5), atol=1e-5)
+    s.c2c_min, s.c2c_max = 0.2, 0.1
+    with pytest.raises(RuntimeError, match="C2C range"):
+        bpy.ops.bridgetwin.c2c_colour_map()
+    text = "\n".join(_draw_panel(bpy.context))
+    assert f"Mean real->model {r2m['mean'] * 100:.2f} cm" in text
+    assert f"C2C {stats['c2c'] * 100:.2f} cm" in text and "5cm:" in text
+    bpy.ops.bridgetwin.label_colours()
+    np.testing.assert_allclose(_color(objs[0].data, "bt_display"),
+                               np.broadcast_to(objs[0].color, (len(d0), 4)), atol=1e-6)
+
+
+def _ifc_products(path):
+    import ifcopenshell
+    f = ifcopenshell.open(str(path))
+    rows = sorted((e.GlobalId, e.is_a(), e.Name or "") for e in f.by_type("IfcElement"))
+    depths = sorted(round(s.Depth, 6) for s in f.by_type("IfcExtrudedAreaSolid"))
+    return f.schema, rows, depths
+
+
+def test_export_ifc_matches_the_command_line(fresh, mini, tmp_path):
+    _imported(fresh, mini)
+    bpy.ops.bridgetwin.run_twinning()
+    ours = tmp_path / "addon.ifc"
+    bpy.ops.bridgetwin.export_ifc(filepath=str(ours))
+    cli = tmp_path / "cli.ifc"
+    res = subprocess.run([sys.executable, "-m", "bridgetwin_core", "-q", "twin", str(mini),
+                          "-o", str(cli)], capture_output=True, text=True, cwd=str(REPO))
+    assert res.returncode == 0, res.stderr
+    schema, rows, depths = _ifc_products(ours)
+    schema_cli, rows_cli, depths_cli = _ifc_products(cli)
+    assert schema == schema_cli and schema.startswith("IFC4X3")
+    assert rows and rows == rows_cli                      # same elements, same GlobalIds
+    assert depths == depths_cli
+    # the IFC4 option
+    ifc4 = tmp_path / "addon4.ifc"
+    bpy.ops.bridgetwin.export_ifc(filepath=str(ifc4), schema="IFC4")
+    assert _ifc_products(ifc4)[0] == "IFC4"
+
+
+def test_saved_file_refits_to_the_same_ifc(fresh, mini, tmp_path):
+    _imported(fresh, mini)
+    bpy.ops.bridgetwin.run_twinning()
+    first = tmp_path / "first.ifc"
+    bpy.ops.bridgetwin.export_ifc(filepath=str(first))
+    blend = tmp_path / "mini.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+    bpy.ops.wm.open_mainfile(filepath=str(blend))        # the in-memory model is gone
+    again = tmp_path / "again.ifc"
+    bpy.ops.bridgetwin.export_ifc(filepath=str(again))   # refits from the saved clusters
+    _, rows1, depths1 = _ifc_products(first)
+    _, rows2, depths2 = _ifc_products(again)
+    assert rows1 == rows2
+    np.testing.assert_allclose(depths1, depths2, atol=1e-6)
+
+
+def test_twin_job_runs_in_a_thread_and_cancels(addon, mini_clusters):
+    from bridgetwin_core.errors import Cancelled
+    ops = _addon_module("operators")
+    job = ops.TwinJob(mini_clusters, {"slices": 20, "pier_slices": 20, "alpha": None, "seed": 0})
+    job.cancel()
+    job.start()
+    assert job.wait(120)
+    assert isinstance(job.error, Cancelled) and job.model is None
+    job = ops.TwinJob(mini_clusters, {"slices": 4, "pier_slices": 4, "alpha": None, "seed": 0})
+    job.start()
+    assert job.wait(300)
+    assert job.error is None and job.model.elements
+    assert 0.0 <= job.fraction <= 1.0 and job.stage != "starting"
+
+
+def test_import_of_a_million_points_is_fast(fresh, tmp_path):
+    from bridgetwin_core.formats.ply import write_ply
+    rng = np.random.default_rng(1)
+    folder = tmp_path / "big"
+    folder.mkdir()
+    pts = rng.uniform([0, 0, 0], [40, 10, 0.5], (1_000_000, 3)) + [512000.0, 5400000.0, 100.0]
+    write_ply(folder / "slab_1.ply", pts)
+    t0 = time.perf_counter()
+    bpy.ops.bridgetwin.import_clusters(directory=str(folder))
+    dt = time.perf_counter() - t0
+    obj = _objects(fresh, "cluster")[0]
+    assert len(obj.data.vertices) == 1_000_000
+    assert dt < 6.0, f"1 M points imported in {dt:.2f} s"    # goal 2 s; generous floor (shared CPU)
