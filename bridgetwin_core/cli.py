@@ -167,14 +167,28 @@ def twin_summary(model) -> str:
     girders = Counter(str(_pset_value(e, "GirderType")) for e in model.by_kind("girder"))
     if girders:
         lines.append("girder types: " + ", ".join(f"{k} x{v}" for k, v in sorted(girders.items())))
-    flagged = [(e.name, f) for e in model.elements for f in e.flags]
-    if flagged:
-        lines.append("flags: " + ", ".join(f"{n}: {f}" for n, f in flagged))
+    flags = _flag_counts(model)
+    if flags:
+        lines.append("flags: " + "; ".join(
+            f"{name}: " + ", ".join(f if n == 1 else f"{f} x{n}" for f, n in counts.items())
+            for name, counts in flags.items()))
     if model.timings:
         lines.append("timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in model.timings.items()))
+    flag_texts = {f"{e.name}: {f}" for e in model.elements for f in e.flags}
     for w in model.warnings:
-        lines.append(f"warning: {w}")
+        if w not in flag_texts:          # flags are already summarised above
+            lines.append(f"warning: {w}")
     return "\n".join(lines)
+
+
+def _flag_counts(model) -> dict[str, Counter]:
+    """Element flags with their slice indices stripped, counted per element."""
+    out: dict[str, Counter] = {}
+    for e in model.elements:
+        for f in e.flags:
+            head = f.split(":", 1)[0]
+            out.setdefault(e.name, Counter())[head] += 1
+    return out
 
 
 def _pset_value(element, key):
@@ -239,6 +253,7 @@ def run_twin(input_path, output, *, report=None, mesh=None, slices=20, pier_slic
     write_ifc(model, out, schema=schema, progress=progress)
     t_ifc = time.perf_counter() - t1
     timings = {"load": t_load, **model.timings, "write_ifc": t_ifc}
+    timings["wall"] = time.perf_counter() - t0
     if mesh:
         from . import mesh as meshio
         mpath = _require_parent(mesh, "mesh")
@@ -310,7 +325,7 @@ def cmd_demo(args) -> int:
     model, timings, n = run_twin(str(clusters_dir), ifc_path, report=out / "twin_report.json",
                                  mesh=out / f"{args.preset}.obj", progress=progress)
     model.timings = timings
-    t_twin = sum(timings.values())
+    t_twin = timings["wall"]
     result = run_evaluation(ifc_path, str(clusters_dir), truth_dir=clusters_dir / "truth",
                             json_path=out / "evaluation.json", report_path=out / "evaluation.md",
                             histogram_path=out / "c2c_histogram.png", ply_path=out / "c2c_real.ply",

@@ -66,14 +66,29 @@ def _outline(points: np.ndarray, bottom: float, top: float, alpha: float | None,
     return full, "all_points"
 
 
-def fit_piercap(cluster: Cluster, *, alpha: float | None = None) -> Element:
+def side_top(z: np.ndarray) -> float:
+    """Where the scanned side faces of a cap end (its top edge when the top face is hidden).
+
+    The girders or the deck shadow the top of the sides, so the points thin out towards the top
+    edge and a percentile lies centimetres below it: the robust maximum (the k-th highest height,
+    k = 0.03 % of the points, at least 3) is used; stray points were removed before (twin()).
+    """
+    z = np.asarray(z, dtype=np.float64)
+    k = int(min(len(z), max(3, round(3e-4 * len(z)))))
+    return float(np.partition(z, len(z) - k)[len(z) - k])
+
+
+def fit_piercap(cluster: Cluster, *, alpha: float | None = None,
+                ceiling: float | None = None) -> Element:
     """Fit a pier cap cluster as one vertical extrusion of its plan outline (kind "piercap").
 
     ``alpha`` is the concave hull's maximum boundary edge length in metres (``None`` = adaptive,
     a few cm on dense scans; see :mod:`.hull`).  Pset_PierCapProperties: Area (m2), Height (m),
     PointCount, BottomElevation, TopElevation (m, local frame), Length and Width (m, along and
-    across the principal axis of the outline), OutlineSource.  Raises FitError for too few or
-    degenerate points.
+    across the principal axis of the outline), OutlineSource, TopSource.  When the top face was not
+    scanned the top is where the side faces end (:func:`side_top`); ``ceiling`` (the deck soffit
+    above the cap, m, from twin()) replaces it when it lies within 0.15 m above: the cap meets the
+    deck there.  Raises FitError for too few or degenerate points.
     """
     where = cluster.source or cluster.name
     pts = cluster.points
@@ -85,6 +100,13 @@ def fit_piercap(cluster: Cluster, *, alpha: float | None = None) -> Element:
                        where=where)
     bottom, bottom_face = face_level(pts[:, 2], "bottom")
     top, top_face = face_level(pts[:, 2], "top")
+    top_source = "top_face" if top_face else "percentile"
+    if not top_face:
+        edge = side_top(pts[:, 2])
+        if edge > bottom:
+            top, top_source = edge, "side_faces"
+        if ceiling is not None and np.isfinite(ceiling) and top - 0.05 <= ceiling <= top + 0.15:
+            top, top_source = float(ceiling), "deck_soffit"
     height = top - bottom
     if height <= 0.01:
         raise FitError(f"pier cap {cluster.name}: the points have no height ({height:.3f} m)",
@@ -115,7 +137,7 @@ def fit_piercap(cluster: Cluster, *, alpha: float | None = None) -> Element:
         "Area": float(profile.area), "Height": float(height), "PointCount": int(len(pts)),
         "BottomElevation": float(bottom), "TopElevation": float(top),
         "Length": float(np.ptp(local[:, 0])), "Width": float(np.ptp(local[:, 1])),
-        "OutlineSource": source, "BottomFaceScanned": bool(bottom_face),
+        "OutlineSource": source, "TopSource": top_source, "BottomFaceScanned": bool(bottom_face),
         "TopFaceScanned": bool(top_face), "HullLength": float(hull.length),
     }
     return Element(kind="piercap", name=cluster.name, cluster=cluster.name, solids=[solid],

@@ -16,10 +16,11 @@ from ..clusters import LABELS, Cluster, ClusterSet
 from ..errors import Cancelled, FitError
 from ..model import BridgeModel, Element
 from ..progress import ProgressCallback, report
+from .outliers import OutlierResult, find_outliers
 from .piercap import face_level, fit_piercap
 from .slab import SlabAlignment, fit_slab_with_alignment
 
-__all__ = ["twin", "slab_context", "girder_context", "SlabSoffit"]
+__all__ = ["twin", "slab_context", "girder_context", "SlabSoffit", "filter_clusters"]
 
 #: Supports (pier caps / piers) closer than this along the alignment are one support (m).
 SUPPORT_MERGE = 3.0
@@ -125,6 +126,18 @@ def _nearest_context(cluster: Cluster, contexts: list[dict]) -> dict | None:
     return best
 
 
+def _ceiling(cluster: Cluster, ctx: dict | None) -> float | None:
+    """The lowest deck soffit above the plan footprint of ``cluster`` (None off the deck)."""
+    if ctx is None or cluster.n_points < 10:
+        return None
+    step = max(1, cluster.n_points // 400)
+    z = ctx["slab_soffit"](cluster.points[::step, :2])
+    z = z[np.isfinite(z)]
+    if len(z) < 0.5 * len(cluster.points[::step]):
+        return None
+    return float(np.percentile(z, 5))
+
+
 def girder_context(cluster: Cluster, ctx: dict | None) -> dict | None:
     """The slab context plus this girder's ``span_length`` and ``depth`` (slab soffit above the
     girder's bottom face at its middle, m), the keys :func:`fit_girder` reads."""
@@ -153,21 +166,50 @@ def girder_context(cluster: Cluster, ctx: dict | None) -> dict | None:
     return out
 
 
+#: Property set recording the stray-point filter of every element.
+FILTER_PSET = "BridgeTwin_PointFilter"
+
+
+def filter_clusters(clusters: ClusterSet) -> tuple[ClusterSet, dict[str, OutlierResult]]:
+    """The clusters without their stray points (:func:`.outliers.find_outliers` on each), and the
+    filter result per cluster name.  Clusters that lose nothing are passed through unchanged."""
+    out, results = [], {}
+    for c in clusters:
+        if c.label not in LABELS:
+            out.append(c)
+            continue
+        res = find_outliers(c.points)
+        results[c.name] = res
+        if res.removed and res.keep.sum() >= 10:
+            out.append(Cluster(label=c.label, name=c.name, points=c.points[res.keep], source=c.source))
+        else:
+            out.append(c)
+    filtered = ClusterSet(out, origin=clusters.origin, units=clusters.units, source=clusters.source,
+                          skipped=clusters.skipped, warnings=clusters.warnings)
+    return filtered, results
+
+
 def twin(clusters: ClusterSet, *, slices: int = 20, pier_slices: int = 20,
          alpha: float | None = None, seed: int = 0, progress: ProgressCallback | None = None,
-         name: str | None = None) -> BridgeModel:
+         name: str | None = None, remove_outliers: bool = True) -> BridgeModel:
     """Fit every cluster of ``clusters`` and return the bridge model (paper 3.3-3.4).
 
     ``slices``: deck slab slices; ``pier_slices``: slices of sliced piers; ``alpha``: the concave
     hull's maximum boundary edge length in metres for every outline (``None`` = adaptive, a few cm
     on dense scans); ``seed``: the slab's random 10 % sample.  ``progress("twin", fraction)`` is
     called after every element (fraction by points); it may raise Cancelled.  A cluster that cannot
-    be fitted raises FitError naming the cluster and its source file.
+    be fitted raises FitError naming the cluster and its source file.  ``remove_outliers``: drop
+    every cluster's stray points (mixed pixels, detached pieces; :mod:`.outliers`) before fitting;
+    the counts are in each element's ``BridgeTwin_PointFilter`` pset and one warning line.
     """
     t_start = time.perf_counter()
     if len(clusters) == 0:
         raise FitError("there are no clusters to fit", where=clusters.source or None,
                        hint="the input needs labelled slab / piercap / pier / girder clusters")
+    filtered: dict[str, OutlierResult] = {}
+    if remove_outliers:
+        clusters, filtered = filter_clusters(clusters)
+    t_filter = time.perf_counter() - t_start
     fit_pier = _optional("pier", "fit_pier")
     fit_girder = _optional("girder", "fit_girder")
     total_points = max(clusters.n_points, 1)
@@ -218,7 +260,9 @@ def twin(clusters: ClusterSet, *, slices: int = 20, pier_slices: int = 20,
         el, al, profiles = holder["ctx"]
         contexts.append(slab_context(el, al, profiles, supports))
     for c in clusters.by_label("piercap"):
-        elements.append(run(c, lambda c=c: fit_piercap(c, alpha=alpha)))
+        ceiling = _ceiling(c, _nearest_context(c, contexts))
+        elements.append(run(c, lambda c=c, ceiling=ceiling: fit_piercap(c, alpha=alpha,
+                                                                         ceiling=ceiling)))
     for c in clusters.by_label("pier"):
         if fit_pier is None:
             warnings.append(f"pier cluster {c.name!r} skipped: the pier fitter is not available")
@@ -236,10 +280,23 @@ def twin(clusters: ClusterSet, *, slices: int = 20, pier_slices: int = 20,
     for c in clusters:
         if c.label not in LABELS:
             warnings.append(f"cluster {c.name!r} has label {c.label!r}, which is not fitted")
+    removed = []
+    for el in elements:
+        res = filtered.get(el.cluster)
+        if res is not None:
+            el.psets[FILTER_PSET] = {"StrayPointsRemoved": res.removed, "IsolatedPoints": res.isolated,
+                                     "DetachedPoints": res.detached}
+            if res.removed:
+                removed.append(f"{el.name} {res.removed}")
+    if removed:
+        warnings.append("stray points removed before fitting (mixed pixels / detached): "
+                        + ", ".join(removed))
     for el in elements:
         for f in el.flags:
             warnings.append(f"{el.name}: {f}")
     timings = {k: v for k, v in timings.items() if clusters.by_label(k)}
+    if remove_outliers:
+        timings["outliers"] = t_filter
     timings["total"] = time.perf_counter() - t_start
     report(progress, "twin", 1.0)
     src = clusters.source or ""
@@ -248,5 +305,6 @@ def twin(clusters: ClusterSet, *, slices: int = 20, pier_slices: int = 20,
         elements=elements, origin=clusters.origin.copy(), name=model_name, source=src,
         parameters={"slices": int(slices), "pier_slices": int(pier_slices),
                     "alpha": float(alpha) if alpha is not None else "adaptive",
-                    "seed": int(seed), "sample_fraction": 0.1},
+                    "seed": int(seed), "sample_fraction": 0.1,
+                    "remove_outliers": bool(remove_outliers)},
         timings=timings, warnings=warnings)
