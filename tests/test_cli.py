@@ -82,3 +82,12 @@ def test_console_script_exit_status_without_traceback(tmp_path):
                           capture_output=True, text=True)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and str(tmp_path) in proc.stderr
+
+
+def test_public_api_runs_the_whole_job(mini, tmp_path):
+    import bridgetwin_core as bt
+    clusters = bt.load_clusters(mini)
+    model = bt.twin(clusters, slices=8, pier_slices=6)
+    path = bt.write_ifc(model, tmp_path / "api.ifc")
+    assert {e.kind for e in model.elements} == {"slab", "pier", "piercap", "girder"}
+    assert len(ifcopenshell.open(str(path)).by_type("IfcBridgePart")) == 2
