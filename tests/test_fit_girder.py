@@ -140,3 +140,70 @@ def test_context_depth_with_a_haunch_still_picks_the_section():
     pts, _ = scan_girder(get_section("SY3").profile, 30.0, 6000, rng, mode="soffit_web")
     p = fit_girder(Cluster("girder", "g", pts), context={"depth": 1.75}).psets["Pset_GirderProperties"]
     assert p["GirderType"] == "SY3"                    # 5 cm haunch: not SY4 (1.8 m), not SY2
+
+
+def _axis_angle_deg(a, b):
+    return float(np.degrees(np.arccos(min(1.0, abs(float(a @ b))))))
+
+
+@pytest.mark.parametrize("mode", ["full", "one_side"])
+def test_placement_is_exact_despite_skewed_coverage_and_strays(mode):
+    """The scan covers the two sides unevenly along the girder (so the principal direction of
+    the points is off the axis) and carries strays: far mixed pixels, a clump of points past the
+    end.  The soffit centre line must still be on the true one within a few mm."""
+    rng = np.random.default_rng(41 + len(mode))
+    sec = get_section("WF50G")
+    length = 22.0
+    pts, t = scan_girder(sec.profile, length, 20000, rng, mode=mode, slope=0.015)
+    rel = pts - START
+    s = rel @ t
+    h = np.cross([0.0, 0.0, 1.0], t)
+    h /= np.linalg.norm(h)
+    across = rel @ h
+    frac = s / length
+    keep_p = np.where(across > 0, 0.15 + 0.85 * frac, 1.0 - 0.85 * frac)
+    pts = pts[rng.uniform(0, 1, len(pts)) < keep_p]
+    far = START + rng.uniform([-3, -3, -2], [25, 6, 3], (15, 3))
+    past_end = START + (length + 0.8) * t + rng.normal(0, 0.05, (12, 3))
+    el = fit_girder(Cluster("girder", "g", np.vstack([pts, far, past_end])))
+    p = el.psets["Pset_GirderProperties"]
+    assert p["GirderType"] == "WF50G"
+    solid, = el.solids
+    assert np.linalg.norm(solid.origin - START) < 0.006
+    end = solid.to_world([0.0, 0.0, solid.depth])
+    assert np.linalg.norm(end - (START + length * t)) < 0.006
+    assert _axis_angle_deg(solid.z_axis, t) < 0.02
+    assert p["Slope"] == pytest.approx(0.015, abs=2e-4)
+    assert p["Length"] == pytest.approx(length, abs=0.02)
+
+
+def test_context_depth_shallower_than_the_visible_girder_is_ignored():
+    rng = np.random.default_rng(43)
+    pts, _ = scan_girder(get_section("WF42G").profile, 25.0, 8000, rng, mode="one_side")
+    el = fit_girder(Cluster("girder", "g", pts), context={"depth": 0.95, "span_length": 25.5})
+    assert el.psets["Pset_GirderProperties"]["GirderType"] == "WF42G"
+    assert "girder_context_depth_ignored" in el.flags
+
+
+def test_a_wrong_context_depth_cannot_overturn_a_clearly_better_match():
+    rng = np.random.default_rng(44)
+    pts, _ = scan_girder(get_section("AASHTO Type IV").profile, 26.0, 8000, rng, mode="full")
+    # 19 cm deeper than the section: a poor slab soffit estimate
+    p = fit_girder(Cluster("girder", "g", pts), context={"depth": 1.565}).psets["Pset_GirderProperties"]
+    assert p["GirderType"] == "AASHTO Type IV"
+
+
+def test_preferred_section_settles_a_girder_whose_top_is_hidden():
+    """A Y6 whose web is seen only up to 0.9 m looks like any Y beam of 0.9 m or more; the
+    section its neighbours matched is taken when it explains the points."""
+    rng = np.random.default_rng(45)
+    pts, t = scan_girder(get_section("Y6").profile, 18.0, 8000, rng, mode="full")
+    rel = pts - START
+    v = np.cross(t, np.cross([0.0, 0.0, 1.0], t) / np.linalg.norm(np.cross([0.0, 0.0, 1.0], t)))
+    pts = pts[rel @ v < 0.9]
+    el = fit_girder(Cluster("girder", "g", pts), context={"preferred_sections": ["Y6"]})
+    assert el.psets["Pset_GirderProperties"]["GirderType"] == "Y6"
+    # a preferred section that does not fit is not taken
+    el = fit_girder(Cluster("girder", "g", pts), context={"preferred_sections": ["AASHTO Type IV"]})
+    assert el.psets["Pset_GirderProperties"]["GirderType"].startswith("Y")
+    assert "girder_preferred_section" not in el.flags

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 import shapely
-from shapely.geometry import LineString, Point, box
+from shapely.geometry import LineString, Point, Polygon, box
 
 from bridgetwin_core.clusters import Cluster
 from bridgetwin_core.errors import FitError
@@ -160,3 +160,67 @@ def test_too_few_or_degenerate_points_raise_fit_error():
         fit_pier(Cluster("pier", "p", line))
     with pytest.raises(FitError, match="slices"):
         fit_pier(Cluster("pier", "p", rng.normal(size=(500, 3))), slices=0)
+
+
+def _far_strays(rng, centre, n):
+    """Mixed pixels: single points 2-7 m away from the pier, at random heights."""
+    ang = rng.uniform(0, 2 * np.pi, n)
+    dist = rng.uniform(2.0, 7.0, n)
+    return np.column_stack([centre[0] + dist * np.cos(ang), centre[1] + dist * np.sin(ang),
+                            rng.uniform(1.0, 4.5, n)])
+
+
+@pytest.mark.parametrize("seed", [31, 32, 33])
+def test_sparse_two_sided_rectangular_pier_with_far_strays(seed):
+    """~1.5k points of a 0.68 x 0.51 m pier seen from two sides (as on the 'mini' preset), plus
+    strays metres away: quadrilateral, and its faces where the scan put them."""
+    rng = np.random.default_rng(seed)
+    rect = shapely.affinity.rotate(box(10.0, 4.6, 10.68, 5.11), 72, origin="centroid")
+    pts = scan_prism(rect, 1.0, 4.33, 2200, rng, views=(-100, -10))
+    pts = np.vstack([pts, _far_strays(rng, np.asarray(rect.centroid.coords[0]), 9)])
+    assert 1300 < len(pts) < 1800
+    el = fit_pier(Cluster("pier", "pier_2", pts))
+    ps = el.psets["Pset_PierShape"]
+    assert ps["ShapeClass"] == "quadrilateral"
+    assert ps["StrayPointsDropped"] >= 9
+    assert "pier_strays_dropped" in el.flags
+    for sp, solid in zip(el.slice_properties, el.solids):
+        assert sp["Area"] == pytest.approx(rect.area, rel=0.04)
+        ring = solid.profile.points + solid.origin[:2]
+        # every corner within 2 cm of the true rectangle's boundary, the whole ring inside 3 cm
+        d = shapely.distance(shapely.points(ring), rect.exterior)
+        assert d.max() < 0.03
+    top = max(s.origin[2] + s.depth for s in el.solids)
+    assert el.solids[0].origin[2] == pytest.approx(1.0, abs=0.02)
+    assert top == pytest.approx(4.33, abs=0.03)
+
+
+def test_sparse_two_sided_circular_pier_with_far_strays_stays_circular():
+    rng = np.random.default_rng(34)
+    pts, _ = scan_cylinder(0.29, 3.3, 2400, rng, views=(-90, -20), base=(11.26, 2.02, 1.0))
+    pts = np.vstack([pts, _far_strays(rng, (11.26, 2.02), 6)])
+    el = fit_pier(Cluster("pier", "pier_1", pts))
+    assert el.psets["Pset_PierShape"]["ShapeClass"] == "circular"
+    assert el.solids[0].profile.radius == pytest.approx(0.29, abs=0.01)
+    assert el.solids[0].depth == pytest.approx(3.3, abs=0.05)
+
+
+def test_wall_under_a_sloped_deck_is_cut_by_the_top_plane():
+    """A wall pier whose top follows a deck with a 4 % grade along the wall: the model's top is a
+    staircase of thin slices that follows the plane instead of a flat top at the highest point."""
+    rng = np.random.default_rng(35)
+    wall = box(0.0, 0.0, 7.0, 0.8)
+    pts = scan_prism(wall, 0.0, 6.5, 40000, rng, views=(-90, 180))
+    grade = 0.04                                   # top z = 6.0 + 0.04 x (6.0 .. 6.28)
+    pts = pts[pts[:, 2] <= 6.0 + grade * pts[:, 0]]
+    el = fit_pier(Cluster("pier", "wall", pts))
+    assert el.psets["Pset_PierShape"]["ShapeClass"] == "quadrilateral"
+    assert "pier_sloped_top" in el.flags
+    assert el.psets["Pset_PierShape"]["TopSlope"] == pytest.approx(grade, abs=0.01)
+    # the model's height over the low and the high end of the wall
+    def model_top(x):
+        tops = [s.origin[2] + s.depth for s in el.solids
+                if shapely.contains_xy(Polygon(s.profile.points + s.origin[:2]), x, 0.4)]
+        return max(tops)
+    assert model_top(0.3) == pytest.approx(6.0 + grade * 0.3, abs=0.03)
+    assert model_top(6.7) == pytest.approx(6.0 + grade * 6.7, abs=0.03)

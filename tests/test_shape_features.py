@@ -155,3 +155,19 @@ def test_degenerate_input_raises_fit_error():
         shape_features(np.column_stack([np.linspace(0, 1, 50), np.linspace(0, 2, 50)]))
     with pytest.raises(FitError):
         classify_section({"thinness": 13.0})
+
+
+def test_stray_mask_drops_strays_and_keeps_two_separate_faces():
+    from bridgetwin_core.fit.shape_features import stray_mask
+    rng = np.random.default_rng(21)
+    # two opposite faces of a 1.2 m deep pier, 3 m high, with no corner seen: two components
+    face_a = np.column_stack([rng.uniform(0, 2, 1500), np.zeros(1500), rng.uniform(0, 3, 1500)])
+    face_b = np.column_stack([rng.uniform(0, 2, 1500), np.full(1500, 1.2), rng.uniform(0, 3, 1500)])
+    body = np.vstack([face_a, face_b]) + rng.normal(0, 0.0025, (3000, 3))
+    lone = rng.uniform([5, 5, 0], [9, 9, 3], (12, 3))                  # mixed pixels metres away
+    clump = np.array([0.0, 8.0, 1.0]) + rng.normal(0, 0.02, (6, 3))     # a small detached group
+    near = np.array([[1.0, -0.6, 1.5], [1.5, 1.9, 2.0]])                # single points just off
+    mask = stray_mask(np.vstack([body, lone, clump, near]))
+    assert mask[:3000].mean() > 0.995
+    assert not mask[3000:].any()
+    assert stray_mask(body[:15]).all()                                  # too few to judge: keep all

@@ -3,26 +3,35 @@
 The paper picks the precast section from three scalars (span length, bottom flange width, web
 depth).  Here the measured cross-section itself is matched:
 
-1. **Axis**: the horizontal direction is the principal direction of the XY projection; the slope is
-   a robust line through the soffit (lowest points per station), so a one-sided scan does not tilt
-   the axis.  The frame is ``t`` along the girder, ``h`` horizontal across, ``v = t x h`` up.
-2. **Measures**: the soffit level (a robust mode of the lowest band), the bottom flange width (extent
-   of the points in the lowest 10 cm), the visible depth (soffit to the highest points; the girder
-   top is hidden under the slab) and the length along the axis (or ``context["span_length"]``).
-3. **Matching**: all points, projected into the cross-section plane relative to the soffit centre,
-   are compared with every catalogue outline (densely sampled, a cKDTree each): a translation-only
-   ICP (a few steps) and then the trimmed mean point-to-outline distance (the lowest 90 %, robust
-   to clutter) is the match residual.  Hidden parts cost nothing, so a scan of one side only, or of
-   the soffit and one web, still matches.  Ties between sections that agree on the visible part
-   (BT-54/63/72 share their lower 1.2 m) are broken by a depth term - the web of a candidate should
-   be visible up to its top (the top flange may hide under the slab): a web top more than 5 cm above
-   the highest visible point costs 0.05 m per m; when the context gives the depth (slab soffit
-   above the girder soffit) that replaces it: deeper than it + 2 cm costs 0.5 m per m, shallower
-   (a haunch) 0.05 m per m - and a weak span-to-depth plausibility term (outside 10-30: 2 mm per
-   unit).
-4. The best section within ``tolerance`` (mean residual, m) is placed at the start bottom-middle point
-   and extruded to the end point along the axis.  Otherwise stacked slices of the measured section
-   along the axis (``girder_catalogue_fallback``).
+1. **Axis**: the horizontal direction starts as the principal direction of the XY projection and
+   is turned onto the centre line of the soffit band (per station the middle of the lowest
+   points' extent across: unlike the principal direction it is not pulled by uneven coverage of
+   the two sides); the slope is a robust line through the soffit (lowest points per station), so a
+   one-sided scan does not tilt the axis.  The frame is ``t`` along the girder, ``h`` horizontal
+   across, ``v = t x h`` up.
+2. **Measures**: the soffit level (a robust mode of the lowest band), the bottom flange width
+   (extent of the points in the lowest 10 cm), the visible depth (soffit to the 90th percentile of
+   the per-station tops; the girder top is hidden under the slab) and the length.
+3. **Matching**: the points, projected into the cross-section plane relative to the soffit centre,
+   are compared with every catalogue outline (densely sampled, a cKDTree each, cached): a
+   translation-only ICP (a few steps) and then the trimmed mean point-to-outline distance (the
+   lowest 90 %, robust to clutter) is the match residual.  Coarse to fine: every candidate on
+   COARSE_POINTS points, the best FINE_CANDIDATES on MATCH_POINTS.  Hidden parts cost nothing, so a
+   scan of one side only, or of the soffit and one web, still matches.  Among the sections that
+   explain the points about equally well (residual within 1.5 x the best + 2 mm, inliers within 3
+   points of the best) ties are broken by a depth term - the web of a candidate should be visible
+   up to its top: a web top more than 5 cm above the highest visible point costs 0.05 m per m;
+   when the context gives the depth (slab soffit above the girder soffit) that replaces it: deeper
+   than it + 2 cm costs 0.5 m per m, shallower (a haunch) 0.05 m per m; a context depth the girder
+   is visibly deeper than is ignored - and a weak span-to-depth plausibility term (outside 10-30:
+   2 mm per unit).  ``context["preferred_sections"]`` (e.g. what the neighbours matched) wins when
+   it explains the points nearly as well.
+4. **Placement**: the best section within ``tolerance`` is placed exactly by
+   :func:`refine_placement` (a point-to-outline ICP whose offset varies linearly along the girder:
+   soffit centre, plan direction and slope); its ends are the first and last points on the placed
+   outline (strays beyond the ends are ignored).  It is extruded from the start bottom-middle point
+   to the end point.  Otherwise stacked slices of the measured section along the axis
+   (``girder_catalogue_fallback``).
 """
 
 from __future__ import annotations
@@ -42,7 +51,12 @@ from .shape_features import ring_area, section_polygon
 #: Fewest points a girder cluster may have.
 MIN_POINTS = 200
 #: Points used for matching (a random, reproducible subsample).
-MATCH_POINTS = 4000
+MATCH_POINTS = 3000
+#: Points every candidate is first scored on; the best FINE_CANDIDATES are scored on MATCH_POINTS.
+COARSE_POINTS = 800
+FINE_CANDIDATES = 3
+#: Most points the placement refinement (:func:`refine_placement`) uses.
+PLACEMENT_POINTS = 8000
 #: Spacing of the sampled catalogue outlines (m).
 OUTLINE_SPACING = 0.005
 #: Plausible span / depth ratios of precast girders (AASHTO LRFD 2.5.2.6.3 gives ~0.045 L minimum depth).
@@ -57,6 +71,15 @@ INLIER_DISTANCE = 0.03
 #: than that (+2 cm) would reach into the slab; a shallower one needs a haunch (usually 2-5 cm).
 CONTEXT_DEEPER_WEIGHT = 0.5
 CONTEXT_SHALLOWER_WEIGHT = 0.05
+#: Sections explain the points equally well (and the depth / span terms choose) when their
+#: residual is within EQUIVALENT_RATIO x the best + EQUIVALENT_ABS (m) and their inlier share
+#: within EQUIVALENT_INLIERS of the best.
+EQUIVALENT_RATIO = 1.5
+EQUIVALENT_ABS = 0.002
+EQUIVALENT_INLIERS = 0.03
+#: A girder seen deeper than the context's depth by more than this (m) contradicts the context:
+#: the context depth is ignored (flag ``girder_context_depth_ignored``).
+CONTEXT_DEPTH_SLACK = 0.03
 
 
 def _where(cluster: Cluster) -> str:
@@ -64,15 +87,32 @@ def _where(cluster: Cluster) -> str:
 
 
 @lru_cache(maxsize=256)
-def _outline_tree(name: str, key: bytes) -> tuple[cKDTree, np.ndarray]:
+def _outline_data(name: str, key: bytes) -> tuple[cKDTree, np.ndarray, np.ndarray]:
+    """KD-tree, samples every OUTLINE_SPACING and their outward unit normals of a CCW/CW outline."""
     ring = np.frombuffer(key, dtype=np.float64).reshape(-1, 2)
+    if ring_area(ring) < 0:
+        ring = ring[::-1]
     nxt = np.roll(ring, -1, axis=0)
-    parts = []
-    for a, b in zip(ring, nxt):
-        n = max(1, int(np.ceil(np.linalg.norm(b - a) / OUTLINE_SPACING)))
-        parts.append(a + np.outer(np.arange(n) / n, b - a))
-    samples = np.vstack(parts)
-    return cKDTree(samples), samples
+    seg = nxt - ring
+    lens = np.linalg.norm(seg, axis=1)
+    keep = lens > 1e-12
+    ring, seg, lens = ring[keep], seg[keep], lens[keep]
+    k = np.maximum(1, np.ceil(lens / OUTLINE_SPACING).astype(int))
+    edge = np.repeat(np.arange(len(ring)), k)
+    frac = (np.arange(k.sum()) - np.repeat(np.cumsum(k) - k, k)) / np.repeat(k, k)
+    samples = ring[edge] + frac[:, None] * seg[edge]
+    u = seg / lens[:, None]
+    normals = np.column_stack([u[:, 1], -u[:, 0]])[edge]          # outward for a CCW ring
+    return cKDTree(samples), samples, normals
+
+
+def _outline_tree(name: str, key: bytes) -> tuple[cKDTree, np.ndarray]:
+    tree, samples, _ = _outline_data(name, key)
+    return tree, samples
+
+
+def _section_key(section: GirderSection) -> bytes:
+    return np.ascontiguousarray(section.profile, dtype=np.float64).tobytes()
 
 
 def web_top_height(profile: np.ndarray) -> float:
@@ -101,7 +141,7 @@ def web_top_height(profile: np.ndarray) -> float:
 
 def outline_samples(section: GirderSection) -> np.ndarray:
     """Points every 5 mm along the section's profile outline (soffit-centre frame)."""
-    return _outline_tree(section.name, np.ascontiguousarray(section.profile, dtype=np.float64).tobytes())[1]
+    return _outline_tree(section.name, _section_key(section))[1]
 
 
 def match_section(points2d: np.ndarray, section: GirderSection, *, iterations: int = 5,
@@ -112,8 +152,7 @@ def match_section(points2d: np.ndarray, section: GirderSection, *, iterations: i
     ``(residual m, shift, inlier_fraction)``: ``points + shift`` sit on the outline, and
     ``inlier_fraction`` is the share of points within :data:`INLIER_DISTANCE` of it.
     """
-    tree, samples = _outline_tree(section.name,
-                                  np.ascontiguousarray(section.profile, dtype=np.float64).tobytes())
+    tree, samples = _outline_tree(section.name, _section_key(section))
     shift = np.zeros(2)
     for _ in range(iterations):
         d, i = tree.query(points2d + shift)
@@ -129,6 +168,73 @@ def match_section(points2d: np.ndarray, section: GirderSection, *, iterations: i
     d = np.sort(d)
     residual = float(d[: max(1, int(0.9 * len(d)))].mean())
     return residual, shift, inliers
+
+
+def refine_placement(section: GirderSection, s: np.ndarray, points2d: np.ndarray, *,
+                     iterations: int = 12, max_points: int = PLACEMENT_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """Exact placement of ``section`` along a girder: a point-to-outline ICP whose offset varies
+    linearly along the girder.
+
+    ``s``: station of every point along the provisional axis relative to a reference station
+    (the middle, m); ``points2d``: the points in the provisional section plane, already shifted
+    so the section's soffit centre is about at the origin.  The model is ``points2d - (a + b * s)``
+    on the outline; ``a`` corrects the
+    soffit centre, ``b`` the axis direction (across: plan angle, up: slope).  Point-to-line
+    residuals (the outline normal at the nearest outline sample), trimmed to the points within
+    max(2 cm, 3 x median) of the outline, so clutter and the hidden faces do not pull; a small
+    ridge term keeps an unobserved direction (a soffit-only scan cannot see the across offset)
+    at zero.  Returns ``(a (2,), b (2,))``.
+    """
+    tree, samples, normals = _outline_data(section.name, _section_key(section))
+    if len(s) > max_points:
+        sel = np.random.default_rng(54321).choice(len(s), max_points, replace=False)
+        s, points2d = s[sel], points2d[sel]
+    scale = max(float(np.abs(s).max()), 1e-6)
+    u = s / scale                                         # stations scaled to [-1, 1]
+    params = np.zeros(4)                                  # a_h, b_h, a_v, b_v (b per unit u)
+    for _ in range(iterations):
+        off = np.column_stack([params[0] + params[1] * u, params[2] + params[3] * u])
+        p = points2d - off
+        d, i = tree.query(p)
+        inl = d <= max(0.02, 3.0 * float(np.median(d)))
+        if inl.sum() < 20:
+            break
+        n = normals[i[inl]]
+        r = ((p[inl] - samples[i[inl]]) * n).sum(axis=1)  # signed point-to-line distance
+        uu = u[inl]
+        jac = np.column_stack([n[:, 0], n[:, 0] * uu, n[:, 1], n[:, 1] * uu])
+        ata = jac.T @ jac + 1e-3 * len(jac) * 1e-3 * np.eye(4)
+        step = np.linalg.solve(ata, jac.T @ r)
+        step = np.clip(step, -0.1, 0.1)
+        params = params + step
+        if np.abs(step).max() < 2e-5:
+            break
+    a = np.array([params[0], params[2]])
+    b = np.array([params[1], params[3]]) / scale
+    return a, b
+
+
+def _girder_ends(section: GirderSection, s: np.ndarray, points2d: np.ndarray, a: np.ndarray,
+                 b: np.ndarray, s_mid: float, *, margin: float = 1.0, gap: float = 0.5
+                 ) -> tuple[float, float]:
+    """First and last station of the points on the placed outline (within 3 cm): strays beyond
+    the ends (mixed pixels, a pier cap's points) do not lengthen the girder.  A run of points
+    separated from the rest by more than ``gap`` m at an end is dropped too."""
+    tree, _, _ = _outline_data(section.name, _section_key(section))
+    lo, hi = float(s.min()), float(s.max())
+    ends = []
+    for sel in (np.flatnonzero(s <= lo + margin), np.flatnonzero(s >= hi - margin)):
+        off = a + np.outer(s[sel] - s_mid, b)
+        d, _ = tree.query(points2d[sel] - off, distance_upper_bound=0.03)
+        ends.append(np.sort(s[sel][np.isfinite(d)]))
+    first, last = ends
+    if len(first) == 0 or len(last) == 0:
+        return lo, hi
+    gaps = np.flatnonzero(np.diff(first) > gap)
+    s0 = float(first[gaps[-1] + 1]) if len(gaps) else float(first[0])
+    gaps = np.flatnonzero(np.diff(last) > gap)
+    s1 = float(last[gaps[0]]) if len(gaps) else float(last[-1])
+    return (s0, s1) if s1 - s0 > 0.5 * (hi - lo) else (lo, hi)
 
 
 def _robust_line(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
@@ -160,26 +266,48 @@ def girder_frame(points: np.ndarray) -> dict:
     sh = xy @ d
     cross = xy @ np.array([-d[1], d[0]])
     run = float(np.ptp(sh))
-    if run < 1.0 or run < 2.0 * float(np.ptp(cross)):
-        raise FitError(f"the cluster is not elongated ({run:.2f} m long, {np.ptp(cross):.2f} m wide); "
+    lo, hi = np.quantile(sh, [0.005, 0.995])
+    clo, chi = np.quantile(cross, [0.005, 0.995])       # strays do not make a girder wide
+    if run < 1.0 or hi - lo < 2.0 * (chi - clo):
+        raise FitError(f"the cluster is not elongated ({hi - lo:.2f} m long, {chi - clo:.2f} m wide); "
                        "a girder runs along the span")
-    # soffit line: per station the lowest band's median height
-    n_bins = int(np.clip(run / 0.5, 4, 40))
-    edges = np.linspace(sh.min(), sh.max(), n_bins + 1)
-    idx = np.clip(np.searchsorted(edges, sh, side="right") - 1, 0, n_bins - 1)
+    # soffit line: per station the lowest band's median height and the middle of its extent
+    # across (the bottom flange is seen whole from below: unlike the principal direction of all
+    # the points, its centre line is not pulled by uneven coverage of the two sides)
     z = points[:, 2]
-    st, zs = [], []
-    order = np.argsort(idx, kind="stable")
-    bounds = np.searchsorted(idx[order], np.arange(n_bins + 1))
-    for b in range(n_bins):
-        sel = order[bounds[b]:bounds[b + 1]]
-        if len(sel) < 10:
-            continue
-        zb = z[sel]
-        low = zb <= np.quantile(zb, 0.02) + 0.03
-        st.append(float(sh[sel].mean()))
-        zs.append(float(np.median(zb[low])))
-    slope = _robust_line(np.array(st), np.array(zs))[1] if len(st) >= 2 else 0.0
+    slope = 0.0
+    for _ in range(2):
+        sh = xy @ d
+        perp = np.array([-d[1], d[0]])
+        cross = xy @ perp
+        n_bins = int(np.clip(run / 0.5, 4, 40))
+        edges = np.linspace(sh.min(), sh.max(), n_bins + 1)
+        idx = np.clip(np.searchsorted(edges, sh, side="right") - 1, 0, n_bins - 1)
+        st, zs, cs = [], [], []
+        order = np.argsort(idx, kind="stable")
+        bounds = np.searchsorted(idx[order], np.arange(n_bins + 1))
+        for b in range(n_bins):
+            sel = order[bounds[b]:bounds[b + 1]]
+            if len(sel) < 10:
+                continue
+            zb = z[sel]
+            low = zb <= np.quantile(zb, 0.02) + 0.03
+            st.append(float(sh[sel].mean()))
+            zs.append(float(np.median(zb[low])))
+            cl, ch = np.quantile(cross[sel][low], [0.02, 0.98]) if low.sum() >= 10 else (np.nan, np.nan)
+            cs.append(0.5 * (cl + ch))
+        st_a, cs_a = np.array(st), np.array(cs)
+        slope = _robust_line(st_a, np.array(zs))[1] if len(st) >= 2 else 0.0
+        good = np.isfinite(cs_a)
+        if good.sum() < 4:
+            break
+        turn = _robust_line(st_a[good], cs_a[good])[1]
+        if abs(turn) > 0.05:                       # implausible (> 3 degrees): keep the PCA axis
+            break
+        d = d + turn * perp
+        d /= np.linalg.norm(d)
+        if abs(turn) < 1e-5:
+            break
     t = np.array([d[0], d[1], slope])
     t /= np.linalg.norm(t)
     h = np.cross([0.0, 0.0, 1.0], t)
@@ -188,7 +316,23 @@ def girder_frame(points: np.ndarray) -> dict:
     return {"c": c, "t": t, "h": h, "v": v, "slope": float(slope)}
 
 
-def _measure(sx: np.ndarray, sy: np.ndarray) -> dict:
+def _visible_top(s: np.ndarray, sy: np.ndarray, *, station: float = 0.5, rank: int = 3) -> float:
+    """Highest visible level of a girder's section: per 0.5 m station the ``rank``-th highest
+    point (a stray above is not the top), and of those the 90th percentile: the top of a web is
+    often seen along a few stations only (the slab overhang and diaphragms hide the rest)."""
+    k = np.floor((s - s.min()) / station).astype(np.int64)
+    order = np.lexsort((-sy, k))
+    ks = k[order]
+    first = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
+    counts = np.diff(np.r_[first, len(order)])
+    ok = counts >= 2 * rank
+    if not ok.any():
+        return float(np.quantile(sy, 0.998))
+    tops = sy[order[first[ok] + rank - 1]]
+    return float(np.quantile(tops, 0.9))
+
+
+def _measure(sx: np.ndarray, sy: np.ndarray, s: np.ndarray | None = None) -> dict:
     """Soffit level, soffit centre, bottom flange width and visible depth in the section plane."""
     y_low = float(np.quantile(sy, 0.01))
     y0 = float(np.median(sy[sy <= y_low + 0.05]))
@@ -202,7 +346,7 @@ def _measure(sx: np.ndarray, sy: np.ndarray) -> dict:
         flange = sy <= y0 + 0.10
     xl, xr = np.quantile(sx[flange], [0.005, 0.995])
     return {"y0": y0, "x0": float(0.5 * (xl + xr)), "bottom_flange_width": float(xr - xl),
-            "depth": float(np.quantile(sy, 0.998) - y0)}
+            "depth": (_visible_top(s, sy) if s is not None else float(np.quantile(sy, 0.998))) - y0}
 
 
 def rank_sections(points2d: np.ndarray, *, depth: float, bottom_flange_width: float,
@@ -212,7 +356,8 @@ def rank_sections(points2d: np.ndarray, *, depth: float, bottom_flange_width: fl
 
     ``depth`` is the visible depth, ``known_depth`` the true one when another fitter knows it (the
     slab soffit above the girder).  Returns dicts (section, residual, shift, inliers, score) sorted
-    by score (lower is better).
+    by score (lower is better).  The depth and span terms only order sections that explain the
+    points about equally well (see EQUIVALENT_RATIO); the others rank after them.
     """
     cands = [s for s in catalogue if s.has_profile]
     near = [s for s in cands
@@ -235,6 +380,16 @@ def rank_sections(points2d: np.ndarray, *, depth: float, bottom_flange_width: fl
             score += SPAN_WEIGHT * max(0.0, lo - ratio, ratio - hi)
         out.append({"section": s, "residual": residual, "shift": shift, "inliers": inliers,
                     "score": score})
+    if out:
+        # the depth and span terms only choose among sections that explain the points about
+        # equally well: a wrong context depth must not overturn a clearly better match
+        ok = [r for r in out if r["inliers"] >= 0.5] or out
+        best_res = min(r["residual"] for r in ok)
+        best_inl = max(r["inliers"] for r in ok)
+        for r in out:
+            if r["residual"] > EQUIVALENT_RATIO * best_res + EQUIVALENT_ABS or \
+                    r["inliers"] < best_inl - EQUIVALENT_INLIERS:
+                r["score"] += 1.0
     out.sort(key=lambda r: r["score"])
     return out
 
@@ -257,8 +412,11 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
     """Fit one girder cluster (one girder of one span); see the module docstring.
 
     ``alpha``: hull boundary length (m) for the fallback slices; ``slices``: fallback slice count;
-    ``context``: optional facts from other fitters, read keys: ``span_length`` (m) and ``depth``
-    (m, girder soffit to slab soffit: settles sections that differ only in their hidden top);
+    ``context``: optional facts from other fitters, read keys: ``span_length`` (m), ``depth``
+    (m, girder soffit to slab soffit: settles sections that differ only in their hidden top;
+    ignored when the girder is seen deeper than that) and ``preferred_sections`` (names, e.g. the
+    section most girders of the span matched: taken when it explains the points within 1.5 x the
+    best residual + 2 mm, flag ``girder_preferred_section``);
     ``catalogue``: sections to match (default: the shipped catalogue; those without profiles are
     skipped); ``tolerance``: largest mean match residual (m) accepted; ``min_inliers``: smallest
     share of the points that must lie within 3 cm of the section outline.  Both must hold: the mean
@@ -290,20 +448,41 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
     if np.ptp(sy) < 0.05:
         raise FitError(f"girder {cluster.name!r} has no depth ({np.ptp(sy):.3f} m): only a flat "
                        "surface was scanned", where=where, hint="the cluster is degenerate")
-    m = _measure(sx, sy)
+    m = _measure(sx, sy, s)
     s0, s1 = float(s.min()), float(s.max())
     length = s1 - s0
     span = _from_context(context, "span_length") or length
     known_depth = _from_context(context, "depth")
+    flags: list[str] = []
+    if known_depth is not None and m["depth"] > known_depth + CONTEXT_DEPTH_SLACK:
+        # the girder is seen deeper than the context allows: the slab soffit estimate is off
+        known_depth = None
+        flags.append("girder_context_depth_ignored")
+    preferred = set()
+    if context and context.get("preferred_sections"):
+        preferred = {str(n) for n in context["preferred_sections"]}
     sec_pts = np.column_stack([sx - m["x0"], sy - m["y0"]])
-    if len(sec_pts) > MATCH_POINTS:
-        sel = np.random.default_rng(12345).choice(len(sec_pts), MATCH_POINTS, replace=False)
-        match_pts = sec_pts[sel]
-    else:
-        match_pts = sec_pts
+    order = np.random.default_rng(12345).permutation(len(sec_pts))[:MATCH_POINTS]
+    match_pts = sec_pts[order]                 # a reproducible random subsample (all if fewer)
     cat = tuple(load_catalogue() if catalogue is None else catalogue)
-    ranked = rank_sections(match_pts, depth=m["depth"], bottom_flange_width=m["bottom_flange_width"],
-                           span_length=span, catalogue=cat, known_depth=known_depth)
+    common = dict(depth=m["depth"], bottom_flange_width=m["bottom_flange_width"],
+                  span_length=span, known_depth=known_depth)
+    # coarse to fine: every candidate on a small subsample, the best few on the full one
+    ranked = rank_sections(match_pts[:COARSE_POINTS], catalogue=cat, **common)
+    if len(match_pts) > COARSE_POINTS and len(ranked) > 1:
+        ranked = rank_sections(match_pts, catalogue=[r["section"] for r in ranked[:FINE_CANDIDATES]],
+                               **common)
+    if preferred and ranked and ranked[0]["section"].name not in preferred:
+        # a section the neighbours agree on wins when it explains these points nearly as well
+        # (the visible part of sections of one family is often identical)
+        fits = rank_sections(match_pts, catalogue=[sec for sec in cat if sec.name in preferred],
+                             **common)
+        for r in fits:
+            if (r["residual"] <= 1.5 * ranked[0]["residual"] + 0.002
+                    and r["inliers"] >= min(ranked[0]["inliers"] - 0.02, 0.95)):
+                ranked = [r] + [q for q in ranked if q["section"].name != r["section"].name]
+                flags.append("girder_preferred_section")
+                break
     best = ranked[0] if ranked else None
     pset = {"Length": length, "Slope": fr["slope"], "BottomFlangeWidth": m["bottom_flange_width"],
             "Depth": m["depth"], "SpanLength": span}
@@ -311,19 +490,33 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
     if best is not None and best["residual"] <= tolerance and best["inliers"] >= min_inliers:
         sec: GirderSection = best["section"]
         off = np.array([m["x0"], m["y0"]]) - best["shift"]       # soffit centre in the section plane
-        start = fr["c"] + s0 * fr["t"] + off[0] * fr["h"] + off[1] * fr["v"]
+        s_mid = 0.5 * (s0 + s1)
+        a, b = refine_placement(sec, s - s_mid, np.column_stack([sx, sy]) - off)
+
+        def soffit_centre(st: float) -> np.ndarray:
+            o = off + a + b * (st - s_mid)
+            return fr["c"] + st * fr["t"] + o[0] * fr["h"] + o[1] * fr["v"]
+
+        s0, s1 = _girder_ends(sec, s, np.column_stack([sx, sy]) - off, a, b, s_mid)
+        start, end = soffit_centre(s0), soffit_centre(s1)
+        axis = end - start
+        length = float(np.linalg.norm(axis))
+        t_axis = axis / length
+        h_axis = np.cross([0.0, 0.0, 1.0], t_axis)
+        h_axis /= np.linalg.norm(h_axis)
+        pset.update(Length=length, Slope=float(t_axis[2] / np.hypot(t_axis[0], t_axis[1])))
         ring = np.asarray(sec.profile, dtype=np.float64)
         if ring_area(ring) < 0:
             ring = ring[::-1]
         prof = Profile(kind="polygon", points=ring, name=sec.name)
-        solid = Extrusion(profile=prof, origin=start, x_axis=fr["h"], z_axis=fr["t"], depth=length)
+        solid = Extrusion(profile=prof, origin=start, x_axis=h_axis, z_axis=t_axis, depth=length)
         pset.update(GirderType=sec.name, Family=sec.family, MatchResidual=best["residual"],
                     MatchInlierFraction=best["inliers"],
                     Source=sec.source, CatalogueDepth=sec.depth,
                     RunnerUp=ranked[1]["section"].name if len(ranked) > 1 else "",
                     RunnerUpResidual=ranked[1]["residual"] if len(ranked) > 1 else float("nan"))
         return Element(kind="girder", name=cluster.name, cluster=cluster.name, solids=[solid],
-                       psets={"Pset_GirderProperties": pset})
+                       psets={"Pset_GirderProperties": pset}, flags=flags)
 
     # fallback: stacked slices of the measured section along the axis
     n = int(max(1, min(slices, len(pts) // MIN_SLICE_POINTS)))
@@ -347,7 +540,7 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
     if not valid:
         raise FitError(f"girder {cluster.name!r}: no catalogue section fits and no slice has an "
                        "outline", where=where, hint="use fewer slices")
-    flags = ["girder_catalogue_fallback"]
+    flags = ["girder_catalogue_fallback"] + flags
     solids, props = [], []
     origin0 = fr["c"] + m["x0"] * fr["h"] + m["y0"] * fr["v"]
     for i in range(n):

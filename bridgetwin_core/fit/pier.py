@@ -1,43 +1,66 @@
 """Pier fitter (Lu & Brilakis, section 3.4.3): shape class, then a cylinder or stacked slices.
 
-1. The points are cut into ``slices`` horizontal slices; every slice gets a closed section outline
-   (:func:`~bridgetwin_core.fit.shape_features.section_polygon`: de-biased concave hull, or a fitted
-   circle / rectangle where only part of the surface was scanned), the paper's three features and a
-   class.  The paper's features of the whole XY projection are computed too and recorded.
-2. The pier's class is the class of at least 60 % of its slices, confirmed by the geometry along the
-   height: a *circular* pier must have consistent slice circles (radius spread <= 5 %, noise-level
-   residuals); a *quadrilateral* pier must have slice widths and depths varying linearly with
-   height (a prism or a tapered prism, within max(3 cm, 5 %)).  Anything else is *other*.  Voting on
-   slices instead of the projection alone keeps an inclined cylinder circular (its projection is
-   smeared into a stadium) and makes a hammerhead "other" (its projection is just the head's
-   rectangle).
+0. Strays are dropped first (:func:`~bridgetwin_core.fit.shape_features.stray_mask`: mixed pixels
+   metres away, loose clouds and lone points next to the surface), so they are never hulled in.
+1. The points are cut into at most MAX_OUTLINES horizontal *outline slices* of at least
+   MIN_OUTLINE_POINTS points each (a sparse two-sided scan pools its slices); every outline slice
+   gets a closed section outline (:func:`~bridgetwin_core.fit.shape_features.section_polygon`:
+   de-biased concave hull, or a fitted circle / rectangle where only part of the surface was
+   scanned), the paper's three features and a class.  The paper's features of the whole XY
+   projection (of at most PROJECTION_POINTS points) are computed too and recorded.
+2. The pier's class is the class of at least 60 % of its outline slices, confirmed by the geometry
+   along the height: a *circular* pier must have consistent slice circles (radius spread <= 5 %,
+   noise-level residuals); a *quadrilateral* pier must have slice widths and depths varying
+   linearly with height (a prism or a tapered prism, within max(3 cm, 5 %)), and the points of a
+   slice that voted otherwise must lie inside that prism (a hammerhead's head does not).  Anything
+   else is *other*.  Voting on slices instead of the projection alone keeps an inclined cylinder
+   circular (its projection is smeared into a stadium) and makes a hammerhead "other".
 3. Circular: a robust circle per horizontal slice (Kasa + Gauss-Newton, visible arc only) gives the
    centres, a line through them the axis A->B; the points are re-sliced perpendicular to the axis
    (twice, refining the axis) and the slice radii averaged.  One Extrusion with a circle profile at
    the bottom centre along the axis; ``Pset_CylinderProperties`` (Position, Direction, Diameter,
    Length).
-4. Quadrilateral: per slice a quadrilateral whose four sides are lines fitted through the points of
-   each face (not the noisy hull's outer band), extruded over the slice height.  Other: per slice the
-   section outline itself.
+4. Quadrilateral: the four sides of every outline slice are lines fitted through the points of
+   each face (not the noisy hull's outer band); the corners are then fitted linearly in z, and
+   every output slice (``slices`` of them) takes the quadrilateral at its height.  Other: when the
+   outline slices form one (tapered / inclined) prism, the nearest outline scaled and moved to the
+   slice's height; otherwise (a hammerhead) an outline of its own for every output slice.
+5. A pier top that is a sloped plane (a wall under a deck with grade or cross-fall) is found from
+   the highest points of 20 cm cells; above its lowest point the top section is cut by the plane in
+   2 cm slices (flag ``pier_sloped_top``) instead of ending flat at the highest point.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import shapely
 from shapely.geometry import Polygon
 
 from ..clusters import Cluster
 from ..errors import FitError
 from ..model import Element, Extrusion, Profile
 from .shape_features import (
-    classify_section, fit_circle, polygon_features, refine_quadrilateral, ring_area,
-    section_polygon, shape_features,
+    classify_section, fit_circle, polygon_features, polygon_ring, refine_quadrilateral,
+    ring_area, section_polygon, shape_features, stray_mask,
 )
 
 #: Fewest points a pier cluster may have.
 MIN_POINTS = 100
 #: Fewest points a slice needs to get its own outline (sparser slices borrow a neighbour's).
 MIN_SLICE_POINTS = 30
+#: Fewest points a section outline is computed from: on a sparse scan several slices share one
+#: outline (an outline of 30-50 points of a two-sided scan is too noisy to classify).
+MIN_OUTLINE_POINTS = 120
+#: Most outline slices computed first; a pier classed "other" whose outlines are not a prism (a
+#: hammerhead) gets one outline per output slice.
+MAX_OUTLINES = 6
+#: Most points the XY projection's (recorded) features are computed from.
+PROJECTION_POINTS = 4000
+#: A pier top rising more than this over the pier (m) is sloped: it is cut by thin slices.
+TOP_SLOPE_MIN = 0.05
+#: Cell size (m) of the top plane fit, and the height of the thin slices under a sloped top.
+TOP_CELL = 0.2
+TOP_STEP = 0.02
 #: Share of the slices that must agree on a class.
 VOTE_SHARE = 0.6
 
@@ -164,12 +187,18 @@ def _cylinder_ok(cyl: dict) -> bool:
 # slices
 # --------------------------------------------------------------------------------------------
 
-def _slice_sections(pts: np.ndarray, slices: int, alpha: float | None) -> list[dict]:
-    z = pts[:, 2]
-    edges = np.linspace(z.min(), z.max(), slices + 1)
-    idx = np.clip(np.searchsorted(edges, z, side="right") - 1, 0, slices - 1)
+def _z_bins(z: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Edges (n + 1) of n equal bins over z, and the point order / bounds grouping the points."""
+    edges = np.linspace(z.min(), z.max(), n + 1)
+    idx = np.clip(np.searchsorted(edges, z, side="right") - 1, 0, n - 1)
     order = np.argsort(idx, kind="stable")
-    bounds = np.searchsorted(idx[order], np.arange(slices + 1))
+    bounds = np.searchsorted(idx[order], np.arange(n + 1))
+    return edges, order, bounds
+
+
+def _slice_sections(pts: np.ndarray, slices: int, alpha: float | None) -> list[dict]:
+    """One record per outline slice: z range, its points and (when it has enough) its section."""
+    edges, order, bounds = _z_bins(pts[:, 2], slices)
     out = []
     for i in range(slices):
         sel = order[bounds[i]:bounds[i + 1]]
@@ -214,7 +243,7 @@ def _linear_in_z(zs: np.ndarray, values: np.ndarray, tol_abs: float, tol_rel: fl
 def _slice_quads(recs: list[dict]) -> list[np.ndarray | None]:
     quads = []
     for r in recs:
-        if r["section"] is None:
+        if r["section"] is None or r["class"] != "quadrilateral":      # a slice that disagrees
             quads.append(None)
             continue
         q0 = r["features"]["largest_quadrilateral"]
@@ -233,8 +262,173 @@ def _quads_consistent(recs: list[dict], quads: list) -> bool:
         all(_linear_in_z(zs, cen[:, j], 0.03, 0.0) for j in range(2))
 
 
+def _outlines_prismatic(recs: list[dict], valid: list[int]) -> bool:
+    """Whether the outline slices are one prism (tapered or not): every slice's outline covers
+    nearly all of its neighbours' (centred, scaled to equal area), and the areas vary linearly."""
+    if len(valid) < 3 or len(valid) < len(recs):
+        return False
+    polys = [recs[i]["section"].polygon for i in valid]
+    areas = np.array([p.area for p in polys])
+    zs = np.array([0.5 * (recs[i]["z0"] + recs[i]["z1"]) for i in valid])
+    if not _linear_in_z(zs, areas, 0.0, 0.05):
+        return False
+    import shapely.affinity as aff
+    norm = []
+    for p, a in zip(polys, areas):
+        c = p.centroid
+        f = float(np.sqrt(areas.mean() / a))
+        norm.append(aff.scale(aff.translate(p, -c.x, -c.y), f, f, origin=(0, 0)))
+    for p, q in zip(norm[:-1], norm[1:]):
+        if p.symmetric_difference(q).area > 0.08 * p.area:
+            return False
+    return True
+
+
+def _prism_model(recs: list[dict], valid: list[int]) -> dict:
+    """Area and centroid of the outline slices as functions of z (callables): the square root of
+    the area (the scale of a tapered prism) and the centroid linear in z.
+
+    The outline of a thick slice of a tapered prism is that of its wider end (the hull of all its
+    points), so the scale is fitted at the slice's wider end, the centroid at its middle."""
+    z0 = np.array([recs[i]["z0"] for i in valid])
+    z1 = np.array([recs[i]["z1"] for i in valid])
+    polys = [recs[i]["section"].polygon for i in valid]
+    w = np.sqrt(np.array([recs[i]["n"] for i in valid], dtype=np.float64))
+    scale = np.sqrt([p.area for p in polys])
+    cen = np.array([np.asarray(p.centroid.coords[0]) for p in polys])
+
+    def line(zs, vals):
+        design = np.column_stack([np.ones_like(zs), zs])
+        coef, *_ = np.linalg.lstsq(design * w[:, None], vals * w[:, None], rcond=None)
+        return coef
+
+    zm = 0.5 * (z0 + z1)
+    c_scale = line(zm, scale[:, None])
+    z_wide = np.where(c_scale[1, 0] < 0, z0, z1)
+    c_scale = line(z_wide, scale[:, None])
+    c_cen = line(zm, cen)
+    return {"area": lambda z: float((np.array([1.0, z]) @ c_scale)[0]) ** 2,
+            "centre": lambda z: np.array([1.0, z]) @ c_cen}
+
+
+def _top_plane(pts: np.ndarray, cell: float = TOP_CELL) -> np.ndarray | None:
+    """Plane ``z = c0 + c1 x + c2 y`` of a sloped pier top (a wall under a deck with cross-fall or
+    grade), or None when the top is level (it rises less than TOP_SLOPE_MIN or 6 x the noise of
+    the cell tops over the pier) or not a plane.
+
+    The highest point of every XY cell near the top, fitted robustly (cells whose top is hidden
+    lie below the plane and are trimmed); at least 70 % of the cells must be within 2 cm of the
+    plane and at most 10 % above it by 3 cm (a hammerhead's stem cells, whose highest points are
+    under the head, are not)."""
+    z = pts[:, 2]
+    top = pts[z >= z.max() - max(0.5, 0.1 * np.ptp(z))]
+    if len(top) < 50:
+        return None
+    ij = np.floor((top[:, :2] - top[:, :2].min(axis=0)) / cell).astype(np.int64)
+    key = ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1]
+    order = np.lexsort((-top[:, 2], key))
+    first = np.flatnonzero(np.r_[True, key[order][1:] != key[order][:-1]])
+    counts = np.diff(np.r_[first, len(order)])
+    ok = counts >= 3
+    best = top[order[first[ok] + 1]]              # the second highest point of every cell (a
+    highest = top[order[first[ok]]][:, 2]         # stray above the top is not the top)
+    if len(best) < 6:
+        return None
+    a = np.column_stack([np.ones(len(best)), best[:, :2] - best[:, :2].mean(axis=0)])
+    keep = np.ones(len(best), dtype=bool)
+    for tol in (0.2, 0.08, 0.04, 0.02, 0.02):
+        if keep.sum() < 6:
+            return None
+        coef, *_ = np.linalg.lstsq(a[keep], best[keep, 2], rcond=None)
+        res = best[:, 2] - a @ coef
+        keep = res >= -tol                    # an upper envelope: cells whose top is hidden lie below
+    if np.mean(np.abs(res) <= 0.02) < 0.7 or np.mean(res > 0.03) > 0.1:
+        return None
+    coef[0] += max(0.0, float(np.median((highest - a @ coef)[keep])))   # back up to the top edge
+    rise = a[:, 1:] @ coef[1:]
+    noise = 1.4826 * float(np.median(np.abs(res[keep])))
+    if float(np.ptp(rise)) < max(TOP_SLOPE_MIN, 6.0 * noise):
+        return None
+    m = best[:, :2].mean(axis=0)
+    return np.array([coef[0] - coef[1:] @ m, coef[1], coef[2]])
+
+
+def _clip_below_plane(ring: np.ndarray, plane: np.ndarray, z: float) -> np.ndarray | None:
+    """The part of the outline ``ring`` where the top plane is above height ``z`` (a ring or None)."""
+    poly = Polygon(ring)
+    c0, cx, cy = plane
+    g = np.hypot(cx, cy)
+    n = np.array([cx, cy]) / g                              # plane rises along n
+    d = (z - c0) / g                                        # plane(x) >= z  <=>  n . x >= d
+    p0 = n * d
+    t = np.array([-n[1], n[0]])
+    big = 1e3 + float(np.abs(ring).max())
+    half = Polygon([p0 - big * t, p0 + big * t, p0 + big * t + big * n, p0 - big * t + big * n])
+    part = poly.intersection(half)
+    if part.is_empty or part.area < 1e-4:
+        return None
+    if part.geom_type != "Polygon":
+        part = max(getattr(part, "geoms", [part]), key=lambda g_: g_.area)
+        if part.geom_type != "Polygon":
+            return None
+    return polygon_ring(part)
+
+
+def _dissenters_inside(recs: list[dict], quads: list) -> bool:
+    """Whether the points of every outline slice that did not vote quadrilateral lie within the
+    prism fitted to the others (such a slice is noise: strays, a sloped top); a slice whose
+    points stick out (a hammerhead's head) is a different section."""
+    odd = [i for i, r in enumerate(recs) if quads[i] is None and r["n"] > 0]
+    if not odd:
+        return True
+    zs = np.array([0.5 * (recs[i]["z0"] + recs[i]["z1"]) for i in odd])
+    pred = _linear_quads(recs, quads, zs)
+    if pred is None:
+        return False
+    for i, q in zip(odd, pred):
+        dims = _quad_dims(q)
+        tol = max(0.03, 0.03 * dims[0])
+        poly = Polygon(q).buffer(tol)
+        inside = shapely.contains_xy(poly, recs[i]["points"][:, 0], recs[i]["points"][:, 1])
+        if np.mean(inside) < 0.95:
+            return False
+    return True
+
+
 def _nearest_valid(i: int, valid: list[int]) -> int:
     return min(valid, key=lambda j: (abs(j - i), j))
+
+
+def _aligned_corners(quads: list[np.ndarray]) -> np.ndarray:
+    """(K, 4, 2) corners of CCW quadrilaterals, each cyclically rotated to match the first one."""
+    ref = quads[0]
+    out = []
+    for q in quads:
+        q = q if ring_area(q) > 0 else q[::-1]
+        shifts = [np.roll(q, -r, axis=0) for r in range(4)]
+        out.append(min(shifts, key=lambda c: float(((c - c.mean(axis=0) - ref + ref.mean(axis=0)) ** 2).sum())))
+    return np.array(out)
+
+
+def _linear_quads(recs: list[dict], quads: list, z_mid: np.ndarray) -> list[np.ndarray] | None:
+    """Quadrilaterals at heights ``z_mid`` from corners fitted linearly in z over the outline
+    slices (a prism or a tapered / inclined prism: averages the noise of the single slices)."""
+    ok = [i for i, q in enumerate(quads) if q is not None]
+    if not ok:
+        return None
+    corners = _aligned_corners([quads[i] for i in ok])                  # (K, 4, 2)
+    zs = np.array([0.5 * (recs[i]["z0"] + recs[i]["z1"]) for i in ok])
+    w = np.sqrt(np.array([recs[i]["n"] for i in ok], dtype=np.float64))
+    flat = corners.reshape(len(ok), 8)
+    if len(ok) == 1:
+        return [corners[0].copy() for _ in z_mid]
+    design = np.column_stack([np.ones_like(zs), zs])
+    coef, *_ = np.linalg.lstsq(design * w[:, None], flat * w[:, None], rcond=None)
+    pred = np.column_stack([np.ones_like(z_mid), z_mid]) @ coef
+    out = [p.reshape(4, 2) for p in pred]
+    if any(ring_area(q) <= 0 or not Polygon(q).is_valid for q in out):
+        return None
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -253,23 +447,34 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None) 
     pts = _check(cluster, slices)
     where = _where(cluster)
     flags: list[str] = []
+    keep = stray_mask(pts)
+    n_strays = int(np.count_nonzero(~keep))
+    if n_strays:
+        pts = _check(Cluster(cluster.label, cluster.name, pts[keep], source=cluster.source), slices)
+        flags.append("pier_strays_dropped")
 
+    proj_pts = pts[:, :2]
+    if len(proj_pts) > PROJECTION_POINTS:
+        proj_pts = proj_pts[np.random.default_rng(0).choice(len(proj_pts), PROJECTION_POINTS,
+                                                            replace=False)]
     try:
-        proj = shape_features(pts[:, :2], length=alpha)
+        proj = shape_features(proj_pts, length=alpha)
     except FitError as exc:
         raise FitError(f"pier {cluster.name!r}: its XY projection has no usable outline "
                        f"({exc.message})", where=where, hint="the cluster is degenerate") from None
     proj_class = classify_section(proj)
 
     n_slices = int(max(1, min(slices, len(pts) // MIN_SLICE_POINTS)))
-    recs = _slice_sections(pts, n_slices, alpha)
+    n_full = int(max(1, min(n_slices, len(pts) // MIN_OUTLINE_POINTS)))
+    n_outlines = min(n_full, MAX_OUTLINES)
+    recs = _slice_sections(pts, n_outlines, alpha)
     valid = [i for i, r in enumerate(recs) if r["section"] is not None]
     if not valid:
         raise FitError(f"pier {cluster.name!r}: no slice has enough points for an outline "
-                       f"({len(pts)} points in {n_slices} slices)", where=where,
+                       f"({len(pts)} points in {n_outlines} slices)", where=where,
                        hint="use fewer slices")
     shape_class, share = _vote(recs)
-    if n_slices < 3:                            # too few slices to vote: the paper's projection rule
+    if n_outlines < 3:                          # too few slices to vote: the paper's projection rule
         shape_class = proj_class
 
     cyl = None
@@ -282,11 +487,44 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None) 
             shape_class, cyl = "other", None
             flags.append("pier_cylinder_rejected")
 
+    def output_owner() -> np.ndarray:
+        o_edges = np.array([recs[0]["z0"]] + [r["z1"] for r in recs])
+        return np.clip(np.searchsorted(o_edges, z_mid, side="right") - 1, 0, n_outlines - 1)
+
+    # the output slices, each with the outline slice it takes its section from
+    z = pts[:, 2]
+    plane = _top_plane(pts) if cyl is None else None
+    z_lo = z_hi = float(z.max())
+    if plane is not None:
+        zp = plane[0] + pts[:, :2] @ plane[1:]
+        z_lo, z_hi = float(zp.min()), float(zp.max())
+        if not (z.min() + 0.5 * np.ptp(z) < z_lo < z_hi):
+            plane, z_lo, z_hi = None, float(z.max()), float(z.max())
+    edges = np.linspace(float(z.min()), z_lo, n_slices + 1)
+    counts = np.bincount(np.clip(np.searchsorted(edges, np.minimum(z, z_lo), side="right") - 1,
+                                 0, n_slices - 1), minlength=n_slices)
+    z_mid = 0.5 * (edges[:-1] + edges[1:])
+    owner = output_owner()
+
     quads = None
     if shape_class == "quadrilateral":
-        quads = _slice_quads(recs)
-        if not _quads_consistent(recs, quads):
-            shape_class, quads = "other", None
+        q_out = _slice_quads(recs)
+        quads = _linear_quads(recs, q_out, z_mid) if _quads_consistent(recs, q_out) else None
+        if quads is not None and not _dissenters_inside(recs, q_out):
+            quads = None                        # a slice that disagrees sticks out (a hammerhead)
+        if quads is None:
+            shape_class = "other"
+    prismatic = None
+    if shape_class == "other":
+        prismatic = _outlines_prismatic(recs, valid)
+        if n_full > n_outlines and not prismatic:
+            # not one prism (a hammerhead): an outline of its own for every output slice
+            n_outlines = n_full
+            recs = _slice_sections(pts, n_outlines, alpha)
+            valid = [i for i, r in enumerate(recs) if r["section"] is not None]
+            share = _vote(recs)[1]
+            prismatic = False
+            owner = output_owner()
 
     pset_shape = {
         "ShapeClass": shape_class,
@@ -295,6 +533,7 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None) 
         "AlqOverAer": float(proj["lq_over_er"]),
         "ProjectionShapeClass": proj_class,
         "SliceVoteShare": share,
+        "StrayPointsDropped": n_strays,
     }
     n_open = sum(recs[i]["section"].open for i in valid)
     if proj.get("open") or n_open > len(valid) // 2:
@@ -315,26 +554,51 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None) 
                        "Diameter": 2.0 * r, "Length": length}},
             flags=flags)
 
+    prism = _prism_model(recs, valid) if shape_class == "other" and prismatic else None
     solids, props = [], []
-    for i, r in enumerate(recs):
-        src = i if i in valid else _nearest_valid(i, valid)
-        if src != i and "pier_slice_borrowed" not in flags:
-            flags.append("pier_slice_borrowed")
-        if quads is not None and quads[src] is not None:
-            ring = quads[src]
-        else:
-            ring = recs[src]["section"].ring
+    for i in range(n_slices):
+        src = int(owner[i])
+        if src not in valid:
+            src = _nearest_valid(src, valid)
+            if "pier_slice_borrowed" not in flags:
+                flags.append("pier_slice_borrowed")
+        ring = quads[i] if quads is not None else recs[src]["section"].ring
         if ring_area(ring) < 0:
             ring = ring[::-1]
+        if quads is None and prism is not None:
+            # a prism (tapered / inclined): the outline scaled and moved to this slice's height
+            c_src = np.asarray(recs[src]["section"].polygon.centroid.coords[0])
+            f = float(np.sqrt(max(prism["area"](z_mid[i]), 1e-9) / recs[src]["section"].polygon.area))
+            ring = (ring - c_src) * f + prism["centre"](z_mid[i])
         centre = np.asarray(Polygon(ring).centroid.coords[0])
         prof = Profile(kind="polygon", points=ring - centre, name=f"{cluster.name} slice {i}")
-        h = r["z1"] - r["z0"]
-        solids.append(Extrusion(profile=prof, origin=[centre[0], centre[1], r["z0"]],
-                                x_axis=[1.0, 0.0, 0.0], z_axis=[0.0, 0.0, 1.0], depth=h))
+        z0, z1 = float(edges[i]), float(edges[i + 1])
+        solids.append(Extrusion(profile=prof, origin=[centre[0], centre[1], z0],
+                                x_axis=[1.0, 0.0, 0.0], z_axis=[0.0, 0.0, 1.0], depth=z1 - z0))
         sec = recs[src]["section"]
-        props.append({"Area": float(prof.area), "Height": float(h), "PointCount": int(r["n"]),
-                      "Elevation": float(r["z0"]),
+        props.append({"Area": float(prof.area), "Height": z1 - z0, "PointCount": int(counts[i]),
+                      "Elevation": z0,
                       "ShapeClass": recs[src]["class"] or "",
                       "Outline": "closed" if sec.completion is None else sec.completion})
+    if plane is not None:
+        # a sloped top: thin slices of the top section, each cut where the top plane is below it
+        top_ring = ring
+        n_top = int(np.clip(np.ceil((z_hi - z_lo) / TOP_STEP), 1, 40))
+        t_edges = np.linspace(z_lo, z_hi, n_top + 1)
+        t_counts = np.histogram(z[z > z_lo], bins=t_edges)[0]
+        for j in range(n_top):
+            cut = _clip_below_plane(top_ring, plane, 0.5 * (t_edges[j] + t_edges[j + 1]))
+            if cut is None:
+                continue
+            centre = np.asarray(Polygon(cut).centroid.coords[0])
+            prof = Profile(kind="polygon", points=cut - centre, name=f"{cluster.name} top {j}")
+            h = float(t_edges[j + 1] - t_edges[j])
+            solids.append(Extrusion(profile=prof, origin=[centre[0], centre[1], t_edges[j]],
+                                    x_axis=[1.0, 0.0, 0.0], z_axis=[0.0, 0.0, 1.0], depth=h))
+            props.append({"Area": float(prof.area), "Height": h, "PointCount": int(t_counts[j]),
+                          "Elevation": float(t_edges[j]), "ShapeClass": props[-1]["ShapeClass"],
+                          "Outline": "cut by the sloped top"})
+        flags.append("pier_sloped_top")
+        pset_shape["TopSlope"] = float(np.hypot(plane[1], plane[2]))
     return Element(kind="pier", name=cluster.name, cluster=cluster.name, solids=solids,
                    slice_properties=props, psets={"Pset_PierShape": pset_shape}, flags=flags)

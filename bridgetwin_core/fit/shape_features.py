@@ -102,6 +102,48 @@ def outline(points2d: np.ndarray, *, length: float | None = None, simplify: floa
     return hull.polygon, list(hull.flags)
 
 
+def stray_mask(points, *, k: int = 8, factor: float = 4.0, min_share: float = 0.02,
+               min_points: int = 10, local_factor: float = 3.0) -> np.ndarray:
+    """Boolean mask of the points that belong to the body of a cluster (True = keep).
+
+    Scans carry strays: mixed pixels (points on the ray between an edge and the background, metres
+    away), a few mislabelled points of a neighbouring component.  Every point is linked to its
+    ``k`` nearest neighbours closer than ``factor`` x the median k-th neighbour distance; the
+    connected groups holding at least ``max(min_points, min_share x N)`` points are kept (several
+    may be: two opposite faces of a pier seen without its corners).  Isolated points and small,
+    detached groups are dropped, and so is every point whose k-th neighbour is more than
+    ``local_factor`` x farther than its neighbours' are (a stray just off the surface) or
+    1.5 x ``factor`` x the median (a loose cloud of mixed pixels).  Works in 2D or 3D; O(N k log N).
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    pts = np.asarray(points, dtype=np.float64)
+    n = len(pts)
+    if n <= max(k + 1, 2 * min_points):
+        return np.ones(n, dtype=bool)
+    d, j = cKDTree(pts).query(pts, k=k + 1)
+    d, j = d[:, 1:], j[:, 1:]
+    radius = max(factor * float(np.median(d[:, -1])), 1e-6)
+    link = d <= radius
+    rows = np.repeat(np.arange(n), k)[link.ravel()]
+    graph = coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, j.ravel()[link.ravel()])),
+                       shape=(n, n))
+    # a point much farther from its neighbours than they are from theirs (a local outlier factor:
+    # density falls with range, so the comparison is local) is a stray next to the surface
+    local = np.median(d[j, -1], axis=1)
+    lone = (d[:, -1] > local_factor * np.maximum(local, 1e-9)) | (d[:, -1] > 1.5 * radius)
+    n_comp, comp = connected_components(graph, directed=False)
+    if n_comp == 1:
+        return ~lone
+    sizes = np.bincount(comp, minlength=n_comp)
+    big = sizes >= max(min_points, min_share * n)
+    if not big.any():
+        big = sizes == sizes.max()
+    return big[comp] & ~lone
+
+
 # --------------------------------------------------------------------------------------------
 # enclosing rectangle, largest quadrilateral, circle fit
 # --------------------------------------------------------------------------------------------
@@ -180,8 +222,9 @@ def densify_ring(ring: np.ndarray, n_total: int) -> np.ndarray:
     if per <= 0 or len(ring) >= n_total:
         return ring
     k = np.maximum(1, np.floor(lens / per * (n_total - len(ring))).astype(int) + 1)
-    parts = [ring[i] + np.outer(np.arange(k[i]) / k[i], nxt[i] - ring[i]) for i in range(len(ring))]
-    return np.vstack(parts)
+    edge = np.repeat(np.arange(len(ring)), k)
+    frac = (np.arange(k.sum()) - np.repeat(np.cumsum(k) - k, k)) / np.repeat(k, k)
+    return ring[edge] + frac[:, None] * (nxt - ring)[edge]
 
 
 def largest_quadrilateral(points2d, *, max_vertices: int = 80) -> tuple[np.ndarray, float]:
@@ -208,17 +251,18 @@ def largest_quadrilateral(points2d, *, max_vertices: int = 80) -> tuple[np.ndarr
     if n == 3:
         quad = np.vstack([hull, hull[2]])
         return quad, abs(ring_area(hull))
+    # cross(p_k - p_i, p_j - p_i) = C[k, j] - C[i, j] + const(i, k) with C[a, b] = cross(p_a, p_b):
+    # the constant cancels in max_j - min_j, so twice the best area on diagonal (i, k) is the
+    # spread over j of C[k, j] - C[i, j]
+    cm = np.outer(hull[:, 0], hull[:, 1]) - np.outer(hull[:, 1], hull[:, 0])
     best = (-1.0, 0, 0, 0, 0)
-    block = max(1, int(2_000_000 // (n * n)))
+    block = max(1, int(1_000_000 // (n * n)))
     for i0 in range(0, n, block):
-        pi = hull[i0:i0 + block]                                   # (B, 2)
-        dk = hull[None, :, :] - pi[:, None, :]                     # (B, n, 2) p_k - p_i
-        # C[b, k, j] = cross(p_k - p_i, p_j - p_i)
-        cross = dk[:, :, None, 0] * dk[:, None, :, 1] - dk[:, :, None, 1] * dk[:, None, :, 0]
-        twice = cross.max(axis=2) - cross.min(axis=2)
+        diff = cm[None, :, :] - cm[i0:i0 + block, None, :]          # (B, n_k, n_j)
+        twice = diff.max(axis=2) - diff.min(axis=2)
         b, k = np.unravel_index(int(np.argmax(twice)), twice.shape)
         if twice[b, k] > best[0]:
-            row = cross[b, k]
+            row = diff[b, k]
             best = (float(twice[b, k]), i0 + b, k, int(np.argmin(row)), int(np.argmax(row)))
     _, i, k, l, j = best
     quad = hull[[i, l, k, j]]                                      # CCW: right side, then left side
