@@ -143,3 +143,21 @@ def test_speed_floor():
     t = time.perf_counter()
     concave_hull(pts)
     assert time.perf_counter() - t < 2.0
+
+
+def test_length_hull_through_geos_matches_the_ratio_path(monkeypatch):
+    """GEOS' concave hull by length (ctypes, one triangulation per try) and shapely's ratio API
+    (edge range from a second triangulation) give the same outline, length and flags."""
+    from bridgetwin_core.fit import hull as hull_mod
+
+    if hull_mod._by_length() is None:
+        pytest.skip("GEOSConcaveHullByLength not reachable in this shapely build")
+    rng = np.random.default_rng(7)
+    cases = [ring_samples(DECK, 20000, 0.003, rng),
+             ring_samples(BOX, 4000, 0.002, rng, drop=(0.5, 1.6))]    # an occlusion gap
+    fast = [fit_hull(p) for p in cases]
+    monkeypatch.setattr(hull_mod, "_by_length", lambda: None)
+    slow = [fit_hull(p) for p in cases]
+    for a, b in zip(fast, slow):
+        assert a.flags == b.flags and a.length == pytest.approx(b.length)
+        assert a.polygon.symmetric_difference(b.polygon).area <= 1e-9 * b.polygon.area

@@ -91,13 +91,21 @@ def grid_reduce(points: np.ndarray, cell: float) -> np.ndarray:
     pts = np.asarray(points, dtype=np.float64)
     if cell <= 0 or len(pts) == 0:
         return pts
-    lo = pts.min(axis=0)
-    ij = np.floor((pts - lo) / cell).astype(np.int64)
-    key = ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1]
-    _, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
-    inv = inv.ravel()
-    sx = np.bincount(inv, weights=pts[:, 0])
-    sy = np.bincount(inv, weights=pts[:, 1])
+    x, y = pts[:, 0], pts[:, 1]
+    i = np.floor((x - x.min()) / cell).astype(np.int64)
+    j = np.floor((y - y.min()) / cell).astype(np.int64)
+    key = i * (int(j.max()) + 1) + j
+    # cells numbered in ascending key order (as np.unique), one unstable sort
+    order = np.argsort(key)
+    sk = key[order]
+    head = np.empty(len(sk), dtype=bool)
+    head[0] = True
+    np.not_equal(sk[1:], sk[:-1], out=head[1:])
+    inv = np.empty(len(sk), dtype=np.int64)
+    inv[order] = np.cumsum(head) - 1
+    counts = np.diff(np.append(np.flatnonzero(head), len(sk)))
+    sx = np.bincount(inv, weights=x)
+    sy = np.bincount(inv, weights=y)
     return np.column_stack([sx / counts, sy / counts])
 
 
@@ -205,6 +213,16 @@ def _largest_polygon(geom) -> Polygon | None:
     return Polygon(best.exterior)
 
 
+def _col_mean(pts: np.ndarray) -> np.ndarray:
+    """``pts.mean(axis=0)`` column by column (several times faster on (N, 2) arrays)."""
+    return np.array([pts[:, i].mean() for i in range(pts.shape[1])])
+
+
+def _col_ptp(pts: np.ndarray) -> np.ndarray:
+    """``np.ptp(pts, axis=0)`` column by column."""
+    return np.array([np.ptp(pts[:, i]) for i in range(pts.shape[1])])
+
+
 def _validate(points2d) -> np.ndarray:
     try:
         pts = np.asarray(points2d, dtype=np.float64)
@@ -221,22 +239,29 @@ def _check_not_degenerate(pts: np.ndarray, what: str) -> None:
     if len(pts) < 3:
         raise FitError(f"{what}: only {len(pts)} point(s); an outline needs at least 3 distinct points",
                        hint="the cluster is too sparse or too small to fit")
-    c = pts - pts.mean(axis=0)
-    s = np.linalg.svd(c[:: max(1, len(c) // 200000)], compute_uv=False)
-    extent = float(np.ptp(pts, axis=0).max())
+    sub = pts[:: max(1, len(pts) // 20000)]
+    c = sub - _col_mean(sub)
+    s = np.linalg.svd(c, compute_uv=False)
+    extent = float(_col_ptp(pts).max())
     if extent <= 0 or s[0] <= 0:
         raise FitError(f"{what}: all {len(pts)} points coincide", hint="the cluster is degenerate")
-    if s[1] <= 1e-9 * s[0] or s[1] / np.sqrt(len(c)) < 1e-9 * max(extent, 1.0):
+    if s[1] <= 1e-9 * s[0] or s[1] / np.sqrt(len(sub)) < 1e-9 * max(extent, 1.0):
         raise FitError(f"{what}: the {len(pts)} points are collinear; an outline needs an area",
                        hint="the cluster is degenerate (a single scan line?)")
 
 
 def _delaunay_edge_range(mp: MultiPoint) -> tuple[float, float]:
-    edges = shapely.delaunay_triangles(mp, only_edges=True)
-    co = shapely.get_coordinates(edges).reshape(-1, 2, 2)
-    if len(co) == 0:
+    """Min/max edge length of the Delaunay triangulation GEOS' concave hull builds.
+
+    From the triangles (faster in GEOS than the de-duplicated edges; same edges, so the same
+    extremes)."""
+    tris = shapely.delaunay_triangles(mp)
+    co = shapely.get_coordinates(tris)
+    if len(co) < 4:
         return 0.0, 0.0
-    lengths = np.hypot(co[:, 0, 0] - co[:, 1, 0], co[:, 0, 1] - co[:, 1, 1])
+    co = co.reshape(-1, 4, 2)
+    d = co[:, 1:, :] - co[:, :-1, :]
+    lengths = np.hypot(d[:, :, 0], d[:, :, 1])
     return float(lengths.min()), float(lengths.max())
 
 
@@ -254,13 +279,88 @@ def _triangulable(pts: np.ndarray, spacing: float) -> tuple[MultiPoint, float, f
             pts = pts[np.sort(keep)]
         elif attempt == 2:
             pts = pts + np.random.default_rng(0).normal(0, 5e-5, pts.shape)
-        mp = MultiPoint(pts)
+        mp = shapely.multipoints(pts)
         try:
             emin, emax = _delaunay_edge_range(mp)
             return mp, emin, emax
         except shapely.errors.GEOSException as exc:
             last = exc
     raise FitError(f"the points cannot be triangulated ({last})")
+
+
+class _ConcaveHullByLength:
+    """``GEOSConcaveHullByLength`` of the GEOS library shapely ships, through ctypes.
+
+    Shapely only offers the concave hull by *ratio*, which needs the triangulation's edge range
+    first (a second Delaunay triangulation per hull).  GEOS itself takes the length in metres.
+    Anything unexpected (another shapely layout, no such symbol) disables it: :func:`_by_length`
+    returns None and the ratio path runs.
+    """
+
+    def __init__(self, path: str):
+        import ctypes
+        import threading
+
+        lib = ctypes.CDLL(path)
+        lib.GEOS_init_r.restype = ctypes.c_void_p
+        self._hull = lib.GEOSConcaveHullByLength_r
+        self._hull.restype = ctypes.c_void_p
+        self._hull.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double, ctypes.c_uint]
+        self._wkb = lib.GEOSGeomToWKB_buf_r
+        self._wkb.restype = ctypes.POINTER(ctypes.c_ubyte)
+        self._wkb.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.POINTER(ctypes.c_size_t)]
+        self._free = lib.GEOSFree_r
+        self._free.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+        self._destroy = lib.GEOSGeom_destroy_r
+        self._destroy.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+        self._init = lib.GEOS_init_r
+        self._ctypes = ctypes
+        self._local = threading.local()            # a GEOS context per thread
+
+    def __call__(self, geom, length: float):
+        ctypes = self._ctypes
+        handle = getattr(self._local, "handle", None)
+        if handle is None:
+            handle = self._local.handle = self._init()
+        out = self._hull(handle, geom._geom, float(length), 0)
+        if not out:
+            raise shapely.errors.GEOSException("GEOSConcaveHullByLength failed")
+        try:
+            size = ctypes.c_size_t()
+            buf = self._wkb(handle, out, ctypes.byref(size))
+            if not buf:
+                raise shapely.errors.GEOSException("GEOSGeomToWKB failed")
+            data = ctypes.string_at(buf, size.value)
+            self._free(handle, buf)
+        finally:
+            self._destroy(handle, out)
+        return shapely.from_wkb(data)
+
+
+_BY_LENGTH: list = []
+
+
+def _by_length() -> "_ConcaveHullByLength | None":
+    """The ctypes binding of GEOS' concave hull by length, or None when it is not available."""
+    if not _BY_LENGTH:
+        fn = None
+        try:
+            import glob
+            import os
+
+            base = os.path.dirname(shapely.__file__)
+            paths = sorted(glob.glob(os.path.join(base, os.pardir, "shapely.libs", "*geos_c*"))
+                           + glob.glob(os.path.join(base, ".dylibs", "*geos_c*"))
+                           + glob.glob(os.path.join(base, "*geos_c*.dll")))
+            if paths and hasattr(shapely.Point(0, 0), "_geom"):
+                cand = _ConcaveHullByLength(paths[0])
+                square = shapely.multipoints([(0, 0), (1, 0), (1, 1), (0, 1), (0.5, 0.9)])
+                if abs(cand(square, 10.0).area - 1.0) < 1e-12:       # it works as documented
+                    fn = cand
+        except Exception:      # noqa: BLE001 - any failure means: use shapely's ratio API
+            fn = None
+        _BY_LENGTH.append(fn)
+    return _BY_LENGTH[0]
 
 
 def _geos_hull(mp: MultiPoint, length: float, emin: float, emax: float) -> Polygon | None:
@@ -337,12 +437,19 @@ def _refine_edges(poly: Polygon, pts: np.ndarray, band: float) -> Polygon:
     best_i = np.zeros(len(pts), dtype=np.int64)
     best_t = np.zeros(len(pts))
     chunk = max(1, 2_000_000 // m)
+    ex, ey = E[:, 0], E[:, 1]
     for s in range(0, len(pts), chunk):
         P = pts[s:s + chunk]
-        rel = P[:, None, :] - A[None, :, :]
-        t = np.clip(np.einsum("ijk,jk->ij", rel, E) / L2, 0.0, 1.0)
-        diff = rel - t[:, :, None] * E[None, :, :]
-        d = np.einsum("ijk,ijk->ij", diff, diff)
+        rx = P[:, 0:1] - A[None, :, 0]                 # (n, m) per coordinate: no 3D temporaries
+        ry = P[:, 1:2] - A[None, :, 1]
+        t = rx * ex
+        t += ry * ey
+        t /= L2
+        np.clip(t, 0.0, 1.0, out=t)
+        rx -= t * ex
+        ry -= t * ey
+        d = rx * rx
+        d += ry * ry
         i = np.argmin(d, axis=1)
         r = np.arange(len(P))
         best_d[s:s + chunk] = np.sqrt(d[r, i])
@@ -411,7 +518,7 @@ def fit_hull(points2d, *, length: float | None = None, simplify: float = 0.01,
     pts = _validate(points2d)
     n_in = len(pts)
     _check_not_degenerate(pts, what)
-    shift = np.round(pts.mean(axis=0), 3)     # work near the origin: GEOS robustness
+    shift = np.round(_col_mean(pts), 3)       # work near the origin: GEOS robustness
     pts = pts - shift
     hull = _fit_centred(pts, n_in, length, simplify, grid, debias, what)
     if np.any(shift != 0):
@@ -421,7 +528,7 @@ def fit_hull(points2d, *, length: float | None = None, simplify: float = 0.01,
 
 def _fit_centred(pts: np.ndarray, n_in: int, length, simplify, grid, debias, what) -> Hull:
     flags: list[str] = []
-    extent = np.ptp(pts, axis=0)
+    extent = _col_ptp(pts)
     diag = float(np.hypot(*extent))
 
     work = pts
@@ -456,21 +563,39 @@ def _fit_centred(pts: np.ndarray, n_in: int, length, simplify, grid, debias, wha
         if len(seals):
             flags.append("hull_gaps_sealed")
 
-    mp, emin, emax = _triangulable(hull_pts, spacing)
+    by_length = _by_length()
+    if by_length is not None:
+        # GEOS' concave hull by length: one triangulation per try, none for the edge range
+        mp, emin, emax = shapely.multipoints(hull_pts), 0.0, np.inf
+        convex_area = float(mp.convex_hull.area)
+    else:
+        mp, emin, emax = _triangulable(hull_pts, spacing)
     delta = float(np.clip(1.5 * spacing, 0.01, 0.05))
     delta = min(delta, 0.02 * diag)
     cur = length0
     poly = None
-    jittered = False
+    failures = 0
     while True:
         try:
-            cand = _geos_hull(mp, cur, emin, emax)
+            if by_length is not None:
+                cand = _largest_polygon(by_length(mp, cur))
+            else:
+                cand = _geos_hull(mp, cur, emin, emax)
         except shapely.errors.GEOSException:
-            if jittered:
+            failures += 1
+            if failures > 2 or (failures == 2 and by_length is None):
                 raise FitError(f"{what}: the points cannot be triangulated") from None
-            jittered = True
-            hull_pts = hull_pts + np.random.default_rng(0).normal(0, 5e-5, hull_pts.shape)
-            mp, emin, emax = _triangulable(hull_pts, spacing)
+            if by_length is not None and failures == 1:    # as _triangulable: duplicates first
+                q = np.round(hull_pts / 1e-4).astype(np.int64)
+                _, keep = np.unique(q, axis=0, return_index=True)
+                hull_pts = hull_pts[np.sort(keep)]
+            else:
+                hull_pts = hull_pts + np.random.default_rng(0).normal(0, 5e-5, hull_pts.shape)
+            if by_length is not None:
+                mp = shapely.multipoints(hull_pts)
+                convex_area = float(mp.convex_hull.area)
+            else:
+                mp, emin, emax = _triangulable(hull_pts, spacing)
             continue
         if cand is not None:
             test = cand.simplify(0.25 * delta, preserve_topology=True)   # fewer vertices: faster
@@ -482,6 +607,9 @@ def _fit_centred(pts: np.ndarray, n_in: int, length, simplify, grid, debias, wha
                 break
         if cur >= emax:  # already the convex hull
             break
+        if by_length is not None and (cur > 2.0 * diag or (
+                cand is not None and cand.area >= convex_area * (1.0 - 1e-12))):
+            break        # the convex hull: no longer length changes anything
         cur *= LENGTH_GROWTH
     if poly is None:
         poly = _largest_polygon(mp.convex_hull)

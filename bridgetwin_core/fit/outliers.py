@@ -21,7 +21,8 @@ contains every point, so one stray point 0.5 m off a pier cap makes a spike of 0
 
 Sparse regions (measured: >= 90-95 % of a 5x sparser patch kept) and thin parts keep their points.
 A stray point within about one region cell of a surface cannot be told from it and is kept.
-About 0.1-0.3 s per million points (noisy machine).
+Everything after one sort of the points runs on occupied voxels: about 0.1-0.2 s per million
+points (noisy machine).
 """
 
 from __future__ import annotations
@@ -70,27 +71,47 @@ def _keys(ijk: np.ndarray, dims: np.ndarray) -> np.ndarray:
     return (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
 
 
-def _voxelise(points: np.ndarray, lo: np.ndarray, cell: float):
-    """Voxel keys of ``points`` (offset by one cell so neighbour keys never wrap) and the dims."""
-    ijk = ((points - lo) * (1.0 / cell)).astype(np.int64) + 1
-    dims = ijk.max(axis=0) + 2
-    return ijk, dims
+def _col_min(a: np.ndarray) -> np.ndarray:
+    """``a.min(axis=0)`` of an (N, 3) array, column by column (several times faster)."""
+    return np.array([a[:, i].min() for i in range(a.shape[1])])
+
+
+def _col_max(a: np.ndarray) -> np.ndarray:
+    """``a.max(axis=0)`` of an (N, 3) array, column by column (several times faster)."""
+    return np.array([a[:, i].max() for i in range(a.shape[1])])
+
+
+def _group(key: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Equal keys grouped: (group of each element, one element per group, group sizes); the
+    groups are numbered in ascending key order (as ``np.unique``), with one unstable sort."""
+    n = len(key)
+    order = np.argsort(key)
+    sk = key[order]
+    head = np.empty(n, dtype=bool)
+    head[0] = True
+    np.not_equal(sk[1:], sk[:-1], out=head[1:])
+    inv = np.empty(n, dtype=np.int64)
+    inv[order] = np.cumsum(head) - 1
+    starts = np.flatnonzero(head)
+    return inv, order[starts], np.diff(np.append(starts, n))
 
 
 def _block_counts(uniq: np.ndarray, counts: np.ndarray, query: np.ndarray, dims: np.ndarray) -> np.ndarray:
-    """Points in the 3x3x3 block around each voxel key of ``query`` (sorted ``uniq`` with ``counts``)."""
+    """Points in the 3x3x3 block around each voxel key of ``query`` (sorted ``uniq`` with ``counts``),
+    the voxel itself excluded.  Keys are offset by one cell (no wrap): the three voxels of a
+    column (dz = -1, 0, 1) are consecutive keys, so 9 range sums over a prefix sum do it."""
     total = np.zeros(len(query), dtype=np.int64)
     if len(query) == 0:
         return total
-    m = len(uniq)
-    steps = (_OFFSETS[:, 0] * dims[1] + _OFFSETS[:, 1]) * dims[2] + _OFFSETS[:, 2]
-    for step in steps:
-        nk = query + step
-        pos = np.searchsorted(uniq, nk)
-        pos[pos >= m] = m - 1
-        hit = uniq[pos] == nk
-        total += np.where(hit, counts[pos], 0)
-    return total
+    prefix = np.concatenate([[0], np.cumsum(counts)])
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            centre = query + (dx * dims[1] + dy) * dims[2]
+            lo = np.searchsorted(uniq, centre - 1, side="left")
+            hi = np.searchsorted(uniq, centre + 1, side="right")
+            total += prefix[hi] - prefix[lo]
+    pos = np.searchsorted(uniq, query)
+    return total - counts[np.minimum(pos, len(uniq) - 1)] * (uniq[np.minimum(pos, len(uniq) - 1)] == query)
 
 
 def _components(uniq: np.ndarray, dims: np.ndarray) -> np.ndarray:
@@ -125,40 +146,40 @@ def find_outliers(points: np.ndarray, *, min_cell: float = MIN_CELL, levels: int
     n = len(pts)
     if n < 50 or not np.all(np.isfinite(pts)):
         return OutlierResult(np.ones(n, dtype=bool), 0, 0, 0.0)
-    lo = pts.min(axis=0)
-    # voxel pyramid: level L has cells of min_cell * 2^L; one sort of the points, then of the
-    # (fewer) occupied voxels per level
+    lo = _col_min(pts)
+    # Everything below runs on occupied voxels, not points: the points are sorted once (level 0,
+    # min_cell voxels) and every coarser level is built from the level below's voxels.
     ijk = ((pts - lo) * (1.0 / min_cell)).astype(np.int64)
-    pyramid = []                       # per level: (unique ijk, counts, point -> voxel index)
-    point_vox = None
-    cur = ijk
-    cur_counts = None
-    for L in range(levels):
-        if L > 0:
-            cur = pyramid[-1][0] >> 1
-        dims = cur.max(axis=0) + 1
-        key = (cur[:, 0] * dims[1] + cur[:, 1]) * dims[2] + cur[:, 2]
-        _, first, inv = np.unique(key, return_index=True, return_inverse=True)
-        inv = inv.reshape(-1)
-        if L == 0:
-            counts = np.bincount(inv)
-            point_vox = inv
-        else:
-            counts = np.bincount(inv, weights=pyramid[-1][1]).astype(np.int64)
-            point_vox = inv[point_vox]
-        pyramid.append((cur[first], counts, point_vox))
-    top_ijk, top_counts, top_of_point = pyramid[-1]
+    top0 = _col_max(ijk)                             # the largest index per axis at level 0
+    point_vox, first, counts0 = _group(_keys(ijk, top0 + 1))   # point -> level-0 voxel
+    uijk = [ijk[first]]                              # per level: occupied voxels (sorted keys)
+    counts = [counts0]
+    up = []                                          # level L voxel -> level L+1 voxel
+    for L in range(1, levels):
+        cur = uijk[-1] >> 1
+        inv, first, _ = _group(_keys(cur, (top0 >> L) + 1))
+        up.append(inv)
+        uijk.append(cur[first])
+        counts.append(np.bincount(inv, weights=counts[-1], minlength=len(first)).astype(np.int64))
+    to_top = [None] * levels                         # level L voxel -> top voxel
+    to_top[-1] = np.arange(len(counts[-1]))
+    for L in range(levels - 2, -1, -1):
+        to_top[L] = to_top[L + 1][up[L]]
+    to_level = [np.arange(len(counts0))]             # level-0 voxel -> level L voxel
+    for L in range(1, levels):
+        to_level.append(up[L - 1][to_level[-1]])
+    top_ijk, top_counts = uijk[-1], counts[-1]
     n_top = len(top_counts)
-    # the share of lonely points (own voxel holds fewer than min_neighbours) per top voxel and level
+    top_top = top0 >> (levels - 1)
+    # the share of lonely points (alone in their voxel) per top voxel and level
     lonely = np.empty((levels, n_top))
-    for L, (_, counts, pv) in enumerate(pyramid):
-        lonely[L] = np.bincount(top_of_point, weights=(counts[pv] < 2),
-                                minlength=n_top) / top_counts
+    for L in range(levels):
+        lonely[L] = np.bincount(to_top[L][counts[L] < 2], minlength=n_top) / top_counts
     # smooth over the top voxel's 3x3x3 block (a stray point's own top voxel can be nearly empty)
-    dims_t = top_ijk.max(axis=0) + 3
+    dims_t = top_top + 3
     tkey = _keys(top_ijk + 1, dims_t)
-    order = np.argsort(tkey)
-    tkey_s = tkey[order]
+    order_t = np.argsort(tkey)
+    tkey_s = tkey[order_t]
     w_sum = top_counts.astype(np.float64).copy()
     l_sum = lonely * top_counts
     steps = (_OFFSETS[:, 0] * dims_t[1] + _OFFSETS[:, 1]) * dims_t[2] + _OFFSETS[:, 2]
@@ -167,7 +188,7 @@ def find_outliers(points: np.ndarray, *, min_cell: float = MIN_CELL, levels: int
         pos = np.searchsorted(tkey_s, nk)
         pos[pos >= n_top] = n_top - 1
         hit = tkey_s[pos] == nk
-        j = order[pos[hit]]
+        j = order_t[pos[hit]]
         w_sum[hit] += top_counts[j]
         l_sum[:, hit] += lonely[:, j] * top_counts[j]
     lonely_block = l_sum / w_sum
@@ -179,24 +200,27 @@ def find_outliers(points: np.ndarray, *, min_cell: float = MIN_CELL, levels: int
     dense = lonely_block <= lonely_share
     dense[-1] = True
     region_level = np.argmax(dense, axis=0)
-    level = region_level[top_of_point]
+    level0 = region_level[to_top[0]]                 # per level-0 voxel
 
-    isolated = np.zeros(n, dtype=bool)
-    for L in np.unique(level):
-        uijk, counts, pv = pyramid[L]
-        mine = np.flatnonzero((level == L) & (counts[pv] < min_neighbours))
-        if not len(mine):
+    isolated0 = np.zeros(len(counts0), dtype=bool)
+    for L in np.unique(region_level):
+        cnt = counts[L]
+        cand = np.flatnonzero((cnt < min_neighbours) & (region_level[to_top[L]] == L))
+        if not len(cand):
             continue
-        dims = uijk.max(axis=0) + 3
-        ukey = _keys(uijk + 1, dims)          # sorted already (np.unique order), offset by one
-        cvox, cinv = np.unique(pv[mine], return_inverse=True)
-        total = counts[cvox] + _block_counts(ukey, counts, ukey[cvox], dims)
-        isolated[mine[total[cinv.reshape(-1)] < min_neighbours]] = True
+        dims = (top0 >> L) + 3
+        ukey = _keys(uijk[L] + 1, dims)              # sorted (np.unique order), offset by one
+        total = cnt[cand] + _block_counts(ukey, cnt, ukey[cand], dims)
+        bad = np.zeros(len(cnt), dtype=bool)
+        bad[cand[total < min_neighbours]] = True
+        mine = level0 == L
+        isolated0[mine] = bad[to_level[L][mine]]
 
     # detached pieces among the top voxels that keep points
-    kept_cnt = np.bincount(top_of_point[~isolated], minlength=n_top)
+    kept_cnt = np.bincount(to_top[0], weights=np.where(isolated0, 0, counts0),
+                           minlength=n_top).astype(np.int64)
     occupied = np.flatnonzero(kept_cnt > 0)
-    detached = np.zeros(n, dtype=bool)
+    detached0 = np.zeros(len(counts0), dtype=bool)
     if len(occupied) > 1:
         okey = tkey[occupied]
         o = np.argsort(okey)
@@ -209,10 +233,19 @@ def find_outliers(points: np.ndarray, *, min_cell: float = MIN_CELL, levels: int
         if np.any(small):
             bad_vox = np.zeros(n_top, dtype=bool)
             bad_vox[occupied[small[comp]]] = True
-            detached = bad_vox[top_of_point] & ~isolated
-    keep = ~(isolated | detached)
-    cell = min_cell * 2.0 ** level
-    return OutlierResult(keep, int(isolated.sum()), int(detached.sum()), float(np.median(cell)))
+            detached0 = bad_vox[to_top[0]] & ~isolated0
+    keep = ~(isolated0 | detached0)[point_vox]
+    return OutlierResult(keep, int(counts0[isolated0].sum()), int(counts0[detached0].sum()),
+                         _median_cell(level0, counts0, n, min_cell, levels))
+
+
+def _median_cell(level0: np.ndarray, counts0: np.ndarray, n: int, min_cell: float,
+                 levels: int) -> float:
+    """Median over the points of their isolation-test cell, from per-voxel levels and counts."""
+    cum = np.cumsum(np.bincount(level0, weights=counts0, minlength=levels))
+    mid = [n // 2] if n % 2 else [n // 2 - 1, n // 2]
+    lv = np.searchsorted(cum, np.asarray(mid, dtype=np.float64), side="right")
+    return float(np.mean(min_cell * 2.0 ** lv))
 
 
 def remove_outliers(points: np.ndarray, **kwargs) -> tuple[np.ndarray, OutlierResult]:
