@@ -327,7 +327,8 @@ class _Builder:
         self.project_entity = project = self.spatial("IfcProject", model.name or "Bridge", "project")
         units = [ifcopenshell.api.unit.add_si_unit(f, unit_type=t)
                  for t in ("LENGTHUNIT", "AREAUNIT", "VOLUMEUNIT", "PLANEANGLEUNIT")]
-        ifcopenshell.api.unit.assign_unit(f, units=units)
+        assignment = ifcopenshell.api.unit.assign_unit(f, units=units)
+        assignment.Units = units          # the API collects them in a set: keep our order (same bytes)
         self.metre = units[0]
         self.context = ifcopenshell.api.context.add_context(f, context_type="Model")
         self.body = ifcopenshell.api.context.add_context(
