@@ -247,9 +247,11 @@ def _on_load(*_args) -> None:
 classes = (BridgeTwinSettings,)
 
 
+_register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
+
+
 def register():
-    for cls in classes:
-        bpy.utils.register_class(cls)
+    _register_classes()
     bpy.types.Scene.bridgetwin = bpy.props.PointerProperty(type=BridgeTwinSettings)
     bpy.app.handlers.load_post.append(_on_load)
 
@@ -258,6 +260,5 @@ def unregister():
     if _on_load in bpy.app.handlers.load_post:
         bpy.app.handlers.load_post.remove(_on_load)
     del bpy.types.Scene.bridgetwin
-    for cls in reversed(classes):
-        bpy.utils.unregister_class(cls)
+    _unregister_classes()
     clear_cache()
