@@ -28,6 +28,7 @@ import numpy as np
 from .clusters import LABEL_ALIASES, LABELS, Cluster, ClusterSet, SkippedCluster, canonical_label
 from .errors import FitError, InputError
 from .progress import ProgressCallback, report
+from .voxels import occupied_components
 
 #: Length units accepted for ``units`` and their size in metres (usft: the US survey foot).
 UNITS = {"mm": 0.001, "cm": 0.01, "m": 1.0, "ft": 0.3048, "usft": 1200.0 / 3937.0}
@@ -230,9 +231,6 @@ def connected_components(points: np.ndarray, gap: float) -> tuple[int, np.ndarra
     groups of points more than ``2*sqrt(3)*gap`` apart always in different ones.  Components are
     numbered by their first voxel in lexicographic order.
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components as cc
-
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(pts) == 0:
         return 0, np.zeros(0, dtype=np.int64)
@@ -246,23 +244,9 @@ def connected_components(points: np.ndarray, gap: float) -> tuple[int, np.ndarra
                          hint="use a larger --gap")
     key = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
     uniq, inv = np.unique(key, return_inverse=True)
-    m = len(uniq)
-    rows, cols = [np.arange(m)], [np.arange(m)]
-    for dx in (-1, 0, 1):
-        for dy in (-1, 0, 1):
-            for dz in (-1, 0, 1):
-                if (dx, dy, dz) <= (0, 0, 0):
-                    continue                     # half of the 26 neighbours is enough (undirected)
-                nk = uniq + (dx * dims[1] + dy) * dims[2] + dz
-                pos = np.searchsorted(uniq, nk)
-                pos[pos >= m] = m - 1
-                hit = uniq[pos] == nk
-                rows.append(np.flatnonzero(hit))
-                cols.append(pos[hit])
-    r, c = np.concatenate(rows), np.concatenate(cols)
-    graph = coo_matrix((np.ones(len(r), dtype=np.int8), (r, c)), shape=(m, m)).tocsr()
-    n, lab = cc(graph, directed=False)
-    return int(n), lab[inv.reshape(-1)].astype(np.int64)
+    lab = occupied_components(uniq, dims)
+    n = int(lab.max()) + 1 if len(lab) else 0
+    return n, lab[inv.reshape(-1)].astype(np.int64)
 
 
 def principal_horizontal_direction(points: np.ndarray) -> np.ndarray:

@@ -31,6 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..voxels import occupied_components
+
 __all__ = ["OutlierResult", "find_outliers", "remove_outliers", "outlier_summary"]
 
 #: Finest voxel of the pyramid (m): below it scanner noise, not isolation, decides.
@@ -112,25 +114,6 @@ def _block_counts(uniq: np.ndarray, counts: np.ndarray, query: np.ndarray, dims:
             total += prefix[hi] - prefix[lo]
     pos = np.searchsorted(uniq, query)
     return total - counts[np.minimum(pos, len(uniq) - 1)] * (uniq[np.minimum(pos, len(uniq) - 1)] == query)
-
-
-def _components(uniq: np.ndarray, dims: np.ndarray) -> np.ndarray:
-    """Connected components (26-neighbourhood) of the occupied voxels ``uniq`` (sorted keys)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    m = len(uniq)
-    rows, cols = [np.arange(m)], [np.arange(m)]
-    for off in _OFFSETS[:13]:                 # half of the 26 neighbours: the graph is undirected
-        nk = uniq + (off[0] * dims[1] + off[1]) * dims[2] + off[2]
-        pos = np.searchsorted(uniq, nk)
-        pos[pos >= m] = m - 1
-        hit = uniq[pos] == nk
-        rows.append(np.flatnonzero(hit))
-        cols.append(pos[hit])
-    r, c = np.concatenate(rows), np.concatenate(cols)
-    graph = coo_matrix((np.ones(len(r), dtype=np.int8), (r, c)), shape=(m, m)).tocsr()
-    return connected_components(graph, directed=False)[1]
 
 
 def find_outliers(points: np.ndarray, *, min_cell: float = MIN_CELL, levels: int = LEVELS,
@@ -225,7 +208,7 @@ def find_outliers(points: np.ndarray, *, min_cell: float = MIN_CELL, levels: int
         okey = tkey[occupied]
         o = np.argsort(okey)
         comp = np.empty(len(occupied), dtype=np.int64)
-        comp[o] = _components(okey[o], dims_t)
+        comp[o] = occupied_components(okey[o], dims_t)
         sizes = np.bincount(comp, weights=kept_cnt[occupied])
         n_kept = float(sizes.sum())
         small = (sizes < min_component * n_kept) & (sizes < max_component_points)
