@@ -277,6 +277,56 @@ def _point_triangle_distance(p, tris, chunk=400):
     return out
 
 
+def _top_face_points(mesh: Mesh) -> np.ndarray:
+    """Every vertex, edge midpoint and centroid of a pier's upward faces (its top)."""
+    tris = mesh.triangles[mesh.face_normals()[:, 2] > 0.3]
+    w = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0], [0, 1, 1], [1, 0, 1], [1, 1, 1]], dtype=float)
+    w /= w.sum(axis=1, keepdims=True)
+    return np.einsum("bk,tkd->tbd", w, tris).reshape(-1, 3)
+
+
+def _z_on_triangles(xy, tris):
+    """Highest z of the triangles (M, 3, 3) straight above/below each xy (N, 2); nan where none."""
+    a, b, c = tris[:, 0], tris[:, 1], tris[:, 2]
+    det = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (c[:, 0] - a[:, 0]) * (b[:, 1] - a[:, 1])
+    dx, dy = xy[:, None, 0] - a[:, 0], xy[:, None, 1] - a[:, 1]
+    l1 = (dx * (c[:, 1] - a[:, 1]) - dy * (c[:, 0] - a[:, 0])) / det
+    l2 = (dy * (b[:, 0] - a[:, 0]) - dx * (b[:, 1] - a[:, 1])) / det
+    inside = (l1 >= -1e-9) & (l2 >= -1e-9) & (l1 + l2 <= 1 + 1e-9)
+    z = a[:, 2] + l1 * (b[:, 2] - a[:, 2]) + l2 * (c[:, 2] - a[:, 2])
+    top = np.where(inside, z, -np.inf).max(axis=1)
+    return np.where(inside.any(axis=1), top, np.nan)
+
+
+def _girder_end_rings(b, support: int) -> list:
+    """(girder name, end-face vertices) of every girder ending at intermediate ``support``."""
+    out = []
+    for g in b.by_label("girder"):
+        t = g.truth
+        start, end = np.array(t["start_bottom_centre"]), np.array(t["end_bottom_centre"])
+        axis = (end - start) * np.array([1.0, 1.0, 0.0])
+        axis /= np.linalg.norm(axis)
+        for p, sup in ((start, t["span"] - 1), (end, t["span"])):
+            if sup == support:
+                v = g.mesh.vertices
+                out.append((g.name, v[np.abs((v - p) @ axis) < 1e-6]))
+    return out
+
+
+def test_piers_and_caps_that_do_not_fit_their_support_are_refused():
+    from bridgetwin_core.synth.bridge import build
+    from bridgetwin_core.synth.presets import preset_spec
+    spec = preset_spec("skewed", np.random.default_rng(0))
+    wide = dataclasses.replace(spec.supports[0].piers[0], width=7.5)     # corners reach the chamfer
+    bad = dataclasses.replace(spec, supports=[dataclasses.replace(spec.supports[0], piers=[wide])])
+    with pytest.raises(ValueError, match="pier_1"):
+        build(bad)
+    spec = preset_spec("mini", np.random.default_rng(0))
+    short = dataclasses.replace(spec.supports[0], cap={**spec.supports[0].cap, "length": 4.0})
+    with pytest.raises(ValueError, match="piercap_1"):
+        build(dataclasses.replace(spec, supports=[short]))
+
+
 @pytest.mark.parametrize("name", sorted(REQUIRED))
 def test_every_preset_builds_closed_touching_components(name):
     b = build_bridge(name, 0)
@@ -292,11 +342,12 @@ def test_every_preset_builds_closed_touching_components(name):
         assert PIER_CLASSES[p.truth["shape"]] == p.truth["pier_class"]
     supports = b.by_label("slab") + b.by_label("piercap")
     support_tris = np.concatenate([c.mesh.triangles for c in supports])
-    for p in piers:                     # the pier's top ring lies on the slab, cap or diaphragm soffit
-        v = p.mesh.vertices
-        top = v[v[:, 2] > v[:, 2].max() - 0.3]
-        top = top[np.linspace(0, len(top) - 1, min(12, len(top))).astype(int)]
-        assert _point_triangle_distance(top, support_tris).max() < 0.002, p.name
+    for p in piers:                     # the pier's whole top lies on the slab, cap or diaphragm soffit
+        top = _top_face_points(p.mesh)
+        lo, hi = top.min(axis=0) - 0.5, top.max(axis=0) + 0.5
+        near = support_tris[((support_tris.max(axis=1) >= lo) & (support_tris.min(axis=1) <= hi)).all(axis=1)]
+        d = _point_triangle_distance(top, near)
+        assert d.max() < 0.002, (p.name, float(d.max()))
     if b.spec.kind == "beam-slab":
         assert "girder" in labels and "piercap" in labels
         slab_tris = b.component("slab_deck").mesh.triangles
@@ -307,6 +358,19 @@ def test_every_preset_builds_closed_touching_components(name):
             soffit = b.alignment.top_z(s, n) - b.spec.slab_thickness
             assert (v[:, 2] <= soffit + 1e-3).all(), g.name            # no intersection with the slab
             assert _point_triangle_distance(v[v[:, 2] > v[:, 2].max() - 0.05], slab_tris).min() < 0.002
+    for cap in b.by_label("piercap"):   # girders sit on caps a bearing gap up, or end on diaphragm faces
+        ends = _girder_end_rings(b, cap.truth["support"])
+        assert ends, cap.name
+        if cap.truth["type"] == "cap":
+            cap_top = cap.mesh.triangles[cap.mesh.face_normals()[:, 2] > 0.5]
+            for g, ring in ends:
+                low = ring[ring[:, 2] < ring[:, 2].min() + 0.02]          # bottom flange corners
+                gap = low[:, 2] - _z_on_triangles(low[:, :2], cap_top)
+                assert np.isfinite(gap).all(), (g, cap.name)           # over the cap, not past its end
+                assert (gap > b.spec.bearing_gap - 0.001).all() and (gap < b.spec.bearing_gap + 0.04).all(), g
+        else:
+            for g, ring in ends:
+                assert _point_triangle_distance(ring, cap.mesh.triangles).max() < 0.002, (g, cap.name)
     if name == "georef":
         assert b.origin[0] > 1e5 and b.origin[1] > 1e6
         assert 100 < b.origin[2] + b.alignment.z0 < 140

@@ -20,7 +20,7 @@ import numpy as np
 from ..catalogue import get_section
 from .alignment import Alignment
 from .geometry import (MESH_TOLERANCE, Mesh, circle_polygon, octagon_polygon, polygon_area, prism,
-                       rectangle_polygon, stadium_polygon, tube)
+                       rectangle_polygon, stadium_polygon, triangulate_polygon, tube)
 
 #: Pier shape detail -> the paper's three classes (section 3.4.3).
 PIER_CLASSES = {
@@ -366,6 +366,9 @@ class _Builder:
             a1 = float(np.polyfit(uu, zl, 1)[0])
             a0 = float((zl - a1 * uu).min())
         top = lambda u: a0 + a1 * u          # noqa: E731
+        if pts is not None and np.abs(u).max() > length / 2 - 1e-6:
+            raise ValueError(f"piercap_{k}: the girders' bottom flanges reach {np.abs(u).max():.3f} m from "
+                             f"the cap centre but the cap top only {length / 2:.3f} m; lengthen the cap")
         zb = min(top(-length / 2), top(length / 2)) - depth
         poly = np.array([[-length / 2 + ch, zb], [length / 2 - ch, zb], [length / 2, zb + drop],
                          [length / 2, top(length / 2)], [-length / 2, top(-length / 2)],
@@ -391,7 +394,9 @@ class _Builder:
         q = c[None, :] + uu[:, None] * a[None, :2]
         zl = self.soffit_z(q)
         a1, a0 = (float(v) for v in np.polyfit(uu, zl, 1))
-        depth = self.girder_depth + abs(self.al.cross_slope) * self.flange_half
+        # deep enough to cover the girder end faces: the girders' bottoms are level across, the
+        # diaphragm soffit follows the cross slope, so the downhill bottom corners set the depth
+        depth = self.girder_depth + abs(self.al.cross_slope) * (self.flange_half + self.bottom_half)
         top = lambda u: a0 + a1 * u          # noqa: E731
         poly = np.array([[-length / 2, top(-length / 2) - depth], [length / 2, top(length / 2) - depth],
                          [length / 2, top(length / 2)], [-length / 2, top(-length / 2)]])
@@ -471,6 +476,7 @@ class _Builder:
                     zz = top_fn(xy)
                     xy = base + (shift_fn(zz) if shift_fn is not None else 0.0)
             rings.append(np.column_stack([xy, zz]))
+        _check_top_on_support(name, rings[-1], levels[0][1], top_fn)
         mesh = tube(np.stack(rings), levels[0][1])
         top_c = centre + (shift_fn(np.array(zt)) if shift_fn is not None else 0.0)
         info.update(top_centre=[float(top_c[0]), float(top_c[1]), zt], plan_axis=e1.tolist())
@@ -514,6 +520,25 @@ class _Builder:
         for name, u0 in (("parapet_n", w2 - pw), ("parapet_s", -w2)):
             poly = np.array([[u0, 0.0], [u0 + pw, 0.0], [u0 + pw, ph], [u0, ph]])
             self.add(name, "parapet", self.sweep(poly, 0.0, self.al.length), note="not fitted (other label)")
+
+
+def _check_top_on_support(name: str, ring: np.ndarray, polygon: np.ndarray, top_fn: Callable,
+                          tol: float = 2 * MESH_TOLERANCE) -> None:
+    """Raise if the flat top faces of a pier (``ring`` closed like ``polygon``) leave ``top_fn``.
+
+    The ring's vertices are on the supporting surface by construction; its faces are only if that
+    surface is planar over the whole footprint (a footprint reaching past a soffit kink, e.g. into
+    a solid slab's chamfer, would give a twisted top that cuts into the slab).
+    """
+    tri = ring[triangulate_polygon(polygon)]                       # (T, 3, 3)
+    w = np.array([[1, 1, 1], [1, 1, 0], [0, 1, 1], [1, 0, 1]], dtype=np.float64)
+    w /= w.sum(axis=1, keepdims=True)                              # centroids and edge midpoints
+    q = np.einsum("bk,tkd->tbd", w, tri).reshape(-1, 3)
+    dev = np.abs(q[:, 2] - top_fn(q[:, :2]))
+    if dev.max() > tol:
+        raise ValueError(f"{name}: its top leaves the supporting surface by {dev.max():.3f} m (the "
+                         "surface is not planar over the footprint); make the pier fit under the flat "
+                         "part of the slab soffit, cap or diaphragm")
 
 
 def _plane_z(p0: np.ndarray, d1: np.ndarray, d2: np.ndarray) -> Callable:

@@ -85,12 +85,23 @@ def _curved(rng):
 
 
 def _skewed(rng):
-    wall = lambda: SupportSpec(piers=[PierSpec("wall", offset=0.0, width=_j(rng, 7.5), depth=_j(rng, 0.8))])  # noqa: E731
+    spans = _spans(rng, [15.0, 19.0, 15.0])
+    skew = _j(rng, 30.0, 0.03)
+    alignment = dict(bearing=_j(rng, 2.0), grade=_j(rng, 0.01), cross_slope=0.025, z0=6.5)
+    core_width = 6.4
+    phi = np.radians(skew)
+
+    def wall():
+        # the wall runs along the skewed support line under the flat core soffit: its corners stay
+        # 0.1-0.3 m inside the core edges (beyond them the soffit kinks up into the chamfer)
+        depth = _j(rng, 0.8)
+        margin = _j(rng, 0.2, 0.5)
+        width = 2 * (core_width / 2 - margin - depth / 2 * np.sin(phi)) / np.cos(phi)
+        return SupportSpec(piers=[PierSpec("wall", offset=0.0, width=round(width, 3), depth=depth)])
     return BridgeSpec(
-        kind="slab", spans=_spans(rng, [15.0, 19.0, 15.0]), width=10.0, skew_deg=_j(rng, 30.0, 0.03),
-        alignment=dict(bearing=_j(rng, 2.0), grade=_j(rng, 0.01), cross_slope=0.025, z0=6.5),
-        slab_thickness=_j(rng, 0.85), core_width=6.4, cantilever_root=0.4, cantilever_tip=0.22, chamfer=0.3,
-        supports=[wall(), wall()],
+        kind="slab", spans=spans, width=10.0, skew_deg=skew, alignment=alignment,
+        slab_thickness=_j(rng, 0.85), core_width=core_width, cantilever_root=0.4, cantilever_tip=0.22,
+        chamfer=0.3, supports=[wall(), wall()],
         scan=ScanSpec(angular_step_deg=0.375, under_offsets=(-2.5, 2.5), beside_per_side=2, deck_stations=2))
 
 
@@ -168,7 +179,7 @@ def _mixed_piers(rng):
 def _large(rng):
     circ = lambda off: PierSpec("circular", offset=off, width=_j(rng, 1.4))  # noqa: E731
     sup = lambda: SupportSpec(piers=[circ(-4.4), circ(0.0), circ(4.4)],  # noqa: E731
-                              cap=dict(length=13.0, depth=1.6, width=2.2, end_chamfer=1.0, end_drop=0.7))
+                              cap=dict(length=14.0, depth=1.6, width=2.2, end_chamfer=1.0, end_drop=0.7))
     spans = _spans(rng, [32.0, 35.0, 35.0, 32.0])
     return BridgeSpec(
         kind="beam-slab", spans=spans, width=14.5,
