@@ -2,7 +2,13 @@
 
 import numpy as np
 import pytest
+import shapely
 from shapely.geometry import Polygon
+
+from bridgetwin_core.evaluation import point_to_mesh_distance
+from bridgetwin_core.evaluation.sampling import sample_surface
+from bridgetwin_core.mesh import extrusion_mesh
+from bridgetwin_core.model import Extrusion, Profile
 
 from bridgetwin_core.clusters import Cluster
 from bridgetwin_core.errors import FitError
@@ -85,3 +91,110 @@ def test_piercap_errors():
     line = np.column_stack([np.linspace(0, 5, 500), np.zeros(500), np.linspace(0, 1, 500)])
     with pytest.raises(FitError, match="cap"):
         fit_piercap(Cluster("piercap", "cap", line, "cap.ply"))
+
+
+# ---- caps whose side elevation is not a rectangle -------------------------------------------------
+
+
+def prism_cap(n, rng, elevation, *, width=1.6, grade=0.02, angle=np.radians(25.0),
+              centre=(12.0, 4.0), sigma=0.0025, hidden_top=True, front_bands=None):
+    """Points on a prism: the (along, z) ``elevation`` polygon swept across ``width`` (rising by
+    ``grade`` per m across).  The top faces (outward normal pointing up) are hidden when
+    ``hidden_top``; ``front_bands`` = [(u0, u1), ...]
+    keeps the front/back faces only there (girders hide the rest).  Returns (points, truth solid)."""
+    ax = np.array([np.cos(angle), np.sin(angle)])
+    nrm = np.array([ax[1], -ax[0]])
+    poly = Polygon(elevation).buffer(0)
+    ring = np.asarray(poly.exterior.coords)[:-1]
+    if not Polygon(ring).exterior.is_ccw:
+        ring = ring[::-1]
+    truth = Extrusion(profile=Profile("polygon", points=ring), origin=np.array([*centre, 0.0]),
+                      x_axis=np.array([*ax, 0.0]), z_axis=np.array([*nrm, 0.0]),
+                      depth=width * np.sqrt(1 + grade ** 2),
+                      direction=np.array([0.0, grade, 1.0]) / np.sqrt(1 + grade ** 2))
+    edges = np.roll(ring, -1, axis=0) - ring
+    lengths = np.hypot(edges[:, 0], edges[:, 1])
+    outward = np.column_stack([edges[:, 1], -edges[:, 0]]) / lengths[:, None]
+    keep = ~(hidden_top & (outward[:, 1] > 0.5))
+    face_area = poly.area
+    areas = np.r_[lengths * width * keep, face_area, face_area]
+    counts = np.round(n * areas / areas.sum()).astype(int)
+    parts = []
+    for i in np.flatnonzero(keep):
+        t = rng.uniform(0, 1, counts[i])
+        parts.append(np.column_stack([ring[i, 0] + t * edges[i, 0], ring[i, 1] + t * edges[i, 1],
+                                      rng.uniform(0, width, counts[i])]))
+    (x0, y0, x1, y1) = poly.bounds
+    for side, m in ((0.0, counts[-2]), (width, counts[-1])):
+        q = np.column_stack([rng.uniform(x0, x1, 3 * m), rng.uniform(y0, y1, 3 * m)])
+        q = q[shapely.contains_xy(poly, q[:, 0], q[:, 1])][:m]
+        if front_bands is not None:
+            q = q[np.any([(q[:, 0] > a) & (q[:, 0] < b) for a, b in front_bands], axis=0)]
+        parts.append(np.column_stack([q, np.full(len(q), side)]))
+    uzw = np.vstack(parts)
+    u, z, w = uzw[:, 0], uzw[:, 1] + grade * uzw[:, 2], uzw[:, 2]
+    xy = np.asarray(centre) + u[:, None] * ax + w[:, None] * nrm
+    pts = np.column_stack([xy, z]) + rng.normal(0, sigma, (len(u), 3))
+    return pts, truth
+
+
+def mean_surface_distance(a: Extrusion, b: Extrusion, n=4000, seed=0) -> float:
+    """Mean distance of points spread over the surface of ``a`` to the surface of ``b``."""
+    va, fa = extrusion_mesh(a)
+    vb, fb = extrusion_mesh(b)
+    return float(point_to_mesh_distance(sample_surface(va, fa, n, seed=seed), vb, fb).mean())
+
+
+def test_chamfered_cap_is_fitted_as_an_elevation_extrusion():
+    rng = np.random.default_rng(11)
+    L, zb, ch, drop = 10.0, 7.0, 0.8, 0.6
+    top = lambda u: zb + 1.4 - 0.025 * u          # noqa: E731  sloped top (cross-fall)
+    elev = [(-L / 2 + ch, zb), (L / 2 - ch, zb), (L / 2, zb + drop), (L / 2, top(L / 2)),
+            (-L / 2, top(-L / 2)), (-L / 2, zb + drop)]
+    pts, truth = prism_cap(40000, rng, elev)
+    el = fit_piercap(Cluster("piercap", "cap", pts))
+    pset = el.psets["Pset_PierCapProperties"]
+    assert pset["ExtrusionMode"] == "elevation"
+    assert pset["ElevationScore"] < pset["PlanScore"]
+    assert pset["Width"] == pytest.approx(1.6, abs=0.01)
+    assert pset["Length"] == pytest.approx(L, abs=0.03)
+    assert pset["SweepGrade"] == pytest.approx(0.02, abs=0.004)
+    assert pset["TopSlope"] == pytest.approx(0.025, abs=0.005) or \
+        pset["TopSlope"] == pytest.approx(-0.025, abs=0.005)
+    sol = el.solids[0]
+    assert abs(np.dot(sol.z_axis, [0, 0, 1])) < 1e-9          # swept horizontally
+    fit_to_truth = mean_surface_distance(sol, truth)
+    truth_to_fit = mean_surface_distance(truth, sol, seed=1)
+    assert fit_to_truth < 0.01 and truth_to_fit < 0.01
+    # the paper's plan extrusion cannot follow the chamfers: clearly worse on the same points
+    assert pset["PlanScore"] > 1.5 * pset["ElevationScore"]
+    assert pset["Volume"] == pytest.approx(Polygon(elev).area * 1.6, rel=0.03)
+
+
+def test_diaphragm_wall_between_girders():
+    rng = np.random.default_rng(12)
+    L, depth = 10.0, 1.2
+    bot = lambda u: 7.0 + 0.025 * u               # noqa: E731  parallel to the deck cross-fall
+    elev = [(-L / 2, bot(-L / 2)), (L / 2, bot(L / 2)), (L / 2, bot(L / 2) + depth),
+            (-L / 2, bot(-L / 2) + depth)]
+    bands = [(-L / 2, -4.4), (-3.6, -2.4), (-1.6, -0.4), (0.4, 1.6), (2.4, 3.6), (4.4, L / 2)]
+    pts, truth = prism_cap(30000, rng, elev, width=1.4, grade=-0.015, front_bands=bands)
+    el = fit_piercap(Cluster("piercap", "diaphragm", pts))
+    pset = el.psets["Pset_PierCapProperties"]
+    assert pset["ExtrusionMode"] == "elevation"
+    assert pset["Width"] == pytest.approx(1.4, abs=0.01)
+    sol = el.solids[0]
+    assert mean_surface_distance(sol, truth) < 0.012
+    assert mean_surface_distance(truth, sol, seed=1) < 0.012
+
+
+def test_rectangular_elevation_keeps_the_plan_extrusion():
+    rng = np.random.default_rng(13)
+    elev = [(-4.0, 8.0), (4.0, 8.0), (4.0, 9.5), (-4.0, 9.5)]
+    pts, truth = prism_cap(40000, rng, elev, width=2.0, grade=0.0)
+    el = fit_piercap(Cluster("piercap", "box", pts))
+    pset = el.psets["Pset_PierCapProperties"]
+    assert pset["ExtrusionMode"] == "plan"
+    assert np.allclose(el.solids[0].z_axis, [0, 0, 1])
+    assert pset["Area"] == pytest.approx(16.0, rel=0.02)
+    assert mean_surface_distance(el.solids[0], truth) < 0.008

@@ -1,6 +1,14 @@
-"""Pier cap: the concave hull of the plan projection extruded vertically (paper 3.4.2).
+"""Pier cap: the concave hull of the plan projection extruded vertically (paper 3.4.2), or of
+the side elevation swept across the width where the elevation is not a rectangle.
 
-Accuracy measures beyond the paper's literal recipe:
+The paper's vertical plan extrusion cannot represent chamfered or dropped cap ends, a sloped top or
+a soffit parallel to a cross-fall (upstand diaphragms).  :func:`fit_piercap` therefore also builds
+the *elevation* candidate (the outline in the (along-cap, z) plane, swept horizontally across the
+cap, sheared by the soffit's grade across the width and the plan skew), and keeps it when the
+elevation is not a level rectangle and its surface lies clearly closer to the points
+(Pset_PierCapProperties.ExtrusionMode).
+
+Accuracy measures beyond the paper's literal recipe (plan mode):
 
 * the outline comes from the *side faces* where they were scanned: the points between the bottom
   and top faces project onto a ring around the plan outline, which the de-biased hull (:mod:`.hull`)
@@ -19,6 +27,8 @@ import shapely
 
 from ..clusters import Cluster
 from ..errors import FitError
+from ..evaluation.distances import point_to_mesh_distance
+from ..mesh import extrusion_mesh
 from ..model import Element, Extrusion, Profile
 from .hull import Hull, fit_hull
 
@@ -78,17 +88,270 @@ def side_top(z: np.ndarray) -> float:
     return float(np.partition(z, len(z) - k)[len(z) - k])
 
 
+def _frame(hull: Hull) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Plan frame of an outline: (centre, long axis ``ax``, ``nrm`` = ax x Z, local (u, w) ring)."""
+    ring = hull.ring
+    centre = np.asarray(hull.polygon.centroid.coords[0])
+    box = np.asarray(shapely.oriented_envelope(hull.polygon).exterior.coords)[:4]
+    edges = np.diff(np.vstack([box, box[:1]]), axis=0)
+    ax = edges[int(np.argmax(np.hypot(edges[:, 0], edges[:, 1])))]
+    ax = ax / np.hypot(*ax)
+    if ax[0] < 0 or (ax[0] == 0 and ax[1] < 0):
+        ax = -ax
+    nrm = np.array([ax[1], -ax[0]])          # ax x Z: (ax, Z, nrm) is a right-handed placement
+    rel = ring - centre
+    return centre, ax, nrm, np.column_stack([rel @ ax, rel @ nrm])
+
+
+def _plan_candidate(cluster: Cluster, hull: Hull, bottom: float, top: float) -> dict:
+    centre, ax, nrm, local = _frame(hull)
+    # profile y = Z x ax = -nrm: the plan ring in (ax, -nrm) keeps its counter-clockwise order
+    prof_pts = np.column_stack([local[:, 0], -local[:, 1]])
+    profile = Profile("polygon", points=prof_pts, name=f"{cluster.name} outline")
+    solid = Extrusion(profile=profile, origin=np.array([centre[0], centre[1], bottom]),
+                      x_axis=np.array([ax[0], ax[1], 0.0]), z_axis=np.array([0.0, 0.0, 1.0]),
+                      depth=top - bottom)
+    return dict(solid=solid, plan_area=float(profile.area), profile_area=float(profile.area),
+                length=float(np.ptp(local[:, 0])), width=float(np.ptp(local[:, 1])),
+                bottom=bottom, top=top, frame=(centre, ax, nrm, local))
+
+
+def _line_fit(x: np.ndarray, y: np.ndarray, keep_above: float, iters: int = 6) -> np.ndarray:
+    """Line y = c0 + c1 x through the *upper* samples: samples more than ``keep_above`` below the
+    line (shadowed, thinned out) are dropped and the fit repeated."""
+    sel = np.ones(len(x), dtype=bool)
+    coef = np.array([float(np.median(y)), 0.0])
+    for _ in range(iters):
+        if sel.sum() < 2 or np.ptp(x[sel]) <= 0:
+            break
+        A = np.column_stack([np.ones(sel.sum()), x[sel]])
+        coef = np.linalg.lstsq(A, y[sel], rcond=None)[0]
+        r = y - (coef[0] + coef[1] * x)
+        new = r > -keep_above
+        if np.array_equal(new, sel):
+            break
+        sel = new
+    return coef
+
+
+def _face_position(w: np.ndarray, side: str) -> float:
+    """Position of the outermost dense plane face of coordinates ``w`` on the ``side`` ("low" or
+    "high"): the median of the points near the 2nd percentile (a few stray points beyond the
+    face do not move it, unlike the extreme or the 0.1 percentile)."""
+    q = float(np.percentile(w, 2.0 if side == "low" else 98.0))
+    for band in (0.015, 0.01):
+        sel = w[np.abs(w - q) < band]
+        if len(sel) < 10:
+            break
+        q = float(np.median(sel))
+    return q
+
+
+def _bottom_grade(u: np.ndarray, w: np.ndarray, z: np.ndarray, length: float, w0: float,
+                  w1: float) -> float:
+    """dz/dw of the cap's soffit across its width (the sweep's grade), 0 without evidence.
+
+    The lowest point of every 0.2 m cell of the central half of the cap (the soffit; the chamfers
+    and drops are at the ends) gives a plane z = c0 + c1 u + c2 w, fitted with the cells far above
+    it (where a pier hides the soffit) removed."""
+    width = w1 - w0
+    cell = max(0.05, min(0.2, width / 6))
+    c = np.abs(u - np.median(u)) < 0.25 * length
+    if c.sum() < 50:
+        return 0.0
+    iu = np.floor(u[c] / cell).astype(np.int64)
+    iw = np.floor((w[c] - w0) / cell).astype(np.int64)
+    key = (iu - iu.min()) * (int(iw.max() - iw.min()) + 1) + (iw - iw.min())
+    order = np.lexsort((z[c], key))
+    first = np.ones(len(order), dtype=bool)
+    first[1:] = key[order][1:] != key[order][:-1]
+    pick = np.flatnonzero(c)[order[first]]
+    if len(pick) < 8:
+        return 0.0
+    A = np.column_stack([np.ones(len(pick)), u[pick], w[pick]])
+    zz = z[pick]
+    sel = np.ones(len(pick), dtype=bool)
+    coef = np.zeros(3)
+    for _ in range(6):
+        if sel.sum() < 6:
+            return 0.0
+        coef = np.linalg.lstsq(A[sel], zz[sel], rcond=None)[0]
+        r = zz - A @ coef
+        mad = 1.4826 * float(np.median(np.abs(r[sel] - np.median(r[sel]))))
+        new = np.abs(r) < max(0.01, 3.0 * mad)
+        if np.array_equal(new, sel):
+            break
+        sel = new
+    if np.ptp(w[pick][sel]) < 0.5 * width or abs(coef[2]) > 0.15:
+        return 0.0
+    return float(coef[2])
+
+
+def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: dict, alpha: float | None,
+                         ceiling: float | None, top_face: bool) -> dict | None:
+    """The cap as its side elevation (outline in the (along-cap, z) plane) swept across its width.
+
+    Returns None when the points do not give an elevation outline."""
+    centre, ax0, _, local = plan["frame"]
+    what = f"pier cap {cluster.name} elevation"
+    sub = pts[:: max(1, len(pts) // 20000)]
+    rel_s = sub[:, :2] - centre
+    # the long axis: the direction across which the points are thinnest (the side faces are
+    # planes), searched around the plan outline's axis
+    th0 = float(np.arctan2(ax0[1], ax0[0]))
+    th = th0
+    for span, n_steps in ((np.radians(4.0), 81), (np.radians(0.1), 21)):
+        cand = th + np.linspace(-span, span, n_steps)
+        wv = rel_s @ np.vstack([np.sin(cand), -np.cos(cand)])
+        lo, hi = np.percentile(wv, [1.0, 99.0], axis=0)
+        th = float(cand[int(np.argmin(hi - lo))])
+    ax = np.array([np.cos(th), np.sin(th)])
+    nrm = np.array([ax[1], -ax[0]])
+    rel = pts[:, :2] - centre
+    u = rel @ ax
+    w = rel @ nrm
+    z = pts[:, 2]
+    w0 = _face_position(w, "low")
+    w1 = _face_position(w, "high")
+    width = w1 - w0
+    if width <= 0.05:
+        return None
+    # skew: the shear du/dw that makes the ends thinnest (the end faces are planes)
+    us, ws = rel_s @ ax, rel_s @ nrm
+    su, best = 0.0, np.inf
+    for span, n_steps in ((0.7, 57), (0.025, 21)):
+        cand = su + np.linspace(-span, span, n_steps)
+        uv = us[:, None] - (ws[:, None] - w0) * cand[None, :]
+        lo, hi = np.percentile(uv, [0.5, 99.5], axis=0)
+        su, best = float(cand[int(np.argmin(hi - lo))]), float(np.min(hi - lo))
+    lo, hi = np.percentile(us, [0.5, 99.5])
+    # a real skew shortens the sheared ends by |su| * width; sparse or partly hidden ends give
+    # a spurious small shear
+    if abs(su) * width < 0.01 or (hi - lo) - best < 0.5 * abs(su) * width:
+        su = 0.0
+    umin, umax = float(np.percentile(u, 0.5)), float(np.percentile(u, 99.5))
+    length = umax - umin
+    sz = _bottom_grade(u, w, z, length, w0, w1)
+    up = u - su * (w - w0)
+    zp = z - sz * (w - w0)
+    margin = max(0.03, 0.08 * width)
+    inner = (w > w0 + margin) & (w < w1 - margin)       # soffit, ends, chamfers (and top if seen)
+    try:
+        full = fit_hull(np.column_stack([up, zp]), length=alpha, what=what)
+        poly = full.polygon
+        if inner.sum() >= 100:
+            try:
+                ring = fit_hull(np.column_stack([up[inner], zp[inner]]), length=alpha, what=what)
+                poly = poly.union(ring.polygon)
+            except FitError:
+                pass
+    except FitError:
+        return None
+    poly = shapely.make_valid(poly)
+    # the top: a line through the upper envelope of the points (the top face is usually hidden
+    # by the deck / girders; where it was scanned the envelope is the face)
+    bin_w = max(0.1, length / 40)
+    ib = np.floor((up - up.min()) / bin_w).astype(np.int64)
+    order = np.lexsort((-zp, ib))
+    sb, sz_sorted = ib[order], zp[order]
+    starts = np.flatnonzero(np.r_[True, sb[1:] != sb[:-1]])
+    counts = np.diff(np.r_[starts, len(sb)])
+    ok = counts >= 5
+    k = np.minimum(np.where(counts >= 60, 2, 0), counts - 1)   # 3rd highest where dense: a stray less
+    env_z = sz_sorted[starts + k][ok]
+    env_u = up.min() + (sb[starts][ok] + 0.5) * bin_w
+    if len(env_u) < 4:
+        return None
+    coef = _line_fit(env_u, env_z, keep_above=0.03)
+    top_source = "top_face" if top_face else "side_envelope"
+    t_mid = coef[0] + coef[1] * 0.5 * (umin + umax)
+    if (not top_face and ceiling is not None and np.isfinite(ceiling)):
+        # the deck soffit over the footprint (its low end) when the cap meets the deck
+        lo = min(coef[0] + coef[1] * umin, coef[0] + coef[1] * umax)
+        if lo - 0.05 <= ceiling <= lo + 0.15:
+            coef = coef + np.array([ceiling - lo, 0.0])
+            top_source = "deck_soffit"
+    x0, y0, x1, y1 = poly.bounds
+    depth = t_mid - y0
+    if depth <= 0.05:
+        return None
+    big = 10.0 * (y1 - y0 + 1.0)
+    lo_u, hi_u = x0 - 1.0, x1 + 1.0
+    tline = lambda uu: coef[0] + coef[1] * uu                    # noqa: E731
+    under = shapely.Polygon([(lo_u, tline(lo_u)), (hi_u, tline(hi_u)),
+                             (hi_u, tline(hi_u) - big), (lo_u, tline(lo_u) - big)])
+    # the band under the top line, as long as the outline is near the top
+    near = poly.intersection(shapely.Polygon([(lo_u, tline(lo_u)), (hi_u, tline(hi_u)),
+                                              (hi_u, tline(hi_u) - 0.25 * depth),
+                                              (lo_u, tline(lo_u) - 0.25 * depth)]))
+    if not near.is_empty:
+        a0, _, a1, _ = near.bounds
+        band = shapely.Polygon([(a0, tline(a0) + 0.01), (a1, tline(a1) + 0.01),
+                                (a1, tline(a1) - 0.25 * depth), (a0, tline(a0) - 0.25 * depth)])
+        poly = poly.union(band)
+    poly = shapely.make_valid(poly.intersection(under))
+    parts = [g for g in getattr(poly, "geoms", [poly]) if g.geom_type == "Polygon" and g.area > 0]
+    if not parts:
+        return None
+    poly = max(parts, key=lambda g: g.area)
+    poly = shapely.Polygon(poly.exterior).simplify(0.005, preserve_topology=True)
+    if poly.is_empty or poly.geom_type != "Polygon" or not poly.is_valid:
+        return None
+    poly = shapely.geometry.polygon.orient(poly, 1.0)
+    ring = np.asarray(poly.exterior.coords)[:-1]
+    zref = float(np.floor(ring[:, 1].min() * 100) / 100)
+    prof_pts = ring - np.array([0.0, zref])
+    profile = Profile("polygon", points=prof_pts, name=f"{cluster.name} elevation")
+    origin2 = centre + w0 * nrm
+    d = np.array([su, sz, 1.0])
+    norm = float(np.linalg.norm(d))
+    solid = Extrusion(profile=profile, origin=np.array([origin2[0], origin2[1], zref]),
+                      x_axis=np.array([ax[0], ax[1], 0.0]), z_axis=np.array([nrm[0], nrm[1], 0.0]),
+                      depth=width * norm, direction=d / norm)
+    zs = np.array([ring[:, 1].min(), ring[:, 1].max()])
+    return dict(solid=solid, plan_area=float(np.ptp(ring[:, 0]) * width),
+                profile_area=float(profile.area), length=float(np.ptp(ring[:, 0])), width=width,
+                bottom=float(zs[0] + min(0.0, sz * width)), top=float(zs[1] + max(0.0, sz * width)),
+                top_slope=float(coef[1]), grade=sz, skew=su, top_source=top_source,
+                rectangular=bool(profile.area >= 0.995 * shapely.oriented_envelope(poly).area
+                                 and abs(coef[1]) < 0.003 and abs(sz) < 0.003))
+
+
+def _score(solid: Extrusion, pts: np.ndarray) -> float:
+    """Mean distance of (a subsample of) the points to the solid's surface (m)."""
+    V, F = extrusion_mesh(solid)
+    step = max(1, len(pts) // 6000)
+    return float(np.mean(point_to_mesh_distance(pts[::step], V, F, max_distance=1.0)))
+
+
 def fit_piercap(cluster: Cluster, *, alpha: float | None = None,
                 ceiling: float | None = None) -> Element:
-    """Fit a pier cap cluster as one vertical extrusion of its plan outline (kind "piercap").
+    """Fit a pier cap cluster as one extrusion (kind "piercap").
 
+    Two candidates are built:
+
+    * **plan** (the paper, 3.4.2): the concave hull of the plan projection extruded vertically from
+      the bottom to the top face;
+    * **elevation**: the concave hull of the points projected onto the cap's long vertical plane
+      (along-cap axis, z), swept horizontally across the cap's width (with the soffit's grade
+      across the width and the plan's skew), so that chamfered or dropped ends, a sloped top and a
+      sloped soffit (an upstand diaphragm under a cross-fall) are represented.
+
+    The plan extrusion is kept when the elevation is a rectangle with level top and soffit;
+    otherwise the candidate whose surface lies closer to the points (mean point distance) wins.
     ``alpha`` is the concave hull's maximum boundary edge length in metres (``None`` = adaptive,
-    a few cm on dense scans; see :mod:`.hull`).  Pset_PierCapProperties: Area (m2), Height (m),
-    PointCount, BottomElevation, TopElevation (m, local frame), Length and Width (m, along and
-    across the principal axis of the outline), OutlineSource, TopSource.  When the top face was not
-    scanned the top is where the side faces end (:func:`side_top`); ``ceiling`` (the deck soffit
-    above the cap, m, from twin()) replaces it when it lies within 0.15 m above: the cap meets the
-    deck there.  Raises FitError for too few or degenerate points.
+    a few cm on dense scans; see :mod:`.hull`).  When the top face was not scanned the top is where
+    the side faces end (:func:`side_top`, or in elevation mode a line through the upper envelope
+    of the points); ``ceiling`` (the deck soffit above the cap, m, from twin()) replaces it when it
+    lies within 0.15 m above: the cap meets the deck there.
+
+    Pset_PierCapProperties: ExtrusionMode ("plan" | "elevation"), Area (plan area, m2),
+    ProfileArea (the extruded profile's area, m2), Volume (m3), Height (m, top - bottom),
+    BottomElevation, TopElevation (m, local frame, extremes), Length and Width (m, along and across
+    the cap), TopSlope (dz per m along the cap), SweepGrade (dz per m across), PointCount,
+    OutlineSource, TopSource, BottomFaceScanned, TopFaceScanned, HullLength, PlanScore and
+    ElevationScore (mean point-to-surface distances, m; NaN when not computed).
+    Raises FitError for too few or degenerate points.
     """
     where = cluster.source or cluster.name
     pts = cluster.points
@@ -115,30 +378,35 @@ def fit_piercap(cluster: Cluster, *, alpha: float | None = None,
         hull, source = _outline(pts, bottom, top, alpha, f"pier cap {cluster.name}")
     except FitError as exc:
         raise FitError(f"pier cap {cluster.name}: {exc.message}", where=where, hint=exc.hint) from None
-    ring = hull.ring
-    centre = np.asarray(hull.polygon.centroid.coords[0])
-    rel = ring - centre
-    box = np.asarray(shapely.oriented_envelope(hull.polygon).exterior.coords)[:4]
-    edges = np.diff(np.vstack([box, box[:1]]), axis=0)
-    ax = edges[int(np.argmax(np.hypot(edges[:, 0], edges[:, 1])))]
-    ax = ax / np.hypot(*ax)
-    if ax[0] < 0 or (ax[0] == 0 and ax[1] < 0):
-        ax = -ax
-    nrm = np.array([-ax[1], ax[0]])
-    local = np.column_stack([rel @ ax, rel @ nrm])
-    profile = Profile("polygon", points=local, name=f"{cluster.name} outline")
-    solid = Extrusion(profile=profile, origin=np.array([centre[0], centre[1], bottom]),
-                      x_axis=np.array([ax[0], ax[1], 0.0]), z_axis=np.array([0.0, 0.0, 1.0]),
-                      depth=height)
+    plan = _plan_candidate(cluster, hull, bottom, top)
+    plan["top_source"] = top_source
+    plan["top_slope"], plan["grade"] = 0.0, 0.0
+    elev = None
+    if len(pts) >= 200:
+        elev = _elevation_candidate(cluster, pts, plan, alpha, ceiling, top_face)
+    plan_score = elev_score = float("nan")
+    chosen, mode = plan, "plan"
+    if elev is not None and not elev["rectangular"]:
+        plan_score = _score(plan["solid"], pts)
+        elev_score = _score(elev["solid"], pts)
+        if elev_score < 0.9 * plan_score:
+            chosen, mode = elev, "elevation"
+    solid = chosen["solid"]
     flags = list(hull.flags)
     if not top_face:
         flags.append("piercap_top_not_scanned")
     pset = {
-        "Area": float(profile.area), "Height": float(height), "PointCount": int(len(pts)),
-        "BottomElevation": float(bottom), "TopElevation": float(top),
-        "Length": float(np.ptp(local[:, 0])), "Width": float(np.ptp(local[:, 1])),
-        "OutlineSource": source, "TopSource": top_source, "BottomFaceScanned": bool(bottom_face),
+        "ExtrusionMode": mode,
+        "Area": float(chosen["plan_area"]), "ProfileArea": float(chosen["profile_area"]),
+        "Volume": float(abs(chosen["profile_area"]) * float(np.dot(solid.sweep, solid.z_axis))),
+        "Height": float(chosen["top"] - chosen["bottom"]), "PointCount": int(len(pts)),
+        "BottomElevation": float(chosen["bottom"]), "TopElevation": float(chosen["top"]),
+        "Length": float(chosen["length"]), "Width": float(chosen["width"]),
+        "TopSlope": float(chosen["top_slope"]), "SweepGrade": float(chosen["grade"]),
+        "OutlineSource": source if mode == "plan" else "elevation_hull",
+        "TopSource": chosen["top_source"], "BottomFaceScanned": bool(bottom_face),
         "TopFaceScanned": bool(top_face), "HullLength": float(hull.length),
+        "PlanScore": plan_score, "ElevationScore": elev_score,
     }
     return Element(kind="piercap", name=cluster.name, cluster=cluster.name, solids=[solid],
                    psets={"Pset_PierCapProperties": pset}, flags=flags)
