@@ -86,14 +86,21 @@ def ours_c2c(compared, reference, *, knn=None, sphere=None, sphere_cap=512):
     return d, time.perf_counter() - t
 
 
-def compare(compared, reference, *, knn=None, sphere=None, sphere_cap=512, octree_level=9):
-    """One case: a dict with both means, the differences and the times."""
+def compare(compared, reference, *, knn=None, sphere=None, sphere_cap=512, octree_level=9,
+            repeat: int = 1):
+    """One case: a dict with both means, the differences and the times (with ``repeat`` > 1 the
+    two run alternately that many times and the fastest time of each is kept: the machine's
+    load varies by 3x from minute to minute)."""
     # CloudCompare keeps float32 coordinates: give both sides the same rounded input
     compared = np.asarray(compared, dtype=np.float32).astype(np.float64)
     reference = np.asarray(reference, dtype=np.float32).astype(np.float64)
-    d_cc, t_cc = cloudcompare_c2c(compared, reference, knn=knn, sphere=sphere,
-                                  octree_level=octree_level)
-    d_us, t_us = ours_c2c(compared, reference, knn=knn, sphere=sphere, sphere_cap=sphere_cap)
+    t_cc = t_us = np.inf
+    for _ in range(max(1, repeat)):
+        d_cc, t = cloudcompare_c2c(compared, reference, knn=knn, sphere=sphere,
+                                   octree_level=octree_level)
+        t_cc = min(t_cc, t)
+        d_us, t = ours_c2c(compared, reference, knn=knn, sphere=sphere, sphere_cap=sphere_cap)
+        t_us = min(t_us, t)
     diff = np.abs(d_us - d_cc)
     return {"mode": "NN" if not (knn or sphere) else (f"HF k={knn}" if knn else f"HF r={sphere}"),
             "n": len(compared), "ours_mean": float(d_us.mean()), "cc_mean": float(d_cc.mean()),
@@ -133,16 +140,22 @@ def preset_pair(preset: str, seed: int = 0):
         shutil.rmtree(out, ignore_errors=True)
 
 
+def _row(case, r) -> str:
+    """One line of the table: means, per-point |ours - CC| (median, 99th percentile, max), times."""
+    return (f"{case:<22} {r['mode']:<10} {r['n']:>8} {r['ours_mean'] * 1000:>9.4f}mm "
+            f"{r['cc_mean'] * 1000:>9.4f}mm {r['mean_diff'] * 1000:>7.4f}mm "
+            f"{r['median_abs_diff'] * 1000:>7.4f}mm {r['p99_abs_diff'] * 1000:>7.4f}mm "
+            f"{r['max_abs_diff'] * 1000:>7.3f}mm {r['ours_s']:>7.2f} {r['cc_s']:>7.2f} "
+            f"{r['ratio']:>6.2f}")
+
+
 def _print(rows):
     head = (f"{'case':<22} {'mode':<10} {'n':>8} {'ours mean':>11} {'CC mean':>11} {'|diff|':>9} "
-            f"{'max diff':>9} {'ours s':>7} {'CC s':>7} {'ratio':>6}")
+            f"{'median':>9} {'p99':>9} {'max diff':>9} {'ours s':>7} {'CC s':>7} {'ratio':>6}")
     print(head)
     print("-" * len(head))
     for case, r in rows:
-        print(f"{case:<22} {r['mode']:<10} {r['n']:>8} {r['ours_mean'] * 1000:>9.4f}mm "
-              f"{r['cc_mean'] * 1000:>9.4f}mm {r['mean_diff'] * 1000:>7.4f}mm "
-              f"{r['max_abs_diff'] * 1000:>7.3f}mm {r['ours_s']:>7.2f} {r['cc_s']:>7.2f} "
-              f"{r['ratio']:>6.2f}")
+        print(_row(case, r))
 
 
 def main(argv=None) -> int:
@@ -157,6 +170,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sphere-cap", type=int, default=512, help="our cap on sphere neighbours")
     ap.add_argument("--octree-level", type=int, default=9)
     ap.add_argument("--tolerance", type=float, default=0.001, help="allowed mean difference, m")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="run both this many times, alternately, and keep the fastest times")
     args = ap.parse_args(argv)
     if not cloudcompare_available():
         print("CloudCompare not found: apt-get install -y cloudcompare", file=sys.stderr)
@@ -180,13 +195,10 @@ def main(argv=None) -> int:
         if args.sphere:
             modes.append(dict(sphere=args.sphere))
         for m in modes:
-            r = compare(a, b, sphere_cap=args.sphere_cap, octree_level=args.octree_level, **m)
+            r = compare(a, b, sphere_cap=args.sphere_cap, octree_level=args.octree_level,
+                        repeat=args.repeat, **m)
             rows.append((name, r))
-            _print([rows[-1]]) if len(rows) == 1 else print(
-                f"{name:<22} {r['mode']:<10} {r['n']:>8} {r['ours_mean'] * 1000:>9.4f}mm "
-                f"{r['cc_mean'] * 1000:>9.4f}mm {r['mean_diff'] * 1000:>7.4f}mm "
-                f"{r['max_abs_diff'] * 1000:>7.3f}mm {r['ours_s']:>7.2f} {r['cc_s']:>7.2f} "
-                f"{r['ratio']:>6.2f}", flush=True)
+            _print([rows[-1]]) if len(rows) == 1 else print(_row(name, r), flush=True)
     bad = [(n, r) for n, r in rows if r["mean_diff"] > args.tolerance]
     print(f"\n{len(rows) - len(bad)}/{len(rows)} cases agree within {args.tolerance * 1000:.1f} mm (mean); "
           f"time ratio ours/CC: " + ", ".join(f"{r['mode']} {r['ratio']:.2f}" for _, r in rows))

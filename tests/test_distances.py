@@ -50,8 +50,10 @@ def test_nn_matches_direct_ckdtree():
 
 # -- quadric ----------------------------------------------------------------------------------
 
-def reference_quadric(query, ref, k):
-    """A plain per-point reimplementation of CCCoreLib's HF model (lstsq, eigh)."""
+def reference_quadric(query, ref, k, cloudcompare_cg=False):
+    """A plain per-point reimplementation of CCCoreLib's HF model (eigh; the exact lstsq fit, or
+    CloudCompare's conjugate gradient from the LS plane, stopped at 1e-8 of the largest squared
+    centred coordinate)."""
     tree = cKDTree(ref)
     dnn, iq = tree.query(query)
     out = dnn.copy()
@@ -66,7 +68,26 @@ def reference_quadric(query, ref, k):
         u_i, v_i = {0: (1, 2), 1: (2, 0), 2: (0, 1)}[ax]
         u, vv, h = x[:, u_i], x[:, v_i], x[:, ax]
         A = np.column_stack([np.ones_like(u), u, vv, u * u, u * vv, vv * vv])
-        c = np.linalg.lstsq(A, h, rcond=None)[0]
+        if cloudcompare_cg:
+            M, b = A.T @ A, A.T @ h
+            nrm = v[:, 0]
+            c = np.array([0.0, -nrm[u_i] / nrm[ax], -nrm[v_i] / nrm[ax], 0, 0, 0])
+            if c[1] == 0 and c[2] == 0:
+                c[0] = 1.0
+            thr = 1e-8 * max((u ** 2).max(), (vv ** 2).max(), (h ** 2).max())
+            grad = M @ c - b
+            hd = grad.copy()
+            for _ in range(1500):
+                step = (hd @ grad) / (hd @ M @ hd)
+                ff = grad @ grad
+                c = c - step * hd
+                grad = M @ c - b
+                ee = grad @ grad
+                hd = grad + hd * (ee / ff)
+                if ee / 6 < thr:
+                    break
+        else:
+            c = np.linalg.lstsq(A, h, rcond=None)[0]
         y = p - g
         z = c @ [1, y[u_i], y[v_i], y[u_i] ** 2, y[u_i] * y[v_i], y[v_i] ** 2]
         out[j] = min(dnn[j], abs(y[ax] - z))
@@ -81,9 +102,17 @@ def test_quadric_matches_plain_reimplementation():
     # a tilted surface too, so that all three height axes are used
     ref = np.concatenate([ref, ref[:, [2, 0, 1]] + [5, 0, 0], ref[:, [1, 2, 0]] + [0, 5, 0]])
     q = ref[rng.choice(len(ref), 400, replace=False)] + rng.normal(0, 0.01, (400, 3))
-    got = quadric_distance(q, ref, k=12)
+    got = quadric_distance(q, ref, k=12, exact_fit=True)
     want = reference_quadric(q, ref, 12)
     np.testing.assert_allclose(got, want, atol=1e-7)
+    # the default: CloudCompare's early-stopped conjugate gradient (rounding may change where it
+    # stops at a rare point)
+    got = quadric_distance(q, ref, k=12)
+    want_cg = reference_quadric(q, ref, 12, cloudcompare_cg=True)
+    close = np.abs(got - want_cg) < 1e-8
+    assert close.mean() > 0.97
+    np.testing.assert_allclose(got, want_cg, atol=2e-4)
+    assert np.abs(got - want).max() > 1e-6                # and it is not the exact fit
 
 
 def test_quadric_plane_known_answer():
@@ -94,9 +123,14 @@ def test_quadric_plane_known_answer():
     q = np.column_stack([rng.uniform(1, 9, 500), rng.uniform(1, 9, 500), np.full(500, 1.0)])
     d = rng.uniform(0.001, 0.02, 500)
     q[:, 2] += d
-    got = quadric_distance(q, ref, radius=0.3)
+    got = quadric_distance(q, ref, radius=0.3, exact_fit=True)
     np.testing.assert_allclose(got, d, atol=1e-9)
     assert np.all(nn_distance(q, ref) > got - 1e-12)
+    # CloudCompare's conjugate gradient starts a level plane 1 m off and stops within ~0.1 mm
+    # (CloudCompare 2.11.3 itself: 13 um with KNN 12 on this grid)
+    np.testing.assert_allclose(quadric_distance(q, ref, radius=0.3), d, atol=2e-4)
+    np.testing.assert_allclose(quadric_distance(q, ref, radius=0.3, max_neighbours=512), d,
+                               atol=1e-6)
 
 
 def test_quadric_tilted_plane_measures_along_the_height_axis():
@@ -219,3 +253,72 @@ def test_sampling_is_area_weighted_on_the_surface_and_seeded():
     np.testing.assert_allclose(p[face == 1].mean(0), V[3:6].mean(0), atol=0.02)
     np.testing.assert_array_equal(sample_surface(V, F, 100, seed=3), sample_surface(V, F, 100, seed=3))
     assert not np.array_equal(sample_surface(V, F, 100, seed=3), sample_surface(V, F, 100, seed=4))
+
+
+def sliver_mesh(rng, n_tri=300):
+    """Random triangles with long slivers (30 m x 1 mm), fans and degenerate ones."""
+    V = rng.uniform(0, 5, (3 * n_tri, 3))
+    F = np.arange(3 * n_tri).reshape(-1, 3)
+    k = n_tri // 3
+    # slivers: a long edge and a third corner 1 mm off it
+    a = rng.uniform(0, 5, (k, 3))
+    d = rng.standard_normal((k, 3))
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    V[F[:k, 0]] = a
+    V[F[:k, 1]] = a + 30 * d
+    V[F[:k, 2]] = a + rng.uniform(0, 30, (k, 1)) * d + rng.normal(0, 1e-3, (k, 3))
+    V[F[k, 1]] = V[F[k, 0]]                               # two coincident corners
+    V[F[k + 1, 2]] = 0.5 * (V[F[k + 1, 0]] + V[F[k + 1, 1]])   # collinear corners
+    V[F[k + 2]] = V[F[k + 2, 0]]                          # a point
+    return V, F
+
+
+@pytest.mark.parametrize("seed", [11, 12])
+def test_point_to_mesh_exact_on_slivers_and_degenerate_triangles(seed):
+    rng = np.random.default_rng(seed)
+    V, F = sliver_mesh(rng)
+    # near the surface (every grid level's first answer) and far from it (coarser levels)
+    T = V[F[rng.integers(0, len(F), 600)]]
+    w = rng.dirichlet([1, 1, 1], 600)
+    near = np.einsum("ij,ijk->ik", w, T) + rng.normal(0, 0.01, (600, 3))
+    far = rng.uniform(-40, 45, (300, 3))
+    p = np.concatenate([near, far])
+    md = MeshDistance(V, F)
+    d, tri = md.distance(p, return_triangle=True)
+    np.testing.assert_allclose(d, brute_mesh_distance(p, V, F), atol=1e-9)
+    T = V[F[tri]]
+    np.testing.assert_allclose(np.sqrt(_closest_on_triangles(p, T[:, 0], T[:, 1], T[:, 2])), d,
+                               atol=1e-9)
+    assert len(md._levels) >= 2                           # the far points used coarser levels
+
+
+def test_point_to_mesh_far_point_fallbacks_are_exact(monkeypatch):
+    import bridgetwin_core.evaluation.distances as D
+    rng = np.random.default_rng(13)
+    V, F = sliver_mesh(rng, 120)
+    p = np.concatenate([rng.uniform(-300, 300, (200, 3)), rng.uniform(0, 5, (100, 3))])
+    want = brute_mesh_distance(p, V, F)
+    got = MeshDistance(V, F).distance(p)                  # few far points: every triangle
+    np.testing.assert_allclose(got, want, atol=1e-9)
+    monkeypatch.setattr(D, "BRUTE_PAIRS", 0)              # many far points: bounding spheres
+    md = MeshDistance(V, F)
+    np.testing.assert_allclose(md.distance(p), want, atol=1e-9)
+    assert md._sphere is not None
+    clipped = md.distance(p, max_distance=2.0)
+    np.testing.assert_allclose(clipped, np.minimum(want, 2.0), atol=1e-9)
+
+
+def test_point_to_mesh_large_cloud_on_a_long_box_is_fast_and_exact():
+    import time
+    lo, hi = np.array([0.0, 0.0, 0.0]), np.array([60.0, 1.0, 0.3])
+    V, F = box_mesh(lo, hi)
+    rng = np.random.default_rng(14)
+    u = rng.uniform(0, 1, (200000, 3)) * (hi - lo)
+    face = rng.integers(0, 3, 200000)
+    u[np.arange(200000), face] = np.where(rng.random(200000) < 0.5, lo[face], hi[face])
+    p = u + rng.normal(0, 0.005, u.shape)
+    t = time.perf_counter()
+    d = point_to_mesh_distance(p, V, F)
+    took = time.perf_counter() - t
+    np.testing.assert_allclose(d, box_distance(p, lo, hi), atol=1e-9)
+    assert took < 20                                      # generous floor (about 0.5 s here)
