@@ -322,3 +322,19 @@ def test_point_to_mesh_large_cloud_on_a_long_box_is_fast_and_exact():
     took = time.perf_counter() - t
     np.testing.assert_allclose(d, box_distance(p, lo, hi), atol=1e-9)
     assert took < 20                                      # generous floor (about 0.5 s here)
+
+
+def test_small_problems_take_the_every_pair_path_and_agree_with_the_grid():
+    from bridgetwin_core.evaluation import distances as D
+    rng = np.random.default_rng(7)
+    V = rng.normal(size=(40, 3))
+    F = rng.integers(0, 40, (60, 3))
+    F[0] = [3, 3, 4]                                   # a degenerate triangle
+    P = rng.normal(size=(3000, 3)) * 3
+    assert len(P) * len(F) <= D.BRUTE_FORCE_PAIRS
+    d, tri = D.point_to_mesh_distance(P, V, F, return_triangle=True)
+    ref, ref_tri = D.MeshDistance(V, F).distance(P, return_triangle=True)
+    np.testing.assert_allclose(d, ref, atol=1e-12)
+    a, b, c = V[F[tri, 0]], V[F[tri, 1]], V[F[tri, 2]]
+    np.testing.assert_allclose(np.sqrt(D._closest_on_triangles(P, a, b, c)), d, atol=1e-12)
+    np.testing.assert_allclose(D.point_to_mesh_distance(P, V, F, max_distance=0.5), np.minimum(d, 0.5))

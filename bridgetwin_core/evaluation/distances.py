@@ -1009,5 +1009,36 @@ def point_to_mesh_distance(points, V, F, *, max_distance: float | None = None, k
     candidate count of the fallback for points far from the mesh.  For many queries on one mesh,
     build a :class:`MeshDistance` once.
     """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    faces = np.asarray(F, dtype=np.int64).reshape(-1, 3)
+    if 0 < len(faces) and len(pts) * len(faces) <= BRUTE_FORCE_PAIRS:
+        # small problems (a fitter scoring a candidate solid): every pair is cheaper than a grid
+        d, tri = _brute_force_distance(pts, np.asarray(V, dtype=np.float64), faces)
+        if max_distance is not None:
+            d = np.minimum(d, max_distance)
+        return (d, tri) if return_triangle else d
     return MeshDistance(V, F).distance(points, max_distance=max_distance, k=k,
                                        return_triangle=return_triangle, progress=progress)
+
+
+#: Below this many (point, triangle) pairs point_to_mesh_distance compares every pair.
+BRUTE_FORCE_PAIRS = 1_000_000
+
+
+def _brute_force_distance(points: np.ndarray, V: np.ndarray, F: np.ndarray):
+    """Exact distances and closest triangles by testing every (point, triangle) pair, in chunks."""
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    m = len(F)
+    d = np.empty(len(points))
+    tri = np.empty(len(points), dtype=np.int64)
+    step = max(1, PAIR_CHUNK // m)
+    for s in range(0, len(points), step):
+        p = points[s:s + step]
+        k = len(p)
+        d2 = _closest_on_triangles(np.repeat(p, m, axis=0), np.tile(a, (k, 1)), np.tile(b, (k, 1)),
+                                   np.tile(c, (k, 1))).reshape(k, m)
+        d2 = np.where(np.isnan(d2), np.inf, d2)          # degenerate triangles: their edges count
+        j = np.argmin(d2, axis=1)
+        tri[s:s + k] = j
+        d[s:s + k] = np.sqrt(d2[np.arange(k), j])
+    return d, tri
