@@ -1011,9 +1011,12 @@ def point_to_mesh_distance(points, V, F, *, max_distance: float | None = None, k
     """
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     faces = np.asarray(F, dtype=np.int64).reshape(-1, 3)
-    if 0 < len(faces) and len(pts) * len(faces) <= BRUTE_FORCE_PAIRS:
+    vertices = np.asarray(V, dtype=np.float64)
+    if (0 < len(faces) and len(pts) * len(faces) <= BRUTE_FORCE_PAIRS and vertices.ndim == 2
+            and vertices.shape[1] == 3 and faces.min() >= 0 and faces.max() < len(vertices)
+            and np.isfinite(pts).all()):
         # small problems (a fitter scoring a candidate solid): every pair is cheaper than a grid
-        d, tri = _brute_force_distance(pts, np.asarray(V, dtype=np.float64), faces)
+        d, tri = _brute_force_distance(pts, vertices, faces)
         if max_distance is not None:
             d = np.minimum(d, max_distance)
         return (d, tri) if return_triangle else d
