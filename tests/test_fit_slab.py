@@ -76,10 +76,9 @@ def profile_distance(element, pts):
     for sol in element.solids:
         loc = (pts - sol.origin) @ sol.rotation
         d = sol.direction
-        tau = loc[:, 2] / d[2]
-        length = sol.depth * d[2]
-        gap = np.maximum(0.0, np.maximum(-tau, tau - length))
-        q = loc[:, :2] - (tau / 1.0)[:, None] * (d[:2] / d[2])[None, :] * 1.0
+        tau = loc[:, 2] / d[2]                      # sweep parameter: position = tau * direction
+        gap = np.maximum(0.0, np.maximum(-tau, tau - sol.depth)) * d[2]   # beyond the caps (m)
+        q = loc[:, :2] - tau[:, None] * d[None, :2]
         ring = Polygon(sol.profile.points).exterior
         dist = shapely.distance(shapely.points(q), ring)
         better = (gap < best_gap - 1e-9) | ((np.abs(gap - best_gap) <= 1e-9) & (dist < best))
@@ -215,3 +214,55 @@ def test_progress_and_errors():
         fit_slab(Cluster("slab", "deck", line), slices=5)
     with pytest.raises(FitError, match="slices"):
         fit_slab(Cluster("slab", "deck", pts), slices=0)
+
+
+def test_skewed_ends_cut_the_slices_parallel_to_them():
+    """A straight deck whose end faces are skewed 30 degrees: the slices are cut parallel to the
+    ends (oblique sweeps), so the end slices neither overhang the ends nor lose the corners."""
+    skew = np.radians(30.0)
+    length = 30.0
+    deck = Deck(BOX_SECTION, radius=None, length=length + 10.0, grade=0.02, heading=np.radians(-20.0))
+    rng = np.random.default_rng(7)
+    ends = lambda s, w, h: (s - 5.0 - w * np.tan(skew) >= 0) & (s - 5.0 - w * np.tan(skew) <= length)
+    pts = deck.scan(150000, rng, keep=ends)
+    el = fit_slab(Cluster("slab", "deck", pts), slices=10)
+    pset = el.psets["Pset_SlabProperties"]
+    assert pset["Skew"] == pytest.approx(30.0, abs=1.0)
+    assert pset["Volume"] == pytest.approx(BOX_SECTION.area * length, rel=0.02)
+    check_frames(el)
+    truth = deck.surface(20000, np.random.default_rng(8), keep=ends)[0]
+    dist, gap = profile_distance(el, truth)
+    assert np.mean(gap < 0.01) > 0.99          # every true surface point lies within a solid's sweep
+    assert float(np.mean(dist[gap < 0.01])) < 0.005
+    # the first solid starts on the skewed end line: its start cap corners are on the deck end
+    first = el.solids[0]
+    corners = first.to_world(np.column_stack([first.profile.points, np.zeros(len(first.profile.points))]))
+    d = np.array([np.cos(deck.heading), np.sin(deck.heading)])
+    n = np.array([-d[1], d[0]])
+    rel = corners[:, :2] - deck.start
+    s, w = rel @ d, rel @ n
+    assert np.max(np.abs(s - 5.0 - w * np.tan(skew))) < 0.05
+
+
+def test_square_ends_are_not_skewed():
+    deck = Deck(BOX_SECTION, radius=None, length=30.0)
+    el = fit_slab(Cluster("slab", "deck", deck.scan(60000, np.random.default_rng(9))), slices=6)
+    assert el.psets["Pset_SlabProperties"]["Skew"] == 0.0
+
+
+def test_profile_follows_the_top_where_the_top_is_hidden_at_the_ends():
+    """Top surface densely scanned only in the middle third (the deck scanner's reach), a few
+    stripes of it beyond: the vertical profile must still be parallel to the deck, not drop to
+    the soffit at the ends (which smears the end slices' sections)."""
+    deck = Deck(BOX_SECTION, radius=None, length=36.0, grade=0.015)
+
+    def keep(s, w, h):
+        stripes = (w * 2.0) % 1.0 < 0.06
+        return ~((h > -0.25) & (np.abs(s - 18.0) > 6.0) & ~stripes)
+
+    pts = deck.scan(150000, np.random.default_rng(10), keep=keep)
+    el, al, profiles = fit_slab_with_alignment(Cluster("slab", "deck", pts), slices=12)
+    for p in el.slice_properties:
+        assert p["Slope"] == pytest.approx(0.015, abs=0.002)
+    tops = [float(r[:, 1].max()) for r in profiles]
+    assert np.ptp(tops) < 0.02           # one datum along the whole deck

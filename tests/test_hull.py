@@ -161,3 +161,26 @@ def test_length_hull_through_geos_matches_the_ratio_path(monkeypatch):
     for a, b in zip(fast, slow):
         assert a.flags == b.flags and a.length == pytest.approx(b.length)
         assert a.polygon.symmetric_difference(b.polygon).area <= 1e-9 * b.polygon.area
+
+
+def test_thin_section_with_soffit_gaps_keeps_its_soffit():
+    """A thin deck slab (6.4 x 0.2 m) whose soffit is unscanned where three girders touch it and
+    in their shadows (0.3-1.0 m gaps), its top with small gaps (sparse far from the scanner):
+    every soffit gap is sealed along the soffit (an in-line partner), not joined diagonally to a
+    top-surface gap end, so no chord cuts into the section."""
+    slab = Polygon([(-3.2, -0.2), (3.2, -0.2), (3.2, 0.0), (-3.2, 0.0)])
+    rng = np.random.default_rng(12)
+    pts = ring_samples(slab, 6000, 0.0025, rng)
+    x, y = pts[:, 0], pts[:, 1]
+    soffit_gaps = [(-3.05, -2.05), (-0.25, 0.3), (1.65, 2.1)]
+    top_gaps = [(-2.9, -2.83), (-2.55, -2.5), (-0.2, -0.14), (1.78, 1.84), (2.4, 2.45)]
+    drop = np.zeros(len(pts), dtype=bool)
+    for a, b in soffit_gaps:
+        drop |= (y < -0.1) & (x > a) & (x < b)
+    for a, b in top_gaps:
+        drop |= (y > -0.1) & (x > a) & (x < b)
+    hull = fit_hull(pts[~drop])
+    check_ring(hull.ring)
+    assert "hull_gaps_sealed" in hull.flags
+    assert area_error(hull.ring, slab) < 0.01
+    assert boundary_error(hull.ring, slab) < 0.004

@@ -54,6 +54,10 @@ MLS_NEIGHBOURS = 8
 MLS_LINEARITY = 1.0
 #: Growth factor of the length when the outline collapsed into a band.
 LENGTH_GROWTH = 1.6
+#: Gap seals: the two ends of a gap in one face: one lies on the other's face within this slope,
+#: the other (whose last points may hook away) within ``INLINE_SLOPE_OTHER``.
+INLINE_SLOPE = 0.03
+INLINE_SLOPE_OTHER = 0.35
 #: A hull is collapsed when more of its boundary than this is a thin band.
 THIN_FRACTION = 0.03
 
@@ -151,12 +155,23 @@ def mls_project(points: np.ndarray, k: int = MLS_NEIGHBOURS, linearity: float = 
 
 def _gap_seals(pts: np.ndarray, idx: np.ndarray, u: np.ndarray, gap: float, max_gap: float,
                step: float) -> np.ndarray:
-    """Points along straight seals across the occlusion gaps of a scanned outline.
+    """Points along seals across the occlusion gaps of a scanned outline.
 
     A point is an *end* of the point band when, along its local line direction, it has no
-    neighbour within ``gap`` on one side.  Each end is joined to the nearest other end that lies
-    farther than ``gap``, within ``max_gap``, and not behind it (relative to its open side); the
-    joins are sampled every ``step``.  A missing face then becomes a straight edge instead of a
+    neighbour within ``gap`` on one side (its *open* direction).  Each end is joined to another
+    end farther than ``gap`` and within ``max_gap``, by the first of:
+
+    1. **in line**: the nearest end that lies on the continuation of its face and faces back (the
+       two ends of a gap in one straight face, e.g. a soffit interrupted where a girder touches
+       it, or the shadow beside it).  The face direction at an end is the median of its
+       neighbours' directions and the offsets are measured between the ends' neighbourhood
+       centres: the last points of a band often hook away (mixed pixels, mislabelled points of
+       what touches it);
+    2. otherwise the nearest end not behind it (relative to its open side).
+
+    Before the in-line rule, an end joined the nearest other end, which on a thin deck section
+    is often an end of a small gap in the top surface: the seal then cut diagonally through the
+    section and the hull lost the soffit.  The seals are straight, sampled every ``step``.  A missing face then becomes an edge instead of a
     channel the hull erodes into.
     """
     rel = pts[idx[:, 1:]] - pts[:, None, :]
@@ -170,28 +185,56 @@ def _gap_seals(pts: np.ndarray, idx: np.ndarray, u: np.ndarray, gap: float, max_
         return np.zeros((0, 2))
     E = pts[ends]
     odir = u[ends] * np.where(open_pos[ends], 1.0, -1.0)[:, None]
-    k = min(len(ends), 16)
+    # the face direction at an end from its neighbours' directions (median axial angle): the last
+    # few points of a band often hook away (mixed pixels, the edge of what occludes it)
+    nb_u = u[idx[ends]]                                   # (n_ends, k+1, 2)
+    ang = np.arctan2(nb_u[:, :, 1], nb_u[:, :, 0])
+    ref = np.arctan2(odir[:, 1], odir[:, 0])
+    dev = (ang - ref[:, None] + 0.5 * np.pi) % np.pi - 0.5 * np.pi   # axial difference
+    face = ref + np.median(dev, axis=1)
+    odir = np.column_stack([np.cos(face), np.sin(face)])
+    k = min(len(ends), 32)
     dd, jj = cKDTree(E).query(E, k=k)
     dd = np.atleast_2d(dd)
     jj = np.atleast_2d(jj)
+    finite = np.isfinite(dd)
+    jj = np.where(finite, jj, 0)
     vec = E[jj] - E[:, None, :]
-    dots = np.einsum("ijk,ik->ij", vec, odir) / np.maximum(dd, 1e-300)
-    valid = (dd > gap) & (dd <= max_gap) & (dots > -0.25) & np.isfinite(dd)
-    if not np.any(valid):
+    dsafe = np.maximum(dd, 1e-300)
+    along = np.einsum("ijk,ik->ij", vec, odir)
+    oj = odir[jj]
+    facing = np.einsum("ijk,ik->ij", oj, odir)
+    back = -np.einsum("ijk,ijk->ij", vec, oj)           # the chord runs along -d_j at j
+    # how far each end's face passes the other end, between the ends' neighbourhood centres (an
+    # end point itself may sit on a hook)
+    C = pts[idx[ends]].mean(axis=1)
+    cvec = C[jj] - C[:, None, :]
+    across_i = np.abs(cvec[:, :, 1] * odir[:, None, 0] - cvec[:, :, 0] * odir[:, None, 1])
+    across_j = np.abs(cvec[:, :, 1] * oj[:, :, 0] - cvec[:, :, 0] * oj[:, :, 1])
+    off_lo = np.minimum(across_i, across_j)
+    off_hi = np.maximum(across_i, across_j)
+    in_range = (dd > gap) & (dd <= max_gap) & finite
+    inline = (in_range & (along > 0) & (back > 0) & (facing < -0.8)
+              & (off_lo <= np.maximum(gap, INLINE_SLOPE * dd))
+              & (off_hi <= np.maximum(gap, INLINE_SLOPE_OTHER * dd)))
+    near = in_range & (along / dsafe > -0.25)
+    # in-line partners first (nearest, best aligned), then the nearest end not behind
+    score = np.where(inline, dd + 10.0 * off_lo, np.where(near, 1e6 + dd, np.inf))
+    choice = np.argmin(score, axis=1)
+    rows = np.flatnonzero(np.isfinite(score[np.arange(len(E)), choice]))
+    if len(rows) == 0:
         return np.zeros((0, 2))
-    first = np.where(valid.any(axis=1), np.argmax(valid, axis=1), -1)
-    has = first >= 0
-    a = E[has]
-    b = E[jj[has, first[has]]]
-    seg_len = np.linalg.norm(b - a, axis=1)
+    A0 = E[rows]
+    B0 = E[jj[rows, choice[rows]]]
+    seg_len = np.linalg.norm(B0 - A0, axis=1)
     n_samples = np.maximum(1, np.ceil(seg_len / step).astype(np.int64))
     total = int(n_samples.sum())
     if total > 50 * len(pts):  # implausible: do not flood the hull
         return np.zeros((0, 2))
-    rep = np.repeat(np.arange(len(a)), n_samples)
+    rep = np.repeat(np.arange(len(A0)), n_samples)
     offs = np.arange(total) - np.repeat(np.cumsum(n_samples) - n_samples, n_samples)
     frac = (offs + 0.5) / n_samples[rep]
-    return a[rep] + frac[:, None] * (b[rep] - a[rep])
+    return A0[rep] + frac[:, None] * (B0[rep] - A0[rep])
 
 
 def _largest_polygon(geom) -> Polygon | None:
@@ -523,6 +566,11 @@ def fit_hull(points2d, *, length: float | None = None, simplify: float = 0.01,
     hull = _fit_centred(pts, n_in, length, simplify, grid, debias, what)
     if np.any(shift != 0):
         hull.polygon = shapely.transform(hull.polygon, lambda c: c + shift)
+        if not hull.polygon.is_valid:     # a near-touching ring can cross after the rounding
+            fixed = _largest_polygon(hull.polygon)
+            if fixed is None:
+                raise FitError(f"{what}: could not build a valid outline")
+            hull.polygon = orient(fixed, 1.0)
     return hull
 
 

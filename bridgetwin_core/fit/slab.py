@@ -6,15 +6,20 @@
 2. Every point is projected onto the parabola (vectorised Newton steps on the foot point): its
    *station* s (arc length) and its signed *offset* w (left of the direction of travel).
 3. Vertical alignment: the deck's height profile z(s), a cubic in station fitted robustly to the
-   highest point of station x offset cells (the top surface, or the soffit where the top is hidden;
-   any parallel datum works) with a quadratic crossfall term.
-4. J slices cut along the *normals* of the alignment (equal station intervals).  Each slice's
-   cross-section is the concave hull (:mod:`.hull`) of (offset, height above the profile) of its
-   points, so neither the curvature nor the grade smears the section.
+   highest point of station x offset cells with a quadratic crossfall term, as their *upper
+   envelope* (cells a soffit's depth below the fit, where the top was not scanned, are dropped):
+   the datum must be parallel to the deck, or the end slices' sections smear.
+4. J slices cut along the *normals* of the alignment (equal station intervals) or, when both deck
+   ends are skewed alike (end faces as lines s = s0 + w tan(skew), robust fits per offset bin),
+   parallel to the skewed ends.  Each slice's cross-section is the concave hull (:mod:`.hull`)
+   of (offset, height above the profile) of its points - along the cut line and corrected for the
+   grade on a skewed cut - so neither the curvature nor the grade smears the section.
 5. Each slice becomes one straight extrusion along the chord of the alignment between its cut
    stations: the placement frame has z = horizontal chord direction, x = horizontal left normal,
    y = up; the sweep is *oblique* (direction (0, grade, 1)) so the solid follows the vertical
-   alignment and consecutive slices meet on the alignment at the cut planes (no staircase).  The
+   alignment and consecutive slices meet on the alignment at the cut planes (no staircase).  On a
+   skewed deck x runs along the cut line and the sweep is also oblique in plan
+   (direction (sin skew, grade, cos skew)): the end slices end on the skewed end faces.  The
    profile is shifted by half the chord's mid-ordinate (horizontal and vertical) so the straight
    solid straddles the curved deck.
 6. Slices with too few points (or a section much smaller than the others: an occluded slice)
@@ -172,6 +177,34 @@ def _robust_lstsq(A: np.ndarray, y: np.ndarray, iterations: int = 4, floor: floa
     return coef
 
 
+#: Cells more than this below the fitted top surface (m) are taken for the soffit / hidden top.
+ENVELOPE_TOLERANCE = 0.03
+
+
+def _upper_envelope_fit(A: np.ndarray, y: np.ndarray, coef: np.ndarray,
+                        iterations: int = 12) -> np.ndarray:
+    """Refine a least-squares fit ``A @ coef ~ y`` into the *upper envelope* of ``y``.
+
+    ``y`` is the highest point of every station x offset cell: the top surface where the top was
+    scanned, but the soffit (a deck thickness lower) where it was not - typically near the deck
+    ends, far from the deck scanner.  A symmetric robust fit then follows the top in the middle and
+    the soffit at the ends: a datum that is not parallel to the deck, which smears every end
+    slice's section.  Cells more than ``ENVELOPE_TOLERANCE`` below the fit are dropped and the fit
+    repeated until the kept cells do not change: the fit ratchets up onto the top surface.
+    """
+    keep = None
+    for _ in range(iterations):
+        r = y - A @ coef
+        new = r > -ENVELOPE_TOLERANCE
+        if new.sum() < A.shape[1] + 1 or (keep is not None and np.array_equal(new, keep)):
+            break
+        keep = new
+        coef, *_ = np.linalg.lstsq(A[keep], y[keep], rcond=None)
+    if keep is not None and keep.sum() > A.shape[1] + 1:
+        coef = _robust_lstsq(A[keep], y[keep], floor=ENVELOPE_TOLERANCE)
+    return coef
+
+
 def _fit_alignment(points: np.ndarray, sample: np.ndarray, where: str) -> SlabAlignment:
     xy = points[sample, :2]
     origin, axis = _pca_axis(xy)
@@ -199,18 +232,24 @@ def _fit_alignment(points: np.ndarray, sample: np.ndarray, where: str) -> SlabAl
         i = np.clip(((s - s.min()) / (length / n_bins)).astype(np.int64), 0, n_bins - 1)
         order = np.lexsort((w, i))
         bounds = np.searchsorted(i[order], np.arange(n_bins + 1))
-        mids, stations = [], []
+        mids, stations, widths = [], [], []
         for k in range(1, n_bins - 1):
             ws = w[order[bounds[k]:bounds[k + 1]]]
             if len(ws) < 10:
                 continue
             lo_w, hi_w = ws[int(0.005 * (len(ws) - 1))], ws[int(np.ceil(0.995 * (len(ws) - 1)))]
             mids.append(0.5 * (lo_w + hi_w))
+            widths.append(hi_w - lo_w)
             stations.append(float(np.mean(s[order[bounds[k]:bounds[k + 1]]])))
-        if len(mids) < 5:
+        # only bins across the full width: at a skewed end the deck's end face cuts the band at an
+        # angle, the lateral extent is truncated on one side and its middle pulls the centreline
+        # (a 30 degree skew rotated a straight deck's alignment by ~2 degrees)
+        widths = np.asarray(widths)
+        full = widths >= 0.95 * np.percentile(widths, 90) if len(widths) else widths.astype(bool)
+        if int(full.sum()) < 5:
             break
-        st = np.asarray(stations)
-        centre = al.point_xy(st) + np.asarray(mids)[:, None] * _left_normals(al, st)
+        st = np.asarray(stations)[full]
+        centre = al.point_xy(st) + np.asarray(mids)[full][:, None] * _left_normals(al, st)
         rel = centre - origin
         cu, cv = rel @ axis, rel @ normal
         coef = np.polyfit(cu / scale, cv, 2)
@@ -263,11 +302,55 @@ def _fit_profile(al: SlabAlignment, s: np.ndarray, w: np.ndarray, z: np.ndarray,
         wn = (cw - cw.mean()) / w_sd
         cols += [wn, wn * wn]
     A = np.column_stack(cols)
-    coef = _robust_lstsq(A, cz)
+    coef = _upper_envelope_fit(A, cz, _robust_lstsq(A, cz))
     al.profile = np.asarray(coef[:deg + 1], dtype=np.float64)
     if len(cols) > deg + 1:  # put the crossfall's value at the centreline into the constant
         wn0 = (0.0 - cw.mean()) / w_sd
         al.profile[-1] += coef[deg + 1] * wn0 + coef[deg + 2] * wn0 * wn0
+
+
+#: End skews below this (degrees) are taken as square ends.
+MIN_SKEW_DEG = 1.0
+#: The two ends' skews must agree within this (degrees) to cut the slices parallel to them.
+SKEW_AGREEMENT_DEG = 3.0
+
+
+def _end_skew(s: np.ndarray, w: np.ndarray) -> tuple[float, list[float]]:
+    """tan of the deck ends' skew: the end faces as lines s = s0 + w tan(skew) in (w, s).
+
+    Per 0.25 m offset bin the lowest and highest station (the two ends), a robust line through
+    each; the bins at the deck edges are left out.  Returns (tan skew, [skew start, skew end] in
+    degrees); tan skew is 0 for square ends or ends that disagree.
+    """
+    lo_w, hi_w = np.percentile(w, [1.0, 99.0])
+    width = hi_w - lo_w
+    if width <= 0.5:
+        return 0.0, [0.0, 0.0]
+    keep = (w > lo_w + 0.05 * width) & (w < hi_w - 0.05 * width)
+    ww, ss = w[keep], s[keep]
+    b = np.floor((ww - lo_w) / 0.25).astype(np.int64)
+    order = np.argsort(b, kind="stable")
+    bs = b[order]
+    so = ss[order]
+    first = np.flatnonzero(np.r_[True, bs[1:] != bs[:-1]])
+    count = np.diff(np.r_[first, len(bs)])
+    s_lo = np.minimum.reduceat(so, first)
+    s_hi = np.maximum.reduceat(so, first)
+    big = count > 20
+    if big.sum() < 4:
+        return 0.0, [0.0, 0.0]
+    wc = (bs[first[big]] + 0.5) * 0.25 + lo_w
+    A = np.column_stack([wc, np.ones_like(wc)])
+    angles = []
+    for ends in (s_lo[big], s_hi[big]):
+        coef = _robust_lstsq(A, ends, floor=0.1)
+        angles.append(float(np.degrees(np.arctan(coef[0]))))
+    if abs(angles[0] - angles[1]) > SKEW_AGREEMENT_DEG:
+        return 0.0, angles
+    skew = 0.5 * (angles[0] + angles[1])
+    if abs(skew) < MIN_SKEW_DEG:
+        return 0.0, angles
+    return float(np.tan(np.radians(skew))), angles
 
 
 def _fmt(values) -> str:
@@ -308,8 +391,21 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float 
     h = pts[:, 2] - al.z(s)
     report(progress, "slab", 0.1)
 
+    # Skewed ends: cut every slice parallel to them.  sigma is the station where the point's cut
+    # line meets the alignment; the slices are equal intervals of sigma.
+    tan_skew, end_skews = _end_skew(s, w)
+    cos_skew = 1.0 / np.sqrt(1.0 + tan_skew * tan_skew)
+    sigma = s - w * tan_skew if tan_skew else s
+    if tan_skew:
+        al.s_start, al.s_end = float(sigma.min()), float(sigma.max())
+        length = al.s_end - al.s_start
     edges = np.linspace(al.s_start, al.s_end, slices + 1)
-    j = np.clip(((s - al.s_start) / (length / slices)).astype(np.int64), 0, slices - 1)
+    A = al.point_xy(edges)
+    Z = al.z(edges)
+    chords = np.diff(A, axis=0)
+    chord_len = np.hypot(chords[:, 0], chords[:, 1])
+    grades = np.diff(Z) / np.maximum(chord_len, 1e-12)
+    j = np.clip(((sigma - al.s_start) / (length / slices)).astype(np.int64), 0, slices - 1)
     order = np.argsort(j, kind="stable")
     bounds = np.searchsorted(j[order], np.arange(slices + 1))
     counts = np.diff(bounds)
@@ -321,9 +417,12 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float 
         if len(idx) < max(MIN_SLICE_POINTS, 0.05 * median_count):
             notes[k] = "sparse"
         else:
+            # section coordinates in the (skewed) cut plane: along the cut, and the height above
+            # the profile at the cut (the solid follows the chord's grade from there)
+            sec = (np.column_stack([w[idx] / cos_skew, h[idx] + grades[k] * w[idx] * tan_skew])
+                   if tan_skew else np.column_stack([w[idx], h[idx]]))
             try:
-                hulls[k] = fit_hull(np.column_stack([w[idx], h[idx]]), length=alpha,
-                                    what=f"slab {cluster.name} slice {k}")
+                hulls[k] = fit_hull(sec, length=alpha, what=f"slab {cluster.name} slice {k}")
             except FitError:
                 notes[k] = "degenerate"
         report(progress, "slab", 0.1 + 0.85 * (k + 1) / slices)
@@ -345,28 +444,38 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float 
     props: list[dict] = []
     profiles: list[np.ndarray] = []
     flags: list[str] = []
-    A = al.point_xy(edges)
-    Z = al.z(edges)
+    volumes: list[float] = []
+    sin_skew = tan_skew * cos_skew
     for k in range(slices):
         src = int(source[k])
         hull = hulls[src]
-        chord = A[k + 1] - A[k]
-        L = float(np.hypot(*chord))
+        chord = chords[k]
+        L = float(chord_len[k])
         if L <= 0:
             raise FitError(f"slab {cluster.name}: slice {k} has zero length", where=where)
         t = np.array([chord[0] / L, chord[1] / L, 0.0])
-        x_axis = np.cross(UP, t)
-        grade = float((Z[k + 1] - Z[k]) / L)
+        normal = np.cross(UP, t)
+        grade = float(grades[k])
         s_mid = 0.5 * (edges[k] + edges[k + 1])
         shift = np.array([-float(al.curvature(s_mid)[0]) * L * L / 16.0,
                           -float(al.z_curvature(s_mid)) * L * L / 16.0])
-        ring = hull.ring + shift
-        profiles.append(ring)
+        ring = hull.ring
+        if tan_skew:   # back to (offset, height above the profile) for the returned profiles
+            wh = np.column_stack([ring[:, 0] * cos_skew, ring[:, 1] - grade * ring[:, 0] * sin_skew])
+            profiles.append(wh + shift)
+            ring = ring + shift * np.array([1.0 / cos_skew, 1.0])
+        else:
+            ring = ring + shift
+            profiles.append(ring)
         profile = Profile("polygon", points=ring, name=f"{cluster.name} slice {k}")
         origin = np.array([A[k, 0], A[k, 1], Z[k]])
-        direction = np.array([0.0, grade, 1.0])
+        # the profile plane contains the cut line (x, along normal*cos + tangent*sin) and up (y);
+        # the sweep runs along the chord with its grade: oblique in the plane of a skewed cut
+        x_axis = normal * cos_skew + t * sin_skew
+        z_axis = np.cross(x_axis, UP)
+        direction = np.array([sin_skew, grade, cos_skew])
         depth = L * float(np.sqrt(1.0 + grade * grade))
-        solids.append(Extrusion(profile=profile, origin=origin, x_axis=x_axis, z_axis=t,
+        solids.append(Extrusion(profile=profile, origin=origin, x_axis=x_axis, z_axis=z_axis,
                                 depth=depth, direction=direction))
         borrowed = src != k
         if borrowed:
@@ -381,7 +490,8 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float 
             "StationEnd": float(edges[k + 1]), "Borrowed": bool(borrowed),
             "ProfileSource": src, "HullLength": float(hull.length),
         })
-    volume = float(sum(p["Area"] * p["Length"] for p in props))
+        volumes.append(float(profile.area) * L * cos_skew)
+    volume = float(sum(volumes))
     grades = np.array([p["Slope"] for p in props])
     curv = np.abs(al.curvature(edges))
     psets = {"Pset_SlabProperties": {
@@ -396,6 +506,8 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float 
         "VerticalProfileCoefficients": _fmt(al.profile),
         "VerticalProfileStationScale": _fmt([al.s_mid, al.s_half]),
         "BorrowedSlices": int(np.sum(source != np.arange(slices))),
+        "Skew": float(np.degrees(np.arctan(tan_skew))),
+        "EndSkews": _fmt(end_skews),
         "SampleFraction": float(sample_fraction), "Seed": int(seed),
     }}
     element = Element(kind="slab", name=cluster.name, cluster=cluster.name, solids=solids,
