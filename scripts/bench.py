@@ -86,6 +86,20 @@ def surface_distances(model_vf, truth_vf, seed: int = 0) -> tuple[float, float]:
             float(point_to_mesh_distance(t_pts, mv, mf).mean()))
 
 
+def truth_c2c(d: Path, meta: dict, clusters, seed: int) -> tuple[float, float]:
+    """The paper's C2C of the exact ground truth itself against the scan ("GT/Real", "Real/GT"):
+    what a perfect model scores by the paper's metric on this scan."""
+    from bridgetwin_core.evaluation.distances import quadric_distance
+    names = {c.name for c in clusters}
+    meshes = [read_ply_mesh(d / c["truth"]) for c in meta["components"] if c["name"] in names]
+    offsets = np.cumsum([0] + [len(v) for v, _ in meshes[:-1]])
+    V = np.concatenate([v for v, _ in meshes]) - clusters.origin
+    F = np.concatenate([f + o for (_, f), o in zip(meshes, offsets)])
+    real = clusters.all_points()
+    samples = sample_surface(V, F, len(real), seed=seed)
+    return (float(quadric_distance(samples, real).mean()), float(quadric_distance(real, samples).mean()))
+
+
 def pset_value(element, key):
     for props in element.psets.values():
         if key in props:
@@ -114,6 +128,7 @@ def bench_preset(preset: str, seed: int, cache: Path, c2c: bool) -> dict:
             t2 = time.perf_counter()
             evaluation = evaluate(ifc_path, clusters, seed=seed)
             evaluation["_time_s"] = time.perf_counter() - t2
+            evaluation["_truth_c2c"] = truth_c2c(d, meta, clusters, seed)
 
     rows, wrong = [], []
     for e in model.elements:
@@ -176,18 +191,21 @@ def print_paper_table(results: list[dict]) -> None:
         return
     print("\n## The paper's Table 5/7 layout (C2C with the local quadric model, 0.3 m)\n")
     print("| preset | twinning (s) | Auto/Real (cm) | Real/Auto (cm) | C2C (cm) | NN C2C (cm) "
-          "| < 10 cm | < 7.5 cm | < 5 cm | < 2.5 cm | real->model exact (cm) | covered model->real (cm) | evaluation (s) |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+          "| < 10 cm | < 7.5 cm | < 5 cm | < 2.5 cm | real->model exact (cm) | model->real on covered surface (cm, share) "
+          "| GT/Real, Real/GT (cm) | evaluation (s) |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         ev = r["evaluation"]
         q, nn, pct = ev["c2c_quadric"], ev["c2c_nn"], ev["pct_within"]
-        exact = ev.get("real_to_model_exact", {}).get("mean")
-        cov = ev.get("model_to_real_covered", {}).get("mean")
-        fmt = (lambda v: "" if v is None else f"{v * 100:.2f}")
+        exact = ev["exact"]["real_to_model_mesh"]["mean"]
+        cov = ev["exact"]["model_to_real_covered"]["mean"]
         print(f"| {r['preset']} | {r['t_load'] + r['t_fit']:.2f} | {q['model_to_real']['mean'] * 100:.2f} "
               f"| {q['real_to_model']['mean'] * 100:.2f} | {q['c2c'] * 100:.2f} | {nn['c2c'] * 100:.2f} "
               f"| {pct['10cm']:.1f}% | {pct['7.5cm']:.1f}% | {pct['5cm']:.1f}% | {pct['2.5cm']:.1f}% "
-              f"| {fmt(exact)} | {fmt(cov)} | {ev['_time_s']:.1f} |")
+              f"| {exact * 100:.2f} | {cov * 100:.2f} ({ev['exact']['covered_share'] * 100:.0f}%) "
+              f"| {ev['_truth_c2c'][0] * 100:.2f}, {ev['_truth_c2c'][1] * 100:.2f} | {ev['_time_s']:.1f} |")
+    print("\nAuto = the fitted model, Real = the scan, GT = the exact ground-truth meshes (what a perfect "
+          "model scores by the paper's metric: its hidden faces are far from every scanned point).")
 
 
 def main(argv=None) -> int:
@@ -211,6 +229,9 @@ def main(argv=None) -> int:
     print_summary(results)
     print_paper_table(results)
     if args.json:
+        for r in results:                          # the arrays behind the pictures stay out
+            if r["evaluation"]:
+                r["evaluation"] = {k: v for k, v in r["evaluation"].items() if not k.startswith("_") or k in ("_time_s", "_truth_c2c")}
         args.json.write_text(json.dumps(results, indent=1, default=float))
     return 0
 
