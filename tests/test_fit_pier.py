@@ -224,3 +224,40 @@ def test_wall_under_a_sloped_deck_is_cut_by_the_top_plane():
         return max(tops)
     assert model_top(0.3) == pytest.approx(6.0 + grade * 0.3, abs=0.03)
     assert model_top(6.7) == pytest.approx(6.0 + grade * 6.7, abs=0.03)
+
+
+def test_top_is_extended_to_a_close_ceiling_only():
+    rng = np.random.default_rng(17)
+    pts = scan_prism(box(0, 0, 1.2, 1.0), 0.0, 6.0, 8000, rng)
+    el = fit_pier(Cluster("pier", "p", pts), slices=6, ceiling=6.2)
+    top = max(s.origin[2] + s.depth for s in el.solids)
+    assert top == pytest.approx(6.2, abs=1e-6)
+    assert el.psets["Pset_PierShape"]["TopExtension"] == pytest.approx(0.2, abs=0.02)
+    assert "pier_top_extended" in el.flags
+    # a gap too large for an unscanned strip (a pier cap in between): the top stays
+    el = fit_pier(Cluster("pier", "p", pts), slices=6, ceiling=7.0)
+    assert max(s.origin[2] + s.depth for s in el.solids) == pytest.approx(6.0, abs=0.02)
+    assert el.psets["Pset_PierShape"]["TopExtension"] == 0.0
+    assert "pier_top_extended" not in el.flags
+    # a cylinder's length grows along its axis
+    cyl, _ = scan_cylinder(0.6, 5.0, 8000, rng)
+    el = fit_pier(Cluster("pier", "c", cyl), ceiling=2.0 + 5.0 + 0.1)
+    assert el.psets["Pset_PierShape"]["ShapeClass"] == "circular"
+    assert el.psets["Pset_CylinderProperties"]["Length"] == pytest.approx(5.1, abs=0.02)
+
+
+@pytest.mark.parametrize("views", [None, (-60,), (-90, 0, 120)])
+def test_shared_outline_gives_what_a_hull_per_slice_gives(views):
+    """Slices that fit the reference slice's outline take it: the same class as hulling every
+    slice, and areas as close to the truth (within 2 % of it)."""
+    rng = np.random.default_rng(18)
+    poly = shapely.affinity.rotate(box(0, 0, 1.6, 1.0), 25)
+    wall = LineString([(-3, 0), (3, 0)]).buffer(0.5, quad_segs=16)
+    for shape in (poly, wall):
+        pts = scan_prism(shape, 0.0, 6.0, 12000, rng, views=views)
+        a = fit_pier(Cluster("pier", "p", pts), slices=10)
+        b = fit_pier(Cluster("pier", "p", pts), slices=10, share_outline=False)
+        assert a.psets["Pset_PierShape"]["ShapeClass"] == b.psets["Pset_PierShape"]["ShapeClass"]
+        err_a = np.mean([abs(sp["Area"] - shape.area) for sp in a.slice_properties])
+        err_b = np.mean([abs(sp["Area"] - shape.area) for sp in b.slice_properties])
+        assert err_a <= err_b + 0.02 * shape.area

@@ -124,3 +124,80 @@ def test_twin_speed_floor(bridge):
     elapsed = time.perf_counter() - t
     assert elapsed < 15.0 * max(bridge.n_points / 1e6, 0.2)
     assert model.timings["total"] <= elapsed + 1e-6
+
+
+def test_span_section_vote():
+    from bridgetwin_core.fit.twin import span_section_vote
+
+    assert span_section_vote(["Y6", "Y6", "Y8", "Y6"]) == "Y6"
+    assert span_section_vote(["Y6", "Y8"]) is None                   # no majority
+    assert span_section_vote(["Y6", "unmatched", "unmatched"]) is None  # one girder is no vote
+    assert span_section_vote(["Y6", "Y6", "unmatched", "unmatched", "Y8"]) == "Y6"
+    assert span_section_vote([]) is None
+
+
+def test_girders_of_a_span_are_voted_and_odd_ones_refitted():
+    """Three Y6 girders seen whole and one whose web top is hidden and whose context depth is
+    20 cm off (it matches Y8 alone): the span's vote refits it as Y6.  A girder of another span
+    and a genuinely different girder (AASHTO Type IV) keep their own types."""
+    from bridgetwin_core.catalogue import get_section
+    from bridgetwin_core.fit.girder import fit_girder
+    from bridgetwin_core.fit.twin import _vote_girder_sections
+    from test_fit_girder import START, scan_girder
+
+    rng = np.random.default_rng(61)
+    girders, elements = [], []
+
+    def add(pts, name, ctx):
+        c = Cluster("girder", name, pts)
+        elements.append(fit_girder(c, context=ctx))
+        girders.append((c, ctx, len(elements) - 1))
+
+    for i in range(3):
+        pts, _ = scan_girder(get_section("Y6").profile, 18.0, 6000, rng, mode="full")
+        add(pts, f"g{i}", {"slab": "deck", "span_index": 0, "span_length": 18.0})
+    pts, t = scan_girder(get_section("Y6").profile, 18.0, 6000, rng, mode="full")
+    h = np.cross([0.0, 0.0, 1.0], t)
+    v = np.cross(t, h / np.linalg.norm(h))
+    pts = pts[(pts - START) @ v < 0.9]
+    odd_ctx = {"slab": "deck", "span_index": 0, "span_length": 18.0, "depth": 1.4}
+    add(pts, "g_odd", odd_ctx)
+    assert elements[-1].psets["Pset_GirderProperties"]["GirderType"] == "Y8"   # wrong on its own
+    pts, _ = scan_girder(get_section("AASHTO Type IV").profile, 18.0, 6000, rng, mode="full")
+    add(pts, "g_aashto", {"slab": "deck", "span_index": 0, "span_length": 18.0})
+    pts2 = pts[(pts - START) @ v < 0.9]
+    add(pts2, "g_other_span", dict(odd_ctx, span_index=1))
+    before = elements[-1].psets["Pset_GirderProperties"]["GirderType"]
+
+    _vote_girder_sections(girders, elements, fit_girder, alpha=None, slices=20)
+    types = [e.psets["Pset_GirderProperties"]["GirderType"] for e in elements]
+    assert types[:4] == ["Y6"] * 4
+    assert "girder_span_vote" in elements[3].flags
+    assert elements[3].psets["Pset_GirderProperties"]["SpanVoteReplaced"] == "Y8"
+    assert elements[0].psets["Pset_GirderProperties"]["SpanSectionVote"] == "Y6 3/5"   # the vote, before the refit
+    assert types[4] == "AASHTO Type IV" and "girder_span_vote" not in elements[4].flags
+    assert types[5] == before                                         # a span of its own
+
+
+def test_pier_top_is_extended_to_the_deck_soffit():
+    """A box pier whose top 15 cm under the deck was not scanned reaches the soffit."""
+    if not HAVE_PIER:
+        pytest.skip("no pier fitter")
+    import shapely
+    from test_fit_pier import scan_prism
+    from test_fit_slab import Deck
+
+    rng = np.random.default_rng(62)
+    deck = Deck(BOX_SECTION, radius=None, length=30.0, grade=0.0, heading=0.0, start=(0.0, 0.0),
+                z0=10.0)
+    slab = Cluster("slab", "slab_deck", deck.scan(80000, rng))
+    soffit_z = 10.0 - 0.5                         # BOX_SECTION: the soffit 0.5 m under the top
+    pier_poly = shapely.geometry.box(14.4, -0.5, 15.6, 0.5)
+    pts = scan_prism(pier_poly, 0.0, soffit_z - 0.15, 8000, rng)
+    model = twin(ClusterSet([slab, Cluster("pier", "pier_1", pts)], source="t"), slices=6)
+    pier = model.by_kind("pier")[0]
+    top = max(s.origin[2] + s.depth for s in pier.solids)
+    ps = pier.psets["Pset_PierShape"]
+    assert "pier_top_extended" in pier.flags
+    assert top == pytest.approx(ps["Ceiling"], abs=1e-6)
+    assert ps["TopExtension"] == pytest.approx(0.15, abs=0.04)

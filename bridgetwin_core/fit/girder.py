@@ -13,10 +13,11 @@ depth).  Here the measured cross-section itself is matched:
    (extent of the points in the lowest 10 cm), the visible depth (soffit to the 90th percentile of
    the per-station tops; the girder top is hidden under the slab) and the length.
 3. **Matching**: the points, projected into the cross-section plane relative to the soffit centre,
-   are compared with every catalogue outline (densely sampled, a cKDTree each, cached): a
-   translation-only ICP (a few steps) and then the trimmed mean point-to-outline distance (the
-   lowest 90 %, robust to clutter) is the match residual.  Coarse to fine: every candidate on
-   COARSE_POINTS points, the best FINE_CANDIDATES on MATCH_POINTS.  Hidden parts cost nothing, so a
+   are compared with every catalogue outline (exact point-to-edge distances, vectorised over the
+   outline's 8-20 edges): a translation-only ICP (a few steps) and then the trimmed mean
+   point-to-outline distance (the lowest 90 %, robust to clutter) is the match residual.  Coarse
+   to fine: every candidate on COARSE_POINTS points, the best FINE_CANDIDATES on MATCH_POINTS
+   (their ICP continued from the coarse shift).  Hidden parts cost nothing, so a
    scan of one side only, or of the soffit and one web, still matches.  Among the sections that
    explain the points about equally well (residual within 1.5 x the best + 2 mm, inliers within 3
    points of the best) ties are broken by a depth term - the web of a candidate should be visible
@@ -51,10 +52,13 @@ from .shape_features import ring_area, section_polygon
 #: Fewest points a girder cluster may have.
 MIN_POINTS = 200
 #: Points used for matching (a random, reproducible subsample).
-MATCH_POINTS = 3000
-#: Points every candidate is first scored on; the best FINE_CANDIDATES are scored on MATCH_POINTS.
-COARSE_POINTS = 800
+MATCH_POINTS = 2000
+#: Points every candidate is first scored on (ICP of at most COARSE_ITERATIONS steps); the best
+#: FINE_CANDIDATES are scored on MATCH_POINTS, their ICP continued for FINE_ITERATIONS steps.
+COARSE_POINTS = 500
+COARSE_ITERATIONS = 4
 FINE_CANDIDATES = 3
+FINE_ITERATIONS = 3
 #: Most points the placement refinement (:func:`refine_placement`) uses.
 PLACEMENT_POINTS = 8000
 #: Spacing of the sampled catalogue outlines (m).
@@ -111,6 +115,55 @@ def _outline_tree(name: str, key: bytes) -> tuple[cKDTree, np.ndarray]:
     return tree, samples
 
 
+@lru_cache(maxsize=256)
+def _outline_segments(key: bytes) -> tuple[np.ndarray, ...]:
+    """Start points, edge vectors, 1 / squared lengths and outward unit normals of the edges of a
+    profile outline, counter-clockwise (the exact outline the matcher measures distances to)."""
+    ring = np.frombuffer(key, dtype=np.float64).reshape(-1, 2)
+    if ring_area(ring) < 0:
+        ring = ring[::-1]
+    seg = np.roll(ring, -1, axis=0) - ring
+    lens = np.linalg.norm(seg, axis=1)
+    keep = lens > 1e-12
+    a, seg, lens = ring[keep], seg[keep], lens[keep]
+    normals = np.column_stack([seg[:, 1], -seg[:, 0]]) / lens[:, None]
+    return (np.ascontiguousarray(a[:, 0]), np.ascontiguousarray(a[:, 1]),
+            np.ascontiguousarray(seg[:, 0]), np.ascontiguousarray(seg[:, 1]), 1.0 / lens ** 2, normals)
+
+
+def outline_distance(points2d: np.ndarray, key: bytes, *, closest: bool = True
+                     ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """Exact distance of every point to a profile outline (``_section_key`` bytes): ``(distance,
+    closest point on the outline (N, 2) or None, index of the nearest edge)``.  Vectorised over
+    points x edges (catalogue outlines have 8-20 edges, so this beats a tree of outline samples
+    and has no sampling error)."""
+    ax, ay, sx, sy, inv2, _ = _outline_segments(key)
+    x = points2d[:, 0:1]
+    y = points2d[:, 1:2]
+    rx = x - ax
+    ry = y - ay
+    t = np.clip((rx * sx + ry * sy) * inv2, 0.0, 1.0)
+    dx = rx - t * sx
+    dy = ry - t * sy
+    d2 = dx * dx + dy * dy
+    i = np.argmin(d2, axis=1)
+    rows = np.arange(len(points2d))
+    dist = np.sqrt(d2[rows, i])
+    if not closest:
+        return dist, None, i
+    ti = t[rows, i]
+    q = np.column_stack([ax[i] + ti * sx[i], ay[i] + ti * sy[i]])
+    return dist, q, i
+
+
+def _trimmed_mean(d: np.ndarray, keep: float = 0.9) -> float:
+    """Mean of the lowest ``keep`` share of ``d`` (np.partition, no full sort)."""
+    k = max(1, int(keep * len(d)))
+    if k >= len(d):
+        return float(d.mean())
+    return float(np.partition(d, k - 1)[:k].mean())
+
+
 def _section_key(section: GirderSection) -> bytes:
     return np.ascontiguousarray(section.profile, dtype=np.float64).tobytes()
 
@@ -145,29 +198,32 @@ def outline_samples(section: GirderSection) -> np.ndarray:
 
 
 def match_section(points2d: np.ndarray, section: GirderSection, *, iterations: int = 5,
-                  max_shift: float = 0.15) -> tuple[float, np.ndarray, float]:
+                  max_shift: float = 0.15, shift: np.ndarray | None = None
+                  ) -> tuple[float, np.ndarray, float]:
     """Match cross-section points (soffit-centre frame) to ``section``'s outline.
 
-    A translation-only ICP, then the trimmed mean (lowest 90 %) point-to-outline distance.  Returns
+    A translation-only ICP (starting from ``shift``, default zero), then the trimmed mean (lowest
+    90 %) point-to-outline distance (exact distances to the profile's edges).  Returns
     ``(residual m, shift, inlier_fraction)``: ``points + shift`` sit on the outline, and
     ``inlier_fraction`` is the share of points within :data:`INLIER_DISTANCE` of it.
     """
-    tree, samples = _outline_tree(section.name, _section_key(section))
-    shift = np.zeros(2)
+    key = _section_key(section)
+    shift = np.zeros(2) if shift is None else np.array(shift, dtype=np.float64)
+    d = None
     for _ in range(iterations):
-        d, i = tree.query(points2d + shift)
+        d, q, _ = outline_distance(points2d + shift, key)
         inl = d <= max(0.03, 3.0 * float(np.median(d)))
         if inl.sum() < 10:
             break
-        step = (samples[i[inl]] - (points2d[inl] + shift)).mean(axis=0)
+        step = (q[inl] - (points2d[inl] + shift)).mean(axis=0)
         shift = np.clip(shift + step, -max_shift, max_shift)
         if np.linalg.norm(step) < 1e-4:
             break
-    d, _ = tree.query(points2d + shift)
+        d = None
+    if d is None or iterations == 0:
+        d, _, _ = outline_distance(points2d + shift, key, closest=False)
     inliers = float(np.mean(d <= INLIER_DISTANCE))
-    d = np.sort(d)
-    residual = float(d[: max(1, int(0.9 * len(d)))].mean())
-    return residual, shift, inliers
+    return _trimmed_mean(d), shift, inliers
 
 
 def refine_placement(section: GirderSection, s: np.ndarray, points2d: np.ndarray, *,
@@ -185,7 +241,8 @@ def refine_placement(section: GirderSection, s: np.ndarray, points2d: np.ndarray
     ridge term keeps an unobserved direction (a soffit-only scan cannot see the across offset)
     at zero.  Returns ``(a (2,), b (2,))``.
     """
-    tree, samples, normals = _outline_data(section.name, _section_key(section))
+    key = _section_key(section)
+    normals = _outline_segments(key)[5]
     if len(s) > max_points:
         sel = np.random.default_rng(54321).choice(len(s), max_points, replace=False)
         s, points2d = s[sel], points2d[sel]
@@ -195,12 +252,12 @@ def refine_placement(section: GirderSection, s: np.ndarray, points2d: np.ndarray
     for _ in range(iterations):
         off = np.column_stack([params[0] + params[1] * u, params[2] + params[3] * u])
         p = points2d - off
-        d, i = tree.query(p)
+        d, q, i = outline_distance(p, key)
         inl = d <= max(0.02, 3.0 * float(np.median(d)))
         if inl.sum() < 20:
             break
         n = normals[i[inl]]
-        r = ((p[inl] - samples[i[inl]]) * n).sum(axis=1)  # signed point-to-line distance
+        r = ((p[inl] - q[inl]) * n).sum(axis=1)           # signed point-to-line distance
         uu = u[inl]
         jac = np.column_stack([n[:, 0], n[:, 0] * uu, n[:, 1], n[:, 1] * uu])
         ata = jac.T @ jac + 1e-3 * len(jac) * 1e-3 * np.eye(4)
@@ -220,13 +277,13 @@ def _girder_ends(section: GirderSection, s: np.ndarray, points2d: np.ndarray, a:
     """First and last station of the points on the placed outline (within 3 cm): strays beyond
     the ends (mixed pixels, a pier cap's points) do not lengthen the girder.  A run of points
     separated from the rest by more than ``gap`` m at an end is dropped too."""
-    tree, _, _ = _outline_data(section.name, _section_key(section))
+    key = _section_key(section)
     lo, hi = float(s.min()), float(s.max())
     ends = []
     for sel in (np.flatnonzero(s <= lo + margin), np.flatnonzero(s >= hi - margin)):
         off = a + np.outer(s[sel] - s_mid, b)
-        d, _ = tree.query(points2d[sel] - off, distance_upper_bound=0.03)
-        ends.append(np.sort(s[sel][np.isfinite(d)]))
+        d, _, _ = outline_distance(points2d[sel] - off, key, closest=False)
+        ends.append(np.sort(s[sel][d <= 0.03]))
     first, last = ends
     if len(first) == 0 or len(last) == 0:
         return lo, hi
@@ -249,6 +306,47 @@ def _robust_line(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
         mad = 1.4826 * np.median(np.abs(res[keep])) + 1e-4
         keep = np.abs(res) <= 3.0 * mad
     return float(a), float(b)
+
+
+def _group_quantile(values: np.ndarray, starts: np.ndarray, counts: np.ndarray, q: float) -> np.ndarray:
+    """np.quantile (linear) of every group of ``values`` sorted within contiguous groups."""
+    pos = q * (counts - 1)
+    lo = np.floor(pos).astype(np.int64)
+    hi = np.minimum(lo + 1, counts - 1)
+    frac = pos - lo
+    a, b = values[starts + lo], values[starts + hi]
+    return a + frac * (b - a)
+
+
+def _station_soffit(idx: np.ndarray, n_bins: int, sh: np.ndarray, z: np.ndarray, cross: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per station bin with at least 10 points: mean station, the median height of the lowest band
+    (within 3 cm of the bin's 2 % height quantile) and the middle of that band's extent across
+    (2-98 % quantiles; NaN when it has fewer than 10 points).  Vectorised over the bins."""
+    counts = np.bincount(idx, minlength=n_bins)
+    order = np.lexsort((z, idx))
+    starts = np.r_[0, np.cumsum(counts)[:-1]]
+    good = np.flatnonzero(counts >= 10)
+    if len(good) == 0:
+        return np.zeros(0), np.zeros(0), np.zeros(0)
+    zs_sorted = z[order]
+    q02 = np.full(n_bins, -np.inf)
+    q02[good] = _group_quantile(zs_sorted, starts[good], counts[good], 0.02)
+    low_sorted = zs_sorted <= q02[idx[order]] + 0.03           # a prefix of every bin's block
+    n_low = np.bincount(idx[order][low_sorted], minlength=n_bins)
+    z_med = _group_quantile(zs_sorted, starts[good], n_low[good], 0.5)
+    st = np.bincount(idx, weights=sh, minlength=n_bins)[good] / counts[good]
+    low_pts = order[low_sorted]
+    o2 = low_pts[np.lexsort((cross[low_pts], idx[low_pts]))]
+    c_sorted = cross[o2]
+    low_starts = np.r_[0, np.cumsum(n_low)[:-1]]
+    cs = np.full(len(good), np.nan)
+    enough = n_low[good] >= 10
+    g = good[enough]
+    cl = _group_quantile(c_sorted, low_starts[g], n_low[g], 0.02)
+    ch = _group_quantile(c_sorted, low_starts[g], n_low[g], 0.98)
+    cs[enough] = 0.5 * (cl + ch)
+    return st, z_med, cs
 
 
 def girder_frame(points: np.ndarray) -> dict:
@@ -283,21 +381,9 @@ def girder_frame(points: np.ndarray) -> dict:
         n_bins = int(np.clip(run / 0.5, 4, 40))
         edges = np.linspace(sh.min(), sh.max(), n_bins + 1)
         idx = np.clip(np.searchsorted(edges, sh, side="right") - 1, 0, n_bins - 1)
-        st, zs, cs = [], [], []
-        order = np.argsort(idx, kind="stable")
-        bounds = np.searchsorted(idx[order], np.arange(n_bins + 1))
-        for b in range(n_bins):
-            sel = order[bounds[b]:bounds[b + 1]]
-            if len(sel) < 10:
-                continue
-            zb = z[sel]
-            low = zb <= np.quantile(zb, 0.02) + 0.03
-            st.append(float(sh[sel].mean()))
-            zs.append(float(np.median(zb[low])))
-            cl, ch = np.quantile(cross[sel][low], [0.02, 0.98]) if low.sum() >= 10 else (np.nan, np.nan)
-            cs.append(0.5 * (cl + ch))
-        st_a, cs_a = np.array(st), np.array(cs)
-        slope = _robust_line(st_a, np.array(zs))[1] if len(st) >= 2 else 0.0
+        st, zs, cs = _station_soffit(idx, n_bins, sh, z, cross)
+        st_a, cs_a = st, cs
+        slope = _robust_line(st_a, zs)[1] if len(st) >= 2 else 0.0
         good = np.isfinite(cs_a)
         if good.sum() < 4:
             break
@@ -351,13 +437,16 @@ def _measure(sx: np.ndarray, sy: np.ndarray, s: np.ndarray | None = None) -> dic
 
 def rank_sections(points2d: np.ndarray, *, depth: float, bottom_flange_width: float,
                   span_length: float | None, catalogue: Iterable[GirderSection],
-                  known_depth: float | None = None) -> list[dict]:
+                  known_depth: float | None = None, shifts: Mapping[str, np.ndarray] | None = None,
+                  iterations: int = 5) -> list[dict]:
     """Score every catalogue section with a profile against cross-section points (soffit-centre frame).
 
     ``depth`` is the visible depth, ``known_depth`` the true one when another fitter knows it (the
     slab soffit above the girder).  Returns dicts (section, residual, shift, inliers, score) sorted
     by score (lower is better).  The depth and span terms only order sections that explain the
-    points about equally well (see EQUIVALENT_RATIO); the others rank after them.
+    points about equally well (see EQUIVALENT_RATIO); the others rank after them.  ``shifts``
+    (section name -> shift, e.g. from a coarser ranking) start the ICP of those sections;
+    ``iterations``: ICP steps at most.
     """
     cands = [s for s in catalogue if s.has_profile]
     near = [s for s in cands
@@ -365,7 +454,8 @@ def rank_sections(points2d: np.ndarray, *, depth: float, bottom_flange_width: fl
             and (s.bottom_flange_width is None or abs(s.bottom_flange_width - bottom_flange_width) <= 0.25)]
     out = []
     for s in (near or cands):
-        residual, shift, inliers = match_section(points2d, s)
+        residual, shift, inliers = match_section(points2d, s, iterations=iterations,
+                                                 shift=(shifts or {}).get(s.name))
         score = residual
         if not known_depth:
             hidden_web = web_top_height(s.profile) - depth
@@ -468,15 +558,18 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
     common = dict(depth=m["depth"], bottom_flange_width=m["bottom_flange_width"],
                   span_length=span, known_depth=known_depth)
     # coarse to fine: every candidate on a small subsample, the best few on the full one
-    ranked = rank_sections(match_pts[:COARSE_POINTS], catalogue=cat, **common)
+    ranked = rank_sections(match_pts[:COARSE_POINTS], catalogue=cat, iterations=COARSE_ITERATIONS,
+                           **common)
     if len(match_pts) > COARSE_POINTS and len(ranked) > 1:
+        # the best few again on more points, their ICP started where the coarse one ended
         ranked = rank_sections(match_pts, catalogue=[r["section"] for r in ranked[:FINE_CANDIDATES]],
-                               **common)
+                               shifts={r["section"].name: r["shift"] for r in ranked},
+                               iterations=FINE_ITERATIONS, **common)
     if preferred and ranked and ranked[0]["section"].name not in preferred:
         # a section the neighbours agree on wins when it explains these points nearly as well
         # (the visible part of sections of one family is often identical)
         fits = rank_sections(match_pts, catalogue=[sec for sec in cat if sec.name in preferred],
-                             **common)
+                             shifts={ranked[0]["section"].name: ranked[0]["shift"]}, **common)
         for r in fits:
             if (r["residual"] <= 1.5 * ranked[0]["residual"] + 0.002
                     and r["inliers"] >= min(ranked[0]["inliers"] - 0.02, 0.95)):

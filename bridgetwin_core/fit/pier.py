@@ -6,7 +6,9 @@
    MIN_OUTLINE_POINTS points each (a sparse two-sided scan pools its slices); every outline slice
    gets a closed section outline (:func:`~bridgetwin_core.fit.shape_features.section_polygon`:
    de-biased concave hull, or a fitted circle / rectangle where only part of the surface was
-   scanned), the paper's three features and a class.  The paper's features of the whole XY
+   scanned), the paper's three features and a class.  A prism needs no hull per slice: the
+   middle slice and the one farthest from it are hulled, and when they agree on the class every
+   other slice whose points lie on the middle one's outline takes it (:class:`SharedOutline`).  The paper's features of the whole XY
    projection (of at most PROJECTION_POINTS points) are computed too and recorded.
 2. The pier's class is the class of at least 60 % of its outline slices, confirmed by the geometry
    along the height: a *circular* pier must have consistent slice circles (radius spread <= 5 %,
@@ -28,6 +30,8 @@
 5. A pier top that is a sloped plane (a wall under a deck with grade or cross-fall) is found from
    the highest points of 20 cm cells; above its lowest point the top section is cut by the plane in
    2 cm slices (flag ``pier_sloped_top``) instead of ending flat at the highest point.
+6. The top of a pier right under the deck is often not scanned: given the deck soffit over it
+   (``ceiling``), a top less than MAX_TOP_GAP below it is raised to it (flag ``pier_top_extended``).
 """
 
 from __future__ import annotations
@@ -40,8 +44,8 @@ from ..clusters import Cluster
 from ..errors import FitError
 from ..model import Element, Extrusion, Profile
 from .shape_features import (
-    classify_section, fit_circle, polygon_features, polygon_ring, refine_quadrilateral,
-    ring_area, section_polygon, shape_features, stray_mask,
+    classify_section, densify_ring, fit_circle, polygon_features, polygon_ring,
+    refine_quadrilateral, ring_area, section_polygon, shape_features, stray_mask,
 )
 
 #: Fewest points a pier cluster may have.
@@ -63,6 +67,8 @@ TOP_CELL = 0.2
 TOP_STEP = 0.02
 #: Share of the slices that must agree on a class.
 VOTE_SHARE = 0.6
+#: A pier top at most this far (m) below the ``ceiling`` (the deck soffit) is extended up to it.
+MAX_TOP_GAP = 0.3
 
 
 def _where(cluster: Cluster) -> str:
@@ -196,22 +202,108 @@ def _z_bins(z: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return edges, order, bounds
 
 
-def _slice_sections(pts: np.ndarray, slices: int, alpha: float | None) -> list[dict]:
-    """One record per outline slice: z range, its points and (when it has enough) its section."""
+class SharedOutline:
+    """One outline slice's section, and a test whether another slice's points lie on it as well.
+
+    A prism's slices all have the same outline: a slice whose points lie on the reference slice's
+    outline as closely as the reference's own points do, and see as much of it, takes it (its
+    features and class too) instead of a concave hull of its own (:meth:`fits`).  A slice of a
+    different section (a hammerhead's head, a tapered pier's far end, a top cut by a sloped plane)
+    does not fit and gets its own hull."""
+
+    #: Sample spacing of the outline (m), the dilation of a point's nearest sample (samples) and
+    #: the farthest distance looked at (m).
+    SPACING = 0.01
+    DILATE = 3
+    REACH = 0.1
+
+    def __init__(self, section, features: dict, shape_class: str | None, ref_points: np.ndarray):
+        from scipy.spatial import cKDTree
+
+        self.section, self.features, self.shape_class = section, features, shape_class
+        n = max(16, int(np.ceil(section.polygon.length / self.SPACING)))
+        samples = densify_ring(section.ring, n)
+        self.n_samples = len(samples)
+        self.tree = cKDTree(samples)
+        d, near = self._query(ref_points)
+        self.median = float(np.median(d))
+        self.q95 = float(np.quantile(d, 0.95))
+        self.coverage = self._coverage(d, near)
+
+    def _query(self, pts2d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        d, near = self.tree.query(pts2d, distance_upper_bound=self.REACH)
+        return np.minimum(d, self.REACH), near
+
+    def _coverage(self, d: np.ndarray, near: np.ndarray) -> float:
+        hit = np.zeros(self.n_samples, dtype=bool)
+        hit[near[d <= 0.03]] = True
+        k = np.arange(-self.DILATE, self.DILATE + 1)
+        hit[(np.flatnonzero(hit)[:, None] + k[None, :]).ravel() % self.n_samples] = True
+        return float(hit.mean())
+
+    def fits(self, pts2d: np.ndarray) -> bool:
+        """Whether the points lie on the shared outline about as closely as the reference slice's
+        (median + 3 mm, 95th percentile + 1 cm) and cover nearly as much of it (- 10 %)."""
+        if len(pts2d) < MIN_SLICE_POINTS:
+            return False
+        d, near = self._query(pts2d)
+        if float(np.median(d)) > self.median + 0.003 or float(np.quantile(d, 0.95)) > self.q95 + 0.01:
+            return False
+        return self._coverage(d, near) >= self.coverage - 0.1
+
+
+def _slice_section(pts2d: np.ndarray, alpha: float | None, i: int) -> dict | None:
+    try:
+        sec = section_polygon(pts2d, length=alpha, what=f"pier slice {i}")
+        feats = polygon_features(sec.polygon)
+    except FitError:
+        return None
+    return {"section": sec, "features": feats, "class": classify_section(feats)}
+
+
+def _slice_sections(pts: np.ndarray, slices: int, alpha: float | None,
+                    share: bool = True) -> list[dict]:
+    """One record per outline slice: z range, its points and (when it has enough) its section.
+
+    With ``share`` the middle slice (or the fullest) and the slice farthest from it are hulled
+    first; when they agree on the class, every other slice whose points fit the middle one's
+    outline (:class:`SharedOutline`) takes it (``"shared"`` True) instead of a hull of its own:
+    a prismatic pier needs two hulls, not one per slice."""
     edges, order, bounds = _z_bins(pts[:, 2], slices)
     out = []
     for i in range(slices):
         sel = order[bounds[i]:bounds[i + 1]]
-        rec = {"z0": float(edges[i]), "z1": float(edges[i + 1]), "n": int(len(sel)),
-               "points": pts[sel, :2], "section": None, "features": None, "class": None}
-        if len(sel) >= MIN_SLICE_POINTS:
-            try:
-                sec = section_polygon(pts[sel, :2], length=alpha, what=f"pier slice {i}")
-                feats = polygon_features(sec.polygon)
-                rec.update(section=sec, features=feats, **{"class": classify_section(feats)})
-            except FitError:
-                pass
-        out.append(rec)
+        out.append({"z0": float(edges[i]), "z1": float(edges[i + 1]), "n": int(len(sel)),
+                    "points": pts[sel, :2], "section": None, "features": None, "class": None,
+                    "shared": False})
+    shared = None
+    if share and slices >= 3:
+        counts = np.array([r["n"] for r in out])
+        ref = slices // 2 if counts[slices // 2] >= 0.5 * counts.max() else int(np.argmax(counts))
+        # a second slice, hulled on its own, must agree with the reference's class: one odd
+        # slice's outline must not be handed to all the others
+        check = min((j for j in range(slices) if j != ref and counts[j] >= MIN_SLICE_POINTS),
+                    key=lambda j: (-abs(j - ref), j), default=None)
+        if counts[ref] >= MIN_SLICE_POINTS and check is not None:
+            got = _slice_section(out[ref]["points"], alpha, ref)
+            other = _slice_section(out[check]["points"], alpha, check)
+            if got is not None:
+                out[ref].update(got)
+            if other is not None:
+                out[check].update(other)
+            if got is not None and other is not None and got["class"] == other["class"]:
+                shared = SharedOutline(got["section"], got["features"], got["class"],
+                                       out[ref]["points"])
+    for i, rec in enumerate(out):
+        if rec["section"] is not None or rec["n"] < MIN_SLICE_POINTS:
+            continue
+        if shared is not None and shared.fits(rec["points"]):
+            rec.update(section=shared.section, features=shared.features, shared=True,
+                       **{"class": shared.shape_class})
+            continue
+        got = _slice_section(rec["points"], alpha, i)
+        if got is not None:
+            rec.update(got)
     return out
 
 
@@ -374,6 +466,20 @@ def _clip_below_plane(ring: np.ndarray, plane: np.ndarray, z: float) -> np.ndarr
     return polygon_ring(part)
 
 
+def _cylinder_top(cyl: dict) -> float:
+    return float(cyl["bottom"][2] + cyl["length"] * cyl["direction"][2])
+
+
+def _top_gap(ceiling: float | None, top: float, max_gap: float) -> float:
+    """How far (m) the pier top ``top`` is to be extended up to ``ceiling``: the gap when it is
+    positive and under ``max_gap``, else 0 (no ceiling, a top above it, or a gap too large to be
+    an unscanned strip: something else, a pier cap, sits in between)."""
+    if ceiling is None or not np.isfinite(ceiling):
+        return 0.0
+    gap = float(ceiling) - top
+    return gap if 0.0 < gap < max_gap else 0.0
+
+
 def _dissenters_inside(recs: list[dict], quads: list) -> bool:
     """Whether the points of every outline slice that did not vote quadrilateral lie within the
     prism fitted to the others (such a slice is noise: strays, a sloped top); a slice whose
@@ -435,11 +541,18 @@ def _linear_quads(recs: list[dict], quads: list, z_mid: np.ndarray) -> list[np.n
 # the fitter
 # --------------------------------------------------------------------------------------------
 
-def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None) -> Element:
+def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
+             ceiling: float | None = None, max_top_gap: float = MAX_TOP_GAP,
+             share_outline: bool = True) -> Element:
     """Fit one pier cluster; see the module docstring.
 
     ``slices``: number of horizontal slices (the paper used 20).  ``alpha``: concave hull boundary
-    length in metres (``None`` = adaptive).  Returns an Element of kind ``"pier"`` with one circular
+    length in metres (``None`` = adaptive).  ``ceiling``: height of what the pier carries right
+    above it (the deck soffit, m), when known: a top less than ``max_top_gap`` below it is
+    extended up to it (the top of a pier under a deck is often not scanned; flag
+    ``pier_top_extended``, ``Pset_PierShape`` TopExtension / Ceiling).  ``share_outline``: slices
+    whose points lie on the outline of the whole projection take it instead of hulls of their own
+    (:class:`SharedOutline`; off = the reference behaviour, a hull for every slice).  Returns an Element of kind ``"pier"`` with one circular
     Extrusion (circular piers) or one Extrusion per slice, ``Pset_PierShape`` (ShapeClass and the
     paper's features of the XY projection), ``Pset_CylinderProperties`` for cylinders and per-slice
     Area / Height / PointCount / Elevation.  Raises FitError for too few or degenerate points.
@@ -467,7 +580,7 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None) 
     n_slices = int(max(1, min(slices, len(pts) // MIN_SLICE_POINTS)))
     n_full = int(max(1, min(n_slices, len(pts) // MIN_OUTLINE_POINTS)))
     n_outlines = min(n_full, MAX_OUTLINES)
-    recs = _slice_sections(pts, n_outlines, alpha)
+    recs = _slice_sections(pts, n_outlines, alpha, share_outline)
     valid = [i for i, r in enumerate(recs) if r["section"] is not None]
     if not valid:
         raise FitError(f"pier {cluster.name!r}: no slice has enough points for an outline "
@@ -500,6 +613,12 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None) 
         z_lo, z_hi = float(zp.min()), float(zp.max())
         if not (z.min() + 0.5 * np.ptp(z) < z_lo < z_hi):
             plane, z_lo, z_hi = None, float(z.max()), float(z.max())
+    top_gap = _top_gap(ceiling, z_lo if cyl is None else _cylinder_top(cyl), max_top_gap)
+    if top_gap and cyl is None:
+        # the unscanned top under the deck: the level top (or the sloped top's plane) moves up
+        z_lo, z_hi = z_lo + top_gap, z_hi + top_gap
+        if plane is not None:
+            plane = plane + np.array([top_gap, 0.0, 0.0])
     edges = np.linspace(float(z.min()), z_lo, n_slices + 1)
     counts = np.bincount(np.clip(np.searchsorted(edges, np.minimum(z, z_lo), side="right") - 1,
                                  0, n_slices - 1), minlength=n_slices)
@@ -520,7 +639,7 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None) 
         if n_full > n_outlines and not prismatic:
             # not one prism (a hammerhead): an outline of its own for every output slice
             n_outlines = n_full
-            recs = _slice_sections(pts, n_outlines, alpha)
+            recs = _slice_sections(pts, n_outlines, alpha, share_outline)
             valid = [i for i, r in enumerate(recs) if r["section"] is not None]
             share = _vote(recs)[1]
             prismatic = False
@@ -535,6 +654,11 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None) 
         "SliceVoteShare": share,
         "StrayPointsDropped": n_strays,
     }
+    if ceiling is not None and np.isfinite(ceiling):
+        pset_shape["Ceiling"] = float(ceiling)
+        pset_shape["TopExtension"] = float(top_gap)
+    if top_gap:
+        flags.append("pier_top_extended")
     n_open = sum(recs[i]["section"].open for i in valid)
     if proj.get("open") or n_open > len(valid) // 2:
         flags.append("pier_partial_scan_completed")
@@ -542,6 +666,8 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None) 
     if cyl is not None:
         r, length = cyl["radius"], cyl["length"]
         b, d = cyl["bottom"], cyl["direction"]
+        if top_gap:
+            length += top_gap / max(float(d[2]), 1e-6)
         prof = Profile(kind="circle", radius=r, name=f"Circle D={2 * r:.3f} m")
         solid = Extrusion(profile=prof, origin=b, x_axis=cyl["x_axis"], z_axis=d, depth=length)
         pset_shape["SliceRadiusStd"] = float(np.std(cyl["radii"]))

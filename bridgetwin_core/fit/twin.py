@@ -20,7 +20,7 @@ from .outliers import OutlierResult, find_outliers
 from .piercap import face_level, fit_piercap
 from .slab import SlabAlignment, fit_slab_with_alignment
 
-__all__ = ["twin", "slab_context", "girder_context", "SlabSoffit", "filter_clusters"]
+__all__ = ["twin", "slab_context", "girder_context", "SlabSoffit", "filter_clusters", "span_section_vote"]
 
 #: Supports (pier caps / piers) closer than this along the alignment are one support (m).
 SUPPORT_MERGE = 3.0
@@ -153,6 +153,7 @@ def girder_context(cluster: Cluster, ctx: dict | None) -> dict | None:
     st = ctx["support_stations"]
     i = int(np.clip(np.searchsorted(st, s_g) - 1, 0, len(st) - 2))
     out["span_length"] = float(st[i + 1] - st[i])
+    out["span_index"] = i
     out["girder_station"] = s_g
     xy = pts[:, :2] - centre[:2]
     _, vec = np.linalg.eigh(np.cov(xy.T))
@@ -164,6 +165,23 @@ def girder_context(cluster: Cluster, ctx: dict | None) -> dict | None:
         if np.isfinite(soffit) and soffit > bottom:
             out["depth"] = soffit - bottom
     return out
+
+
+def span_section_vote(types: list[str], *, min_share: float = 0.5, min_count: int = 2) -> str | None:
+    """The section most girders of one span matched, when more than ``min_share`` of the matched
+    girders (not ``"unmatched"``) and at least ``min_count`` of them agree; else None."""
+    matched = [t for t in types if t and t != "unmatched"]
+    if not matched:
+        return None
+    names, counts = np.unique(matched, return_counts=True)
+    k = int(np.argmax(counts))
+    if counts[k] >= min_count and counts[k] > min_share * len(matched):
+        return str(names[k])
+    return None
+
+
+def _girder_type(el: Element) -> str:
+    return str(el.psets.get("Pset_GirderProperties", {}).get("GirderType", ""))
 
 
 #: Property set recording the stray-point filter of every element.
@@ -187,6 +205,42 @@ def filter_clusters(clusters: ClusterSet) -> tuple[ClusterSet, dict[str, Outlier
     filtered = ClusterSet(out, origin=clusters.origin, units=clusters.units, source=clusters.source,
                           skipped=clusters.skipped, warnings=clusters.warnings)
     return filtered, results
+
+
+def _vote_girder_sections(girders: list[tuple[Cluster, dict | None, int]], elements: list[Element],
+                          fit_girder: Callable, *, alpha: float | None, slices: int) -> None:
+    """Girders of one span are normally one type: the section most of a span's girders matched
+    (:func:`span_section_vote`) is offered to the others as ``context["preferred_sections"]``;
+    :func:`fit_girder` takes it only when it explains their points nearly as well as their own
+    best match, so a girder that really differs keeps its section.  Every girder of a voted span
+    records ``SpanSectionVote`` ("<section> <agreeing before the refits>/<girders>"); a refitted
+    girder that changed type gets flag ``girder_span_vote`` and ``SpanVoteReplaced`` (its former
+    type)."""
+    spans: dict[tuple, list[tuple[Cluster, dict, int]]] = {}
+    for c, ctx, k in girders:
+        if ctx is None or "span_index" not in ctx:
+            continue
+        spans.setdefault((ctx.get("slab"), ctx["span_index"]), []).append((c, ctx, k))
+    for members in spans.values():
+        types = [_girder_type(elements[k]) for _, _, k in members]
+        major = span_section_vote(types)
+        if major is None:
+            continue
+        agree = sum(t == major for t in types)
+        for (c, ctx, k), t in zip(members, types):
+            if t != major:
+                try:
+                    el = fit_girder(c, alpha=alpha, slices=slices,
+                                    context=dict(ctx, preferred_sections=[major]))
+                except FitError:
+                    el = None
+                if el is not None and _girder_type(el) == major:
+                    el.flags.append("girder_span_vote")
+                    el.psets["Pset_GirderProperties"]["SpanVoteReplaced"] = t
+                    elements[k] = el
+            props = elements[k].psets.get("Pset_GirderProperties")
+            if props is not None:
+                props["SpanSectionVote"] = f"{major} {agree}/{len(members)}"
 
 
 def twin(clusters: ClusterSet, *, slices: int = 20, pier_slices: int = 20,
@@ -268,7 +322,11 @@ def twin(clusters: ClusterSet, *, slices: int = 20, pier_slices: int = 20,
             warnings.append(f"pier cluster {c.name!r} skipped: the pier fitter is not available")
             done += c.n_points
             continue
-        elements.append(run(c, lambda c=c: fit_pier(c, slices=pier_slices, alpha=alpha)))
+        # the deck soffit over the pier: an unscanned strip at the top is filled up to it
+        ceiling = _ceiling(c, _nearest_context(c, contexts))
+        elements.append(run(c, lambda c=c, ceiling=ceiling: fit_pier(c, slices=pier_slices,
+                                                                      alpha=alpha, ceiling=ceiling)))
+    girders: list[tuple[Cluster, dict | None, int]] = []
     for c in clusters.by_label("girder"):
         if fit_girder is None:
             warnings.append(f"girder cluster {c.name!r} skipped: the girder fitter is not available")
@@ -277,6 +335,11 @@ def twin(clusters: ClusterSet, *, slices: int = 20, pier_slices: int = 20,
         ctx = girder_context(c, _nearest_context(c, contexts))
         elements.append(run(c, lambda c=c, ctx=ctx: fit_girder(c, alpha=alpha, slices=slices,
                                                                 context=ctx)))
+        girders.append((c, ctx, len(elements) - 1))
+    if girders:
+        t0 = time.perf_counter()
+        _vote_girder_sections(girders, elements, fit_girder, alpha=alpha, slices=slices)
+        timings["girder"] += time.perf_counter() - t0
     for c in clusters:
         if c.label not in LABELS:
             warnings.append(f"cluster {c.name!r} has label {c.label!r}, which is not fitted")
