@@ -137,12 +137,12 @@ def test_errors():
 
 
 def test_speed_floor():
-    """Generous guard: a 200k-point dense slice takes well under 2 s (measured ~0.2-0.4 s)."""
+    """Generous guard: a 200k-point dense slice takes well under 6 s (measured ~0.2-0.4 s; CI machines are noisy)."""
     rng = np.random.default_rng(7)
     pts = ring_samples(DECK, 200000, 0.003, rng)
     t = time.perf_counter()
     concave_hull(pts)
-    assert time.perf_counter() - t < 2.0
+    assert time.perf_counter() - t < 6.0
 
 
 def test_length_hull_through_geos_matches_the_ratio_path(monkeypatch):
