@@ -13,6 +13,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
+from bridgetwin_core.files import plain
 
 # Custom-property keys (on objects and scenes).
 P_ROLE = "bt_role"              # "cluster", "element", "slice_outline", "c2c_render"
@@ -205,18 +206,13 @@ def _same_clusters(cached, clusters) -> bool:
 
 
 def json_safe(value):
-    """numpy scalars/arrays and tuples -> plain Python for ID properties and JSON."""
+    """numpy scalars/arrays and tuples -> plain Python for ID properties and JSON (None -> "")."""
+    value = plain(value)
     if isinstance(value, dict):
-        return {str(k): json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, list):
         return [json_safe(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    if value is None:
-        return ""
-    return value
+    return "" if value is None else value
 
 
 def id_props(value):

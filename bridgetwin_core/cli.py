@@ -7,14 +7,13 @@ stderr, results to stdout.
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
 import time
 from collections import Counter
 from pathlib import Path
 
 from .errors import BridgeTwinError, InputError
+from .files import plain, write_json_atomic
 from .progress import StderrProgress
 
 SCHEMAS = {"IFC4X3": "IFC4X3_ADD2", "IFC4X3_ADD2": "IFC4X3_ADD2", "IFC4": "IFC4"}
@@ -198,22 +197,9 @@ def _pset_value(element, key):
     return None
 
 
-def _jsonable(value):
-    import numpy as np
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
-
-
 def twin_report(model, ifc_path) -> dict:
     """The JSON report of one twinning run."""
-    return _jsonable({
+    return plain({
         "ifc": str(ifc_path), "source": model.source, "origin": model.origin,
         "parameters": model.parameters, "timings_s": model.timings, "warnings": model.warnings,
         "elements": [{
@@ -222,18 +208,6 @@ def twin_report(model, ifc_path) -> dict:
             "slices": e.slice_properties, "flags": e.flags,
         } for e in model.elements],
     })
-
-
-def write_json_atomic(data, path) -> Path:
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        tmp.write_text(json.dumps(data, indent=2), encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
 
 
 def run_twin(input_path, output, *, report=None, mesh=None, slices=20, pier_slices=20, alpha=None,

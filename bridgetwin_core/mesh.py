@@ -13,9 +13,7 @@ consumers keep millimetre precision.
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
 import struct
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +22,7 @@ import numpy as np
 import shapely
 
 from .errors import InputError
+from .files import atomic_target
 from .model import BridgeModel, Element, Extrusion, Profile
 
 __all__ = [
@@ -181,25 +180,6 @@ def model_meshes(model: BridgeModel, *, circle_segments: int = 64) -> list[Eleme
 
 # --------------------------------------------------------------------------------------------------
 # files
-
-@contextlib.contextmanager
-def atomic_target(path, *, what: str = "file"):
-    """Yield a temporary path beside ``path`` (same suffix); move it onto ``path`` on success.
-
-    On any exception the temporary file is removed and ``path`` is left untouched.
-    """
-    path = Path(path)
-    if not path.parent.is_dir():
-        raise InputError(f"cannot write the {what}: folder {str(path.parent)!r} does not exist",
-                         where=str(path), hint="create the folder or choose another output path")
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}{path.suffix}")
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-
 
 def _obj_name(name: str) -> str:
     return "_".join(str(name).split()) or "element"

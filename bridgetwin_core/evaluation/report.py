@@ -4,12 +4,11 @@ Tables 7 and 8, a histogram, a coloured PLY CloudCompare opens, and a terminal s
 from __future__ import annotations
 
 import json
-import math
-import os
 from pathlib import Path
 
 import numpy as np
 
+from ..files import atomic_target, plain, write_bytes_atomic
 from ..formats.ply import write_ply
 from .metrics import THRESHOLDS
 
@@ -30,38 +29,12 @@ def colour_ramp(values, vmin: float, vmax: float) -> np.ndarray:
     return out
 
 
-def _clean(obj):
-    """JSON-safe copy: numpy scalars -> Python, NaN/inf -> None."""
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _clean(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        f = float(obj)
-        return f if math.isfinite(f) else None
-    if isinstance(obj, np.integer):
-        return int(obj)
-    return obj
-
-
-def _atomic_write(path, data: bytes) -> Path:
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
 
 
 def write_json(result: dict, path) -> Path:
     """Every figure of ``result`` as indented JSON (NaN written as null), atomically."""
     public = {k: v for k, v in result.items() if not k.startswith("_")}
-    return _atomic_write(path, (json.dumps(_clean(public), indent=2) + "\n").encode("utf-8"))
+    return write_bytes_atomic(path, (json.dumps(plain(public), indent=2) + "\n").encode("utf-8"))
 
 
 def _m(x, digits=3) -> str:
@@ -161,7 +134,7 @@ def write_report_md(result: dict, path) -> Path:
     t = result.get("timings", {})
     if t:
         L += ["", "Timings (s): " + ", ".join(f"{k} {v:.1f}" for k, v in t.items())]
-    return _atomic_write(path, ("\n".join(L) + "\n").encode("utf-8"))
+    return write_bytes_atomic(path, ("\n".join(L) + "\n").encode("utf-8"))
 
 
 def write_histogram_png(distances, path, *, bins: int = 50, vmax: float | None = None,
@@ -184,15 +157,11 @@ def write_histogram_png(distances, path, *, bins: int = 50, vmax: float | None =
     ax.set_ylabel("points")
     ax.set_title(f"{title}: n={d.size}, mean={d.mean() if d.size else float('nan'):.4f} m")
     fig.tight_layout()
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.png")
     try:
-        fig.savefig(tmp, format="png")
-        os.replace(tmp, path)
+        with atomic_target(path, what="histogram") as tmp:
+            fig.savefig(tmp, format="png")
     finally:
         plt.close(fig)
-        if tmp.exists():
-            tmp.unlink()
     return path
 
 

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-import os
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from ..files import atomic_target
 
 from ..errors import InputError
 
@@ -55,33 +56,27 @@ def write_ply(path, vertices, faces=None, fields=None, colors=None, *, binary=Tr
     header.append("end_header")
     head = ("\n".join(header) + "\n").encode("ascii")
 
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(head)
-            if binary:
-                rec = np.empty(n, dtype=[(name, a.dtype.newbyteorder("<")) for name, a in cols])
-                for name, a in cols:
-                    rec[name] = a
-                fh.write(rec.tobytes())
-                if f is not None:
-                    frec = np.empty(len(f), dtype=[("n", "u1"), ("i", "<i4", (3,))])
-                    frec["n"] = 3
-                    frec["i"] = f
-                    fh.write(frec.tobytes())
-            else:
-                fmt = " ".join("%.17g" if a.dtype.kind == "f" else "%d" for _, a in cols)
-                if n:
-                    table = np.empty((n, len(cols)), dtype=object)
-                    for j, (_, a) in enumerate(cols):
-                        table[:, j] = a
-                    np.savetxt(fh, table, fmt=fmt)
-                if f is not None and len(f):
-                    np.savetxt(fh, np.column_stack([np.full(len(f), 3), f]), fmt="%d")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_target(path, what="PLY file") as tmp, open(tmp, "wb") as fh:
+        fh.write(head)
+        if binary:
+            rec = np.empty(n, dtype=[(name, a.dtype.newbyteorder("<")) for name, a in cols])
+            for name, a in cols:
+                rec[name] = a
+            fh.write(rec.tobytes())
+            if f is not None:
+                frec = np.empty(len(f), dtype=[("n", "u1"), ("i", "<i4", (3,))])
+                frec["n"] = 3
+                frec["i"] = f
+                fh.write(frec.tobytes())
+        else:
+            fmt = " ".join("%.17g" if a.dtype.kind == "f" else "%d" for _, a in cols)
+            if n:
+                table = np.empty((n, len(cols)), dtype=object)
+                for j, (_, a) in enumerate(cols):
+                    table[:, j] = a
+                np.savetxt(fh, table, fmt=fmt)
+            if f is not None and len(f):
+                np.savetxt(fh, np.column_stack([np.full(len(f), 3), f]), fmt="%d")
     return path
 
 

@@ -62,7 +62,8 @@ import ifcopenshell.api.unit
 
 from .. import __version__
 from ..errors import InputError
-from ..mesh import atomic_target, profile_ring
+from ..files import atomic_target
+from ..mesh import profile_ring
 from ..model import ELEMENT_KINDS, BridgeModel, Element, Extrusion
 from ..progress import ProgressCallback, report
 from .guids import GuidMaker

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..files import write_bytes_atomic
 from ..formats.ply import write_ply
 from ..progress import report
 from .bridge import (PIER_CLASSES, Bridge, BridgeSpec, Component, PierSpec, ScanSpec, Station,
@@ -81,9 +82,8 @@ def generate(preset: str, outdir, *, seed: int = 0, progress=None) -> dict:
         "points_per_second": round(meta["n_points"] / total, 1) if total > 0 else None,
         "seconds_per_million_points": round(total / max(meta["n_points"], 1) * 1e6, 2),
     }
-    tmp = out / ".metadata.json.tmp"
-    tmp.write_text(json.dumps(meta, indent=1, default=_json_default), encoding="utf-8")
-    tmp.replace(out / "metadata.json")
+    write_bytes_atomic(out / "metadata.json",
+                       json.dumps(meta, indent=1, default=_json_default).encode("utf-8"), what="metadata")
     report(progress, "synth: writing files", 1.0)
     return json.loads(json.dumps(meta, default=_json_default))
 
