@@ -562,6 +562,45 @@ class BRIDGETWIN_OT_render_c2c(bpy.types.Operator):
         self.report({'INFO'}, f"rendered {path}")
         return {'FINISHED'}
 
+    @staticmethod
+    def _legend(coll, centre, right, up, width, height, vmin, vmax) -> None:
+        """A colour bar with its range in the lower left of the picture (in front of the points)."""
+        from bridgetwin_core.evaluation import colour_ramp
+        n = 64
+        x0, y0 = -0.46 * width, -0.44 * height
+        bar_w, bar_h = 0.3 * width, 0.035 * height
+        xs = x0 + np.linspace(0.0, bar_w, n + 1)
+        quad = np.array([[0, 0], [1, 0], [1, 1], [0, 1]])
+        corners = np.stack([np.column_stack([xs[i + quad[:, 0]], y0 + bar_h * quad[:, 1]])
+                            for i in range(n)])                          # (n, 4, 2)
+        world = centre + corners[..., :1] * right + corners[..., 1:] * up
+        rgb = np.asarray(colour_ramp(np.linspace(vmin, vmax, n), vmin, vmax), dtype=np.float32)
+        rgba = np.repeat(np.column_stack([rgb, np.ones(n, dtype=np.float32)]), 4, axis=0)
+        mesh = bpy.data.meshes.new("BridgeTwin C2C legend")
+        mesh.vertices.add(4 * n)
+        mesh.attributes["position"].data.foreach_set("vector", world.reshape(-1, 3).astype(np.float32).ravel())
+        mesh.loops.add(4 * n)
+        mesh.loops.foreach_set("vertex_index", np.arange(4 * n, dtype=np.int32))
+        mesh.polygons.add(n)
+        mesh.polygons.foreach_set("loop_start", np.arange(0, 4 * n, 4, dtype=np.int32))
+        mesh.update()
+        points.set_color_attribute(mesh, sc.DISPLAY_ATTR, rgba)
+        mesh.color_attributes.active_color = mesh.color_attributes[sc.DISPLAY_ATTR]
+        bar = bpy.data.objects.new("BridgeTwin C2C legend", mesh)
+        coll.objects.link(bar)
+        from mathutils import Matrix
+        rot = Matrix(np.column_stack([right, up, np.cross(right, up)]).tolist()).to_4x4()
+        for text, x, y in ((f"{vmin * 100:.1f} cm", x0, y0 - 0.05 * height),
+                           (f"{vmax * 100:.1f} cm", x0 + bar_w, y0 - 0.05 * height),
+                           ("C2C real -> model", x0, y0 + bar_h + 0.015 * height)):
+            curve = bpy.data.curves.new(f"BridgeTwin legend {text}", 'FONT')
+            curve.body = text
+            curve.size = 0.035 * height
+            curve.align_x = 'RIGHT' if x > x0 else 'LEFT'
+            label = bpy.data.objects.new(curve.name, curve)
+            label.matrix_world = Matrix.Translation(tuple(centre + x * right + y * up)) @ rot
+            coll.objects.link(label)
+
     def _render(self, context) -> str:
         from bridgetwin_core.errors import InputError
         scene = context.scene
@@ -623,6 +662,10 @@ class BRIDGETWIN_OT_render_c2c(bpy.types.Operator):
             cam.matrix_world = Matrix(m.tolist())
             coll.objects.link(cam)
             scene.camera = cam
+            if sc.S_C2C in scene:                        # a C2C map is shown: say what the colours mean
+                s = sc.settings(scene)
+                self._legend(coll, centre - view * (depth * 0.5), right, up, scale,
+                             scale / aspect, float(s.c2c_min), float(s.c2c_max))
             r = scene.render
             r.engine = 'BLENDER_WORKBENCH'
             r.resolution_x, r.resolution_y, r.resolution_percentage = (
