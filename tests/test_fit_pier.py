@@ -261,3 +261,35 @@ def test_shared_outline_gives_what_a_hull_per_slice_gives(views):
         err_a = np.mean([abs(sp["Area"] - shape.area) for sp in a.slice_properties])
         err_b = np.mean([abs(sp["Area"] - shape.area) for sp in b.slice_properties])
         assert err_a <= err_b + 0.02 * shape.area
+
+
+def test_hammerhead_flare_is_cut_thin_with_mid_height_sections():
+    """A flare (the section widens 4x over 1.3 m) gets thin slices whose areas are the section at
+    their mid-height, not the hull of their wider end (which a thick slice takes)."""
+    rng = np.random.default_rng(5)
+    depth, w0, w1, zf0, zf1 = 1.2, 1.5, 6.0, 5.0, 6.3
+
+    def width(z):
+        return w0 + (w1 - w0) * np.clip((z - zf0) / (zf1 - zf0), 0.0, 1.0)
+
+    parts = [scan_prism(box(-w0 / 2, -depth / 2, w0 / 2, depth / 2), 0.0, zf0, 12000, rng)]
+    bands = np.linspace(zf0, zf1, 40)
+    for a, b in zip(bands[:-1], bands[1:]):
+        w = width(0.5 * (a + b))
+        parts.append(scan_prism(box(-w / 2, -depth / 2, w / 2, depth / 2), a, b, 250, rng))
+    parts.append(scan_prism(box(-w1 / 2, -depth / 2, w1 / 2, depth / 2), zf1, 6.8, 3000, rng))
+    el = fit_pier(Cluster("pier", "pier_h", np.vstack(parts)), slices=20)
+    assert el.psets["Pset_PierShape"]["ShapeClass"] == "other"
+    assert "pier_flare_sliced" in el.flags
+    flare = [sp for sp in el.slice_properties
+             if zf0 + 0.1 < sp["Elevation"] and sp["Elevation"] + sp["Height"] < zf1 - 0.1]
+    assert len(flare) >= 10 and max(sp["Height"] for sp in flare) < 0.1
+    for sp in flare:
+        truth = width(sp["Elevation"] + 0.5 * sp["Height"]) * depth
+        assert sp["Area"] == pytest.approx(truth, rel=0.08)
+    # the stem and the head keep their sections, and the slices stack without gaps or overlaps
+    props = el.slice_properties
+    assert props[0]["Area"] == pytest.approx(w0 * depth, rel=0.05)
+    assert props[-1]["Area"] == pytest.approx(w1 * depth, rel=0.05)
+    tops = [sp["Elevation"] + sp["Height"] for sp in props[:-1]]
+    assert np.allclose(tops, [sp["Elevation"] for sp in props[1:]], atol=1e-6)

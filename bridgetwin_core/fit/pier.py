@@ -537,6 +537,58 @@ def _linear_quads(recs: list[dict], quads: list, z_mid: np.ndarray) -> list[np.n
     return out
 
 
+#: Output slices whose section area differs from a neighbour's by more than this share are in a
+#: flare (a hammerhead's head): they are cut into slices of about FLARE_STEP m.
+FLARE_AREA_CHANGE = 0.05
+FLARE_STEP = 0.06
+
+
+def _flare_slices(pts: np.ndarray, edges: np.ndarray, areas: np.ndarray, alpha: float | None,
+                  ) -> list[tuple[float, float, np.ndarray, int]] | None:
+    """Thin slices (z0, z1, ring, n) through the output slices whose section changes (a flare),
+    or None when no slice changes.  A hull of a slice's points is the section at its wider end;
+    each thin slice's outline is shrunk along its long axis to the area interpolated at its
+    mid-height (the areas fitted at the wider ends), so the stepped model crosses the flare's
+    surface instead of enclosing it."""
+    n = len(areas)
+    rel = np.abs(np.diff(areas)) / np.maximum(np.minimum(areas[:-1], areas[1:]), 1e-9)
+    change = np.zeros(n, dtype=bool)
+    change[:-1] |= rel > FLARE_AREA_CHANGE
+    change[1:] |= rel > FLARE_AREA_CHANGE
+    if not change.any():
+        return None
+    z = pts[:, 2]
+    sub = []                                   # (z0, z1, section, n)
+    for i in np.flatnonzero(change):
+        k = int(max(1, np.ceil((edges[i + 1] - edges[i]) / FLARE_STEP)))
+        for a, b in zip(np.linspace(edges[i], edges[i + 1], k + 1)[:-1],
+                        np.linspace(edges[i], edges[i + 1], k + 1)[1:]):
+            sel = (z >= a) & (z < b) if b < edges[-1] else (z >= a) & (z <= b)
+            if sel.sum() < MIN_SLICE_POINTS:
+                return None
+            got = _slice_section(pts[sel, :2], alpha, i)
+            if got is None:
+                return None
+            sub.append((float(a), float(b), got["section"], int(sel.sum())))
+    area = np.array([sec.polygon.area for _, _, sec, _ in sub])
+    zm = np.array([0.5 * (a + b) for a, b, _, _ in sub])
+    grad = np.gradient(area, zm) if len(sub) > 1 else np.zeros(1)
+    z_wide = np.array([b if g > 0 else a for (a, b, _, _), g in zip(sub, grad)])
+    order = np.argsort(z_wide)
+    out = []
+    for (a, b, sec, cnt), z_m, a_own in zip(sub, zm, area):
+        ring = sec.ring if ring_area(sec.ring) > 0 else sec.ring[::-1]
+        target = float(np.interp(z_m, z_wide[order], area[order]))
+        f = min(1.0, target / max(a_own, 1e-9))
+        c = ring.mean(axis=0)
+        _, vec = np.linalg.eigh(np.cov((ring - c).T))
+        ax = vec[:, 1]
+        along = (ring - c) @ ax
+        ring = ring + np.outer(along * (f - 1.0), ax)
+        out.append((a, b, ring, cnt))
+    return out
+
+
 # --------------------------------------------------------------------------------------------
 # the fitter
 # --------------------------------------------------------------------------------------------
@@ -681,6 +733,7 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
             flags=flags)
 
     prism = _prism_model(recs, valid) if shape_class == "other" and prismatic else None
+    hammerhead_like = shape_class == "other" and prismatic is False and quads is None
     solids, props = [], []
     for i in range(n_slices):
         src = int(owner[i])
@@ -706,6 +759,25 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
                       "Elevation": z0,
                       "ShapeClass": recs[src]["class"] or "",
                       "Outline": "closed" if sec.completion is None else sec.completion})
+    if hammerhead_like and plane is None and len(solids) >= 3:
+        flare = _flare_slices(pts, edges, np.array([pr["Area"] for pr in props]), alpha)
+        if flare is not None:
+            keep_s = [(i, sl, pr) for i, (sl, pr) in enumerate(zip(solids, props))
+                      if not any(edges[i] - 1e-9 <= a and b <= edges[i + 1] + 1e-9
+                                     for a, b, _, _ in flare)]
+            items = [(float(edges[i]), sl, pr) for i, sl, pr in keep_s]
+            for j, (a, b, ring, cnt) in enumerate(flare):
+                centre = np.asarray(Polygon(ring).centroid.coords[0])
+                prof = Profile(kind="polygon", points=ring - centre, name=f"{cluster.name} flare {j}")
+                items.append((a, Extrusion(profile=prof, origin=[centre[0], centre[1], a],
+                                           x_axis=[1.0, 0.0, 0.0], z_axis=[0.0, 0.0, 1.0],
+                                           depth=b - a),
+                              {"Area": float(prof.area), "Height": b - a, "PointCount": cnt,
+                               "Elevation": a, "ShapeClass": "other",
+                               "Outline": "flare, mid-height section"}))
+            items.sort(key=lambda it: it[0])
+            solids, props = [it[1] for it in items], [it[2] for it in items]
+            flags.append("pier_flare_sliced")
     if plane is not None:
         # a sloped top: thin slices of the top section, each cut where the top plane is below it
         top_ring = ring
