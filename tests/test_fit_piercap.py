@@ -198,3 +198,21 @@ def test_rectangular_elevation_keeps_the_plan_extrusion():
     assert np.allclose(el.solids[0].z_axis, [0, 0, 1])
     assert pset["Area"] == pytest.approx(16.0, rel=0.02)
     assert mean_surface_distance(el.solids[0], truth) < 0.008
+
+
+def test_prism_score_matches_the_mesh_distance():
+    """The exact prism score (no mesh) equals the mean mesh distance of the same plan solid."""
+    import shapely
+    from bridgetwin_core.evaluation.distances import point_to_mesh_distance
+    from bridgetwin_core.fit.piercap import _prism_score
+    from bridgetwin_core.mesh import extrusion_mesh
+    from bridgetwin_core.model import Extrusion, Profile
+    ring = np.array([[0, 0], [4, 0], [4, 1], [2, 1.5], [0, 1]], dtype=float)
+    solid = Extrusion(profile=Profile("polygon", points=ring), origin=np.array([0.0, 0.0, 1.0]),
+                      x_axis=np.array([1.0, 0.0, 0.0]), z_axis=np.array([0.0, 0.0, 1.0]), depth=2.0)
+    rng = np.random.default_rng(3)
+    pts = rng.uniform([-0.5, -0.5, 0.5], [4.5, 2.0, 3.5], size=(2000, 3))
+    V, F = extrusion_mesh(solid)
+    want = float(np.mean(point_to_mesh_distance(pts, V, F, max_distance=1.0)))
+    got = _prism_score(shapely.Polygon(ring), 1.0, 3.0, pts, n=len(pts))
+    assert abs(got - want) < 1e-9

@@ -63,17 +63,25 @@ def _outline(points: np.ndarray, bottom: float, top: float, alpha: float | None,
     margin = max(0.03, 0.1 * height)
     z = points[:, 2]
     side = (z > bottom + margin) & (z < top - margin)
-    full = fit_hull(points[:, :2], length=alpha, what=what)
     if side.sum() >= 100:
         try:
             ring = fit_hull(points[side, :2], length=alpha, what=what)
         except FitError:
-            return full, "all_points"
-        # the side band must cover the plan outline (the full projection) to be trusted
+            return fit_hull(points[:, :2], length=alpha, what=what), "all_points"
+        # the side band must cover the plan outline (the full projection) to be trusted: (almost)
+        # no point outside it, and (almost) the area of the full projection's outline.  That area
+        # is bounded by the convex hull's and, failing that, estimated by a plain concave hull
+        # (no de-biasing, 3 cm grid: ~5x cheaper than the full fit, which is only needed when the
+        # ring is rejected)
         outside = ~shapely.contains_xy(ring.polygon.buffer(0.02), points[::7, 0], points[::7, 1])
-        if ring.area >= 0.97 * full.area and outside.mean() < 0.01:
-            return ring, "side_faces"
-    return full, "all_points"
+        if outside.mean() < 0.01:
+            if ring.area >= 0.97 * float(shapely.multipoints(points[:, :2]).convex_hull.area):
+                return ring, "side_faces"
+            rough = fit_hull(points[:, :2], length=alpha, what=what, grid=0.03, debias=False,
+                             simplify=0.0)
+            if ring.area >= 0.97 * rough.area:
+                return ring, "side_faces"
+    return fit_hull(points[:, :2], length=alpha, what=what), "all_points"
 
 
 def side_top(z: np.ndarray) -> float:
@@ -187,6 +195,34 @@ def _bottom_grade(u: np.ndarray, w: np.ndarray, z: np.ndarray, length: float, w0
     return float(coef[2])
 
 
+def _row_percentiles(a: np.ndarray, q: tuple[float, ...]) -> list[np.ndarray]:
+    """np.percentile(a, q, axis=1) (linear interpolation) for a C-ordered 2D array, partitioning
+    each row once at only the needed ranks (~3x faster than np.percentile along columns)."""
+    n = a.shape[1]
+    pos = [p / 100.0 * (n - 1) for p in q]
+    ranks = sorted({min(int(np.floor(v)) + j, n - 1) for v in pos for j in (0, 1)})
+    part = np.partition(a, ranks, axis=1)
+    out = []
+    for v in pos:
+        i = int(np.floor(v))
+        f = v - i
+        lo, hi = part[:, i], part[:, min(i + 1, n - 1)]
+        out.append(lo + (hi - lo) * f)
+    return out
+
+
+def _outside_fraction(poly, x: np.ndarray, y: np.ndarray, tol: float, n: int = 4000) -> float:
+    """Fraction of (a subsample of ~``n`` of) the points (x, y) farther than ``tol`` outside
+    ``poly``."""
+    step = max(1, len(x) // n)
+    xs, ys = x[::step], y[::step]
+    out = ~shapely.contains_xy(poly, xs, ys)
+    if not out.any():
+        return 0.0
+    far = shapely.distance(poly, shapely.points(xs[out], ys[out])) > tol
+    return float(far.sum()) / len(xs)
+
+
 def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: dict, alpha: float | None,
                          ceiling: float | None, top_face: bool) -> dict | None:
     """The cap as its side elevation (outline in the (along-cap, z) plane) swept across its width.
@@ -202,8 +238,8 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: dict, alpha: f
     th = th0
     for span, n_steps in ((np.radians(4.0), 81), (np.radians(0.1), 21)):
         cand = th + np.linspace(-span, span, n_steps)
-        wv = rel_s @ np.vstack([np.sin(cand), -np.cos(cand)])
-        lo, hi = np.percentile(wv, [1.0, 99.0], axis=0)
+        wv = np.vstack([np.sin(cand), -np.cos(cand)]).T @ rel_s.T       # (candidate, point)
+        lo, hi = _row_percentiles(wv, (1.0, 99.0))
         th = float(cand[int(np.argmin(hi - lo))])
     ax = np.array([np.cos(th), np.sin(th)])
     nrm = np.array([ax[1], -ax[0]])
@@ -221,8 +257,8 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: dict, alpha: f
     su, best = 0.0, np.inf
     for span, n_steps in ((0.7, 57), (0.025, 21)):
         cand = su + np.linspace(-span, span, n_steps)
-        uv = us[:, None] - (ws[:, None] - w0) * cand[None, :]
-        lo, hi = np.percentile(uv, [0.5, 99.5], axis=0)
+        uv = us[None, :] - cand[:, None] * (ws[None, :] - w0)            # (candidate, point)
+        lo, hi = _row_percentiles(uv, (0.5, 99.5))
         su, best = float(cand[int(np.argmin(hi - lo))]), float(np.min(hi - lo))
     lo, hi = np.percentile(us, [0.5, 99.5])
     # a real skew shortens the sheared ends by |su| * width; sparse or partly hidden ends give
@@ -239,9 +275,13 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: dict, alpha: f
     try:
         full = fit_hull(np.column_stack([up, zp]), length=alpha, what=what)
         poly = full.polygon
-        if inner.sum() >= 100:
+        if inner.sum() >= 100 and _outside_fraction(poly, up[inner], zp[inner], 0.01) > 0.002:
+            # without a scanned top face the inner points form an open band (soffit, ends), whose
+            # hull only stops collapsing into the band at a length of the order of the cap's
+            # (a dozen tries from the default): start at half the cap's length
+            start = alpha if top_face else max(alpha or 0.0, 0.5 * length)
             try:
-                ring = fit_hull(np.column_stack([up[inner], zp[inner]]), length=alpha, what=what)
+                ring = fit_hull(np.column_stack([up[inner], zp[inner]]), length=start, what=what)
                 poly = poly.union(ring.polygon)
             except FitError:
                 pass
@@ -317,11 +357,30 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: dict, alpha: f
                                  and abs(coef[1]) < 0.003 and abs(sz) < 0.003))
 
 
-def _score(solid: Extrusion, pts: np.ndarray) -> float:
-    """Mean distance of (a subsample of) the points to the solid's surface (m)."""
+def _score(solid: Extrusion, pts: np.ndarray, n: int = 3000) -> float:
+    """Mean distance of (a subsample of ~``n``) points to the solid's surface (m, clipped at 1 m)."""
     V, F = extrusion_mesh(solid)
-    step = max(1, len(pts) // 6000)
+    step = max(1, len(pts) // n)
     return float(np.mean(point_to_mesh_distance(pts[::step], V, F, max_distance=1.0)))
+
+
+def _prism_score(polygon: shapely.Polygon, bottom: float, top: float, pts: np.ndarray,
+                 n: int = 6000) -> float:
+    """Mean distance of (a subsample of ~``n``) points to the surface of the vertical prism
+    ``polygon`` x [bottom, top] (m, clipped at 1 m): exact, without a mesh.
+
+    Inside the prism a point's distance is the least of its plan distance to the outline and its
+    heights above the bottom / below the top; outside, the hypotenuse of its plan distance to the
+    polygon (0 when over it) and its height beyond the range (0 when within)."""
+    p = pts[::max(1, len(pts) // n)]
+    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+    over = shapely.contains_xy(polygon, x, y)
+    d_edge = shapely.distance(polygon.exterior, shapely.points(x, y))
+    dz_in = np.minimum(z - bottom, top - z)
+    within = dz_in >= 0
+    d = np.where(over & within, np.minimum(d_edge, dz_in),
+                 np.hypot(np.where(over, 0.0, d_edge), np.where(within, 0.0, -dz_in)))
+    return float(np.mean(np.minimum(d, 1.0)))
 
 
 def fit_piercap(cluster: Cluster, *, alpha: float | None = None,
@@ -387,7 +446,7 @@ def fit_piercap(cluster: Cluster, *, alpha: float | None = None,
     plan_score = elev_score = float("nan")
     chosen, mode = plan, "plan"
     if elev is not None and not elev["rectangular"]:
-        plan_score = _score(plan["solid"], pts)
+        plan_score = _prism_score(hull.polygon, bottom, top, pts)
         elev_score = _score(elev["solid"], pts)
         if elev_score < 0.9 * plan_score:
             chosen, mode = elev, "elevation"
