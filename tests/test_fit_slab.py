@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 import shapely
+import shapely.affinity
 from shapely.geometry import Polygon
 from shapely.geometry.polygon import orient
 
@@ -266,3 +267,51 @@ def test_profile_follows_the_top_where_the_top_is_hidden_at_the_ends():
         assert p["Slope"] == pytest.approx(0.015, abs=0.002)
     tops = [float(r[:, 1].max()) for r in profiles]
     assert np.ptp(tops) < 0.02           # one datum along the whole deck
+
+
+# the cantilevered section with a one-way 2.5 % crossfall (sheared)
+CROSSFALL = shapely.affinity.affine_transform(CANTILEVER, [1.0, 0.0, 0.025, 1.0, 0.0, 0.0])
+
+
+def seen_from_one_side(s, w, h):
+    """The top over the full width (deck scanner), everything else only right of w = 0.5."""
+    top = h - 0.025 * w >= -1e-9
+    return top | (w < 0.5)
+
+
+def test_section_scanned_from_one_side_is_completed_by_symmetry():
+    deck = Deck(CROSSFALL, radius=None, length=30.0, heading=np.radians(20.0), grade=0.02)
+    rng = np.random.default_rng(5)
+    pts = deck.scan(150000, rng, sigma=0.002, keep=seen_from_one_side)
+    el = fit_slab(Cluster("slab", "deck", pts, "deck.ply"), slices=6)
+    mirrored = [f for f in el.flags if f.startswith("slab_slice_mirrored:")]
+    assert len(mirrored) == 6
+    for p in el.slice_properties:
+        assert 3.0 < p["MirroredWidth"] < 5.5           # the unseen left half, not the seen right
+        assert p["Area"] == pytest.approx(CROSSFALL.area, rel=0.03)
+    truth = deck.surface(20000, np.random.default_rng(6))[0]
+    dist, gap = profile_distance(el, truth)
+    inside = gap < 0.01
+    assert np.mean(dist[inside]) < 0.01
+    # the unseen left cantilever's soffit is where its mirror image says
+    _, _, w, h = deck.surface(20000, np.random.default_rng(6))
+    left_soffit = inside & (w > 3.2) & (h - 0.025 * w < -0.05)
+    assert left_soffit.sum() > 100 and np.mean(dist[left_soffit]) < 0.01
+
+
+def test_mirror_completion_leaves_a_section_scanned_all_round_alone():
+    from bridgetwin_core.fit.slab import mirror_complete_section
+    # asymmetric (deeper on the right) and scanned on every face: nothing is added
+    poly = Polygon([(-5, 0.1), (5, -0.1), (5, -0.3), (1, -0.4), (-3, -1.2), (-5, -0.3)])
+    ring = poly.exterior
+    rng = np.random.default_rng(3)
+    sec = shapely.get_coordinates(shapely.line_interpolate_point(ring, rng.uniform(0, ring.length, 20000)))
+    out, width = mirror_complete_section(sec + rng.normal(0, 0.002, sec.shape))
+    assert width == 0.0 and len(out) == len(sec)
+    # the same section with its right soffit unseen: completed there only
+    top = sec[:, 1] >= 0.1 - 0.02 * (sec[:, 0] + 5) - 1e-9
+    part = sec[top | (sec[:, 0] < 0.0)]
+    out, width = mirror_complete_section(part)
+    added = out[len(part):]
+    assert 3.0 < width < 5.5 and len(added) > 100
+    assert added[:, 0].min() > -0.2

@@ -22,7 +22,14 @@
    (direction (sin skew, grade, cos skew)): the end slices end on the skewed end faces.  The
    profile is shifted by half the chord's mid-ordinate (horizontal and vertical) so the straight
    solid straddles the curved deck.
-6. Slices with too few points (or a section much smaller than the others: an occluded slice)
+6. A section scanned from one side only (a deck seen from beside on one side: one cantilever's
+   soffit and edge are in the shadow) is completed by the deck's symmetry about the middle of its
+   width (:func:`mirror_complete_section`): in offset columns where only one surface was scanned,
+   the mirror image of the other side (sheared by the top's crossfall) is added before the hull;
+   such slices carry flag ``slab_slice_mirrored:<k>`` and ``MirroredWidth`` (m).  A completed
+   section whose area is still off the median by more than -20 % / +25 % (a top hidden too, stray
+   points mirrored into spikes: typically the end slices) borrows a neighbour's section (7.).
+7. Slices with too few points (or a section much smaller than the others: an occluded slice)
    borrow the nearest good slice's profile and are flagged, never dropped.
 
 Per-slice properties (the paper's Pset_SlabSliceProperties) are in ``Element.slice_properties``.
@@ -40,7 +47,7 @@ from ..model import Element, Extrusion, Profile
 from ..progress import ProgressCallback, report
 from .hull import fit_hull
 
-__all__ = ["fit_slab", "SlabAlignment", "fit_slab_with_alignment"]
+__all__ = ["fit_slab", "SlabAlignment", "fit_slab_with_alignment", "mirror_complete_section"]
 
 UP = np.array([0.0, 0.0, 1.0])
 #: Minimum points of a slice for its own section.
@@ -353,6 +360,61 @@ def _end_skew(s: np.ndarray, w: np.ndarray) -> tuple[float, list[float]]:
     return float(np.tan(np.radians(skew))), angles
 
 
+#: Offset columns of the one-side test (m).
+MIRROR_COLUMN = 0.1
+#: A column whose points span less than this height (m) shows one surface only (soffit unseen).
+MIRROR_ONE_SURFACE = 0.06
+#: Mirrored points are added only this far (m) below the column's scanned points.
+MIRROR_TOLERANCE = 0.03
+
+
+def mirror_complete_section(section: np.ndarray) -> tuple[np.ndarray, float]:
+    """Complete a deck cross-section scanned from one side only by its symmetry.
+
+    ``section`` (N, 2) holds (offset, height).  The symmetry axis is the middle of the section's
+    offset extent (the top is scanned over the full width from the deck); the crossfall is the
+    odd (linear) part of a robust line through the highest point of every ``MIRROR_COLUMN``
+    column.  Every point is mirrored about the axis and sheared by twice the crossfall, so a
+    one-way crossfall deck maps onto itself.  A mirrored point is kept only in a column where the
+    scan shows a single surface (its points span less than ``MIRROR_ONE_SURFACE``, or the column
+    is empty) and only where it lies ``MIRROR_TOLERANCE`` below the column's scanned points: a
+    scanned face is never overridden, an asymmetric deck scanned on both sides is unchanged.
+    Returns (the points plus the kept mirrored points, the offset width that was completed).
+    """
+    sec = np.asarray(section, dtype=np.float64)
+    if len(sec) < 10:
+        return sec, 0.0
+    w, h = sec[:, 0], sec[:, 1]
+    w_lo, w_hi = float(w.min()), float(w.max())
+    if w_hi - w_lo < 4 * MIRROR_COLUMN:
+        return sec, 0.0
+    wc = 0.5 * (w_lo + w_hi)
+    n_col = int(np.ceil((w_hi - w_lo) / MIRROR_COLUMN)) + 1
+    col = np.clip(((w - w_lo) / MIRROR_COLUMN).astype(np.int64), 0, n_col - 1)
+    lo = np.full(n_col, np.inf)
+    hi = np.full(n_col, -np.inf)
+    np.minimum.at(lo, col, h)
+    np.maximum.at(hi, col, h)
+    seen = np.isfinite(hi)
+    if seen.sum() < 4:
+        return sec, 0.0
+    centres = w_lo + (np.flatnonzero(seen) + 0.5) * MIRROR_COLUMN - wc
+    A = np.column_stack([centres, np.ones_like(centres)])
+    slope = float(_robust_lstsq(A, hi[seen], floor=MIRROR_TOLERANCE)[0])
+    one_side = ~seen | (hi - lo < MIRROR_ONE_SURFACE)
+    if not one_side.any():
+        return sec, 0.0
+    u = w - wc
+    mw = wc - u
+    mh = h - 2.0 * slope * u
+    mcol = np.clip(((mw - w_lo) / MIRROR_COLUMN).astype(np.int64), 0, n_col - 1)
+    keep = one_side[mcol] & (mh < lo[mcol] - MIRROR_TOLERANCE)
+    if not keep.any():
+        return sec, 0.0
+    width = float(np.unique(mcol[keep]).size * MIRROR_COLUMN)
+    return np.vstack([sec, np.column_stack([mw[keep], mh[keep]])]), width
+
+
 def _fmt(values) -> str:
     return ",".join(f"{float(x):.10g}" for x in np.ravel(values))
 
@@ -412,6 +474,7 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float 
     median_count = float(np.median(counts))
     hulls: list = [None] * slices
     notes: list[str] = [""] * slices
+    mirrored = np.zeros(slices)
     for k in range(slices):
         idx = order[bounds[k]:bounds[k + 1]]
         if len(idx) < max(MIN_SLICE_POINTS, 0.05 * median_count):
@@ -421,6 +484,7 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float 
             # the profile at the cut (the solid follows the chord's grade from there)
             sec = (np.column_stack([w[idx] / cos_skew, h[idx] + grades[k] * w[idx] * tan_skew])
                    if tan_skew else np.column_stack([w[idx], h[idx]]))
+            sec, mirrored[k] = mirror_complete_section(sec)
             try:
                 hulls[k] = fit_hull(sec, length=alpha, what=f"slab {cluster.name} slice {k}")
             except FitError:
@@ -434,6 +498,11 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float 
     med_area = float(np.nanmedian(areas))
     for k in range(slices):
         if hulls[k] is not None and areas[k] < 0.5 * med_area:
+            hulls[k] = None
+            notes[k] = "incomplete"
+        elif hulls[k] is not None and mirrored[k] > 0 and not 0.8 < areas[k] / med_area < 1.25:
+            # a one-side section completed by symmetry that still differs much from the others
+            # (stray points mirrored into spikes, a top hidden too): a neighbour's section is safer
             hulls[k] = None
             notes[k] = "incomplete"
     good = np.array([hh is not None for hh in hulls])
@@ -480,6 +549,8 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float 
         borrowed = src != k
         if borrowed:
             flags.append(f"slab_slice_borrowed:{k}:{notes[k]}:from:{src}")
+        if not borrowed and mirrored[k] > 0:
+            flags.append(f"slab_slice_mirrored:{k}")
         for f in hull.flags:
             if not borrowed and f != "hull_gaps_sealed":
                 flags.append(f"slab_slice_{f}:{k}")
@@ -489,6 +560,7 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float 
             "PointCount": int(counts[k]), "Station": float(edges[k]),
             "StationEnd": float(edges[k + 1]), "Borrowed": bool(borrowed),
             "ProfileSource": src, "HullLength": float(hull.length),
+            "MirroredWidth": float(mirrored[src]),
         })
         volumes.append(float(profile.area) * L * cos_skew)
     volume = float(sum(volumes))
