@@ -202,3 +202,78 @@ def test_pier_top_is_extended_to_the_deck_soffit():
     assert "pier_top_extended" in pier.flags
     assert top == pytest.approx(ps["Ceiling"], abs=1e-6)
     assert ps["TopExtension"] == pytest.approx(0.15, abs=0.04)
+
+
+def test_short_girder_ends_are_extended_to_the_span_end_line():
+    """Three parallel girders of one span; the middle one's scan stops 0.4 m short of both ends
+    (they sit on the supports): it is extended to the line where the other two end.  Alone, it is
+    not extended; a pier cap whose centre line is nearer than the neighbours' ends limits it."""
+    from bridgetwin_core.catalogue import get_section
+    from bridgetwin_core.fit.girder import fit_girder
+    from bridgetwin_core.fit.twin import extend_girder_ends
+    from bridgetwin_core.model import Element, Extrusion, Profile
+    from test_fit_girder import START, scan_girder
+
+    rng = np.random.default_rng(63)
+    ring = get_section("AASHTO Type I").profile
+    length = 12.0
+    clusters = []
+    for i, off in enumerate((-2.0, 0.0, 2.0)):
+        pts, t = scan_girder(ring, length, 5000, rng, mode="full")
+        h = np.cross([0.0, 0.0, 1.0], t)
+        h /= np.linalg.norm(h)
+        pts = pts + off * h
+        if off == 0.0:
+            along = (pts - START) @ t
+            pts = pts[(along > 0.4) & (along < length - 0.4)]
+        clusters.append(Cluster("girder", f"g{i}", pts))
+
+    def fitted():
+        return [fit_girder(c, context={"span_length": length}) for c in clusters]
+
+    elements = fitted()
+    before = [(e.solids[0].origin.copy(), e.solids[0].depth, e.solids[0].z_axis.copy())
+              for e in elements]
+    assert before[1][1] == pytest.approx(length - 0.8, abs=0.05)
+    extend_girder_ends(elements, [0, 1, 2], [])
+    mid = elements[1]
+    props = mid.psets["Pset_GirderProperties"]
+    assert "girder_end_extended" in mid.flags
+    assert mid.solids[0].depth == pytest.approx(length, abs=0.05)
+    assert props["Length"] == pytest.approx(mid.solids[0].depth)
+    start, end = (float(x.split()[0]) for x in props["EndExtension"].replace("start ", "")
+                  .replace("end ", "").split(", "))
+    assert start == pytest.approx(0.4, abs=0.05) and end == pytest.approx(0.4, abs=0.05)
+    s = mid.solids[0]
+    for other in (elements[0], elements[2]):           # the ends now lie on the others' end lines
+        o = other.solids[0]
+        for a, b in ((s.origin, o.origin), (s.origin + s.sweep, o.origin + o.sweep)):
+            assert abs((a - b) @ s.z_axis) < 0.05
+    assert np.allclose(s.z_axis, before[1][2])               # same axis (and slope)
+    assert np.allclose(s.origin, before[1][0] - 0.4 * s.z_axis, atol=0.05)
+    for k in (0, 2):                                   # fully seen girders are left alone
+        assert "girder_end_extended" not in elements[k].flags
+        assert np.allclose(elements[k].solids[0].origin, before[k][0])
+        assert elements[k].solids[0].depth == before[k][1]
+
+    lone = fitted()[1:2]                               # no neighbour: no evidence, no extension
+    extend_girder_ends(lone, [0], [])
+    assert lone[0].solids[0].depth == pytest.approx(before[1][1])
+    assert "girder_end_extended" not in lone[0].flags
+
+    # a pier cap across the far end whose centre line is 0.2 m inside the neighbours' ends
+    elements = fitted()
+    t = elements[1].solids[0].z_axis
+    t2 = t[:2] / np.linalg.norm(t[:2])
+    across = np.array([-t2[1], t2[0]])
+    centre = START[:2] + (length - 0.2) * t2
+    corners = np.array([centre + a * 0.5 * t2 + b * 4.0 * across
+                        for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+    cap = Element(kind="piercap", name="cap", cluster="cap",
+                  solids=[Extrusion(profile=Profile(kind="polygon", points=corners),
+                                    origin=np.zeros(3), x_axis=[1.0, 0, 0], z_axis=[0, 0, 1.0],
+                                    depth=1.0)])
+    extend_girder_ends(elements, [0, 1, 2], [cap])
+    props = elements[1].psets["Pset_GirderProperties"]
+    end = float(props["EndExtension"].split("end ")[1].split()[0])
+    assert end == pytest.approx(0.2, abs=0.05)

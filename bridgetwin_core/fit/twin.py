@@ -14,13 +14,14 @@ import numpy as np
 
 from ..clusters import LABELS, Cluster, ClusterSet
 from ..errors import Cancelled, FitError
-from ..model import BridgeModel, Element
+from ..model import BridgeModel, Element, Extrusion
 from ..progress import ProgressCallback, report
 from .outliers import OutlierResult, find_outliers
 from .piercap import face_level, fit_piercap
 from .slab import SlabAlignment, fit_slab_with_alignment
 
-__all__ = ["twin", "slab_context", "girder_context", "SlabSoffit", "filter_clusters", "span_section_vote"]
+__all__ = ["twin", "slab_context", "girder_context", "SlabSoffit", "filter_clusters", "span_section_vote",
+           "extend_girder_ends"]
 
 #: Supports (pier caps / piers) closer than this along the alignment are one support (m).
 SUPPORT_MERGE = 3.0
@@ -243,6 +244,122 @@ def _vote_girder_sections(girders: list[tuple[Cluster, dict | None, int]], eleme
                 props["SpanSectionVote"] = f"{major} {agree}/{len(members)}"
 
 
+#: A girder end is extended to its span's end line over gaps up to this (m); shorter than
+#: END_EXTENSION_MIN (the few cm by which fitted ends of fully seen girders scatter) it is left
+#: as scanned.
+END_EXTENSION_MAX = 0.6
+END_EXTENSION_MIN = 0.08
+#: The other girders' ends define a (possibly skewed) end line when they lie on one within this (m).
+END_LINE_TOLERANCE = 0.03
+#: A pier cap is at a span end when its centre line passes within this (m) of the girders' ends.
+END_CAP_DISTANCE = 1.5
+
+
+def _cap_lines(caps: list[Element]) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """Plan centre, unit long axis and half length of every fitted pier cap (from its mesh)."""
+    from ..mesh import extrusion_mesh
+
+    out = []
+    for cap in caps:
+        verts = [extrusion_mesh(s)[0][:, :2] for s in cap.solids]
+        if not verts:
+            continue
+        xy = np.vstack(verts)
+        c = xy.mean(axis=0)
+        _, vec = np.linalg.eigh(np.cov((xy - c).T))
+        u = vec[:, 1]
+        along = (xy - c) @ u
+        c = c + 0.5 * (along.max() + along.min()) * u
+        out.append((c, u, 0.5 * float(np.ptp(along))))
+    return out
+
+
+def _end_line(ends: np.ndarray, others: np.ndarray, axis: np.ndarray,
+              caps: list[tuple[np.ndarray, np.ndarray, float]]) -> tuple[np.ndarray, np.ndarray | None]:
+    """Unit direction of a span's end line in plan and the pier cap centre point under it (or None).
+
+    A fitted pier cap whose centre line passes near the ends gives the direction; else the other
+    girders' ends when at least two of them lie on one line; else square to ``axis``."""
+    mid = ends.mean(axis=0)
+    for c, u, half in caps:
+        d = mid - c
+        across = abs(d[0] * u[1] - d[1] * u[0])
+        if across <= END_CAP_DISTANCE and abs(d @ u) <= half + 1.0:
+            return u, c
+    if len(others) >= 2:
+        c = others.mean(axis=0)
+        _, vec = np.linalg.eigh(np.cov((others - c).T))
+        u = vec[:, 1]
+        resid = np.abs((others - c) @ np.array([-u[1], u[0]]))
+        if resid.max() <= END_LINE_TOLERANCE:
+            return u, None
+    return np.array([-axis[1], axis[0]]), None
+
+
+def extend_girder_ends(elements: list[Element], members: list[int], caps: list[Element]) -> None:
+    """Extend the ends of the matched girders ``elements[k]`` (k in ``members``, the girders of
+    one span) that stop short of the span's end line, in place.
+
+    Girders of a span end on one line (square or skewed; its direction from a fitted pier cap
+    there, or from the other girders' ends).  A girder end whose scan stops short of where the
+    furthest of the *other* girders reaches (the ends of girders sitting on a support are
+    occluded) by END_EXTENSION_MIN..END_EXTENSION_MAX is moved out to that line (the upper median
+    of the others' reaches) - never past a
+    pier cap's centre line (the next span's girders start there), never shortened, a lone girder
+    never extended.  The extrusion keeps its axis (slope); ``Pset_GirderProperties`` gets the new
+    ``Length`` and ``EndExtension`` ("start 0.00 m, end 0.41 m", start = the extrusion origin),
+    and the element flag ``girder_end_extended``."""
+    matched = [k for k in members if len(elements[k].solids) == 1
+               and "girder_catalogue_fallback" not in elements[k].flags
+               and _girder_type(elements[k]) not in ("", "unmatched")]
+    if len(matched) < 2:
+        return
+    caps = _cap_lines(caps)
+    sol = [elements[k].solids[0] for k in matched]
+    t3 = np.array([s.z_axis for s in sol])
+    t2 = t3[:, :2] / np.linalg.norm(t3[:, :2], axis=1, keepdims=True)
+    ref = t2[0]
+    sign = np.where(t2 @ ref < 0, -1.0, 1.0)
+    axis = (t2 * sign[:, None]).mean(axis=0)
+    axis /= np.linalg.norm(axis)
+    starts = np.array([s.origin[:2] for s in sol])
+    stops = np.array([(s.origin + s.z_axis * s.depth)[:2] for s in sol])
+    ext = np.zeros((len(matched), 2))                 # per girder: (start, end) of its extrusion
+    for side in (-1.0, 1.0):                          # the low and the high end along ``axis``
+        # which extrusion end of each girder is on this side
+        at_start = (sign * side) < 0
+        ends = np.where(at_start[:, None], starts, stops)
+        for i in range(len(matched)):
+            others = np.delete(ends, i, axis=0)
+            u, cap_c = _end_line(ends, others, axis, caps)
+            n = np.array([u[1], -u[0]])
+            if n @ axis * side < 0:
+                n = -n                                # outward normal of the end line
+            # the upper median of the other girders' reaches: the furthest of two, robust to
+            # one end fitted a few cm long among three or more
+            reach = float(np.sort(others @ n)[len(others) // 2])
+            if cap_c is not None:
+                reach = min(reach, float(cap_c @ n))
+            cos = abs(float(t2[i] @ n))
+            if cos < 0.5:
+                continue
+            gap = (reach - float(ends[i] @ n)) / cos
+            if END_EXTENSION_MIN < gap < END_EXTENSION_MAX:
+                ext[i, 0 if at_start[i] else 1] = gap
+    for i, k in enumerate(matched):
+        if not ext[i].any():
+            continue
+        el, s = elements[k], sol[i]
+        el.solids[0] = Extrusion(profile=s.profile, origin=s.origin - s.z_axis * ext[i, 0],
+                                 x_axis=s.x_axis, z_axis=s.z_axis, depth=s.depth + ext[i].sum(),
+                                 direction=s.direction)
+        props = el.psets.setdefault("Pset_GirderProperties", {})
+        props["Length"] = float(el.solids[0].depth)
+        props["EndExtension"] = f"start {ext[i, 0]:.2f} m, end {ext[i, 1]:.2f} m"
+        if "girder_end_extended" not in el.flags:
+            el.flags.append("girder_end_extended")
+
+
 def twin(clusters: ClusterSet, *, slices: int = 20, pier_slices: int = 20,
          alpha: float | None = None, seed: int = 0, progress: ProgressCallback | None = None,
          name: str | None = None, remove_outliers: bool = True) -> BridgeModel:
@@ -339,6 +456,13 @@ def twin(clusters: ClusterSet, *, slices: int = 20, pier_slices: int = 20,
     if girders:
         t0 = time.perf_counter()
         _vote_girder_sections(girders, elements, fit_girder, alpha=alpha, slices=slices)
+        spans: dict[tuple, list[int]] = {}
+        for c, ctx, k in girders:
+            if ctx is not None and "span_index" in ctx:
+                spans.setdefault((ctx.get("slab"), ctx["span_index"]), []).append(k)
+        caps = [e for e in elements if e.kind == "piercap"]
+        for members in spans.values():
+            extend_girder_ends(elements, members, caps)
         timings["girder"] += time.perf_counter() - t0
     for c in clusters:
         if c.label not in LABELS:
