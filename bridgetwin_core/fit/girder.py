@@ -138,21 +138,32 @@ def outline_distance(points2d: np.ndarray, key: bytes, *, closest: bool = True
     points x edges (catalogue outlines have 8-20 edges, so this beats a tree of outline samples
     and has no sampling error)."""
     ax, ay, sx, sy, inv2, _ = _outline_segments(key)
-    x = points2d[:, 0:1]
-    y = points2d[:, 1:2]
-    rx = x - ax
-    ry = y - ay
-    t = np.clip((rx * sx + ry * sy) * inv2, 0.0, 1.0)
-    dx = rx - t * sx
-    dy = ry - t * sy
-    d2 = dx * dx + dy * dy
-    i = np.argmin(d2, axis=1)
-    rows = np.arange(len(points2d))
-    dist = np.sqrt(d2[rows, i])
+    n = len(points2d)
+    # in place on (n, edges) arrays: a third of the temporaries (same operations, same bits)
+    rx = points2d[:, 0:1] - ax
+    ry = points2d[:, 1:2] - ay
+    t = rx * sx
+    tmp = ry * sy
+    t += tmp
+    t *= inv2
+    np.maximum(t, 0.0, out=t)                      # clip to the edge (np.clip is slower)
+    np.minimum(t, 1.0, out=t)
+    np.multiply(t, sx, out=tmp)
+    rx -= tmp                                      # rx, ry: point minus its foot on each edge
+    np.multiply(t, sy, out=tmp)
+    ry -= tmp
+    rx *= rx
+    ry *= ry
+    rx += ry                                       # squared distances
+    i = rx.argmin(axis=1)
+    flat = np.arange(n) * rx.shape[1] + i
+    dist = np.sqrt(rx.ravel()[flat])
     if not closest:
         return dist, None, i
-    ti = t[rows, i]
-    q = np.column_stack([ax[i] + ti * sx[i], ay[i] + ti * sy[i]])
+    ti = t.ravel()[flat]
+    q = np.empty((n, 2))
+    q[:, 0] = ax[i] + ti * sx[i]
+    q[:, 1] = ay[i] + ti * sy[i]
     return dist, q, i
 
 
@@ -190,6 +201,12 @@ def web_top_height(profile: np.ndarray) -> float:
     wmin = float(np.nanmin(half[mid])) if mid.any() else float(np.nanmin(half))
     narrow = ys[half <= wmin + 0.02]
     return float(narrow.max()) if len(narrow) else depth
+
+
+@lru_cache(maxsize=256)
+def _web_top_of_key(key: bytes) -> float:
+    """:func:`web_top_height` of a profile given as ``_section_key`` bytes (cached per section)."""
+    return web_top_height(np.frombuffer(key, dtype=np.float64).reshape(-1, 2))
 
 
 def outline_samples(section: GirderSection) -> np.ndarray:
@@ -318,13 +335,28 @@ def _group_quantile(values: np.ndarray, starts: np.ndarray, counts: np.ndarray, 
     return a + frac * (b - a)
 
 
-def _station_soffit(idx: np.ndarray, n_bins: int, sh: np.ndarray, z: np.ndarray, cross: np.ndarray
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _small_keys(idx: np.ndarray, n: int) -> np.ndarray:
+    """``idx`` (values in [0, n)) as the smallest integer type: numpy's stable sort of 8/16-bit
+    integers is a radix sort (linear), of int64 a merge sort."""
+    return idx.astype(np.uint8 if n <= 256 else np.uint16 if n <= 65536 else np.int64)
+
+
+def _lexsort_by_bin(idx: np.ndarray, n_bins: int, value_order: np.ndarray) -> np.ndarray:
+    """``np.lexsort((value, idx))`` given ``value_order = np.argsort(value, kind="stable")``: a stable
+    sort by bin of the points in value order (the same permutation, ties included)."""
+    return value_order[np.argsort(_small_keys(idx[value_order], n_bins), kind="stable")]
+
+
+def _station_soffit(idx: np.ndarray, n_bins: int, sh: np.ndarray, z: np.ndarray, cross: np.ndarray,
+                    z_order: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per station bin with at least 10 points: mean station, the median height of the lowest band
     (within 3 cm of the bin's 2 % height quantile) and the middle of that band's extent across
-    (2-98 % quantiles; NaN when it has fewer than 10 points).  Vectorised over the bins."""
+    (2-98 % quantiles; NaN when it has fewer than 10 points).  Vectorised over the bins.
+    ``z_order``: ``np.argsort(z, kind="stable")`` when the caller has it (reused across calls)."""
     counts = np.bincount(idx, minlength=n_bins)
-    order = np.lexsort((z, idx))
+    if z_order is None:
+        z_order = np.argsort(z, kind="stable")
+    order = _lexsort_by_bin(idx, n_bins, z_order)
     starts = np.r_[0, np.cumsum(counts)[:-1]]
     good = np.flatnonzero(counts >= 10)
     if len(good) == 0:
@@ -337,7 +369,7 @@ def _station_soffit(idx: np.ndarray, n_bins: int, sh: np.ndarray, z: np.ndarray,
     z_med = _group_quantile(zs_sorted, starts[good], n_low[good], 0.5)
     st = np.bincount(idx, weights=sh, minlength=n_bins)[good] / counts[good]
     low_pts = order[low_sorted]
-    o2 = low_pts[np.lexsort((cross[low_pts], idx[low_pts]))]
+    o2 = low_pts[_lexsort_by_bin(idx[low_pts], n_bins, np.argsort(cross[low_pts], kind="stable"))]
     c_sorted = cross[o2]
     low_starts = np.r_[0, np.cumsum(n_low)[:-1]]
     cs = np.full(len(good), np.nan)
@@ -373,6 +405,7 @@ def girder_frame(points: np.ndarray) -> dict:
     # across (the bottom flange is seen whole from below: unlike the principal direction of all
     # the points, its centre line is not pulled by uneven coverage of the two sides)
     z = points[:, 2]
+    z_order = np.argsort(z, kind="stable")              # one sort of the heights for every pass
     slope = 0.0
     for _ in range(2):
         sh = xy @ d
@@ -381,7 +414,7 @@ def girder_frame(points: np.ndarray) -> dict:
         n_bins = int(np.clip(run / 0.5, 4, 40))
         edges = np.linspace(sh.min(), sh.max(), n_bins + 1)
         idx = np.clip(np.searchsorted(edges, sh, side="right") - 1, 0, n_bins - 1)
-        st, zs, cs = _station_soffit(idx, n_bins, sh, z, cross)
+        st, zs, cs = _station_soffit(idx, n_bins, sh, z, cross, z_order)
         st_a, cs_a = st, cs
         slope = _robust_line(st_a, zs)[1] if len(st) >= 2 else 0.0
         good = np.isfinite(cs_a)
@@ -407,7 +440,7 @@ def _visible_top(s: np.ndarray, sy: np.ndarray, *, station: float = 0.5, rank: i
     point (a stray above is not the top), and of those the 90th percentile: the top of a web is
     often seen along a few stations only (the slab overhang and diaphragms hide the rest)."""
     k = np.floor((s - s.min()) / station).astype(np.int64)
-    order = np.lexsort((-sy, k))
+    order = _lexsort_by_bin(k, int(k.max()) + 1, np.argsort(-sy, kind="stable"))  # = lexsort((-sy, k))
     ks = k[order]
     first = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
     counts = np.diff(np.r_[first, len(order)])
@@ -458,7 +491,7 @@ def rank_sections(points2d: np.ndarray, *, depth: float, bottom_flange_width: fl
                                                  shift=(shifts or {}).get(s.name))
         score = residual
         if not known_depth:
-            hidden_web = web_top_height(s.profile) - depth
+            hidden_web = _web_top_of_key(_section_key(s)) - depth
             score += DEPTH_WEIGHT * max(0.0, hidden_web - 0.05)
         else:
             # the girder cannot reach into the slab; it may sit on a haunch a few cm below it
@@ -652,3 +685,4 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
                 NearestSection=best["section"].name if best else "")
     return Element(kind="girder", name=cluster.name, cluster=cluster.name, solids=solids,
                    slice_properties=props, psets={"Pset_GirderProperties": pset}, flags=flags)
+

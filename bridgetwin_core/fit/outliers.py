@@ -132,7 +132,10 @@ def find_outliers(points: np.ndarray, *, min_cell: float = MIN_CELL, levels: int
     lo = _col_min(pts)
     # Everything below runs on occupied voxels, not points: the points are sorted once (level 0,
     # min_cell voxels) and every coarser level is built from the level below's voxels.
-    ijk = ((pts - lo) * (1.0 / min_cell)).astype(np.int64)
+    scaled = pts - lo
+    scaled *= 1.0 / min_cell                         # in place: one temporary (same bits)
+    ijk = scaled.astype(np.int64)
+    del scaled
     top0 = _col_max(ijk)                             # the largest index per axis at level 0
     point_vox, first, counts0 = _group(_keys(ijk, top0 + 1))   # point -> level-0 voxel
     uijk = [ijk[first]]                              # per level: occupied voxels (sorted keys)
@@ -148,9 +151,6 @@ def find_outliers(points: np.ndarray, *, min_cell: float = MIN_CELL, levels: int
     to_top[-1] = np.arange(len(counts[-1]))
     for L in range(levels - 2, -1, -1):
         to_top[L] = to_top[L + 1][up[L]]
-    to_level = [np.arange(len(counts0))]             # level-0 voxel -> level L voxel
-    for L in range(1, levels):
-        to_level.append(up[L - 1][to_level[-1]])
     top_ijk, top_counts = uijk[-1], counts[-1]
     n_top = len(top_counts)
     top_top = top0 >> (levels - 1)
@@ -196,8 +196,11 @@ def find_outliers(points: np.ndarray, *, min_cell: float = MIN_CELL, levels: int
         total = cnt[cand] + _block_counts(ukey, cnt, ukey[cand], dims)
         bad = np.zeros(len(cnt), dtype=bool)
         bad[cand[total < min_neighbours]] = True
-        mine = level0 == L
-        isolated0[mine] = bad[to_level[L][mine]]
+        mine = np.flatnonzero(level0 == L)
+        sub = mine                                   # the level-0 voxels of this level only
+        for j in range(L):
+            sub = up[j][sub]
+        isolated0[mine] = bad[sub]
 
     # detached pieces among the top voxels that keep points
     kept_cnt = np.bincount(to_top[0], weights=np.where(isolated0, 0, counts0),
