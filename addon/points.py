@@ -30,13 +30,17 @@ def set_color_attribute(mesh, name: str, rgb) -> None:
     rgb = np.asarray(rgb, dtype=np.float32).reshape(n, -1)
     rgba = np.ones((n, 4), dtype=np.float32)
     rgba[:, :rgb.shape[1]] = rgb[:, :4]
-    attr = mesh.color_attributes.get(name)
-    if attr is not None and (attr.data_type != 'FLOAT_COLOR' or attr.domain != 'POINT'):
-        mesh.color_attributes.remove(attr)
+    _point_attribute(mesh.color_attributes, name, 'FLOAT_COLOR').data.foreach_set("color", _f32(rgba))
+
+
+def _point_attribute(attributes, name: str, data_type: str):
+    """The per-point attribute ``name`` of ``data_type`` in ``attributes`` (a mesh's attributes or
+    color_attributes), replacing one of the same name with another type or domain."""
+    attr = attributes.get(name)
+    if attr is not None and (attr.data_type != data_type or attr.domain != 'POINT'):
+        attributes.remove(attr)
         attr = None
-    if attr is None:
-        attr = mesh.color_attributes.new(name, 'FLOAT_COLOR', 'POINT')
-    attr.data.foreach_set("color", _f32(rgba))
+    return attr if attr is not None else attributes.new(name, data_type, 'POINT')
 
 
 def get_color_attribute(mesh, name: str) -> np.ndarray | None:
@@ -49,13 +53,7 @@ def get_color_attribute(mesh, name: str) -> np.ndarray | None:
 
 
 def set_float_attribute(mesh, name: str, values) -> None:
-    attr = mesh.attributes.get(name)
-    if attr is not None and (attr.data_type != 'FLOAT' or attr.domain != 'POINT'):
-        mesh.attributes.remove(attr)
-        attr = None
-    if attr is None:
-        attr = mesh.attributes.new(name, 'FLOAT', 'POINT')
-    attr.data.foreach_set("value", _f32(values))
+    _point_attribute(mesh.attributes, name, 'FLOAT').data.foreach_set("value", _f32(values))
 
 
 def get_float_attribute(mesh, name: str) -> np.ndarray | None:
