@@ -315,3 +315,36 @@ def test_mirror_completion_leaves_a_section_scanned_all_round_alone():
     added = out[len(part):]
     assert 3.0 < width < 5.5 and len(added) > 100
     assert added[:, 0].min() > -0.2
+
+
+class VerticalCurveDeck(Deck):
+    """A long straight deck: tangent grade, an 80 m parabolic vertical curve, tangent grade."""
+
+    g1, g2, s_vc, l_vc = 0.024, -0.015, 68.0, 80.0
+
+    def z(self, s):
+        s = np.asarray(s, dtype=np.float64)
+        a, b = self.s_vc - self.l_vc / 2, self.s_vc + self.l_vc / 2
+        r = (self.g2 - self.g1) / self.l_vc
+        zb = self.g1 * self.l_vc + 0.5 * r * self.l_vc ** 2
+        z = np.where(s < a, self.g1 * (s - a),
+                     np.where(s < b, self.g1 * (s - a) + 0.5 * r * (s - a) ** 2,
+                              zb + self.g2 * (s - b)))
+        return self.z0 + z
+
+
+def test_profile_follows_a_long_vertical_curve():
+    """A 136 m deck with tangent - vertical curve - tangent: a cubic z(s) was off by +-5 cm at the
+    ends and in the middle, smearing the sections; the profile must follow within ~1 cm."""
+    deck = VerticalCurveDeck(BOX_SECTION, radius=None, length=136.0)
+    pts = deck.scan(200000, np.random.default_rng(11))
+    el, al, profiles = fit_slab_with_alignment(Cluster("slab", "deck", pts), slices=20)
+    ss = np.linspace(1.0, 135.0, 200)
+    xy, _ = deck.plan(ss)
+    s_fit, _ = al.station_offset(xy)
+    err = np.abs(al.z(s_fit) - deck.z(ss))
+    assert err.max() < 0.012 and err.mean() < 0.004
+    tops = [float(r[:, 1].max()) for r in profiles]
+    lows = [float(r[:, 1].min()) for r in profiles]
+    assert np.ptp(tops) < 0.02 and np.ptp(lows) < 0.02
+

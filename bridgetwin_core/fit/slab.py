@@ -184,6 +184,8 @@ def _robust_lstsq(A: np.ndarray, y: np.ndarray, iterations: int = 4, floor: floa
     return coef
 
 
+#: Highest degree of the vertical profile polynomial z(s) (normalised station).
+PROFILE_MAX_DEGREE = 8
 #: Cells more than this below the fitted top surface (m) are taken for the soffit / hidden top.
 ENVELOPE_TOLERANCE = 0.03
 
@@ -301,17 +303,34 @@ def _fit_profile(al: SlabAlignment, s: np.ndarray, w: np.ndarray, z: np.ndarray,
     top = order[last]            # index of the highest point per cell
     cs, cw, cz = s[top], w[top], z[top]
     n_bins = len(np.unique(i_s[top]))
-    deg = int(min(3, max(0, n_bins - 1)))
     t = (cs - al.s_mid) / al.s_half
-    cols = [t ** k for k in range(deg, -1, -1)]
     w_sd = float(np.std(cw))
-    if len(np.unique(i_w[top])) >= 3 and w_sd > 0:
-        wn = (cw - cw.mean()) / w_sd
-        cols += [wn, wn * wn]
-    A = np.column_stack(cols)
-    coef = _upper_envelope_fit(A, cz, _robust_lstsq(A, cz))
+    cross = len(np.unique(i_w[top])) >= 3 and w_sd > 0
+    wn = (cw - cw.mean()) / w_sd if cross else None
+
+    def fit(deg):
+        cols = [t ** k for k in range(deg, -1, -1)]
+        if cross:
+            cols += [wn, wn * wn]
+        A = np.column_stack(cols)
+        coef = _upper_envelope_fit(A, cz, _robust_lstsq(A, cz))
+        r = cz - A @ coef
+        kept = r > -ENVELOPE_TOLERANCE
+        sig = float(np.sqrt(np.mean(r[kept] ** 2))) if kept.any() else np.inf
+        return coef, sig
+
+    # A cubic cannot follow a long deck's vertical curve (tangent - parabola - tangent: a 135 m
+    # deck was off by +-5 cm, smearing the sections): raise the degree while the fit to the top
+    # improves clearly (up to PROFILE_MAX_DEGREE, never more than the station bins allow).
+    deg = int(min(3, max(0, n_bins - 1)))
+    coef, sig = fit(deg)
+    max_deg = int(min(PROFILE_MAX_DEGREE, max(0, n_bins // 4 - 1)))
+    for d in range(deg + 1, max_deg + 1):
+        c2, s2 = fit(d)
+        if s2 < 0.8 * sig - 0.0005:
+            deg, coef, sig = d, c2, s2
     al.profile = np.asarray(coef[:deg + 1], dtype=np.float64)
-    if len(cols) > deg + 1:  # put the crossfall's value at the centreline into the constant
+    if cross:  # put the crossfall's value at the centreline into the constant
         wn0 = (0.0 - cw.mean()) / w_sd
         al.profile[-1] += coef[deg + 1] * wn0 + coef[deg + 2] * wn0 * wn0
 
