@@ -49,6 +49,11 @@ class Cluster:
         return int(self.points.shape[0])
 
     @property
+    def where(self) -> str:
+        """What to name in a message about this cluster: its source file, else its name."""
+        return self.source or self.name
+
+    @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         return self.points.min(axis=0), self.points.max(axis=0)
 

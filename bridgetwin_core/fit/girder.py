@@ -86,9 +86,6 @@ EQUIVALENT_INLIERS = 0.03
 CONTEXT_DEPTH_SLACK = 0.03
 
 
-def _where(cluster: Cluster) -> str:
-    return cluster.source or cluster.name
-
 
 @lru_cache(maxsize=256)
 def _outline_data(name: str, key: bytes) -> tuple[cKDTree, np.ndarray, np.ndarray]:
@@ -548,7 +545,7 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
     Returns an Element of kind ``"girder"``: one Extrusion of the matched section, or per-slice
     Extrusions with flag ``girder_catalogue_fallback``.  Raises FitError for too few or degenerate points.
     """
-    where = _where(cluster)
+    where = cluster.where
     pts = np.asarray(cluster.points, dtype=np.float64)
     pts = pts[np.isfinite(pts).all(axis=1)]
     if len(pts) < MIN_POINTS:

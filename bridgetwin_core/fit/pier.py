@@ -71,27 +71,24 @@ VOTE_SHARE = 0.6
 MAX_TOP_GAP = 0.3
 
 
-def _where(cluster: Cluster) -> str:
-    return cluster.source or cluster.name
-
 
 def _check(cluster: Cluster, slices: int) -> np.ndarray:
     pts = np.asarray(cluster.points, dtype=np.float64)
     pts = pts[np.isfinite(pts).all(axis=1)]
     if not isinstance(slices, (int, np.integer)) or slices < 1:
         raise FitError(f"pier {cluster.name!r}: slices must be a positive integer, got {slices!r}",
-                       where=_where(cluster))
+                       where=cluster.where)
     if len(pts) < MIN_POINTS:
         raise FitError(f"pier {cluster.name!r} has only {len(pts)} points; at least {MIN_POINTS} are "
-                       "needed to fit a pier", where=_where(cluster),
+                       "needed to fit a pier", where=cluster.where,
                        hint="check the label, or merge it with the rest of the pier")
     ext = np.ptp(pts, axis=0)
     if ext[2] < 0.05:
         raise FitError(f"pier {cluster.name!r} is flat (height {ext[2]:.3f} m); a pier needs a height",
-                       where=_where(cluster), hint="is this cluster really a pier?")
+                       where=cluster.where, hint="is this cluster really a pier?")
     if max(ext[0], ext[1]) < 0.02:
         raise FitError(f"pier {cluster.name!r} has no horizontal extent ({max(ext[:2]):.3f} m)",
-                       where=_where(cluster), hint="the cluster is degenerate")
+                       where=cluster.where, hint="the cluster is degenerate")
     return pts
 
 
@@ -610,7 +607,7 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
     Area / Height / PointCount / Elevation.  Raises FitError for too few or degenerate points.
     """
     pts = _check(cluster, slices)
-    where = _where(cluster)
+    where = cluster.where
     flags: list[str] = []
     keep = stray_mask(pts)
     n_strays = int(np.count_nonzero(~keep))
