@@ -170,7 +170,7 @@ def test_girders_of_a_span_are_voted_and_odd_ones_refitted():
     add(pts2, "g_other_span", dict(odd_ctx, span_index=1))
     before = elements[-1].psets["Pset_GirderProperties"]["GirderType"]
 
-    _vote_girder_sections(girders, elements, fit_girder, alpha=None, slices=20)
+    _vote_girder_sections(girders, elements, alpha=None, slices=20)
     types = [e.psets["Pset_GirderProperties"]["GirderType"] for e in elements]
     assert types[:4] == ["Y6"] * 4
     assert "girder_span_vote" in elements[3].flags

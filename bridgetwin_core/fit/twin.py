@@ -17,6 +17,8 @@ from ..errors import Cancelled, FitError
 from ..model import BridgeModel, Element, Extrusion
 from ..progress import ProgressCallback, report
 from .outliers import OutlierResult, find_outliers
+from .girder import fit_girder
+from .pier import fit_pier
 from .piercap import face_level, fit_piercap
 from .slab import SlabAlignment, fit_slab_with_alignment
 
@@ -25,14 +27,6 @@ __all__ = ["twin", "slab_context", "girder_context", "SlabSoffit", "filter_clust
 
 #: Supports (pier caps / piers) closer than this along the alignment are one support (m).
 SUPPORT_MERGE = 3.0
-
-
-def _optional(module: str, name: str):
-    try:
-        mod = __import__(f"{__package__}.{module}", fromlist=[name])
-        return getattr(mod, name)
-    except (ImportError, AttributeError):
-        return None
 
 
 class SlabSoffit:
@@ -209,7 +203,7 @@ def filter_clusters(clusters: ClusterSet) -> tuple[ClusterSet, dict[str, Outlier
 
 
 def _vote_girder_sections(girders: list[tuple[Cluster, dict | None, int]], elements: list[Element],
-                          fit_girder: Callable, *, alpha: float | None, slices: int) -> None:
+                          *, alpha: float | None, slices: int) -> None:
     """Girders of one span are normally one type: the section most of a span's girders matched
     (:func:`span_section_vote`) is offered to the others as ``context["preferred_sections"]``;
     :func:`fit_girder` takes it only when it explains their points nearly as well as their own
@@ -381,8 +375,6 @@ def twin(clusters: ClusterSet, *, slices: int = 20, pier_slices: int = 20,
     if remove_outliers:
         clusters, filtered = filter_clusters(clusters)
     t_filter = time.perf_counter() - t_start
-    fit_pier = _optional("pier", "fit_pier")
-    fit_girder = _optional("girder", "fit_girder")
     total_points = max(clusters.n_points, 1)
     done = 0
     timings = {label: 0.0 for label in LABELS}
@@ -435,27 +427,19 @@ def twin(clusters: ClusterSet, *, slices: int = 20, pier_slices: int = 20,
         elements.append(run(c, lambda c=c, ceiling=ceiling: fit_piercap(c, alpha=alpha,
                                                                          ceiling=ceiling)))
     for c in clusters.by_label("pier"):
-        if fit_pier is None:
-            warnings.append(f"pier cluster {c.name!r} skipped: the pier fitter is not available")
-            done += c.n_points
-            continue
         # the deck soffit over the pier: an unscanned strip at the top is filled up to it
         ceiling = _ceiling(c, _nearest_context(c, contexts))
         elements.append(run(c, lambda c=c, ceiling=ceiling: fit_pier(c, slices=pier_slices,
                                                                       alpha=alpha, ceiling=ceiling)))
     girders: list[tuple[Cluster, dict | None, int]] = []
     for c in clusters.by_label("girder"):
-        if fit_girder is None:
-            warnings.append(f"girder cluster {c.name!r} skipped: the girder fitter is not available")
-            done += c.n_points
-            continue
         ctx = girder_context(c, _nearest_context(c, contexts))
         elements.append(run(c, lambda c=c, ctx=ctx: fit_girder(c, alpha=alpha, slices=slices,
                                                                 context=ctx)))
         girders.append((c, ctx, len(elements) - 1))
     if girders:
         t0 = time.perf_counter()
-        _vote_girder_sections(girders, elements, fit_girder, alpha=alpha, slices=slices)
+        _vote_girder_sections(girders, elements, alpha=alpha, slices=slices)
         spans: dict[tuple, list[int]] = {}
         for c, ctx, k in girders:
             if ctx is not None and "span_index" in ctx:
