@@ -4,3 +4,23 @@ Every reader returns ``(xyz, fields)``: an (N, 3) float64 array in the file's ow
 the other per-point fields (name -> (N,) array).  Readers raise :class:`~bridgetwin_core.errors.InputError`
 for anything they cannot read, naming the file and, where it applies, the line or field.
 """
+
+from pathlib import Path
+
+from ..errors import InputError
+
+
+def read_file_bytes(path, what: str) -> bytes:
+    """The whole file as bytes, or one clear InputError (missing, a folder, unreadable).
+
+    ``what`` names the expected kind of file in the message, e.g. "PLY file".
+    """
+    where = str(path)
+    try:
+        return Path(path).read_bytes()
+    except FileNotFoundError:
+        raise InputError("file not found", where=where, hint="check the path") from None
+    except IsADirectoryError:
+        raise InputError(f"is a folder, not a {what}", where=where) from None
+    except OSError as err:
+        raise InputError(f"cannot read the file: {err.strerror or err}", where=where) from None

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..files import atomic_target
-
 from ..errors import InputError
+from ..files import atomic_target
+from . import read_file_bytes
 
 _PLY_TYPES = {
     np.dtype("float64"): "double", np.dtype("float32"): "float",
@@ -407,15 +407,7 @@ def _read_element(body, el: _Element, where: str) -> dict[str, np.ndarray | _Rag
 def _read_ply_elements(path, wanted: set[str]) -> dict[str, dict[str, np.ndarray | _Ragged]]:
     """Elements named in ``wanted`` (and everything before them) as name -> property arrays."""
     where = str(path)
-    try:
-        with open(path, "rb") as fh:
-            data = fh.read()
-    except FileNotFoundError:
-        raise InputError("file not found", where=where, hint="check the path") from None
-    except IsADirectoryError:
-        raise InputError("is a folder, not a PLY file", where=where) from None
-    except OSError as err:
-        raise InputError(f"cannot read the file: {err.strerror or err}", where=where) from None
+    data = read_file_bytes(path, "PLY file")
     fmt, elements, start = _parse_header(data, where)
     body = _AsciiBody(data, start, where) if fmt == "ascii" else _BinaryBody(
         data, start, _FORMATS[fmt], where)

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from . import read_file_bytes
 
 _NUM = re.compile(r"^[+-]?(?:\d+\.?\d*(?:[eE][+-]?\d+)?|\.\d+(?:[eE][+-]?\d+)?|nan|inf|infinity)$",
                   re.IGNORECASE)
@@ -36,14 +37,7 @@ def _split(line: str, sep: str | None) -> list[str]:
 
 def _read_text_file(path: Path) -> str:
     where = str(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError("file not found", where=where, hint="check the path") from None
-    except IsADirectoryError:
-        raise InputError("is a folder, not a point file", where=where) from None
-    except OSError as err:
-        raise InputError(f"cannot read the file: {err.strerror or err}", where=where) from None
+    raw = read_file_bytes(path, "point file")
     if b"\x00" in raw[:4096]:
         raise InputError("this is a binary file, not a text point cloud", where=where,
                          hint="check the file extension (binary PLY/LAS/E57 files have their own)")
