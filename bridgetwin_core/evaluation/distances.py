@@ -440,6 +440,17 @@ SPLIT_MIN_CELLS = 64
 SPLIT_FACTOR = 4.0
 
 
+def _keep_nearest(best, best_t, owner, dist, tri) -> None:
+    """For (owner point, candidate triangle, distance) triples, lower ``best``/``best_t`` in place
+    where a point's nearest candidate beats its current best."""
+    order = np.lexsort((dist, owner))
+    rows, first = np.unique(owner[order], return_index=True)
+    dmin, tmin = dist[order][first], tri[order][first]
+    better = dmin < best[rows]
+    best[rows[better]] = dmin[better]
+    best_t[rows[better]] = tmin[better]
+
+
 def _closest_on_triangles(p, a, b, c, return_point: bool = False):
     """Squared distances (M,) from points p to triangles (a, b, c), all (M, 3); with
     ``return_point`` also the closest points (M, 3)."""
@@ -625,12 +636,7 @@ class _SphereSearch:
             if len(r):
                 f = rest[r, c]
                 dd = np.sqrt(_closest_on_triangles(p[r], self.a[f], self.b[f], self.c[f]))
-                order = np.lexsort((dd, r))
-                rr, first = np.unique(r[order], return_index=True)
-                dmin, fmin = dd[order][first], f[order][first]
-                better = dmin < best[rr]
-                best[rr[better]] = dmin[better]
-                best_t[rr[better]] = fmin[better]
+                _keep_nearest(best, best_t, r, dd, f)
         return best, best_t, dk[rows, -1]
 
     def _refine(self, p, best, best_t, dk, cap, workers):
@@ -649,12 +655,7 @@ class _SphereSearch:
             for cs in range(0, total, CHUNK * 4):
                 o, c = owner[cs:cs + CHUNK * 4], cand[cs:cs + CHUNK * 4]
                 dd = np.sqrt(_closest_on_triangles(p[o], self.a[c], self.b[c], self.c[c]))
-                order = np.lexsort((dd, o))
-                rows, first = np.unique(o[order], return_index=True)
-                dmin, tmin = dd[order][first], c[order][first]
-                better = dmin < best[rows]
-                best[rows[better]] = dmin[better]
-                best_t[rows[better]] = tmin[better]
+                _keep_nearest(best, best_t, o, dd, c)
 
     def distance(self, p, cap, k, workers):
         """(exact distances, index of the closest original triangle) for points p (M, 3)."""
