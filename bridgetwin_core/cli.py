@@ -212,7 +212,7 @@ def twin_report(model, ifc_path) -> dict:
 
 def run_twin(input_path, output, *, report=None, mesh=None, slices=20, pier_slices=20, alpha=None,
              schema="IFC4X3_ADD2", seed=0, load_options=None, progress=None):
-    """Load, fit and write: the whole ``bridgetwin twin`` job. Returns (model, timings)."""
+    """Load, fit and write: the whole ``bridgetwin twin`` job. Returns (model, timings, clusters)."""
     from .fit import twin
     from .ifc import write_ifc
     from .loading import load_clusters
@@ -240,7 +240,7 @@ def run_twin(input_path, output, *, report=None, mesh=None, slices=20, pier_slic
         rep["timings_s"] = timings
         rep["points"] = clusters.n_points
         write_json_atomic(rep, _require_parent(report, "report"))
-    return model, timings, clusters.n_points
+    return model, timings, clusters
 
 
 def cmd_twin(args) -> int:
@@ -250,11 +250,12 @@ def cmd_twin(args) -> int:
         raise InputError("--alpha must be a positive length in metres")
     t0 = time.perf_counter()
     load_options = dict(units=args.units, labels=args.labels, label_field=args.label_field, gap=args.gap)
-    model, timings, n = run_twin(_inputs(args), args.output, report=args.report, mesh=args.mesh,
-                                 slices=args.slices, pier_slices=args.pier_slices, alpha=args.alpha,
-                                 schema=SCHEMAS[args.schema], seed=args.seed,
-                                 load_options=load_options, progress=_progress(args))
+    model, timings, clusters = run_twin(_inputs(args), args.output, report=args.report, mesh=args.mesh,
+                                        slices=args.slices, pier_slices=args.pier_slices,
+                                        alpha=args.alpha, schema=SCHEMAS[args.schema], seed=args.seed,
+                                        load_options=load_options, progress=_progress(args))
     dt = time.perf_counter() - t0
+    n = clusters.n_points
     model.timings = timings
     print(twin_summary(model))
     print(f"{n:,} points twinned in {dt:.2f} s ({dt / max(n, 1) * 1e6:.2f} s per million points)")
@@ -296,11 +297,12 @@ def cmd_demo(args) -> int:
     synth.generate(args.preset, clusters_dir, seed=args.seed, progress=progress)
     t_synth = time.perf_counter() - t0
     ifc_path = out / f"{args.preset}.ifc"
-    model, timings, n = run_twin(str(clusters_dir), ifc_path, report=out / "twin_report.json",
-                                 mesh=out / f"{args.preset}.obj", progress=progress)
+    model, timings, clusters = run_twin(str(clusters_dir), ifc_path, report=out / "twin_report.json",
+                                        mesh=out / f"{args.preset}.obj", progress=progress)
+    n = clusters.n_points
     model.timings = timings
     t_twin = timings["wall"]
-    result = run_evaluation(ifc_path, str(clusters_dir), truth_dir=clusters_dir / "truth",
+    result = run_evaluation(ifc_path, clusters, truth_dir=clusters_dir / "truth",
                             json_path=out / "evaluation.json", report_path=out / "evaluation.md",
                             histogram_path=out / "c2c_histogram.png", ply_path=out / "c2c_real.ply",
                             progress=progress)
