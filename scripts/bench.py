@@ -89,7 +89,7 @@ def surface_distances(model_vf, truth_vf, seed: int = 0) -> tuple[float, float]:
 def truth_c2c(d: Path, meta: dict, clusters, seed: int) -> tuple[float, float]:
     """The paper's C2C of the exact ground truth itself against the scan ("GT/Real", "Real/GT"):
     what a perfect model scores by the paper's metric on this scan."""
-    from bridgetwin_core.evaluation.distances import quadric_distance
+    from bridgetwin_core.evaluation.quadric import quadric_distance
     names = {c.name for c in clusters}
     meshes = [read_ply_mesh(d / c["truth"]) for c in meta["components"] if c["name"] in names]
     offsets = np.cumsum([0] + [len(v) for v, _ in meshes[:-1]])

@@ -19,6 +19,8 @@ Steps:
 
 numpy is not shipped: Blender bundles it.  matplotlib is not shipped either: the add-on and the
 batch script do not need it (the evaluation report falls back to text without its histogram).
+Nor is numba (with llvmlite, 60 MB per platform): the add-on does not compute quadric C2C, and
+the core falls back to its numpy loops without it.
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ PYTHON_VERSION = "3.11"          # Blender 4.2 - 5.0
 
 #: Run-time dependencies of the core that the add-on needs inside Blender (their own
 #: dependencies are added from the installed metadata).
-RUNTIME_ROOTS = ("scipy", "shapely", "ifcopenshell", "laspy", "lazrs", "pye57")
+RUNTIME_ROOTS = ("scipy", "shapely", "ifcopenshell", "laspy", "lazrs", "pye57", "pykdtree")
 #: Bundled with Blender: never shipped.
 BUNDLED = {"numpy", "requests", "certifi", "idna", "urllib3", "charset-normalizer", "zstandard"}
 

@@ -29,7 +29,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bridgetwin_core.evaluation.distances import build_tree, nn_distance, quadric_distance  # noqa: E402
+from bridgetwin_core.evaluation import PointIndex, nn_distance, quadric_distance  # noqa: E402
 from bridgetwin_core.formats.ply import read_ply, write_ply  # noqa: E402
 
 
@@ -74,15 +74,16 @@ def cloudcompare_c2c(compared, reference, *, knn: int | None = None, sphere: flo
 
 
 def ours_c2c(compared, reference, *, knn=None, sphere=None, sphere_cap=512):
-    """Our distances and compute time (tree build included)."""
+    """Our distances and compute time (index build included)."""
     t = time.perf_counter()
-    tree = build_tree(reference)
+    index = PointIndex(reference)
     if knn:
-        d = quadric_distance(compared, reference, k=knn, tree=tree)
+        d = quadric_distance(compared, reference, k=knn, index=index)
     elif sphere:
-        d = quadric_distance(compared, reference, radius=sphere, max_neighbours=sphere_cap, tree=tree)
+        d = quadric_distance(compared, reference, radius=sphere, max_neighbours=sphere_cap,
+                             index=index)
     else:
-        d = nn_distance(compared, reference, tree=tree)
+        d = nn_distance(compared, reference, index=index)
     return d, time.perf_counter() - t
 
 

@@ -6,8 +6,8 @@ from scipy.spatial import cKDTree
 
 from bridgetwin_core.evaluation import (MeshDistance, nn_distance, point_to_mesh_distance,
                                         quadric_distance, sample_surface, triangle_areas)
-from bridgetwin_core.evaluation.distances import (_closest_on_triangles, _smallest_eigenvector,
-                                                  _solve_spd6)
+from bridgetwin_core.evaluation.distances import _closest_on_triangles
+from bridgetwin_core.evaluation.quadric import _smallest_eigenvector, _solve_spd6
 
 
 def box_mesh(lo, hi):

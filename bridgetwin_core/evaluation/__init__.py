@@ -4,17 +4,18 @@
 triangulation, the colour ramp) are public because the benchmark and the Blender add-on reuse them.
 """
 
-from .distances import (MeshDistance, build_tree, nn_distance, point_to_mesh_distance,
-                        quadric_distance)
+from .distances import MeshDistance, nn_distance, point_to_mesh_distance
 from .ifc_geometry import ElementMesh, IfcGeometry, MapConversion, element_label, triangulate_ifc
 from .metrics import c2c_pair, distance_stats, pct_within
+from .neighbours import PointIndex
 from .pipeline import evaluate, run_evaluation
+from .quadric import quadric_distance
 from .report import (colour_ramp, format_summary, write_colored_ply, write_histogram_png,
                      write_json, write_report_md)
 from .sampling import sample_surface, triangle_areas
 
 __all__ = [
-    "MeshDistance", "build_tree", "nn_distance", "point_to_mesh_distance", "quadric_distance",
+    "MeshDistance", "PointIndex", "nn_distance", "point_to_mesh_distance", "quadric_distance",
     "ElementMesh", "IfcGeometry", "MapConversion", "element_label", "triangulate_ifc",
     "c2c_pair", "distance_stats", "pct_within", "evaluate", "run_evaluation",
     "colour_ramp", "format_summary", "write_colored_ply", "write_histogram_png", "write_json",

@@ -5,12 +5,12 @@ through triangles:
 
 * :func:`nn_distance` -- distance to the nearest point of a reference cloud (CloudCompare's plain
   C2C).  It overestimates the distance to the surface by up to about half the sampling spacing.
-* :func:`quadric_distance` -- CloudCompare's C2C with a local model (``-MODEL HF``, CCCoreLib
-  ``LocalModel``/``Neighbourhood``), the figure the paper reports (Lu & Brilakis, Eq. 10-11).
+* :func:`~bridgetwin_core.evaluation.quadric.quadric_distance` -- CloudCompare's C2C with a local
+  model (``-MODEL HF``), the figure the paper reports (Lu & Brilakis, Eq. 10-11); its own module.
 * :func:`point_to_mesh_distance` -- the exact Euclidean distance to a triangle mesh, the physically
   meaningful figure when the surface is known as triangles (a model or a ground-truth mesh).
 
-All take and return float64 metres; all are vectorised numpy/scipy (no per-point Python loops).
+All take and return float64 metres; all are vectorised (no per-point Python loops).
 """
 
 from __future__ import annotations
@@ -22,16 +22,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..progress import report
+from .neighbours import PointIndex, _as_points
 
 #: Points per batch in the vectorised steps (bounds the temporary memory to a few hundred MB).
 CHUNK = 16384
-
-#: Default cap on the neighbours of a spherical neighbourhood (see :func:`quadric_distance`).
-MAX_NEIGHBOURS = 32
-
-#: Fewest neighbours CloudCompare fits a quadric to (CC_LOCAL_MODEL_MIN_SIZE[QUADRIC]).
-QUADRIC_MIN_POINTS = 6
-
 
 
 def _thread_count(workers: int) -> int:
@@ -44,378 +38,23 @@ def _thread_count(workers: int) -> int:
     return max(1, int(workers))
 
 
-def build_tree(points: np.ndarray) -> cKDTree:
+def _ckdtree(points: np.ndarray) -> cKDTree:
     """A cKDTree built the fast way (unbalanced, not compacted: ~3x faster to build, same queries)."""
     return cKDTree(np.asarray(points, dtype=np.float64).reshape(-1, 3),
                    balanced_tree=False, compact_nodes=False)
 
 
-def _as_points(a, what: str) -> np.ndarray:
-    a = np.ascontiguousarray(a, dtype=np.float64)
-    if a.ndim != 2 or a.shape[1] != 3:
-        raise ValueError(f"{what} must be an (N, 3) array, got shape {a.shape}")
-    return a
+def nn_distance(query, ref, *, index: PointIndex | None = None, return_index: bool = False):
+    """Distance from every ``query`` point to its nearest ``ref`` point (plain C2C), exact.
 
-
-def spatial_order(points: np.ndarray, cells: int = 64) -> np.ndarray:
-    """A permutation that visits ``points`` voxel by voxel.
-
-    Tree queries in this order are 2-3x faster than in scan order or random order (the tree nodes
-    a query touches stay in the cache).
-    """
-    lo = points.min(axis=0)
-    size = max(float((points.max(axis=0) - lo).max()) / cells, 1e-9)
-    c = np.minimum(np.floor((points - lo) / size).astype(np.int64), cells)
-    n = cells + 1
-    return np.argsort((c[:, 0] * n + c[:, 1]) * n + c[:, 2], kind="stable")
-
-
-def _query_sorted(tree: cKDTree, points: np.ndarray, workers: int):
-    """tree.query(points, k=1) computed in spatial order, returned in the input order."""
-    order = spatial_order(points) if len(points) > 50000 else None
-    if order is None:
-        return tree.query(points, k=1, workers=workers)
-    d = np.empty(len(points))
-    i = np.empty(len(points), dtype=np.int64)
-    d[order], i[order] = tree.query(points[order], k=1, workers=workers)
-    return d, i
-
-
-def nn_distance(query, ref, *, tree: cKDTree | None = None, return_index: bool = False,
-                workers: int = -1):
-    """Distance from every ``query`` point to its nearest ``ref`` point (plain C2C).
-
-    ``tree`` may be a prebuilt :func:`build_tree` of ``ref``.  With ``return_index`` also returns
-    the index of the nearest reference point.
+    ``index`` may be a prebuilt :class:`PointIndex` of ``ref`` (``ref`` is then not read).  With
+    ``return_index`` also returns the index of the nearest reference point.
     """
     query = _as_points(query, "query")
-    if tree is None:
-        tree = build_tree(_as_points(ref, "ref"))
-    d, i = _query_sorted(tree, query, workers)
+    if index is None:
+        index = PointIndex(ref)
+    d, i = index.nearest(query)
     return (d, i) if return_index else d
-
-
-def _select_uvh(x0, x1, x2, axis):
-    """(u, v, h) per CC's axis choice: height along ``axis`` (0, 1, 2), base plane the other two."""
-    a0 = axis == 0
-    a1 = axis == 1
-    u = np.where(a0, x1, np.where(a1, x2, x0))
-    v = np.where(a0, x2, np.where(a1, x0, x1))
-    h = np.where(a0, x0, np.where(a1, x1, x2))
-    return u, v, h
-
-
-def _smallest_eigenvector(cxx, cyy, czz, cxy, cxz, cyz):
-    """Unit eigenvector of the smallest eigenvalue of symmetric 3x3 matrices given by their six
-    entries (arrays (M,)): closed-form eigenvalue, then the largest cross product of two rows of
-    (C - lambda I).  Returns (M, 3); rows that cannot be resolved are NaN."""
-    q = (cxx + cyy + czz) / 3.0
-    p1 = cxy * cxy + cxz * cxz + cyz * cyz
-    p2 = (cxx - q) ** 2 + (cyy - q) ** 2 + (czz - q) ** 2 + 2.0 * p1
-    p = np.sqrt(p2 / 6.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        bxx, byy, bzz = (cxx - q) / p, (cyy - q) / p, (czz - q) / p
-        bxy, bxz, byz = cxy / p, cxz / p, cyz / p
-        det = bxx * (byy * bzz - byz * byz) - bxy * (bxy * bzz - byz * bxz) \
-            + bxz * (bxy * byz - byy * bxz)
-        phi = np.arccos(np.clip(det / 2.0, -1.0, 1.0)) / 3.0
-        lam = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
-    r0 = np.stack([cxx - lam, cxy, cxz], axis=1)
-    r1 = np.stack([cxy, cyy - lam, cyz], axis=1)
-    r2 = np.stack([cxz, cyz, czz - lam], axis=1)
-    c = np.stack([np.cross(r0, r1), np.cross(r0, r2), np.cross(r1, r2)], axis=1)   # (M, 3, 3)
-    nrm = np.einsum("mij,mij->mi", c, c)
-    best = nrm.argmax(axis=1)
-    vec = c[np.arange(len(c)), best]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        vec = vec / np.sqrt(nrm[np.arange(len(c)), best])[:, None]
-    return vec
-
-
-def _solve_spd6(m, b):
-    """Solve 6x6 symmetric positive (semi)definite systems given as nested lists of (M,) arrays
-    (``m[i][j]`` for j <= i) and right-hand sides ``b[i]``: Jacobi scaling, a 1e-10 ridge, and a
-    Cholesky factorisation unrolled over the 6x6 entries and vectorised over M."""
-    n = 6
-    s = [1.0 / np.sqrt(np.where(m[i][i] > 0, m[i][i], 1.0)) for i in range(n)]
-    a = [[m[i][j] * s[i] * s[j] for j in range(i + 1)] for i in range(n)]
-    L = [[None] * n for _ in range(n)]
-    for j in range(n):
-        acc = a[j][j] + 1e-10
-        for k in range(j):
-            acc = acc - L[j][k] * L[j][k]
-        L[j][j] = np.sqrt(np.maximum(acc, 1e-12))
-        for i in range(j + 1, n):
-            acc = a[i][j]
-            for k in range(j):
-                acc = acc - L[i][k] * L[j][k]
-            L[i][j] = acc / L[j][j]
-    y = [None] * n
-    for i in range(n):
-        acc = b[i] * s[i]
-        for k in range(i):
-            acc = acc - L[i][k] * y[k]
-        y[i] = acc / L[i][i]
-    x = [None] * n
-    for i in reversed(range(n)):
-        acc = y[i]
-        for k in range(i + 1, n):
-            acc = acc - L[k][i] * x[k]
-        x[i] = acc / L[i][i]
-    return np.stack([x[i] * s[i] for i in range(n)], axis=1)
-
-
-def _solve_cg6(ata, atb, x0, threshold, max_iter: int = 1500):
-    """CloudCompare's solve of the quadric's normal equations, vectorised over M systems: plain
-    (Fletcher-Reeves) conjugate gradient from the start ``x0`` (M, 6), stopped after the first
-    iteration whose mean squared residual ``|A x - b|^2 / 6`` is below ``threshold`` (M,), at most
-    ``max_iter`` iterations (NaN: stopped, no model).  On these badly scaled systems it usually
-    stops before the exact least-squares solution: that is the model CloudCompare measures
-    against."""
-    A = np.empty((len(x0), 6, 6))
-    for i in range(6):
-        for j in range(i + 1):
-            A[:, i, j] = A[:, j, i] = ata[i][j]
-    b = np.stack(atb, axis=1)
-    x = x0.copy()
-    g = np.einsum("mij,mj->mi", A, x) - b
-    hd = g.copy()
-    Ar, xr, gr, hr, br, thr = A, x, g, hd, b, threshold
-    rows = np.arange(len(x))
-    run = np.ones(len(x), dtype=bool)                # systems of the working arrays still running
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        for _ in range(max_iter):
-            u = np.einsum("mij,mj->mi", Ar, hr)
-            d = np.einsum("mi,mi->m", hr, gr)
-            e = np.einsum("mi,mi->m", hr, u)
-            f = np.einsum("mi,mi->m", gr, gr)
-            xr = xr - hr * (d / e)[:, None]
-            gr = np.einsum("mij,mj->mi", Ar, xr) - br
-            e = np.einsum("mi,mi->m", gr, gr)
-            hr = gr + hr * (e / f)[:, None]
-            x[rows[run]] = xr[run]
-            run &= (e / 6.0 >= thr) & np.isfinite(e)
-            if not run.any():
-                break
-            if run.mean() < 0.5:                     # compress to the systems still running
-                rows, Ar, xr, gr, hr, br, thr = (rows[run], Ar[run], xr[run], gr[run], hr[run],
-                                                 br[run], thr[run])
-                run = np.ones(len(rows), dtype=bool)
-    return x
-
-
-def _fit_quadrics(ref: np.ndarray, tree: cKDTree, centres: np.ndarray, *, k: int | None,
-                  radius: float | None, max_neighbours: int, workers: int,
-                  exact_fit: bool = False, ref_t: np.ndarray | None = None,
-                  ref_single: np.ndarray | None = None):
-    """Local height-function models around ``ref[centres]``, as CloudCompare builds them.
-
-    Returns (gravity centres (M, 3), axis of the height (M,), coefficients (M, 6), valid (M,)).
-    Spherical neighbourhoods are gathered adaptively (16 nearest, then 4x more only where the
-    sphere holds more, up to ``max_neighbours``), so a large cap costs little where it is not hit.
-    """
-    if k is not None:
-        kk = max(1, min(int(k), len(ref)))
-        dist, nbr = tree.query(ref[centres], k=kk, workers=workers)
-        if kk == 1:
-            dist, nbr = dist[:, None], nbr[:, None]
-        return _fit_neighbourhoods(ref, dist, nbr, exact_fit, ref_t, ref_single)
-    cap = max(1, min(int(max_neighbours), len(ref)))
-    m = len(centres)
-    g = np.empty((m, 3))
-    axis = np.empty(m, dtype=np.int64)
-    coef = np.empty((m, 6))
-    valid = np.empty(m, dtype=bool)
-    rows = np.arange(m)
-    kk = min(cap, 16)
-    while len(rows):
-        # all neighbours inside the sphere (inclusive, like CC), at most the nearest ``kk``
-        dist, nbr = tree.query(ref[centres[rows]], k=kk, distance_upper_bound=radius * (1 + 1e-9),
-                               workers=workers)
-        if kk == 1:
-            dist, nbr = dist[:, None], nbr[:, None]
-        full = np.isfinite(dist[:, -1]) if kk < cap else np.zeros(len(rows), dtype=bool)
-        done = ~full
-        if done.any():
-            r = rows[done]
-            g[r], axis[r], coef[r], valid[r] = _fit_neighbourhoods(ref, dist[done], nbr[done],
-                                                                   exact_fit, ref_t, ref_single)
-        rows = rows[full]
-        kk = min(cap, kk * 4)
-    return g, axis, coef, valid
-
-
-def _fit_neighbourhoods(ref: np.ndarray, dist: np.ndarray, nbr: np.ndarray,
-                        exact_fit: bool = False, ref_t: np.ndarray | None = None,
-                        ref_single: np.ndarray | None = None):
-    """Quadric fits to neighbourhoods given as (M, K) distances (inf = none) and indices.
-
-    ``ref_t``: ``ref.T`` (3, N) contiguous; ``ref_single``: the same in float32 to centre the
-    points in single precision as CloudCompare does.  Works on (K, M) arrays, so that every sum
-    over the neighbours adds K contiguous rows."""
-    m = len(dist)
-    ok = np.isfinite(dist).T                                # (K, M)
-    count = ok.sum(axis=0)
-    w = ok.astype(np.float64)
-    idx = np.where(ok, nbr.T, 0)
-    cnt = np.maximum(count, 1).astype(np.float64)
-    refT = np.ascontiguousarray(ref.T) if ref_t is None else ref_t      # (3, N)
-    single = ref_single is not None
-    x = []
-    for c in range(3):
-        xc = refT[c][idx]                                   # (K, M)
-        gc = (xc * w).sum(axis=0) / cnt
-        if single:
-            # CloudCompare: single-precision points minus the single-precision centroid (where
-            # its conjugate gradient stops depends on these roundings)
-            xc = (ref_single[c][idx] - gc.astype(np.float32)).astype(np.float64)
-        else:
-            xc = xc - gc
-        x.append((xc * w, gc))
-    (x0, g0), (x1, g1), (x2, g2) = x
-    g = np.stack([g0, g1, g2], axis=1)
-    # least-squares plane normal = smallest eigenvector of the covariance (CC: Jacobi)
-    normal = _smallest_eigenvector((x0 * x0).sum(0), (x1 * x1).sum(0), (x2 * x2).sum(0),
-                                   (x0 * x1).sum(0), (x0 * x2).sum(0), (x1 * x2).sum(0))
-    n2 = normal ** 2
-    nx, ny, nz = n2[:, 0], n2[:, 1], n2[:, 2]
-    axis = np.where(nx > ny, np.where(nx > nz, 0, 2), np.where(ny > nz, 1, 2))
-    u, v, h = _select_uvh(x0, x1, x2, axis[None, :])
-    del x0, x1, x2
-    uu, uv, vv = u * u, u * v, v * v
-    if single:                                              # CC's single-precision design matrix
-        uu, uv, vv = (a.astype(np.float32).astype(np.float64) for a in (uu, uv, vv))
-    S = lambda arr: arr.sum(axis=0)                          # noqa: E731
-    su, sv, suu, suv, svv = S(u), S(v), S(uu), S(uv), S(vv)
-    suuu, suuv, suvv, svvv = S(uu * u), S(uu * v), S(u * vv), S(vv * v)
-    s4 = S(uu * uu), S(uu * uv), S(uu * vv), S(uv * vv), S(vv * vv)
-    ata = [[cnt],
-           [su, suu],
-           [sv, suv, svv],
-           [suu, suuu, suuv, s4[0]],
-           [suv, suuv, suvv, s4[1], s4[2]],
-           [svv, suvv, svvv, s4[2], s4[3], s4[4]]]
-    atb = [S(h), S(h * u), S(h * v), S(h * uu), S(h * uv), S(h * vv)]
-    if exact_fit:
-        coef = _solve_spd6(ata, atb)
-    else:
-        # CloudCompare: start from the LS plane (no offset: the points are centred), the offset
-        # 1 when the plane is exactly level; stop at 1e-8 of the largest squared coordinate
-        nu, nv, nh = _select_uvh(normal[:, 0], normal[:, 1], normal[:, 2], axis)
-        x0 = np.zeros((m, 6))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x0[:, 1] = -nu / nh
-            x0[:, 2] = -nv / nh
-        x0[:, 0] = np.where((x0[:, 1] == 0) & (x0[:, 2] == 0), 1.0, 0.0)
-        lmax2 = np.maximum(np.maximum(uu, vv), h * h).max(axis=0)
-        coef = _solve_cg6(ata, atb, x0, lmax2 * 1e-8)
-    far = dist[np.arange(m), np.maximum(count - 1, 0)]
-    valid = (count >= QUADRIC_MIN_POINTS) & (far > 0) & np.all(np.isfinite(coef), axis=1) \
-        & np.all(np.isfinite(normal), axis=1)
-    return g, axis, coef, valid
-
-
-def _height_distance(p: np.ndarray, g: np.ndarray, axis: np.ndarray, coef: np.ndarray) -> np.ndarray:
-    x = p - g
-    u, v, h = _select_uvh(x[:, 0], x[:, 1], x[:, 2], axis)
-    z = coef[:, 0] + coef[:, 1] * u + coef[:, 2] * v + coef[:, 3] * u * u + coef[:, 4] * u * v \
-        + coef[:, 5] * v * v
-    return np.abs(h - z)
-
-
-def quadric_distance(query, ref, *, radius: float | None = 0.3, k: int | None = None,
-                     max_neighbours: int = MAX_NEIGHBOURS, tree: cKDTree | None = None,
-                     return_nn: bool = False, workers: int = -1, progress=None,
-                     stage: str = "quadric distances", exact_fit: bool = False):
-    """CloudCompare's cloud-to-cloud distance with a local quadric model (``-MODEL HF``).
-
-    For every compared point P (``query``): its nearest reference point Q; Q's neighbours in
-    ``ref`` (the ``k`` nearest when ``k`` is given -- CloudCompare's ``KNN k`` -- else all points
-    within ``radius`` metres of Q -- ``SPHERE r``, the paper's 0.3 m -- of which at most
-    ``max_neighbours``, the nearest, are used); their least-squares plane; the global axis with the
-    largest normal component becomes the height axis h and the other two (u, v) the base plane;
-    ``h = a + b u + c v + d u^2 + e uv + f v^2`` fitted around the neighbours' centroid; the
-    distance along h from P to that surface.  The result is ``min(|PQ|, model distance)``,
-    unsigned, as in CCCoreLib (the model can only reduce the noise of the sampling, never add to
-    it).  Fewer than 6 neighbours: the plain |PQ|.  Like CloudCompare (without its optional
-    "reuse existing models"), every Q gets its own model.
-
-    The fit is CloudCompare's: its normal equations solved by conjugate gradient from the LS
-    plane, stopped once the mean squared residual falls below 1e-8 of the largest squared centred
-    coordinate -- usually a few iterations before the exact least-squares solution (so on a
-    perfect plane it is off by 10-100 um, exactly as CloudCompare).  When the reference
-    coordinates are exact in single precision (CloudCompare's own input) the points are centred
-    in single precision as CloudCompare does; then ours equals CloudCompare 2.11.3's
-    ``-MODEL HF KNN k`` per point (1 M x 1 M: 99.9 % within 1 um, p99 0.1 um).
-    ``exact_fit=True`` gives the exact least-squares quadric instead (Cholesky, double).
-
-    The cap on a spherical neighbourhood is for speed: a 0.3 m sphere holds ~1000 points of a 1 cm
-    scan, and a quadric over the 32 nearest of them is the same local surface for all but strongly
-    curved parts; pass a larger ``max_neighbours`` to get closer to CloudCompare's full sphere.
-
-    One model is fitted per distinct Q (many compared points share one), in batches of
-    :data:`CHUNK` spread over ``workers`` threads.  ``return_nn`` also returns the plain
-    nearest-neighbour distances.
-    """
-    query = _as_points(query, "query")
-    ref = _as_points(ref, "ref")
-    if k is None and (radius is None or radius <= 0):
-        raise ValueError("give a neighbour count k or a positive radius")
-    if tree is None:
-        tree = build_tree(ref)
-    report(progress, stage, 0.0)
-    d_nn, iq = _query_sorted(tree, query, workers)
-    report(progress, stage, 0.25)
-    centres, inverse = np.unique(iq, return_inverse=True)
-    # fit in the tree's own point order: neighbouring fits touch neighbouring tree nodes
-    rank = np.empty(len(ref), dtype=np.int64)
-    rank[tree.indices] = np.arange(len(ref))
-    by_rank = np.argsort(rank[centres], kind="stable")
-    centres = centres[by_rank]
-    where = np.empty(len(by_rank), dtype=np.int64)
-    where[by_rank] = np.arange(len(by_rank))
-    inverse = where[inverse.reshape(-1)]
-    g = np.empty((len(centres), 3))
-    axis = np.empty(len(centres), dtype=np.int64)
-    coef = np.empty((len(centres), 6))
-    valid = np.empty(len(centres), dtype=bool)
-    ref_t = np.ascontiguousarray(ref.T)
-    # coordinates that are exact in single precision (CloudCompare's own input): centre them in
-    # single precision too, as CloudCompare does, so that its early-stopped fit is reproduced
-    ref_single = None
-    if not exact_fit:
-        r32 = ref_t.astype(np.float32)
-        if np.array_equal(r32, ref_t):
-            ref_single = r32
-
-    def fit(start):
-        sl = slice(start, start + CHUNK)
-        g[sl], axis[sl], coef[sl], valid[sl] = _fit_quadrics(
-            ref, tree, centres[sl], k=k, radius=radius, max_neighbours=max_neighbours,
-            workers=1 if threads > 1 else workers, exact_fit=exact_fit, ref_t=ref_t,
-            ref_single=ref_single)
-        return start
-
-    # batches in parallel threads (the tree queries and numpy's array loops release the GIL)
-    starts = range(0, len(centres), CHUNK)
-    threads = min(len(starts), _thread_count(workers))
-    if threads > 1:
-        with ThreadPoolExecutor(threads) as pool:
-            for done, _ in enumerate(pool.map(fit, starts), 1):
-                report(progress, stage, 0.25 + 0.65 * done / len(starts))
-    else:
-        for done, start in enumerate(starts, 1):
-            fit(start)
-            report(progress, stage, 0.25 + 0.65 * done / len(starts))
-    out = d_nn.copy()
-    for start in range(0, len(query), CHUNK * 4):
-        sl = slice(start, start + CHUNK * 4)
-        j = inverse[sl]
-        dm = _height_distance(query[sl], g[j], axis[j], coef[j])
-        keep = valid[j] & (dm < out[sl])
-        out[sl][keep] = dm[keep]
-    report(progress, stage, 1.0)
-    return (out, d_nn) if return_nn else out
 
 
 # ----------------------------------------------------------------------------------------------
@@ -611,13 +250,13 @@ class _SphereSearch:
         self.offset = np.einsum("ij,ij->i", self.normal, self.a)
         self.radius = np.linalg.norm(t - centroid[:, None, :], axis=2).max(axis=1)
         self.r_max = float(self.radius.max())
-        self.tree = build_tree(centroid)
+        self.tree = _ckdtree(centroid)
         cls = np.floor(np.log2(np.maximum(self.r_max / np.maximum(self.radius, 1e-300), 1.0)))
         cls = np.minimum(cls, 7).astype(np.int64)
         self.classes = []
         for j in np.unique(cls):
             idx = np.nonzero(cls == j)[0]
-            self.classes.append((float(self.radius[idx].max()), idx, build_tree(centroid[idx])))
+            self.classes.append((float(self.radius[idx].max()), idx, _ckdtree(centroid[idx])))
         self.n_pieces = len(faces)
 
     def _nearest_k(self, p, k, workers):

@@ -28,7 +28,9 @@ import numpy as np
 from ..clusters import ClusterSet
 from ..errors import InputError
 from ..progress import report
-from .distances import MeshDistance, build_tree, nn_distance, quadric_distance
+from .distances import MeshDistance, nn_distance
+from .neighbours import PointIndex
+from .quadric import quadric_distance
 from .ifc_geometry import IfcGeometry, triangulate_ifc
 from .metrics import c2c_pair, distance_stats
 from .sampling import sample_surface, triangle_areas
@@ -127,7 +129,7 @@ def evaluate(ifc_path, real: ClusterSet, *, truth_dir=None, radius: float = 0.3,
     meshes.  Returns a dict of plain numbers (see :func:`~.report.write_json`); arrays needed for the
     pictures travel under keys starting with "_".
     """
-    from .distances import MAX_NEIGHBOURS
+    from .quadric import MAX_NEIGHBOURS
     t = {}
     t0 = time.perf_counter()
     real_p = real.all_points()
@@ -154,18 +156,18 @@ def evaluate(ifc_path, real: ClusterSet, *, truth_dir=None, radius: float = 0.3,
     samples, s_face = sample_surface(V, F, n, seed, return_faces=True)
     s_comp = face_comp[s_face]
     report(progress, "sampling the model", 1.0)
-    tree_real = build_tree(real_p)
-    tree_model = build_tree(samples)
-    m2r_nn = nn_distance(samples, None, tree=tree_real)
-    r2m_nn, r_nearest = nn_distance(real_p, None, tree=tree_model, return_index=True)
+    index_real = PointIndex(real_p)
+    index_model = PointIndex(samples)
+    m2r_nn = nn_distance(samples, None, index=index_real)
+    r2m_nn, r_nearest = nn_distance(real_p, None, index=index_model, return_index=True)
     r_comp = s_comp[r_nearest]
     t["nearest_neighbour"] = time.perf_counter() - t1
 
     t1 = time.perf_counter()
     mn = max_neighbours or MAX_NEIGHBOURS
-    m2r_q = quadric_distance(samples, real_p, radius=radius, k=k, max_neighbours=mn, tree=tree_real,
+    m2r_q = quadric_distance(samples, real_p, radius=radius, k=k, max_neighbours=mn, index=index_real,
                              progress=progress, stage="quadric model->real")
-    r2m_q = quadric_distance(real_p, samples, radius=radius, k=k, max_neighbours=mn, tree=tree_model,
+    r2m_q = quadric_distance(real_p, samples, radius=radius, k=k, max_neighbours=mn, index=index_model,
                              progress=progress, stage="quadric real->model")
     t["quadric"] = time.perf_counter() - t1
 
@@ -173,8 +175,7 @@ def evaluate(ifc_path, real: ClusterSet, *, truth_dir=None, radius: float = 0.3,
     md = MeshDistance(V, F)
     r2m_mesh, r_tri, foot = md.closest(real_p, progress=progress, stage="real->model exact")
     r_comp_mesh = face_comp[r_tri]
-    covered = build_tree(foot).query(samples, k=1, distance_upper_bound=coverage_radius,
-                                     workers=-1)[0] < np.inf
+    covered = PointIndex(foot).nearest(samples, max_distance=coverage_radius)[0] < np.inf
     t["exact"] = time.perf_counter() - t1
 
     result = {

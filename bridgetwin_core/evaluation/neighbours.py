@@ -1,0 +1,123 @@
+"""A nearest-neighbour index of a point cloud: built once, queried for every distance.
+
+:class:`PointIndex` keeps the cloud in spatial (voxel by voxel) order and two kd-trees over it
+(pykdtree, whose queries run on every core through OpenMP):
+
+* a double-precision tree for nearest-neighbour distances -- exact, the same neighbour and the same
+  distance as ``scipy.spatial.cKDTree``;
+* a single-precision tree, built on first use, for the neighbourhoods of the local models: about
+  twice as fast, and the neighbours it returns differ from the exact ones only where two
+  distances agree to single precision (CloudCompare's octree keeps single-precision coordinates
+  throughout).
+
+Queries run in spatial order too, which keeps the tree nodes they visit in the cache: 3-4x faster
+than scan order on a million points.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pykdtree.kdtree import KDTree
+
+from . import compiled
+
+#: Points per leaf of the kd-trees (32 was the fastest of 16/32/64 for 1 M points, k = 1 and 12).
+LEAF_SIZE = 32
+
+#: Below this many query points the spatial sort costs more than it saves.
+SORT_MIN = 50000
+
+
+def _as_points(a, what: str) -> np.ndarray:
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != 3:
+        raise ValueError(f"{what} must be an (N, 3) array, got shape {a.shape}")
+    return a
+
+
+def spatial_order(points: np.ndarray, cells: int = 64) -> np.ndarray:
+    """A permutation that visits ``points`` voxel by voxel (``cells`` voxels along the longest
+    side), in index order within a voxel: queries in this order touch tree nodes that are
+    already in the cache."""
+    return compiled.voxel_order(points, cells)
+
+
+class PointIndex:
+    """Nearest neighbours and neighbourhoods in a fixed cloud of (N, 3) points (metres).
+
+    >>> index = PointIndex(reference)
+    >>> d, i = index.nearest(query)                  # distance to, and index of, the nearest point
+
+    Indices returned by :meth:`nearest` are into the ``points`` given; :meth:`neighbourhoods`
+    works in the index's own spatial order (``index.sorted``, ``index.order[j]`` is the given
+    index of sorted point ``j``), which is what the local-model fits read from.
+    """
+
+    def __init__(self, points, *, leaf_size: int = LEAF_SIZE):
+        self.points = _as_points(points, "points")
+        if len(self.points) == 0:
+            raise ValueError("a point index needs at least one point")
+        self.order = spatial_order(self.points)
+        self.sorted = np.ascontiguousarray(self.points[self.order])
+        self.leaf_size = int(leaf_size)
+        self._tree = KDTree(self.sorted, leafsize=self.leaf_size)
+        self._tree32 = None
+        self._sorted32 = None
+        self._offset = None
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def nearest(self, query, *, max_distance: float | None = None, sorted_indices: bool = False):
+        """(distance, index) of every query point's nearest point, in the query's order.
+
+        Distances are float64 and exact; beyond ``max_distance`` (exclusive) the distance is inf
+        and the index -1.  ``sorted_indices`` returns indices into :attr:`sorted` instead of
+        into the points given."""
+        query = _as_points(query, "query")
+        n = len(query)
+        d = np.empty(n)
+        i = np.empty(n, dtype=np.int64)
+        if n == 0:
+            return d, i
+        order = spatial_order(query) if n >= SORT_MIN else None
+        q = query if order is None else query[order]
+        kw = {} if max_distance is None else {"distance_upper_bound": float(max_distance)}
+        dd, ii = self._tree.query(q, k=1, **kw)
+        ii = ii.astype(np.int64)
+        missing = ii >= len(self.points)
+        ii[missing] = -1
+        if not sorted_indices:
+            ii = np.where(missing, -1, self.order[np.maximum(ii, 0)])
+        if order is None:
+            d[:], i[:] = dd, ii
+        else:
+            d[order], i[order] = dd, ii
+        return d, i
+
+    def neighbourhoods(self, centres: np.ndarray, k: int, *, radius: float | None = None):
+        """The ``k`` nearest neighbours (within ``radius``, inclusive, when given) of the sorted
+        points ``centres`` (indices into :attr:`sorted`), from the single-precision tree.
+
+        Returns (distances (M, k) float32, neighbours (M, k) unsigned, indices into
+        :attr:`sorted`), nearest first; a missing neighbour has distance inf and index
+        ``len(self)``."""
+        if self._tree32 is None:
+            # single precision relative to the middle of the cloud keeps the most digits
+            lo, hi = self.sorted.min(axis=0), self.sorted.max(axis=0)
+            self._offset = (lo + hi) / 2.0
+            self._sorted32 = np.ascontiguousarray((self.sorted - self._offset).astype(np.float32))
+            self._tree32 = KDTree(self._sorted32, leafsize=self.leaf_size)
+        k = max(1, min(int(k), len(self.points)))
+        q = self._sorted32[np.asarray(centres, dtype=np.int64)]
+        if len(q) == 0:
+            return np.zeros((0, k), dtype=np.float32), np.zeros((0, k), dtype=np.uint32)
+        kw = {} if radius is None else {"distance_upper_bound": float(radius) * (1 + 1e-6)}
+        dist, nbr = self._tree32.query(q, k=k, **kw)
+        dist, nbr = dist.reshape(len(q), k), nbr.reshape(len(q), k)
+        if radius is not None:
+            # the bound above is loose by single-precision rounding; inclusive at the radius
+            far = dist > np.float32(radius * (1 + 1e-7))
+            dist[far] = np.inf
+            nbr[far] = len(self.points)
+        return dist, nbr
