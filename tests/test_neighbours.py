@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from bridgetwin_core.evaluation import PointIndex, compiled, quadric_distance  # noqa: F401
+from bridgetwin_core.evaluation import PointIndex, compiled, quadric_distance
 from bridgetwin_core.evaluation.neighbours import SORT_MIN, spatial_order
 
 
@@ -122,3 +122,16 @@ def test_without_numba_the_numpy_loops_run(tmp_path):
                          timeout=300)
     assert out.returncode == 0, out.stderr
     assert abs(float(out.stdout) - 0.004) < 2e-4
+
+
+def test_quadric_reuses_a_nearest_neighbour_search():
+    from bridgetwin_core.evaluation import nn_distance
+    ref = surface_cloud(5000, 5)
+    q = ref[::3] + 0.003
+    index = PointIndex(ref)
+    d, i = nn_distance(q, None, index=index, return_index=True)
+    got, nn = quadric_distance(q, None, k=12, index=index, nearest=(d, i), return_nn=True)
+    np.testing.assert_array_equal(got, quadric_distance(q, ref, k=12))
+    np.testing.assert_array_equal(nn, d)
+    with pytest.raises(ValueError, match="one distance and one index per query point"):
+        quadric_distance(q, None, k=12, index=index, nearest=(d[1:], i[1:]))

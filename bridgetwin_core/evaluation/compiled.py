@@ -13,29 +13,31 @@ their numpy versions, which the tests check give the same figures.
 
 from __future__ import annotations
 
-import math
+import importlib.util
 import os
 
 import numpy as np
 
-try:                                                         # pragma: no branch
-    if os.environ.get("BRIDGETWIN_NO_JIT", "") not in ("", "0"):
-        raise ImportError("disabled by BRIDGETWIN_NO_JIT")
-    import numba
-    from numba import njit, prange
-except ImportError:                                          # pragma: no cover (extension)
-    numba = None
+#: Whether the compiled loops are used: numba is installed and ``BRIDGETWIN_NO_JIT`` is not set
+#: (tests switch it off to check the numpy versions).
+ENABLED = (os.environ.get("BRIDGETWIN_NO_JIT", "") in ("", "0")
+           and importlib.util.find_spec("numba") is not None)
 
-#: Whether the compiled loops are used (tests switch it off to check the numpy versions).
-ENABLED = numba is not None
-
-#: Centres per block of the parallel fit (each thread takes whole blocks).
-FIT_BLOCK = 1024
+_loaded = None
 
 
 def available() -> bool:
     """True when the compiled loops are used."""
-    return ENABLED and numba is not None
+    return ENABLED
+
+
+def _kernels():
+    """The numba kernels module, imported (and its compiled code loaded from the cache) once."""
+    global _loaded
+    if _loaded is None:
+        from . import _jit
+        _loaded = _jit
+    return _loaded
 
 
 def voxel_order(points: np.ndarray, cells: int) -> np.ndarray:
@@ -46,7 +48,7 @@ def voxel_order(points: np.ndarray, cells: int) -> np.ndarray:
     if len(points) == 0:
         return np.zeros(0, dtype=np.int64)
     if available():
-        return _voxel_order(points, int(cells))
+        return _kernels().voxel_order(points, int(cells))
     lo = points.min(axis=0)
     size = max(float((points.max(axis=0) - lo).max()) / cells, 1e-9)
     c = np.minimum(np.floor((points - lo) / size).astype(np.int64), cells)
@@ -71,16 +73,17 @@ def fit_quadrics(ref: np.ndarray, ref_single: np.ndarray | None, dist: np.ndarra
     single = ref_single is not None
     r32 = ref_single if single else np.zeros((1, 3), dtype=np.float32)
     with _threads(workers):
-        _fit_all(np.ascontiguousarray(ref, dtype=np.float64), np.ascontiguousarray(r32), single,
-                 np.ascontiguousarray(dist), np.ascontiguousarray(nbr), g, axis, coef, valid)
+        _kernels().fit_all(np.ascontiguousarray(ref, dtype=np.float64), np.ascontiguousarray(r32),
+                           single, np.ascontiguousarray(dist), np.ascontiguousarray(nbr),
+                           g, axis, coef, valid)
     return g, axis, coef, valid
 
 
 def height_distances(query, model, g, axis, coef, valid, out) -> None:
     """Lower ``out`` (the plain nearest-neighbour distances) in place to the distance along the
     height axis from ``query[i]`` to its model ``model[i]``, where that model is valid."""
-    _height_all(np.ascontiguousarray(query, dtype=np.float64),
-                np.ascontiguousarray(model, dtype=np.int64), g, axis, coef, valid, out)
+    _kernels().height_all(np.ascontiguousarray(query, dtype=np.float64),
+                          np.ascontiguousarray(model, dtype=np.int64), g, axis, coef, valid, out)
 
 
 class _threads:
@@ -89,239 +92,15 @@ class _threads:
     def __init__(self, workers):
         self.n = None
         if workers is not None and workers > 0:
+            import numba
+            self.numba = numba
             self.n = max(1, min(int(workers), numba.config.NUMBA_NUM_THREADS))
 
     def __enter__(self):
         if self.n is not None:
-            self.old = numba.get_num_threads()
-            numba.set_num_threads(self.n)
+            self.old = self.numba.get_num_threads()
+            self.numba.set_num_threads(self.n)
 
     def __exit__(self, *exc):
         if self.n is not None:
-            numba.set_num_threads(self.old)
-
-
-if numba is not None:
-
-    @njit(cache=True)
-    def _voxel_order(points, cells):
-        n = len(points)
-        lo = points[0].copy()
-        hi = points[0].copy()
-        for i in range(n):
-            for c in range(3):
-                lo[c] = min(lo[c], points[i, c])
-                hi[c] = max(hi[c], points[i, c])
-        size = max(max(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]) / cells, 1e-9)
-        side = cells + 1
-        key = np.empty(n, dtype=np.int64)
-        count = np.zeros(side ** 3 + 1, dtype=np.int64)
-        for i in range(n):
-            k = 0
-            for c in range(3):
-                f = (points[i, c] - lo[c]) / size
-                j = int(f) if f < cells else cells          # (not NaN: f >= 0 holds)
-                k = k * side + (j if f >= 0 else 0)
-            key[i] = k
-            count[k + 1] += 1
-        for j in range(side ** 3):
-            count[j + 1] += count[j]
-        out = np.empty(n, dtype=np.int64)
-        for i in range(n):
-            k = key[i]
-            out[count[k]] = i
-            count[k] += 1
-        return out
-
-    @njit(cache=True, inline="always")
-    def _smallest_eigenvector(cxx, cyy, czz, cxy, cxz, cyz, out):
-        # the closed form of quadric._smallest_eigenvector, one matrix at a time
-        q = (cxx + cyy + czz) / 3.0
-        p1 = cxy * cxy + cxz * cxz + cyz * cyz
-        p2 = (cxx - q) ** 2 + (cyy - q) ** 2 + (czz - q) ** 2 + 2.0 * p1
-        p = math.sqrt(p2 / 6.0)
-        if not p > 0.0:
-            out[0] = out[1] = out[2] = np.nan
-            return
-        bxx, byy, bzz = (cxx - q) / p, (cyy - q) / p, (czz - q) / p
-        bxy, bxz, byz = cxy / p, cxz / p, cyz / p
-        det = bxx * (byy * bzz - byz * byz) - bxy * (bxy * bzz - byz * bxz) \
-            + bxz * (bxy * byz - byy * bxz)
-        phi = math.acos(min(max(det / 2.0, -1.0), 1.0)) / 3.0
-        lam = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
-        r = ((cxx - lam, cxy, cxz), (cxy, cyy - lam, cyz), (cxz, cyz, czz - lam))
-        best = -1.0
-        for a, b in ((0, 1), (0, 2), (1, 2)):
-            x0, y0, z0 = r[a]
-            x1, y1, z1 = r[b]
-            vx, vy, vz = y0 * z1 - z0 * y1, z0 * x1 - x0 * z1, x0 * y1 - y0 * x1
-            nn = vx * vx + vy * vy + vz * vz
-            if nn > best:
-                best = nn
-                out[0], out[1], out[2] = vx, vy, vz
-        s = math.sqrt(best)
-        out[0] /= s
-        out[1] /= s
-        out[2] /= s
-
-    @njit(cache=True, inline="always")
-    def _residual(A, x, b, out):
-        for r in range(6):
-            acc = 0.0
-            for c in range(6):
-                acc += A[r, c] * x[c]
-            out[r] = acc - b[r]
-
-    @njit(cache=True)
-    def _fit_one(i, ref, ref32, single, dist, nbr, xs, nrm, A, b, x, gr, hd, Ah, zero,
-                 g, axis, coef, valid):
-        K = nbr.shape[1]
-        cnt = 0
-        gx = gy = gz = 0.0
-        for j in range(K):
-            if not math.isfinite(dist[i, j]):
-                break
-            t = nbr[i, j]
-            gx += ref[t, 0]
-            gy += ref[t, 1]
-            gz += ref[t, 2]
-            cnt += 1
-        c = float(max(cnt, 1))
-        gx, gy, gz = gx / c, gy / c, gz / c
-        g[i, 0], g[i, 1], g[i, 2] = gx, gy, gz
-        gx32, gy32, gz32 = np.float32(gx), np.float32(gy), np.float32(gz)
-        cxx = cyy = czz = cxy = cxz = cyz = 0.0
-        for j in range(cnt):
-            t = nbr[i, j]
-            if single:                       # CloudCompare: single-precision centring
-                px = np.float64(ref32[t, 0] - gx32)
-                py = np.float64(ref32[t, 1] - gy32)
-                pz = np.float64(ref32[t, 2] - gz32)
-            else:
-                px, py, pz = ref[t, 0] - gx, ref[t, 1] - gy, ref[t, 2] - gz
-            xs[j, 0], xs[j, 1], xs[j, 2] = px, py, pz
-            cxx += px * px
-            cyy += py * py
-            czz += pz * pz
-            cxy += px * py
-            cxz += px * pz
-            cyz += py * pz
-        _smallest_eigenvector(cxx, cyy, czz, cxy, cxz, cyz, nrm)
-        nx, ny, nz = nrm[0] ** 2, nrm[1] ** 2, nrm[2] ** 2
-        if nx > ny:
-            ax = 0 if nx > nz else 2
-        else:
-            ax = 1 if ny > nz else 2
-        axis[i] = ax
-        iu = (1, 2, 0)[ax]
-        iv = (2, 0, 1)[ax]
-        su = sv = suu = suv = svv = suuu = suuv = suvv = svvv = 0.0
-        s40 = s31 = s22 = s13 = s04 = sh = shu = shv = shuu = shuv = shvv = lmax2 = 0.0
-        for j in range(cnt):
-            u, v, h = xs[j, iu], xs[j, iv], xs[j, ax]
-            uu, uv, vv = u * u, u * v, v * v
-            if single:                       # CloudCompare's single-precision design matrix
-                uu, uv, vv = np.float64(np.float32(uu)), np.float64(np.float32(uv)), \
-                    np.float64(np.float32(vv))
-            su += u
-            sv += v
-            suu += uu
-            suv += uv
-            svv += vv
-            suuu += uu * u
-            suuv += uu * v
-            suvv += u * vv
-            svvv += vv * v
-            s40 += uu * uu
-            s31 += uu * uv
-            s22 += uu * vv
-            s13 += uv * vv
-            s04 += vv * vv
-            sh += h
-            shu += h * u
-            shv += h * v
-            shuu += h * uu
-            shuv += h * uv
-            shvv += h * vv
-            lmax2 = max(lmax2, uu, vv, h * h)
-        A[0, 0] = cnt
-        A[1, 0], A[1, 1] = su, suu
-        A[2, 0], A[2, 1], A[2, 2] = sv, suv, svv
-        A[3, 0], A[3, 1], A[3, 2], A[3, 3] = suu, suuu, suuv, s40
-        A[4, 0], A[4, 1], A[4, 2], A[4, 3], A[4, 4] = suv, suuv, suvv, s31, s22
-        A[5, 0], A[5, 1], A[5, 2], A[5, 3], A[5, 4], A[5, 5] = svv, suvv, svvv, s22, s13, s04
-        for r in range(6):
-            for q in range(r):
-                A[q, r] = A[r, q]
-        b[0], b[1], b[2], b[3], b[4], b[5] = sh, shu, shv, shuu, shuv, shvv
-        # CloudCompare's conjugate gradient from the LS plane, stopped at 1e-8 of the largest
-        # squared centred coordinate (see quadric._solve_cg6)
-        nu, nv, nh = nrm[iu], nrm[iv], nrm[ax]
-        for r in range(6):
-            x[r] = 0.0
-        x[1] = -nu / nh if nh != 0.0 else np.nan
-        x[2] = -nv / nh if nh != 0.0 else np.nan
-        if x[1] == 0.0 and x[2] == 0.0:
-            x[0] = 1.0
-        thr = lmax2 * 1e-8
-        _residual(A, x, b, gr)
-        for r in range(6):
-            hd[r] = gr[r]
-        for _ in range(1500):
-            _residual(A, hd, zero, Ah)
-            d = e = f = 0.0
-            for r in range(6):
-                d += hd[r] * gr[r]
-                e += hd[r] * Ah[r]
-                f += gr[r] * gr[r]
-            step = d / e
-            for r in range(6):
-                x[r] -= hd[r] * step
-            _residual(A, x, b, gr)
-            e = 0.0
-            for r in range(6):
-                e += gr[r] * gr[r]
-            beta = e / f
-            for r in range(6):
-                hd[r] = gr[r] + hd[r] * beta
-            if not (e / 6.0 >= thr and math.isfinite(e)):
-                break
-        ok = math.isfinite(nrm[0]) and cnt >= 6 and dist[i, max(cnt - 1, 0)] > 0.0
-        for r in range(6):
-            coef[i, r] = x[r]
-            ok = ok and math.isfinite(x[r])
-        valid[i] = ok
-
-    @njit(cache=True, parallel=True)
-    def _fit_all(ref, ref32, single, dist, nbr, g, axis, coef, valid):
-        m, K = nbr.shape
-        blocks = (m + FIT_BLOCK - 1) // FIT_BLOCK
-        for blk in prange(blocks):
-            xs = np.empty((K, 3))
-            nrm = np.empty(3)
-            A = np.empty((6, 6))
-            b = np.empty(6)
-            x = np.empty(6)
-            gr = np.empty(6)
-            hd = np.empty(6)
-            Ah = np.empty(6)
-            zero = np.zeros(6)
-            for i in range(blk * FIT_BLOCK, min(m, (blk + 1) * FIT_BLOCK)):
-                _fit_one(i, ref, ref32, single, dist, nbr, xs, nrm, A, b, x, gr, hd, Ah, zero,
-                         g, axis, coef, valid)
-
-    @njit(cache=True, parallel=True)
-    def _height_all(query, model, g, axis, coef, valid, out):
-        for i in prange(len(query)):
-            j = model[i]
-            if not valid[j]:
-                continue
-            ax = axis[j]
-            h = query[i, ax] - g[j, ax]
-            u = query[i, (1, 2, 0)[ax]] - g[j, (1, 2, 0)[ax]]
-            v = query[i, (2, 0, 1)[ax]] - g[j, (2, 0, 1)[ax]]
-            z = coef[j, 0] + coef[j, 1] * u + coef[j, 2] * v + coef[j, 3] * u * u \
-                + coef[j, 4] * u * v + coef[j, 5] * v * v
-            dm = abs(h - z)
-            if dm < out[i]:
-                out[i] = dm
+            self.numba.set_num_threads(self.old)

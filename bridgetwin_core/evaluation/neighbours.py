@@ -64,9 +64,18 @@ class PointIndex:
         self._tree32 = None
         self._sorted32 = None
         self._offset = None
+        self._rank = None
 
     def __len__(self) -> int:
         return len(self.points)
+
+    @property
+    def rank(self) -> np.ndarray:
+        """Where each given point sits in :attr:`sorted` (the inverse of :attr:`order`)."""
+        if self._rank is None:
+            self._rank = np.empty(len(self.order), dtype=np.int64)
+            self._rank[self.order] = np.arange(len(self.order))
+        return self._rank
 
     def nearest(self, query, *, max_distance: float | None = None, sorted_indices: bool = False):
         """(distance, index) of every query point's nearest point, in the query's order.

@@ -158,7 +158,7 @@ def evaluate(ifc_path, real: ClusterSet, *, truth_dir=None, radius: float = 0.3,
     report(progress, "sampling the model", 1.0)
     index_real = PointIndex(real_p)
     index_model = PointIndex(samples)
-    m2r_nn = nn_distance(samples, None, index=index_real)
+    m2r_nn, m_nearest = nn_distance(samples, None, index=index_real, return_index=True)
     r2m_nn, r_nearest = nn_distance(real_p, None, index=index_model, return_index=True)
     r_comp = s_comp[r_nearest]
     t["nearest_neighbour"] = time.perf_counter() - t1
@@ -166,9 +166,11 @@ def evaluate(ifc_path, real: ClusterSet, *, truth_dir=None, radius: float = 0.3,
     t1 = time.perf_counter()
     mn = max_neighbours or MAX_NEIGHBOURS
     m2r_q = quadric_distance(samples, real_p, radius=radius, k=k, max_neighbours=mn, index=index_real,
-                             progress=progress, stage="quadric model->real")
+                             nearest=(m2r_nn, m_nearest), progress=progress,
+                             stage="quadric model->real")
     r2m_q = quadric_distance(real_p, samples, radius=radius, k=k, max_neighbours=mn, index=index_model,
-                             progress=progress, stage="quadric real->model")
+                             nearest=(r2m_nn, r_nearest), progress=progress,
+                             stage="quadric real->model")
     t["quadric"] = time.perf_counter() - t1
 
     t1 = time.perf_counter()

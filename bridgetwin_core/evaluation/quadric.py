@@ -27,8 +27,8 @@ FIT_BATCH = 131072
 CHUNK = 16384
 
 #: A spherical neighbourhood is first gathered with this many nearest points, then 4x more
-#: where the sphere holds more, up to the cap.
-SPHERE_FIRST = 16
+#: where the sphere holds more, up to the cap (32: the default cap costs a single search).
+SPHERE_FIRST = 32
 
 
 def _select_uvh(x0, x1, x2, axis):
@@ -220,7 +220,7 @@ def _height_distance(p: np.ndarray, g: np.ndarray, axis: np.ndarray, coef: np.nd
 
 def quadric_distance(query, ref, *, radius: float | None = 0.3, k: int | None = None,
                      max_neighbours: int = MAX_NEIGHBOURS, index: PointIndex | None = None,
-                     return_nn: bool = False, workers: int = -1, progress=None,
+                     nearest=None, return_nn: bool = False, workers: int = -1, progress=None,
                      stage: str = "quadric distances", exact_fit: bool = False):
     """CloudCompare's cloud-to-cloud distance with a local quadric model (``-MODEL HF``).
 
@@ -248,9 +248,11 @@ def quadric_distance(query, ref, *, radius: float | None = 0.3, k: int | None = 
     scan, and a quadric over the 32 nearest of them is the same local surface for all but strongly
     curved parts; pass a larger ``max_neighbours`` to get closer to CloudCompare's full sphere.
 
-    ``index`` may be a prebuilt :class:`PointIndex` of ``ref`` (``ref`` is then not read).  The
-    neighbour searches run on all cores (OpenMP); ``workers`` sets the threads of the compiled
-    fits (-1: all).  ``return_nn`` also returns the plain nearest-neighbour distances.
+    ``index`` may be a prebuilt :class:`PointIndex` of ``ref`` (``ref`` is then not read), and
+    ``nearest`` the (distances, indices) that ``nn_distance(query, ref, index=index,
+    return_index=True)`` gave, to skip that search.  The neighbour searches run on all cores
+    (OpenMP); ``workers`` sets the threads of the compiled fits (-1: all).  ``return_nn`` also
+    returns the plain nearest-neighbour distances.
     """
     query = _as_points(query, "query")
     if k is None and (radius is None or radius <= 0):
@@ -258,7 +260,13 @@ def quadric_distance(query, ref, *, radius: float | None = 0.3, k: int | None = 
     if index is None:
         index = PointIndex(ref)
     report(progress, stage, 0.0)
-    d_nn, nearest = index.nearest(query, sorted_indices=True)
+    if nearest is None:
+        d_nn, nearest = index.nearest(query, sorted_indices=True)
+    else:
+        d_nn, i_nn = (np.asarray(a) for a in nearest)
+        if d_nn.shape != (len(query),) or i_nn.shape != (len(query),):
+            raise ValueError("nearest must hold one distance and one index per query point")
+        nearest = index.rank[i_nn]
     report(progress, stage, 0.2)
     # one model per distinct nearest point, fitted in the index's spatial order
     used = np.zeros(len(index), dtype=bool)
@@ -317,6 +325,9 @@ def _neighbourhoods(index: PointIndex, centres: np.ndarray, k: int | None, radiu
     while len(rows):
         dist, nbr = index.neighbourhoods(centres[rows], kk, radius=radius)
         full = np.isfinite(dist[:, -1]) if kk < cap else np.zeros(len(rows), dtype=bool)
+        if not full.any():
+            yield rows, dist, nbr
+            return
         done = ~full
         if done.any():
             yield rows[done], dist[done], nbr[done]
