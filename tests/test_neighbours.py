@@ -135,3 +135,25 @@ def test_quadric_reuses_a_nearest_neighbour_search():
     np.testing.assert_array_equal(nn, d)
     with pytest.raises(ValueError, match="one distance and one index per query point"):
         quadric_distance(q, None, k=12, index=index, nearest=(d[1:], i[1:]))
+
+
+@pytest.mark.parametrize("jit", [True, False])
+def test_degenerate_neighbourhoods_give_finite_distances(jit, monkeypatch):
+    monkeypatch.setattr(compiled, "ENABLED", jit and compiled.ENABLED)
+    rng = np.random.default_rng(6)
+    spots = np.stack(np.meshgrid(np.arange(5.0), np.arange(5.0), [0.0, 1.0]), -1).reshape(-1, 3)
+    dup = np.repeat(spots * 0.2, 20, axis=0)                 # 20 copies of each point, 0.2 m apart
+    line = np.column_stack([np.linspace(0, 1, 500), np.zeros(500), np.zeros(500)]) + [3, 0, 0]
+    plane = np.stack(np.meshgrid(np.linspace(0, 1, 30), np.linspace(0, 1, 30), [0.0]), -1)
+    ref = np.concatenate([dup, line, plane.reshape(-1, 3) + [6, 0, 0]])
+    q = ref + rng.normal(0, 0.01, ref.shape)
+    for mode in (dict(k=12), dict(radius=0.05), dict(k=12, exact_fit=True)):
+        d, nn = quadric_distance(q, ref, return_nn=True, **mode)
+        assert np.all(np.isfinite(d)) and np.all(d <= nn + 1e-12)
+        # a neighbourhood of copies of one point has no surface: the plain NN distance
+        np.testing.assert_array_equal(d[:len(dup)], nn[:len(dup)])
+        # the plane is measured along its normal
+        on_plane = slice(len(dup) + len(line), None)
+        inner = np.all((ref[on_plane] > [6.1, 0.1, -1]) & (ref[on_plane] < [6.9, 0.9, 1]), axis=1)
+        err = np.abs(d[on_plane][inner] - np.abs(q[on_plane][inner, 2]))
+        assert np.median(err) < 1e-3

@@ -1,5 +1,8 @@
 """The numba kernels behind :mod:`.compiled` (imported only when first needed: numba takes
-~0.4 s to import, which the commands that never measure C2C should not pay)."""
+~0.4 s to import, which the commands that never measure C2C should not pay).
+
+All use numpy's error model: a division by zero in a degenerate neighbourhood gives inf or NaN
+(and then no model), as in the numpy loops, instead of raising."""
 
 import math
 
@@ -10,7 +13,7 @@ from numba import njit, prange
 FIT_BLOCK = 1024
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def voxel_order(points, cells):
     n = len(points)
     lo = points[0].copy()
@@ -40,7 +43,7 @@ def voxel_order(points, cells):
         count[k] += 1
     return out
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _smallest_eigenvector(cxx, cyy, czz, cxy, cxz, cyz, out):
     # the closed form of quadric._smallest_eigenvector, one matrix at a time
     q = (cxx + cyy + czz) / 3.0
@@ -71,7 +74,7 @@ def _smallest_eigenvector(cxx, cyy, czz, cxy, cxz, cyz, out):
     out[1] /= s
     out[2] /= s
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _residual(A, x, b, out):
     for r in range(6):
         acc = 0.0
@@ -79,7 +82,7 @@ def _residual(A, x, b, out):
             acc += A[r, c] * x[c]
         out[r] = acc - b[r]
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _fit_one(i, ref, ref32, single, dist, nbr, xs, nrm, A, b, x, gr, hd, Ah, zero,
              g, axis, coef, valid):
     K = nbr.shape[1]
@@ -199,7 +202,7 @@ def _fit_one(i, ref, ref32, single, dist, nbr, xs, nrm, A, b, x, gr, hd, Ah, zer
         ok = ok and math.isfinite(x[r])
     valid[i] = ok
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def fit_all(ref, ref32, single, dist, nbr, g, axis, coef, valid):
     m, K = nbr.shape
     blocks = (m + FIT_BLOCK - 1) // FIT_BLOCK
@@ -217,7 +220,7 @@ def fit_all(ref, ref32, single, dist, nbr, g, axis, coef, valid):
             _fit_one(i, ref, ref32, single, dist, nbr, xs, nrm, A, b, x, gr, hd, Ah, zero,
                      g, axis, coef, valid)
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, error_model="numpy", parallel=True)
 def height_all(query, model, g, axis, coef, valid, out):
     for i in prange(len(query)):
         j = model[i]
