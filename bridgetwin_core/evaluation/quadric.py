@@ -27,8 +27,8 @@ FIT_BATCH = 131072
 CHUNK = 16384
 
 #: A spherical neighbourhood is first gathered with this many nearest points, then 4x more
-#: where the sphere holds more, up to the cap (32: the default cap costs a single search).
-SPHERE_FIRST = 32
+#: where the sphere holds more, up to the cap (a cap of up to twice this: one search of the cap).
+SPHERE_FIRST = 16
 
 
 def _select_uvh(x0, x1, x2, axis):
@@ -314,14 +314,15 @@ def _neighbourhoods(index: PointIndex, centres: np.ndarray, k: int | None, radiu
     """(rows of ``centres``, distances, neighbours) groups: the ``k`` nearest of each centre, or
     its spherical neighbourhood, gathered adaptively (:data:`SPHERE_FIRST` nearest, then 4x more
     only where the sphere holds more, up to ``max_neighbours``), so that a large cap costs little
-    where it is not hit."""
+    where it is not hit (a 5 cm sphere in a 1 M point scan of 1000 m2: 1.15 s with 16 first,
+    1.38 s with 32)."""
     if k is not None:
         dist, nbr = index.neighbourhoods(centres, k)
         yield np.arange(len(centres)), dist, nbr
         return
     cap = max(1, min(int(max_neighbours), len(index)))
     rows = np.arange(len(centres))
-    kk = min(cap, SPHERE_FIRST)
+    kk = cap if cap <= 2 * SPHERE_FIRST else SPHERE_FIRST
     while len(rows):
         dist, nbr = index.neighbourhoods(centres[rows], kk, radius=radius)
         full = np.isfinite(dist[:, -1]) if kk < cap else np.zeros(len(rows), dtype=bool)
