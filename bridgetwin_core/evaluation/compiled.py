@@ -1,8 +1,9 @@
 """The evaluation's compiled loops (numba), with numpy equivalents where numba is missing.
 
 Three loops are too fine-grained for whole-array numpy to be fast: the voxel-by-voxel order of a
-cloud (:func:`voxel_order`, a counting sort), CloudCompare's quadric fit to each neighbourhood (:func:`fit_quadrics`)
-and the height distance of every compared point to its model (:func:`height_distances`).  numba
+cloud (:func:`voxel_order`, a counting sort), CloudCompare's quadric fit to each neighbourhood
+(:func:`fit_quadrics`) and the height distance of every compared point to its model
+(:func:`height_distances`).  numba
 compiles them once (cached on disk next to this file, or in numba's user cache) and runs the fits
 on every core; on 1 M x 1 M points the fits take ~0.3 s against ~2.5 s for the numpy version.
 
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import warnings
 
 import numpy as np
 
@@ -27,7 +29,15 @@ _loaded = None
 
 
 def available() -> bool:
-    """True when the compiled loops are used."""
+    """True when the compiled loops are used (the first call imports numba: a numba that is
+    installed but cannot load leaves the numpy loops in use, with a warning)."""
+    global ENABLED
+    if ENABLED and _loaded is None:
+        try:
+            _kernels()
+        except Exception as exc:                                 # pragma: no cover
+            ENABLED = False
+            warnings.warn(f"numba cannot be loaded ({exc}); using the numpy loops", stacklevel=2)
     return ENABLED
 
 
