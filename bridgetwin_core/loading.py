@@ -396,7 +396,7 @@ def _split_labelled(xyz: np.ndarray, fields: dict, where: str, mapping: dict, la
                             f"of the mapping do not occur in field {name!r}")
 
     direction = principal_horizontal_direction(xyz)
-    clusters = []
+    instances: dict[str, list[np.ndarray]] = {}
     for i, lab in enumerate(sorted(by_label, key=LABELS.index)):
         report(progress, "separating instances", i / max(1, len(by_label)))
         sel = np.flatnonzero(np.isin(inv, by_label[lab]))
@@ -414,17 +414,91 @@ def _split_labelled(xyz: np.ndarray, fields: dict, where: str, mapping: dict, la
             continue
         order = np.argsort(comp, kind="stable")
         starts = np.concatenate([[0], np.cumsum(sizes)])
-        groups = [order[starts[k]:starts[k + 1]] for k in keep]
+        instances[lab] = [pts[order[starts[k]:starts[k + 1]]] for k in keep]
+    if "girder" in instances and "piercap" in instances:
+        before = len(instances["girder"])
+        instances["girder"] = split_girders_at_caps(instances["girder"], instances["piercap"],
+                                                    min_points=min_points)
+        if len(instances["girder"]) > before:
+            warnings_out.append(
+                f"{where}: girder: {before} connected group(s) ran over a pier cap and were cut "
+                f"there into {len(instances['girder'])} girders (one per span)")
+    clusters = []
+    for lab, groups in instances.items():
         # order the instances along the cloud's principal horizontal direction (ties: by x, y, z)
-        cents = np.array([pts[g].mean(axis=0) for g in groups])
+        cents = np.array([g.mean(axis=0) for g in groups])
         s = cents @ direction
         rank = np.lexsort((cents[:, 2], cents[:, 1], cents[:, 0], np.round(s, 6)))
         values_text = ",".join(_fmt_value(u[j]) for j in by_label[lab])
         for k, r in enumerate(rank, start=1):
-            clusters.append(Cluster(label=lab, name=f"{lab}_{k}", points=pts[groups[r]],
+            clusters.append(Cluster(label=lab, name=f"{lab}_{k}", points=groups[r],
                                     source=f"{where} [{name}={values_text}]"))
     report(progress, "separating instances", 1.0)
     return clusters
+
+
+#: A girder group is cut at a pier cap only when it runs on at least this far (m) beyond the cap
+#: on both sides (a girder that ends on the cap reaches into it by its bearing length).
+CAP_OVERHANG = 1.0
+
+#: The joint between two girder ends is a run without points along the girder axis at least this
+#: long (m), and at least :data:`JOINT_SPACINGS` times the mean point spacing there (so that a
+#: sparse scan's random holes are not taken for one).
+JOINT_MIN = 0.02
+JOINT_SPACINGS = 10
+
+
+def split_girders_at_caps(girders: list[np.ndarray], caps: list[np.ndarray], *,
+                          min_points: int = 30) -> list[np.ndarray]:
+    """Cut girder point groups that run over a pier cap into one group per span.
+
+    In a labelled cloud the girders of consecutive spans meet over the caps a few centimetres
+    apart, closer than any sensible ``--gap``, so connected components join them.  A precast girder
+    spans from support to support: a group whose extent along its own axis covers a cap's extent
+    with at least :data:`CAP_OVERHANG` to spare on both sides, and sits on the cap (overlapping it
+    across the girder, its underside within 1.5 m of the cap top), is cut at the joint between
+    the girder ends (the widest run without points along the axis within the cap, see
+    :func:`_joint`), or at the cap's middle when there is none.  Pieces of fewer than ``min_points`` points are dropped.
+    """
+    out: list[np.ndarray] = []
+    todo = [np.asarray(g) for g in girders]
+    while todo:
+        g = todo.pop()
+        axis = principal_horizontal_direction(g)
+        perp = np.array([-axis[1], axis[0], 0.0])
+        s, t = g @ axis, g @ perp
+        cut = None
+        for c in caps:
+            sc, tc = c @ axis, c @ perp
+            if not (sc.min() > s.min() + CAP_OVERHANG and sc.max() < s.max() - CAP_OVERHANG):
+                continue
+            if tc.max() < t.min() or tc.min() > t.max():
+                continue                                  # beside the girder, not under it
+            on = (s >= sc.min()) & (s <= sc.max())
+            if not on.any() or abs(float(g[on, 2].min()) - float(c[:, 2].max())) > 1.5:
+                continue                                  # not resting on this cap
+            cut = _joint(s, float(sc.min()), float(sc.max()))
+            break
+        if cut is None:
+            out.append(g)
+            continue
+        for piece in (g[s < cut], g[s >= cut]):
+            if len(piece) >= min_points:
+                todo.append(piece)
+    return out
+
+
+def _joint(s: np.ndarray, lo: float, hi: float) -> float:
+    """Where along [lo, hi] the points at positions ``s`` have their joint: the middle of the
+    widest run without points, if it is long enough to be one (:data:`JOINT_MIN`,
+    :data:`JOINT_SPACINGS`), else the middle of [lo, hi]."""
+    x = np.sort(s[(s >= lo) & (s <= hi)])
+    if len(x) >= 2:
+        run = np.diff(x)
+        k = int(np.argmax(run))
+        if run[k] >= max(JOINT_MIN, JOINT_SPACINGS * (hi - lo) / len(x)):
+            return float(x[k] + run[k] / 2.0)
+    return (lo + hi) / 2.0
 
 
 def _to_metres(xyz: np.ndarray, units: str) -> np.ndarray:

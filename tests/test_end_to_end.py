@@ -64,6 +64,32 @@ def test_pier_classes_and_girder_types_match_the_truth(mini):
         assert e.psets["Pset_GirderProperties"]["GirderType"] == truth[e.cluster]["section"]
 
 
+def test_one_labelled_las_cloud_twins_like_the_cluster_folder(mini, tmp_path):
+    """The same scan as one classified LAS file: the girders of consecutive spans, which touch
+    over the caps, come out one per span as in the folder, with the same sections."""
+    import laspy
+    _, clusters, model, _ = mini
+    code = {"slab": 1, "piercap": 2, "pier": 3, "girder": 4}
+    xyz = np.concatenate([c.points for c in clusters]) + clusters.origin
+    header = laspy.LasHeader(point_format=1, version="1.4")
+    header.scales, header.offsets = [0.0005] * 3, np.floor(xyz.min(axis=0))
+    las = laspy.LasData(header)
+    las.x, las.y, las.z = xyz.T
+    las.classification = np.concatenate([np.full(c.n_points, code[c.label]) for c in clusters])
+    las.write(tmp_path / "scan.las")
+    labelled = load_clusters(tmp_path / "scan.las", labels="1=slab,2=piercap,3=pier,4=girder")
+    assert {lab: len(labelled.by_label(lab)) for lab in code} == \
+        {lab: len(clusters.by_label(lab)) for lab in code}
+    again = twin(labelled)
+
+    def sections(m):
+        return sorted((round(float(e.psets["Pset_GirderProperties"]["Length"]), 1),
+                       e.psets["Pset_GirderProperties"]["GirderType"]) for e in m.by_kind("girder"))
+    got, want = sections(again), sections(model)
+    assert [t for _, t in got] == [t for _, t in want]
+    np.testing.assert_allclose([x for x, _ in got], [x for x, _ in want], atol=0.3)
+
+
 def test_georeferenced_bridge_keeps_its_origin_in_the_ifc(tmp_path):
     bridge = synth.build_bridge("georef", 0)
     assert bridge.origin[0] > 1e5 and bridge.origin[1] > 1e6

@@ -12,7 +12,7 @@ from bridgetwin_core.errors import Cancelled
 from bridgetwin_core.formats.ply import write_ply
 from bridgetwin_core.loading import (UNITS, connected_components, format_cluster_table, load_clusters,
                                      parse_cluster_name, parse_label_mapping,
-                                     principal_horizontal_direction)
+                                     principal_horizontal_direction, split_girders_at_caps)
 
 RNG = np.random.default_rng(7)
 
@@ -140,6 +140,53 @@ def test_labelled_las_split_into_ordered_instances(tmp_path, direction):
     assert (np.diff(along) * sign > 0).all()
     assert [(s.label, s.n_points) for s in cs.skipped] == [("abutment", 200)]
     assert "classification=2" in piers[0].source
+
+
+def _girder_line(ends, joint=0.05, cap_z=(4.0, 5.0), caps=None):
+    """Girders end to end along x (a ``joint`` apart at each inner support), each a 0.6 x 1 m box
+    on top of a pier cap 1.2 m long and 6 m across at every inner support (or at ``caps``)."""
+    girders, caps_out = [], []
+    for a, b in zip(ends[:-1], ends[1:]):
+        girders.append(box([a + joint / 2, -0.3, cap_z[1]], [b - joint / 2, 0.3, cap_z[1] + 1.0],
+                           int(300 * (b - a))))
+    for x in (ends[1:-1] if caps is None else caps):
+        caps_out.append(box([x - 0.6, -3, cap_z[0]], [x + 0.6, 3, cap_z[1]], 800))
+    return girders, caps_out
+
+
+@pytest.mark.parametrize("joint", [0.05, 0.0])
+def test_labelled_girders_of_consecutive_spans_are_cut_over_the_caps(tmp_path, joint):
+    girders, caps = _girder_line([0.0, 12.0, 27.0, 38.0], joint=joint)
+    xyz = np.concatenate(girders + caps)
+    cls = np.concatenate([np.full(len(g), 4) for g in girders] + [np.full(len(c), 2) for c in caps])
+    p = write_las(tmp_path / "girders.las", xyz, cls)
+    cs = load_clusters(p, labels="2=piercap,4=girder", gap=0.3)
+    got = cs.by_label("girder")
+    assert len(got) == 3 and len(cs.by_label("piercap")) == 2
+    lo = sorted(float(c.points[:, 0].min() + cs.origin[0]) for c in got)
+    hi = sorted(float(c.points[:, 0].max() + cs.origin[0]) for c in got)
+    np.testing.assert_allclose(lo, [0, 12, 27], atol=0.05)
+    np.testing.assert_allclose(hi, [12, 27, 38], atol=0.05)
+    assert sum(c.n_points for c in got) == sum(len(g) for g in girders)
+    assert any("cut there into 3 girders" in w for w in cs.warnings)
+
+
+def test_girders_are_not_cut_where_they_end_on_a_cap_or_pass_high_above_it():
+    # one girder ending on a cap at each end: nothing to cut
+    g, _ = _girder_line([0.0, 12.0])
+    caps = [box([-0.6, -3, 4], [0.6, 3, 5], 800), box([11.4, -3, 4], [12.6, 3, 5], 800)]
+    assert len(split_girders_at_caps(g, caps)) == 1
+    # a cap 6 m below a girder that passes over it (another structure): not its support
+    low = [box([5.4, -3, -2], [6.6, 3, -1], 800)]
+    assert len(split_girders_at_caps(g, low)) == 1
+    # beside the girder, not under it
+    aside = [box([5.4, 2, 4], [6.6, 6, 5], 800)]
+    assert len(split_girders_at_caps(g, aside)) == 1
+    # under its middle: cut at the cap's middle when no joint shows
+    mid = [box([5.4, -3, 4], [6.6, 3, 5], 800)]
+    pieces = split_girders_at_caps(g, mid)
+    assert len(pieces) == 2
+    np.testing.assert_allclose(sorted(p[:, 0].max() for p in pieces)[0], 6.0, atol=0.03)
 
 
 def test_labelled_cloud_mapping_forms_and_unmapped_values(tmp_path):
