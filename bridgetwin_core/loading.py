@@ -415,14 +415,14 @@ def _split_labelled(xyz: np.ndarray, fields: dict, where: str, mapping: dict, la
         order = np.argsort(comp, kind="stable")
         starts = np.concatenate([[0], np.cumsum(sizes)])
         instances[lab] = [pts[order[starts[k]:starts[k + 1]]] for k in keep]
-    if "girder" in instances and "piercap" in instances:
+    if "girder" in instances:
         before = len(instances["girder"])
-        instances["girder"] = split_girders_at_caps(instances["girder"], instances["piercap"],
-                                                    min_points=min_points)
+        instances["girder"] = split_girder_groups(instances["girder"], instances.get("piercap", []),
+                                                  min_points=min_points)
         if len(instances["girder"]) > before:
             warnings_out.append(
-                f"{where}: girder: {before} connected group(s) ran over a pier cap and were cut "
-                f"there into {len(instances['girder'])} girders (one per span)")
+                f"{where}: girder: {before} connected group(s) held girders side by side or of "
+                f"consecutive spans and were cut into {len(instances['girder'])} girders")
     clusters = []
     for lab, groups in instances.items():
         # order the instances along the cloud's principal horizontal direction (ties: by x, y, z)
@@ -447,45 +447,114 @@ CAP_OVERHANG = 1.0
 JOINT_MIN = 0.02
 JOINT_SPACINGS = 10
 
+#: Girders side by side are cut apart along a band at least this wide (m), along their axis,
+#: where the points projected across the axis are at most :data:`SIDE_SPARSE` of the usual
+#: density (stray and mislabelled points) over the whole length: one girder's cross-section
+#: (webs, flanges, soffit) projects without such a hole.
+SIDE_GAP = 0.2
+SIDE_SPARSE = 0.02
 
-def split_girders_at_caps(girders: list[np.ndarray], caps: list[np.ndarray], *,
-                          min_points: int = 30) -> list[np.ndarray]:
-    """Cut girder point groups that run over a pier cap into one group per span.
+#: Bin (m) of the across-axis histograms, and the search for the girders' axis around the
+#: group's principal direction (degrees): the principal direction of several girders whose ends
+#: are staggered (a skewed or curved support line) is a few degrees off their axis.
+SIDE_BIN = 0.02
+AXIS_SEARCH = 8.0
+AXIS_STEP = 0.25
+
+#: A group must be at least this many times longer than wide to be cut side by side (else its own
+#: principal direction need not be the girders' axis).
+SIDE_ELONGATION = 1.3
+
+
+def split_girder_groups(girders: list[np.ndarray], caps: list[np.ndarray], *,
+                        min_points: int = 30) -> list[np.ndarray]:
+    """Cut the girder point groups that connected components joined into one group per girder.
 
     In a labelled cloud the girders of consecutive spans meet over the caps a few centimetres
-    apart, closer than any sensible ``--gap``, so connected components join them.  A precast girder
-    spans from support to support: a group whose extent along its own axis covers a cap's extent
-    with at least :data:`CAP_OVERHANG` to spare on both sides, and sits on the cap (overlapping it
-    across the girder, its underside within 1.5 m of the cap top), is cut at the joint between
-    the girder ends (the widest run without points along the axis within the cap, see
-    :func:`_joint`), or at the cap's middle when there is none.  Pieces of fewer than ``min_points`` points are dropped.
+    apart, closer than any sensible ``--gap``, and closely spaced girders of one span come within
+    the gap of each other at their flanges.  Two cuts, repeated until none applies:
+
+    * side by side: a group at least :data:`SIDE_ELONGATION` times longer than wide is cut along
+      the widest band across its axis, at least :data:`SIDE_GAP` wide, that holds no point;
+    * over a cap: a precast girder spans from support to support, so a group whose extent along
+      its axis covers a cap's with at least :data:`CAP_OVERHANG` to spare on both sides, and
+      sits on the cap (overlapping it across the girder, its underside within 1.5 m of the cap
+      top), is cut at the joint between the girder ends (the widest run without points along the
+      axis within the cap, see :func:`_joint`), or at the cap's middle when there is none.
+
+    Pieces of fewer than ``min_points`` points are dropped.
     """
     out: list[np.ndarray] = []
     todo = [np.asarray(g) for g in girders]
     while todo:
         g = todo.pop()
-        axis = principal_horizontal_direction(g)
+        axis = _girder_axis(g)
         perp = np.array([-axis[1], axis[0], 0.0])
         s, t = g @ axis, g @ perp
-        cut = None
-        for c in caps:
-            sc, tc = c @ axis, c @ perp
-            if not (sc.min() > s.min() + CAP_OVERHANG and sc.max() < s.max() - CAP_OVERHANG):
-                continue
-            if tc.max() < t.min() or tc.min() > t.max():
-                continue                                  # beside the girder, not under it
-            on = (s >= sc.min()) & (s <= sc.max())
-            if not on.any() or abs(float(g[on, 2].min()) - float(c[:, 2].max())) > 1.5:
-                continue                                  # not resting on this cap
-            cut = _joint(s, float(sc.min()), float(sc.max()))
-            break
-        if cut is None:
+        cut = _side_cut(s, t)
+        if cut is not None:
+            pieces = (g[t < cut], g[t >= cut])
+        else:
+            cut = _cap_cut(g, s, t, axis, perp, caps)
+            pieces = None if cut is None else (g[s < cut], g[s >= cut])
+        if pieces is None:
             out.append(g)
             continue
-        for piece in (g[s < cut], g[s >= cut]):
-            if len(piece) >= min_points:
-                todo.append(piece)
+        todo.extend(p for p in pieces if len(p) >= min_points)
     return out
+
+
+def _girder_axis(g: np.ndarray) -> np.ndarray:
+    """The horizontal axis of the girders in a group: of the directions within
+    :data:`AXIS_SEARCH` degrees of its principal one, the one across which its points project
+    most sharply (the largest sum of squared histogram counts)."""
+    axis = principal_horizontal_direction(g)
+    step = max(1, len(g) // 30000)
+    xy = g[::step, :2]
+    base = np.arctan2(axis[1], axis[0])
+    angles = base + np.radians(np.arange(-AXIS_SEARCH, AXIS_SEARCH + 1e-9, AXIS_STEP))
+    best, best_score = axis, -1.0
+    for a in angles:
+        t = xy @ [-np.sin(a), np.cos(a)]
+        h = np.bincount(((t - t.min()) / SIDE_BIN).astype(np.int64))
+        score = float(h.astype(np.float64) @ h)
+        if score > best_score:
+            best, best_score = np.array([np.cos(a), np.sin(a), 0.0]), score
+    return best
+
+
+def _side_cut(s: np.ndarray, t: np.ndarray) -> float | None:
+    """Where across the axis to cut girders lying side by side (see :func:`split_girder_groups`)."""
+    if len(t) < 2 or np.ptp(s) < SIDE_ELONGATION * np.ptp(t):
+        return None
+    h = np.bincount(((t - t.min()) / SIDE_BIN).astype(np.int64))
+    sparse = h <= SIDE_SPARSE * np.percentile(h[h > 0], 90)
+    # runs of sparse bins with dense bins on both sides
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], sparse.astype(np.int8), [0]])))
+    starts, ends = edges[::2], edges[1::2]
+    inner = (starts > 0) & (ends < len(h))
+    if not inner.any():
+        return None
+    starts, ends = starts[inner], ends[inner]
+    k = int(np.argmax(ends - starts))
+    if (ends[k] - starts[k]) * SIDE_BIN < SIDE_GAP:
+        return None
+    return float(t.min() + (starts[k] + ends[k]) / 2.0 * SIDE_BIN)
+
+
+def _cap_cut(g, s, t, axis, perp, caps) -> float | None:
+    """Where along the axis to cut a girder group that runs over a cap, if it does."""
+    for c in caps:
+        sc, tc = c @ axis, c @ perp
+        if not (sc.min() > s.min() + CAP_OVERHANG and sc.max() < s.max() - CAP_OVERHANG):
+            continue
+        if tc.max() < t.min() or tc.min() > t.max():
+            continue                                      # beside the girder, not under it
+        on = (s >= sc.min()) & (s <= sc.max())
+        if not on.any() or abs(float(g[on, 2].min()) - float(c[:, 2].max())) > 1.5:
+            continue                                      # not resting on this cap
+        return _joint(s, float(sc.min()), float(sc.max()))
+    return None
 
 
 def _joint(s: np.ndarray, lo: float, hi: float) -> float:

@@ -12,7 +12,7 @@ from bridgetwin_core.errors import Cancelled
 from bridgetwin_core.formats.ply import write_ply
 from bridgetwin_core.loading import (UNITS, connected_components, format_cluster_table, load_clusters,
                                      parse_cluster_name, parse_label_mapping,
-                                     principal_horizontal_direction, split_girders_at_caps)
+                                     principal_horizontal_direction, split_girder_groups)
 
 RNG = np.random.default_rng(7)
 
@@ -168,23 +168,56 @@ def test_labelled_girders_of_consecutive_spans_are_cut_over_the_caps(tmp_path, j
     np.testing.assert_allclose(lo, [0, 12, 27], atol=0.05)
     np.testing.assert_allclose(hi, [12, 27, 38], atol=0.05)
     assert sum(c.n_points for c in got) == sum(len(g) for g in girders)
-    assert any("cut there into 3 girders" in w for w in cs.warnings)
+    assert any("were cut into 3 girders" in w for w in cs.warnings)
+
+
+def _side_by_side(n=6, spacing=1.5, width=1.0, length=18.0, skew_deg=12.0):
+    """``n`` girders 0.5 m apart at the flanges, their ends staggered along a skewed support line
+    (so that the group's principal direction is off their axis), with stray points between."""
+    girders = []
+    for i in range(n):
+        shift = i * spacing * np.tan(np.radians(skew_deg))
+        girders.append(box([shift, i * spacing - width / 2, 5], [shift + length, i * spacing + width / 2, 6.2],
+                           4000))
+    # a stray point every 7 cm across each gap, at random places along the girders
+    y = np.concatenate([i * spacing + width / 2 + np.arange(0.035, spacing - width, 0.07)
+                        for i in range(n - 1)])
+    strays = np.column_stack([RNG.uniform(5, length - 5, len(y)), y, RNG.uniform(5, 6.2, len(y))])
+    return girders, strays
+
+
+def test_labelled_girders_side_by_side_are_cut_apart(tmp_path):
+    girders, strays = _side_by_side()
+    xyz = np.concatenate(girders + [strays])
+    p = write_las(tmp_path / "girders.las", xyz, np.full(len(xyz), 4))
+    cs = load_clusters(p, labels="4=girder", gap=0.3)
+    got = cs.by_label("girder")
+    assert len(got) == 6
+    y = sorted(float(np.median(c.points[:, 1] + cs.origin[1])) for c in got)
+    np.testing.assert_allclose(y, np.arange(6) * 1.5, atol=0.05)
+    for c in got:                                          # whole girders: 4000 points, +- strays
+        assert abs(c.n_points - 4000) <= len(strays)
+    # one girder alone, an I-section wider at the top than at the bottom, is never cut
+    web = box([0, -0.1, 0.2], [20, 0.1, 1.8], 3000)
+    top = box([0, -0.6, 1.8], [20, 0.6, 2.0], 2000)
+    bottom = box([0, -0.4, 0], [20, 0.4, 0.2], 2000)
+    assert len(split_girder_groups([np.concatenate([web, top, bottom])], [])) == 1
 
 
 def test_girders_are_not_cut_where_they_end_on_a_cap_or_pass_high_above_it():
     # one girder ending on a cap at each end: nothing to cut
     g, _ = _girder_line([0.0, 12.0])
     caps = [box([-0.6, -3, 4], [0.6, 3, 5], 800), box([11.4, -3, 4], [12.6, 3, 5], 800)]
-    assert len(split_girders_at_caps(g, caps)) == 1
+    assert len(split_girder_groups(g, caps)) == 1
     # a cap 6 m below a girder that passes over it (another structure): not its support
     low = [box([5.4, -3, -2], [6.6, 3, -1], 800)]
-    assert len(split_girders_at_caps(g, low)) == 1
+    assert len(split_girder_groups(g, low)) == 1
     # beside the girder, not under it
     aside = [box([5.4, 2, 4], [6.6, 6, 5], 800)]
-    assert len(split_girders_at_caps(g, aside)) == 1
+    assert len(split_girder_groups(g, aside)) == 1
     # under its middle: cut at the cap's middle when no joint shows
     mid = [box([5.4, -3, 4], [6.6, 3, 5], 800)]
-    pieces = split_girders_at_caps(g, mid)
+    pieces = split_girder_groups(g, mid)
     assert len(pieces) == 2
     np.testing.assert_allclose(sorted(p[:, 0].max() for p in pieces)[0], 6.0, atol=0.03)
 
