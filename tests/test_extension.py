@@ -124,9 +124,11 @@ def test_built_extension_installs_and_enables(tmp_path):
     for w in manifest["wheels"]:
         assert w[2:] in names, w
     wheel_names = " ".join(manifest["wheels"])
-    for dep in ("bridgetwin-0.1.0-py3-none-any", "scipy-", "shapely-", "ifcopenshell-", "laspy-"):
+    for dep in ("bridgetwin-0.1.0-py3-none-any", "scipy-", "shapely-", "ifcopenshell-", "laspy-",
+                "pykdtree-"):
         assert dep in wheel_names
-    assert "numpy-" not in wheel_names
+    # Blender bundles numpy; numba (60 MB) is left out on purpose: the core has numpy loops
+    assert "numpy-" not in wheel_names and "numba-" not in wheel_names
 
     from bridgetwin_core.formats.ply import write_ply
     import numpy as np
