@@ -348,3 +348,42 @@ def test_profile_follows_a_long_vertical_curve():
     lows = [float(r[:, 1].min()) for r in profiles]
     assert np.ptp(tops) < 0.02 and np.ptp(lows) < 0.02
 
+
+
+def _deck_sections(n=9, depth=lambda k: 0.5, points=3000, seed=0):
+    """Boundary points of a 10 m wide rectangular deck section per slice, 2 mm noise."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(n):
+        d = depth(k)
+        t = rng.uniform(0, 1, points)
+        side = rng.integers(0, 2, points)
+        w = np.where(side == 0, -5 + 10 * t, rng.choice([-5.0, 5.0], points))
+        hh = np.where(side == 0, rng.choice([0.0, -d], points), -d * t)
+        out.append(np.column_stack([w, hh]) + rng.normal(0, 0.002, (points, 2)))
+    return out
+
+
+def test_a_slice_hanging_below_its_neighbours_soffit_is_clipped():
+    from bridgetwin_core.fit.slab import clip_soffit_spikes
+    secs = _deck_sections()
+    rng = np.random.default_rng(1)
+    spike = np.column_stack([rng.uniform(0, 0.5, 150), rng.uniform(-1.6, -0.55, 150)])
+    secs[4] = np.concatenate([secs[4], spike])
+    clipped = clip_soffit_spikes(secs)
+    # the spike below the tolerance (0.25 m under the 0.5 m deep soffit), nothing else
+    assert np.sum(spike[:, 1] < -0.77) <= clipped[4] <= np.sum(spike[:, 1] < -0.73)
+    assert clipped.sum() == clipped[4]
+    assert secs[4][:, 1].min() > -0.76 and len(secs[4]) >= 3000
+    # a soffit that deepens slice by slice (a haunch) is the deck's own shape: kept
+    secs = _deck_sections(depth=lambda k: 0.5 + 0.2 * k)
+    assert clip_soffit_spikes(secs).sum() == 0
+    # a low part most of a slice is made of is not a spike either
+    secs = _deck_sections()
+    low = np.column_stack([rng.uniform(-5, 5, 2000), rng.uniform(-2, -1, 2000)])
+    secs[4] = np.concatenate([secs[4], low])
+    assert clip_soffit_spikes(secs).sum() == 0
+    # sparse slices (None) are skipped
+    secs = _deck_sections(n=4)
+    secs[1] = None
+    assert clip_soffit_spikes(secs).tolist() == [0, 0, 0, 0]

@@ -31,6 +31,9 @@
    points mirrored into spikes: typically the end slices) borrows a neighbour's section (7.).
 7. Slices with too few points (or a section much smaller than the others: an occluded slice)
    borrow the nearest good slice's profile and are flagged, never dropped.
+8. Before the hulls, points of a slice that hang far below its neighbours' soffit (another
+   component's surface labelled slab where it meets the deck: dense, so the stray filter keeps
+   them) are clipped (:func:`clip_soffit_spikes`, flag ``slab_slice_clipped:<k>``).
 
 Per-slice properties (the paper's Pset_SlabSliceProperties) are in ``Element.slice_properties``.
 """
@@ -47,7 +50,8 @@ from ..model import Element, Extrusion, Profile
 from ..progress import ProgressCallback, report
 from .hull import fit_hull
 
-__all__ = ["fit_slab", "SlabAlignment", "fit_slab_with_alignment", "mirror_complete_section"]
+__all__ = ["fit_slab", "SlabAlignment", "fit_slab_with_alignment", "mirror_complete_section",
+           "clip_soffit_spikes"]
 
 UP = np.array([0.0, 0.0, 1.0])
 #: Minimum points of a slice for its own section.
@@ -387,6 +391,61 @@ MIRROR_ONE_SURFACE = 0.06
 MIRROR_TOLERANCE = 0.03
 
 
+#: Section points this far below the soffit of the neighbouring slices are clipped: at least
+#: CLIP_MIN (m) and CLIP_DEPTHS times the deck's depth, at most CLIP_SHARE of a slice's points.
+CLIP_MIN = 0.25
+CLIP_DEPTHS = 0.5
+CLIP_SHARE = 0.2
+#: Width (m) of the offset bins of the soffit envelope, and the slices on each side it comes from.
+ENVELOPE_BIN = 0.25
+ENVELOPE_REACH = 2
+
+
+def clip_soffit_spikes(sections: list) -> np.ndarray:
+    """Drop, in place, the section points of a slice that hang far below its neighbours' soffit.
+
+    Points of other components labelled slab where they meet the deck (a pier cap, a girder's
+    web) pass the stray filter, being dense, and pull one slice's section down into a spike.  The
+    deck's soffit changes slowly from slice to slice, so each slice is compared with the lowest
+    points, per :data:`ENVELOPE_BIN` of offset, of the :data:`ENVELOPE_REACH` slices on each side
+    (their median, so that a neighbour with a spike of its own does not count): its points more
+    than max(:data:`CLIP_MIN`, :data:`CLIP_DEPTHS` x the deck's depth) below it go, when they are
+    at most :data:`CLIP_SHARE` of the slice.  ``sections``: (M, 2) (offset, height) arrays or None.
+    Returns the number of points clipped per slice.
+    """
+    n = len(sections)
+    clipped = np.zeros(n, dtype=np.int64)
+    have = [k for k in range(n) if sections[k] is not None and len(sections[k])]
+    if len(have) < 3:
+        return clipped
+    lo = min(float(sections[k][:, 0].min()) for k in have)
+    hi = max(float(sections[k][:, 0].max()) for k in have)
+    bins = max(1, int(np.ceil((hi - lo) / ENVELOPE_BIN)) + 1)
+    env = np.full((n, bins), np.nan)
+    which = [None] * n
+    for k in have:
+        which[k] = np.minimum(((sections[k][:, 0] - lo) / ENVELOPE_BIN).astype(np.int64), bins - 1)
+        env[k] = np.inf
+        np.minimum.at(env[k], which[k], sections[k][:, 1])
+        env[k][np.isinf(env[k])] = np.nan
+    depth = float(np.median([np.ptp(sections[k][:, 1]) for k in have]))
+    tol = max(CLIP_MIN, CLIP_DEPTHS * depth)
+    for k in have:
+        near = [j for j in range(max(0, k - ENVELOPE_REACH), min(n, k + ENVELOPE_REACH + 1))
+                if j != k and j in have]
+        if len(near) < 2:
+            continue
+        stack = env[near]
+        enough = np.sum(np.isfinite(stack), axis=0) >= 2
+        floor = np.full(bins, -np.inf)
+        floor[enough] = np.nanmedian(stack[:, enough], axis=0)
+        low = sections[k][:, 1] < floor[which[k]] - tol
+        if 0 < low.sum() <= CLIP_SHARE * len(low):
+            sections[k] = sections[k][~low]
+            clipped[k] = int(low.sum())
+    return clipped
+
+
 def mirror_complete_section(section: np.ndarray) -> tuple[np.ndarray, float]:
     """Complete a deck cross-section scanned from one side only by its symmetry.
 
@@ -494,6 +553,7 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float 
     hulls: list = [None] * slices
     notes: list[str] = [""] * slices
     mirrored = np.zeros(slices)
+    sections: list = [None] * slices
     for k in range(slices):
         idx = order[bounds[k]:bounds[k + 1]]
         if len(idx) < max(MIN_SLICE_POINTS, 0.05 * median_count):
@@ -501,9 +561,13 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float 
         else:
             # section coordinates in the (skewed) cut plane: along the cut, and the height above
             # the profile at the cut (the solid follows the chord's grade from there)
-            sec = (np.column_stack([w[idx] / cos_skew, h[idx] + grades[k] * w[idx] * tan_skew])
-                   if tan_skew else np.column_stack([w[idx], h[idx]]))
-            sec, mirrored[k] = mirror_complete_section(sec)
+            sections[k] = (np.column_stack([w[idx] / cos_skew,
+                                            h[idx] + grades[k] * w[idx] * tan_skew])
+                           if tan_skew else np.column_stack([w[idx], h[idx]]))
+    clipped = clip_soffit_spikes(sections)
+    for k in range(slices):
+        if sections[k] is not None:
+            sec, mirrored[k] = mirror_complete_section(sections[k])
             try:
                 hulls[k] = fit_hull(sec, length=alpha, what=f"slab {cluster.name} slice {k}")
             except FitError:
@@ -570,6 +634,8 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float 
             flags.append(f"slab_slice_borrowed:{k}:{notes[k]}:from:{src}")
         if not borrowed and mirrored[k] > 0:
             flags.append(f"slab_slice_mirrored:{k}")
+        if not borrowed and clipped[k]:
+            flags.append(f"slab_slice_clipped:{k}")
         for f in hull.flags:
             if not borrowed and f != "hull_gaps_sealed":
                 flags.append(f"slab_slice_{f}:{k}")
@@ -579,7 +645,7 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float 
             "PointCount": int(counts[k]), "Station": float(edges[k]),
             "StationEnd": float(edges[k + 1]), "Borrowed": bool(borrowed),
             "ProfileSource": src, "HullLength": float(hull.length),
-            "MirroredWidth": float(mirrored[src]),
+            "MirroredWidth": float(mirrored[src]), "ClippedPoints": int(clipped[src]),
         })
         volumes.append(float(profile.area) * L * cos_skew)
     volume = float(sum(volumes))
