@@ -406,9 +406,12 @@ def _split_labelled(xyz: np.ndarray, fields: dict, where: str, mapping: dict, la
         keep = np.flatnonzero(sizes >= min_points)
         small = n - len(keep)
         if small:
+            dropped = int(sizes[sizes < min_points].sum())
+            what = ("isolated points, most likely strays" if dropped <= 3 * small else
+                    "if they belong to an instance, raise --gap to join them")
             warnings_out.append(
                 f"{where}: {lab}: dropped {small} group(s) of fewer than {min_points} points "
-                f"({int(sizes[sizes < min_points].sum())} points in all; raise --gap to join them)")
+                f"({dropped} points in all; {what})")
         if len(keep) == 0:
             warnings_out.append(f"{where}: no {lab} instance has {min_points} points or more")
             continue
