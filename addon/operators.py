@@ -138,6 +138,14 @@ class BRIDGETWIN_OT_import_clusters(bpy.types.Operator, ImportHelper):
                               options={'HIDDEN', 'SKIP_SAVE'})
     units: EnumProperty(name="Units", items=sc.UNIT_ITEMS, default="m",
                         description="Units of the input coordinates")
+    labels: StringProperty(name="Label mapping", default="",
+                           description="Single labelled cloud only: which label each value of "
+                                       "its label field is, e.g. 1=slab,2=pier,3=piercap,"
+                                       "4=girder (clouds with text labels need none)")
+    label_field: StringProperty(name="Label field", default="",
+                                description="Single labelled cloud only: the per-point field "
+                                            "holding the labels (empty: classification, label, "
+                                            "class, ...)")
     gap: FloatProperty(name="Instance gap", default=0.3, min=0.0, unit='LENGTH',
                        description="Gap that separates instances of one label in a single "
                                    "labelled cloud")
@@ -159,7 +167,9 @@ class BRIDGETWIN_OT_import_clusters(bpy.types.Operator, ImportHelper):
             from bridgetwin_core.loading import load_clusters
             inputs = self._inputs()
             t0 = time.perf_counter()
-            cs = load_clusters(inputs, units=self.units, gap=self.gap)
+            cs = load_clusters(inputs, units=self.units, gap=self.gap,
+                               labels=self.labels.strip() or None,
+                               label_field=self.label_field.strip() or None)
             t_load = time.perf_counter() - t0
             if not cs.clusters:
                 from bridgetwin_core.errors import InputError

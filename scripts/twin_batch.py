@@ -48,6 +48,12 @@ def parse_args(args: list[str]) -> argparse.Namespace:
                     help="bridge cluster folder(s) (or labelled cloud files)")
     ap.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="output folder")
     ap.add_argument("--units", default="m", choices=["m", "cm", "mm", "ft", "usft"])
+    ap.add_argument("--labels", default="", metavar="MAP",
+                    help="label mapping of single labelled clouds, e.g. 1=slab,2=pier,3=piercap,4=girder")
+    ap.add_argument("--label-field", default="", metavar="NAME",
+                    help="per-point label field of single labelled clouds (default: found)")
+    ap.add_argument("--gap", type=float, default=0.3, metavar="M",
+                    help="gap (m) that separates instances of one label in a labelled cloud")
     ap.add_argument("--slices", type=int, default=20)
     ap.add_argument("--pier-slices", type=int, default=20)
     ap.add_argument("--alpha", type=float, default=0.0, help="hull alpha in m (0: adaptive)")
@@ -134,10 +140,12 @@ def twin_one(bpy, input_path: str, outdir: Path, args) -> dict:
         scene = bpy.context.scene
         s = scene.bridgetwin
         path = str(Path(input_path))
+        load = dict(units=args.units, labels=args.labels, label_field=args.label_field,
+                    gap=args.gap)
         if Path(path).is_dir():
-            bpy.ops.bridgetwin.import_clusters(directory=path, units=args.units)
+            bpy.ops.bridgetwin.import_clusters(directory=path, **load)
         else:
-            bpy.ops.bridgetwin.import_clusters(filepath=path, units=args.units)
+            bpy.ops.bridgetwin.import_clusters(filepath=path, **load)
         s.slices, s.pier_slices, s.alpha = args.slices, args.pier_slices, args.alpha
         s.schema, s.c2c_min, s.c2c_max = args.schema, 0.0, args.c2c_max
         row["points"] = sum(len(o.data.vertices) for o in scene.objects
@@ -160,7 +168,10 @@ def twin_one(bpy, input_path: str, outdir: Path, args) -> dict:
         truth = Path(path) / "truth" if Path(path).is_dir() else None
         kwargs = {"truth_dir": str(truth)} if truth is not None and truth.is_dir() else {}
         result = run_evaluation(str(ifc_path), path, json_path=str(json_path),
-                                report_path=str(md_path), load_options={"units": args.units},
+                                report_path=str(md_path),
+                                load_options=dict(units=args.units, labels=args.labels or None,
+                                                  label_field=args.label_field or None,
+                                                  gap=args.gap),
                                 **kwargs)
         row["outputs"]["evaluation"] = str(json_path)
         row["evaluation"] = {k: result.get(k) for k in ("c2c_nn", "c2c_quadric", "pct_within")

@@ -191,6 +191,29 @@ def test_import_errors_reach_the_user(fresh, tmp_path, case):
     assert not _objects(fresh, "cluster")
 
 
+def test_import_of_one_classified_las_with_a_label_mapping(fresh, mini_clusters, tmp_path):
+    import laspy
+    cs = mini_clusters
+    code = {"slab": 1, "piercap": 2, "pier": 3, "girder": 4}
+    xyz = np.concatenate([c.points for c in cs.clusters]) + cs.origin
+    header = laspy.LasHeader(point_format=1, version="1.4")
+    header.scales, header.offsets = [0.0005] * 3, np.floor(xyz.min(axis=0))
+    las = laspy.LasData(header)
+    las.x, las.y, las.z = xyz.T
+    las.classification = np.concatenate([np.full(c.n_points, code[c.label]) for c in cs.clusters])
+    path = tmp_path / "scan.las"
+    las.write(path)
+    # numeric classes need the mapping: without it the modeller is told which values there are
+    with pytest.raises(RuntimeError, match="classification") as err:
+        bpy.ops.bridgetwin.import_clusters(filepath=str(path))
+    assert "Traceback" not in str(err.value)
+    bpy.ops.bridgetwin.import_clusters(filepath=str(path), labels="1=slab,2=piercap,3=pier,4=girder")
+    objs = _objects(fresh, "cluster")
+    got = sorted((o["bt_label"], len(o.data.vertices)) for o in objs)
+    assert [lab for lab, _ in got] == sorted(c.label for c in cs.clusters)
+    assert sum(n for _, n in got) == pytest.approx(cs.n_points, rel=0.002)   # strays dropped
+
+
 def test_operators_without_input_report_errors(fresh, tmp_path):
     for call in (bpy.ops.bridgetwin.run_twinning, bpy.ops.bridgetwin.c2c_colour_map,
                  bpy.ops.bridgetwin.show_slices):
