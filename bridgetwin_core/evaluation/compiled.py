@@ -41,6 +41,15 @@ def available() -> bool:
     return ENABLED
 
 
+def loaded() -> bool:
+    """Whether this process has used the compiled loops yet (the first use loads them from the
+    disk cache, or compiles them once: about 10 s)."""
+    return _used
+
+
+_used = False
+
+
 def _kernels():
     """The numba kernels module, imported (and its compiled code loaded from the cache) once."""
     global _loaded
@@ -82,6 +91,8 @@ def fit_quadrics(ref: np.ndarray, ref_single: np.ndarray | None, dist: np.ndarra
     valid = np.empty(m, dtype=np.bool_)
     single = ref_single is not None
     r32 = ref_single if single else np.zeros((1, 3), dtype=np.float32)
+    global _used
+    _used = True
     with _threads(workers):
         _kernels().fit_all(np.ascontiguousarray(ref, dtype=np.float64), np.ascontiguousarray(r32),
                            single, np.ascontiguousarray(dist), np.ascontiguousarray(nbr),

@@ -283,6 +283,9 @@ def quadric_distance(query, ref, *, radius: float | None = 0.3, k: int | None = 
         if np.array_equal(r32, ref):
             ref_single = r32
     jit = compiled.available() and not exact_fit
+    if jit and not compiled.loaded():
+        report(progress, "loading the compiled quadric fits (the first run ever compiles them, "
+                         "about 10 s)", 0.0)
     fit = _compiled_fit(ref, ref_single, workers) if jit else _numpy_fit(ref, ref_single, exact_fit)
     m = len(centres)
     g = np.empty((m, 3))
