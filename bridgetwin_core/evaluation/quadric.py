@@ -244,6 +244,11 @@ def quadric_distance(query, ref, *, radius: float | None = 0.3, k: int | None = 
     ``-MODEL HF KNN k`` per point (1 M x 1 M: 99.9 % within 1 um, p99 0.1 um).
     ``exact_fit=True`` gives the exact least-squares quadric instead (Cholesky, double).
 
+    In ``SPHERE`` mode CloudCompare 2.11.3 gives the plain distance at about 1 % more points
+    (1 M x 1 M at 5 cm: 0.13 mm higher mean): it leaves the sphere's points unsorted yet reads
+    the last one as the farthest for the model's size, and fits no model when that one is Q
+    itself.  Ours uses the farthest point, as intended there.
+
     The cap on a spherical neighbourhood is for speed: a 0.3 m sphere holds ~1000 points of a 1 cm
     scan, and a quadric over the 32 nearest of them is the same local surface for all but strongly
     curved parts; pass a larger ``max_neighbours`` to get closer to CloudCompare's full sphere.
