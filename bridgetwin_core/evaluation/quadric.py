@@ -245,7 +245,8 @@ def quadric_distance(query, ref, *, radius: float | None = 0.3, k: int | None = 
     ``exact_fit=True`` gives the exact least-squares quadric instead (Cholesky, double).
 
     In ``SPHERE`` mode CloudCompare 2.11.3 gives the plain distance at about 1 % more points
-    (1 M x 1 M at 5 cm: 0.13 mm higher mean): it leaves the sphere's points unsorted yet reads
+    (1 M x 1 M at 5 cm: 0.13 mm higher mean), most likely because its code leaves the sphere's
+    points unsorted (KNN mode sorts them and shows no such points) yet reads
     the last one as the farthest for the model's size, and fits no model when that one is Q
     itself.  Ours uses the farthest point, as intended there.
 
