@@ -418,6 +418,8 @@ def _split_labelled(xyz: np.ndarray, fields: dict, where: str, mapping: dict, la
         order = np.argsort(comp, kind="stable")
         starts = np.concatenate([[0], np.cumsum(sizes)])
         instances[lab] = [pts[order[starts[k]:starts[k + 1]]] for k in keep]
+    for lab, groups in instances.items():
+        instances[lab] = _merge_fragments(lab, groups, min_points, where, warnings_out)
     if "girder" in instances:
         before = len(instances["girder"])
         instances["girder"] = split_girder_groups(instances["girder"], instances.get("piercap", []),
@@ -438,6 +440,55 @@ def _split_labelled(xyz: np.ndarray, fields: dict, where: str, mapping: dict, la
                                     source=f"{where} [{name}={values_text}]"))
     report(progress, "separating instances", 1.0)
     return clusters
+
+
+#: In a labelled cloud, an instance of at most this share of its label's largest instance is a
+#: fragment (a piece cut off by an occlusion or a sparse patch): it joins the nearest larger
+#: instance of its label within FRAGMENT_REACH (m); a fragment farther away that cannot be fitted
+#: (a flat patch) is dropped with a warning instead of stopping the load.
+FRAGMENT_SHARE = 0.05
+FRAGMENT_REACH = 1.0
+
+
+def _merge_fragments(label: str, groups: list[np.ndarray], min_points: int, where: str,
+                     warnings_out: list[str]) -> list[np.ndarray]:
+    """The instances of one label with their fragments joined or dropped (see
+    :data:`FRAGMENT_SHARE`); instances that are not fragments are left as they are."""
+    if len(groups) < 2:
+        return groups
+    from scipy.spatial import cKDTree
+    largest = max(len(g) for g in groups)
+    small = [i for i, g in enumerate(groups) if len(g) <= FRAGMENT_SHARE * largest]
+    if not small:
+        return groups
+    big = [i for i in range(len(groups)) if i not in set(small)]
+    trees = [cKDTree(groups[i]) for i in big]
+    parts: dict[int, list[np.ndarray]] = {i: [groups[i]] for i in big}
+    kept, joined, dropped = [], [0, 0], []
+    for i in small:
+        g = groups[i]
+        d = [float(t.query(g, k=1, distance_upper_bound=FRAGMENT_REACH)[0].min()) for t in trees]
+        j = int(np.argmin(d))
+        if d[j] <= FRAGMENT_REACH:
+            parts[big[j]].append(g)
+            joined[0] += 1
+            joined[1] += len(g)
+            continue
+        try:
+            validate_cluster(Cluster(label=label, name=label, points=g), min_points)
+        except FitError as exc:
+            dropped.append((len(g), str(exc).split(": ", 1)[-1].split(" (", 1)[0]))
+            continue
+        kept.append(g)
+    if joined[0]:
+        warnings_out.append(f"{where}: {label}: joined {joined[0]} fragment(s) ({joined[1]} points) "
+                            f"to the nearest {label} within {FRAGMENT_REACH:g} m")
+    for n, reason in dropped:
+        warnings_out.append(
+            f"{where}: {label}: dropped a fragment of {n} points ({100.0 * n / largest:.1f} % of "
+            f"the largest {label}) that cannot be fitted ({reason}); raise --gap if it belongs "
+            f"to a neighbouring instance")
+    return [np.concatenate(parts[i]) if len(parts[i]) > 1 else parts[i][0] for i in big] + kept
 
 
 #: A girder group is cut at a pier cap only when it runs on at least this far (m) beyond the cap

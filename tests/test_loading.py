@@ -222,6 +222,22 @@ def test_girders_are_not_cut_where_they_end_on_a_cap_or_pass_high_above_it():
     np.testing.assert_allclose(sorted(p[:, 0].max() for p in pieces)[0], 6.0, atol=0.03)
 
 
+def test_labelled_fragments_join_their_neighbour_or_are_dropped_when_flat(tmp_path):
+    slab = box([0, -4, 5], [40, 4, 5.6], 6000)
+    piece = box([40.6, -1, 5], [41.0, 1, 5.6], 120)            # cut off by an occlusion, 0.6 m away
+    flat = np.column_stack([RNG.uniform(50, 51, 60), RNG.uniform(0, 1, 60), np.full(60, 5.0)])
+    piers = [box([x - 0.5, -0.5, 0], [x + 0.5, 0.5, 4.9], 3000) for x in (10.0, 30.0)]
+    lone = box([20 - 0.3, 6, 0], [20 + 0.3, 6.6, 2], 100)      # small but a pier of its own, far
+    xyz = np.concatenate([slab, piece, flat] + piers + [lone])
+    cls = np.concatenate([np.full(6180, 1), np.full(6100, 2)])
+    cs = load_clusters(write_las(tmp_path / "b.las", xyz, cls), labels="1=slab,2=pier", gap=0.3)
+    slabs = cs.by_label("slab")
+    assert len(slabs) == 1 and slabs[0].n_points == 6120       # the piece joined, the patch gone
+    assert any("joined 1 fragment(s) (120 points)" in w for w in cs.warnings)
+    assert any("dropped a fragment of 60 points" in w and "plane" in w for w in cs.warnings)
+    assert sorted(c.n_points for c in cs.by_label("pier")) == [100, 3000, 3000]
+
+
 def test_labelled_cloud_mapping_forms_and_unmapped_values(tmp_path):
     xyz, cls, _ = _three_pier_cloud()
     p = write_ply(tmp_path / "cloud.ply", xyz, fields={"scalar_Classification": cls.astype(np.float32)})
