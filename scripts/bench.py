@@ -10,6 +10,7 @@ and prints that as one Markdown table.
     python scripts/bench.py                    # every preset but 'large'
     python scripts/bench.py --presets mini curved --c2c
     python scripts/bench.py --all --c2c        # 'large' too (about 4 M points)
+    python scripts/bench.py --labelled         # from one classified LAS per preset instead
 
 Generated bridges are cached in build/bench/<preset>-s<seed>/.
 """
@@ -107,14 +108,54 @@ def pset_value(element, key):
     return None
 
 
-def bench_preset(preset: str, seed: int, cache: Path, c2c: bool) -> dict:
+#: LAS classes of the one classified cloud that ``--labelled`` writes (LAS 1.4 user classes).
+LABEL_CODES = {"slab": 64, "piercap": 65, "pier": 66, "girder": 67}
+
+
+def classified_cloud(d: Path) -> Path:
+    """The preset's clusters as one classified LAS file (cached next to them), the way a
+    segmented scan arrives: every labelled point, classes :data:`LABEL_CODES`."""
+    path = d / "classified.las"
+    if path.exists():
+        return path
+    import laspy
+    folder = load_clusters(d)
+    xyz = np.concatenate([c.points for c in folder.clusters]) + folder.origin
+    header = laspy.LasHeader(point_format=6, version="1.4")    # 8-bit classes (64-255: user)
+    header.scales, header.offsets = [0.0001] * 3, np.floor(xyz.min(axis=0))
+    las = laspy.LasData(header)
+    las.x, las.y, las.z = xyz.T
+    las.classification = np.concatenate([np.full(c.n_points, LABEL_CODES[c.label], dtype=np.uint8)
+                                         for c in folder.clusters])
+    las.write(path)
+    return path
+
+
+def _folder_names(clusters, d: Path) -> dict[str, str]:
+    """For clusters loaded from the classified cloud: the folder cluster (and so the truth) most
+    of each one's points come from."""
+    from scipy.spatial import cKDTree
+    folder = load_clusters(d)
+    owner = np.concatenate([np.full(c.n_points, i) for i, c in enumerate(folder.clusters)])
+    tree = cKDTree(np.concatenate([c.points for c in folder.clusters]) + folder.origin)
+    names = {}
+    for c in clusters.clusters:
+        _, j = tree.query(c.points[::max(1, c.n_points // 2000)] + clusters.origin)
+        names[c.name] = folder.clusters[int(np.bincount(owner[j]).argmax())].name
+    return names
+
+
+def bench_preset(preset: str, seed: int, cache: Path, c2c: bool, labelled: bool = False) -> dict:
     d = bridge_dir(preset, seed, cache)
     meta = json.loads((d / "metadata.json").read_text())
     truth_by_name = {c["name"]: c for c in meta["components"]}
 
+    source = classified_cloud(d) if labelled else d
     t0 = time.perf_counter()
-    clusters = load_clusters(d)
+    clusters = (load_clusters(source, labels={str(v): k for k, v in LABEL_CODES.items()})
+                if labelled else load_clusters(d))
     t_load = time.perf_counter() - t0
+    folder_name = _folder_names(clusters, d) if labelled else {}
     model = twin(clusters, seed=seed)
     t_fit = time.perf_counter() - t0 - t_load
     with tempfile.TemporaryDirectory() as tmp:
@@ -132,7 +173,7 @@ def bench_preset(preset: str, seed: int, cache: Path, c2c: bool) -> dict:
 
     rows, wrong = [], []
     for e in model.elements:
-        truth = truth_by_name.get(e.cluster)
+        truth = truth_by_name.get(folder_name.get(e.cluster, e.cluster))
         if truth is None:
             continue
         tv, tf = read_ply_mesh(d / truth["truth"])
@@ -215,6 +256,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--c2c", action="store_true", help="also run the paper's C2C evaluation")
     ap.add_argument("--components", action="store_true", help="print the per-component tables")
+    ap.add_argument("--labelled", action="store_true",
+                    help="twin each preset from one classified LAS cloud instead of its cluster "
+                         "folder (instances found by the loader)")
     ap.add_argument("--cache", type=Path, default=ROOT / "build" / "bench")
     ap.add_argument("--json", type=Path, help="write all figures as JSON")
     args = ap.parse_args(argv)
@@ -222,7 +266,7 @@ def main(argv=None) -> int:
     results = []
     for name in names:
         print(f"bench: {name} ...", file=sys.stderr, flush=True)
-        res = bench_preset(name, args.seed, args.cache, args.c2c)
+        res = bench_preset(name, args.seed, args.cache, args.c2c, args.labelled)
         results.append(res)
         if args.components:
             print_components(res)
