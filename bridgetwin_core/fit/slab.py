@@ -341,8 +341,10 @@ def _fit_profile(al: SlabAlignment, s: np.ndarray, w: np.ndarray, z: np.ndarray,
 
 #: End skews below this (degrees) are taken as square ends.
 MIN_SKEW_DEG = 1.0
-#: The two ends' skews must agree within this (degrees) to cut the slices parallel to them.
-SKEW_AGREEMENT_DEG = 3.0
+#: The two ends' skews must agree within this (degrees) to cut the slices parallel to them.  Well
+#: scanned skewed ends agree within 0.3 degrees; square ends whose corners were partly hidden
+#: gave 2.3 and 5.2 (large, loaded from one classified cloud, which keeps a few more end points).
+SKEW_AGREEMENT_DEG = 1.5
 
 
 def _end_skew(s: np.ndarray, w: np.ndarray) -> tuple[float, list[float]]:
