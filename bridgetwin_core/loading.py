@@ -565,16 +565,19 @@ def _girder_axis(g: np.ndarray) -> np.ndarray:
     axis = principal_horizontal_direction(g)
     step = max(1, len(g) // 30000)
     xy = g[::step, :2]
-    base = np.arctan2(axis[1], axis[0])
-    angles = base + np.radians(np.arange(-AXIS_SEARCH, AXIS_SEARCH + 1e-9, AXIS_STEP))
-    best, best_score = axis, -1.0
-    for a in angles:
+
+    def sharpness(a):
         t = xy @ [-np.sin(a), np.cos(a)]
-        h = np.bincount(((t - t.min()) / SIDE_BIN).astype(np.int64))
-        score = float(h.astype(np.float64) @ h)
-        if score > best_score:
-            best, best_score = np.array([np.cos(a), np.sin(a), 0.0]), score
-    return best
+        h = np.bincount(((t - t.min()) / SIDE_BIN).astype(np.int64)).astype(np.float64)
+        return float(h @ h)
+
+    # every degree, then every AXIS_STEP around the best
+    base = np.arctan2(axis[1], axis[0])
+    coarse = base + np.radians(np.arange(-AXIS_SEARCH, AXIS_SEARCH + 1e-9, 1.0))
+    a0 = coarse[int(np.argmax([sharpness(a) for a in coarse]))]
+    fine = a0 + np.radians(np.arange(-1.0, 1.0 + 1e-9, AXIS_STEP))
+    a = fine[int(np.argmax([sharpness(a) for a in fine]))]
+    return np.array([np.cos(a), np.sin(a), 0.0])
 
 
 def _side_cut(s: np.ndarray, t: np.ndarray) -> float | None:
