@@ -462,12 +462,19 @@ def _merge_fragments(label: str, groups: list[np.ndarray], min_points: int, wher
     if not small:
         return groups
     big = [i for i in range(len(groups)) if i not in set(small)]
-    trees = [cKDTree(groups[i]) for i in big]
+    boxes = np.array([[groups[i].min(axis=0), groups[i].max(axis=0)] for i in big])
+    trees: dict[int, cKDTree] = {}                # built only for groups a fragment is near
     parts: dict[int, list[np.ndarray]] = {i: [groups[i]] for i in big}
     kept, joined, dropped = [], [0, 0], []
     for i in small:
         g = groups[i]
-        d = [float(t.query(g, k=1, distance_upper_bound=FRAGMENT_REACH)[0].min()) for t in trees]
+        near = np.flatnonzero(np.all(boxes[:, 0] <= g.max(axis=0) + FRAGMENT_REACH, axis=1)
+                              & np.all(boxes[:, 1] >= g.min(axis=0) - FRAGMENT_REACH, axis=1))
+        d = np.full(len(big), np.inf)
+        for j in near:
+            if j not in trees:
+                trees[j] = cKDTree(groups[big[j]])
+            d[j] = float(trees[j].query(g, k=1, distance_upper_bound=FRAGMENT_REACH)[0].min())
         j = int(np.argmin(d))
         if d[j] <= FRAGMENT_REACH:
             parts[big[j]].append(g)

@@ -112,14 +112,14 @@ def pset_value(element, key):
 LABEL_CODES = {"slab": 64, "piercap": 65, "pier": 66, "girder": 67}
 
 
-def classified_cloud(d: Path) -> Path:
-    """The preset's clusters as one classified LAS file (cached next to them), the way a
-    segmented scan arrives: every labelled point, classes :data:`LABEL_CODES`."""
+def classified_cloud(d: Path, folder) -> Path:
+    """The preset's clusters ``folder`` (loaded from ``d``) as one classified LAS file, cached
+    next to them: the way a segmented scan arrives, every labelled point, classes
+    :data:`LABEL_CODES`."""
     path = d / "classified.las"
     if path.exists():
         return path
     import laspy
-    folder = load_clusters(d)
     xyz = np.concatenate([c.points for c in folder.clusters]) + folder.origin
     header = laspy.LasHeader(point_format=6, version="1.4")    # 8-bit classes (64-255: user)
     header.scales, header.offsets = [0.0001] * 3, np.floor(xyz.min(axis=0))
@@ -131,11 +131,10 @@ def classified_cloud(d: Path) -> Path:
     return path
 
 
-def _folder_names(clusters, d: Path) -> dict[str, str]:
-    """For clusters loaded from the classified cloud: the folder cluster (and so the truth) most
-    of each one's points come from."""
+def _folder_names(clusters, folder) -> dict[str, str]:
+    """For clusters loaded from the classified cloud: the cluster of ``folder`` (and so the
+    truth) most of each one's points come from."""
     from scipy.spatial import cKDTree
-    folder = load_clusters(d)
     owner = np.concatenate([np.full(c.n_points, i) for i, c in enumerate(folder.clusters)])
     tree = cKDTree(np.concatenate([c.points for c in folder.clusters]) + folder.origin)
     names = {}
@@ -150,12 +149,13 @@ def bench_preset(preset: str, seed: int, cache: Path, c2c: bool, labelled: bool 
     meta = json.loads((d / "metadata.json").read_text())
     truth_by_name = {c["name"]: c for c in meta["components"]}
 
-    source = classified_cloud(d) if labelled else d
+    folder = load_clusters(d) if labelled else None
+    source = classified_cloud(d, folder) if labelled else d
     t0 = time.perf_counter()
     clusters = (load_clusters(source, labels={str(v): k for k, v in LABEL_CODES.items()})
                 if labelled else load_clusters(d))
     t_load = time.perf_counter() - t0
-    folder_name = _folder_names(clusters, d) if labelled else {}
+    folder_name = _folder_names(clusters, folder) if labelled else {}
     model = twin(clusters, seed=seed)
     t_fit = time.perf_counter() - t0 - t_load
     with tempfile.TemporaryDirectory() as tmp:

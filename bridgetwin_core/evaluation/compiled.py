@@ -25,7 +25,8 @@ import numpy as np
 ENABLED = (os.environ.get("BRIDGETWIN_NO_JIT", "") in ("", "0")
            and importlib.util.find_spec("numba") is not None)
 
-_loaded = None
+_loaded = None                 # the kernels module, once imported
+_used = False                  # whether this process has run the compiled fits yet
 
 
 def available() -> bool:
@@ -45,9 +46,6 @@ def loaded() -> bool:
     """Whether this process has used the compiled loops yet (the first use loads them from the
     disk cache, or compiles them once: about 10 s)."""
     return _used
-
-
-_used = False
 
 
 def _kernels():

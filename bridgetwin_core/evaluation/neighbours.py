@@ -63,7 +63,6 @@ class PointIndex:
         self._tree = KDTree(self.sorted, leafsize=self.leaf_size)
         self._tree32 = None
         self._sorted32 = None
-        self._offset = None
         self._rank = None
 
     def __len__(self) -> int:
@@ -113,9 +112,8 @@ class PointIndex:
         ``len(self)``."""
         if self._tree32 is None:
             # single precision relative to the middle of the cloud keeps the most digits
-            lo, hi = self.sorted.min(axis=0), self.sorted.max(axis=0)
-            self._offset = (lo + hi) / 2.0
-            self._sorted32 = np.ascontiguousarray((self.sorted - self._offset).astype(np.float32))
+            middle = (self.sorted.min(axis=0) + self.sorted.max(axis=0)) / 2.0
+            self._sorted32 = np.ascontiguousarray((self.sorted - middle).astype(np.float32))
             self._tree32 = KDTree(self._sorted32, leafsize=self.leaf_size)
         k = max(1, min(int(k), len(self.points)))
         q = self._sorted32[np.asarray(centres, dtype=np.int64)]
