@@ -284,7 +284,10 @@ class BRIDGETWIN_OT_run_twinning(bpy.types.Operator):
             cs, model = cached_model(scene, params)
             if model is None:
                 from bridgetwin_core.fit import twin
-                model = twin(cs, **params)
+                from bridgetwin_core.progress import StderrProgress
+                # headless (blender -b, the batch): the progress goes to stderr
+                model = twin(cs, progress=StderrProgress() if bpy.app.background else None,
+                             **params)
             return self._finish(context, model, params, cs, time.perf_counter() - t0)
         except Exception as exc:  # noqa: BLE001
             return _fail(self, exc)

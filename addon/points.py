@@ -83,8 +83,7 @@ def points_material():
         return mat
     mat = bpy.data.materials.new(POINTS_MATERIAL)
     if bpy.app.version < (5, 0, 0):
-        if bpy.app.version < (5, 0, 0):
-            mat.use_nodes = True
+        mat.use_nodes = True
     nt = mat.node_tree
     nt.nodes.clear()
     attr = nt.nodes.new("ShaderNodeAttribute")

@@ -23,6 +23,7 @@ install the extension (``make extension``) for that.
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import sys
 import tempfile
@@ -39,6 +40,17 @@ def script_args(argv: list[str]) -> list[str]:
     if "--" in argv:
         return argv[argv.index("--") + 1:]
     return argv[1:]
+
+
+def _resolution(text: str) -> tuple[int, int]:
+    """``WxH`` -> (W, H), checked when the arguments are read (not after the first bridge)."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not WxH, e.g. 960x540") from None
+    if w < 16 or h < 16:
+        raise argparse.ArgumentTypeError(f"{text!r}: at least 16x16 pixels")
+    return w, h
 
 
 def parse_args(args: list[str]) -> argparse.Namespace:
@@ -59,7 +71,8 @@ def parse_args(args: list[str]) -> argparse.Namespace:
     ap.add_argument("--alpha", type=float, default=0.0, help="hull alpha in m (0: adaptive)")
     ap.add_argument("--schema", default="IFC4X3_ADD2", choices=["IFC4X3_ADD2", "IFC4"])
     ap.add_argument("--c2c-max", type=float, default=0.05, help="distance shown in red (m)")
-    ap.add_argument("--resolution", default="960x540", help="PNG size WxH (default 960x540)")
+    ap.add_argument("--resolution", default="960x540", type=_resolution,
+                    help="PNG size WxH (default 960x540)")
     ap.add_argument("--no-render", action="store_true", help="skip the PNG")
     return ap.parse_args(args)
 
@@ -123,9 +136,10 @@ def _op_error(exc: RuntimeError) -> str:
     return text[len("Error: "):] if text.startswith("Error: ") else text
 
 
-def twin_one(bpy, input_path: str, outdir: Path, args) -> dict:
+def twin_one(bpy, module: str, input_path: str, outdir: Path, args) -> dict:
     """Import, twin, colour, export, evaluate, render, save; returns a summary row."""
     from bridgetwin_core.evaluation import run_evaluation
+    from bridgetwin_core.progress import StderrProgress
 
     name = bridge_name(input_path)
     out = outdir / name
@@ -167,18 +181,16 @@ def twin_one(bpy, input_path: str, outdir: Path, args) -> dict:
         json_path, md_path = out / f"{name}_evaluation.json", out / f"{name}_evaluation.md"
         truth = Path(path) / "truth" if Path(path).is_dir() else None
         kwargs = {"truth_dir": str(truth)} if truth is not None and truth.is_dir() else {}
-        result = run_evaluation(str(ifc_path), path, json_path=str(json_path),
-                                report_path=str(md_path),
-                                load_options=dict(units=args.units, labels=args.labels or None,
-                                                  label_field=args.label_field or None,
-                                                  gap=args.gap),
-                                **kwargs)
+        # the clusters the import operator already read (not the files again)
+        clusters = importlib.import_module(f"{module}.scene").clusters_from_scene(scene)
+        result = run_evaluation(str(ifc_path), clusters, json_path=str(json_path),
+                                report_path=str(md_path), progress=StderrProgress(), **kwargs)
         row["outputs"]["evaluation"] = str(json_path)
         row["evaluation"] = {k: result.get(k) for k in ("c2c_nn", "c2c_quadric", "pct_within")
                              if isinstance(result, dict) and k in result}
         if not args.no_render:
             stage = "render"
-            w, h = (int(v) for v in args.resolution.lower().split("x"))
+            w, h = args.resolution
             png = out / f"{name}_c2c.png"
             bpy.ops.bridgetwin.render_c2c(filepath=str(png), resolution_x=w, resolution_y=h)
             row["outputs"]["png"] = str(png)
@@ -233,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for i, inp in enumerate(args.inputs, 1):
         print(f"[{i}/{len(args.inputs)}] {inp}", flush=True)
-        row = twin_one(bpy, inp, outdir, args)
+        row = twin_one(bpy, module, inp, outdir, args)
         msg = "ok" if row["status"] == "ok" else f"FAILED: {row['error']}"
         print(f"    {msg} ({row['seconds']:.1f} s)", flush=True)
         rows.append(row)
