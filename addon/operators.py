@@ -417,11 +417,13 @@ def c2c_statistics(distances: dict[str, np.ndarray], model_to_real: np.ndarray) 
     return stats
 
 
-def model_to_real_distances(elements, cluster_points: list[np.ndarray], seed: int = 0) -> np.ndarray:
+def model_to_real_distances(elements, cluster_points: list[np.ndarray], seed: int = 0,
+                            triangles=None) -> np.ndarray:
     """Nearest-neighbour distances from points sampled on the model (as many as real points) to
-    the real points: the model -> real half of the paper's C2C."""
+    the real points: the model -> real half of the paper's C2C.  ``triangles``: the elements'
+    (V, F) when already built."""
     from bridgetwin_core.evaluation import nn_distance, sample_surface
-    V, F = meshes.world_triangles(elements)
+    V, F = triangles if triangles is not None else meshes.world_triangles(elements)
     real = np.concatenate(cluster_points)
     samples = sample_surface(V, F, len(real), seed)
     return np.asarray(nn_distance(samples, real), dtype=np.float64)
@@ -441,7 +443,7 @@ class BRIDGETWIN_OT_c2c_colour_map(bpy.types.Operator):
     def execute(self, context):
         try:
             from bridgetwin_core.errors import InputError
-            from bridgetwin_core.evaluation import colour_ramp, point_to_mesh_distance
+            from bridgetwin_core.evaluation import MeshDistance, colour_ramp, point_to_mesh_distance
             scene = context.scene
             s = sc.settings(scene)
             vmin, vmax = float(s.c2c_min), float(s.c2c_max)
@@ -457,7 +459,7 @@ class BRIDGETWIN_OT_c2c_colour_map(bpy.types.Operator):
             by_cluster: dict[str, list] = {}
             for obj in elements:
                 by_cluster.setdefault(str(obj.get(sc.P_CLUSTER, "")), []).append(obj)
-            whole = None
+            whole = None                # (V, F) of the whole model and its MeshDistance, once
             distances: dict[str, np.ndarray] = {}
             real_points: list[np.ndarray] = []
             for obj in clusters:
@@ -468,12 +470,13 @@ class BRIDGETWIN_OT_c2c_colour_map(bpy.types.Operator):
                 if d is None:
                     own = by_cluster.get(name)
                     if own and not s.c2c_whole_model:
-                        V, F = meshes.world_triangles(own)
+                        d = point_to_mesh_distance(pts, *meshes.world_triangles(own))
                     else:
                         if whole is None:
-                            whole = meshes.world_triangles(elements)
-                        V, F = whole
-                    d = np.asarray(point_to_mesh_distance(pts, V, F), dtype=np.float64)
+                            V, F = meshes.world_triangles(elements)
+                            whole = (V, F), MeshDistance(V, F)
+                        d = whole[1].distance(pts)
+                    d = np.asarray(d, dtype=np.float64)
                     points.set_float_attribute(obj.data, sc.C2C_ATTR, d)
                 d = np.asarray(d, dtype=np.float64)
                 rgb = np.asarray(colour_ramp(d, vmin, vmax), dtype=np.float32)
@@ -483,7 +486,8 @@ class BRIDGETWIN_OT_c2c_colour_map(bpy.types.Operator):
                 distances[name] = d
             old = scene.get(sc.S_C2C)
             if self.recompute or not old or "model_to_real_distances" not in sc.cache(scene):
-                m2r = model_to_real_distances(elements, real_points)
+                m2r = model_to_real_distances(elements, real_points,
+                                              triangles=whole[0] if whole else None)
                 sc.cache(scene)["model_to_real_distances"] = m2r
             m2r = sc.cache(scene)["model_to_real_distances"]
             stats = c2c_statistics(distances, m2r)
