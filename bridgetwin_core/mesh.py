@@ -27,7 +27,7 @@ from .model import BridgeModel, Element, Extrusion, Profile
 
 __all__ = [
     "ElementMesh", "extrusion_mesh", "element_mesh", "model_meshes", "profile_ring",
-    "mesh_volume", "write_obj", "write_glb",
+    "mesh_volume", "write_obj", "write_glb", "concat_meshes",
 ]
 
 
@@ -141,7 +141,9 @@ def mesh_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
 # --------------------------------------------------------------------------------------------------
 # elements and models
 
-def _concat(parts: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def concat_meshes(parts: list[tuple[np.ndarray, np.ndarray]]
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(vertices, faces, index of the part of each face) of the (V, F) ``parts`` as one mesh."""
     if not parts:
         return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), np.zeros(0, dtype=np.int64)
     offsets = np.cumsum([0] + [len(v) for v, _ in parts[:-1]])
@@ -164,7 +166,7 @@ def _element_parts(element: Element, circle_segments: int) -> list[tuple[np.ndar
 
 def element_mesh(element: Element, *, circle_segments: int = 64) -> tuple[np.ndarray, np.ndarray]:
     """All solids of ``element`` as one triangle mesh ``(V, F)`` (solids are not merged)."""
-    v, f, _ = _concat(_element_parts(element, circle_segments))
+    v, f, _ = concat_meshes(_element_parts(element, circle_segments))
     return v, f
 
 
@@ -172,7 +174,7 @@ def model_meshes(model: BridgeModel, *, circle_segments: int = 64) -> list[Eleme
     """One :class:`ElementMesh` per element of ``model``, in model order."""
     out = []
     for el in model.elements:
-        v, f, s = _concat(_element_parts(el, circle_segments))
+        v, f, s = concat_meshes(_element_parts(el, circle_segments))
         out.append(ElementMesh(name=el.name, kind=el.kind, ifc_class=el.ifc_class,
                                vertices=v, faces=f, solid_index=s))
     return out

@@ -31,6 +31,7 @@ ROOT = Path(__file__).resolve().parent.parent
 from bridgetwin_core import synth  # noqa: E402
 from bridgetwin_core.evaluation.distances import point_to_mesh_distance  # noqa: E402
 from bridgetwin_core.evaluation.sampling import sample_surface  # noqa: E402
+from bridgetwin_core.mesh import concat_meshes  # noqa: E402
 from bridgetwin_core.fit import twin  # noqa: E402
 from bridgetwin_core.formats.ply import read_ply_mesh  # noqa: E402
 from bridgetwin_core.ifc import write_ifc  # noqa: E402
@@ -93,9 +94,8 @@ def truth_c2c(d: Path, meta: dict, clusters, seed: int) -> tuple[float, float]:
     from bridgetwin_core.evaluation.quadric import quadric_distance
     names = {c.name for c in clusters}
     meshes = [read_ply_mesh(d / c["truth"]) for c in meta["components"] if c["name"] in names]
-    offsets = np.cumsum([0] + [len(v) for v, _ in meshes[:-1]])
-    V = np.concatenate([v for v, _ in meshes]) - clusters.origin
-    F = np.concatenate([f + o for (_, f), o in zip(meshes, offsets)])
+    V, F, _ = concat_meshes(meshes)
+    V = V - clusters.origin
     real = clusters.all_points()
     samples = sample_surface(V, F, len(real), seed=seed)
     return (float(quadric_distance(samples, real).mean()), float(quadric_distance(real, samples).mean()))

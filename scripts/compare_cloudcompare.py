@@ -125,7 +125,8 @@ def synthetic_pair(n: int, seed: int = 0):
 def preset_pair(preset: str, seed: int = 0):
     """(real cloud, samples of the truth meshes) of a synth preset, local coordinates."""
     from bridgetwin_core import synth
-    from bridgetwin_core.evaluation.pipeline import read_truth, _concat
+    from bridgetwin_core.evaluation.pipeline import read_truth
+    from bridgetwin_core.mesh import concat_meshes
     from bridgetwin_core.evaluation.sampling import sample_surface
     from bridgetwin_core.loading import load_clusters
     out = Path(tempfile.mkdtemp(prefix=f"synth_{preset}_"))
@@ -134,7 +135,7 @@ def preset_pair(preset: str, seed: int = 0):
         real = load_clusters(out / "clusters")
         truth = read_truth(out / "clusters" / "truth", real.origin)
         names = {c.name for c in real.clusters}
-        V, F, _ = _concat([(v, f) for nm, v, f in truth if nm in names] or [(v, f) for _, v, f in truth])
+        V, F, _ = concat_meshes([(v, f) for nm, v, f in truth if nm in names] or [(v, f) for _, v, f in truth])
         pts = real.all_points()
         return pts, sample_surface(V, F, len(pts), seed)
     finally:

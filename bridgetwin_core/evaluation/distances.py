@@ -23,6 +23,7 @@ from scipy.spatial import cKDTree
 
 from ..progress import report
 from .neighbours import PointIndex, _as_points
+from .sampling import triangle_areas
 
 #: Points per batch in the vectorised steps (bounds the temporary memory to a few hundred MB).
 CHUNK = 16384
@@ -232,9 +233,7 @@ class _SphereSearch:
     farther from the surface than the grid levels reach (a few per cent at most)."""
 
     def __init__(self, V, F, target_pieces: int = 20000):
-        p = V[F]
-        area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
-        total = float(area.sum())
+        total = float(triangle_areas(V, F).sum())
         diag = float(np.linalg.norm(V.max(0) - V.min(0))) or 1.0
         max_edge = max(np.sqrt(4.0 * total / max(target_pieces, len(F))), diag * 1e-4, 1e-6)
         vertices, faces, self.original = _subdivide(V, F, max_edge)
@@ -501,9 +500,7 @@ class MeshDistance:
             raise ValueError("face indices out of range")
         used = np.unique(F)
         self.V, self.F = V, F
-        p = V[F]
-        area = float(0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]),
-                                          axis=1).sum())
+        area = float(triangle_areas(V, F).sum())
         lo, hi = V[used].min(axis=0), V[used].max(axis=0)
         self.diag = float(np.linalg.norm(hi - lo))
         scale = max(self.diag, 1e-9)

@@ -28,6 +28,7 @@ import numpy as np
 from ..clusters import ClusterSet
 from ..errors import InputError
 from ..progress import report
+from ..mesh import concat_meshes
 from .distances import MeshDistance, nn_distance
 from .neighbours import PointIndex
 from .quadric import quadric_distance
@@ -104,16 +105,6 @@ def read_truth(truth_dir, origin) -> list[tuple[str, np.ndarray, np.ndarray]]:
     return out
 
 
-def _concat(meshes):
-    vs, fs, owner, off = [], [], [], 0
-    for i, (v, f) in enumerate(meshes):
-        vs.append(v)
-        fs.append(f + off)
-        owner.append(np.full(len(f), i))
-        off += len(v)
-    return np.concatenate(vs), np.concatenate(fs), np.concatenate(owner)
-
-
 def _group(values_by_dir: dict, masks: dict) -> dict:
     return {k: distance_stats(values_by_dir[k][masks[k]]) for k in values_by_dir}
 
@@ -137,7 +128,7 @@ def evaluate(ifc_path, real: ClusterSet, *, truth_dir=None, radius: float = 0.3,
         raise InputError("the real cloud has no points", where=str(real.source or "real cloud"))
     geom = triangulate_ifc(ifc_path, progress=progress)
     meshes = model_in_frame(geom, real.origin)
-    V, F, face_el = _concat(meshes)
+    V, F, face_el = concat_meshes(meshes)
     check_overlap(V, real_p, ifc_path=ifc_path, geom=geom, origin=real.origin)
     t["triangulate"] = time.perf_counter() - t0
 
@@ -245,7 +236,7 @@ def evaluate(ifc_path, real: ClusterSet, *, truth_dir=None, radius: float = 0.3,
             truth = matched
         else:
             skipped_truth = []
-        TV, TF, t_owner = _concat([(v, f) for _, v, f in truth])
+        TV, TF, t_owner = concat_meshes([(v, f) for _, v, f in truth])
         tmd = MeshDistance(TV, TF)
         r2t, r_ttri = tmd.distance(real_p, return_triangle=True, progress=progress,
                                    stage="real->truth exact")
