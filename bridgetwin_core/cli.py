@@ -25,8 +25,9 @@ SCHEMAS = {"IFC4X3": "IFC4X3_ADD2", "IFC4X3_ADD2": "IFC4X3_ADD2", "IFC4": "IFC4"
 
 def _add_input_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("reading clusters")
-    g.add_argument("--units", default="m", choices=["mm", "cm", "m", "ft", "usft"],
-                   help="units of the input coordinates (default: m)")
+    g.add_argument("--units", default="m", metavar="UNIT",
+                   help="units of the input coordinates: mm, cm, m, ft or usft, or their names "
+                        "(feet, metres, us_survey_foot, ...; default: m)")
     g.add_argument("--labels", metavar="MAP",
                    help="label mapping for a single labelled cloud: '1=slab,2=pier,...' or a JSON file")
     g.add_argument("--label-field", metavar="NAME",
@@ -217,7 +218,10 @@ def run_twin(input_path, output, *, report=None, mesh=None, slices=20, pier_slic
     from .ifc import write_ifc
     from .loading import load_clusters
 
+    # every output folder checked before the work, not after the fit
     out = _require_parent(output, "IFC file")
+    mpath = _require_parent(mesh, "mesh") if mesh else None
+    rpath = _require_parent(report, "report") if report else None
     t0 = time.perf_counter()
     clusters = load_clusters(input_path, progress=progress, **(load_options or {}))
     t_load = time.perf_counter() - t0
@@ -228,18 +232,17 @@ def run_twin(input_path, output, *, report=None, mesh=None, slices=20, pier_slic
     t_ifc = time.perf_counter() - t1
     timings = {"load": t_load, **model.timings, "write_ifc": t_ifc}
     timings["wall"] = time.perf_counter() - t0
-    if mesh:
+    if mpath is not None:
         from . import mesh as meshio
-        mpath = _require_parent(mesh, "mesh")
         if mpath.suffix.lower() == ".glb":
             meshio.write_glb(model, mpath)
         else:
             meshio.write_obj(model, mpath)
-    if report:
+    if rpath is not None:
         rep = twin_report(model, out)
         rep["timings_s"] = timings
         rep["points"] = clusters.n_points
-        write_json_atomic(rep, _require_parent(report, "report"))
+        write_json_atomic(rep, rpath)
     return model, timings, clusters
 
 

@@ -686,7 +686,7 @@ def _principal_extents(points: np.ndarray) -> np.ndarray:
 
 def validate_cluster(cluster: Cluster, min_points: int = 30) -> None:
     """Raise :class:`FitError` if ``cluster`` has too few points or no volume (flat or a line)."""
-    where = cluster.source or cluster.name
+    where = cluster.where
     if cluster.n_points < max(min_points, 4):
         raise FitError(f"cluster {cluster.name!r} has {cluster.n_points} points; at least "
                        f"{max(min_points, 4)} "

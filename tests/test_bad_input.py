@@ -286,3 +286,15 @@ def test_bad_gap(tmp_path):
     p = _las(tmp_path / "c.las", box([0, 0, 0], [10, 10, 5], 500), np.full(500, 2))
     with pytest.raises(InputError, match=r"--gap.*positive"):
         load_clusters(p, labels="2=pier", gap=0)
+
+
+def test_a_missing_reader_package_is_a_clear_error(tmp_path, monkeypatch):
+    import sys
+    from bridgetwin_core.errors import InputError
+    from bridgetwin_core.loading import load_clusters
+    p = tmp_path / "pier_1.las"
+    p.write_bytes(b"LASF" + bytes(300))
+    monkeypatch.setitem(sys.modules, "laspy", None)          # as if laspy were not installed
+    with pytest.raises(InputError, match="needs the Python package laspy") as err:
+        load_clusters(tmp_path)
+    assert "pip install laspy" in str(err.value) and str(p) in str(err.value)

@@ -412,7 +412,7 @@ def fit_piercap(cluster: Cluster, *, alpha: float | None = None,
     ElevationScore (mean point-to-surface distances, m; NaN when not computed).
     Raises FitError for too few or degenerate points.
     """
-    where = cluster.source or cluster.name
+    where = cluster.where
     pts = cluster.points
     if len(pts) < 10:
         raise FitError(f"pier cap {cluster.name}: only {len(pts)} points, too few to fit",

@@ -504,7 +504,7 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float 
                             progress: ProgressCallback | None = None
                             ) -> tuple[Element, SlabAlignment, list]:
     """:func:`fit_slab` plus the fitted :class:`SlabAlignment` and the slice profiles (for twin())."""
-    where = cluster.source or cluster.name
+    where = cluster.where
     pts = cluster.points
     n = len(pts)
     if not isinstance(slices, (int, np.integer)) or slices < 1:

@@ -24,3 +24,14 @@ def read_file_bytes(path, what: str) -> bytes:
         raise InputError(f"is a folder, not a {what}", where=where) from None
     except OSError as err:
         raise InputError(f"cannot read the file: {err.strerror or err}", where=where) from None
+
+
+def require_module(module: str, path, package: str):
+    """``import module`` for reading ``path``; a missing package is an :class:`InputError` that
+    says what to install, not a traceback (the Blender extension or a bare install may lack it)."""
+    import importlib
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        raise InputError(f"reading this file needs the Python package {package} ({exc})",
+                         where=str(path), hint=f"pip install {package}") from None

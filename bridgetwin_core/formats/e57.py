@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from . import require_module
 
 
 def _first_line(err: Exception) -> str:
@@ -21,7 +22,7 @@ def read_e57(path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     is applied so that every point is in the file's common frame.  ``fields`` holds ``intensity``
     when every scan has it and ``scan_index`` (which scan each point came from).
     """
-    import pye57
+    pye57 = require_module("pye57", path, "pye57")
 
     path = Path(path)
     where = str(path)

@@ -11,11 +11,12 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from . import require_module
 
 
 def read_las(path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """Read a LAS/LAZ file: ``(xyz (N, 3) float64, fields)``; :class:`InputError` if unreadable."""
-    import laspy
+    laspy = require_module("laspy", path, "laspy lazrs")
 
     path = Path(path)
     where = str(path)
@@ -46,9 +47,8 @@ def read_las(path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
 
 def las_point_count(path) -> int | None:
     """The point count in a LAS/LAZ header (cheap), or None if the header cannot be read."""
-    import laspy
-
     try:
+        import laspy
         with laspy.open(path) as f:
             return int(f.header.point_count)
     except Exception:  # noqa: BLE001
