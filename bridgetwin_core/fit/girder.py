@@ -41,7 +41,6 @@ from functools import lru_cache
 from typing import Any, Iterable, Mapping
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..catalogue import GirderSection, load_catalogue
 from ..clusters import Cluster
@@ -61,8 +60,6 @@ FINE_CANDIDATES = 3
 FINE_ITERATIONS = 3
 #: Most points the placement refinement (:func:`refine_placement`) uses.
 PLACEMENT_POINTS = 8000
-#: Spacing of the sampled catalogue outlines (m).
-OUTLINE_SPACING = 0.005
 #: Plausible span / depth ratios of precast girders (AASHTO LRFD 2.5.2.6.3 gives ~0.045 L minimum depth).
 SPAN_DEPTH_RANGE = (10.0, 30.0)
 DEPTH_WEIGHT = 0.05
@@ -85,31 +82,6 @@ EQUIVALENT_INLIERS = 0.03
 #: the context depth is ignored (flag ``girder_context_depth_ignored``).
 CONTEXT_DEPTH_SLACK = 0.03
 
-
-
-@lru_cache(maxsize=256)
-def _outline_data(name: str, key: bytes) -> tuple[cKDTree, np.ndarray, np.ndarray]:
-    """KD-tree, samples every OUTLINE_SPACING and their outward unit normals of a CCW/CW outline."""
-    ring = np.frombuffer(key, dtype=np.float64).reshape(-1, 2)
-    if ring_area(ring) < 0:
-        ring = ring[::-1]
-    nxt = np.roll(ring, -1, axis=0)
-    seg = nxt - ring
-    lens = np.linalg.norm(seg, axis=1)
-    keep = lens > 1e-12
-    ring, seg, lens = ring[keep], seg[keep], lens[keep]
-    k = np.maximum(1, np.ceil(lens / OUTLINE_SPACING).astype(int))
-    edge = np.repeat(np.arange(len(ring)), k)
-    frac = (np.arange(k.sum()) - np.repeat(np.cumsum(k) - k, k)) / np.repeat(k, k)
-    samples = ring[edge] + frac[:, None] * seg[edge]
-    u = seg / lens[:, None]
-    normals = np.column_stack([u[:, 1], -u[:, 0]])[edge]          # outward for a CCW ring
-    return cKDTree(samples), samples, normals
-
-
-def _outline_tree(name: str, key: bytes) -> tuple[cKDTree, np.ndarray]:
-    tree, samples, _ = _outline_data(name, key)
-    return tree, samples
 
 
 @lru_cache(maxsize=256)
@@ -204,11 +176,6 @@ def web_top_height(profile: np.ndarray) -> float:
 def _web_top_of_key(key: bytes) -> float:
     """:func:`web_top_height` of a profile given as ``_section_key`` bytes (cached per section)."""
     return web_top_height(np.frombuffer(key, dtype=np.float64).reshape(-1, 2))
-
-
-def outline_samples(section: GirderSection) -> np.ndarray:
-    """Points every 5 mm along the section's profile outline (soffit-centre frame)."""
-    return _outline_tree(section.name, _section_key(section))[1]
 
 
 def match_section(points2d: np.ndarray, section: GirderSection, *, iterations: int = 5,
@@ -412,12 +379,11 @@ def girder_frame(points: np.ndarray) -> dict:
         edges = np.linspace(sh.min(), sh.max(), n_bins + 1)
         idx = np.clip(np.searchsorted(edges, sh, side="right") - 1, 0, n_bins - 1)
         st, zs, cs = _station_soffit(idx, n_bins, sh, z, cross, z_order)
-        st_a, cs_a = st, cs
-        slope = _robust_line(st_a, zs)[1] if len(st) >= 2 else 0.0
-        good = np.isfinite(cs_a)
+        slope = _robust_line(st, zs)[1] if len(st) >= 2 else 0.0
+        good = np.isfinite(cs)
         if good.sum() < 4:
             break
-        turn = _robust_line(st_a[good], cs_a[good])[1]
+        turn = _robust_line(st[good], cs[good])[1]
         if abs(turn) > 0.05:                       # implausible (> 3 degrees): keep the PCA axis
             break
         d = d + turn * perp

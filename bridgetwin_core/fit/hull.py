@@ -42,7 +42,7 @@ from shapely.geometry.polygon import orient
 from ..errors import FitError
 
 __all__ = ["Hull", "fit_hull", "concave_hull", "hull_polygon", "polygon_ring",
-           "grid_reduce", "mls_project"]
+           "grid_reduce"]
 
 #: Default cell of the grid reduction (m).
 DEFAULT_GRID = 0.01
@@ -134,23 +134,6 @@ def _mls(pts: np.ndarray, idx: np.ndarray, linearity: float) -> tuple[np.ndarray
     out = pts.copy()
     out[linear] = proj[linear]
     return out, u
-
-
-def mls_project(points: np.ndarray, k: int = MLS_NEIGHBOURS, linearity: float = MLS_LINEARITY,
-                tree: cKDTree | None = None) -> np.ndarray:
-    """Project every point onto the line fitted through its ``k`` nearest neighbours.
-
-    Only where the neighbourhood is line-like (minor/major eigenvalue ratio below ``linearity``;
-    1.0 = everywhere): that collapses the noise band of a scanned outline onto the surface.
-    Vectorised (closed-form 2x2 eigenvectors).
-    """
-    pts = np.asarray(points, dtype=np.float64)
-    k = min(k, len(pts) - 1)
-    if k < 3:
-        return pts.copy()
-    tree = tree if tree is not None else cKDTree(pts)
-    _, idx = tree.query(pts, k=k + 1)
-    return _mls(pts, idx, linearity)[0]
 
 
 def _gap_seals(pts: np.ndarray, idx: np.ndarray, u: np.ndarray, gap: float, max_gap: float,

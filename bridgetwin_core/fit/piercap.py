@@ -228,7 +228,7 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: dict, alpha: f
     """The cap as its side elevation (outline in the (along-cap, z) plane) swept across its width.
 
     Returns None when the points do not give an elevation outline."""
-    centre, ax0, _, local = plan["frame"]
+    centre, ax0, _, _ = plan["frame"]
     what = f"pier cap {cluster.name} elevation"
     sub = pts[:: max(1, len(pts) // 20000)]
     rel_s = sub[:, :2] - centre

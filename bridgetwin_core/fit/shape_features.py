@@ -474,7 +474,8 @@ def section_polygon(points2d, *, length: float | None = None, simplify: float = 
         raise FitError("the section points are coincident (extent under 1 mm)")
     poly, flags = outline(pts, length=length, simplify=simplify, what=what)
     band = 2.0 * poly.area / max(poly.length, 1e-12)
-    bridged = bool(OPEN_FLAGS.intersection(flags)) or unsupported_length(poly, pts) > max(
+    poly_unsupported = unsupported_length(poly, pts)          # needed below too: once
+    bridged = bool(OPEN_FLAGS.intersection(flags)) or poly_unsupported > max(
         0.05, 0.03 * poly.length)
     if band >= OPEN_BAND_WIDTH and not bridged:
         return SectionPolygon(poly, open=False, completion=None, band_width=band)
@@ -489,7 +490,7 @@ def section_polygon(points2d, *, length: float | None = None, simplify: float = 
     convex = Polygon(convex_ring(pts))
     if band < OPEN_BAND_WIDTH:              # still a band: fill it
         poly = convex
-    elif unsupported_length(convex, pts) <= 1.1 * unsupported_length(poly, pts) + 0.05:
+    elif unsupported_length(convex, pts) <= 1.1 * poly_unsupported + 0.05:
         # the gap-bridged hull cut across the section (a gap too wide to seal): the convex hull
         # bridges the same gap without cutting into the part the points do support
         poly = convex
