@@ -91,6 +91,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", default="out/demo", metavar="DIR", help="output folder (default: out/demo)")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_demo)
+
+    # the fleet: bridgetwin batch (its options and command live in bridgetwin_core.fleet)
+    from .fleet.command import add_batch_parser
+    add_batch_parser(sub, _add_input_options)
     return parser
 
 

@@ -260,6 +260,7 @@ def evaluate(ifc_path, real: ClusterSet, *, truth_dir=None, radius: float = 0.3,
     result["_real_points"] = real_p
     result["_origin"] = real.origin
     result["_real_distances"] = r2m_q
+    result["_real_mesh_distances"] = r2m_mesh
     result["_model_distances"] = m2r_q
     return result
 
