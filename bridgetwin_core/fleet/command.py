@@ -41,7 +41,7 @@ def add_batch_parser(sub, add_input_options) -> None:
     p.add_argument("--force", action="store_true", help="redo bridges that are unchanged")
     p.add_argument("--timeout", type=float, metavar="S", help="seconds per bridge (default: none)")
     p.add_argument("--memory-limit", type=float, metavar="GB",
-                   help="memory (address space) per bridge (default: none)")
+                   help="memory per bridge on top of the libraries (address space; default: none)")
     p.add_argument("--slices", type=int, default=DEFAULTS.slices, help="deck slab slices")
     p.add_argument("--pier-slices", type=int, default=DEFAULTS.pier_slices,
                    help="slices of stacked piers")

@@ -115,14 +115,38 @@ def _watch_parent(parent: int) -> None:
             os._exit(3)                 # the worker that waits for us is gone
 
 
+def _preload() -> None:
+    """Import the libraries before a memory limit applies: the limit bounds the bridge's data, and
+    a bridge that exceeds it fails with "out of memory", not with a library that cannot load."""
+    import importlib
+    for name in ("bridgetwin_core.loading", "bridgetwin_core.fit", "bridgetwin_core.ifc",
+                 "bridgetwin_core.evaluation", "bridgetwin_core.evaluation.compiled",
+                 "bridgetwin_core.fleet.qa", "matplotlib.backends.backend_agg", "ifcopenshell.geom"):
+        importlib.import_module(name)
+    importlib.import_module("bridgetwin_core.evaluation.compiled").available()   # numba kernels
+
+
+def _address_space() -> int:
+    """This process's mapped address space (bytes), from /proc."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmSize:"):
+            return int(line.split()[1]) * 1024
+    return 0                                                   # pragma: no cover
+
+
+def _limit_memory(gb: float) -> None:
+    """Allow ``gb`` of address space on top of the loaded libraries (and threads started)."""
+    import resource
+    _preload()
+    nbytes = _address_space() + int(float(gb) * 2 ** 30)
+    resource.setrlimit(resource.RLIMIT_AS, (nbytes, nbytes))
+
+
 def _child_main() -> int:
     payload = json.loads(sys.stdin.read())
-    limit = payload.get("memory_limit_gb")
-    if limit:
-        import resource
-        nbytes = int(float(limit) * 2 ** 30)
-        resource.setrlimit(resource.RLIMIT_AS, (nbytes, nbytes))
     threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True).start()
+    if payload.get("memory_limit_gb"):
+        _limit_memory(payload["memory_limit_gb"])
     rec = run_bridge(BridgeJob.from_dict(payload["job"]))
     sys.stdout.write(RECORD_MARK + json.dumps(rec.to_dict()) + "\n")
     sys.stdout.flush()
