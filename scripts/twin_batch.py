@@ -10,6 +10,11 @@ the model, colours the points by their distance to it and writes, in ``OUTDIR/<b
 * ``<bridge>.ifc``       the IFC model (the same file ``bridgetwin twin`` writes)
 * ``<bridge>_evaluation.json`` / ``.md``   the evaluation report
 * ``<bridge>_c2c.png``   a Workbench render of the C2C colour map
+* ``<bridge>_twin.json``, ``<bridge>_qa.png``, ``bridge.json``   as ``bridgetwin batch`` writes
+
+Everything but the import runs through the per-bridge step ``bridgetwin batch`` uses
+(``bridgetwin_core.fleet.step.run_bridge``), so a bridge folder is complete or absent, and OUTDIR
+also gets the fleet summary (``summary.csv``, ``summary.json``, ``index.html``).
 
 A bridge that fails is reported and the batch goes on; a summary table closes the run and the
 exit status is 1 when any bridge failed (2 for bad arguments).
@@ -136,81 +141,94 @@ def _op_error(exc: RuntimeError) -> str:
     return text[len("Error: "):] if text.startswith("Error: ") else text
 
 
-def twin_one(bpy, module: str, input_path: str, outdir: Path, args) -> dict:
-    """Import, twin, colour, export, evaluate, render, save; returns a summary row."""
-    from bridgetwin_core.evaluation import run_evaluation
+def _params(args):
+    """The batch's parameters as the shared step's; alpha 0 and the scene's seed 0 as the add-on."""
+    from bridgetwin_core.fleet.step import BridgeParams
+    return BridgeParams(units=args.units, labels=args.labels.strip() or None,
+                        label_field=args.label_field.strip() or None, gap=args.gap,
+                        slices=args.slices, pier_slices=args.pier_slices,
+                        alpha=args.alpha if args.alpha > 0 else None, schema=args.schema, seed=0,
+                        evaluate=True)
+
+
+def import_bridge(bpy, input_path: str, args) -> None:
+    """A fresh scene with the bridge's clusters imported and the batch's settings."""
+    bpy.ops.wm.read_homefile(use_empty=True)
+    s = bpy.context.scene.bridgetwin
+    load = dict(units=args.units, labels=args.labels, label_field=args.label_field, gap=args.gap)
+    if Path(input_path).is_dir():
+        bpy.ops.bridgetwin.import_clusters(directory=input_path, **load)
+    else:
+        bpy.ops.bridgetwin.import_clusters(filepath=input_path, **load)
+    s.slices, s.pier_slices, s.alpha = args.slices, args.pier_slices, args.alpha
+    s.schema, s.c2c_min, s.c2c_max = args.schema, 0.0, args.c2c_max
+
+
+def blender_outputs(bpy, module: str, name: str, args):
+    """The shared step's extra outputs in Blender: the fitted model into the scene (the model the
+    step fitted and wrote, not a second fit), the C2C colours, the render and the .blend."""
+    from bridgetwin_core.errors import BridgeTwinError
+    operators = importlib.import_module(f"{module}.operators")
+
+    def extra(folder: Path, result) -> dict:
+        scene = bpy.context.scene
+        stage = "twin"
+        try:
+            # cached under the scene's parameters, Run Twinning builds it without fitting again
+            operators.store_model(scene, result.clusters, result.model,
+                                  scene.bridgetwin.twin_parameters())
+            bpy.ops.bridgetwin.run_twinning()
+            stage = "colour map"
+            bpy.ops.bridgetwin.c2c_colour_map()
+            out = {}
+            if not args.no_render:
+                stage = "render"
+                w, h = args.resolution
+                bpy.ops.bridgetwin.render_c2c(filepath=str(folder / f"{name}_c2c.png"),
+                                              resolution_x=w, resolution_y=h)
+                out["c2c_render"] = f"{name}_c2c.png"
+            stage = "save"
+            bpy.ops.wm.save_as_mainfile(filepath=str(folder / f"{name}.blend"), check_existing=False)
+            out["blend"] = f"{name}.blend"
+            return out
+        except RuntimeError as exc:             # an operator reported an error
+            raise BridgeTwinError(f"{stage}: {_op_error(exc)}") from None
+    return extra
+
+
+def twin_one(bpy, module: str, input_path: str, outdir: Path, args):
+    """Import into Blender, then the shared per-bridge step (twin, IFC, twin report, evaluation,
+    QA picture) with the Blender outputs added; returns (summary row, step record)."""
+    from bridgetwin_core.fleet.inputs import resume_key
+    from bridgetwin_core.fleet.step import BridgeJob, BridgeRecord, error_text, run_bridge
     from bridgetwin_core.progress import StderrProgress
 
     name = bridge_name(input_path)
-    out = outdir / name
-    out.mkdir(parents=True, exist_ok=True)
+    path = str(Path(input_path).resolve())
     row = {"bridge": name, "status": "failed", "points": 0, "elements": 0, "c2c_mean": None,
-           "c2c": None,
-           "seconds": 0.0, "error": "", "outputs": {}}
+           "c2c": None, "seconds": 0.0, "error": "", "outputs": {}}
     t0 = time.perf_counter()
-    stage = "import"
+    params = _params(args)
+    job = BridgeJob(name, path, str(outdir), params, resume_key(path, params))
     try:
-        bpy.ops.wm.read_homefile(use_empty=True)
-        scene = bpy.context.scene
-        s = scene.bridgetwin
-        path = str(Path(input_path))
-        load = dict(units=args.units, labels=args.labels, label_field=args.label_field,
-                    gap=args.gap)
-        if Path(path).is_dir():
-            bpy.ops.bridgetwin.import_clusters(directory=path, **load)
-        else:
-            bpy.ops.bridgetwin.import_clusters(filepath=path, **load)
-        s.slices, s.pier_slices, s.alpha = args.slices, args.pier_slices, args.alpha
-        s.schema, s.c2c_min, s.c2c_max = args.schema, 0.0, args.c2c_max
-        row["points"] = sum(len(o.data.vertices) for o in scene.objects
-                            if o.get("bt_role") == "cluster")
-        stage = "twin"
-        bpy.ops.bridgetwin.run_twinning()
-        row["elements"] = len({o["bt_element"] for o in scene.objects if o.get("bt_role") == "element"})
-        stage = "colour map"
-        bpy.ops.bridgetwin.c2c_colour_map()
-        stats = scene.get("bt_c2c_stats")
-        if stats:
-            row["c2c_mean"] = float(stats["real_to_model"]["mean"])
-            row["c2c"] = float(stats["c2c"])
-        stage = "IFC"
-        ifc_path = out / f"{name}.ifc"
-        bpy.ops.bridgetwin.export_ifc(filepath=str(ifc_path))
-        row["outputs"]["ifc"] = str(ifc_path)
-        stage = "evaluation"
-        json_path, md_path = out / f"{name}_evaluation.json", out / f"{name}_evaluation.md"
-        truth = Path(path) / "truth" if Path(path).is_dir() else None
-        kwargs = {"truth_dir": str(truth)} if truth is not None and truth.is_dir() else {}
-        # the clusters the import operator already read (not the files again)
-        clusters = importlib.import_module(f"{module}.scene").clusters_from_scene(scene)
-        result = run_evaluation(str(ifc_path), clusters, json_path=str(json_path),
-                                report_path=str(md_path), progress=StderrProgress(), **kwargs)
-        row["outputs"]["evaluation"] = str(json_path)
-        row["evaluation"] = {k: result.get(k) for k in ("c2c_nn", "c2c_quadric", "pct_within")
-                             if isinstance(result, dict) and k in result}
-        if not args.no_render:
-            stage = "render"
-            w, h = args.resolution
-            png = out / f"{name}_c2c.png"
-            bpy.ops.bridgetwin.render_c2c(filepath=str(png), resolution_x=w, resolution_y=h)
-            row["outputs"]["png"] = str(png)
-        stage = "save"
-        blend = out / f"{name}.blend"
-        bpy.ops.wm.save_as_mainfile(filepath=str(blend), check_existing=False)
-        row["outputs"]["blend"] = str(blend)
-        row["status"] = "ok"
-    except RuntimeError as exc:             # an operator reported an error
-        row["error"] = f"{stage}: {_op_error(exc)}"
+        import_bridge(bpy, path, args)
+        clusters = importlib.import_module(f"{module}.scene").clusters_from_scene(bpy.context.scene)
+        rec = run_bridge(job, clusters=clusters, extra=blender_outputs(bpy, module, name, args),
+                         progress=StderrProgress())
+    except RuntimeError as exc:             # the import operator reported an error
+        rec = BridgeRecord(name=name, input=path, error=f"import: {_op_error(exc)}")
     except Exception as exc:  # noqa: BLE001 - the batch goes on with the next bridge
-        from bridgetwin_core.errors import BridgeTwinError
-        if isinstance(exc, BridgeTwinError):
-            row["error"] = f"{stage}: {exc}"
-        else:
-            row["error"] = f"{stage}: internal error: {type(exc).__name__}: {exc}"
-            if os.environ.get("BRIDGETWIN_DEBUG"):
-                traceback.print_exc()
-    row["seconds"] = time.perf_counter() - t0
-    return row
+        rec = BridgeRecord(name=name, input=path, error=error_text("import", exc))
+        if os.environ.get("BRIDGETWIN_DEBUG"):
+            traceback.print_exc()
+    stats = bpy.context.scene.get("bt_c2c_stats")
+    if rec.status == "ok" and stats:
+        row["c2c_mean"] = float(stats["real_to_model"]["mean"])
+        row["c2c"] = float(stats["c2c"])
+    row.update(status=rec.status, points=rec.points, elements=rec.elements, error=rec.error,
+               seconds=time.perf_counter() - t0,
+               outputs={k: str(job.folder / f) for k, f in rec.outputs.items()})
+    return row, rec
 
 
 def summary_table(rows: list[dict]) -> str:
@@ -242,16 +260,20 @@ def main(argv: list[str] | None = None) -> int:
           f"{bpy.app.version_string})", flush=True)
     outdir = Path(args.output)
     outdir.mkdir(parents=True, exist_ok=True)
-    rows = []
+    rows, records = [], []
     for i, inp in enumerate(args.inputs, 1):
         print(f"[{i}/{len(args.inputs)}] {inp}", flush=True)
-        row = twin_one(bpy, module, inp, outdir, args)
+        row, rec = twin_one(bpy, module, inp, outdir, args)
         msg = "ok" if row["status"] == "ok" else f"FAILED: {row['error']}"
         print(f"    {msg} ({row['seconds']:.1f} s)", flush=True)
         rows.append(row)
+        records.append(rec)
     table = summary_table(rows)
     print(table, flush=True)
     (outdir / "summary.txt").write_text(table + "\n", encoding="utf-8")
+    from bridgetwin_core.fleet.inputs import code_version
+    from bridgetwin_core.fleet.summary import write_summary
+    write_summary(records, outdir, {"code_version": code_version(), "engine": "Blender batch"})
     return 0 if all(r["status"] == "ok" for r in rows) else 1
 
 

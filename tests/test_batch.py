@@ -74,8 +74,18 @@ def test_batch_twins_mini_and_goes_on_after_a_failure(tmp_path):
     assert (out / "summary.txt").read_text().strip().endswith("1 of 2 bridges twinned")
 
     b = out / "mini"
-    for name in ("mini.blend", "mini.ifc", "mini_evaluation.json", "mini_evaluation.md", "mini_c2c.png"):
+    for name in ("mini.blend", "mini.ifc", "mini_evaluation.json", "mini_evaluation.md", "mini_c2c.png",
+                 "mini_twin.json", "mini_qa.png", "bridge.json"):
         assert (b / name).is_file() and (b / name).stat().st_size > 0, name
+    # the per-bridge step of bridgetwin batch: its record and the fleet summary
+    assert not (out / "empty").exists() and not [p for p in out.iterdir() if p.name.startswith(".")]
+    record = json.loads((b / "bridge.json").read_text())
+    assert record["status"] == "ok" and record["outputs"]["blend"] == "mini.blend"
+    import csv
+    with open(out / "summary.csv", newline="") as fh:
+        rows = {r["name"]: r for r in csv.DictReader(fh)}
+    assert rows["mini"]["status"] == "ok" and rows["empty"]["status"] == "failed"
+    assert "folder is empty" in rows["empty"]["error"] and (out / "index.html").is_file()
 
     import ifcopenshell
     f = ifcopenshell.open(str(b / "mini.ifc"))
