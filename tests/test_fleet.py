@@ -274,3 +274,14 @@ def test_inputs_from_list_files(tmp_path):
     lst.write_text("a\nmissing\n")
     with pytest.raises(InputError, match=r"bridges.txt:2"):
         bridge_inputs([str(lst)])
+
+
+def test_user_errors_are_one_line_and_exit_2(bridges, tmp_path):
+    from bridgetwin_core.cli import main
+    assert main(["batch", str(bridges["a"]), "-o", str(tmp_path / "o"), "--workers", "0"]) == 2
+    assert main(["batch", str(tmp_path / "nowhere"), "-o", str(tmp_path / "o")]) == 2
+    # an output folder inside the input it would replace
+    assert main(["batch", str(bridges["a"]), "-o", str(bridges["a"].parent)]) == 2
+    res = batch(bridges["a"], "-o", tmp_path / "o", "--scheduler", "tcp://127.0.0.1:1")
+    assert res.returncode == 2 and "cannot reach the Dask scheduler" in res.stderr
+    assert "Traceback" not in res.stderr

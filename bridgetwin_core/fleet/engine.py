@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional, TextIO
 
+from ..errors import InputError
 from .isolate import kill_all, run_isolated
 from .step import OLD_PREFIX, PARTIAL_PREFIX, BridgeJob, BridgeRecord, stored_record
 
@@ -82,7 +83,12 @@ def sweep_partials(outdir: Path) -> None:
 def _client(opts: EngineOptions):
     from distributed import Client, LocalCluster
     if opts.scheduler:
-        return Client(opts.scheduler, timeout="20s"), None
+        try:
+            return Client(opts.scheduler, timeout="10s"), None
+        except (OSError, ValueError, TypeError) as exc:
+            raise InputError(f"cannot reach the Dask scheduler ({' '.join(str(exc).split())})",
+                             where=opts.scheduler,
+                             hint="start it with 'dask scheduler' or check the address") from None
     cluster = LocalCluster(n_workers=1, threads_per_worker=opts.workers or cores(),
                            processes=False, dashboard_address=None, silence_logs=logging.ERROR)
     return Client(cluster), cluster
