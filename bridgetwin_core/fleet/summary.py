@@ -82,8 +82,6 @@ def _cell(c: Column, r: BridgeRecord) -> str:
         return f'<td class="n" data-v="{v!r}">{shown}</td>'
     if c.key == "name":
         return f'<td data-v="{html.escape(r.name)}"><a href="{html.escape(r.name)}/">{html.escape(r.name)}</a></td>'
-    if c.key == "flags":
-        return f'<td data-v="{len(r.flags)}">{len(r.flags)}</td>'
     cls = f' class="{html.escape(str(v))}"' if c.key == "status" else ""
     return f'<td{cls} data-v="{html.escape(str(v))}">{html.escape(str(v))}</td>'
 
