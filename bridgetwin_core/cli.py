@@ -7,16 +7,72 @@ stderr, results to stdout.
 from __future__ import annotations
 
 import argparse
+import math
+import os
+import signal
 import sys
 import time
 from collections import Counter
 from pathlib import Path
 
-from .errors import BridgeTwinError, InputError
-from .files import plain, write_json_atomic
+from .errors import BridgeTwinError, InputError, Terminated
+from .files import OutputSet, check_output_folder, check_outputs, plain, write_json_atomic
 from .progress import StderrProgress
 
 SCHEMAS = {"IFC4X3": "IFC4X3_ADD2", "IFC4X3_ADD2": "IFC4X3_ADD2", "IFC4": "IFC4"}
+
+#: Suffixes the file outputs of twin and evaluate may have: a file is never written under a
+#: name that says it is of another kind (an OBJ named .stl, JSON named .ifc).
+TWIN_KINDS = {"-o": (".ifc",), "--mesh": (".obj", ".glb"), "--report": (".json",)}
+EVALUATE_KINDS = {"--json": (".json",), "--report": (".md",), "--histogram": (".png",),
+                  "--ply": (".ply",)}
+
+#: Seeds are whole numbers from 0 to SEED_MAX (numpy's SeedSequence takes any; the IFC and JSON
+#: records of the run hold it as a 32-bit unsigned integer).
+SEED_MAX = 2**32 - 1
+
+
+# ----------------------------------------------------------------------------------------------
+# option values: checked by the parser, before any work
+# ----------------------------------------------------------------------------------------------
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with the one-line error promise: no usage block, just what is wrong."""
+
+    def error(self, message):
+        self.exit(2, f"bridgetwin: error: {message} (see '{self.prog} --help')\n")
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"the seed must be a whole number, not {text!r}") from None
+    if not 0 <= value <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f"the seed must be from 0 to {SEED_MAX}, not {text}")
+    return value
+
+
+def _length(text: str) -> float:
+    """A positive, finite length in metres."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a length in metres, not {text!r}") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive finite length in metres, not {text}")
+    return value
+
+
+def _count(text: str) -> int:
+    """A whole number of at least 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, not {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, not {text}")
+    return value
 
 
 # ----------------------------------------------------------------------------------------------
@@ -32,12 +88,12 @@ def _add_input_options(p: argparse.ArgumentParser) -> None:
                    help="label mapping for a single labelled cloud: '1=slab,2=pier,...' or a JSON file")
     g.add_argument("--label-field", metavar="NAME",
                    help="per-point label field of a single labelled cloud (default: classification/label)")
-    g.add_argument("--gap", type=float, default=0.3, metavar="M",
+    g.add_argument("--gap", type=_length, default=0.3, metavar="M",
                    help="gap (m) that separates instances of one label in a labelled cloud (default: 0.3)")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="bridgetwin",
         description="Geometric digital twins (IFC) of reinforced-concrete bridges from labelled point clusters.")
     parser.add_argument("--debug", action="store_true", help="show tracebacks of internal errors")
@@ -54,7 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("synth", help="generate a synthetic scanned bridge with exact ground truth")
     p.add_argument("preset", nargs="?", help="preset name (see --list)")
     p.add_argument("-o", "--output", metavar="DIR", help="output folder")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    p.add_argument("--seed", type=_seed, default=0, help="random seed (default: 0)")
     p.add_argument("--list", action="store_true", help="list the presets")
     p.set_defaults(func=cmd_synth)
 
@@ -63,14 +119,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("more", nargs="*", help=argparse.SUPPRESS)
     p.add_argument("-o", "--output", required=True, metavar="MODEL.ifc", help="IFC file to write")
     p.add_argument("--report", metavar="REPORT.json", help="write a JSON report of the fit")
-    p.add_argument("--slices", type=int, default=20, help="deck slab slices (paper: 20)")
-    p.add_argument("--pier-slices", type=int, default=20, help="slices of stacked piers (paper: 20)")
-    p.add_argument("--alpha", type=float, default=None, metavar="M",
+    p.add_argument("--slices", type=_count, default=20, help="deck slab slices (paper: 20)")
+    p.add_argument("--pier-slices", type=_count, default=20, help="slices of stacked piers (paper: 20)")
+    p.add_argument("--alpha", type=_length, default=None, metavar="M",
                    help="concave hull maximum edge length in metres (default: adaptive to point spacing)")
     p.add_argument("--schema", default="IFC4X3", type=str.upper, choices=sorted(SCHEMAS),
                    help="IFC schema (default: IFC4X3, i.e. IFC4X3_ADD2)")
     p.add_argument("--mesh", metavar="MODEL.obj", help="also write a mesh (.obj or .glb)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random alignment sample")
+    p.add_argument("--seed", type=_seed, default=0, help="seed of the random alignment sample")
     _add_input_options(p)
     p.set_defaults(func=cmd_twin)
 
@@ -82,14 +138,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--report", metavar="OUT.md", help="write a Markdown report (paper's Tables 7/8)")
     p.add_argument("--histogram", metavar="OUT.png", help="write a histogram of C2C distances")
     p.add_argument("--ply", metavar="OUT.ply", help="write the real cloud with C2C scalar field and colours")
-    p.add_argument("--radius", type=float, default=0.3, help="quadric neighbourhood radius (paper: 0.3 m)")
+    p.add_argument("--radius", type=_length, default=0.3,
+                   help="quadric neighbourhood radius in metres (paper: 0.3)")
     _add_input_options(p)
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("demo", help="generate a built-in example bridge, twin it and evaluate it")
     p.add_argument("--preset", default="beam-slab", help="synth preset (default: beam-slab)")
     p.add_argument("-o", "--output", default="out/demo", metavar="DIR", help="output folder (default: out/demo)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_seed, default=0, help="random seed (default: 0)")
     p.set_defaults(func=cmd_demo)
     return parser
 
@@ -108,13 +165,18 @@ def _load(args, progress=None):
                          label_field=args.label_field, gap=args.gap, progress=progress)
 
 
-def _require_parent(path: str, what: str) -> Path:
-    p = Path(path)
-    parent = p.resolve().parent
-    if not parent.is_dir():
-        raise InputError(f"the folder for the {what} does not exist", where=str(p),
-                         hint="create it first or choose another path")
-    return p
+def _input_paths(inputs, labels=None) -> list[str]:
+    """The files and folders a run reads (for :func:`check_outputs`): the inputs and a
+    label-mapping JSON file."""
+    paths = list(inputs) if isinstance(inputs, (list, tuple)) else [inputs]
+    if labels and isinstance(labels, (str, Path)) and Path(str(labels)).is_file():
+        paths.append(str(labels))
+    return [str(p) for p in paths]
+
+
+def _check_run_outputs(outputs: dict, inputs, kinds: dict) -> dict:
+    from .loading import POINT_EXTENSIONS
+    return check_outputs(outputs, inputs, readable_suffixes=POINT_EXTENSIONS, kinds=kinds)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -139,8 +201,12 @@ def cmd_synth(args) -> int:
         for name, pts, desc in rows:
             print(f"{name:<{w}}  {pts:>8}  {desc}")
         return 0
-    if not args.output:
+    if args.output is None:
         raise InputError("no output folder given", hint="add -o DIR")
+    if args.preset not in synth.preset_names():
+        raise InputError(f"unknown synthetic bridge preset {args.preset!r}",
+                         hint="choose one of: " + ", ".join(synth.preset_names()))
+    check_output_folder("-o", args.output)
     t0 = time.perf_counter()
     meta = synth.generate(args.preset, args.output, seed=args.seed, progress=_progress(args))
     dt = time.perf_counter() - t0
@@ -153,8 +219,10 @@ def cmd_synth(args) -> int:
     return 0
 
 
-def twin_summary(model) -> str:
-    """Elements per IFC class, pier classes, girder types, flags and timings, as text."""
+def twin_summary(model, skipped=()) -> str:
+    """Elements per IFC class, pier classes, girder types, flags, timings, the skipped clusters
+    of the input (``skipped``: SkippedClusters, listed with their point counts as inspect does)
+    and the warnings, as text."""
     lines = []
     per_class = Counter(f"{e.ifc_class}.{e.predefined_type}" for e in model.elements)
     n_solids = sum(len(e.solids) for e in model.elements)
@@ -174,6 +242,8 @@ def twin_summary(model) -> str:
             for name, counts in flags.items()))
     if model.timings:
         lines.append("timings: " + ", ".join(f"{k} {v:.2f} s" for k, v in model.timings.items()))
+    from .loading import format_skipped
+    lines += format_skipped(skipped)
     flag_texts = {f"{e.name}: {f}" for e in model.elements for f in e.flags}
     for w in model.warnings:
         if w not in flag_texts:          # flags are already summarised above
@@ -198,11 +268,13 @@ def _pset_value(element, key):
     return None
 
 
-def twin_report(model, ifc_path) -> dict:
-    """The JSON report of one twinning run."""
+def twin_report(model, ifc_path, skipped=()) -> dict:
+    """The JSON report of one twinning run; ``skipped``: the SkippedClusters of its input."""
     return plain({
         "ifc": str(ifc_path), "source": model.source, "origin": model.origin,
         "parameters": model.parameters, "timings_s": model.timings, "warnings": model.warnings,
+        "skipped": [{"name": s.name, "label": s.label, "points": s.n_points, "source": s.source}
+                    for s in skipped],
         "elements": [{
             "name": e.name, "kind": e.kind, "cluster": e.cluster, "ifc_class": e.ifc_class,
             "predefined_type": e.predefined_type, "solids": len(e.solids), "psets": e.psets,
@@ -213,44 +285,57 @@ def twin_report(model, ifc_path) -> dict:
 
 def run_twin(input_path, output, *, report=None, mesh=None, slices=20, pier_slices=20, alpha=None,
              schema="IFC4X3_ADD2", seed=0, load_options=None, progress=None):
-    """Load, fit and write: the whole ``bridgetwin twin`` job. Returns (model, timings, clusters)."""
-    from .fit import twin
-    from .ifc import write_ifc
-    from .loading import load_clusters
+    """Load, fit and write: the whole ``bridgetwin twin`` job. Returns (model, timings, clusters).
 
-    # every output folder checked before the work, not after the fit
-    out = _require_parent(output, "IFC file")
-    mpath = _require_parent(mesh, "mesh") if mesh else None
-    rpath = _require_parent(report, "report") if report else None
+    Every output is checked before the work starts (:func:`check_outputs`); the IFC, the mesh and
+    the report are written as a set (all or none, :class:`OutputSet`)."""
+    load_options = load_options or {}
+    targets = _check_run_outputs({"-o": output, "--mesh": mesh, "--report": report},
+                                 _input_paths(input_path, load_options.get("labels")), TWIN_KINDS)
+    model, timings, clusters = fit_twin(input_path, slices=slices, pier_slices=pier_slices,
+                                        alpha=alpha, seed=seed, load_options=load_options,
+                                        progress=progress)
+    with OutputSet(targets) as tmp:
+        write_twin_outputs(model, timings, clusters, tmp["-o"], ifc_name=output, schema=schema,
+                           mesh=tmp.get("--mesh"), report=tmp.get("--report"), progress=progress)
+    return model, timings, clusters
+
+
+def fit_twin(input_path, *, slices=20, pier_slices=20, alpha=None, seed=0, load_options=None,
+             progress=None):
+    """Load the clusters and fit them: ``(model, timings, clusters)``; nothing written."""
+    from .fit import twin
+    from .loading import load_clusters
     t0 = time.perf_counter()
     clusters = load_clusters(input_path, progress=progress, **(load_options or {}))
     t_load = time.perf_counter() - t0
     model = twin(clusters, slices=slices, pier_slices=pier_slices, alpha=alpha, seed=seed,
                  progress=progress)
-    t1 = time.perf_counter()
-    write_ifc(model, out, schema=schema, progress=progress)
-    t_ifc = time.perf_counter() - t1
-    timings = {"load": t_load, **model.timings, "write_ifc": t_ifc}
+    timings = {"load": t_load, **model.timings}
     timings["wall"] = time.perf_counter() - t0
-    if mpath is not None:
-        from . import mesh as meshio
-        if mpath.suffix.lower() == ".glb":
-            meshio.write_glb(model, mpath)
-        else:
-            meshio.write_obj(model, mpath)
-    if rpath is not None:
-        rep = twin_report(model, out)
-        rep["timings_s"] = timings
-        rep["points"] = clusters.n_points
-        write_json_atomic(rep, rpath)
     return model, timings, clusters
 
 
+def write_twin_outputs(model, timings, clusters, ifc_path, *, ifc_name=None, schema="IFC4X3_ADD2",
+                       mesh=None, report=None, progress=None) -> None:
+    """Write the IFC, and the mesh (.obj/.glb) and JSON report when asked; ``ifc_name`` is the
+    IFC's final name, recorded in the report (``ifc_path`` may be a temporary)."""
+    from .ifc import write_ifc
+    t1 = time.perf_counter()
+    write_ifc(model, ifc_path, schema=schema, progress=progress)
+    timings["write_ifc"] = time.perf_counter() - t1
+    timings["wall"] += timings["write_ifc"]
+    if mesh is not None:
+        from . import mesh as meshio
+        (meshio.write_glb if Path(mesh).suffix.lower() == ".glb" else meshio.write_obj)(model, mesh)
+    if report is not None:
+        rep = twin_report(model, ifc_name or ifc_path, skipped=clusters.skipped)
+        rep["timings_s"] = timings
+        rep["points"] = clusters.n_points
+        write_json_atomic(rep, report)
+
+
 def cmd_twin(args) -> int:
-    if args.slices < 1 or args.pier_slices < 1:
-        raise InputError("--slices and --pier-slices must be at least 1")
-    if args.alpha is not None and args.alpha <= 0:
-        raise InputError("--alpha must be a positive length in metres")
     t0 = time.perf_counter()
     load_options = dict(units=args.units, labels=args.labels, label_field=args.label_field, gap=args.gap)
     model, timings, clusters = run_twin(_inputs(args), args.output, report=args.report, mesh=args.mesh,
@@ -260,7 +345,7 @@ def cmd_twin(args) -> int:
     dt = time.perf_counter() - t0
     n = clusters.n_points
     model.timings = timings
-    print(twin_summary(model))
+    print(twin_summary(model, clusters.skipped))
     print(f"{n:,} points twinned in {dt:.2f} s ({dt / max(n, 1) * 1e6:.2f} s per million points)")
     print(f"IFC: {args.output}")
     if args.report:
@@ -270,70 +355,133 @@ def cmd_twin(args) -> int:
     return 0
 
 
+_EVALUATE_OUTPUTS = ("json", "report", "histogram", "ply")
+
+
 def cmd_evaluate(args) -> int:
     from .evaluation import format_summary, run_evaluation
     if not Path(args.model).is_file():
         raise InputError("IFC file not found", where=args.model)
-    for opt in ("json", "report", "histogram", "ply"):
-        if getattr(args, opt):
-            _require_parent(getattr(args, opt), opt)
+    inputs = [args.model, *_input_paths(args.real, args.labels)] + ([args.truth] if args.truth else [])
+    targets = _check_run_outputs({f"--{o}": getattr(args, o) for o in _EVALUATE_OUTPUTS}, inputs,
+                                 EVALUATE_KINDS)
     load_options = dict(units=args.units, labels=args.labels, label_field=args.label_field, gap=args.gap)
-    result = run_evaluation(args.model, args.real, truth_dir=args.truth, json_path=args.json,
-                            report_path=args.report, histogram_path=args.histogram,
-                            ply_path=args.ply, radius=args.radius, load_options=load_options,
-                            progress=_progress(args))
+    with OutputSet(targets) as tmp:
+        result = run_evaluation(args.model, args.real, truth_dir=args.truth, json_path=tmp.get("--json"),
+                                report_path=tmp.get("--report"), histogram_path=tmp.get("--histogram"),
+                                ply_path=tmp.get("--ply"), radius=args.radius,
+                                load_options=load_options, progress=_progress(args))
     print(format_summary(result))
-    for opt in ("json", "report", "histogram", "ply"):
+    for opt in _EVALUATE_OUTPUTS:
         if getattr(args, opt):
             print(f"{opt}: {getattr(args, opt)}")
     return 0
 
 
+def _demo_outputs(out: Path, preset: str) -> dict[str, Path]:
+    """The files ``bridgetwin demo`` writes into its folder, by what they are."""
+    return {"IFC model": out / f"{preset}.ifc", "mesh": out / f"{preset}.obj",
+            "twin report": out / "twin_report.json", "evaluation": out / "evaluation.json",
+            "report": out / "evaluation.md", "histogram": out / "c2c_histogram.png",
+            "C2C cloud": out / "c2c_real.ply"}
+
+
 def cmd_demo(args) -> int:
     from . import synth
     from .evaluation import format_summary, run_evaluation
+    if args.preset not in synth.preset_names():
+        raise InputError(f"unknown synthetic bridge preset {args.preset!r}", where="--preset",
+                         hint="choose one of: " + ", ".join(synth.preset_names()))
+    out = check_output_folder("-o", args.output)
+    files = _demo_outputs(out, args.preset)
+    if out.is_dir():
+        check_outputs(files)
     progress = _progress(args)
-    out = Path(args.output)
     clusters_dir = out / "clusters"
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     synth.generate(args.preset, clusters_dir, seed=args.seed, progress=progress)
     t_synth = time.perf_counter() - t0
-    ifc_path = out / f"{args.preset}.ifc"
-    model, timings, clusters = run_twin(str(clusters_dir), ifc_path, report=out / "twin_report.json",
-                                        mesh=out / f"{args.preset}.obj", progress=progress)
+    model, timings, clusters = fit_twin(str(clusters_dir), progress=progress)
+    with OutputSet(files) as tmp:
+        write_twin_outputs(model, timings, clusters, tmp["IFC model"], ifc_name=files["IFC model"],
+                           mesh=tmp["mesh"], report=tmp["twin report"], progress=progress)
+        result = run_evaluation(tmp["IFC model"], clusters, truth_dir=clusters_dir / "truth",
+                                json_path=tmp["evaluation"], report_path=tmp["report"],
+                                histogram_path=tmp["histogram"], ply_path=tmp["C2C cloud"],
+                                progress=progress)
     n = clusters.n_points
     model.timings = timings
     t_twin = timings["wall"]
-    result = run_evaluation(ifc_path, clusters, truth_dir=clusters_dir / "truth",
-                            json_path=out / "evaluation.json", report_path=out / "evaluation.md",
-                            histogram_path=out / "c2c_histogram.png", ply_path=out / "c2c_real.ply",
-                            progress=progress)
     print(f"demo bridge '{args.preset}': {n:,} points (generated in {t_synth:.1f} s)")
-    print(twin_summary(model))
+    print(twin_summary(model, clusters.skipped))
     print(f"twinned in {t_twin:.2f} s ({t_twin / max(n, 1) * 1e6:.2f} s per million points)")
     print(format_summary(result))
     print("outputs:")
-    for label, p in [("clusters", clusters_dir), ("ground truth", clusters_dir / "truth"),
-                     ("IFC model", ifc_path), ("mesh", out / f"{args.preset}.obj"),
-                     ("twin report", out / "twin_report.json"), ("evaluation", out / "evaluation.json"),
-                     ("report", out / "evaluation.md"), ("histogram", out / "c2c_histogram.png"),
-                     ("C2C cloud", out / "c2c_real.ply")]:
-        print(f"  {label:<13} {p}")
+    shown = {"clusters": clusters_dir, "ground truth": clusters_dir / "truth", **files}
+    for label, p in shown.items():
+        print(f"  {label:<13} {Path(args.output) / p.relative_to(out)}")
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+def _on_sigterm(signum, frame):
+    # once: a second SIGTERM during the clean-up must not cut the clean-up short
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    raise Terminated()
+
+
+def _quiet_stdout() -> None:
+    """After a broken pipe (``| head``): point stdout at /dev/null so the interpreter's final
+    flush does not complain."""
     try:
-        return int(args.func(args) or 0)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run one command; returns the exit status (0 done, 2 user error, 1 bug, 130 Ctrl-C,
+    141 output pipe closed, 143 SIGTERM)."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as done:            # --help, or an option refused (one line, status 2)
+        return int(done.code or 0)
+    previous = signal.getsignal(signal.SIGTERM)
+    in_main_thread = _is_main_thread()
+    if in_main_thread:
+        signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        return _run(args)
+    finally:
+        if in_main_thread:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _is_main_thread() -> bool:
+    import threading
+    return threading.current_thread() is threading.main_thread()
+
+
+def _run(args) -> int:
+    try:
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()
+        return code
     except BridgeTwinError as err:
         print(f"bridgetwin: error: {err}", file=sys.stderr)
         return err.exit_code
+    except Terminated:
+        print("bridgetwin: terminated (SIGTERM); unfinished outputs removed",
+              file=sys.stderr)
+        return Terminated.exit_code
     except KeyboardInterrupt:
-        print("bridgetwin: interrupted", file=sys.stderr)
+        print("bridgetwin: interrupted; unfinished outputs removed", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        _quiet_stdout()
+        return 141
     except MemoryError:
         print("bridgetwin: error: out of memory (try fewer points or a coarser input)", file=sys.stderr)
         return 1

@@ -24,6 +24,12 @@ LABEL_ALIASES = {
 }
 
 
+#: Class names a label mapping may use for points that are not fitted (listed as skipped).  A name
+#: that is neither one of these nor a label alias is a typo until proven otherwise: an error.
+NOT_FITTED = ("abutment", "parapet", "barrier", "railing", "bearing", "wingwall",
+              "ground", "terrain", "vegetation", "noise", "other", "unclassified", "ignore")
+
+
 def canonical_label(text: str) -> str | None:
     """The canonical label for ``text`` (an alias, any case), or None when it is not one we fit."""
     key = text.strip().lower().replace("-", "_").replace(" ", "_")
@@ -87,6 +93,8 @@ class ClusterSet:
     source: str = ""                                                 # folder or file read
     skipped: list[SkippedCluster] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    name: str = ""          # the bridge's name: the input folder's (resolved) name or file stem
+    identity: str = ""      # digest of the cluster names and points (see loading.content_identity)
 
     def __post_init__(self) -> None:
         self.origin = np.asarray(self.origin, dtype=np.float64).reshape(3)

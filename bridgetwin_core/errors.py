@@ -44,3 +44,14 @@ class Cancelled(BridgeTwinError):
 
     def __init__(self, message: str = "cancelled by the user"):
         super().__init__(message)
+
+
+class Terminated(KeyboardInterrupt):
+    """The process was asked to stop (SIGTERM, e.g. by a fleet scheduler or ``kill``).
+
+    Raised from the signal handler the command line installs, so it unwinds like Ctrl-C: every
+    ``finally`` runs and removes the temporary files of unfinished outputs.  A KeyboardInterrupt,
+    not an Exception, so that no ``except Exception`` on the way turns it into a file error.
+    """
+
+    exit_code = 143

@@ -10,6 +10,7 @@ import contextlib
 import json
 import math
 import os
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -68,15 +69,18 @@ def write_json_atomic(data, path, *, what: str = "JSON file") -> Path:
     return write_bytes_atomic(path, text.encode("utf-8"), what=what)
 
 
-def check_outputs(outputs, inputs=(), *, readable_suffixes=()) -> dict:
+def check_outputs(outputs, inputs=(), *, readable_suffixes=(), kinds=None) -> dict:
     """Check a run's output paths before any work starts; return them resolved.
 
     ``outputs`` maps a name the user knows (``"-o"``, ``"--report"``, ...) to a path, or to None
     for an output not asked for.  ``inputs`` are the files and folders the run reads; an output
     inside an input folder clashes when its suffix is one of ``readable_suffixes`` (the next run
-    would read it as a cluster).  Each output must differ from every input and every other output
-    (as resolved paths), must not be an existing folder, and its folder must exist and be
-    writable.  A failed check raises :class:`InputError` naming the clash.
+    would read it as a cluster).  ``kinds`` optionally maps an output name to the suffixes it may
+    have (``{"--mesh": (".obj", ".glb")}``): a file is never written under a name that says it is
+    of another kind.  Each output must differ from every input and every other output (as resolved
+    paths, and as files: a hard link is the same file), must not be an existing folder, and its
+    folder must exist and accept a new file (tried, so that read-only mounts and /proc are caught
+    too).  A failed check raises :class:`InputError` naming the clash.
     """
     resolved_inputs = [Path(p).resolve() for p in inputs]
     suffixes = {s.lower() for s in readable_suffixes}
@@ -88,18 +92,30 @@ def check_outputs(outputs, inputs=(), *, readable_suffixes=()) -> dict:
         if str(raw).strip() == "":
             raise InputError(f"{name} is an empty path", hint="give a file name")
         path = Path(raw).resolve()
+        allowed = (kinds or {}).get(name)
+        if allowed and path.suffix.lower() not in allowed:
+            raise InputError(f"{name} {str(raw)!r} must end in " + " or ".join(allowed),
+                             hint=f"this output is written as {' or '.join(allowed)} only")
         _check_one_output(name, path, resolved_inputs, suffixes)
-        if path in seen:
-            raise InputError(f"{name} and {seen[path]} name the same file {str(path)!r}",
-                             hint="give each output its own path")
+        for other, other_name in seen.items():
+            if other == path:
+                raise InputError(f"{name} and {other_name} name the same file {str(path)!r}",
+                                 hint="give each output its own path")
         seen[path] = name
         out[name] = path
     return out
 
 
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return a == b or (a.exists() and b.exists() and os.path.samefile(a, b))
+    except OSError:
+        return a == b
+
+
 def _check_one_output(name: str, path: Path, inputs: list, suffixes: set) -> None:
     for src in inputs:
-        if path == src:
+        if _same_file(path, src):
             raise InputError(f"{name} {str(path)!r} is also an input: writing it would destroy it",
                              hint="choose another output path")
         if src.is_dir() and path.parent == src and path.suffix.lower() in suffixes:
@@ -110,6 +126,86 @@ def _check_one_output(name: str, path: Path, inputs: list, suffixes: set) -> Non
     if not path.parent.is_dir():
         raise InputError(f"{name}: folder {str(path.parent)!r} does not exist",
                          hint="create the folder or choose another output path")
-    if not os.access(path.parent, os.W_OK):
-        raise InputError(f"{name}: folder {str(path.parent)!r} is not writable",
-                         hint="choose another output path")
+    _check_writable(name, path.parent)
+
+
+def _check_writable(name: str, folder: Path) -> None:
+    """Create and remove a hidden file in ``folder``: the only test that also catches read-only
+    mounts, /proc and permissions (``os.access`` says yes to root for everything)."""
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".bridgetwin-probe.")
+    except OSError as err:
+        raise InputError(f"{name}: cannot write in folder {str(folder)!r} "
+                         f"({err.strerror or err})", hint="choose another output path") from None
+    os.close(fd)
+    os.unlink(probe)
+
+
+def check_output_folder(name: str, folder, inputs=()) -> Path:
+    """Check a folder a run writes into (created if missing) before any work starts; return it
+    resolved.  It must not be an existing file nor one of ``inputs``, and its nearest existing
+    ancestor must be a folder that accepts new files.  Creates nothing."""
+    if str(folder).strip() == "":
+        raise InputError(f"{name} is an empty path", hint="give a folder")
+    path = Path(folder).resolve()
+    if path.exists() and not path.is_dir():
+        raise InputError(f"{name} {str(path)!r} is a file, not a folder", hint="give a folder")
+    for src in inputs:
+        if _same_file(path, Path(src).resolve()):
+            raise InputError(f"{name} {str(path)!r} is also an input",
+                             hint="choose another output folder")
+    base = path
+    while not base.exists():
+        base = base.parent
+    if not base.is_dir():
+        raise InputError(f"{name}: {str(base)!r} is a file, so {str(path)!r} cannot be made",
+                         hint="choose another output folder")
+    _check_writable(name, base)
+    return path
+
+
+class OutputSet:
+    """The outputs of one run, written as a set: all of them or none.
+
+    ``with OutputSet({"-o": "m.ifc", "--report": None}) as tmp:`` gives, per output asked for, a
+    hidden temporary path beside its target (same suffix, so writers pick the same format);
+    the writers write there.  When the block ends normally every temporary is moved onto its
+    target; when it raises (an error, Ctrl-C, SIGTERM) every temporary is removed and no target
+    is touched.  An output the block did not write is a bug reported as such, not a silent gap.
+    """
+
+    def __init__(self, targets: dict):
+        self.targets = {k: Path(v) for k, v in targets.items() if v is not None}
+        self.temps: dict[str, Path] = {}
+
+    def __enter__(self) -> dict:
+        try:
+            for name, target in self.targets.items():
+                fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.stem}.",
+                                           suffix=f".part{target.suffix}")
+                os.close(fd)
+                self.temps[name] = Path(tmp)
+        except BaseException:
+            self._discard()
+            raise
+        return {name: self.temps.get(name) for name in self.targets}
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None:
+            self._discard()
+            return
+        try:
+            missing = [n for n, t in self.temps.items() if not t.exists() or t.stat().st_size == 0]
+            if missing:
+                raise RuntimeError("the run wrote no " + ", ".join(missing))
+            for name, tmp in self.temps.items():
+                os.replace(tmp, self.targets[name])
+        finally:
+            self._discard()
+
+    def _discard(self) -> None:
+        for tmp in self.temps.values():
+            try:
+                tmp.unlink()
+            except OSError:
+                pass

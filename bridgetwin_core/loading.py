@@ -18,6 +18,8 @@ anything wrong raises :class:`~bridgetwin_core.errors.InputError` (or
 
 from __future__ import annotations
 
+import difflib
+import hashlib
 import json
 import re
 from pathlib import Path
@@ -25,7 +27,8 @@ from typing import Mapping
 
 import numpy as np
 
-from .clusters import LABEL_ALIASES, LABELS, Cluster, ClusterSet, SkippedCluster, canonical_label
+from .clusters import (LABEL_ALIASES, LABELS, NOT_FITTED, Cluster, ClusterSet, SkippedCluster,
+                       canonical_label)
 from .errors import FitError, InputError
 from .progress import ProgressCallback, report
 from .voxels import occupied_components
@@ -172,10 +175,13 @@ def parse_label_mapping(labels) -> dict:
         if text.lower().endswith(".json") or (p.suffix and p.is_file()):
             where = text
             try:
-                labels = json.loads(p.read_text(encoding="utf-8"))
+                labels = json.loads(p.read_text(encoding="utf-8"), object_pairs_hook=_unique_pairs)
             except FileNotFoundError:
                 raise InputError("label-mapping file not found", where=where,
                                  hint="check the path, or give the mapping as 1=slab,2=pier") from None
+            except _RepeatedCode as err:
+                raise InputError(f"code {err.args[0]!r} is given twice in the label mapping",
+                                 where=where, hint="give every code once") from None
             except (OSError, ValueError) as err:
                 raise InputError(f"the label-mapping file is not valid JSON ({err})", where=where,
                                  hint='write it as {"1": "slab", "2": "pier"}') from None
@@ -183,7 +189,7 @@ def parse_label_mapping(labels) -> dict:
                 raise InputError("the label-mapping file must hold one JSON object", where=where,
                                  hint='write it as {"1": "slab", "2": "pier"}')
         else:
-            pairs = {}
+            pairs = []
             for item in re.split(r"[,;]", text):
                 item = item.strip()
                 if not item:
@@ -192,15 +198,67 @@ def parse_label_mapping(labels) -> dict:
                 if not m:
                     raise InputError(f"cannot read {item!r} in the label mapping {text!r}", where=where,
                                      hint="write it as 1=slab,2=pier,3=piercap,4=girder")
-                pairs[m.group(1).strip()] = m.group(2).strip()
+                pairs.append((m.group(1).strip(), m.group(2).strip()))
             labels = pairs
-    if not isinstance(labels, Mapping) or not labels:
+    if isinstance(labels, Mapping):
+        labels = list(labels.items())
+    if not isinstance(labels, list) or not labels:
         raise InputError("the label mapping is empty", where=where,
                          hint="write it as 1=slab,2=pier,3=piercap,4=girder")
     out = {}
-    for k, v in labels.items():
-        out[_mapping_key(k)] = str(v).strip()
+    for k, v in labels:
+        key = _mapping_key(k)
+        if key in out:
+            raise InputError(f"code {_fmt_value(key)} is given twice in the label mapping "
+                             f"({_fmt_value(key)}={out[key]} and {_fmt_value(key)}={str(v).strip()})",
+                             where=where, hint="give every code once")
+        out[key] = _known_class(str(v).strip(), key, where)
     return out
+
+
+class _RepeatedCode(ValueError):
+    pass
+
+
+def _unique_pairs(pairs):
+    """json object hook: a JSON label mapping with a key given twice is an error, not last-wins."""
+    seen = {}
+    for k, v in pairs:
+        if k in seen:
+            raise _RepeatedCode(k)
+        seen[k] = v
+    return seen
+
+
+def _known_class(text: str, key, where: str) -> str:
+    """``text`` when it is a label alias or a class we know we do not fit (:data:`NOT_FITTED`);
+    anything else is most likely a typo that would silently drop those points: an error naming
+    the closest known name."""
+    low = text.lower()
+    if canonical_label(text) is not None or low in NOT_FITTED:
+        return text
+    known = sorted(LABEL_ALIASES)
+    close = difflib.get_close_matches(low, known + list(NOT_FITTED), n=1, cutoff=0.0)
+    guess = f"; did you mean {close[0]!r}?" if close else ""
+    raise InputError(f"unknown class name {text!r} for code {_fmt_value(key)} in the label "
+                     f"mapping{guess} (known: {', '.join(known)}; not fitted: "
+                     f"{', '.join(NOT_FITTED)})", where=where,
+                     hint="fix the name, or leave the code out of the mapping to skip its points")
+
+
+def shared_labels_warning(mapping: dict) -> str | None:
+    """A warning when several codes of ``mapping`` map to one fitted label (``1=slab,2=slab``):
+    allowed (two classes of one element), but it is also what a slip of the keyboard looks like."""
+    codes: dict[str, list] = {}
+    for k, v in mapping.items():
+        lab = canonical_label(v)
+        if lab is not None:
+            codes.setdefault(lab, []).append(_fmt_value(k))
+    shared = [f"codes {', '.join(c)} all map to {lab}" for lab, c in codes.items() if len(c) > 1]
+    if not shared:
+        return None
+    return ("--labels: " + "; ".join(shared) + ": their points are fitted together as that label's "
+            "instances; check the mapping if this is not meant")
 
 
 def _mapping_key(k):
@@ -291,6 +349,7 @@ def _collect_inputs(path) -> tuple[list[Path], str, bool]:
     entries = sorted(e for e in p.iterdir() if not e.name.startswith("."))
     if not entries:
         raise InputError("the folder is empty", where=str(p), hint=_CONVENTION)
+    _check_entries(entries)
     files = [e for e in entries if e.is_file() and e.suffix.lower() in POINT_EXTENSIONS]
     if not files:
         found = ", ".join(e.name + ("/" if e.is_dir() else "") for e in entries[:15])
@@ -298,6 +357,30 @@ def _collect_inputs(path) -> tuple[list[Path], str, bool]:
         raise InputError(f"the folder holds no point files (found: {found}{more})", where=str(p),
                          hint="supported: " + ", ".join(POINT_EXTENSIONS) + "; " + _CONVENTION)
     return files, str(p), True
+
+
+def _check_entries(entries: list[Path]) -> None:
+    """An entry of a cluster folder named like a point file that cannot be read as one (a
+    dangling or looping symlink, a folder ``pier_1.ply``) is an error: skipping it would give a
+    model with one element fewer and a run that looks clean."""
+    for e in entries:
+        if e.suffix.lower() not in POINT_EXTENSIONS or e.is_file():
+            continue
+        if e.is_symlink():
+            try:
+                e.resolve(strict=True)
+                what = "is a symlink to something that is not a file"
+            except RuntimeError:
+                what = "is a symlink that loops back on itself"
+            except OSError as err:
+                what = ("is a symlink that loops back on itself" if err.errno == 40 else
+                        f"is a dangling symlink (its target {str(e.readlink())!r} does not exist)")
+        elif e.is_dir():
+            what = "is a folder, not a point file"
+        else:
+            what = "is not a regular file"
+        raise InputError(what, where=str(e),
+                         hint="fix or remove it: a cluster that cannot be read is not skipped in silence")
 
 
 def _drop_invalid(xyz: np.ndarray, fields: dict, where: str, max_invalid_fraction: float,
@@ -311,7 +394,7 @@ def _drop_invalid(xyz: np.ndarray, fields: dict, where: str, max_invalid_fractio
         raise InputError(
             f"{n_bad} of {len(ok)} points ({100 * frac:.3g} %) have NaN or infinite coordinates, "
             f"more than the {100 * max_invalid_fraction:.3g} % allowed", where=where,
-            hint="clean the file (remove the invalid points) or allow more with max_invalid_fraction")
+            hint="remove the points with NaN or infinite coordinates from the file")
     warnings_out.append(f"{where}: dropped {n_bad} of {len(ok)} points with NaN or infinite "
                         "coordinates")
     return xyz[ok], {k: v[ok] for k, v in fields.items()
@@ -367,6 +450,11 @@ def _split_labelled(xyz: np.ndarray, fields: dict, where: str, mapping: dict, la
     values = np.asarray(fields[name]).reshape(-1)
     u, inv, is_text = _label_values(values)
     counts = np.bincount(inv, minlength=len(u))
+    if not is_text and len(u) == 1 and float(u[0]) == 0.0 and 0.0 not in mapping:
+        raise InputError(f"its {name} field is empty: all {len(values)} points have class 0 "
+                         "(never classified)", where=where,
+                         hint="classify the points first, or give one file per cluster named "
+                              "<label>_<anything>.<ext>")
     if not mapping:
         if not is_text:
             raise _missing_mapping_error(where, name, u, counts)
@@ -662,6 +750,47 @@ def _check_span(clusters: list[Cluster], units: str, source: str) -> None:
         "right?", where=source, hint=hint)
 
 
+#: float32 coordinates whose step at their largest magnitude exceeds this (metres) cannot hold
+#: the bridge: at 1e7 (a UTM northing) float32 steps are 1 m.
+FLOAT32_MAX_STEP = 0.01
+
+
+def _check_float32(xyz: np.ndarray, where: str, units: str) -> None:
+    """Georeferenced coordinates that were stored as float32 are rounded to whole metres or
+    worse: every later message (a flat cluster, a line) would blame the wrong thing."""
+    if len(xyz) == 0:
+        return
+    big = float(np.abs(xyz).max())
+    step = float(np.spacing(np.float32(big))) * UNITS[units]
+    if step <= FLOAT32_MAX_STEP or not np.array_equal(xyz, xyz.astype(np.float32)):
+        return
+    raise InputError(
+        f"the coordinates reach {big:.4g} {units} and are stored as float32 (single precision), "
+        f"which cannot hold coordinates this large: there its steps are {step:.3g} m", where=where,
+        hint="export the points as float64 (double), or shift them to a local origin first")
+
+
+def _check_extremes(xyz: np.ndarray, where: str) -> None:
+    """A few corrupt points far from the rest of a file (6e38 m away, say) are named with the
+    file, not blamed on the units of the whole bridge."""
+    if len(xyz) < 10 or float(np.ptp(xyz, axis=0).max()) <= PLAUSIBLE_SPAN[1]:
+        return
+    q_lo, q_hi = np.percentile(xyz, [0.1, 99.9], axis=0)
+    robust = float((q_hi - q_lo).max())
+    if robust > PLAUSIBLE_SPAN[1]:
+        return                                  # the whole file is large: the units check says so
+    far = np.flatnonzero(np.abs(xyz - 0.5 * (q_lo + q_hi)).max(axis=1)
+                         > max(PLAUSIBLE_SPAN[1], 10.0 * robust))
+    if len(far) == 0:
+        return
+    shown = "; ".join(f"point {i} at ({xyz[i, 0]:.4g}, {xyz[i, 1]:.4g}, {xyz[i, 2]:.4g})"
+                      for i in far[:3])
+    more = f" and {len(far) - 3} more" if len(far) > 3 else ""
+    raise InputError(f"{len(far)} point(s) lie far from all the others, which span {robust:.4g} m: "
+                     f"{shown}{more} (m, counted from 0 among the valid points)", where=where,
+                     hint="these look corrupt: remove them from the file")
+
+
 def _local_origin(clusters: list[Cluster]) -> np.ndarray:
     lo = np.min([c.points.min(axis=0) for c in clusters], axis=0)
     hi = np.max([c.points.max(axis=0) for c in clusters], axis=0)
@@ -724,6 +853,10 @@ def load_clusters(path, *, units: str = "m", labels=None, label_field: str | Non
     mapping = parse_label_mapping(labels)
     min_points = max(int(min_points), 4)
     files, source, from_folder = _collect_inputs(path)
+    warnings_out: list[str] = []
+    shared = shared_labels_warning(mapping)
+    if shared:
+        warnings_out.append(shared)
 
     # decide what every file is
     plan: list[tuple[Path, str, str | None]] = []        # (file, kind, cluster name)
@@ -753,7 +886,6 @@ def load_clusters(path, *, units: str = "m", labels=None, label_field: str | Non
         raise InputError(f"no recognisable cluster: none of the point files is named after a label "
                          f"we fit (found: {found})", where=source, hint=_CONVENTION)
 
-    warnings_out: list[str] = []
     clusters: list[Cluster] = []
     labelled_xyz, labelled_fields, labelled_where = [], [], []
     n_files = len(plan)
@@ -761,7 +893,9 @@ def load_clusters(path, *, units: str = "m", labels=None, label_field: str | Non
         report(progress, _STAGE, i / n_files)
         xyz, fields = read_points(f)
         xyz, fields = _drop_invalid(xyz, fields, str(f), max_invalid_fraction, warnings_out)
+        _check_float32(xyz, str(f), units)
         xyz = _to_metres(xyz, units)
+        _check_extremes(xyz, str(f))
         if kind == "cluster":
             lab = parse_cluster_name(f.stem)[0]
             clusters.append(Cluster(label=lab, name=name, points=xyz, source=str(f)))
@@ -819,7 +953,33 @@ def load_clusters(path, *, units: str = "m", labels=None, label_field: str | Non
 
     clusters.sort(key=lambda c: (LABELS.index(c.label), _natural_key(c.name)))
     return ClusterSet(clusters=clusters, origin=origin, units=units, source=source, skipped=skipped,
-                      warnings=warnings_out)
+                      warnings=warnings_out, name=bridge_name(path),
+                      identity=content_identity(clusters, origin))
+
+
+def bridge_name(path) -> str:
+    """The bridge's name from its input: the folder's own name (resolved, so ``.`` names the
+    folder it is), a single file's stem, or the folder a list of files shares; else "Bridge"."""
+    paths = [Path(p) for p in path] if isinstance(path, (list, tuple)) else [Path(path)]
+    resolved = [p.resolve() for p in paths]
+    if len(resolved) == 1:
+        r = resolved[0]
+        return (r.name if r.is_dir() else r.stem) or "Bridge"
+    parents = {r.parent for r in resolved}
+    return (parents.pop().name if len(parents) == 1 else "") or "Bridge"
+
+
+def content_identity(clusters, origin) -> str:
+    """A digest of the clusters' content: every cluster's name and points (float64, local frame,
+    in file order) and the origin.  The same bridge read from any spelling of its path (``mini``,
+    ``/abs/mini``, ``.``) or renamed folder gets the same identity, hence the same IFC GlobalIds;
+    a changed point or a renamed cluster gives a new one."""
+    h = hashlib.blake2b(digest_size=16)
+    h.update(np.ascontiguousarray(origin, dtype="<f8").tobytes())
+    for c in sorted(clusters, key=lambda c: c.name):
+        h.update(c.name.encode("utf-8") + b"\0")
+        h.update(np.ascontiguousarray(c.points, dtype="<f8").tobytes())
+    return h.hexdigest()
 
 
 # --------------------------------------------------------------------------------------------------
@@ -852,13 +1012,7 @@ def format_cluster_table(cs: ClusterSet) -> str:
         lines.append(f"origin shift: ({o[0]:.3f}, {o[1]:.3f}, {o[2]:.3f}) m  (global = local + origin)")
     else:
         lines.append("origin shift: none (coordinates as in the files)")
-    if cs.skipped:
-        lines.append(f"skipped (not fitted): {len(cs.skipped)}")
-        for s in cs.skipped:
-            pts = f", {s.n_points} points" if s.n_points else ""
-            lines.append(f"  {s.name} (label {s.label}{pts}) from {s.source}")
-    else:
-        lines.append("skipped (not fitted): none")
+    lines += format_skipped(cs.skipped)
     if cs.warnings:
         lines.append(f"warnings: {len(cs.warnings)}")
         lines += [f"  - {w}" for w in cs.warnings]
@@ -867,7 +1021,19 @@ def format_cluster_table(cs: ClusterSet) -> str:
     return "\n".join(lines)
 
 
+def format_skipped(skipped) -> list[str]:
+    """Lines listing the skipped clusters (SkippedCluster) with their point counts, for inspect
+    and twin's summary."""
+    if not skipped:
+        return ["skipped (not fitted): none"]
+    lines = [f"skipped (not fitted): {len(skipped)}"]
+    for s in skipped:
+        pts = f", {s.n_points} points" if s.n_points else ""
+        lines.append(f"  {s.name} (label {s.label}{pts}) from {s.source}")
+    return lines
+
+
 __all__ = ["UNITS", "POINT_EXTENSIONS", "LABEL_FIELDS", "read_points", "load_clusters",
-           "format_cluster_table", "parse_cluster_name", "parse_label_mapping", "parse_units",
+           "format_cluster_table", "format_skipped", "content_identity", "parse_cluster_name", "parse_label_mapping", "parse_units",
            "connected_components", "principal_horizontal_direction", "validate_cluster",
            "LABEL_ALIASES"]

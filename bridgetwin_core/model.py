@@ -135,6 +135,7 @@ class BridgeModel:
     origin: np.ndarray = field(default_factory=lambda: np.zeros(3))   # global = local + origin
     name: str = "Bridge"
     source: str = ""                            # the input it was fitted from
+    identity: str = ""                          # digest of the input's content (GlobalId key)
     parameters: dict[str, Any] = field(default_factory=dict)          # slices, alpha, ...
     timings: dict[str, float] = field(default_factory=dict)           # seconds per stage
     warnings: list[str] = field(default_factory=list)

@@ -6,6 +6,8 @@ piers and girders.  ``BridgeModel.timings`` holds seconds per label and ``total`
 
 from __future__ import annotations
 
+import dataclasses
+
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -197,8 +199,7 @@ def filter_clusters(clusters: ClusterSet) -> tuple[ClusterSet, dict[str, Outlier
             out.append(Cluster(label=c.label, name=c.name, points=c.points[res.keep], source=c.source))
         else:
             out.append(c)
-    filtered = ClusterSet(out, origin=clusters.origin, units=clusters.units, source=clusters.source,
-                          skipped=clusters.skipped, warnings=clusters.warnings)
+    filtered = dataclasses.replace(clusters, clusters=out)
     return filtered, results
 
 
@@ -471,9 +472,10 @@ def twin(clusters: ClusterSet, *, slices: int = 20, pier_slices: int = 20,
     timings["total"] = time.perf_counter() - t_start
     report(progress, "twin", 1.0)
     src = clusters.source or ""
-    model_name = name or (Path(src).stem if src else "Bridge") or "Bridge"
+    model_name = name or clusters.name or (Path(src).stem if src else "Bridge") or "Bridge"
     return BridgeModel(
         elements=elements, origin=clusters.origin.copy(), name=model_name, source=src,
+        identity=clusters.identity,
         parameters={"slices": int(slices), "pier_slices": int(pier_slices),
                     "alpha": float(alpha) if alpha is not None else "adaptive",
                     "seed": int(seed), "sample_fraction": 0.1,

@@ -34,8 +34,8 @@ Relationships are written one per parent with all children at once (containment,
 material), directly with ``file.create_entity`` in model order: the ifcopenshell API re-appends to
 relationships per call (superlinear) and collects children in sets (nondeterministic order).  The
 project, units, contexts, spatial elements, material and georeferencing use ``ifcopenshell.api``.
-GlobalIds are uuid5s of (model source, model name, element name, slice index, role), so the same model
-always gets the same GlobalIds.  The file is built in memory, then written to a temporary file beside
+GlobalIds are uuid5s of (the input's content identity, element name, slice index, role); see
+:mod:`.guids`.  The file is built in memory, then written to a temporary file beside
 the target and moved into place: a failed run leaves no file behind.
 """
 
@@ -223,7 +223,7 @@ class _Builder:
         self.ifc4x3 = schema != "IFC4"
         self.crs_name = crs_name
         self.f = ifcopenshell.file(schema=schema)
-        self.guid = GuidMaker(model.source, model.name)
+        self.guid = GuidMaker.for_model(model)
         self._directions: dict[tuple, Any] = {}
         self._profiles: dict[tuple, Any] = {}
         self.material_products: list = []
