@@ -92,15 +92,15 @@ def check_outputs(outputs, inputs=(), *, readable_suffixes=(), kinds=None) -> di
         if str(raw).strip() == "":
             raise InputError(f"{name} is an empty path", hint="give a file name")
         path = Path(raw).resolve()
+        _check_one_output(name, path, resolved_inputs, suffixes)
+        for other, other_name in seen.items():
+            if _same_file(other, path):
+                raise InputError(f"{name} and {other_name} name the same file {str(path)!r}",
+                                 hint="give each output its own path")
         allowed = (kinds or {}).get(name)
         if allowed and path.suffix.lower() not in allowed:
             raise InputError(f"{name} {str(raw)!r} must end in " + " or ".join(allowed),
                              hint=f"this output is written as {' or '.join(allowed)} only")
-        _check_one_output(name, path, resolved_inputs, suffixes)
-        for other, other_name in seen.items():
-            if other == path:
-                raise InputError(f"{name} and {other_name} name the same file {str(path)!r}",
-                                 hint="give each output its own path")
         seen[path] = name
         out[name] = path
     return out
@@ -119,6 +119,10 @@ def _check_one_output(name: str, path: Path, inputs: list, suffixes: set) -> Non
             raise InputError(f"{name} {str(path)!r} is also an input: writing it would destroy it",
                              hint="choose another output path")
         if src.is_dir() and path.parent == src and path.suffix.lower() in suffixes:
+            if path.exists():
+                raise InputError(f"{name} {str(path)!r} is an input file of the folder "
+                                 f"{str(src)!r}: writing it would destroy it",
+                                 hint="choose another output path")
             raise InputError(f"{name} {str(path)!r} lies in the input folder and would be read "
                              "as a cluster next time", hint="write it outside the cluster folder")
     if path.is_dir():
@@ -168,13 +172,14 @@ class OutputSet:
     """The outputs of one run, written as a set: all of them or none.
 
     ``with OutputSet({"-o": "m.ifc", "--report": None}) as tmp:`` gives, per output asked for, a
-    hidden temporary path beside its target (same suffix, so writers pick the same format);
-    the writers write there.  When the block ends normally every temporary is moved onto its
+    hidden temporary path beside its target (same suffix, so writers pick the same format; None
+    for an output not asked for); the writers write there.  When the block ends normally every temporary is moved onto its
     target; when it raises (an error, Ctrl-C, SIGTERM) every temporary is removed and no target
     is touched.  An output the block did not write is a bug reported as such, not a silent gap.
     """
 
     def __init__(self, targets: dict):
+        self.names = list(targets)
         self.targets = {k: Path(v) for k, v in targets.items() if v is not None}
         self.temps: dict[str, Path] = {}
 
@@ -188,7 +193,7 @@ class OutputSet:
         except BaseException:
             self._discard()
             raise
-        return {name: self.temps.get(name) for name in self.targets}
+        return {name: self.temps.get(name) for name in self.names}     # None: not asked for
 
     def __exit__(self, exc_type, exc, tb) -> None:
         if exc_type is not None:

@@ -761,6 +761,8 @@ def _check_float32(xyz: np.ndarray, where: str, units: str) -> None:
     if len(xyz) == 0:
         return
     big = float(np.abs(xyz).max())
+    if big > float(np.finfo(np.float32).max):
+        return                                  # beyond float32: not stored as one
     step = float(np.spacing(np.float32(big))) * UNITS[units]
     if step <= FLOAT32_MAX_STEP or not np.array_equal(xyz, xyz.astype(np.float32)):
         return
@@ -770,25 +772,30 @@ def _check_float32(xyz: np.ndarray, where: str, units: str) -> None:
         hint="export the points as float64 (double), or shift them to a local origin first")
 
 
+#: "A few" corrupt points: at most this share of a file's points (and at least one point).
+EXTREME_SHARE = 0.01
+
+
 def _check_extremes(xyz: np.ndarray, where: str) -> None:
     """A few corrupt points far from the rest of a file (6e38 m away, say) are named with the
-    file, not blamed on the units of the whole bridge."""
+    file, not blamed on the units of the whole bridge.  Far: beyond the plausible span of a
+    bridge and ten times the distance (from the median, along any axis) within which 90 % of the
+    file's points lie."""
     if len(xyz) < 10 or float(np.ptp(xyz, axis=0).max()) <= PLAUSIBLE_SPAN[1]:
         return
-    q_lo, q_hi = np.percentile(xyz, [0.1, 99.9], axis=0)
-    robust = float((q_hi - q_lo).max())
-    if robust > PLAUSIBLE_SPAN[1]:
+    d = np.abs(xyz - np.median(xyz, axis=0)).max(axis=1)
+    reach = max(PLAUSIBLE_SPAN[1], 10.0 * float(np.percentile(d, 90)))
+    far = np.flatnonzero(d > reach)
+    if len(far) == 0 or len(far) > max(1, EXTREME_SHARE * len(xyz)):
         return                                  # the whole file is large: the units check says so
-    far = np.flatnonzero(np.abs(xyz - 0.5 * (q_lo + q_hi)).max(axis=1)
-                         > max(PLAUSIBLE_SPAN[1], 10.0 * robust))
-    if len(far) == 0:
-        return
+    rest = np.delete(xyz, far, axis=0)
+    span = float(np.ptp(rest, axis=0).max())
     shown = "; ".join(f"point {i} at ({xyz[i, 0]:.4g}, {xyz[i, 1]:.4g}, {xyz[i, 2]:.4g})"
                       for i in far[:3])
     more = f" and {len(far) - 3} more" if len(far) > 3 else ""
-    raise InputError(f"{len(far)} point(s) lie far from all the others, which span {robust:.4g} m: "
-                     f"{shown}{more} (m, counted from 0 among the valid points)", where=where,
-                     hint="these look corrupt: remove them from the file")
+    raise InputError(f"{len(far)} of {len(xyz)} points lie far from all the others (which span "
+                     f"{span:.4g} m): {shown}{more} (m; counting from 0 among the valid points)",
+                     where=where, hint="these look corrupt: remove them from the file")
 
 
 def _local_origin(clusters: list[Cluster]) -> np.ndarray:

@@ -22,6 +22,7 @@ def read_las(path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     where = str(path)
     if not path.exists():
         raise InputError("file not found", where=where, hint="check the path")
+    _check_point_count(laspy, path)
     try:
         las = laspy.read(path)
         x, y, z = (np.asarray(las.x, dtype=np.float64), np.asarray(las.y, dtype=np.float64),
@@ -43,6 +44,31 @@ def read_las(path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         except Exception:  # noqa: BLE001 - an exotic dimension we cannot view is simply left out
             continue
     return xyz, fields
+
+
+#: A LAZ file is never this many times smaller than its points uncompressed (LASzip gives 5-15x
+#: on scans): a larger claim is a corrupt header, refused before memory is allocated for it.
+LAZ_MAX_RATIO = 1000
+
+
+def _check_point_count(laspy, path: Path) -> None:
+    """The header's point count against the file's size, before laspy allocates for it."""
+    where = str(path)
+    try:
+        with laspy.open(path) as f:
+            h = f.header
+            n, size, offset = int(h.point_count), int(h.point_format.size), int(h.offset_to_point_data)
+            compressed = bool(getattr(h, "are_points_compressed", path.suffix.lower() == ".laz"))
+    except Exception:  # noqa: BLE001 - an unreadable header is reported by laspy.read below
+        return
+    avail = path.stat().st_size - offset
+    limit = avail * (LAZ_MAX_RATIO if compressed else 1)
+    if n * size > max(limit, 0):
+        kind = "compressed into" if compressed else "in"
+        raise InputError(f"the header claims {n:,} points ({n * size:,} bytes of point data), but "
+                         f"they cannot fit {kind} the {max(avail, 0):,} bytes the file holds after "
+                         "its header (corrupt header or truncated copy?)", where=where,
+                         hint="copy or export the file again")
 
 
 def las_point_count(path) -> int | None:

@@ -409,6 +409,7 @@ def _read_ply_elements(path, wanted: set[str]) -> dict[str, dict[str, np.ndarray
     where = str(path)
     data = read_file_bytes(path, "PLY file")
     fmt, elements, start = _parse_header(data, where)
+    _check_claims(fmt, elements, wanted, len(data) - start, where)
     body = _AsciiBody(data, start, where) if fmt == "ascii" else _BinaryBody(
         data, start, _FORMATS[fmt], where)
     out = {}
@@ -422,6 +423,28 @@ def _read_ply_elements(path, wanted: set[str]) -> dict[str, dict[str, np.ndarray
                 raise _ascii_problem(body, el, where) from None
             raise
     return out
+
+
+def _check_claims(fmt: str, elements: list[_Element], wanted: set[str], left: int,
+                  where: str) -> None:
+    """The header's element counts against the body's size, before anything is allocated: a
+    100 KB file claiming 2e8 vertices is an error naming the claim, not gigabytes of memory.
+    Each record takes at least its scalars' and list lengths' bytes (binary), or two characters
+    per value (ASCII: a digit and a separator)."""
+    needed = 0
+    todo = set(wanted)
+    for el in elements:
+        if not todo:
+            break
+        todo.discard(el.name)
+        if fmt == "ascii":
+            per_record = 2 * len(el.props)
+        else:
+            per_record = sum(np.dtype(p.count_code if p.is_list else p.code).itemsize
+                             for p in el.props)
+        needed += el.count * per_record
+        if needed > left:
+            raise _truncated(where, el, needed, left)
 
 
 def _ascii_problem(body: _AsciiBody, el: _Element, where: str) -> InputError:
