@@ -519,6 +519,18 @@ class BRIDGETWIN_OT_label_colours(bpy.types.Operator):
 # Export IFC
 # ------------------------------------------------------------------------------------------------
 
+def _check_export(path: str, scene) -> None:
+    """The IFC path against the files and folder the scene's clusters came from
+    (:func:`bridgetwin_core.files.check_outputs`): an export never overwrites a scan."""
+    from bridgetwin_core.files import check_outputs
+    from bridgetwin_core.loading import POINT_EXTENSIONS
+    sources = str(scene.get(sc.S_SOURCE, "")).split("; ") + [
+        str(o.get(sc.P_SOURCE, "")).split(" [", 1)[0] for o in scene.objects
+        if o.get(sc.P_ROLE) == "cluster"]
+    check_outputs({"IFC file": path}, [x for x in dict.fromkeys(sources) if x],
+                  readable_suffixes=POINT_EXTENSIONS, kinds={"IFC file": (".ifc",)})
+
+
 class BRIDGETWIN_OT_export_ifc(bpy.types.Operator, ExportHelper):
     """Write the fitted bridge model as IFC (the same file the command line writes)"""
 
@@ -544,8 +556,10 @@ class BRIDGETWIN_OT_export_ifc(bpy.types.Operator, ExportHelper):
             s = sc.settings(scene)
             s.init_from_prefs(context)
             schema = s.schema if self.schema == "SCENE" else self.schema
+            path = bpy.path.abspath(self.filepath)
+            _check_export(path, scene)                   # before the fit, as the command line does
             model = fit_model(scene, s.twin_parameters())
-            path = write_ifc(model, bpy.path.abspath(self.filepath), schema=schema)
+            path = write_ifc(model, path, schema=schema)
         except Exception as exc:  # noqa: BLE001
             return _fail(self, exc)
         self.report({'INFO'}, f"IFC ({schema}) written: {path}")

@@ -12,6 +12,7 @@ import os
 import signal
 import sys
 import time
+import warnings
 from collections import Counter
 from pathlib import Path
 
@@ -466,7 +467,12 @@ def _is_main_thread() -> bool:
 
 def _run(args) -> int:
     try:
-        code = int(args.func(args) or 0)
+        with warnings.catch_warnings():
+            if not args.debug:
+                # the one-line promise: numpy's RuntimeWarnings (overflow in a cast, ...) are
+                # handled where they arise; any left over is noise to a user, shown with --debug
+                warnings.simplefilter("ignore", RuntimeWarning)
+            code = int(args.func(args) or 0)
         sys.stdout.flush()
         return code
     except BridgeTwinError as err:
