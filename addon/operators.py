@@ -184,6 +184,7 @@ class BRIDGETWIN_OT_import_clusters(bpy.types.Operator, ImportHelper):
             scene[sc.S_SOURCE] = str(cs.source) or (
                 ";".join(inputs) if isinstance(inputs, list) else str(inputs))
             scene[sc.S_UNITS] = self.units
+            scene[sc.S_IDENTITY], scene[sc.S_NAME] = cs.identity, cs.name   # GlobalIds after reload
             sc.settings(scene).units = self.units
             coll = bpy.data.collections.new(f"{_bridge_name(scene)} clusters")
             coll["bt_role"] = "clusters"

@@ -27,6 +27,8 @@ P_SLICE = "bt_slice"
 S_ORIGIN = "bt_origin"          # on the scene: [x, y, z] float64
 S_SOURCE = "bt_input"           # on the scene: the input that was imported
 S_UNITS = "bt_units"
+S_IDENTITY = "bt_identity"      # on the scene: the imported clusters' content identity (GlobalIds)
+S_NAME = "bt_bridge_name"       # on the scene: the bridge's name from its input
 S_C2C = "bt_c2c_stats"          # on the scene: C2C statistics for the panel
 
 RESIDUAL_ATTR = "bt_residual"   # float64 position - float32 position, as float32
@@ -188,7 +190,8 @@ def clusters_from_scene(scene):
     if cached is not None and _same_clusters(cached, clusters):
         return cached
     cs = ClusterSet(clusters=clusters, origin=scene_origin(scene),
-                    units=str(scene.get(S_UNITS, "m")), source=str(scene.get(S_SOURCE, "")))
+                    units=str(scene.get(S_UNITS, "m")), source=str(scene.get(S_SOURCE, "")),
+                    name=str(scene.get(S_NAME, "")), identity=str(scene.get(S_IDENTITY, "")))
     entry["clusters"] = cs
     entry.pop("model", None)
     return cs

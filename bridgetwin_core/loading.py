@@ -730,7 +730,8 @@ def _to_metres(xyz: np.ndarray, units: str) -> np.ndarray:
 def _check_span(clusters: list[Cluster], units: str, source: str) -> None:
     lo = np.min([c.points.min(axis=0) for c in clusters], axis=0)
     hi = np.max([c.points.max(axis=0) for c in clusters], axis=0)
-    span = float(np.max(hi - lo))
+    with np.errstate(over="ignore"):             # +-1.7e308 apart: an infinite span, said as such
+        span = float(np.max(hi - lo))
     if PLAUSIBLE_SPAN[0] <= span <= PLAUSIBLE_SPAN[1]:
         return
     raw = span / UNITS[units]
@@ -781,15 +782,19 @@ def _check_extremes(xyz: np.ndarray, where: str) -> None:
     file, not blamed on the units of the whole bridge.  Far: beyond the plausible span of a
     bridge and ten times the distance (from the median, along any axis) within which 90 % of the
     file's points lie."""
-    if len(xyz) < 10 or float(np.ptp(xyz, axis=0).max()) <= PLAUSIBLE_SPAN[1]:
+    if len(xyz) < 10:
         return
-    d = np.abs(xyz - np.median(xyz, axis=0)).max(axis=1)
-    reach = max(PLAUSIBLE_SPAN[1], 10.0 * float(np.percentile(d, 90)))
-    far = np.flatnonzero(d > reach)
+    with np.errstate(over="ignore", invalid="ignore"):   # points near +-1.7e308 are what we seek
+        if float(np.ptp(xyz, axis=0).max()) <= PLAUSIBLE_SPAN[1]:
+            return
+        d = np.abs(xyz - np.median(xyz, axis=0)).max(axis=1)
+        reach = max(PLAUSIBLE_SPAN[1], 10.0 * float(np.nanpercentile(d, 90)))
+        far = np.flatnonzero(~(d <= reach))            # NaN (inf - inf) counts as far
     if len(far) == 0 or len(far) > max(1, EXTREME_SHARE * len(xyz)):
         return                                  # the whole file is large: the units check says so
     rest = np.delete(xyz, far, axis=0)
-    span = float(np.ptp(rest, axis=0).max())
+    with np.errstate(over="ignore"):
+        span = float(np.ptp(rest, axis=0).max())
     shown = "; ".join(f"point {i} at ({xyz[i, 0]:.4g}, {xyz[i, 1]:.4g}, {xyz[i, 2]:.4g})"
                       for i in far[:3])
     more = f" and {len(far) - 3} more" if len(far) > 3 else ""
@@ -803,7 +808,7 @@ def _local_origin(clusters: list[Cluster]) -> np.ndarray:
     hi = np.max([c.points.max(axis=0) for c in clusters], axis=0)
     big = np.maximum(np.abs(lo), np.abs(hi)) > ORIGIN_SHIFT_THRESHOLD
     origin = np.zeros(3)
-    centre = np.round(0.5 * (lo + hi))
+    centre = np.round(0.5 * lo + 0.5 * hi)      # lo + hi may overflow near 1.7e308
     if big[0] or big[1]:
         origin[:2] = centre[:2]
     if big[2]:
