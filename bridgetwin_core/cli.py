@@ -175,6 +175,14 @@ def _input_paths(inputs, labels=None) -> list[str]:
     return [str(p) for p in paths]
 
 
+def _check_preset(name: str, where: str | None = None) -> None:
+    """A known synth preset, checked before any folder is made."""
+    from .synth import preset_names
+    if name not in preset_names():
+        raise InputError(f"unknown synthetic bridge preset {name!r}", where=where,
+                         hint="choose one of: " + ", ".join(preset_names()))
+
+
 def _check_run_outputs(outputs: dict, inputs, kinds: dict) -> dict:
     from .loading import POINT_EXTENSIONS
     return check_outputs(outputs, inputs, readable_suffixes=POINT_EXTENSIONS, kinds=kinds)
@@ -204,9 +212,7 @@ def cmd_synth(args) -> int:
         return 0
     if args.output is None:
         raise InputError("no output folder given", hint="add -o DIR")
-    if args.preset not in synth.preset_names():
-        raise InputError(f"unknown synthetic bridge preset {args.preset!r}",
-                         hint="choose one of: " + ", ".join(synth.preset_names()))
+    _check_preset(args.preset)
     check_output_folder("-o", args.output)
     t0 = time.perf_counter()
     meta = synth.generate(args.preset, args.output, seed=args.seed, progress=_progress(args))
@@ -390,9 +396,7 @@ def _demo_outputs(out: Path, preset: str) -> dict[str, Path]:
 def cmd_demo(args) -> int:
     from . import synth
     from .evaluation import format_summary, run_evaluation
-    if args.preset not in synth.preset_names():
-        raise InputError(f"unknown synthetic bridge preset {args.preset!r}", where="--preset",
-                         hint="choose one of: " + ", ".join(synth.preset_names()))
+    _check_preset(args.preset, where="--preset")
     out = check_output_folder("-o", args.output)
     files = _demo_outputs(out, args.preset)
     if out.is_dir():

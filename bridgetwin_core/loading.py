@@ -748,7 +748,15 @@ def _check_span(clusters: list[Cluster], units: str, source: str) -> None:
     raise InputError(
         f"read in {units}, the bridge spans {span:.4g} m along its largest extent: too {what} for a "
         f"bridge (expected {PLAUSIBLE_SPAN[0]:g} m to {PLAUSIBLE_SPAN[1] / 1000:g} km); are the units "
-        "right?", where=source, hint=hint)
+        "right?", where=(what == "large" and _too_large_files(clusters)) or source, hint=hint)
+
+
+def _too_large_files(clusters: list[Cluster]) -> str | None:
+    """The files of the (at most three) clusters that alone span more than a bridge can, so the
+    message names them rather than the folder; else None (the folder is named)."""
+    with np.errstate(over="ignore"):
+        big = [c for c in clusters if float(np.ptp(c.points, axis=0).max()) > PLAUSIBLE_SPAN[1]]
+    return "; ".join(dict.fromkeys(c.where for c in big)) if 0 < len(big) <= 3 else None
 
 
 #: float32 coordinates whose step at their largest magnitude exceeds this (metres) cannot hold

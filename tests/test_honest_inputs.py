@@ -198,3 +198,19 @@ def test_the_content_identity_follows_names_and_points_not_paths(tmp_path):
     write_ply(d / "pier_2.ply", pts)
     assert load_clusters(d).identity != a.identity
     json.dumps(a.identity)                                # a plain string, for reports
+
+
+def test_points_at_the_ends_of_float64_raise_no_numpy_warning(tmp_path):
+    """±1.7e308 apart overflows every span; the message must come from us, not from numpy."""
+    pts = box([0, 0, 0], [1, 1, 5], 500)
+    pts[[3, 9]] = [1.7e308, 0, 0], [-1.7e308, 0, 0]
+    write_ply(tmp_path / "pier_1.ply", pts)
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(InputError, match=r"pier_1\.ply.*2 of 502|pier_1\.ply.*2 of 500"):
+            load_clusters(tmp_path)
+        pts[:] = np.where(np.arange(len(pts))[:, None] % 2, 1.7e308, -1.7e308)
+        write_ply(tmp_path / "pier_1.ply", pts)
+        with pytest.raises(InputError, match=r"pier_1\.ply.*spans inf m"):
+            load_clusters(tmp_path)
