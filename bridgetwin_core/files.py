@@ -10,6 +10,7 @@ import contextlib
 import json
 import math
 import os
+import signal
 import tempfile
 from pathlib import Path
 
@@ -168,14 +169,29 @@ def check_output_folder(name: str, folder, inputs=()) -> Path:
     return path
 
 
+@contextlib.contextmanager
+def _signals_held():
+    """Ctrl-C and SIGTERM held back (delivered on leaving) where the platform can: a signal
+    between two moves of an :class:`OutputSet` would leave half a set."""
+    if not hasattr(signal, "pthread_sigmask"):          # Windows
+        yield
+        return
+    held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
+
+
 class OutputSet:
     """The outputs of one run, written as a set: all of them or none.
 
-    ``with OutputSet({"-o": "m.ifc", "--report": None}) as tmp:`` gives, per output asked for, a
-    hidden temporary path beside its target (same suffix, so writers pick the same format; None
-    for an output not asked for); the writers write there.  When the block ends normally every temporary is moved onto its
-    target; when it raises (an error, Ctrl-C, SIGTERM) every temporary is removed and no target
-    is touched.  An output the block did not write is a bug reported as such, not a silent gap.
+    ``with OutputSet({"-o": "m.ifc", "--report": None}) as tmp:`` gives, per output, a hidden
+    temporary path beside its target (same suffix, so writers pick the same format; None for an
+    output not asked for); the writers write there.  When the block ends normally every temporary
+    is moved onto its target; when it raises (an error, Ctrl-C, SIGTERM) every temporary is
+    removed and no target is touched.  An output the block did not write is a bug reported as
+    such, not a silent gap.
     """
 
     def __init__(self, targets: dict):
@@ -203,8 +219,9 @@ class OutputSet:
             missing = [n for n, t in self.temps.items() if not t.exists() or t.stat().st_size == 0]
             if missing:
                 raise RuntimeError("the run wrote no " + ", ".join(missing))
-            for name, tmp in self.temps.items():
-                os.replace(tmp, self.targets[name])
+            with _signals_held():
+                for name, tmp in self.temps.items():
+                    os.replace(tmp, self.targets[name])
         finally:
             self._discard()
 

@@ -1054,6 +1054,7 @@ def format_skipped(skipped) -> list[str]:
 
 
 __all__ = ["UNITS", "POINT_EXTENSIONS", "LABEL_FIELDS", "read_points", "load_clusters",
-           "format_cluster_table", "format_skipped", "content_identity", "parse_cluster_name", "parse_label_mapping", "parse_units",
+           "format_cluster_table", "format_skipped", "content_identity", "parse_cluster_name",
+           "parse_label_mapping", "parse_units",
            "connected_components", "principal_horizontal_direction", "validate_cluster",
            "LABEL_ALIASES"]
