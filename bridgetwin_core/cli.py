@@ -28,8 +28,9 @@ TWIN_KINDS = {"-o": (".ifc",), "--mesh": (".obj", ".glb"), "--report": (".json",
 EVALUATE_KINDS = {"--json": (".json",), "--report": (".md",), "--histogram": (".png",),
                   "--ply": (".ply",)}
 
-#: Seeds are whole numbers from 0 to SEED_MAX (numpy's SeedSequence takes any; the IFC and JSON
-#: records of the run hold it as a 32-bit unsigned integer).
+#: Seeds are whole numbers from 0 to SEED_MAX.  numpy takes any non-negative seed, but the IFC
+#: records it in the run's parameter set as an IfcInteger (64-bit signed), which 2**63 overflowed
+#: after the whole fit; 32 bits is the range every seed-taking tool shares.
 SEED_MAX = 2**32 - 1
 
 
