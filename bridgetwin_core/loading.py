@@ -994,12 +994,12 @@ def content_identity(clusters, origin) -> str:
     in file order) and the origin.  The same bridge read from any spelling of its path (``mini``,
     ``/abs/mini``, ``.``) or renamed folder gets the same identity, hence the same IFC GlobalIds;
     a changed point or a renamed cluster gives a new one."""
-    h = hashlib.blake2b(digest_size=16)
+    h = hashlib.sha256()          # hardware-accelerated: 2-3x faster than blake2b on x86-64
     h.update(np.ascontiguousarray(origin, dtype="<f8").tobytes())
     for c in sorted(clusters, key=lambda c: c.name):
         h.update(c.name.encode("utf-8") + b"\0")
-        h.update(np.ascontiguousarray(c.points, dtype="<f8").tobytes())
-    return h.hexdigest()
+        h.update(memoryview(np.ascontiguousarray(c.points, dtype="<f8")).cast("B"))
+    return h.hexdigest()[:32]
 
 
 # --------------------------------------------------------------------------------------------------
