@@ -5,6 +5,7 @@ the small synth preset: real files written and read back."""
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import signal
 import subprocess
@@ -134,12 +135,25 @@ def test_demo_with_an_unknown_preset_leaves_no_folder(tmp_path, capfd):
 
 
 def test_twin_lists_the_skipped_labels_with_point_counts(mini, tmp_path, capsys):
-    out = tmp_path / "m.ifc"
-    assert main(["-q", "twin", str(mini), "-o", str(out), "--slices", "4", "--pier-slices", "4"]) == 0
+    out, rep = tmp_path / "m.ifc", tmp_path / "r.json"
+    assert main(["-q", "twin", str(mini), "-o", str(out), "--report", str(rep), "--slices", "4",
+                 "--pier-slices", "4"]) == 0
     text = capsys.readouterr().out
     assert "skipped (not fitted): 2" in text
     for line in ("abutment_1 (label abutment,", "abutment_2 (label abutment,"):
         assert line in text and " points) from " in text.split(line, 1)[1].splitlines()[0]
+    skipped = json.loads(rep.read_text())["skipped"]
+    assert [s["name"] for s in skipped] == ["abutment_1", "abutment_2"]
+    assert all(s["points"] > 1000 for s in skipped)
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into any folder")
+def test_an_unwritable_output_folder_is_found_up_front(mini, tmp_path, capfd):
+    locked = tmp_path / "locked"
+    locked.mkdir(mode=0o500)
+    assert main(["twin", str(mini), "-o", str(locked / "m.ifc")]) == 2
+    err = capfd.readouterr().err
+    assert err.count("\n") == 1 and "cannot write" in err and "locked" in err
 
 
 def test_global_ids_and_the_project_name_follow_the_content_not_the_path(mini, tmp_path,
