@@ -409,10 +409,13 @@ def cmd_demo(args) -> int:
     synth.generate(args.preset, clusters_dir, seed=args.seed, progress=progress)
     t_synth = time.perf_counter() - t0
     model, timings, clusters = fit_twin(str(clusters_dir), progress=progress)
-    with OutputSet(files) as tmp:
+    # two sets: the twin's, then the evaluation's, which reads (and names) the IFC in its place
+    twin_files = {k: files[k] for k in ("IFC model", "mesh", "twin report")}
+    with OutputSet(twin_files) as tmp:
         write_twin_outputs(model, timings, clusters, tmp["IFC model"], ifc_name=files["IFC model"],
                            mesh=tmp["mesh"], report=tmp["twin report"], progress=progress)
-        result = run_evaluation(tmp["IFC model"], clusters, truth_dir=clusters_dir / "truth",
+    with OutputSet({k: v for k, v in files.items() if k not in twin_files}) as tmp:
+        result = run_evaluation(files["IFC model"], clusters, truth_dir=clusters_dir / "truth",
                                 json_path=tmp["evaluation"], report_path=tmp["report"],
                                 histogram_path=tmp["histogram"], ply_path=tmp["C2C cloud"],
                                 progress=progress)

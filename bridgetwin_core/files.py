@@ -10,6 +10,7 @@ import contextlib
 import json
 import math
 import os
+import shutil
 import signal
 import tempfile
 from pathlib import Path
@@ -186,26 +187,31 @@ def _signals_held():
 class OutputSet:
     """The outputs of one run, written as a set: all of them or none.
 
-    ``with OutputSet({"-o": "m.ifc", "--report": None}) as tmp:`` gives, per output, a hidden
-    temporary path beside its target (same suffix, so writers pick the same format; None for an
-    output not asked for); the writers write there.  When the block ends normally every temporary
-    is moved onto its target; when it raises (an error, Ctrl-C, SIGTERM) every temporary is
-    removed and no target is touched.  An output the block did not write is a bug reported as
-    such, not a silent gap.
+    ``with OutputSet({"-o": "m.ifc", "--report": None}) as tmp:`` gives, per output, a temporary
+    path (None for an output not asked for) with the target's own file name, in a hidden folder
+    beside the target (``.bridgetwin-*.part/m.ifc``): writers that record their file's name (the
+    IFC header's FILE_NAME, a report's title) record the right one.  When the block ends normally
+    every temporary is moved onto its target; when it raises (an error, Ctrl-C, SIGTERM) the
+    temporaries and their folders are removed and no target is touched.  An output the block did
+    not write is a bug reported as such, not a silent gap.
     """
 
     def __init__(self, targets: dict):
         self.names = list(targets)
         self.targets = {k: Path(v) for k, v in targets.items() if v is not None}
         self.temps: dict[str, Path] = {}
+        self.folders: list[Path] = []
 
     def __enter__(self) -> dict:
         try:
+            made: dict[Path, Path] = {}
             for name, target in self.targets.items():
-                fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.stem}.",
-                                           suffix=f".part{target.suffix}")
-                os.close(fd)
-                self.temps[name] = Path(tmp)
+                if target.parent not in made:
+                    made[target.parent] = Path(tempfile.mkdtemp(dir=target.parent,
+                                                                 prefix=".bridgetwin-",
+                                                                 suffix=".part"))
+                    self.folders.append(made[target.parent])
+                self.temps[name] = made[target.parent] / target.name
         except BaseException:
             self._discard()
             raise
@@ -216,7 +222,7 @@ class OutputSet:
             self._discard()
             return
         try:
-            missing = [n for n, t in self.temps.items() if not t.exists() or t.stat().st_size == 0]
+            missing = [n for n, t in self.temps.items() if not t.is_file() or t.stat().st_size == 0]
             if missing:
                 raise RuntimeError("the run wrote no " + ", ".join(missing))
             with _signals_held():
@@ -226,8 +232,5 @@ class OutputSet:
             self._discard()
 
     def _discard(self) -> None:
-        for tmp in self.temps.values():
-            try:
-                tmp.unlink()
-            except OSError:
-                pass
+        for folder in self.folders:
+            shutil.rmtree(folder, ignore_errors=True)

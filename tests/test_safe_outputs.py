@@ -106,7 +106,8 @@ def test_output_set_moves_all_or_nothing(tmp_path):
     targets = {"a": tmp_path / "a.json", "b": tmp_path / "b.txt", "c": None}
     with pytest.raises(RuntimeError):
         with OutputSet(targets) as tmp:
-            assert tmp["c"] is None and tmp["a"].suffix == ".json"
+            assert tmp["c"] is None and tmp["a"].name == "a.json"      # its own name, hidden
+            assert tmp["a"].parent.parent == tmp_path and tmp["a"].parent.name.startswith(".")
             tmp["a"].write_text("A")
             raise RuntimeError("the second writer failed")
     assert list(tmp_path.iterdir()) == []
@@ -167,6 +168,7 @@ def test_global_ids_and_the_project_name_follow_the_content_not_the_path(mini, t
         f = ifcopenshell.open(str(out))
         runs[spelling] = (sorted(e.GlobalId for e in f.by_type("IfcRoot")),
                           f.by_type("IfcProject")[0].Name)
+        assert f.header.file_name.name == out.name      # not the name of a temporary
     ids = [r[0] for r in runs.values()]
     assert ids[0] == ids[1] == ids[2] and len(set(ids[0])) == len(ids[0])
     assert {r[1] for r in runs.values()} == {"mini"}
@@ -207,3 +209,16 @@ def test_a_closed_output_pipe_ends_quietly(mini):
     proc.wait(timeout=120)
     assert proc.returncode == 141
     assert err == ""
+
+
+def test_demo_writes_every_output_under_its_own_name(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert main(["-q", "demo", "--preset", "mini", "-o", str(out)]) == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert names == sorted(["clusters", "mini.ifc", "mini.obj", "twin_report.json", "evaluation.json",
+                            "evaluation.md", "c2c_histogram.png", "c2c_real.ply"])
+    assert ifcopenshell.open(str(out / "mini.ifc")).header.file_name.name == "mini.ifc"
+    for text in ((out / "evaluation.json").read_text(), (out / "evaluation.md").read_text(),
+                 (out / "twin_report.json").read_text()):
+        assert ".part" not in text and "bridgetwin-" not in text
+    assert "mini.ifc" in (out / "evaluation.md").read_text()
