@@ -180,7 +180,8 @@ def _env():
     return env
 
 
-def test_sigterm_cleans_up_and_exits_143(mini, tmp_path):
+@pytest.mark.parametrize("stage", ["twin", "writing IFC"])      # while fitting, while writing
+def test_sigterm_cleans_up_and_exits_143(mini, tmp_path, stage):
     out = tmp_path / "out"
     out.mkdir()
     proc = subprocess.Popen([sys.executable, "-m", "bridgetwin_core", "twin", str(mini),
@@ -190,7 +191,7 @@ def test_sigterm_cleans_up_and_exits_143(mini, tmp_path):
     seen = []
     for line in proc.stderr:                      # progress: wait until the fit is under way
         seen.append(line)
-        if "twin" in line:
+        if stage in line:
             proc.send_signal(signal.SIGTERM)
             break
     rest = proc.stderr.read()
