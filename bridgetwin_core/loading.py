@@ -855,30 +855,10 @@ def _natural_key(name: str):
     return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", name)]
 
 
-def load_clusters(path, *, units: str = "m", labels=None, label_field: str | None = None,
-                  gap: float = 0.3, min_points: int = 30, max_invalid_fraction: float = 0.01,
-                  progress: ProgressCallback | None = None) -> ClusterSet:
-    """Read the labelled clusters of one bridge.
-
-    ``path`` is a folder of cluster files, one file, or a list of files (see the module docstring).
-    ``units`` (mm, cm, m, ft, usft) are those of the files; points come out in metres, shifted to a
-    local origin when georeferenced (``ClusterSet.origin``, whole metres).  ``labels`` (a
-    ``"1=slab,2=pier"`` string, a dict or a JSON file) maps the values of the per-point label field
-    (``label_field``, default the first of :data:`LABEL_FIELDS`) of a single labelled cloud; its
-    instances are split by connected components with ``gap`` metres.  Points with NaN/inf coordinates
-    are dropped (an error above ``max_invalid_fraction``).  ``progress(stage, fraction)`` is called per
-    file.  Raises :class:`InputError` / :class:`FitError` with a message naming the file.
-    """
-    units = parse_units(units)
-    mapping = parse_label_mapping(labels)
-    min_points = max(int(min_points), 4)
-    files, source, from_folder = _collect_inputs(path)
-    warnings_out: list[str] = []
-    shared = shared_labels_warning(mapping)
-    if shared:
-        warnings_out.append(shared)
-
-    # decide what every file is
+def _plan_files(files: list[Path], mapping: dict, from_folder: bool, source: str):
+    """Decide what every input file is: ``(plan, skipped, names)`` with ``plan`` a list of
+    (file, "cluster" or "labelled", cluster name or None), the SkippedClusters of files named
+    after labels we do not fit, and the cluster names taken so far (name -> file)."""
     plan: list[tuple[Path, str, str | None]] = []        # (file, kind, cluster name)
     skipped: list[SkippedCluster] = []
     names: dict[str, Path] = {}
@@ -905,6 +885,33 @@ def load_clusters(path, *, units: str = "m", labels=None, label_field: str | Non
                                                           if len(files) > 15 else "")
         raise InputError(f"no recognisable cluster: none of the point files is named after a label "
                          f"we fit (found: {found})", where=source, hint=_CONVENTION)
+    return plan, skipped, names
+
+
+def load_clusters(path, *, units: str = "m", labels=None, label_field: str | None = None,
+                  gap: float = 0.3, min_points: int = 30, max_invalid_fraction: float = 0.01,
+                  progress: ProgressCallback | None = None) -> ClusterSet:
+    """Read the labelled clusters of one bridge.
+
+    ``path`` is a folder of cluster files, one file, or a list of files (see the module docstring).
+    ``units`` (mm, cm, m, ft, usft) are those of the files; points come out in metres, shifted to a
+    local origin when georeferenced (``ClusterSet.origin``, whole metres).  ``labels`` (a
+    ``"1=slab,2=pier"`` string, a dict or a JSON file) maps the values of the per-point label field
+    (``label_field``, default the first of :data:`LABEL_FIELDS`) of a single labelled cloud; its
+    instances are split by connected components with ``gap`` metres.  Points with NaN/inf coordinates
+    are dropped (an error above ``max_invalid_fraction``).  ``progress(stage, fraction)`` is called per
+    file.  Raises :class:`InputError` / :class:`FitError` with a message naming the file.
+    """
+    units = parse_units(units)
+    mapping = parse_label_mapping(labels)
+    min_points = max(int(min_points), 4)
+    files, source, from_folder = _collect_inputs(path)
+    warnings_out: list[str] = []
+    shared = shared_labels_warning(mapping)
+    if shared:
+        warnings_out.append(shared)
+
+    plan, skipped, names = _plan_files(files, mapping, from_folder, source)
 
     clusters: list[Cluster] = []
     labelled_xyz, labelled_fields, labelled_where = [], [], []
