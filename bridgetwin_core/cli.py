@@ -135,6 +135,8 @@ def cmd_synth(args) -> int:
             raise InputError("no preset given", hint="run 'bridgetwin synth --list' to see them")
         rows = [(p.name, f"{p.points / 1e6:.2f} M" if p.points else "", p.description)
                 for p in synth.list_presets()]
+        rows.append((synth.RANDOM, "0.3-0.7 M", "the randomised family: every --seed a different bridge "
+                     "(spans, alignment, deck, girders, caps, piers, scanning, defects all drawn)"))
         w = max(len(r[0]) for r in rows)
         for name, pts, desc in rows:
             print(f"{name:<{w}}  {pts:>8}  {desc}")

@@ -1,6 +1,7 @@
 """Synthetic scanned bridges with exact ground truth.
 
-``generate(preset, outdir, seed=...)`` writes one binary PLY per labelled cluster
+``generate(preset, outdir, seed=...)`` (``preset`` a preset name or ``"random"``, the randomised
+family of :mod:`.family`, whose seed fixes every draw) writes one binary PLY per labelled cluster
 (``slab_deck.ply``, ``pier_1.ply``, ``piercap_1.ply``, ``girder_s1_g3.ply``, and other-labelled
 ``abutment_1.ply`` / ``parapet_n.ply`` the reader skips), the exact closed truth mesh of every
 component in ``truth/<same name>.ply`` (same coordinates), and ``metadata.json`` with the preset,
@@ -23,6 +24,7 @@ from ..errors import InputError
 from ..files import write_bytes_atomic
 from ..formats.ply import write_ply
 from ..progress import report
+from .family import MAX_ATTEMPTS, family_rng, random_spec
 from .bridge import (PIER_CLASSES, Bridge, BridgeSpec, Component, PierSpec, ScanSpec, Station,
                      SupportSpec, build)
 from .geometry import Mesh
@@ -31,24 +33,42 @@ from .scanner import ScanResult, scan
 
 __all__ = ["Preset", "list_presets", "generate", "build_bridge", "scan", "Bridge", "Component",
            "Mesh", "ScanResult", "BridgeSpec", "PierSpec", "SupportSpec", "ScanSpec", "Station",
-           "PIER_CLASSES", "METADATA_FORMAT"]
+           "PIER_CLASSES", "METADATA_FORMAT", "RANDOM"]
 
 METADATA_FORMAT = "bridgetwin-synth/1"
+#: The name of the randomised family (not a preset: every seed is a different kind of bridge).
+RANDOM = "random"
 
 
 def _check_preset(preset: str) -> str:
-    if not isinstance(preset, str) or preset not in preset_names():
+    if not isinstance(preset, str) or preset not in (*preset_names(), RANDOM):
         raise InputError(f"unknown synthetic bridge preset {preset!r}",
-                         hint="choose one of: " + ", ".join(preset_names()))
+                         hint="choose one of: " + ", ".join([*preset_names(), RANDOM]))
     return preset
 
 
 def build_bridge(preset: str, seed: int = 0) -> Bridge:
     """The preset's bridge for ``seed``: every component as an exact closed mesh, plus stations."""
     _check_preset(preset)
+    if preset == RANDOM:
+        return _build_random(int(seed))
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 1]))
     spec = preset_spec(preset, rng)
     return build(spec, preset=preset, seed=int(seed), rng=rng)
+
+
+def _build_random(seed: int) -> Bridge:
+    """The family's bridge for ``seed``: the first draw the builder accepts (see :mod:`.family`)."""
+    last = None
+    for attempt in range(MAX_ATTEMPTS):
+        rng = family_rng(seed, attempt)
+        spec = random_spec(rng)
+        spec.family["attempt"] = attempt
+        try:
+            return build(spec, preset=RANDOM, seed=seed, rng=rng)
+        except ValueError as exc:          # a geometric conflict of this draw: draw again
+            last = exc
+    raise RuntimeError(f"random bridge {seed}: no valid draw in {MAX_ATTEMPTS} attempts ({last})")
 
 
 def generate(preset: str, outdir, *, seed: int = 0, progress=None) -> dict:

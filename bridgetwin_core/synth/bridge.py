@@ -27,6 +27,9 @@ PIER_CLASSES = {
     "circular": "circular", "inclined": "circular",
     "rectangular": "quadrilateral", "wall": "quadrilateral", "tapered": "quadrilateral",
     "rounded": "other", "octagonal": "other", "hammerhead": "other",
+    # the class is the cross-section's shape: a tapered circular column is circular, a column
+    # whose width flares out towards its top has rectangular sections
+    "tapered_circular": "circular", "flared": "quadrilateral",
 }
 
 Z = np.array([0.0, 0.0, 1.0])
@@ -40,7 +43,9 @@ class PierSpec:
 
     ``width`` is along the support line (the diameter for circular/inclined), ``depth`` across it.
     ``params``: chamfer (octagonal), top_width/top_depth (tapered), head_width/head_height/
-    flare_height (hammerhead), lean_deg/lean_azimuth_deg (inclined, azimuth from the support line).
+    flare_height (hammerhead), lean_deg/lean_azimuth_deg (inclined, azimuth from the support line),
+    top_diameter (tapered_circular), top_width/flare_height (flared: the width grows along a
+    quadratic over the top ``flare_height`` metres).
     """
 
     shape: str
@@ -109,9 +114,53 @@ class BridgeSpec:
     parapet_height: float = 1.0
     origin: tuple = (0.0, 0.0, 0.0)
     scan: ScanSpec = field(default_factory=ScanSpec)
+    # the random family's additions (at their defaults every preset is built as before)
+    span_sections: list | None = None   # girder section per span (None: girder_section everywhere)
+    girder_variant: dict | None = None  # a manufacturer's variant: {"depth_scale", "width_scale",
+    #                                     "spans": [1-based spans it applies to] or None for all}
+    occluders: list = field(default_factory=list)   # ground boxes: {"xy", "size": (a, b, h), "yaw"}
+    family: dict | None = None          # the random family's draws that are no BridgeSpec field
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        for key in ("span_sections", "girder_variant", "occluders", "family"):
+            if not d[key]:                 # the presets' metadata stays as it was
+                del d[key]
+        return d
+
+
+@dataclass(frozen=True)
+class GirderShape:
+    """The section of one span's girders: a catalogue profile, or a variant of one."""
+
+    name: str                 # the catalogue section (the nearest one for a variant)
+    family: str
+    profile: np.ndarray       # (M, 2) CCW, soffit centre at y = 0
+    depth: float
+    flange_half: float        # half the top flange width
+    bottom_half: float        # half the bottom flange width
+    exact: bool               # False: a variant, not equal to any catalogue section
+    variant: dict | None = None
+
+
+def girder_shape(name: str, variant: dict | None = None) -> GirderShape:
+    """The :class:`GirderShape` of catalogue section ``name``, scaled by ``variant`` if given."""
+    sec = get_section(name)
+    if not sec.has_profile:
+        raise ValueError(f"girder section {sec.name} has no profile")
+    prof = np.asarray(sec.profile, dtype=np.float64)
+    if polygon_area(prof) < 0:
+        prof = prof[::-1]
+    if variant:
+        prof = prof - np.array([0.0, prof[:, 1].min()])
+        prof = prof * np.array([variant.get("width_scale", 1.0), variant.get("depth_scale", 1.0)])
+    top = prof[:, 1] >= prof[:, 1].max() - 0.01
+    bot = prof[:, 1] <= prof[:, 1].min() + 0.01
+    return GirderShape(name=sec.name, family=sec.family, profile=prof,
+                       depth=float(prof[:, 1].max() - prof[:, 1].min()),
+                       flange_half=float(np.abs(prof[top, 0]).max()),
+                       bottom_half=float(np.abs(prof[bot, 0]).max()), exact=not variant,
+                       variant=dict(variant) if variant else None)
 
 
 # =========================================================================== results
@@ -171,6 +220,8 @@ def build(spec: BridgeSpec, preset: str = "", seed: int = 0, rng: np.random.Gene
         b.abutments()
     if spec.parapets:
         b.parapets()
+    for i, occ in enumerate(spec.occluders, start=1):
+        b.occluder(i, occ)
     stations = _stations(b, rng)
     return Bridge(preset=preset, seed=seed, spec=spec, alignment=b.al, components=b.components,
                   stations=stations, ground_z=b.ground_z, origin=np.asarray(spec.origin, dtype=np.float64),
@@ -189,23 +240,17 @@ class _Builder:
         self.components: list[Component] = []
         self.girder_ends: dict[int, list[np.ndarray]] = {}   # support index -> soffit points (N, 3)
         self.girder_info: list[dict] = []
-        hw, bw = 0.0, 0.0
-        if spec.girder_section:
-            sec = get_section(spec.girder_section)
-            if not sec.has_profile:
-                raise ValueError(f"girder section {sec.name} has no profile")
-            prof = np.asarray(sec.profile, dtype=np.float64)
-            if polygon_area(prof) < 0:
-                prof = prof[::-1]
-            self.profile = prof
-            self.section = sec
-            top = prof[:, 1] >= prof[:, 1].max() - 0.01
-            hw = float(np.abs(prof[top, 0]).max())
-            bot = prof[:, 1] <= prof[:, 1].min() + 0.01
-            bw = float(np.abs(prof[bot, 0]).max())
-            self.girder_depth = float(prof[:, 1].max() - prof[:, 1].min())
-        self.flange_half = hw
-        self.bottom_half = bw
+        self.shapes: list[GirderShape] = []          # per span
+        if spec.girder_section or spec.span_sections:
+            names = spec.span_sections or [spec.girder_section] * len(spec.spans)
+            var = spec.girder_variant
+            for k, name in enumerate(names, start=1):
+                on = var and (var.get("spans") is None or k in var["spans"])
+                self.shapes.append(girder_shape(name, var if on else None))
+        # the deepest / widest section sets what the diaphragms and abutments must cover
+        self.girder_depth = max((g.depth for g in self.shapes), default=0.0)
+        self.flange_half = max((g.flange_half for g in self.shapes), default=0.0)
+        self.bottom_half = max((g.bottom_half for g in self.shapes), default=0.0)
 
     # ------------------------------------------------------------ frames and surfaces
     def support_frame(self, s: float):
@@ -293,11 +338,12 @@ class _Builder:
 
     def _girder(self, name, span, j, n, pa, pb):
         sp = self.spec
+        g = self.shapes[span]
         d = pb - pa
         length_h = float(np.linalg.norm(d))
         dh = d / length_h
         lat = np.array([-dh[1], dh[0]])
-        hw = self.flange_half
+        hw = g.flange_half
 
         def required_top(q):                       # lowest slab soffit above the top flange
             z1 = self.soffit_z(q + hw * lat)
@@ -308,15 +354,16 @@ class _Builder:
         req = required_top(q)
         line = req[0] + t * (req[-1] - req[0])
         shift = min(0.0, float((req - line).min()))
-        za = req[0] + shift - self.girder_depth
-        zb = req[-1] + shift - self.girder_depth
+        za = req[0] + shift - g.depth
+        zb = req[-1] + shift - g.depth
         a3 = np.array([pa[0], pa[1], za])
         b3 = np.array([pb[0], pb[1], zb])
         lat3 = np.array([lat[0], lat[1], 0.0])
-        mesh = prism(self.profile - np.array([0.0, self.profile[:, 1].min()]), a3, lat3, Z, b3 - a3)
+        mesh = prism(g.profile - np.array([0.0, g.profile[:, 1].min()]), a3, lat3, Z, b3 - a3)
         length = float(np.linalg.norm(b3 - a3))
-        self.add(name, "girder", mesh, section=self.section.name, family=self.section.family,
-                 depth=self.girder_depth, span=span + 1, index=j + 1, offset=n,
+        extra = {} if g.exact else dict(exact=False, variant=g.variant)
+        self.add(name, "girder", mesh, section=g.name, family=g.family,
+                 depth=g.depth, span=span + 1, index=j + 1, offset=n, **extra,
                  start_bottom_centre=a3.tolist(), end_bottom_centre=b3.tolist(), length=length,
                  slope=float((zb - za) / length_h), span_length=float(sp.spans[span]))
         # soffit samples near both ends, for the cap / abutment seats
@@ -326,7 +373,7 @@ class _Builder:
             for dist in (0.0, 0.5, 1.0):
                 c = p0 + axis * dist
                 for side in (-1.0, 1.0):
-                    pts.append(c + side * self.bottom_half * lat3)
+                    pts.append(c + side * g.bottom_half * lat3)
             self.girder_ends.setdefault(sup, []).append(np.array(pts))
 
     def supports_(self):
@@ -378,7 +425,8 @@ class _Builder:
         origin = np.array([c[0], c[1], 0.0]) - width / 2 * b3
         mesh = prism(poly, origin, a, Z, width * b3)
         centre = np.array([c[0], c[1], (zb + top(0.0)) / 2])
-        self.add(f"piercap_{k}", "piercap", mesh, type="cap", support=k, station=s, length=length,
+        style = {"style": cap["style"]} if "style" in cap else {}
+        self.add(f"piercap_{k}", "piercap", mesh, type="cap", **style, support=k, station=s, length=length,
                  depth_at_centre=float(top(0.0) - zb), width=width, top_slope=a1, soffit_z=float(zb),
                  centre=centre.tolist(), axis=a.tolist(), end_chamfer=ch, end_drop=drop)
         p0 = np.array([c[0], c[1], zb])
@@ -453,6 +501,19 @@ class _Builder:
             tw, td = prm.get("top_width", 0.8 * p.width), prm.get("top_depth", 0.8 * p.depth)
             info.update(top_width=tw, top_depth=td)
             levels = [(zb, rectangle_polygon(p.width, p.depth)), (zt, rectangle_polygon(tw, td))]
+        elif shape == "tapered_circular":
+            rt = prm.get("top_diameter", 0.8 * p.width) / 2
+            poly = circle_polygon(max(p.width / 2, rt))       # one vertex count for both rings
+            poly = poly * (p.width / 2 / np.abs(poly).max())
+            info.update(diameter=p.width, top_diameter=2 * rt)
+            levels = [(zb, poly), (zt, poly * (2 * rt / p.width))]
+        elif shape == "flared":
+            tw, fh = prm.get("top_width", 1.6 * p.width), prm.get("flare_height", 1.5)
+            info.update(top_width=tw, flare_height=fh)
+            z1 = zt - fh
+            levels = [(zb, rectangle_polygon(p.width, p.depth)), (z1, rectangle_polygon(p.width, p.depth))]
+            for f in np.linspace(0, 1, 7)[1:]:
+                levels.append((z1 + f * fh, rectangle_polygon(p.width + (tw - p.width) * f * f, p.depth)))
         elif shape == "hammerhead":
             hw_, hh, fh = prm.get("head_width", 3 * p.width), prm.get("head_height", 1.8), prm.get("flare_height", 1.2)
             info.update(head_width=hw_, head_height=hh, flare_height=fh)
@@ -514,12 +575,25 @@ class _Builder:
             mesh = tube(np.stack([bottom, topr]), local)
             self.add(f"abutment_{i}", "abutment", mesh, station=s, note="not fitted (other label)")
 
+    def occluder(self, i: int, occ: dict):
+        """Something on the ground that hides parts of the bridge from the scanner (vehicles,
+        vegetation, stockpiles): scanned, but labelled ``occluder``, which the twin skips."""
+        mesh = _occluder_mesh(occ["xy"], occ["size"], occ.get("yaw", 0.0), self.ground_z)
+        self.add(f"occluder_{i}", "occluder", mesh, note="not fitted (other label)")
+
     def parapets(self):
         sp = self.spec
         w2, pw, ph = sp.width / 2, sp.parapet_width, sp.parapet_height
         for name, u0 in (("parapet_n", w2 - pw), ("parapet_s", -w2)):
             poly = np.array([[u0, 0.0], [u0 + pw, 0.0], [u0 + pw, ph], [u0, ph]])
             self.add(name, "parapet", self.sweep(poly, 0.0, self.al.length), note="not fitted (other label)")
+
+
+def _occluder_mesh(xy, size, yaw: float, ground_z: float) -> Mesh:
+    """A box standing on the ground: plan centre ``xy``, ``size`` (a, b, height), ``yaw`` radians."""
+    ax = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    ay = np.array([-np.sin(yaw), np.cos(yaw), 0.0])
+    return prism(rectangle_polygon(size[0], size[1]), [xy[0], xy[1], ground_z], ax, ay, [0.0, 0.0, size[2]])
 
 
 def _check_top_on_support(name: str, ring: np.ndarray, polygon: np.ndarray, top_fn: Callable,
