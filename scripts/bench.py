@@ -11,6 +11,8 @@ and prints that as one Markdown table.
     python scripts/bench.py --presets mini curved --c2c
     python scripts/bench.py --all --c2c        # 'large' too (about 4 M points)
     python scripts/bench.py --labelled         # from one classified LAS per preset instead
+    python scripts/bench.py --random 20        # the randomised family, seeds 0-19 (see below)
+    python scripts/bench.py --random 20 --seeds 1000   # seeds 1000-1019 (held out while developing)
 
 Generated bridges are cached in build/bench/<preset>-s<seed>/.
 """
@@ -249,6 +251,159 @@ def print_paper_table(results: list[dict]) -> None:
           "model scores by the paper's metric: its hidden faces are far from every scanned point).")
 
 
+# =========================================================================== the random family
+# ``--random N``: N bridges of the randomised family (synth.RANDOM), seeds from ``--seeds``.
+# Seeds 0-49 are the development set; 1000 and up are held out (score them once, at the end).
+
+WITHIN = 0.01             # the goal: components within 1 cm mean model->truth
+WORST = 0.05              # and none over 5 cm
+MOVE = 0.002              # stability: no element moves by more than 2 mm
+
+
+def _perturbed(clusters, how: str, seed: int):
+    """``clusters`` with every point moved by 1e-9 m, or each cluster's order permuted, or 1 % of
+    each cluster's points dropped at random."""
+    from bridgetwin_core.clusters import Cluster, ClusterSet
+    rng = np.random.default_rng(seed)
+    out = []
+    for c in clusters.clusters:
+        p = c.points
+        if how == "move":
+            d = rng.normal(size=p.shape)
+            p = p + 1e-9 * d / np.linalg.norm(d, axis=1, keepdims=True)
+        elif how == "permute":
+            p = p[rng.permutation(len(p))]
+        else:
+            p = p[rng.random(len(p)) >= 0.01]
+        out.append(Cluster(c.label, c.name, p, c.source))
+    return ClusterSet(out, origin=clusters.origin, units=clusters.units, source=clusters.source,
+                      skipped=clusters.skipped, warnings=list(clusters.warnings))
+
+
+def _element_state(e) -> tuple:
+    return (tuple(sorted(set(e.flags))), pset_value(e, "ShapeClass"), pset_value(e, "GirderType"))
+
+
+def _movement(a, b, seed: int) -> float:
+    """The largest distance between two fits of one element (metres), sampled both ways."""
+    (av, af), (bv, bf) = exterior_mesh(a), exterior_mesh(b)
+    pa = sample_surface(av, af, 4000, seed=seed)
+    pb = sample_surface(bv, bf, 4000, seed=seed + 1)
+    return float(max(point_to_mesh_distance(pa, bv, bf).max(), point_to_mesh_distance(pb, av, af).max()))
+
+
+def stability(d: Path, seed: int) -> list[dict]:
+    """Twin the bridge in ``d`` as read and three times slightly changed; per change and element,
+    how far it moved and whether its flags, class or type changed."""
+    clusters = load_clusters(d)
+    base = {e.name: e for e in twin(clusters, seed=seed).elements}
+    out = []
+    for how in ("move", "permute", "drop"):
+        other = {e.name: e for e in twin(_perturbed(clusters, how, seed), seed=seed).elements}
+        for name, e in base.items():
+            o = other.get(name)
+            if o is None:
+                out.append(dict(seed=seed, change=how, element=name, move=np.inf, changed="missing"))
+                continue
+            sa, sb = _element_state(e), _element_state(o)
+            what = [k for k, x, y in zip(("flags", "class", "type"), sa, sb) if x != y]
+            out.append(dict(seed=seed, change=how, element=name, move=_movement(e, o, seed),
+                            changed=", ".join(what)))
+    return out
+
+
+def bench_random(seed: int, cache: Path) -> dict:
+    """One random bridge: bench_preset's figures plus, per component with a truth, its label,
+    whether its girder section is an exact catalogue one, and the components with no element."""
+    d = bridge_dir(synth.RANDOM, seed, cache)
+    meta = json.loads((d / "metadata.json").read_text())
+    truth = {c["name"]: c for c in meta["components"]}
+    try:
+        res = bench_preset(synth.RANDOM, seed, cache, c2c=False)
+    except Exception as exc:                        # a failed twin is a result, not a crash
+        return dict(seed=seed, error=f"{type(exc).__name__}: {exc}", rows=[], points=meta["n_points"])
+    for r in res["rows"]:
+        r["exact"] = truth[r["name"]].get("exact", True)
+    fitted = {r["name"] for r in res["rows"]}
+    res["missing"] = [c["name"] for c in meta["components"]
+                      if c["label"] in ("slab", "pier", "piercap", "girder") and c["name"] not in fitted]
+    res["seed"] = seed
+    return res
+
+
+def _pcts(x: np.ndarray) -> str:
+    if not len(x):
+        return "| - | - | - | - |"
+    q = np.percentile(x, [50, 90, 95]) * 1e3
+    return f"| {q[0]:.1f} | {q[1]:.1f} | {q[2]:.1f} | {x.max() * 1e3:.1f} |"
+
+
+def print_random(results: list[dict], stab: list[dict]) -> None:
+    rows = [dict(r, seed=res["seed"]) for res in results for r in res["rows"]]
+    print(f"\n## Random family: {len(results)} bridges, seeds {results[0]['seed']}-{results[-1]['seed']}\n")
+    print("| label | components | median (mm) | p90 (mm) | p95 (mm) | max (mm) | within 1 cm | over 5 cm |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for label in ("slab", "piercap", "pier", "girder", "all"):
+        x = np.array([r["m2t"] for r in rows if label == "all" or r["kind"] == label])
+        if not len(x):
+            continue
+        print(f"| {label} | {len(x)} {_pcts(x)} {np.mean(x <= WITHIN) * 100:.1f} % | {int(np.sum(x > WORST))} |")
+    piers = [r for r in rows if r["kind"] == "pier" and r["expect"] is not None]
+    girders = [r for r in rows if r["kind"] == "girder" and r["expect"] is not None]
+    exact = [r for r in girders if r["exact"]]
+
+    def acc(rs):
+        ok = sum(str(r["expect"]).lower() == str(r["got"]).lower() for r in rs)
+        return f"{ok}/{len(rs)} ({ok / len(rs) * 100:.1f} %)" if rs else "-"
+    print(f"\npier classes right: {acc(piers)}; girder types right: {acc(girders)} "
+          f"(exact catalogue sections {acc(exact)}, variants {acc([r for r in girders if not r['exact']])})")
+    n = sum(res.get("points", 0) for res in results if "t_fit" in res)
+    t = sum(res["t_load"] + res["t_fit"] for res in results if "t_fit" in res)
+    per = [res["s_per_mpt"] for res in results if "s_per_mpt" in res]
+    if per:
+        print(f"time: {t:.1f} s for {n / 1e6:.2f} M points = {t / max(n, 1) * 1e6:.2f} s per million points "
+              f"(per bridge median {np.median(per):.2f}, max {max(per):.2f}; shared machine, noisy)")
+    print("\nfailures (seed, component, what):")
+    for res in results:
+        if res.get("error"):
+            print(f"- seed {res['seed']}: twin failed: {res['error']}")
+        for name in res.get("missing", []):
+            print(f"- seed {res['seed']}, {name}: no element (unscanned or not fitted)")
+    for r in rows:
+        what = []
+        if r["m2t"] > WITHIN:
+            what.append(f"model->truth {r['m2t'] * 1e3:.1f} mm")
+        if r["expect"] is not None and str(r["expect"]).lower() != str(r["got"]).lower():
+            what.append(f"{r['got']} (truth {r['expect']}{'' if r['exact'] else ', a variant'})")
+        if what:
+            print(f"- seed {r['seed']}, {r['name']}: " + "; ".join(what))
+    if stab:
+        moved = [s for s in stab if s["move"] > MOVE or s["changed"]]
+        worst = max(s["move"] for s in stab)
+        seeds = sorted({s["seed"] for s in stab})
+        print(f"\nstability over seeds {seeds} (1e-9 m moves, permuted order, 1 % dropped): "
+              f"{len(stab)} element fits, worst move {worst * 1e3:.2f} mm, "
+              f"{len(moved)} moved > {MOVE * 1e3:.0f} mm or changed flags/class/type")
+        for s in moved:
+            print(f"- seed {s['seed']}, {s['change']}, {s['element']}: moved {s['move'] * 1e3:.2f} mm"
+                  + (f", changed {s['changed']}" if s["changed"] else ""))
+
+
+def run_random(args) -> int:
+    seeds = list(args.seeds) if args.seeds and len(args.seeds) > 1 else \
+        list(range(args.seeds[0] if args.seeds else 0, (args.seeds[0] if args.seeds else 0) + args.random))
+    results, stab = [], []
+    for i, seed in enumerate(seeds):
+        print(f"bench: random seed {seed} ({i + 1}/{len(seeds)}) ...", file=sys.stderr, flush=True)
+        results.append(bench_random(seed, args.cache))
+        if i < args.stability and not results[-1].get("error"):
+            stab.extend(stability(bridge_dir(synth.RANDOM, seed, args.cache), seed))
+    print_random(results, stab)
+    if args.json:
+        args.json.write_text(json.dumps(dict(results=results, stability=stab), indent=1, default=float))
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--presets", nargs="*", help="presets to run (default: all but 'large')")
@@ -261,7 +416,14 @@ def main(argv=None) -> int:
                          "folder (instances found by the loader)")
     ap.add_argument("--cache", type=Path, default=ROOT / "build" / "bench")
     ap.add_argument("--json", type=Path, help="write all figures as JSON")
+    ap.add_argument("--random", type=int, metavar="N", help="bench N bridges of the random family")
+    ap.add_argument("--seeds", type=int, nargs="*", help="with --random: the first seed (one value, "
+                    "default 0) or the list of seeds")
+    ap.add_argument("--stability", type=int, default=5, metavar="K",
+                    help="with --random: test stability on the first K seeds (default 5)")
     args = ap.parse_args(argv)
+    if args.random:
+        return run_random(args)
     names = args.presets or [p.name for p in synth.list_presets() if args.all or p.name != "large"]
     results = []
     for name in names:
