@@ -47,6 +47,7 @@ from ..clusters import Cluster
 from ..errors import FitError
 from ..model import Element, Extrusion, Profile
 from .shape_features import ring_area, section_polygon
+from .stable import stable_sample
 
 #: Fewest points a girder cluster may have.
 MIN_POINTS = 200
@@ -225,7 +226,7 @@ def refine_placement(section: GirderSection, s: np.ndarray, points2d: np.ndarray
     key = _section_key(section)
     normals = _outline_segments(key)[5]
     if len(s) > max_points:
-        sel = np.random.default_rng(54321).choice(len(s), max_points, replace=False)
+        sel = stable_sample(np.column_stack([s, points2d]), max_points, salt=54321)
         s, points2d = s[sel], points2d[sel]
     scale = max(float(np.abs(s).max()), 1e-6)
     u = s / scale                                         # stations scaled to [-1, 1]
@@ -548,8 +549,7 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
     if context and context.get("preferred_sections"):
         preferred = {str(n) for n in context["preferred_sections"]}
     sec_pts = np.column_stack([sx - m["x0"], sy - m["y0"]])
-    order = np.random.default_rng(12345).permutation(len(sec_pts))[:MATCH_POINTS]
-    match_pts = sec_pts[order]                 # a reproducible random subsample (all if fewer)
+    match_pts = sec_pts[stable_sample(sec_pts, MATCH_POINTS, salt=12345)]   # order-free subset
     cat = tuple(load_catalogue() if catalogue is None else catalogue)
     common = dict(depth=m["depth"], bottom_flange_width=m["bottom_flange_width"],
                   span_length=span, known_depth=known_depth)

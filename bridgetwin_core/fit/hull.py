@@ -16,8 +16,9 @@ pipeline (see /work/shared/reference/algorithm-notes.md for the measurements beh
 4. **collapse guard**: scanned outlines are rings of surface points with an empty interior.  Where
    a face was occluded the ring has a gap, and a short length lets the erosion run through the gap
    and eat the interior (the result is a thin band).  The length then grows (x1.6 per step) until
-   the outline is a solid region again; the gap is bridged by a straight edge (flag
-   ``hull_length_increased``).  Too few points or no solid region at any length fall back to the
+   the outline is a solid region again, then the shortest solid length is located by bisection
+   and a margin above it kept (a length that moves continuously with the points, not in steps);
+   the gap is bridged by a straight edge (flag ``hull_length_increased``).  Too few points or no solid region at any length fall back to the
    convex hull (flag ``hull_convex_fallback``);
 5. **simplify** (Douglas-Peucker, 1 cm): ~1,000-vertex outlines become 5-30 vertices with < 1 mm
    change; the result is always a valid simple polygon (the largest part if anything split),
@@ -32,6 +33,7 @@ point spacing, a few cm on dense scans.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 import shapely
@@ -40,6 +42,7 @@ from shapely.geometry import MultiPoint, Polygon
 from shapely.geometry.polygon import orient
 
 from ..errors import FitError
+from .stable import stable_sample
 
 __all__ = ["Hull", "fit_hull", "concave_hull", "hull_polygon", "polygon_ring",
            "grid_reduce"]
@@ -91,13 +94,18 @@ def polygon_ring(polygon: Polygon) -> np.ndarray:
 
 
 def grid_reduce(points: np.ndarray, cell: float) -> np.ndarray:
-    """Cell means of ``points`` (N, 2) on a square grid of ``cell`` metres (one point per cell)."""
+    """Cell means of ``points`` (N, 2) on a square grid of ``cell`` metres (one point per cell).
+
+    The grid is anchored at the coordinate origin, not at the points' minimum: dropping a point
+    changes only its own cell's mean."""
     pts = np.asarray(points, dtype=np.float64)
     if cell <= 0 or len(pts) == 0:
         return pts
     x, y = pts[:, 0], pts[:, 1]
-    i = np.floor((x - x.min()) / cell).astype(np.int64)
-    j = np.floor((y - y.min()) / cell).astype(np.int64)
+    i = np.floor(x / cell).astype(np.int64)
+    j = np.floor(y / cell).astype(np.int64)
+    i -= i.min()
+    j -= j.min()
     key = i * (int(j.max()) + 1) + j
     # cells numbered in ascending key order (as np.unique), one unstable sort
     order = np.argsort(key)
@@ -265,7 +273,7 @@ def _check_not_degenerate(pts: np.ndarray, what: str) -> None:
     if len(pts) < 3:
         raise FitError(f"{what}: only {len(pts)} point(s); an outline needs at least 3 distinct points",
                        hint="the cluster is too sparse or too small to fit")
-    sub = pts[:: max(1, len(pts) // 20000)]
+    sub = pts[stable_sample(pts, 20000)] if len(pts) > 20000 else pts
     c = sub - _col_mean(sub)
     s = np.linalg.svd(c, compute_uv=False)
     extent = float(_col_ptp(pts).max())
@@ -544,7 +552,10 @@ def fit_hull(points2d, *, length: float | None = None, simplify: float = 0.01,
     pts = _validate(points2d)
     n_in = len(pts)
     _check_not_degenerate(pts, what)
-    shift = np.round(_col_mean(pts), 3)       # work near the origin: GEOS robustness
+    # work near the origin (GEOS robustness), shifted by whole grid cells so that the reduction
+    # grid stays where it is in world coordinates when points are dropped or moved
+    cell = grid if grid and grid > 0 else 1e-3
+    shift = np.round(_col_mean(pts) / cell) * cell
     pts = pts - shift
     hull = _fit_centred(pts, n_in, length, simplify, grid, debias, what)
     if np.any(shift != 0):
@@ -606,12 +617,32 @@ def _fit_centred(pts: np.ndarray, n_in: int, length, simplify, grid, debias, wha
     cur = length0
     poly = None
     failures = 0
+
+    def hull_at(length: float) -> Polygon | None:
+        if by_length is not None:
+            return _largest_polygon(by_length(mp, length))
+        return _geos_hull(mp, length, emin, emax)
+
+    def solid(cand: Polygon | None, length: float) -> bool:
+        """Whether the hull is a solid region (not collapsed into a band through a gap)."""
+        if cand is None:
+            return False
+        test = cand.simplify(0.25 * delta, preserve_topology=True)   # fewer vertices: faster
+        if test.geom_type != "Polygon" or test.is_empty:
+            test = cand
+        return (_thin_fraction(test, delta) <= THIN_FRACTION
+                and _channel_fraction(test, max(0.75 * length, delta), delta) <= THIN_FRACTION)
+
+    def attempt(length: float) -> Polygon | None:
+        try:
+            cand = hull_at(length)
+        except shapely.errors.GEOSException:
+            return None
+        return cand if solid(cand, length) else None
+
     while True:
         try:
-            if by_length is not None:
-                cand = _largest_polygon(by_length(mp, cur))
-            else:
-                cand = _geos_hull(mp, cur, emin, emax)
+            cand = hull_at(cur)
         except shapely.errors.GEOSException:
             failures += 1
             if failures > 2 or (failures == 2 and by_length is None):
@@ -628,27 +659,24 @@ def _fit_centred(pts: np.ndarray, n_in: int, length, simplify, grid, debias, wha
             else:
                 mp, emin, emax = _triangulable(hull_pts, spacing)
             continue
-        if cand is not None:
-            test = cand.simplify(0.25 * delta, preserve_topology=True)   # fewer vertices: faster
-            if test.geom_type != "Polygon" or test.is_empty:
-                test = cand
-            if (_thin_fraction(test, delta) <= THIN_FRACTION
-                    and _channel_fraction(test, max(0.75 * cur, delta), delta) <= THIN_FRACTION):
-                poly = cand
-                break
+        if solid(cand, cur):
+            poly = cand
+            break
         if cur >= emax:  # already the convex hull
             break
         if by_length is not None and (cur > 2.0 * diag or (
                 cand is not None and cand.area >= convex_area * (1.0 - 1e-12))):
             break        # the convex hull: no longer length changes anything
         cur *= LENGTH_GROWTH
+    if poly is not None and cur > length0 * 1.0001:
+        poly, cur = _continuous_length(attempt, cur / LENGTH_GROWTH, cur, length0, poly)
     if poly is None:
         poly = _largest_polygon(mp.convex_hull)
         if poly is None:
             raise FitError(f"{what}: the points do not enclose an area")
         flags.append("hull_convex_fallback")
         cur = np.inf
-    elif cur > length0 * 1.0001:
+    elif cur > length0 * LENGTH_FLAG:
         flags.append("hull_length_increased")
 
     # outline samples (a scanned ring) or a filled area (e.g. a visible top face)?
@@ -664,6 +692,35 @@ def _fit_centred(pts: np.ndarray, n_in: int, length, simplify, grid, debias, wha
     return _finish(poly, cur, spacing, n_in, len(work), flags, simplify, what,
                    refine_points=work if refine else None,
                    band=max(1.5 * simplify, 2.0 * spacing) if refine else 0.0)
+
+
+#: Bisection steps that locate the shortest solid length between two growth steps, and the margin
+#: kept above it (a share of how far it is above the starting length).
+LENGTH_BISECTIONS = 4
+LENGTH_MARGIN = 0.5
+#: Flag ``hull_length_increased`` above this share of the starting length (not at any increase:
+#: a length just above the start is one a tiny change of the points can take away again).
+LENGTH_FLAG = 1.25
+
+
+def _continuous_length(attempt: Callable, lo: float, hi: float, length0: float,
+                       poly: Polygon) -> tuple[Polygon, float]:
+    """The hull at a length that varies continuously with the points, given a collapsed length
+    ``lo`` and a solid one ``hi`` (``poly``): the shortest solid length L* is bisected (in log
+    space), and the hull is taken at ``L* + LENGTH_MARGIN * (L* - length0)``.  Growing in fixed
+    steps instead made the result jump by a whole step when a tiny change of the points moved
+    the collapse across one; here L* moves with the points and the margin vanishes as L* comes
+    down to ``length0``, where no growth is needed at all."""
+    for _ in range(LENGTH_BISECTIONS):
+        mid = float(np.sqrt(lo * hi))
+        got = attempt(mid)
+        if got is not None:
+            hi, poly = mid, got
+        else:
+            lo = mid
+    final = hi + LENGTH_MARGIN * (hi - length0)
+    got = attempt(final)
+    return (got, final) if got is not None else (poly, hi)
 
 
 def _finish(poly: Polygon, length: float, spacing: float, n_in: int, n_used: int,

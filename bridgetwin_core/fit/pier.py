@@ -47,6 +47,7 @@ from .shape_features import (
     classify_section, densify_ring, fit_circle, polygon_features, polygon_ring,
     refine_quadrilateral, ring_area, section_polygon, shape_features, stray_mask,
 )
+from .stable import stable_sample
 
 #: Fewest points a pier cluster may have.
 MIN_POINTS = 100
@@ -175,8 +176,13 @@ def fit_cylinder(points: np.ndarray, *, slices: int = 20) -> dict:
     keep = _robust_keep(rad)
     radius = float(rad[keep].mean())
     s0, s1 = float(s.min()), float(s.max())
+    sm = np.array([c[0] for c in circles]) - s0
+    w = np.array([c[4] for c in circles], dtype=np.float64)
+    # the radius as a line along the axis (a tapered column: a cone), by weighted least squares
+    taper = np.polyfit(sm, rad, 1, w=np.sqrt(w)) if len(circles) >= 3 else np.array([0.0, radius])
     return {"bottom": a + s0 * t, "direction": t, "radius": radius, "length": s1 - s0,
-            "radii": rad, "rms": rms, "x_axis": e1, "n_slices": len(circles)}
+            "radii": rad, "rms": rms, "x_axis": e1, "n_slices": len(circles),
+            "stations": sm, "taper": taper}
 
 
 def _cylinder_ok(cyl: dict) -> bool:
@@ -184,6 +190,40 @@ def _cylinder_ok(cyl: dict) -> bool:
     r = cyl["radius"]
     spread = float(np.std(rad) / r) if len(rad) > 1 else 0.0
     return spread <= 0.05 and float(np.median(cyl["rms"])) <= 0.01 + 0.02 * r
+
+
+#: A cone (tapered circular column): the slice radii within this share of the radius (or 5 mm)
+#: of a line along the axis, and a taper of at least TAPER_MIN in radius over the length.
+CONE_RESIDUAL = 0.03
+TAPER_MIN = 0.02
+
+
+def _cone_ok(cyl: dict) -> bool:
+    """Whether the slice circles are those of a tapered circular column: radii linear along the
+    axis (the evidence: their residual), circles as good as a cylinder's."""
+    rad, st = cyl["radii"], cyl["stations"]
+    if len(rad) < 4:
+        return False
+    r = cyl["radius"]
+    res = np.abs(rad - np.polyval(cyl["taper"], st))
+    change = abs(float(cyl["taper"][0])) * cyl["length"]
+    return (float(np.percentile(res, 90)) <= max(0.005, CONE_RESIDUAL * r) and change >= TAPER_MIN * r
+            and float(np.median(cyl["rms"])) <= 0.01 + 0.02 * r)
+
+
+def _cone_solids(cyl: dict, top_gap: float, slices: int) -> list[Extrusion]:
+    """A tapered circular column as ``slices`` stacked circular extrusions along its axis, each of
+    the radius of the taper line at its mid-length (a step of at most half a slice's taper)."""
+    b, d = cyl["bottom"], cyl["direction"]
+    length = cyl["length"] + (top_gap / max(float(d[2]), 1e-6) if top_gap else 0.0)
+    edges = np.linspace(0.0, length, slices + 1)
+    out = []
+    for a0, a1 in zip(edges[:-1], edges[1:]):
+        r = float(max(np.polyval(cyl["taper"], 0.5 * (a0 + a1)), 1e-3))
+        prof = Profile(kind="circle", radius=r, name=f"Circle D={2 * r:.3f} m")
+        out.append(Extrusion(profile=prof, origin=b + a0 * d, x_axis=cyl["x_axis"], z_axis=d,
+                             depth=float(a1 - a0)))
+    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -617,8 +657,7 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
 
     proj_pts = pts[:, :2]
     if len(proj_pts) > PROJECTION_POINTS:
-        proj_pts = proj_pts[np.random.default_rng(0).choice(len(proj_pts), PROJECTION_POINTS,
-                                                            replace=False)]
+        proj_pts = proj_pts[stable_sample(pts, PROJECTION_POINTS)]
     try:
         proj = shape_features(proj_pts, length=alpha)
     except FitError as exc:
@@ -640,12 +679,16 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
         shape_class = proj_class
 
     cyl = None
+    cone = False
     if shape_class == "circular":
         try:
             cyl = fit_cylinder(pts, slices=slices)
         except FitError:
             cyl = None
-        if cyl is None or not _cylinder_ok(cyl):
+        if cyl is not None and not _cylinder_ok(cyl) and _cone_ok(cyl):
+            cone = True                     # still circular: the class is the section's shape
+            flags.append("pier_tapered")
+        elif cyl is None or not _cylinder_ok(cyl):
             shape_class, cyl = "other", None
             flags.append("pier_cylinder_rejected")
 
@@ -699,7 +742,9 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
         "ThinnessRatio": float(proj["thinness"]),
         "AchOverAer": float(proj["ch_over_er"]),
         "AlqOverAer": float(proj["lq_over_er"]),
-        "ProjectionShapeClass": proj_class,
+        # one class per pier: the projection's class is evidence, recorded as its numbers above
+        # and whether it agrees, not as a second class that may contradict ShapeClass
+        "ProjectionAgrees": bool(proj_class == shape_class),
         "SliceVoteShare": share,
         "StrayPointsDropped": n_strays,
     }
@@ -718,15 +763,20 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
         if top_gap:
             length += top_gap / max(float(d[2]), 1e-6)
         prof = Profile(kind="circle", radius=r, name=f"Circle D={2 * r:.3f} m")
-        solid = Extrusion(profile=prof, origin=b, x_axis=cyl["x_axis"], z_axis=d, depth=length)
+        solids = ([Extrusion(profile=prof, origin=b, x_axis=cyl["x_axis"], z_axis=d, depth=length)]
+                  if not cone else _cone_solids(cyl, top_gap, slices))
         pset_shape["SliceRadiusStd"] = float(np.std(cyl["radii"]))
+        props = {"Position": f"{b[0]:.4f},{b[1]:.4f},{b[2]:.4f}",
+                 "Direction": f"{d[0]:.6f},{d[1]:.6f},{d[2]:.6f}",
+                 "Diameter": 2.0 * r, "Length": length}
+        if cone:
+            props.update(BottomDiameter=2.0 * float(np.polyval(cyl["taper"], 0.0)),
+                         TopDiameter=2.0 * float(np.polyval(cyl["taper"], cyl["length"])),
+                         TaperResidual=float(np.percentile(np.abs(
+                             cyl["radii"] - np.polyval(cyl["taper"], cyl["stations"])), 90)))
         return Element(
-            kind="pier", name=cluster.name, cluster=cluster.name, solids=[solid],
-            psets={"Pset_PierShape": pset_shape,
-                   "Pset_CylinderProperties": {
-                       "Position": f"{b[0]:.4f},{b[1]:.4f},{b[2]:.4f}",
-                       "Direction": f"{d[0]:.6f},{d[1]:.6f},{d[2]:.6f}",
-                       "Diameter": 2.0 * r, "Length": length}},
+            kind="pier", name=cluster.name, cluster=cluster.name, solids=solids,
+            psets={"Pset_PierShape": pset_shape, "Pset_CylinderProperties": props},
             flags=flags)
 
     prism = _prism_model(recs, valid) if shape_class == "other" and prismatic else None

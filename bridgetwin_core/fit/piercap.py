@@ -31,8 +31,13 @@ from ..evaluation.distances import point_to_mesh_distance
 from ..mesh import extrusion_mesh
 from ..model import Element, Extrusion, Profile
 from .hull import Hull, fit_hull
+from .stable import plateau_argmin, stable_sample
 
 __all__ = ["fit_piercap", "face_level"]
+
+#: Candidate axes / shears whose spread of the points is within this (m) of the least are equally
+#: good: the middle of them is taken (see :func:`.stable.plateau_argmin`).
+PLATEAU_TOL = 0.002
 
 
 def face_level(z: np.ndarray, side: str, band: float = 0.03) -> tuple[float, bool]:
@@ -73,7 +78,8 @@ def _outline(points: np.ndarray, bottom: float, top: float, alpha: float | None,
         # is bounded by the convex hull's and, failing that, estimated by a plain concave hull
         # (no de-biasing, 3 cm grid: ~5x cheaper than the full fit, which is only needed when the
         # ring is rejected)
-        outside = ~shapely.contains_xy(ring.polygon.buffer(0.02), points[::7, 0], points[::7, 1])
+        sub = points[stable_sample(points, (len(points) + 6) // 7)]
+        outside = ~shapely.contains_xy(ring.polygon.buffer(0.02), sub[:, 0], sub[:, 1])
         if outside.mean() < 0.01:
             if ring.area >= 0.97 * float(shapely.multipoints(points[:, :2]).convex_hull.area):
                 return ring, "side_faces"
@@ -214,8 +220,8 @@ def _row_percentiles(a: np.ndarray, q: tuple[float, ...]) -> list[np.ndarray]:
 def _outside_fraction(poly, x: np.ndarray, y: np.ndarray, tol: float, n: int = 4000) -> float:
     """Fraction of (a subsample of ~``n`` of) the points (x, y) farther than ``tol`` outside
     ``poly``."""
-    step = max(1, len(x) // n)
-    xs, ys = x[::step], y[::step]
+    sel = stable_sample(np.column_stack([x, y]), n)
+    xs, ys = x[sel], y[sel]
     out = ~shapely.contains_xy(poly, xs, ys)
     if not out.any():
         return 0.0
@@ -230,7 +236,7 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: dict, alpha: f
     Returns None when the points do not give an elevation outline."""
     centre, ax0, _, _ = plan["frame"]
     what = f"pier cap {cluster.name} elevation"
-    sub = pts[:: max(1, len(pts) // 20000)]
+    sub = pts[stable_sample(pts, 20000)]
     rel_s = sub[:, :2] - centre
     # the long axis: the direction across which the points are thinnest (the side faces are
     # planes), searched around the plan outline's axis
@@ -240,7 +246,7 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: dict, alpha: f
         cand = th + np.linspace(-span, span, n_steps)
         wv = np.vstack([np.sin(cand), -np.cos(cand)]).T @ rel_s.T       # (candidate, point)
         lo, hi = _row_percentiles(wv, (1.0, 99.0))
-        th = float(cand[int(np.argmin(hi - lo))])
+        th = plateau_argmin(cand, hi - lo, PLATEAU_TOL)
     ax = np.array([np.cos(th), np.sin(th)])
     nrm = np.array([ax[1], -ax[0]])
     rel = pts[:, :2] - centre
@@ -259,7 +265,7 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: dict, alpha: f
         cand = su + np.linspace(-span, span, n_steps)
         uv = us[None, :] - cand[:, None] * (ws[None, :] - w0)            # (candidate, point)
         lo, hi = _row_percentiles(uv, (0.5, 99.5))
-        su, best = float(cand[int(np.argmin(hi - lo))]), float(np.min(hi - lo))
+        su, best = plateau_argmin(cand, hi - lo, PLATEAU_TOL), float(np.min(hi - lo))
     lo, hi = np.percentile(us, [0.5, 99.5])
     # a real skew shortens the sheared ends by |su| * width; sparse or partly hidden ends give
     # a spurious small shear
@@ -270,24 +276,6 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: dict, alpha: f
     sz = _bottom_grade(u, w, z, length, w0, w1)
     up = u - su * (w - w0)
     zp = z - sz * (w - w0)
-    margin = max(0.03, 0.08 * width)
-    inner = (w > w0 + margin) & (w < w1 - margin)       # soffit, ends, chamfers (and top if seen)
-    try:
-        full = fit_hull(np.column_stack([up, zp]), length=alpha, what=what)
-        poly = full.polygon
-        if inner.sum() >= 100 and _outside_fraction(poly, up[inner], zp[inner], 0.01) > 0.002:
-            # without a scanned top face the inner points form an open band (soffit, ends), whose
-            # hull only stops collapsing into the band at a length of the order of the cap's
-            # (a dozen tries from the default): start at half the cap's length
-            start = alpha if top_face else max(alpha or 0.0, 0.5 * length)
-            try:
-                ring = fit_hull(np.column_stack([up[inner], zp[inner]]), length=start, what=what)
-                poly = poly.union(ring.polygon)
-            except FitError:
-                pass
-    except FitError:
-        return None
-    poly = shapely.make_valid(poly)
     # the top: a line through the upper envelope of the points (the top face is usually hidden
     # by the deck / girders; where it was scanned the envelope is the face)
     bin_w = max(0.1, length / 40)
@@ -311,6 +299,31 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: dict, alpha: f
         if lo - 0.05 <= ceiling <= lo + 0.15:
             coef = coef + np.array([ceiling - lo, 0.0])
             top_source = "deck_soffit"
+    margin = max(0.03, 0.08 * width)
+    inner = (w > w0 + margin) & (w < w1 - margin)       # soffit, ends, chamfers (and top if seen)
+    closed = np.column_stack([up, zp])
+    if not top_face:
+        # the hidden top closed by samples of the top line: the hull of the open band (soffit
+        # and ends) would otherwise collapse into it until its length is of the cap's order,
+        # where the result jumps with every small change of the points
+        uu = np.linspace(umin, umax, max(3, int(np.ceil(length / 0.02))))
+        closed = np.vstack([closed, np.column_stack([uu, coef[0] + coef[1] * uu])])
+    try:
+        full = fit_hull(closed, length=alpha, what=what)
+        poly = full.polygon
+        if inner.sum() >= 100 and _outside_fraction(poly, up[inner], zp[inner], 0.01) > 0.002:
+            # without a scanned top face the inner points form an open band (soffit, ends), whose
+            # hull only stops collapsing into the band at a length of the order of the cap's
+            # (a dozen tries from the default): start at half the cap's length
+            start = alpha if top_face else max(alpha or 0.0, 0.5 * length)
+            try:
+                ring = fit_hull(np.column_stack([up[inner], zp[inner]]), length=start, what=what)
+                poly = poly.union(ring.polygon)
+            except FitError:
+                pass
+    except FitError:
+        return None
+    poly = shapely.make_valid(poly)
     x0, y0, x1, y1 = poly.bounds
     depth = t_mid - y0
     if depth <= 0.05:
@@ -360,8 +373,7 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: dict, alpha: f
 def _score(solid: Extrusion, pts: np.ndarray, n: int = 3000) -> float:
     """Mean distance of (a subsample of ~``n``) points to the solid's surface (m, clipped at 1 m)."""
     V, F = extrusion_mesh(solid)
-    step = max(1, len(pts) // n)
-    return float(np.mean(point_to_mesh_distance(pts[::step], V, F, max_distance=1.0)))
+    return float(np.mean(point_to_mesh_distance(pts[stable_sample(pts, n)], V, F, max_distance=1.0)))
 
 
 def _prism_score(polygon: shapely.Polygon, bottom: float, top: float, pts: np.ndarray,
@@ -372,7 +384,7 @@ def _prism_score(polygon: shapely.Polygon, bottom: float, top: float, pts: np.nd
     Inside the prism a point's distance is the least of its plan distance to the outline and its
     heights above the bottom / below the top; outside, the hypotenuse of its plan distance to the
     polygon (0 when over it) and its height beyond the range (0 when within)."""
-    p = pts[::max(1, len(pts) // n)]
+    p = pts[stable_sample(pts, n)]
     x, y, z = p[:, 0], p[:, 1], p[:, 2]
     over = shapely.contains_xy(polygon, x, y)
     d_edge = shapely.distance(polygon.exterior, shapely.points(x, y))

@@ -49,6 +49,7 @@ from ..errors import FitError
 from ..model import Element, Extrusion, Profile
 from ..progress import ProgressCallback, report
 from .hull import fit_hull
+from .stable import stable_sample
 
 __all__ = ["fit_slab", "SlabAlignment", "fit_slab_with_alignment", "mirror_complete_section",
            "clip_soffit_spikes"]
@@ -519,9 +520,9 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float 
     if not 0 < sample_fraction <= 1:
         raise FitError(f"slab: sample_fraction must be in (0, 1], got {sample_fraction!r}")
     report(progress, "slab", 0.0)
-    rng = np.random.default_rng(seed)
     m = int(min(n, max(2000, round(n * sample_fraction))))
-    sample = rng.choice(n, size=m, replace=False) if m < n else np.arange(n)
+    # an order-free subset (fixed by ``seed``): permuting or dropping points does not redraw it
+    sample = np.sort(stable_sample(pts, m, salt=seed)) if m < n else np.arange(n)
 
     al = _fit_alignment(pts, sample, where)
     s, w = al.station_offset(pts[:, :2])

@@ -21,6 +21,7 @@ from .girder import fit_girder
 from .pier import fit_pier
 from .piercap import face_level, fit_piercap
 from .slab import SlabAlignment, fit_slab_with_alignment
+from .stable import stable_sample
 
 __all__ = ["twin", "slab_context", "girder_context", "SlabSoffit", "filter_clusters", "span_section_vote",
            "extend_girder_ends"]
@@ -125,10 +126,10 @@ def _ceiling(cluster: Cluster, ctx: dict | None) -> float | None:
     """The lowest deck soffit above the plan footprint of ``cluster`` (None off the deck)."""
     if ctx is None or cluster.n_points < 10:
         return None
-    step = max(1, cluster.n_points // 400)
-    z = ctx["slab_soffit"](cluster.points[::step, :2])
+    sub = cluster.points[stable_sample(cluster.points, 400)]
+    z = ctx["slab_soffit"](sub[:, :2])
     z = z[np.isfinite(z)]
-    if len(z) < 0.5 * len(cluster.points[::step]):
+    if len(z) < 0.5 * len(sub):
         return None
     return float(np.percentile(z, 5))
 
