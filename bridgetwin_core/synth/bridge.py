@@ -17,7 +17,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..catalogue import get_section
+from ..catalogue import get_section, load_catalogue
 from .alignment import Alignment
 from .geometry import (MESH_TOLERANCE, Mesh, circle_polygon, octagon_polygon, polygon_area, prism,
                        rectangle_polygon, stadium_polygon, triangulate_polygon, tube)
@@ -141,6 +141,13 @@ class GirderShape:
     bottom_half: float        # half the bottom flange width
     exact: bool               # False: a variant, not equal to any catalogue section
     variant: dict | None = None
+
+
+def nearest_in_family(family: str, depth: float) -> str:
+    """The catalogue section of ``family`` whose depth is nearest ``depth`` (what a variant is
+    named after: a deep variant of one section may be nearer the next one up)."""
+    secs = [s for s in load_catalogue() if s.family == family]
+    return min(secs, key=lambda s: abs(s.depth - depth)).name
 
 
 def girder_shape(name: str, variant: dict | None = None) -> GirderShape:
@@ -361,8 +368,9 @@ class _Builder:
         lat3 = np.array([lat[0], lat[1], 0.0])
         mesh = prism(g.profile - np.array([0.0, g.profile[:, 1].min()]), a3, lat3, Z, b3 - a3)
         length = float(np.linalg.norm(b3 - a3))
-        extra = {} if g.exact else dict(exact=False, variant=g.variant)
-        self.add(name, "girder", mesh, section=g.name, family=g.family,
+        extra = {} if g.exact else dict(exact=False, variant=g.variant, variant_of=g.name)
+        self.add(name, "girder", mesh, section=g.name if g.exact else nearest_in_family(g.family, g.depth),
+                 family=g.family,
                  depth=g.depth, span=span + 1, index=j + 1, offset=n, **extra,
                  start_bottom_centre=a3.tolist(), end_bottom_centre=b3.tolist(), length=length,
                  slope=float((zb - za) / length_h), span_length=float(sp.spans[span]))
