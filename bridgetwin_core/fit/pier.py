@@ -68,6 +68,9 @@ TOP_CELL = 0.2
 TOP_STEP = 0.02
 #: Share of the slices that must agree on a class.
 VOTE_SHARE = 0.6
+#: A pier whose slices vote circular at least this often (or that has too few slices to vote) is
+#: tried as a cylinder / cone even without a majority; the fit's residuals decide.
+CIRCULAR_EVIDENCE = 0.3
 #: A pier top at most this far (m) below the ``ceiling`` (the deck soffit) is extended up to it.
 MAX_TOP_GAP = 0.3
 
@@ -677,6 +680,15 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
     shape_class, share = _vote(recs)
     if n_outlines < 3:                          # too few slices to vote: the paper's projection rule
         shape_class = proj_class
+    votes = [r["class"] for r in recs if r["class"] is not None]
+    circular_share = votes.count("circular") / len(votes) if votes else 0.0
+    voted, tried = shape_class, False
+    if shape_class != "circular" and (n_outlines < 3 or (
+            shape_class == "other" and circular_share >= CIRCULAR_EVIDENCE)):
+        # partly scanned or tilted round columns split the vote (an arc's outline, a smeared
+        # projection): the cylinder (or cone) fitted to all the points settles it when it
+        # explains them to the noise - the class is the section's shape
+        shape_class, tried = "circular", True
 
     cyl = None
     cone = False
@@ -689,8 +701,11 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
             cone = True                     # still circular: the class is the section's shape
             flags.append("pier_tapered")
         elif cyl is None or not _cylinder_ok(cyl):
-            shape_class, cyl = "other", None
-            flags.append("pier_cylinder_rejected")
+            if tried:                       # only a try: the vote (or the projection) stands
+                shape_class, cyl = voted, None
+            else:
+                shape_class, cyl = "other", None
+                flags.append("pier_cylinder_rejected")
 
     def output_owner() -> np.ndarray:
         o_edges = np.array([recs[0]["z0"]] + [r["z1"] for r in recs])
