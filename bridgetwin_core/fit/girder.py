@@ -37,7 +37,6 @@ depth).  Here the measured cross-section itself is matched:
 
 from __future__ import annotations
 
-import dataclasses
 from functools import lru_cache
 from typing import Any, Iterable, Mapping
 
@@ -83,13 +82,6 @@ EQUIVALENT_INLIERS = 0.03
 #: A girder seen deeper than the context's depth by more than this (m) contradicts the context:
 #: the context depth is ignored (flag ``girder_context_depth_ignored``).
 CONTEXT_DEPTH_SLACK = 0.03
-#: A manufacturer's variant of a catalogue section: the best few sections scaled across (width)
-#: and up (depth) about the soffit centre by these factors; a variant replaces the exact section
-#: when it lowers the score by more than VARIANT_GAIN_ABS (m) and VARIANT_GAIN_REL of it.
-VARIANT_DEPTH_SCALES = np.round(np.arange(0.88, 1.121, 0.02), 3)
-VARIANT_WIDTH_SCALES = np.round(np.arange(0.92, 1.081, 0.02), 3)
-VARIANT_GAIN_ABS = 0.002
-VARIANT_GAIN_REL = 0.25
 
 
 
@@ -489,54 +481,6 @@ def rank_sections(points2d: np.ndarray, *, depth: float, bottom_flange_width: fl
     return out
 
 
-def scaled_section(section: GirderSection, width_scale: float, depth_scale: float) -> GirderSection:
-    """``section`` scaled across by ``width_scale`` and up by ``depth_scale`` (about its soffit
-    centre): a near-catalogue variant, under the catalogue section's name."""
-    prof = np.asarray(section.profile, dtype=np.float64) * np.array([width_scale, depth_scale])
-
-    def sc(v, f):
-        return None if v is None else float(v) * f
-    return dataclasses.replace(section, profile=prof, depth=section.depth * depth_scale,
-                               bottom_flange_width=sc(section.bottom_flange_width, width_scale),
-                               top_flange_width=sc(section.top_flange_width, width_scale),
-                               web_width=sc(section.web_width, width_scale))
-
-
-def _best_variant(match_pts: np.ndarray, ranked: list[dict], common: dict) -> dict | None:
-    """The best scaled variant of the best FINE_CANDIDATES sections: depth scale first (width 1),
-    then the width scale at that depth, on COARSE_POINTS points, then the winner re-scored on all
-    of ``match_pts``.  Returns a :func:`rank_sections` record plus ``width_scale``,
-    ``depth_scale`` and ``base`` (the catalogue section), or None."""
-    coarse = match_pts[:COARSE_POINTS]
-    best = None
-    for r in ranked[:FINE_CANDIDATES]:
-        sec, shift = r["section"], {r["section"].name: r["shift"]}
-
-        def score(ws, ds, sec=sec, shift=shift):
-            got = rank_sections(coarse, catalogue=[scaled_section(sec, ws, ds)], shifts=shift,
-                                iterations=COARSE_ITERATIONS, **common)
-            return got[0] if got else None
-        # the depth is only measured when the context gives it or the web is seen to its top
-        seen = common["known_depth"] is not None or common["depth"] >= 0.95 * _web_top_of_key(
-            _section_key(sec))
-        by_depth = [(score(1.0, float(ds)), float(ds)) for ds in (VARIANT_DEPTH_SCALES if seen else [1.0])]
-        by_depth = [(g, ds) for g, ds in by_depth if g is not None]
-        if not by_depth:
-            continue
-        ds = min(by_depth, key=lambda x: x[0]["score"])[1]
-        by_width = [(score(float(ws), ds), float(ws)) for ws in VARIANT_WIDTH_SCALES]
-        g, ws = min(((g, ws) for g, ws in by_width if g is not None), key=lambda x: x[0]["score"])
-        if best is None or g["score"] < best["score"]:
-            best = dict(g, width_scale=ws, depth_scale=ds, base=sec)
-    if best is None:
-        return None
-    full = rank_sections(match_pts, catalogue=[best["section"]],
-                         shifts={best["section"].name: best["shift"]}, iterations=FINE_ITERATIONS,
-                         **common)
-    return dict(full[0], width_scale=best["width_scale"], depth_scale=best["depth_scale"],
-                base=best["base"]) if full else None
-
-
 def _from_context(context: Mapping[str, Any] | None, key: str) -> float | None:
     if not context:
         return None
@@ -629,14 +573,6 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
                 flags.append("girder_preferred_section")
                 break
     best = ranked[0] if ranked else None
-    exact = best
-    # a section the neighbours agree on is not second-guessed by a variant of another one
-    variant = (_best_variant(match_pts, ranked, common)
-               if ranked and "girder_preferred_section" not in flags else None)
-    if variant is not None and (best is None or best["score"] - variant["score"] > max(
-            VARIANT_GAIN_ABS, VARIANT_GAIN_REL * best["score"])):
-        best = variant                   # near, but not equal to, a catalogue section
-        flags.append("girder_section_approximate")
     pset = {"Length": length, "Slope": fr["slope"], "BottomFlangeWidth": m["bottom_flange_width"],
             "Depth": m["depth"], "SpanLength": span}
 
@@ -661,26 +597,13 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
         ring = np.asarray(sec.profile, dtype=np.float64)
         if ring_area(ring) < 0:
             ring = ring[::-1]
-        prof = Profile(kind="polygon", points=ring,
-                       name=sec.name if best is not variant else f"{sec.name} variant")
+        prof = Profile(kind="polygon", points=ring, name=sec.name)
         solid = Extrusion(profile=prof, origin=start, x_axis=h_axis, z_axis=t_axis, depth=length)
-        # a variant is named after the section of its family nearest in depth
-        named = sec if best is not variant else min(
-            (c for c in cat if c.family == sec.family), key=lambda c: abs(c.depth - sec.depth))
-        name = named.name
-        pset.update(GirderType=name, Family=sec.family, MatchResidual=best["residual"],
+        pset.update(GirderType=sec.name, Family=sec.family, MatchResidual=best["residual"],
                     MatchInlierFraction=best["inliers"],
                     Source=sec.source, CatalogueDepth=sec.depth,
                     RunnerUp=ranked[1]["section"].name if len(ranked) > 1 else "",
-                    RunnerUpResidual=ranked[1]["residual"] if len(ranked) > 1 else float("nan"),
-                    SectionMatch="approximate" if best is variant else "exact")
-        if best is variant:
-            # the nearest catalogue section, how far the points are from it, and the variant
-            pset.update(CatalogueDepth=named.depth, SectionDepth=sec.depth,
-                        VariantOf=variant["base"].name,
-                        ExactResidual=exact["residual"] if exact else float("nan"),
-                        VariantWidthScale=variant["width_scale"],
-                        VariantDepthScale=variant["depth_scale"])
+                    RunnerUpResidual=ranked[1]["residual"] if len(ranked) > 1 else float("nan"))
         return Element(kind="girder", name=cluster.name, cluster=cluster.name, solids=[solid],
                        psets={"Pset_GirderProperties": pset}, flags=flags)
 
