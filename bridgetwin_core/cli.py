@@ -182,10 +182,11 @@ def _input_paths(inputs, labels=None) -> list[str]:
 
 def _check_preset(name: str, where: str | None = None) -> None:
     """A known synth preset, checked before any folder is made."""
-    from .synth import preset_names
-    if name not in preset_names():
+    from .synth import RANDOM, preset_names
+    known = (*preset_names(), RANDOM)
+    if name not in known:
         raise InputError(f"unknown synthetic bridge preset {name!r}", where=where,
-                         hint="choose one of: " + ", ".join(preset_names()))
+                         hint="choose one of: " + ", ".join(known))
 
 
 def _check_run_outputs(outputs: dict, inputs, kinds: dict) -> dict:
