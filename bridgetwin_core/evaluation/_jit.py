@@ -85,24 +85,33 @@ def _residual(A, x, b, out):
 @njit(cache=True, error_model="numpy")
 def _fit_one(i, ref, ref32, single, dist, nbr, xs, nrm, A, b, x, gr, hd, Ah, zero,
              g, axis, coef, valid):
+    # row i of a kNN table: its finite entries, nearest first
     K = nbr.shape[1]
     cnt = 0
+    while cnt < K and math.isfinite(dist[i, cnt]):
+        cnt += 1
+    _fit_points(i, nbr[i], cnt, dist[i, max(cnt - 1, 0)] > 0.0, ref, ref32, single, xs, nrm, A,
+                b, x, gr, hd, Ah, zero, g, axis, coef, valid)
+
+
+@njit(cache=True, error_model="numpy")
+def _fit_points(i, idx, cnt, spread, ref, ref32, single, xs, nrm, A, b, x, gr, hd, Ah, zero,
+                g, axis, coef, valid):
+    # CloudCompare's quadric of the points ref[idx[:cnt]] into row i of g, axis, coef, valid;
+    # spread: the neighbourhood is not all copies of one point (xs holds at least cnt rows)
     gx = gy = gz = 0.0
-    for j in range(K):
-        if not math.isfinite(dist[i, j]):
-            break
-        t = nbr[i, j]
+    for j in range(cnt):
+        t = idx[j]
         gx += ref[t, 0]
         gy += ref[t, 1]
         gz += ref[t, 2]
-        cnt += 1
     c = float(max(cnt, 1))
     gx, gy, gz = gx / c, gy / c, gz / c
     g[i, 0], g[i, 1], g[i, 2] = gx, gy, gz
     gx32, gy32, gz32 = np.float32(gx), np.float32(gy), np.float32(gz)
     cxx = cyy = czz = cxy = cxz = cyz = 0.0
     for j in range(cnt):
-        t = nbr[i, j]
+        t = idx[j]
         if single:                       # CloudCompare: single-precision centring
             px = np.float64(ref32[t, 0] - gx32)
             py = np.float64(ref32[t, 1] - gy32)
@@ -196,7 +205,7 @@ def _fit_one(i, ref, ref32, single, dist, nbr, xs, nrm, A, b, x, gr, hd, Ah, zer
             hd[r] = gr[r] + hd[r] * beta
         if not (e / 6.0 >= thr and math.isfinite(e)):
             break
-    ok = math.isfinite(nrm[0]) and cnt >= 6 and dist[i, max(cnt - 1, 0)] > 0.0
+    ok = math.isfinite(nrm[0]) and cnt >= 6 and spread
     for r in range(6):
         coef[i, r] = x[r]
         ok = ok and math.isfinite(x[r])
@@ -219,6 +228,105 @@ def fit_all(ref, ref32, single, dist, nbr, g, axis, coef, valid):
         for i in range(blk * FIT_BLOCK, min(m, (blk + 1) * FIT_BLOCK)):
             _fit_one(i, ref, ref32, single, dist, nbr, xs, nrm, A, b, x, gr, hd, Ah, zero,
                      g, axis, coef, valid)
+
+@njit(cache=True, error_model="numpy")
+def grid_order(points, lo, cell, dims):
+    # counting sort of the points by cell, x-major: (order, starts), cell k's points are
+    # order[starts[k]:starts[k + 1]]
+    n = len(points)
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    key = np.empty(n, dtype=np.int64)
+    starts = np.zeros(nx * ny * nz + 1, dtype=np.int64)
+    for i in range(n):
+        ix = min(max(int((points[i, 0] - lo[0]) / cell), 0), nx - 1)
+        iy = min(max(int((points[i, 1] - lo[1]) / cell), 0), ny - 1)
+        iz = min(max(int((points[i, 2] - lo[2]) / cell), 0), nz - 1)
+        k = (ix * ny + iy) * nz + iz
+        key[i] = k
+        starts[k + 1] += 1
+    for k in range(nx * ny * nz):
+        starts[k + 1] += starts[k]
+    fill = starts[:-1].copy()
+    order = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        order[fill[key[i]]] = i
+        fill[key[i]] += 1
+    return order, starts
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _cell_range(q, radius, lo, cell, n):
+    # the cells along one axis that a sphere of radius around q reaches
+    a = int(math.floor((q - radius - lo) / cell))
+    b = int(math.floor((q + radius - lo) / cell))
+    return max(a, 0), min(b, n - 1)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _gap(q, lo, cell, i):
+    # distance from q to the slab of cell i along one axis (0 inside)
+    a = lo + i * cell
+    return max(a - q, 0.0, q - a - cell)
+
+
+@njit(cache=True, error_model="numpy")
+def _sphere(c, pts, starts, lo, dims, cell, radius, idx):
+    # every point within radius of pts[c] (inclusive) into idx, growing it when full: returns
+    # (idx, count, whether any of them lies apart from pts[c])
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    qx, qy, qz = pts[c, 0], pts[c, 1], pts[c, 2]
+    r2 = radius * radius
+    x0, x1 = _cell_range(qx, radius, lo[0], cell, nx)
+    y0, y1 = _cell_range(qy, radius, lo[1], cell, ny)
+    z0, z1 = _cell_range(qz, radius, lo[2], cell, nz)
+    n = 0
+    apart = False
+    for ix in range(x0, x1 + 1):
+        gx = _gap(qx, lo[0], cell, ix)
+        for iy in range(y0, y1 + 1):
+            gy = _gap(qy, lo[1], cell, iy)
+            if gx * gx + gy * gy > r2:
+                continue
+            base = (ix * ny + iy) * nz
+            for t in range(starts[base + z0], starts[base + z1 + 1]):
+                ex, ey, ez = pts[t, 0] - qx, pts[t, 1] - qy, pts[t, 2] - qz
+                d2 = ex * ex + ey * ey + ez * ez
+                if d2 <= r2:
+                    if n == len(idx):
+                        grown = np.empty(2 * n, dtype=idx.dtype)
+                        grown[:n] = idx
+                        idx = grown
+                    idx[n] = t
+                    n += 1
+                    apart = apart or d2 > 0.0
+    return idx, n, apart
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def sphere_fit_all(pts, pts32, single, starts, lo, dims, cell, centres, radius,
+                   g, axis, coef, valid):
+    # CloudCompare's quadric of every point within radius of each centre (indices into the
+    # grid-ordered pts), no cap: rows of g, axis, coef, valid as in fit_all
+    m = len(centres)
+    blocks = (m + FIT_BLOCK - 1) // FIT_BLOCK
+    for blk in prange(blocks):
+        idx = np.empty(256, dtype=np.int64)
+        xs = np.empty((256, 3))
+        nrm = np.empty(3)
+        A = np.empty((6, 6))
+        b = np.empty(6)
+        x = np.empty(6)
+        gr = np.empty(6)
+        hd = np.empty(6)
+        Ah = np.empty(6)
+        zero = np.zeros(6)
+        for i in range(blk * FIT_BLOCK, min(m, (blk + 1) * FIT_BLOCK)):
+            idx, n, apart = _sphere(centres[i], pts, starts, lo, dims, cell, radius, idx)
+            if len(xs) < n:
+                xs = np.empty((len(idx), 3))
+            _fit_points(i, idx, n, apart, pts, pts32, single, xs, nrm, A, b, x, gr, hd, Ah,
+                        zero, g, axis, coef, valid)
+
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def height_all(query, model, g, axis, coef, valid, out):

@@ -98,6 +98,40 @@ def fit_quadrics(ref: np.ndarray, ref_single: np.ndarray | None, dist: np.ndarra
     return g, axis, coef, valid
 
 
+def grid_order(points: np.ndarray, lo: np.ndarray, cell: float, dims: np.ndarray):
+    """Counting sort of ``points`` (N, 3) into grid cells of ``cell`` metres from ``lo``, ``dims``
+    cells along x, y, z (x-major): (order (N,), starts (prod(dims) + 1,)); cell c holds
+    ``points[order[starts[c]:starts[c + 1]]]``."""
+    return _kernels().grid_order(np.ascontiguousarray(points, dtype=np.float64),
+                                 np.asarray(lo, dtype=np.float64), float(cell),
+                                 np.asarray(dims, dtype=np.int64))
+
+
+def fit_quadric_spheres(grid, ref_single: np.ndarray | None, centres: np.ndarray, radius: float,
+                        workers: int):
+    """CloudCompare's local quadric of every point of ``grid`` (a :class:`~.neighbours.SphereGrid`)
+    within ``radius`` metres (inclusive) of each centre (indices into ``grid.points``), however
+    many there are -- the sphere counterpart of :func:`fit_quadrics`, gathering each sphere
+    from the grid cells it reaches.  ``ref_single``: ``grid.points`` in float32 when exact (see
+    :func:`fit_quadrics`).  Returns (gravity centres (M, 3), height axis (M,), coefficients
+    (M, 6), valid (M,))."""
+    m = len(centres)
+    g = np.empty((m, 3))
+    axis = np.empty(m, dtype=np.int64)
+    coef = np.empty((m, 6))
+    valid = np.empty(m, dtype=np.bool_)
+    single = ref_single is not None
+    r32 = ref_single if single else np.zeros((1, 3), dtype=np.float32)
+    global _used
+    _used = True
+    with _threads(workers):
+        _kernels().sphere_fit_all(grid.points, np.ascontiguousarray(r32), single, grid.starts,
+                                  grid.lo, grid.dims, float(grid.cell),
+                                  np.ascontiguousarray(centres, dtype=np.int64), float(radius),
+                                  g, axis, coef, valid)
+    return g, axis, coef, valid
+
+
 def height_distances(query, model, g, axis, coef, valid, out) -> None:
     """Lower ``out`` (the plain nearest-neighbour distances) in place to the distance along the
     height axis from ``query[i]`` to its model ``model[i]``, where that model is valid."""

@@ -12,9 +12,16 @@
 
 Queries run in spatial order too, which keeps the tree nodes they visit in the cache: 3-4x faster
 than scan order on a million points.
+
+For the spheres of the local models (every point within a radius, the paper's 0.3 m holds ~100
+points of these scans) a kd-tree's k-nearest search is the wrong tool: :meth:`PointIndex.grid`
+adds a uniform grid of cells of half the radius, the points sorted cell by cell, which the
+compiled sphere fits (:func:`.compiled.fit_quadric_spheres`) scan directly.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 from pykdtree.kdtree import KDTree
@@ -26,6 +33,28 @@ LEAF_SIZE = 32
 
 #: Below this many query points the spatial sort costs more than it saves.
 SORT_MIN = 50000
+
+#: Grid cells per sphere radius of :meth:`PointIndex.grid`.
+GRID_CELLS_PER_RADIUS = 2
+
+#: At most this many grid cells per point (larger cells for sparse clouds in a big box).
+GRID_CELLS_PER_POINT = 8
+
+
+@dataclass
+class SphereGrid:
+    """A point cloud sorted cell by cell on a uniform grid (see :meth:`PointIndex.grid`).
+
+    ``points`` (N, 3) float64 in grid order, ``rank`` (N,) the grid position of each point of
+    :attr:`PointIndex.sorted`; cell ``(i, j, k)`` (x-major, ``lo`` + ``cell`` * index) holds
+    ``points[starts[c]:starts[c + 1]]`` with ``c = (i * dims[1] + j) * dims[2] + k``."""
+
+    points: np.ndarray
+    rank: np.ndarray
+    starts: np.ndarray
+    lo: np.ndarray
+    dims: np.ndarray
+    cell: float
 
 
 def _as_points(a, what: str) -> np.ndarray:
@@ -64,6 +93,7 @@ class PointIndex:
         self._tree32 = None
         self._sorted32 = None
         self._rank = None
+        self._grids = {}
 
     def __len__(self) -> int:
         return len(self.points)
@@ -75,6 +105,27 @@ class PointIndex:
             self._rank = np.empty(len(self.order), dtype=np.int64)
             self._rank[self.order] = np.arange(len(self.order))
         return self._rank
+
+    def grid(self, radius: float) -> SphereGrid:
+        """The points on a grid for sphere searches of ``radius`` metres (built once per radius,
+        compiled: needs :func:`.compiled.available`).  Cells are ``radius`` / 2, larger when that
+        would give more than :data:`GRID_CELLS_PER_POINT` cells per point."""
+        radius = float(radius)
+        if radius not in self._grids:
+            pts = self.sorted
+            lo = pts.min(axis=0)
+            extent = np.maximum(pts.max(axis=0) - lo, 0.0)
+            cell = radius / GRID_CELLS_PER_RADIUS
+            budget = GRID_CELLS_PER_POINT * len(pts) + 4096
+            while np.prod(np.floor(extent / cell) + 1) > budget:
+                cell *= 1.25
+            dims = (np.floor(extent / cell) + 1).astype(np.int64)
+            order, starts = compiled.grid_order(pts, lo, cell, dims)
+            rank = np.empty(len(order), dtype=np.int64)
+            rank[order] = np.arange(len(order))
+            self._grids[radius] = SphereGrid(np.ascontiguousarray(pts[order]), rank, starts, lo,
+                                             dims, cell)
+        return self._grids[radius]
 
     def nearest(self, query, *, max_distance: float | None = None, sorted_indices: bool = False):
         """(distance, index) of every query point's nearest point, in the query's order.

@@ -110,17 +110,15 @@ def _group(values_by_dir: dict, masks: dict) -> dict:
 
 
 def evaluate(ifc_path, real: ClusterSet, *, truth_dir=None, radius: float = 0.3, k: int | None = None,
-             max_neighbours: int | None = None, seed: int = 0, coverage_radius: float = 0.05,
-             progress=None) -> dict:
+             seed: int = 0, coverage_radius: float = 0.05, progress=None) -> dict:
     """Compare the IFC model at ``ifc_path`` with the real cloud ``real`` (see the module text).
 
-    ``radius`` / ``k``: the local quadric's neighbourhood (a sphere of ``radius`` metres, as the
-    paper, capped at ``max_neighbours`` nearest points; or the ``k`` nearest when k is given).
+    ``radius`` / ``k``: the local quadric's neighbourhood (every point in a sphere of ``radius``
+    metres, as the paper and CloudCompare's ``SPHERE``; or the ``k`` nearest when k is given).
     ``seed`` fixes the model sampling.  ``truth_dir`` adds exact figures against ground-truth
     meshes.  Returns a dict of plain numbers (see :func:`~.report.write_json`); arrays needed for the
     pictures travel under keys starting with "_".
     """
-    from .quadric import MAX_NEIGHBOURS
     t = {}
     t0 = time.perf_counter()
     real_p = real.all_points()
@@ -155,11 +153,10 @@ def evaluate(ifc_path, real: ClusterSet, *, truth_dir=None, radius: float = 0.3,
     t["nearest_neighbour"] = time.perf_counter() - t1
 
     t1 = time.perf_counter()
-    mn = max_neighbours or MAX_NEIGHBOURS
-    m2r_q = quadric_distance(samples, real_p, radius=radius, k=k, max_neighbours=mn, index=index_real,
+    m2r_q = quadric_distance(samples, real_p, radius=radius, k=k, index=index_real,
                              nearest=(m2r_nn, m_nearest), progress=progress,
                              stage="quadric model->real")
-    r2m_q = quadric_distance(real_p, samples, radius=radius, k=k, max_neighbours=mn, index=index_model,
+    r2m_q = quadric_distance(real_p, samples, radius=radius, k=k, index=index_model,
                              nearest=(r2m_nn, r_nearest), progress=progress,
                              stage="quadric real->model")
     t["quadric"] = time.perf_counter() - t1
@@ -173,10 +170,10 @@ def evaluate(ifc_path, real: ClusterSet, *, truth_dir=None, radius: float = 0.3,
 
     result = {
         "ifc": str(ifc_path), "real": str(real.source),
-        "parameters": {"seed": seed, "radius": radius, "k": k, "max_neighbours": mn,
+        "parameters": {"seed": seed, "radius": radius, "k": k,
                        "coverage_radius": coverage_radius,
                        "neighbourhood": (f"{k} nearest neighbours" if k else
-                                         f"sphere of {radius} m, at most {mn} nearest points")},
+                                         f"every point in a sphere of {radius} m")},
         "input": {"n_real_points": int(n), "n_model_points": int(len(samples)),
                   "n_elements": len(geom.elements), "n_components": len(comps),
                   "model_area_m2": float(area.sum()), "origin": real.origin.tolist(),

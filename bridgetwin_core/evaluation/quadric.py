@@ -14,20 +14,20 @@ from ..progress import report
 from . import compiled
 from .neighbours import PointIndex, _as_points
 
-#: Default cap on the neighbours of a spherical neighbourhood (see :func:`quadric_distance`).
-MAX_NEIGHBOURS = 32
-
 #: Fewest neighbours CloudCompare fits a quadric to (CC_LOCAL_MODEL_MIN_SIZE[QUADRIC]).
 QUADRIC_MIN_POINTS = 6
 
-#: Models fitted per batch (one progress step; bounds the neighbourhood arrays).
+#: Models fitted per batch of the compiled sphere fits (one progress step).
 FIT_BATCH = 131072
+
+#: Entries (rows x neighbours) of one neighbourhood table (bounds its memory to ~50-100 MB).
+TABLE_ENTRIES = 1 << 21
 
 #: Systems per batch of the numpy fits (their temporaries stay in the cache).
 CHUNK = 16384
 
-#: A spherical neighbourhood is first gathered with this many nearest points, then 4x more
-#: where the sphere holds more, up to the cap (a cap of up to twice this: one search of the cap).
+#: A spherical neighbourhood from the kd-tree is first gathered with this many nearest points,
+#: then 4x more where the sphere holds more (a cap of up to twice this: one search of the cap).
 SPHERE_FIRST = 16
 
 
@@ -219,7 +219,7 @@ def _height_distance(p: np.ndarray, g: np.ndarray, axis: np.ndarray, coef: np.nd
 
 
 def quadric_distance(query, ref, *, radius: float | None = 0.3, k: int | None = None,
-                     max_neighbours: int = MAX_NEIGHBOURS, index: PointIndex | None = None,
+                     max_neighbours: int | None = None, index: PointIndex | None = None,
                      nearest=None, return_nn: bool = False, workers: int = -1, progress=None,
                      stage: str = "quadric distances", exact_fit: bool = False):
     """CloudCompare's cloud-to-cloud distance with a local quadric model (``-MODEL HF``).
@@ -274,36 +274,16 @@ def quadric_distance(query, ref, *, radius: float | None = 0.3, k: int | None = 
             raise ValueError("nearest must hold one distance and one index per query point")
         nearest = index.rank[i_nn]
     report(progress, stage, 0.2)
-    # one model per distinct nearest point, fitted in the index's spatial order
-    used = np.zeros(len(index), dtype=bool)
-    used[nearest] = True
-    centres = np.flatnonzero(used)
-    model = (np.cumsum(used) - 1)[nearest]
-    ref = index.sorted
-    ref_single = None
-    if not exact_fit:
-        # coordinates that are exact in single precision (CloudCompare's own input): centre them
-        # in single precision too, as CloudCompare does, so that its early-stopped fit is
-        # reproduced
-        r32 = ref.astype(np.float32)
-        if np.array_equal(r32, ref):
-            ref_single = r32
     jit = compiled.available() and not exact_fit
     if jit and not compiled.loaded():
         report(progress, "loading the compiled quadric fits (the first run ever compiles them, "
                          "about 10 s)", 0.0)
-    fit = _compiled_fit(ref, ref_single, workers) if jit else _numpy_fit(ref, ref_single, exact_fit)
-    m = len(centres)
-    g = np.empty((m, 3))
-    axis = np.empty(m, dtype=np.int64)
-    coef = np.empty((m, 6))
-    valid = np.empty(m, dtype=bool)
-    for start in range(0, m, FIT_BATCH):
-        rows = np.arange(start, min(m, start + FIT_BATCH))
-        for sub, dist, nbr in _neighbourhoods(index, centres[rows], k, radius, max_neighbours):
-            r = rows[sub]
-            g[r], axis[r], coef[r], valid[r] = fit(dist, nbr)
-        report(progress, stage, 0.2 + 0.75 * rows[-1] / max(m, 1))
+    if jit and k is None and max_neighbours is None:
+        g, axis, coef, valid, model = _sphere_models(index, nearest, radius, workers, progress,
+                                                     stage)
+    else:
+        g, axis, coef, valid, model = _table_models(index, nearest, k, radius, max_neighbours,
+                                                    jit, exact_fit, workers, progress, stage)
     out = d_nn.copy()
     if jit:
         compiled.height_distances(query, model, g, axis, coef, valid, out)
@@ -318,31 +298,107 @@ def quadric_distance(query, ref, *, radius: float | None = 0.3, k: int | None = 
     return (out, d_nn) if return_nn else out
 
 
+def _single_precision(points: np.ndarray) -> np.ndarray | None:
+    """``points`` in float32 when they are exact in single precision (CloudCompare's own input):
+    the fits then centre them in single precision too, as CloudCompare does, so that its
+    early-stopped fit is reproduced; else None."""
+    p32 = points.astype(np.float32)
+    return p32 if np.array_equal(p32, points) else None
+
+
+def _one_model_each(nearest: np.ndarray, n: int):
+    """(centres, model): the distinct nearest points in ascending order, and for every query point
+    the row of its nearest point among them (one model per distinct nearest point)."""
+    used = np.zeros(n, dtype=bool)
+    used[nearest] = True
+    return np.flatnonzero(used), (np.cumsum(used) - 1)[nearest]
+
+
+def _empty_models(m: int):
+    return (np.empty((m, 3)), np.empty(m, dtype=np.int64), np.empty((m, 6)),
+            np.empty(m, dtype=bool))
+
+
+def _sphere_models(index: PointIndex, nearest, radius, workers, progress, stage):
+    """Compiled models of whole spheres (every neighbour within ``radius``), gathered from the
+    index's grid in grid order."""
+    grid = index.grid(radius)
+    centres, model = _one_model_each(grid.rank[nearest], len(index))
+    ref_single = _single_precision(grid.points)
+    g, axis, coef, valid = _empty_models(len(centres))
+    for start in range(0, len(centres), FIT_BATCH):
+        r = slice(start, start + FIT_BATCH)
+        g[r], axis[r], coef[r], valid[r] = compiled.fit_quadric_spheres(
+            grid, ref_single, centres[r], radius, workers)
+        report(progress, stage, 0.2 + 0.75 * min(start + FIT_BATCH, len(centres)) / len(centres))
+    return g, axis, coef, valid, model
+
+
+def _table_models(index, nearest, k, radius, max_neighbours, jit, exact_fit, workers, progress,
+                  stage):
+    """Models of neighbourhoods gathered as (M, K) tables from the kd-tree (kNN, a capped sphere,
+    and whole spheres without numba), fitted in the index's spatial order."""
+    centres, model = _one_model_each(nearest, len(index))
+    ref = index.sorted
+    ref_single = None if exact_fit else _single_precision(ref)
+    fit = _compiled_fit(ref, ref_single, workers) if jit else _numpy_fit(ref, ref_single, exact_fit)
+    g, axis, coef, valid = _empty_models(len(centres))
+    done = 0
+    for sub, dist, nbr in _neighbourhoods(index, centres, k, radius, max_neighbours):
+        g[sub], axis[sub], coef[sub], valid[sub] = fit(dist, nbr)
+        done += len(sub)
+        report(progress, stage, 0.2 + 0.75 * done / len(centres))
+    return g, axis, coef, valid, model
+
+
 def _neighbourhoods(index: PointIndex, centres: np.ndarray, k: int | None, radius: float | None,
-                    max_neighbours: int):
-    """(rows of ``centres``, distances, neighbours) groups: the ``k`` nearest of each centre, or
-    its spherical neighbourhood, gathered adaptively (:data:`SPHERE_FIRST` nearest, then 4x more
-    only where the sphere holds more, up to ``max_neighbours``), so that a large cap costs little
-    where it is not hit (a 5 cm sphere in a 1 M point scan of 1000 m2: 1.15 s with 16 first,
-    1.38 s with 32)."""
+                    max_neighbours: int | None):
+    """(rows of ``centres``, distances, neighbours) tables, at most :data:`TABLE_ENTRIES` entries
+    each: the ``k`` nearest of each centre, or its spherical neighbourhood -- every point within
+    ``radius`` (inclusive, in double precision as the compiled grid search), or the
+    ``max_neighbours`` nearest of them -- gathered adaptively: :data:`SPHERE_FIRST` nearest,
+    then 4x more only where the sphere holds more, so that large spheres cost little where they
+    are small."""
     if k is not None:
-        dist, nbr = index.neighbourhoods(centres, k)
-        yield np.arange(len(centres)), dist, nbr
+        step = max(1, TABLE_ENTRIES // k)
+        for s in range(0, len(centres), step):
+            rows = np.arange(s, min(s + step, len(centres)))
+            yield (rows, *index.neighbourhoods(centres[rows], k))
         return
-    cap = max(1, min(int(max_neighbours), len(index)))
-    rows = np.arange(len(centres))
-    kk = cap if cap <= 2 * SPHERE_FIRST else SPHERE_FIRST
-    while len(rows):
-        dist, nbr = index.neighbourhoods(centres[rows], kk, radius=radius)
-        full = np.isfinite(dist[:, -1]) if kk < cap else np.zeros(len(rows), dtype=bool)
-        if not full.any():
-            yield rows, dist, nbr
-            return
-        done = ~full
-        if done.any():
-            yield rows[done], dist[done], nbr[done]
-        rows = rows[full]
-        kk = min(cap, kk * 4)
+    cap = len(index) if max_neighbours is None else max(1, min(int(max_neighbours), len(index)))
+    # the single-precision tree's bound is loosened, the exact test follows in _within
+    loose = radius * (1 + 1e-5) + 1e-5
+    todo = [(np.arange(len(centres)), cap if cap <= 2 * SPHERE_FIRST else SPHERE_FIRST)]
+    while todo:
+        rows, kk = todo.pop()
+        step = max(1, TABLE_ENTRIES // kk)
+        for s in range(0, len(rows), step):
+            sub = rows[s:s + step]
+            dist, nbr = index.neighbourhoods(centres[sub], kk, radius=loose)
+            full = np.isfinite(dist[:, -1]) if kk < cap else np.zeros(len(sub), dtype=bool)
+            if (~full).any():
+                yield (sub[~full], *_within(index, centres[sub[~full]], dist[~full], nbr[~full],
+                                            radius))
+            if full.any():
+                todo.append((sub[full], min(cap, kk * 4)))
+
+
+def _within(index: PointIndex, centres, dist, nbr, radius: float):
+    """The neighbours of a table that lie within ``radius`` of their centre in double precision
+    (squared distance <= radius^2, as the compiled grid search decides), still nearest first with
+    the missing ones (inf) at the end."""
+    ref = index.sorted
+    ok = np.isfinite(dist)
+    j = np.where(ok, nbr, 0).astype(np.int64)
+    d2 = ((ref[j] - ref[centres][:, None, :]) ** 2).sum(axis=-1)
+    inside = ok & (d2 <= radius * radius)
+    dist = np.where(inside, np.sqrt(d2), np.inf).astype(np.float32)
+    bad = np.flatnonzero((inside[:, 1:] & ~inside[:, :-1]).any(axis=1))
+    if len(bad):
+        o = np.argsort(~inside[bad], axis=1, kind="stable")
+        dist[bad] = np.take_along_axis(dist[bad], o, axis=1)
+        nbr[bad] = np.take_along_axis(nbr[bad], o, axis=1)
+    return dist, nbr
 
 
 def _compiled_fit(ref, ref_single, workers):
