@@ -236,3 +236,30 @@ def test_bad_inputs(tmp_path, ifc_m):
         evaluate(ifc_m, mm)
     with pytest.raises(InputError, match="ground-truth folder not found"):
         evaluate(ifc_m, scan(n=2000), truth_dir=tmp_path / "nope")
+
+
+def test_a_truncated_or_partly_unreadable_ifc_is_an_error(tmp_path, ifc_m):
+    text = ifc_m.read_bytes()
+    half = tmp_path / "half.ifc"
+    half.write_bytes(text[:len(text) // 2])                  # an interrupted copy
+    with pytest.raises(InputError, match="truncated") as e:
+        evaluate(half, scan(n=2000))
+    assert "half.ifc" in str(e.value)
+    lines = text.decode().splitlines()
+    i = next(k for k, ln in enumerate(lines) if "IFCEXTRUDEDAREASOLID" in ln)
+    lines[i] = lines[i][:len(lines[i]) // 2] + "((;"          # one malformed line, the end intact
+    broken = tmp_path / "broken.ifc"
+    broken.write_text("\n".join(lines) + "\n")
+    with pytest.raises(InputError, match=r"only \d+ of the \d+ entity instances"):
+        evaluate(broken, scan(n=2000))
+
+
+def test_an_element_without_triangles_is_named_in_a_warning(tmp_path, ifc_m):
+    text = ifc_m.read_text()
+    solid = next(ln for ln in text.splitlines() if "IFCEXTRUDEDAREASOLID" in ln)
+    flat = tmp_path / "flat.ifc"                              # the first box extruded by 0 m
+    flat.write_text(text.replace(solid, solid.rsplit(",", 1)[0] + ",0.);"))
+    r = evaluate(flat, scan(n=2000))
+    assert any("pier_1 (IfcColumn)" in w and "missing from the evaluation" in w
+               for w in r["warnings"])
+    assert "warning: 1 of the 4 IFC elements" in format_summary(r)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -79,6 +80,33 @@ def _open(path) -> "object":
                          hint="is it an IFC (STEP) file? try opening it in an IFC viewer") from None
 
 
+#: An entity instance line of a STEP (ISO 10303-21) file: ``#123=IFCWALL(...)``.
+_INSTANCE = re.compile(rb"(?m)^[ \t]*#[0-9]+[ \t]*=")
+
+
+def check_complete(path, ifc) -> None:
+    """Raise :class:`InputError` when the STEP file at ``path`` is cut short (no closing
+    ``END-ISO-10303-21;``) or when ifcopenshell read fewer entity instances than the file has
+    (lines it could not parse): either would be scored as if the part that is there were the
+    whole model.  Files that are not plain STEP (ifcZIP, ifcXML) are left to ifcopenshell."""
+    data = Path(path).read_bytes()
+    if not data.lstrip().startswith(b"ISO-10303-21;"):
+        return
+    if not data.rstrip().endswith(b"END-ISO-10303-21;"):
+        last = data.rstrip().rsplit(b"\n", 1)[-1][:60].decode("ascii", "replace")
+        raise InputError(f"the IFC file is truncated: it ends in the middle (last line "
+                         f"'{last}...') instead of with END-ISO-10303-21;", where=str(path),
+                         hint="the file was cut short (an interrupted copy or export?): "
+                              "export or copy it again")
+    in_file = len(_INSTANCE.findall(data))
+    read = len(getattr(ifc, "wrapped_data", ifc).entity_names())
+    if read < in_file:
+        raise InputError(f"only {read} of the {in_file} entity instances of the IFC file could be "
+                         "read; the rest are malformed", where=str(path),
+                         hint="repair or re-export the file (python -m ifcopenshell.validate "
+                              "lists the broken lines)")
+
+
 def element_label(element) -> str:
     """slab / pier / piercap / girder from the IFC class and (predefined or object) type; the IFC
     class name for anything else."""
@@ -139,6 +167,19 @@ def read_map_conversion(ifc) -> MapConversion:
                          map_scale, True)
 
 
+def _untriangulated(products, elements: list[ElementMesh]) -> list[str]:
+    """A warning naming the elements with a body that gave no triangles (their geometry could
+    not be processed): the evaluation then scores the model without them."""
+    done = {e.guid for e in elements}
+    missing = [p for p in products if p.GlobalId not in done]
+    if not missing:
+        return []
+    names = ", ".join(f"{p.Name or '#' + str(p.id())} ({p.is_a()})" for p in missing[:10])
+    more = f" and {len(missing) - 10} more" if len(missing) > 10 else ""
+    return [f"{len(missing)} of the {len(products)} IFC elements with a body gave no triangles and "
+            f"are missing from the evaluation: {names}{more}"]
+
+
 def triangulate_ifc(path, *, progress=None) -> IfcGeometry:
     """Triangulate every element with a body in the IFC file at ``path``.
 
@@ -153,6 +194,7 @@ def triangulate_ifc(path, *, progress=None) -> IfcGeometry:
     import ifcopenshell.util.unit as uu
 
     ifc = _open(path)
+    check_complete(path, ifc)
     unit = float(uu.calculate_unit_scale(ifc))
     settings = ifcopenshell.geom.settings()
     settings.set("use-world-coords", True)
@@ -187,4 +229,5 @@ def triangulate_ifc(path, *, progress=None) -> IfcGeometry:
     if not elements:
         raise InputError("the IFC file has no element with triangulable geometry", where=str(path),
                          hint="export the model with body representations (IfcShapeRepresentation)")
+    warnings += _untriangulated(products, elements)
     return IfcGeometry(str(path), elements, unit, read_map_conversion(ifc), ifc.schema, warnings)
