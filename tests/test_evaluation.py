@@ -141,7 +141,10 @@ def test_perfect_model_scores_the_noise_floor(result):
     assert 0.0012 < result["exact"]["real_to_model_mesh"]["mean"] < 0.0022
     assert q["c2c"] == max(q["model_to_real"]["mean"], q["real_to_model"]["mean"])
     assert q["c2c"] < nn["c2c"] < 0.03
-    assert result["pct_within"]["2.5cm"] > 95
+    # a full 0.3 m sphere within 0.3 m of a box edge holds two faces, so the quadric fails there
+    # and the distance falls back to NN (the sampling spacing, ~2.5 cm here), as in CloudCompare
+    assert result["pct_within"]["2.5cm"] > 80
+    assert result["pct_within"]["5cm"] > 99
     assert set(result["labels"]) == {"pier", "piercap", "slab"}
     assert set(result["components"]) == {"pier_1", "piercap_1", "slab"}
     assert result["components"]["slab"]["n_elements"] == 2
@@ -263,3 +266,21 @@ def test_an_element_without_triangles_is_named_in_a_warning(tmp_path, ifc_m):
     assert any("pier_1 (IfcColumn)" in w and "missing from the evaluation" in w
                for w in r["warnings"])
     assert "warning: 1 of the 4 IFC elements" in format_summary(r)
+
+
+def test_one_stray_point_does_not_make_the_extremes(ifc_m, tmp_path):
+    real = scan(n=8000)
+    stray = real.clusters[0]
+    top = np.concatenate([c.points for c in real.clusters])[:, 2].max()
+    stray.points = np.concatenate([stray.points, stray.points[:1] * [1, 1, 0] + [0, 0, top + 3]])
+    r = run_evaluation(ifc_m, real, seed=1, report_path=tmp_path / "e.md")
+    q = r["c2c_quadric"]
+    assert q["hausdorff"] > 2.5                               # set by the one stray point
+    assert q["real_to_model"]["n_beyond_1m"] == 1
+    assert q["real_to_model"]["p99"] < 0.2 and q["model_to_real"]["n_beyond_1m"] == 0
+    text = format_summary(r)
+    assert f"99 % of the points are within {q['model_to_real']['p99'] * 100:.2f} cm" in text
+    assert "beyond 1 m: 0 model / 1 real points" in text
+    md = (tmp_path / "e.md").read_text()
+    assert "| 99th percentile |" in md and "| points beyond 1 m | 0 | 1 |" in md
+    assert "beyond 1 m: 0 model / 1 real points" in md

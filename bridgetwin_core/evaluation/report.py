@@ -10,7 +10,7 @@ import numpy as np
 
 from ..files import atomic_target, plain, write_bytes_atomic
 from ..formats.ply import write_ply
-from .metrics import THRESHOLDS
+from .metrics import GROSS_DISTANCE, THRESHOLDS
 
 #: CloudCompare's default "Blue > Green > Yellow > Red" scale: positions and RGB in [0, 1].
 RAMP_STOPS = np.array([0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0])
@@ -55,8 +55,38 @@ def _table8(rows: list[tuple[str, dict]]) -> list[str]:
         f"{_m(p['model_to_real']['rms'])} | {_m(p['real_to_model']['rms'])}" for _, p in rows) + " |"
     p95 = "| 95th percentile | " + " | ".join(
         f"{_m(p['model_to_real']['p95'])} | {_m(p['real_to_model']['p95'])}" for _, p in rows) + " |"
+    p99 = "| 99th percentile | " + " | ".join(
+        f"{_m(p['model_to_real']['p99'])} | {_m(p['real_to_model']['p99'])}" for _, p in rows) + " |"
+    mx = "| max | " + " | ".join(
+        f"{_m(p['model_to_real']['max'])} | {_m(p['real_to_model']['max'])}" for _, p in rows) + " |"
+    far = f"| points beyond {GROSS_DISTANCE:g} m | " + " | ".join(
+        f"{p['model_to_real']['n_beyond_1m']} | {p['real_to_model']['n_beyond_1m']}"
+        for _, p in rows) + " |"
     c2c = "| C2C | " + " | ".join(f"{_m(p['c2c'])} (max of both) | " for _, p in rows) + " |"
-    return [head, sep, mean, rms, p95, c2c]
+    return [head, sep, mean, rms, p95, p99, mx, far, c2c]
+
+
+def extremes_line(pair: dict) -> str:
+    """The Hausdorff distance of a :func:`~.metrics.c2c_pair` with the robust extremes beside it
+    (99th percentiles, points beyond 1 m), so that one stray point does not make the headline."""
+    a, b = pair["model_to_real"], pair["real_to_model"]
+    return (f"Hausdorff {_cm(pair['hausdorff'])} cm, but 99 % of the points are within "
+            f"{_cm(a['p99'])} cm (model->real) / {_cm(b['p99'])} cm (real->model); beyond "
+            f"{GROSS_DISTANCE:g} m: {a['n_beyond_1m']} model / {b['n_beyond_1m']} real points")
+
+
+def _cm(x) -> str:
+    return "n/a" if x is None or not np.isfinite(x) else f"{x * 100:.2f}"
+
+
+_STATS_HEAD = (f"| (m) | mean | RMS | 95th percentile | 99th percentile | max | "
+               f"points beyond {GROSS_DISTANCE:g} m |")
+_STATS_SEP = "|---|---|---|---|---|---|---|"
+
+
+def _stats_row(name: str, s: dict) -> str:
+    return (f"| {name} | {_m(s['mean'])} | {_m(s['rms'])} | {_m(s['p95'])} | {_m(s['p99'])} | "
+            f"{_m(s['max'])} | {s['n_beyond_1m']} |")
 
 
 def _table7(rows: list[tuple[str, dict]]) -> list[str]:
@@ -83,8 +113,8 @@ def write_report_md(result: dict, path) -> Path:
           "Auto/Real = model points against the real cloud, Real/Auto = real points against the "
           "model points; C2C = the larger of the two means (paper Eq. 11-12).", ""]
     L += _table8([("NN", result["c2c_nn"]), ("Quadric", result["c2c_quadric"])])
-    L += ["", f"Hausdorff distance (quadric): {_m(result['c2c_quadric']['hausdorff'])} m; "
-              f"(nearest neighbour): {_m(result['c2c_nn']['hausdorff'])} m.", ""]
+    L += ["", f"Extremes (quadric): {extremes_line(result['c2c_quadric'])}.",
+          f"Extremes (nearest neighbour): {extremes_line(result['c2c_nn'])}.", ""]
     L += ["## Matched points (paper Table 7 layout)", "",
           "Share of the model's points whose quadric C2C distance to the real cloud is below each "
           "threshold.", ""]
@@ -101,21 +131,21 @@ def write_report_md(result: dict, path) -> Path:
               f"the scan actually sees ({_pct(100 * ex['covered_share'])} of the model area; "
               "hidden faces such as girder tops inside the slab or cap tops under girders "
               "have no scan points and would otherwise count as errors).", "",
-              "| (m) | mean | RMS | 95th percentile | max |", "|---|---|---|---|---|"]
+              _STATS_HEAD, _STATS_SEP]
         for name, key in (("Real -> model (exact)", "real_to_model_mesh"),
                           ("Model -> real (covered, quadric)", "model_to_real_covered")):
             s = ex[key]
-            L.append(f"| {name} | {_m(s['mean'])} | {_m(s['rms'])} | {_m(s['p95'])} | {_m(s['max'])} |")
-        L.append(f"| C2C (covered) | {_m(ex['c2c'])} | | | |")
+            L.append(_stats_row(name, s))
+        L.append(f"| C2C (covered) | {_m(ex['c2c'])} | | | | | |")
     tr = result.get("truth")
     if tr:
         L += ["", "## Against the ground-truth surfaces", "",
-              "| (m) | mean | RMS | 95th percentile | max |", "|---|---|---|---|---|"]
+              _STATS_HEAD, _STATS_SEP]
         for name, key in (("Real -> truth (scan noise floor)", "real_to_truth"),
                           ("Model -> truth (model accuracy)", "model_to_truth"),
                           ("Truth -> model (completeness)", "truth_to_model")):
             s = tr[key]
-            L.append(f"| {name} | {_m(s['mean'])} | {_m(s['rms'])} | {_m(s['p95'])} | {_m(s['max'])} |")
+            L.append(_stats_row(name, s))
     for title, key in (("Per label", "labels"), ("Per component", "components")):
         groups = result.get(key, {})
         if not groups:
@@ -195,6 +225,7 @@ def format_summary(result: dict) -> str:
              f"C2C (nearest neighbour):     {nn['c2c'] * 100:.2f} cm  "
              f"[model->real {nn['model_to_real']['mean'] * 100:.2f} cm, "
              f"real->model {nn['real_to_model']['mean'] * 100:.2f} cm]",
+             f"extremes (quadric): {extremes_line(q)}",
              "model points within 10/7.5/5/2.5 cm: " +
              " / ".join(_pct(pw[k]) for k, _ in THRESHOLDS)]
     ex = result.get("exact")
