@@ -1,9 +1,10 @@
-"""Our C2C against CloudCompare's on one small case (skipped when CloudCompare is not installed)."""
+"""Our C2C against CloudCompare's (skipped when the Debian package cloudcompare is not installed)."""
 
 import importlib.util
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 pytestmark = pytest.mark.skipif(shutil.which("CloudCompare") is None,
@@ -23,7 +24,15 @@ def clouds():
     return _script().synthetic_pair(30000, seed=3)
 
 
-@pytest.mark.parametrize("mode", [{}, {"knn": 12}, {"sphere": 0.1}])
+@pytest.fixture(scope="module")
+def bridge(tmp_path_factory):
+    """Part of the mini preset's scan and its twin sampled as evaluate samples it."""
+    real, model = _script().preset_pair("mini", tmp_path_factory.mktemp("cc"))
+    keep = lambda p: p[p[:, 0] < np.percentile(real[:, 0], 40)]          # noqa: E731
+    return keep(real), keep(model)
+
+
+@pytest.mark.parametrize("mode", [{}, {"knn": 12}, {"sphere": 0.3}])
 def test_matches_cloudcompare(clouds, mode):
     cc = _script()
     a, b = clouds
@@ -32,5 +41,14 @@ def test_matches_cloudcompare(clouds, mode):
     if not mode:
         assert r["max_abs_diff"] < 1e-6, r                 # plain C2C is the same nearest neighbour
     else:
-        # per point the quadric differs by a few tenths of a millimetre (see the report)
-        assert r["median_abs_diff"] < 1e-3, r
+        assert r["median_abs_diff"] < 1e-6, r
+
+
+@pytest.mark.parametrize("direction", ["model->real", "real->model"])
+def test_the_paper_sphere_on_a_bridge_matches_cloudcompare(bridge, direction):
+    real, model = bridge
+    a, b = (model, real) if direction == "model->real" else (real, model)
+    r = _script().compare(a, b, sphere=0.3)
+    # every neighbour in the 0.3 m sphere, as CloudCompare's HF SPHERE 0.3
+    assert r["mean_diff"] < 5e-5, r
+    assert r["share_within_0.1mm"] > 0.995, r

@@ -34,6 +34,9 @@ LEAF_SIZE = 32
 #: Below this many query points the spatial sort costs more than it saves.
 SORT_MIN = 50000
 
+#: Above this many neighbours per query :meth:`PointIndex.neighbourhoods` uses scipy's tree.
+LARGE_K = 64
+
 #: Grid cells per sphere radius of :meth:`PointIndex.grid`.
 GRID_CELLS_PER_RADIUS = 2
 
@@ -94,6 +97,7 @@ class PointIndex:
         self._sorted32 = None
         self._rank = None
         self._grids = {}
+        self._tree_large = None
 
     def __len__(self) -> int:
         return len(self.points)
@@ -154,6 +158,16 @@ class PointIndex:
             d[order], i[order] = dd, ii
         return d, i
 
+    def _large_k(self, q, k, kw):
+        # pykdtree keeps a query's k best in a sorted array (O(k^2)); scipy's heap is 6x faster
+        # at k = 1024 (the whole 0.3 m spheres near a scanner station)
+        if self._tree_large is None:
+            from scipy.spatial import cKDTree
+            self._tree_large = cKDTree(self._sorted32, leafsize=self.leaf_size,
+                                       balanced_tree=False, compact_nodes=False)
+        dist, nbr = self._tree_large.query(q, k=k, workers=-1, **kw)
+        return dist.astype(np.float32), nbr.astype(np.uint32)
+
     def neighbourhoods(self, centres: np.ndarray, k: int, *, radius: float | None = None):
         """The ``k`` nearest neighbours (within ``radius``, inclusive, when given) of the sorted
         points ``centres`` (indices into :attr:`sorted`), from the single-precision tree.
@@ -171,7 +185,10 @@ class PointIndex:
         if len(q) == 0:
             return np.zeros((0, k), dtype=np.float32), np.zeros((0, k), dtype=np.uint32)
         kw = {} if radius is None else {"distance_upper_bound": float(radius) * (1 + 1e-6)}
-        dist, nbr = self._tree32.query(q, k=k, **kw)
+        if k > LARGE_K:
+            dist, nbr = self._large_k(q, k, kw)
+        else:
+            dist, nbr = self._tree32.query(q, k=k, **kw)
         dist, nbr = dist.reshape(len(q), k), nbr.reshape(len(q), k)
         if radius is not None:
             # the bound above is loose by single-precision rounding; inclusive at the radius

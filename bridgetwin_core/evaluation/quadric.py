@@ -20,8 +20,8 @@ QUADRIC_MIN_POINTS = 6
 #: Models fitted per batch of the compiled sphere fits (one progress step).
 FIT_BATCH = 131072
 
-#: Entries (rows x neighbours) of one neighbourhood table (bounds its memory to ~50-100 MB).
-TABLE_ENTRIES = 1 << 21
+#: Entries (rows x neighbours) of one neighbourhood table (bounds the numpy fit's memory).
+TABLE_ENTRIES = 1 << 20
 
 #: Systems per batch of the numpy fits (their temporaries stay in the cache).
 CHUNK = 16384
