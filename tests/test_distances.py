@@ -50,15 +50,17 @@ def test_nn_matches_direct_ckdtree():
 
 # -- quadric ----------------------------------------------------------------------------------
 
-def reference_quadric(query, ref, k, cloudcompare_cg=False):
+def reference_quadric(query, ref, k, cloudcompare_cg=False, radius=None):
     """A plain per-point reimplementation of CCCoreLib's HF model (eigh; the exact lstsq fit, or
     CloudCompare's conjugate gradient from the LS plane, stopped at 1e-8 of the largest squared
-    centred coordinate)."""
+    centred coordinate), on the k nearest or on every point within ``radius``."""
     tree = cKDTree(ref)
     dnn, iq = tree.query(query)
     out = dnn.copy()
     for j, (p, qi) in enumerate(zip(query, iq)):
-        _, nb = tree.query(ref[qi], k=k)
+        nb = tree.query_ball_point(ref[qi], radius) if radius else tree.query(ref[qi], k=k)[1]
+        if len(nb) < 6:
+            continue
         pts = ref[nb]
         g = pts.mean(0)
         x = pts - g
@@ -113,6 +115,23 @@ def test_quadric_matches_plain_reimplementation():
     assert close.mean() > 0.97
     np.testing.assert_allclose(got, want_cg, atol=2e-4)
     assert np.abs(got - want).max() > 1e-6                # and it is not the exact fit
+
+
+def test_the_sphere_uses_every_neighbour():
+    rng = np.random.default_rng(8)
+    n = 60000                                   # a 0.3 m sphere holds ~450 points of this scan
+    x, y = rng.uniform(-3, 3, n), rng.uniform(-3, 3, n)
+    ref = np.column_stack([x, y, 0.3 * np.sin(x) * np.cos(y) + 0.002 * rng.standard_normal(n)])
+    q = ref[rng.choice(n, 300, replace=False)] + rng.normal(0, 0.01, (300, 3))
+    want = reference_quadric(q, ref, None, radius=0.3)
+    np.testing.assert_allclose(quadric_distance(q, ref, radius=0.3, exact_fit=True), want,
+                               atol=1e-7)
+    # CloudCompare's early-stopped fit over the whole sphere is another model than over its 32
+    # nearest points
+    full = quadric_distance(q, ref, radius=0.3)
+    capped = quadric_distance(q, ref, radius=0.3, max_neighbours=32)
+    assert np.median(np.abs(full - capped)) > 1e-5
+    assert np.median(np.abs(full - want)) < 1e-5
 
 
 def test_quadric_plane_known_answer():

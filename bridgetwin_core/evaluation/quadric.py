@@ -225,34 +225,42 @@ def quadric_distance(query, ref, *, radius: float | None = 0.3, k: int | None = 
     """CloudCompare's cloud-to-cloud distance with a local quadric model (``-MODEL HF``).
 
     For every compared point P (``query``): its nearest reference point Q; Q's neighbours in
-    ``ref`` (the ``k`` nearest when ``k`` is given -- CloudCompare's ``KNN k`` -- else all points
-    within ``radius`` metres of Q -- ``SPHERE r``, the paper's 0.3 m -- of which at most
-    ``max_neighbours``, the nearest, are used); their least-squares plane; the global axis with the
-    largest normal component becomes the height axis h and the other two (u, v) the base plane;
-    ``h = a + b u + c v + d u^2 + e uv + f v^2`` fitted around the neighbours' centroid; the
-    distance along h from P to that surface.  The result is ``min(|PQ|, model distance)``,
-    unsigned, as in CCCoreLib (the model can only reduce the noise of the sampling, never add to
-    it).  Fewer than 6 neighbours: the plain |PQ|.  Like CloudCompare (without its optional
-    "reuse existing models"), every Q gets its own model.
+    ``ref`` (the ``k`` nearest when ``k`` is given -- CloudCompare's ``KNN k`` -- else every point
+    within ``radius`` metres of Q, however many -- ``SPHERE r``, the paper's 0.3 m); their
+    least-squares plane; the global axis with the largest normal component becomes the height
+    axis h and the other two (u, v) the base plane; ``h = a + b u + c v + d u^2 + e uv + f v^2``
+    fitted around the neighbours' centroid; the distance along h from P to that surface.  The
+    result is ``min(|PQ|, model distance)``, unsigned, as in CCCoreLib (the model can only reduce
+    the noise of the sampling, never add to it).  Fewer than 6 neighbours: the plain |PQ|.  One
+    model per distinct Q, used for every P whose nearest point it is (CloudCompare fits the same
+    model again for each P).  ``max_neighbours`` caps a sphere at its nearest points: a variant
+    for experiments, not CloudCompare's metric.
 
     The fit is CloudCompare's: its normal equations solved by conjugate gradient from the LS
     plane, stopped once the mean squared residual falls below 1e-8 of the largest squared centred
     coordinate -- usually a few iterations before the exact least-squares solution (so on a
     perfect plane it is off by 10-100 um, exactly as CloudCompare).  When the reference
     coordinates are exact in single precision (CloudCompare's own input) the points are centred
-    in single precision as CloudCompare does; then ours equals CloudCompare 2.11.3's
-    ``-MODEL HF KNN k`` per point (1 M x 1 M: 99.9 % within 1 um, p99 0.1 um).
-    ``exact_fit=True`` gives the exact least-squares quadric instead (Cholesky, double).
+    in single precision as CloudCompare does.  ``exact_fit=True`` gives the exact least-squares
+    quadric instead (Cholesky, double).
 
-    In ``SPHERE`` mode CloudCompare 2.11.3 gives the plain distance at about 1 % more points
-    (1 M x 1 M at 5 cm: 0.13 mm higher mean), most likely because its code leaves the sphere's
-    points unsorted (KNN mode sorts them and shows no such points) yet reads
-    the last one as the farthest for the model's size, and fits no model when that one is Q
-    itself.  Ours uses the farthest point, as intended there.
+    Agreement with CloudCompare 2.11.3 on the presets (0.84-0.93 M points each way, README):
+    ``SPHERE 0.3`` 99.99-100 % of the points within 0.1 mm, means within 1 um.  Where the two
+    part: CloudCompare leaves a sphere's points unsorted yet reads the last as the farthest, and
+    fits no model when that one is Q itself (then the plain distance; rare with 0.3 m spheres,
+    about 1 % of the points with 5 cm ones); ours always fits.  And in sparse spheres (6-10
+    points) the fit is so ill-conditioned that the order of the sums decides it.  ``KNN 12``:
+    99.6-99.9 % within 0.1 mm; the others are neighbourhoods whose conjugate gradient stops
+    within rounding of its threshold, one or more iterations apart in the two (at the points that
+    differ, one of the two has the converged fit, on either side).
 
-    The cap on a spherical neighbourhood is for speed: a 0.3 m sphere holds ~1000 points of a 1 cm
-    scan, and a quadric over the 32 nearest of them is the same local surface for all but strongly
-    curved parts; pass a larger ``max_neighbours`` to get closer to CloudCompare's full sphere.
+    On decks and flanges 0.2-0.3 m thick a 0.3 m sphere holds both faces, its quadric lies
+    between them, and the distance falls back towards the plain |PQ|: that is the paper's metric
+    as CloudCompare computes it, and ours does the same.
+
+    With numba the spheres are gathered from a grid (:meth:`PointIndex.grid`) and fitted in
+    compiled loops; without, from the kd-tree as (M, K) tables for the numpy fit (the same
+    neighbours and model; on 0.3 m spheres about 7 minutes a million points instead of 5 s).
 
     ``index`` may be a prebuilt :class:`PointIndex` of ``ref`` (``ref`` is then not read), and
     ``nearest`` the (distances, indices) that ``nn_distance(query, ref, index=index,
