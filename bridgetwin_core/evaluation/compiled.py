@@ -1,11 +1,13 @@
 """The evaluation's compiled loops (numba), with numpy equivalents where numba is missing.
 
-Three loops are too fine-grained for whole-array numpy to be fast: the voxel-by-voxel order of a
-cloud (:func:`voxel_order`, a counting sort), CloudCompare's quadric fit to each neighbourhood
-(:func:`fit_quadrics`) and the height distance of every compared point to its model
-(:func:`height_distances`).  numba
-compiles them once (cached on disk next to this file, or in numba's user cache) and runs the fits
-on every core; on 1 M x 1 M points the fits take ~0.3 s against ~2.5 s for the numpy version.
+Some loops are too fine-grained for whole-array numpy to be fast: the voxel-by-voxel order of a
+cloud (:func:`voxel_order`, a counting sort) and its grid for sphere searches (:func:`grid_order`),
+CloudCompare's quadric fit to each neighbourhood -- a kNN table (:func:`fit_quadrics`) or every
+point of a sphere gathered from the grid (:func:`fit_quadric_spheres`) -- and the height distance
+of every compared point to its model (:func:`height_distances`).  numba compiles them once
+(cached on disk next to this file, or in numba's user cache) and runs the fits on every core; on
+1 M x 1 M points the kNN-12 fits take ~0.3 s against ~2.5 s for the numpy version, the 0.3 m
+sphere fits of a bridge scan ~4 s against ~7 minutes.
 
 :func:`available` says whether the compiled loops are in use.  They are not in the Blender
 extension (numba is not shipped there) or with ``BRIDGETWIN_NO_JIT=1``; the callers then use

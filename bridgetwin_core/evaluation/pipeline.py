@@ -109,12 +109,13 @@ def _group(values_by_dir: dict, masks: dict) -> dict:
     return {k: distance_stats(values_by_dir[k][masks[k]]) for k in values_by_dir}
 
 
-def evaluate(ifc_path, real: ClusterSet, *, truth_dir=None, radius: float = 0.3, k: int | None = None,
-             seed: int = 0, coverage_radius: float = 0.05, progress=None) -> dict:
+def evaluate(ifc_path, real: ClusterSet, *, truth_dir=None, radius: float = 0.3, seed: int = 0,
+             coverage_radius: float = 0.05, progress=None) -> dict:
     """Compare the IFC model at ``ifc_path`` with the real cloud ``real`` (see the module text).
 
-    ``radius`` / ``k``: the local quadric's neighbourhood (every point in a sphere of ``radius``
-    metres, as the paper and CloudCompare's ``SPHERE``; or the ``k`` nearest when k is given).
+    ``radius``: the local quadric's neighbourhood, every point in a sphere of ``radius`` metres
+    (the paper's 0.3 m, CloudCompare's ``-MODEL HF SPHERE``): ``c2c_quadric`` is that metric
+    only (a kNN or capped variant is :func:`.quadric_distance`'s, never this key's).
     ``seed`` fixes the model sampling.  ``truth_dir`` adds exact figures against ground-truth
     meshes.  Returns a dict of plain numbers (see :func:`~.report.write_json`); arrays needed for the
     pictures travel under keys starting with "_".
@@ -153,10 +154,10 @@ def evaluate(ifc_path, real: ClusterSet, *, truth_dir=None, radius: float = 0.3,
     t["nearest_neighbour"] = time.perf_counter() - t1
 
     t1 = time.perf_counter()
-    m2r_q = quadric_distance(samples, real_p, radius=radius, k=k, index=index_real,
+    m2r_q = quadric_distance(samples, real_p, radius=radius, index=index_real,
                              nearest=(m2r_nn, m_nearest), progress=progress,
                              stage="quadric model->real")
-    r2m_q = quadric_distance(real_p, samples, radius=radius, k=k, index=index_model,
+    r2m_q = quadric_distance(real_p, samples, radius=radius, index=index_model,
                              nearest=(r2m_nn, r_nearest), progress=progress,
                              stage="quadric real->model")
     t["quadric"] = time.perf_counter() - t1
@@ -170,10 +171,8 @@ def evaluate(ifc_path, real: ClusterSet, *, truth_dir=None, radius: float = 0.3,
 
     result = {
         "ifc": str(ifc_path), "real": str(real.source),
-        "parameters": {"seed": seed, "radius": radius, "k": k,
-                       "coverage_radius": coverage_radius,
-                       "neighbourhood": (f"{k} nearest neighbours" if k else
-                                         f"every point in a sphere of {radius} m")},
+        "parameters": {"seed": seed, "radius": radius, "coverage_radius": coverage_radius,
+                       "neighbourhood": f"every point in a sphere of {radius} m"},
         "input": {"n_real_points": int(n), "n_model_points": int(len(samples)),
                   "n_elements": len(geom.elements), "n_components": len(comps),
                   "model_area_m2": float(area.sum()), "origin": real.origin.tolist(),
@@ -262,8 +261,8 @@ def evaluate(ifc_path, real: ClusterSet, *, truth_dir=None, radius: float = 0.3,
 
 
 def run_evaluation(ifc_path, real_input, *, truth_dir=None, json_path=None, report_path=None,
-                   histogram_path=None, ply_path=None, radius: float = 0.3, k: int | None = None,
-                   seed: int = 0, load_options: dict | None = None, progress=None) -> dict:
+                   histogram_path=None, ply_path=None, radius: float = 0.3, seed: int = 0,
+                   load_options: dict | None = None, progress=None) -> dict:
     """The whole job of ``bridgetwin evaluate``: load the real clusters (a path for
     :func:`bridgetwin_core.loading.load_clusters`, or a ClusterSet), evaluate, write the requested
     files (JSON, Markdown report, histogram PNG of the model->real quadric distances, the real cloud
@@ -274,7 +273,7 @@ def run_evaluation(ifc_path, real_input, *, truth_dir=None, json_path=None, repo
     else:
         from ..loading import load_clusters
         real = load_clusters(real_input, progress=progress, **(load_options or {}))
-    result = evaluate(ifc_path, real, truth_dir=truth_dir, radius=radius, k=k, seed=seed,
+    result = evaluate(ifc_path, real, truth_dir=truth_dir, radius=radius, seed=seed,
                       progress=progress)
     if json_path:
         write_json(result, json_path)
