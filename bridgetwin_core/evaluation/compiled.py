@@ -7,7 +7,7 @@ point of a sphere gathered from the grid (:func:`fit_quadric_spheres`) -- and th
 of every compared point to its model (:func:`height_distances`).  numba compiles them once
 (cached on disk next to this file, or in numba's user cache) and runs the fits on every core; on
 1 M x 1 M points the kNN-12 fits take ~0.3 s against ~2.5 s for the numpy version, the 0.3 m
-sphere fits of a bridge scan ~4 s against ~7 minutes.
+sphere fits of a bridge scan ~5 s against 3.5-7 minutes.
 
 :func:`available` says whether the compiled loops are in use.  They are not in the Blender
 extension (numba is not shipped there) or with ``BRIDGETWIN_NO_JIT=1``; the callers then use

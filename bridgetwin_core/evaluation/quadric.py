@@ -260,7 +260,7 @@ def quadric_distance(query, ref, *, radius: float | None = 0.3, k: int | None = 
 
     With numba the spheres are gathered from a grid (:meth:`PointIndex.grid`) and fitted in
     compiled loops; without, from the kd-tree as (M, K) tables for the numpy fit (the same
-    neighbours and model; on 0.3 m spheres about 7 minutes a million points instead of 5 s).
+    neighbours and model; on 0.3 m spheres 3.5-7 minutes a million points instead of 5 s).
 
     ``index`` may be a prebuilt :class:`PointIndex` of ``ref`` (``ref`` is then not read), and
     ``nearest`` the (distances, indices) that ``nn_distance(query, ref, index=index,
