@@ -157,3 +157,19 @@ def test_degenerate_neighbourhoods_give_finite_distances(jit, monkeypatch):
         inner = np.all((ref[on_plane] > [6.1, 0.1, -1]) & (ref[on_plane] < [6.9, 0.9, 1]), axis=1)
         err = np.abs(d[on_plane][inner] - np.abs(q[on_plane][inner, 2]))
         assert np.median(err) < 1e-3
+
+
+def test_sphere_grid_of_a_sparse_cloud_in_a_big_box(monkeypatch):
+    # two small patches 800 m apart: the grid takes larger cells (a bounded cell count) and the
+    # spheres are still exact
+    a = surface_cloud(1500, 9)
+    ref = np.concatenate([a, a + [800.0, 300.0, 200.0]])
+    q = ref[::5] + np.random.default_rng(9).normal(0, 0.01, ref[::5].shape)
+    index = PointIndex(ref)
+    grid = index.grid(0.3)
+    assert np.prod(grid.dims) <= 8 * len(ref) + 4096 and grid.cell > 0.15
+    np.testing.assert_array_equal(grid.points[grid.rank], index.sorted)     # every point once
+    got = quadric_distance(q, ref, radius=0.3)
+    monkeypatch.setattr(compiled, "ENABLED", False)
+    want = quadric_distance(q, ref, radius=0.3)
+    assert np.mean(np.abs(got - want) < 1e-6) > 0.99
