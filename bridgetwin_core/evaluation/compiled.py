@@ -1,11 +1,13 @@
 """The evaluation's compiled loops (numba), with numpy equivalents where numba is missing.
 
-Three loops are too fine-grained for whole-array numpy to be fast: the voxel-by-voxel order of a
-cloud (:func:`voxel_order`, a counting sort), CloudCompare's quadric fit to each neighbourhood
-(:func:`fit_quadrics`) and the height distance of every compared point to its model
-(:func:`height_distances`).  numba
-compiles them once (cached on disk next to this file, or in numba's user cache) and runs the fits
-on every core; on 1 M x 1 M points the fits take ~0.3 s against ~2.5 s for the numpy version.
+Some loops are too fine-grained for whole-array numpy to be fast: the voxel-by-voxel order of a
+cloud (:func:`voxel_order`, a counting sort) and its grid for sphere searches (:func:`grid_order`),
+CloudCompare's quadric fit to each neighbourhood -- a kNN table (:func:`fit_quadrics`) or every
+point of a sphere gathered from the grid (:func:`fit_quadric_spheres`) -- and the height distance
+of every compared point to its model (:func:`height_distances`).  numba compiles them once
+(cached on disk next to this file, or in numba's user cache) and runs the fits on every core; on
+1 M x 1 M points the kNN-12 fits take ~0.3 s against ~2.5 s for the numpy version, the 0.3 m
+sphere fits of a bridge scan ~5 s against 3.5-7 minutes.
 
 :func:`available` says whether the compiled loops are in use.  They are not in the Blender
 extension (numba is not shipped there) or with ``BRIDGETWIN_NO_JIT=1``; the callers then use
@@ -95,6 +97,40 @@ def fit_quadrics(ref: np.ndarray, ref_single: np.ndarray | None, dist: np.ndarra
         _kernels().fit_all(np.ascontiguousarray(ref, dtype=np.float64), np.ascontiguousarray(r32),
                            single, np.ascontiguousarray(dist), np.ascontiguousarray(nbr),
                            g, axis, coef, valid)
+    return g, axis, coef, valid
+
+
+def grid_order(points: np.ndarray, lo: np.ndarray, cell: float, dims: np.ndarray):
+    """Counting sort of ``points`` (N, 3) into grid cells of ``cell`` metres from ``lo``, ``dims``
+    cells along x, y, z (x-major): (order (N,), starts (prod(dims) + 1,)); cell c holds
+    ``points[order[starts[c]:starts[c + 1]]]``."""
+    return _kernels().grid_order(np.ascontiguousarray(points, dtype=np.float64),
+                                 np.asarray(lo, dtype=np.float64), float(cell),
+                                 np.asarray(dims, dtype=np.int64))
+
+
+def fit_quadric_spheres(grid, ref_single: np.ndarray | None, centres: np.ndarray, radius: float,
+                        workers: int):
+    """CloudCompare's local quadric of every point of ``grid`` (a :class:`~.neighbours.SphereGrid`)
+    within ``radius`` metres (inclusive) of each centre (indices into ``grid.points``), however
+    many there are -- the sphere counterpart of :func:`fit_quadrics`, gathering each sphere
+    from the grid cells it reaches.  ``ref_single``: ``grid.points`` in float32 when exact (see
+    :func:`fit_quadrics`).  Returns (gravity centres (M, 3), height axis (M,), coefficients
+    (M, 6), valid (M,))."""
+    m = len(centres)
+    g = np.empty((m, 3))
+    axis = np.empty(m, dtype=np.int64)
+    coef = np.empty((m, 6))
+    valid = np.empty(m, dtype=np.bool_)
+    single = ref_single is not None
+    r32 = ref_single if single else np.zeros((1, 3), dtype=np.float32)
+    global _used
+    _used = True
+    with _threads(workers):
+        _kernels().sphere_fit_all(grid.points, np.ascontiguousarray(r32), single, grid.starts,
+                                  grid.lo, grid.dims, float(grid.cell),
+                                  np.ascontiguousarray(centres, dtype=np.int64), float(radius),
+                                  g, axis, coef, valid)
     return g, axis, coef, valid
 
 
