@@ -51,6 +51,8 @@ def parse_units(units: str) -> str:
 
 
 def to_metres(xyz: np.ndarray, units: str) -> np.ndarray:
+    """``xyz`` (N, 3) in ``units`` (a canonical name, see :func:`parse_units`) in metres; the
+    array itself when it already is."""
     f = UNITS[units]
     return xyz if f == 1.0 else xyz * f
 
@@ -80,7 +82,9 @@ def check_entries(entries: list[Path]) -> None:
 
 
 def drop_invalid(xyz: np.ndarray, fields: dict, where: str, max_invalid_fraction: float,
-                  warnings_out: list[str]) -> tuple[np.ndarray, dict]:
+                 warnings_out: list[str]) -> tuple[np.ndarray, dict]:
+    """``(xyz, fields)`` without the points whose coordinates are NaN or infinite (said in
+    ``warnings_out``); more than ``max_invalid_fraction`` of them is an error naming the file."""
     ok = np.isfinite(xyz).all(axis=1)
     n_bad = int(len(ok) - ok.sum())
     if n_bad == 0:
