@@ -135,14 +135,6 @@ def _parse_header(data: bytes, where: str) -> tuple[str, list[_Element], int]:
     if end < 0:
         raise InputError("the PLY header has no 'end_header' line: the file is truncated or not PLY",
                          where=where, hint="re-export the file")
-    body = end + len(b"end_header")
-    if data[body:body + 2] == b"\r\n":
-        body += 2
-    elif data[body:body + 1] in (b"\n", b"\r", b" "):
-        body += 1
-        if data[body - 1:body] == b" ":          # "end_header \n" written by some tools
-            nl = data.find(b"\n", body)
-            body = nl + 1 if nl >= 0 else len(data)
     try:
         text = data[:end].decode("ascii")
     except UnicodeDecodeError:
@@ -153,48 +145,73 @@ def _parse_header(data: bytes, where: str) -> tuple[str, list[_Element], int]:
         words = raw.split()
         if not words or words[0] in ("ply", "comment", "obj_info"):
             continue
-        key = words[0]
-        bad = InputError(f"line {lineno} of the PLY header is not valid: {raw.strip()!r}", where=where,
-                         hint="re-export the file")
-        if key == "format":
+        if words[0] == "format":
             if len(words) < 2 or words[1] not in _FORMATS:
                 raise InputError(f"unknown PLY format {' '.join(words[1:])!r} (line {lineno})",
                                  where=where,
                                  hint="expected ascii, binary_little_endian or binary_big_endian")
             fmt = words[1]
-        elif key == "element":
-            if len(words) != 3:
-                raise bad
-            try:
-                count = int(words[2])
-            except ValueError:
-                raise bad from None
-            if count < 0:
-                raise bad
-            elements.append(_Element(words[1], count))
-        elif key == "property":
+        elif words[0] == "element":
+            elements.append(_header_element(words, raw, lineno, where))
+        elif words[0] == "property":
             if not elements:
                 raise InputError(f"PLY header line {lineno} declares a property before any element",
                                  where=where, hint="re-export the file")
-            if len(words) == 5 and words[1] == "list":
-                cc, ic = _PLY_CODES.get(words[2]), _PLY_CODES.get(words[3])
-                if cc is None or ic is None or cc[0] == "f":
-                    raise InputError(f"unknown PLY list type on header line {lineno}: {raw.strip()!r}",
-                                     where=where, hint="re-export the file")
-                elements[-1].props.append(_Prop(words[4], ic, cc))
-            elif len(words) == 3:
-                code = _PLY_CODES.get(words[1])
-                if code is None:
-                    raise InputError(f"unknown PLY property type {words[1]!r} on header line {lineno}",
-                                     where=where, hint="re-export the file")
-                elements[-1].props.append(_Prop(words[2], code))
-            else:
-                raise bad
+            elements[-1].props.append(_header_property(words, raw, lineno, where))
         else:
-            raise bad
+            raise _bad_line(raw, lineno, where)
     if fmt is None:
         raise InputError("the PLY header has no 'format' line", where=where, hint="re-export the file")
-    return fmt, elements, body
+    return fmt, elements, _body_start(data, end)
+
+
+def _body_start(data: bytes, end: int) -> int:
+    """The byte offset of the body after the ``end_header`` at ``end`` and its line end."""
+    body = end + len(b"end_header")
+    if data[body:body + 2] == b"\r\n":
+        body += 2
+    elif data[body:body + 1] in (b"\n", b"\r", b" "):
+        body += 1
+        if data[body - 1:body] == b" ":          # "end_header \n" written by some tools
+            nl = data.find(b"\n", body)
+            body = nl + 1 if nl >= 0 else len(data)
+    return body
+
+
+def _bad_line(raw: str, lineno: int, where: str) -> InputError:
+    return InputError(f"line {lineno} of the PLY header is not valid: {raw.strip()!r}", where=where,
+                      hint="re-export the file")
+
+
+def _header_element(words: list[str], raw: str, lineno: int, where: str) -> _Element:
+    """The element declared by a header line ``element <name> <count>``."""
+    if len(words) != 3:
+        raise _bad_line(raw, lineno, where)
+    try:
+        count = int(words[2])
+    except ValueError:
+        raise _bad_line(raw, lineno, where) from None
+    if count < 0:
+        raise _bad_line(raw, lineno, where)
+    return _Element(words[1], count)
+
+
+def _header_property(words: list[str], raw: str, lineno: int, where: str) -> _Prop:
+    """The property declared by a header line ``property <type> <name>`` or
+    ``property list <count type> <item type> <name>``."""
+    if len(words) == 5 and words[1] == "list":
+        cc, ic = _PLY_CODES.get(words[2]), _PLY_CODES.get(words[3])
+        if cc is None or ic is None or cc[0] == "f":
+            raise InputError(f"unknown PLY list type on header line {lineno}: {raw.strip()!r}",
+                             where=where, hint="re-export the file")
+        return _Prop(words[4], ic, cc)
+    if len(words) == 3:
+        code = _PLY_CODES.get(words[1])
+        if code is None:
+            raise InputError(f"unknown PLY property type {words[1]!r} on header line {lineno}",
+                             where=where, hint="re-export the file")
+        return _Prop(words[2], code)
+    raise _bad_line(raw, lineno, where)
 
 
 def _truncated(where: str, element: _Element, needed: int, left: int) -> InputError:
@@ -315,17 +332,28 @@ def _cast(values: np.ndarray, code: str) -> np.ndarray:
 
 def _read_element(body, el: _Element, where: str) -> dict[str, np.ndarray | _Ragged]:
     """Read one element from ``body.pos`` on; advance ``body.pos`` past it."""
-    start = body.pos
-    out: dict[str, np.ndarray | _Ragged] = {}
     if el.count == 0:
-        for p in el.props:
-            out[p.name] = (_Ragged(np.zeros(0, np.int64), np.zeros(0, p.code)) if p.is_list
-                           else np.zeros(0, p.code))
+        return {p.name: (_Ragged(np.zeros(0, np.int64), np.zeros(0, p.code)) if p.is_list
+                         else np.zeros(0, p.code)) for p in el.props}
+    counts = _first_list_counts(body, el, where)
+    out = _read_uniform(body, el, counts, where)
+    if out is not None:
         return out
+    offs, lens, end = _walk_records(body, el, where)
+    out = {}
+    for j, p in enumerate(el.props):
+        if p.is_list:
+            out[p.name] = _Ragged(lens[j], _gather_lists(body, offs[j], lens[j], p.code))
+        else:
+            out[p.name] = _cast(body.gather(offs[j], p.code, 1)[:, 0], p.code)
+    body.pos = end
+    return out
 
-    # list lengths in the first record
+
+def _first_list_counts(body, el: _Element, where: str) -> list[int]:
+    """The lengths of the list properties in the element's first record."""
+    start = pos = body.pos
     counts = []
-    pos = start
     try:
         for p in el.props:
             if p.is_list:
@@ -341,8 +369,13 @@ def _read_element(body, el: _Element, where: str) -> dict[str, np.ndarray | _Rag
     except ValueError:
         raise InputError(f"element '{el.name}' has an invalid list length", where=where,
                          hint="re-export the file") from None
+    return counts
 
-    # fast path: every record has the same list lengths as the first one
+
+def _read_uniform(body, el: _Element, counts: list[int], where: str):
+    """The fast path: the element's properties when every record has the list lengths ``counts``
+    of the first one (``body.pos`` advanced past it), else None (lists of varying length)."""
+    start = body.pos
     rec, reclen, n_ok = body.fixed(el, counts, el.count, start)
     li = 0
     for j, p in enumerate(el.props):
@@ -352,14 +385,18 @@ def _read_element(body, el: _Element, where: str) -> dict[str, np.ndarray | _Rag
                 n_ok = min(n_ok, int(bad[0]))
             li += 1
     if n_ok == el.count:
-        for j, p in enumerate(el.props):
-            out[p.name] = _cast(rec[f"p{j}"], p.code)
+        out = {p.name: _cast(rec[f"p{j}"], p.code) for j, p in enumerate(el.props)}
         body.pos = start + el.count * reclen
         return out
     if not el.has_lists:
         raise _truncated(where, el, el.count * reclen, len(body.data) - start)
+    return None
 
-    # general path: variable list lengths; walk the records to find where each value starts
+
+def _walk_records(body, el: _Element, where: str) -> tuple[np.ndarray, np.ndarray, int]:
+    """The general path: walk the records of lists of varying length to find where each value
+    starts: ``(offsets (P, N), list lengths (P, N), position after the element)``, P properties."""
+    start = body.pos
     n = el.count
     offs = np.empty((len(el.props), n), dtype=np.int64)
     lens = np.zeros((len(el.props), n), dtype=np.int64)
@@ -386,22 +423,21 @@ def _read_element(body, el: _Element, where: str) -> dict[str, np.ndarray | _Rag
                          hint="re-export the file") from None
     if pos > len(body.data):
         raise _truncated(where, el, pos - start, len(body.data) - start)
-    for j, p in enumerate(el.props):
-        if p.is_list:
-            c = lens[j]
-            values = np.empty(int(c.sum()), dtype=p.code)
-            first = np.concatenate([[0], np.cumsum(c)[:-1]])
-            for k in np.unique(c):
-                sel = np.flatnonzero(c == k)
-                if k == 0:
-                    continue
-                got = _cast(body.gather(offs[j, sel], p.code, int(k)), p.code)
-                values[(first[sel][:, None] + np.arange(k)).ravel()] = got.ravel()
-            out[p.name] = _Ragged(c, values)
-        else:
-            out[p.name] = _cast(body.gather(offs[j], p.code, 1)[:, 0], p.code)
-    body.pos = pos
-    return out
+    return offs, lens, pos
+
+
+def _gather_lists(body, offs: np.ndarray, c: np.ndarray, code: str) -> np.ndarray:
+    """The concatenated values of lists of lengths ``c`` (N,) starting at ``offs`` (N,), gathered
+    for all lists of one length at a time."""
+    values = np.empty(int(c.sum()), dtype=code)
+    first = np.concatenate([[0], np.cumsum(c)[:-1]])
+    for k in np.unique(c):
+        sel = np.flatnonzero(c == k)
+        if k == 0:
+            continue
+        got = _cast(body.gather(offs[sel], code, int(k)), code)
+        values[(first[sel][:, None] + np.arange(k)).ravel()] = got.ravel()
+    return values
 
 
 def _read_ply_elements(path, wanted: set[str]) -> dict[str, dict[str, np.ndarray | _Ragged]]:

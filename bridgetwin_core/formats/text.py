@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import re
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -61,13 +62,36 @@ def read_text(path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     where = str(path)
     text = _read_text_file(path)
     lines_iter = text.split("\n", _MAX_PREAMBLE + 1)
+    pre = _preamble(lines_iter, where)
+    body = text[sum(len(l) + 1 for l in lines_iter[:pre.first]):]
+    if pre.sep in (";", ","):
+        if pre.decimal_comma:
+            body = body.replace(",", ".")
+        body = body.replace(pre.sep, " ")
+    cols = _columns(body, pre.first + 1, where, path.suffix.lower() == ".pts")
+    ncols = len(cols)
+    names = _column_names(pre.header, ncols, path.suffix.lower())
+    ix = _xyz_columns(cols, names, where)
+    xyz = np.column_stack([cols[j] for j in ix]) if len(cols[0]) else np.zeros((0, 3))
+    fields = {names[j]: cols[j] for j in range(ncols) if j not in ix}
+    return np.ascontiguousarray(xyz, dtype=np.float64), fields
 
-    # find the first data line (at least three numeric values) and what precedes it
-    sep: str | None = None
-    decimal_comma = False
+
+@dataclass
+class _Preamble:
+    """What precedes the data of a text point file."""
+
+    first: int                  # 0-based line number of the first data line
+    sep: str | None             # ";", "," or None (whitespace)
+    decimal_comma: bool         # a ";"-separated file written with decimal commas
+    header: list[str] | None    # the column names of the last header line, if any
+
+
+def _preamble(lines: list[str], where: str) -> _Preamble:
+    """Find the first data line (at least three numeric values) among the first
+    :data:`_MAX_PREAMBLE` lines, its separator, and the header line before it."""
     header: list[str] | None = None
-    first = None
-    for i, line in enumerate(lines_iter[:_MAX_PREAMBLE + 1]):
+    for i, line in enumerate(lines[:_MAX_PREAMBLE + 1]):
         s = line.strip()
         if not s:
             continue
@@ -81,44 +105,38 @@ def read_text(path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         dc = cand_sep == ";" and "," in s
         ntoks = [t.replace(",", ".") for t in toks] if dc else toks
         if len(ntoks) >= 3 and all(_is_num(t) for t in ntoks[:3]):
-            first, sep, decimal_comma = i, cand_sep, dc
-            break
+            return _Preamble(first=i, sep=cand_sep, decimal_comma=dc, header=header)
         if len(toks) == 1 and re.fullmatch(r"\d+", toks[0]):
             continue                       # a PTS point-count line
         # a header or comment line: keep the last one as the column names
         names = s.lstrip("#/").strip()
         header = _split(names, cand_sep) if names else None
-    if first is None:
-        raise InputError("no line with three numeric values (x y z) in the first "
-                         f"{_MAX_PREAMBLE} lines", where=where,
-                         hint="a text point file needs one point per line: x y z [more columns]")
+    raise InputError("no line with three numeric values (x y z) in the first "
+                     f"{_MAX_PREAMBLE} lines", where=where,
+                     hint="a text point file needs one point per line: x y z [more columns]")
 
-    body_start = sum(len(l) + 1 for l in lines_iter[:first])
-    body = text[body_start:]
-    if sep in (";", ","):
-        if decimal_comma:
-            body = body.replace(",", ".")
-        body = body.replace(sep, " ")
+
+def _columns(body: str, first_lineno: int, where: str, pts: bool) -> list[np.ndarray]:
+    """The columns of the data lines ``body`` (whitespace-separated; ``first_lineno`` 1-based):
+    parsed in one vectorised pass when every line is numeric and as wide as the first, else line
+    by line (:func:`_slow_parse`)."""
     first_line = body.split("\n", 1)[0]
     ncols = len(first_line.split())
-    first_lineno = first + 1               # 1-based line number of the first data line
+    if not all(_is_num(t) for t in first_line.split()):
+        return _slow_parse(body.split("\n"), ncols, first_lineno, where, False, allow_text=True)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        vals = np.fromstring(body, dtype=np.float64, sep=" ")
+    lines = body.split("\n")
+    n_lines = len(lines) - lines.count("") - lines.count("\r")
+    if not caught and vals.size == n_lines * ncols:
+        table = vals.reshape(n_lines, ncols)
+        return [table[:, j] for j in range(ncols)]
+    return _slow_parse(lines, ncols, first_lineno, where, pts)
 
-    numeric = all(_is_num(t) for t in first_line.split())
-    if numeric:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            vals = np.fromstring(body, dtype=np.float64, sep=" ")
-        lines = body.split("\n")
-        n_lines = len(lines) - lines.count("") - lines.count("\r")
-        if not caught and vals.size == n_lines * ncols:
-            table = vals.reshape(n_lines, ncols)
-            cols = [table[:, j] for j in range(ncols)]
-        else:
-            cols = _slow_parse(lines, ncols, first_lineno, where, path.suffix.lower() == ".pts")
-    else:
-        cols = _slow_parse(body.split("\n"), ncols, first_lineno, where, False, allow_text=True)
 
-    names = _column_names(header, ncols, path.suffix.lower())
+def _xyz_columns(cols: list[np.ndarray], names: list[str], where: str) -> list[int]:
+    """The indices of the x, y, z columns: those named so, else the first three numeric ones."""
     lower = [n.lower() for n in names]
     if all(a in lower for a in "xyz"):
         ix = [lower.index(a) for a in "xyz"]
@@ -127,9 +145,7 @@ def read_text(path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     if len(ix) < 3 or any(cols[j].dtype.kind != "f" for j in ix):
         raise InputError("the x, y, z columns are not all numeric", where=where,
                          hint="put x y z in the first three columns")
-    xyz = np.column_stack([cols[j] for j in ix]) if len(cols[0]) else np.zeros((0, 3))
-    fields = {names[j]: cols[j] for j in range(ncols) if j not in ix}
-    return np.ascontiguousarray(xyz, dtype=np.float64), fields
+    return ix
 
 
 def _column_names(header: list[str] | None, ncols: int, suffix: str) -> list[str]:
