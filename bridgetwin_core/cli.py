@@ -161,10 +161,15 @@ def _inputs(args) -> str | list[str]:
     return [args.input, *args.more] if getattr(args, "more", None) else args.input
 
 
+def _load_options(args) -> dict:
+    """The keyword arguments of :func:`~bridgetwin_core.loading.load_clusters` given on the
+    command line (units, label mapping and field, instance gap)."""
+    return dict(units=args.units, labels=args.labels, label_field=args.label_field, gap=args.gap)
+
+
 def _load(args, progress=None):
     from .loading import load_clusters
-    return load_clusters(_inputs(args), units=args.units, labels=args.labels,
-                         label_field=args.label_field, gap=args.gap, progress=progress)
+    return load_clusters(_inputs(args), progress=progress, **_load_options(args))
 
 
 def _input_paths(inputs, labels=None) -> list[str]:
@@ -345,7 +350,7 @@ def write_twin_outputs(model, timings, clusters, ifc_path, *, ifc_name=None, sch
 
 def cmd_twin(args) -> int:
     t0 = time.perf_counter()
-    load_options = dict(units=args.units, labels=args.labels, label_field=args.label_field, gap=args.gap)
+    load_options = _load_options(args)
     model, timings, clusters = run_twin(_inputs(args), args.output, report=args.report, mesh=args.mesh,
                                         slices=args.slices, pier_slices=args.pier_slices,
                                         alpha=args.alpha, schema=SCHEMAS[args.schema], seed=args.seed,
@@ -373,7 +378,7 @@ def cmd_evaluate(args) -> int:
     inputs = [args.model, *_input_paths(args.real, args.labels)] + ([args.truth] if args.truth else [])
     targets = _check_run_outputs({f"--{o}": getattr(args, o) for o in _EVALUATE_OUTPUTS}, inputs,
                                  EVALUATE_KINDS)
-    load_options = dict(units=args.units, labels=args.labels, label_field=args.label_field, gap=args.gap)
+    load_options = _load_options(args)
     with OutputSet(targets) as tmp:
         result = run_evaluation(args.model, args.real, truth_dir=args.truth, json_path=tmp.get("--json"),
                                 report_path=tmp.get("--report"), histogram_path=tmp.get("--histogram"),

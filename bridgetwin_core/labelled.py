@@ -456,35 +456,25 @@ FRAGMENT_REACH = 1.0
 
 
 def merge_fragments(label: str, groups: list[np.ndarray], min_points: int, where: str,
-                     warnings_out: list[str]) -> list[np.ndarray]:
+                    warnings_out: list[str]) -> list[np.ndarray]:
     """The instances of one label with their fragments joined or dropped (see
     :data:`FRAGMENT_SHARE`); instances that are not fragments are left as they are."""
     if len(groups) < 2:
         return groups
-    from scipy.spatial import cKDTree
     largest = max(len(g) for g in groups)
     small = [i for i, g in enumerate(groups) if len(g) <= FRAGMENT_SHARE * largest]
     if not small:
         return groups
     big = [i for i in range(len(groups)) if i not in set(small)]
-    boxes = np.array([[groups[i].min(axis=0), groups[i].max(axis=0)] for i in big])
-    trees: dict[int, cKDTree] = {}                # built only for groups a fragment is near
+    nearest = _NearestInstance([groups[i] for i in big])
     parts: dict[int, list[np.ndarray]] = {i: [groups[i]] for i in big}
-    kept, joined, dropped = [], [0, 0], []
+    kept, joined, dropped = [], [], []
     for i in small:
         g = groups[i]
-        near = np.flatnonzero(np.all(boxes[:, 0] <= g.max(axis=0) + FRAGMENT_REACH, axis=1)
-                              & np.all(boxes[:, 1] >= g.min(axis=0) - FRAGMENT_REACH, axis=1))
-        d = np.full(len(big), np.inf)
-        for j in near:
-            if j not in trees:
-                trees[j] = cKDTree(groups[big[j]])
-            d[j] = float(trees[j].query(g, k=1, distance_upper_bound=FRAGMENT_REACH)[0].min())
-        j = int(np.argmin(d))
-        if d[j] <= FRAGMENT_REACH:
+        j, d = nearest(g)
+        if d <= FRAGMENT_REACH:
             parts[big[j]].append(g)
-            joined[0] += 1
-            joined[1] += len(g)
+            joined.append(len(g))
             continue
         try:
             validate_cluster(Cluster(label=label, name=label, points=g), min_points)
@@ -492,15 +482,38 @@ def merge_fragments(label: str, groups: list[np.ndarray], min_points: int, where
             dropped.append((len(g), str(exc).split(": ", 1)[-1].split(" (", 1)[0]))
             continue
         kept.append(g)
-    if joined[0]:
-        warnings_out.append(f"{where}: {label}: joined {joined[0]} fragment(s) ({joined[1]} points) "
-                            f"to the nearest {label} within {FRAGMENT_REACH:g} m")
+    if joined:
+        warnings_out.append(f"{where}: {label}: joined {len(joined)} fragment(s) ({sum(joined)} "
+                            f"points) to the nearest {label} within {FRAGMENT_REACH:g} m")
     for n, reason in dropped:
         warnings_out.append(
             f"{where}: {label}: dropped a fragment of {n} points ({100.0 * n / largest:.1f} % of "
             f"the largest {label}) that cannot be fitted ({reason}); raise --gap if it belongs "
             f"to a neighbouring instance")
     return [np.concatenate(parts[i]) if len(parts[i]) > 1 else parts[i][0] for i in big] + kept
+
+
+class _NearestInstance:
+    """The instance nearest to a fragment, among those whose boxes come within
+    :data:`FRAGMENT_REACH` of it (a k-d tree is built only for an instance a fragment is near)."""
+
+    def __init__(self, instances: list[np.ndarray]):
+        self.instances = instances
+        self.boxes = np.array([[g.min(axis=0), g.max(axis=0)] for g in instances])
+        self.trees: dict = {}
+
+    def __call__(self, g: np.ndarray) -> tuple[int, float]:
+        """(index of the nearest instance, distance in m; inf beyond FRAGMENT_REACH) of ``g``."""
+        from scipy.spatial import cKDTree
+        near = np.flatnonzero(np.all(self.boxes[:, 0] <= g.max(axis=0) + FRAGMENT_REACH, axis=1)
+                              & np.all(self.boxes[:, 1] >= g.min(axis=0) - FRAGMENT_REACH, axis=1))
+        d = np.full(len(self.instances), np.inf)
+        for j in near:
+            if j not in self.trees:
+                self.trees[j] = cKDTree(self.instances[j])
+            d[j] = float(self.trees[j].query(g, k=1, distance_upper_bound=FRAGMENT_REACH)[0].min())
+        j = int(np.argmin(d))
+        return j, float(d[j])
 
 
 #: A girder group is cut at a pier cap only when it runs on at least this far (m) beyond the cap

@@ -75,8 +75,17 @@ def parse_cluster_name(stem: str) -> tuple[str | None, str, str]:
     return None, (m.group(0) if m else parts[0]), "_".join(parts)
 
 
-def _collect_inputs(path) -> tuple[list[Path], str, bool]:
-    """(point files, description of the source, was it a folder)."""
+@dataclass
+class _Inputs:
+    """The point files a load reads and where they came from."""
+
+    files: list[Path]
+    source: str              # the folder, file or files given, for messages and ClusterSet.source
+    from_folder: bool
+
+
+def _collect_inputs(path) -> _Inputs:
+    """The point files of ``path`` (a folder, a file or a list of files), checked to exist."""
     if isinstance(path, (list, tuple)):
         if not path:
             raise InputError("no input given", hint="give a cluster folder, cluster files or one "
@@ -90,12 +99,12 @@ def _collect_inputs(path) -> tuple[list[Path], str, bool]:
                 raise InputError("a folder in a list of files", where=str(p),
                                  hint="give either one folder or a list of files")
             files.append(p)
-        return files, "; ".join(str(p) for p in path), False
+        return _Inputs(files, "; ".join(str(p) for p in path), False)
     p = Path(path)
     if not p.exists():
         raise InputError("no such file or folder", where=str(p), hint="check the path")
     if p.is_file():
-        return [p], str(p), False
+        return _Inputs([p], str(p), False)
     entries = sorted(e for e in p.iterdir() if not e.name.startswith("."))
     if not entries:
         raise InputError("the folder is empty", where=str(p), hint=CONVENTION)
@@ -106,7 +115,7 @@ def _collect_inputs(path) -> tuple[list[Path], str, bool]:
         more = f" and {len(entries) - 15} more" if len(entries) > 15 else ""
         raise InputError(f"the folder holds no point files (found: {found}{more})", where=str(p),
                          hint="supported: " + ", ".join(POINT_EXTENSIONS) + "; " + CONVENTION)
-    return files, str(p), True
+    return _Inputs(files, str(p), True)
 
 
 @dataclass
@@ -129,12 +138,13 @@ class _Plan:
     names: dict[str, Path]
 
 
-def _plan_files(files: list[Path], mapping: dict, from_folder: bool, source: str) -> _Plan:
+def _plan_files(inputs: _Inputs, mapping: dict) -> _Plan:
     """Decide what every input file is (see :class:`_Plan`)."""
+    files = inputs.files
     plan = _Plan(files=[], skipped=[], names={})
+    single = not inputs.from_folder and len(files) == 1
     for f in files:
         lab, text, name = parse_cluster_name(f.stem)
-        single = not from_folder and len(files) == 1
         if (mapping and (lab is None or single)) or (lab is None and single):
             plan.files.append(_Planned(f))
         elif lab is not None:
@@ -154,7 +164,7 @@ def _plan_files(files: list[Path], mapping: dict, from_folder: bool, source: str
         found = ", ".join(f.name for f in files[:15]) + (f" and {len(files) - 15} more"
                                                           if len(files) > 15 else "")
         raise InputError(f"no recognisable cluster: none of the point files is named after a label "
-                         f"we fit (found: {found})", where=source, hint=CONVENTION)
+                         f"we fit (found: {found})", where=inputs.source, hint=CONVENTION)
     return plan
 
 
@@ -183,12 +193,12 @@ def load_clusters(path, *, units: str = "m", labels=None, label_field: str | Non
     units = parse_units(units)
     mapping = parse_label_mapping(labels)
     min_points = max(int(min_points), 4)
-    files, source, from_folder = _collect_inputs(path)
+    inputs = _collect_inputs(path)
     warnings_out: list[str] = []
     shared = shared_labels_warning(mapping)
     if shared:
         warnings_out.append(shared)
-    plan = _plan_files(files, mapping, from_folder, source)
+    plan = _plan_files(inputs, mapping)
     clusters, clouds = _read_planned(plan.files, units, label_field, max_invalid_fraction,
                                      warnings_out, progress)
     skipped = plan.skipped
@@ -200,12 +210,12 @@ def load_clusters(path, *, units: str = "m", labels=None, label_field: str | Non
         _check_new_names(seg.clusters, plan.names, cloud.where)
         clusters += seg.clusters
     if not clusters:
-        raise InputError("no recognisable cluster: no points carry a label we fit", where=source,
-                         hint=CONVENTION)
-    origin = _checked_origin(clusters, units, source, min_points, warnings_out)
+        raise InputError("no recognisable cluster: no points carry a label we fit",
+                         where=inputs.source, hint=CONVENTION)
+    origin = _checked_origin(clusters, units, inputs.source, min_points, warnings_out)
     clusters.sort(key=lambda c: (LABELS.index(c.label), _natural_key(c.name)))
-    return ClusterSet(clusters=clusters, origin=origin, units=units, source=source, skipped=skipped,
-                      warnings=warnings_out, name=bridge_name(path),
+    return ClusterSet(clusters=clusters, origin=origin, units=units, source=inputs.source,
+                      skipped=skipped, warnings=warnings_out, name=bridge_name(path),
                       identity=content_identity(clusters, origin))
 
 
