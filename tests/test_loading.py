@@ -268,6 +268,33 @@ def test_labelled_text_cloud_with_label_names_needs_no_mapping(tmp_path):
     assert [s.label for s in cs.skipped] == ["abutment"]
 
 
+def test_labelled_segmentation_works_on_arrays_in_memory():
+    from bridgetwin_core.labelled import LabelledCloud, split_labelled
+    xyz, cls, _ = _three_pier_cloud()
+    cloud = LabelledCloud(xyz=xyz, fields={"classification": cls}, where="memory")
+    seg = split_labelled(cloud, parse_label_mapping("1=slab,2=pier,7=abutment"), gap=1.0,
+                         min_points=30)
+    assert [c.name for c in seg.clusters] == ["slab_1", "pier_1", "pier_2", "pier_3"]
+    assert sum(c.n_points for c in seg.clusters) == 4900
+    assert [(s.label, s.n_points, s.source) for s in seg.skipped] == [
+        ("abutment", 200, "memory [classification=7]")]
+    assert seg.warnings == []
+
+
+def test_labelled_cloud_in_two_files_segments_like_one(tmp_path):
+    xyz, cls, _ = _three_pier_cloud()
+    half = xyz[:, 0] < 20.0                          # the slab and a pier cut across the files
+    one = load_clusters(write_las(tmp_path / "all.las", xyz, cls), labels="1=slab,2=pier", gap=1.0)
+    two = load_clusters([write_las(tmp_path / "a.las", xyz[half], cls[half]),
+                         write_las(tmp_path / "b.las", xyz[~half], cls[~half])],
+                        labels="1=slab,2=pier", gap=1.0)
+    assert [c.name for c in two] == [c.name for c in one]
+    for a, b in zip(one, two):
+        # the same points (LAS stores them to the mm), in either order
+        np.testing.assert_allclose(np.sort(a.points, axis=0), np.sort(b.points, axis=0), atol=2e-3)
+    assert "a.las; " in two.clusters[0].source
+
+
 def test_small_components_dropped_with_warning_and_gap(tmp_path):
     xyz, cls, _ = _three_pier_cloud()
     stray = np.array([[200.0, 0, 0], [200.2, 0, 0], [200, 0.2, 0], [200, 0, 0.2]])  # a tetrahedron
