@@ -447,6 +447,10 @@ def _numbered_clusters(instances: dict[str, list[np.ndarray]], by_label: dict[st
     return clusters
 
 
+# --------------------------------------------------------------------------------------------------
+# fragments
+# --------------------------------------------------------------------------------------------------
+
 #: In a labelled cloud, an instance of at most this share of its label's largest instance is a
 #: fragment (a piece cut off by an occlusion or a sparse patch): it joins the nearest larger
 #: instance of its label within FRAGMENT_REACH (m); a fragment farther away that cannot be fitted
@@ -515,6 +519,10 @@ class _NearestInstance:
         j = int(np.argmin(d))
         return j, float(d[j])
 
+
+# --------------------------------------------------------------------------------------------------
+# girder groups
+# --------------------------------------------------------------------------------------------------
 
 #: A girder group is cut at a pier cap only when it runs on at least this far (m) beyond the cap
 #: on both sides (a girder that ends on the cap reaches into it by its bearing length).
