@@ -1,30 +1,47 @@
 # The two commands the README opens with:  `make demo`  and  `make test`.
-PYTHON ?= python3.11
+#
+# `make test` runs the whole suite under every Python in PY_VERSIONS, each in its own virtual
+# environment with that interpreter's pins (pyproject.toml): Python 3.11 with numpy 1.26 and bpy
+# 5.0.1 (Blender 4.2 LTS to 5.0), Python 3.13 with numpy 2 and bpy 5.2 (Blender 5.1 to 5.3).
+# One of them only:  make test PY_VERSIONS=3.11
+PY_VERSIONS ?= 3.11 3.13
 VENV   := .venv
 PY     := $(VENV)/bin/python
-STAMP  := $(VENV)/.installed
+
+# The virtual environment of a Python version: .venv for 3.11 (demo, bench, extension), .venv313 ...
+venv = $(if $(filter 3.11,$(1)),.venv,.venv$(subst .,,$(1)))
+# The interpreter of a version: pythonX.Y when it runs (pyenv's shim of a non-global version does
+# not), else pyenv's newest X.Y.
+find_python = $(shell python$(1) -c '' 2>/dev/null && echo python$(1) || { \
+    v=$$(pyenv versions --bare 2>/dev/null | grep -E '^$(subst .,\.,$(1))\.[0-9]+$$' | tail -n 1); \
+    test -n "$$v" && echo "$$(pyenv root)/versions/$$v/bin/python$(1)"; })
 
 .PHONY: demo test install bench extension clean
 
-$(STAMP): pyproject.toml
-	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev,blender]'
-	@touch $(STAMP)
+.venv/.installed:    PYV := 3.11
+.venv313/.installed: PYV := 3.13
+.venv/.installed .venv313/.installed: pyproject.toml
+	@test -x $(@D)/bin/python || { py="$(call find_python,$(PYV))"; \
+	  test -n "$$py" || { echo "Python $(PYV) not found (pyenv install $(PYV)), or run only the others: make test PY_VERSIONS=..." >&2; exit 1; }; \
+	  $$py -m venv $(@D); }
+	$(@D)/bin/python -m pip install --quiet --upgrade pip
+	$(@D)/bin/python -m pip install --quiet -e '.[dev,blender]'
+	@touch $@
 
-install: $(STAMP)
+install: $(foreach v,$(PY_VERSIONS),$(call venv,$(v))/.installed)
 
-demo: $(STAMP)
+demo: $(VENV)/.installed
 	$(VENV)/bin/bridgetwin demo
 
-test: $(STAMP)
-	$(PY) -m pytest -q
+test: install
+	@status=0; $(foreach v,$(PY_VERSIONS),echo "== Python $(v) ($(call venv,$(v)))"; \
+	  $(call venv,$(v))/bin/python -m pytest -q || status=1;) exit $$status
 
-bench: $(STAMP)
+bench: $(VENV)/.installed
 	$(PY) scripts/bench.py
 
-extension: $(STAMP)
+extension: $(VENV)/.installed
 	$(PY) scripts/build_extension.py
 
 clean:
-	rm -rf $(VENV) build dist *.egg-info
+	rm -rf $(VENV) .venv313 build dist *.egg-info

@@ -216,7 +216,7 @@ def test_las_laz_written_by_laspy(tmp_path, ext):
 def test_text_whitespace_no_header(tmp_path):
     pts = RNG.normal(size=(100, 3))
     p = tmp_path / "c.xyz"
-    p.write_text("\n".join(f"{a!r}\t{b!r}   {c!r}" for a, b, c in pts) + "\n")
+    p.write_text("\n".join(f"{float(a)!r}\t{float(b)!r}   {float(c)!r}" for a, b, c in pts) + "\n")
     xyz, fields = read_text(p)
     np.testing.assert_array_equal(xyz, pts)
     assert fields == {}

@@ -58,7 +58,7 @@ def test_folder_convention_aliases_and_skipped(tmp_path):
     write_ply(tmp_path / "column_1.ply", box([5, 4, 0], [6, 5, 5]), binary=False)
     np.save(tmp_path / "pier_cap_1.npy", box([4, 2, 4.5], [7, 8, 5]))
     (tmp_path / "beam_G1.xyz").write_text(
-        "\n".join(" ".join(repr(v) for v in r) for r in box([0, 1, 4.4], [30, 1.5, 5])) + "\n")
+        "\n".join(" ".join(repr(float(v)) for v in r) for r in box([0, 1, 4.4], [30, 1.5, 5])) + "\n")
     write_las(tmp_path / "girder_2.laz", box([0, 3, 4.4], [30, 3.5, 5]), np.zeros(400))
     write_ply(tmp_path / "abutment_1.ply", box([-1, 0, 0], [0, 10, 5], 123))
     write_ply(tmp_path / "parapet_x.ply", box([0, 0, 5.5], [30, 0.3, 6], 50))
@@ -261,7 +261,7 @@ def test_labelled_text_cloud_with_label_names_needs_no_mapping(tmp_path):
     xyz, cls, _ = _three_pier_cloud()
     names = np.array(["x", "Slab", "pier", "x", "x", "x", "x", "abutment"])[cls]
     p = tmp_path / "cloud.txt"
-    p.write_text("x y z label\n" + "\n".join(f"{a!r} {b!r} {c!r} {n}"
+    p.write_text("x y z label\n" + "\n".join(f"{float(a)!r} {float(b)!r} {float(c)!r} {n}"
                                             for (a, b, c), n in zip(xyz, names)) + "\n")
     cs = load_clusters(p, gap=1.0)
     assert [c.name for c in cs] == ["slab_1", "pier_1", "pier_2", "pier_3"]

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -11,6 +10,7 @@ import numpy as np
 from ..errors import InputError
 from ..files import atomic_target
 from . import read_file_bytes
+from .tokens import leading_floats
 
 _PLY_TYPES = {
     np.dtype("float64"): "double", np.dtype("float32"): "float",
@@ -256,9 +256,7 @@ class _AsciiBody:
         self.where = where
         self.header_lines = data[:start].count(b"\n")
         self.text = data[start:].decode("latin-1")
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", DeprecationWarning)
-            self.vals = np.fromstring(self.text, dtype=np.float64, sep=" ")
+        self.vals, _ = leading_floats(self.text)      # stops at a bad token: see _ascii_problem
         self.data = self.vals
         self.pos = 0
 

@@ -4,20 +4,20 @@ One point per line, values separated by whitespace, commas or semicolons (a semi
 may use decimal commas).  An optional header line names the columns (``x y z intensity``,
 CloudCompare's ``//X,Y,Z,R,G,B``); the coordinates are the columns named x, y, z, else the first
 three columns.  A PTS file may start with a point-count line (and Leica PTS files repeat one before
-every scan).  Parsing is vectorised (``np.fromstring`` over the whole text, about 0.3 s per million
+every scan).  Parsing is vectorised (:func:`.tokens.leading_floats` over the whole text, about 0.3 s per million
 lines on this machine); a line that does not parse is reported with its line number.
 """
 
 from __future__ import annotations
 
 import re
-import warnings
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
 from . import read_file_bytes
+from .tokens import leading_floats
 
 _NUM = re.compile(r"^[+-]?(?:\d+\.?\d*(?:[eE][+-]?\d+)?|\.\d+(?:[eE][+-]?\d+)?|nan|inf|infinity)$",
                   re.IGNORECASE)
@@ -105,12 +105,10 @@ def read_text(path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
 
     numeric = all(_is_num(t) for t in first_line.split())
     if numeric:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            vals = np.fromstring(body, dtype=np.float64, sep=" ")
+        vals, complete = leading_floats(body)
         lines = body.split("\n")
         n_lines = len(lines) - lines.count("") - lines.count("\r")
-        if not caught and vals.size == n_lines * ncols:
+        if complete and vals.size == n_lines * ncols:
             table = vals.reshape(n_lines, ncols)
             cols = [table[:, j] for j in range(ncols)]
         else:
