@@ -10,12 +10,17 @@ Steps:
 2. build the core (``bridgetwin_core``) as its own pure-Python wheel, so that ``import
    bridgetwin_core`` works the same way in the installed extension, in ``blender -b`` scripts and in
    pytest;
-3. download (``pip download --only-binary=:all: --python-version 3.11 --platform ...
-   --no-deps``) the wheels of the run-time dependencies Blender does not bundle, at the versions
-   installed in this environment (which are the pinned ones), into a cache folder
-   (``build/wheels/<platform>/`` by default: a second build needs no network);
+3. download (``pip download --only-binary=:all: --python-version X.Y --platform ... --no-deps``)
+   the wheels of the run-time dependencies Blender does not bundle, for every Python in
+   :data:`PYTHON_VERSIONS` (3.11: Blender 4.2 LTS to 5.0; 3.13: Blender 5.1 to 5.3), at the
+   versions installed in this environment (which are the pinned ones), into a cache folder
+   (``build/wheels/<platform>/cp<XY>/``, pure-Python wheels once in ``build/wheels/any/``: a
+   second build needs no network);
 4. write the wheel list and the platforms into the staged manifest and run Blender's extension
    CLI (``blender_ext.py build --split-platforms`` then ``validate`` on every zip).
+
+One zip per platform carries the wheels of both Pythons (a pure-Python wheel only once); Blender
+reads the Python versions from the wheel tags and unpacks only the wheels of its own Python.
 
 numpy is not shipped: Blender bundles it.  matplotlib is not shipped either: the add-on and the
 batch script do not need it (the evaluation report falls back to text without its histogram).
@@ -39,7 +44,8 @@ import zipfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-PYTHON_VERSION = "3.11"          # Blender 4.2 - 5.0
+#: The Pythons of the supported Blenders: 3.11 (Blender 4.2 LTS to 5.0), 3.13 (5.1 to 5.3).
+PYTHON_VERSIONS = ("3.11", "3.13")
 
 #: Run-time dependencies of the core that the add-on needs inside Blender (their own
 #: dependencies are added from the installed metadata).
@@ -68,8 +74,20 @@ def _norm(name: str) -> str:
     return re.sub(r"[-_.]+", "-", name).lower()
 
 
-def runtime_requirements(roots=RUNTIME_ROOTS) -> dict[str, str]:
-    """{distribution name: installed version} for ``roots`` and their dependencies, minus numpy."""
+def _marker_holds(marker: str, python_version: str) -> bool:
+    """Whether a requirement's environment marker holds under ``python_version`` (extras off)."""
+    try:
+        from packaging.markers import Marker
+    except ImportError:  # pragma: no cover - pip always vendors it
+        from pip._vendor.packaging.markers import Marker
+    env = {"python_version": python_version, "python_full_version": f"{python_version}.0",
+           "extra": ""}
+    return Marker(marker).evaluate(env)
+
+
+def runtime_requirements(roots=RUNTIME_ROOTS, python_version: str = PYTHON_VERSIONS[0]) -> dict[str, str]:
+    """{distribution name: installed version} for ``roots`` and the dependencies they have under
+    ``python_version``, minus what Blender bundles (numpy)."""
     found: dict[str, str] = {}
     todo = list(roots)
     while todo:
@@ -83,18 +101,8 @@ def runtime_requirements(roots=RUNTIME_ROOTS) -> dict[str, str]:
                              f"(run `make install` first)") from exc
         found[name] = dist.version
         for req in dist.requires or []:
-            if ";" in req and "extra" in req.split(";", 1)[1]:
-                continue                      # optional extras
-            if ";" in req:
-                marker = req.split(";", 1)[1]
-                if "python_version" in marker and "<" in marker and "3.1" in marker:
-                    # e.g. `typing-extensions; python_version < "3.10"`: evaluate properly
-                    try:
-                        from packaging.markers import Marker
-                        if not Marker(marker).evaluate({"python_version": PYTHON_VERSION}):
-                            continue
-                    except ImportError:
-                        pass
+            if ";" in req and not _marker_holds(req.split(";", 1)[1], python_version):
+                continue                      # optional extras, other Pythons
             todo.append(re.split(r"[\s;<>=!~\[(]", req.strip(), maxsplit=1)[0])
     return dict(sorted(found.items()))
 
@@ -104,30 +112,50 @@ def _wheel_matches(path: Path, name: str, version: str) -> bool:
     return len(parts) >= 5 and _norm(parts[0]) == name and parts[1] == version
 
 
-def download_wheels(platform: str, reqs: dict[str, str], cache: Path, *, log=print) -> list[Path]:
-    """The wheels of ``reqs`` for one Blender platform, from ``cache`` or PyPI."""
-    folder = cache / platform
-    folder.mkdir(parents=True, exist_ok=True)
+def is_pure(wheel: Path) -> bool:
+    """A wheel for every Python and platform (``py3-none-any``)."""
+    parts = wheel.name[:-4].split("-")
+    return parts[-2:] == ["none", "any"]
+
+
+def _cached(folders: list[Path], name: str, version: str) -> list[Path]:
+    return [p for f in folders for p in sorted(f.glob("*.whl")) if _wheel_matches(p, name, version)]
+
+
+def download_wheels(platform: str, python_version: str, reqs: dict[str, str], cache: Path, *,
+                    log=print) -> list[Path]:
+    """The wheels of ``reqs`` for one Blender platform and Python, from ``cache`` or PyPI.
+
+    The cache is keyed by platform and Python (``<cache>/<platform>/cp<XY>/``); a pure-Python wheel
+    moves to ``<cache>/any/`` so that every platform and Python share one copy."""
+    folder = cache / platform / f"cp{python_version.replace('.', '')}"
+    shared = cache / "any"
+    for f in (folder, shared):
+        f.mkdir(parents=True, exist_ok=True)
     wheels: list[Path] = []
     for name, version in reqs.items():
-        have = [p for p in folder.glob("*.whl") if _wheel_matches(p, name, version)]
+        have = _cached([shared, folder], name, version)
         if not have:
             cmd = [sys.executable, "-m", "pip", "download", "--quiet", "--disable-pip-version-check",
-                   "--only-binary=:all:", "--no-deps", "--python-version", PYTHON_VERSION,
+                   "--only-binary=:all:", "--no-deps", "--python-version", python_version,
                    "--implementation", "cp", "--dest", str(folder)]
             for tag in PLATFORM_TAGS[platform]:
                 cmd += ["--platform", tag]
             cmd.append(f"{name}=={version}")
-            log(f"  downloading {name}=={version} for {platform}")
+            log(f"  downloading {name}=={version} for {platform}, Python {python_version}")
             res = subprocess.run(cmd, capture_output=True, text=True)
             if res.returncode != 0:
                 tail = (res.stderr or res.stdout).strip().splitlines()[-3:]
-                raise BuildError(f"cannot download {name}=={version} for {platform}: "
-                                 + " / ".join(tail))
-            have = [p for p in folder.glob("*.whl") if _wheel_matches(p, name, version)]
+                raise BuildError(f"cannot download {name}=={version} for {platform}, Python "
+                                 f"{python_version}: " + " / ".join(tail))
+            for p in _cached([folder], name, version):
+                if is_pure(p):
+                    p.replace(shared / p.name)
+            have = _cached([shared, folder], name, version)
             if not have:
-                raise BuildError(f"pip downloaded no wheel of {name}=={version} for {platform}")
-        wheels.append(sorted(have)[-1])
+                raise BuildError(f"pip downloaded no wheel of {name}=={version} for {platform}, "
+                                 f"Python {python_version}")
+        wheels.append(have[-1])
     return wheels
 
 
@@ -220,8 +248,9 @@ def _run_cli(args: list[str], *, log=print) -> str:
 
 
 def build(platforms: list[str] | None = None, *, dist: Path | None = None,
-          cache: Path | None = None, log=print) -> list[Path]:
-    """Build the extension zip(s); returns their paths (one per platform)."""
+          cache: Path | None = None, python_versions=PYTHON_VERSIONS, log=print) -> list[Path]:
+    """Build the extension zip(s); returns their paths (one per platform, each with the wheels of
+    every Python in ``python_versions``)."""
     manifest = tomllib.loads((REPO / "blender_manifest.toml").read_text())
     platforms = list(platforms or manifest["platforms"])
     unknown = [p for p in platforms if p not in PLATFORM_TAGS]
@@ -231,11 +260,13 @@ def build(platforms: list[str] | None = None, *, dist: Path | None = None,
     cache = Path(cache or REPO / "build" / "wheels")
     staging = REPO / "build" / "extension" / manifest["id"]
 
-    reqs = runtime_requirements()
-    log(f"run-time dependencies: {', '.join(f'{k}=={v}' for k, v in reqs.items())}")
     wheels = [build_core_wheel(REPO / "build" / "core-wheel")]
-    for platform in platforms:
-        wheels += download_wheels(platform, reqs, cache, log=log)
+    for py in python_versions:
+        reqs = runtime_requirements(python_version=py)
+        log(f"run-time dependencies (Python {py}): "
+            + ", ".join(f"{k}=={v}" for k, v in reqs.items()))
+        for platform in platforms:
+            wheels += download_wheels(platform, py, reqs, cache, log=log)
     stage(platforms, wheels, staging)
     _run_cli(["validate", str(staging)], log=log)
 
@@ -262,12 +293,16 @@ def main(argv=None) -> int:
     ap.add_argument("--platform", action="append", choices=sorted(PLATFORM_TAGS),
                     help="build only this platform (repeatable; default: every platform in the "
                          "manifest)")
+    ap.add_argument("--python", action="append", dest="pythons", metavar="X.Y",
+                    help=f"ship wheels for this Python only (repeatable; default: "
+                         f"{' '.join(PYTHON_VERSIONS)})")
     ap.add_argument("--dist", type=Path, default=REPO / "dist", help="output folder (dist/)")
     ap.add_argument("--cache", type=Path, default=REPO / "build" / "wheels",
                     help="wheel download cache (build/wheels/)")
     args = ap.parse_args(argv)
     try:
-        build(args.platform, dist=args.dist, cache=args.cache)
+        build(args.platform, dist=args.dist, cache=args.cache,
+              python_versions=tuple(args.pythons or PYTHON_VERSIONS))
     except BuildError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1

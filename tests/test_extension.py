@@ -1,8 +1,10 @@
 """The extension build (scripts/build_extension.py) and the built zip installing in Blender.
 
-The full build downloads the dependency wheels from PyPI into build/wheels/ (a cache: later runs
-need no network); without network the test is skipped with the reason.  Installing runs in a
-subprocess so that it gets a clean Blender of its own.
+The full build downloads the dependency wheels of both Pythons from PyPI into build/wheels/ (a
+cache: later runs need no network); without network the test is skipped with the reason.
+Installing runs in a subprocess so that it gets a clean Blender of its own: the bpy of the Python
+running the suite (bpy 5.0.1 under 3.11, bpy 5.2 under 3.13), so `make test` installs the same
+zip in both.
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ def test_manifest_has_the_required_fields():
     assert m["schema_version"] == "1.0.0"
     assert m["id"] == "bridgetwin" and m["type"] == "add-on"
     assert m["blender_version_min"] == "4.2.0"
+    assert "blender_version_max" not in m         # 4.2 LTS to 5.3 (and the Pythons of the wheels)
     assert m["license"] == ["SPDX:GPL-3.0-or-later"]
     assert set(m["platforms"]) == {"linux-x64", "windows-x64", "macos-arm64", "macos-x64"}
     assert m["permissions"]["files"]
@@ -48,6 +51,9 @@ def test_runtime_requirements_are_the_installed_versions_without_numpy():
         assert reqs[name] == version(name)
     assert "numpy" not in reqs and "bpy" not in reqs and "matplotlib" not in reqs
     assert "lark" in reqs                         # a dependency of ifcopenshell, found transitively
+    assert build_extension.PYTHON_VERSIONS == ("3.11", "3.13")
+    for py in build_extension.PYTHON_VERSIONS:    # the same pins under both (numpy aside)
+        assert build_extension.runtime_requirements(python_version=py) == reqs
 
 
 def test_core_wheel_is_importable_with_its_data(tmp_path):
@@ -92,6 +98,7 @@ INSTALL_CHECK = r"""
 import json, os, sys, tempfile
 os.environ["BLENDER_USER_RESOURCES"] = sys.argv[2]
 import bpy
+print("bpy", bpy.app.version_string, sys.version_info[:2], file=sys.stderr)
 bpy.ops.extensions.package_install_files(filepath=sys.argv[1], repo="user_default",
                                          enable_on_install=True)
 import bridgetwin_core
@@ -99,6 +106,8 @@ from bridgetwin_core.catalogue import load_catalogue
 bpy.ops.wm.read_homefile(use_empty=True)
 bpy.ops.bridgetwin.import_clusters(directory=sys.argv[3])
 print(json.dumps({
+    "bpy": list(bpy.app.version[:2]),
+    "python": list(sys.version_info[:2]),
     "addons": [a for a in bpy.context.preferences.addons.keys() if "bridgetwin" in a],
     "core": bridgetwin_core.__file__,
     "ext_dir": bpy.utils.user_resource('EXTENSIONS'),
@@ -124,9 +133,16 @@ def test_built_extension_installs_and_enables(tmp_path):
     for w in manifest["wheels"]:
         assert w[2:] in names, w
     wheel_names = " ".join(manifest["wheels"])
-    for dep in ("bridgetwin-0.1.0-py3-none-any", "scipy-", "shapely-", "ifcopenshell-", "laspy-",
-                "pykdtree-"):
+    for dep in ("bridgetwin-0.1.0-py3-none-any", "laspy-", "lark-"):
         assert dep in wheel_names
+    # one zip for Blender 4.2 LTS to 5.3: the compiled wheels for Python 3.11 and 3.13 ...
+    for dep in ("scipy-", "shapely-", "ifcopenshell-", "pykdtree-", "lazrs-", "pye57-"):
+        tags = sorted(w.split("-")[-3] for w in manifest["wheels"] if f"/{dep}" in w)
+        assert tags == (["py311", "py313"] if dep == "ifcopenshell-" else ["cp311", "cp313"]), dep
+    # ... and every pure-Python wheel once
+    pure = [w for w in manifest["wheels"] if w.endswith("-none-any.whl")]
+    projects = [w.split("/")[-1].split("-")[0] for w in pure]
+    assert len(projects) == len(set(projects)) and len(pure) >= 8
     # Blender bundles numpy; numba (60 MB) is left out on purpose: the core has numpy loops
     assert "numpy-" not in wheel_names and "numba-" not in wheel_names
 
@@ -142,6 +158,12 @@ def test_built_extension_installs_and_enables(tmp_path):
                          timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
     info = json.loads(res.stdout.strip().splitlines()[-1])
+    # the bpy of this Python: 5.0 under 3.11 (Blender 4.2-5.0), 5.2+ under 3.13 (Blender 5.1-5.3)
+    assert info["python"] == list(sys.version_info[:2])
+    if sys.version_info[:2] == (3, 11):
+        assert info["bpy"] == [5, 0]
+    else:
+        assert info["bpy"] >= [5, 1]
     assert info["addons"] == ["bl_ext.user_default.bridgetwin"]
     # the core comes from the extension's own wheel, not from this checkout
     assert info["core"].startswith(info["ext_dir"]) 
