@@ -12,6 +12,7 @@ User errors (``BridgeTwinError``) and unexpected exceptions reach the user throu
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 import threading
@@ -24,7 +25,7 @@ import numpy as np
 from bpy.props import BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
-from . import meshes, points
+from . import meshes, model_store, points
 from . import scene as sc
 
 
@@ -72,12 +73,22 @@ def _params_key(params: dict) -> tuple:
     return tuple(sorted(params.items()))
 
 
+def _stored_key(cs, params: dict) -> str:
+    return json.dumps({"params": sorted(params.items()), "clusters": model_store.fingerprint(cs)})
+
+
 def cached_model(scene, params: dict):
-    """The scene's fitted model if it was fitted with ``params`` from the current clusters."""
+    """The scene's fitted model if it was fitted with ``params`` from the current clusters: the
+    one in memory, else the one saved in the .blend."""
     entry = sc.cache(scene)
     cs = sc.clusters_from_scene(scene)          # drops the model when the clusters changed
     model = entry.get("model")
     if model is not None and entry.get("params") == _params_key(params) and entry.get("clusters") is cs:
+        return cs, model
+    stored = scene.get(sc.S_MODEL)
+    if stored and scene.get(sc.S_MODEL_KEY) == _stored_key(cs, params):
+        model = model_store.decode(str(stored))
+        entry.update(clusters=cs, model=model, params=_params_key(params))
         return cs, model
     return cs, None
 
@@ -93,10 +104,13 @@ def fit_model(scene, params: dict, progress=None):
 
 
 def store_model(scene, cs, model, params) -> None:
+    """Keep the model in memory and in the scene (saved with the .blend)."""
     entry = sc.cache(scene)
     entry["clusters"] = cs
     entry["model"] = model
     entry["params"] = _params_key(params)
+    scene[sc.S_MODEL] = model_store.encode(model)
+    scene[sc.S_MODEL_KEY] = _stored_key(cs, params)
 
 
 def build_model(context, model) -> list:
@@ -190,7 +204,12 @@ class BRIDGETWIN_OT_import_clusters(bpy.types.Operator, ImportHelper):
             scene.collection.children.link(coll)
             for i, cluster in enumerate(cs.clusters):
                 points.cluster_object(cluster, i, coll)
-            sc.cache(scene)["clusters"] = cs
+            for key in (sc.S_MODEL, sc.S_MODEL_KEY):
+                if key in scene:
+                    del scene[key]
+            # fit from what the scene holds (and a reopened file gives back), not the loader's
+            # arrays: the two paths cannot differ
+            sc.clusters_from_scene(scene)
             dt = time.perf_counter() - t0
         except Exception as exc:  # noqa: BLE001 - reported to the user
             return _fail(self, exc)

@@ -122,16 +122,13 @@ def points_node_group():
 
 
 def points_mesh(name: str, points: np.ndarray):
-    """A vertex-only mesh with ``points`` (float64, local) as float32 positions + residual."""
+    """A vertex-only mesh with ``points`` (float64, local) as float32 positions (what Blender
+    draws) and their exact float64 values (what the fitters read back, see scene.object_points)."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     mesh = bpy.data.meshes.new(name)
     mesh.vertices.add(len(pts))
-    p32 = np.ascontiguousarray(pts, dtype=np.float32)
-    mesh.attributes["position"].data.foreach_set("vector", p32.reshape(-1))
-    residual = (pts - p32).astype(np.float32)
-    if np.any(residual):
-        res = mesh.attributes.new(sc.RESIDUAL_ATTR, 'FLOAT_VECTOR', 'POINT')
-        res.data.foreach_set("vector", _f32(residual))
+    mesh.attributes["position"].data.foreach_set("vector", _f32(pts))
+    sc.set_exact_points(mesh, pts)
     mesh.update()
     return mesh
 

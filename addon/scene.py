@@ -1,11 +1,14 @@
 """Scene-level state of the add-on: settings, the origin shift, the in-memory model cache.
 
 The cluster objects carry everything needed to rebuild the :class:`ClusterSet` (label, name, source
-and index as custom properties, positions as float32 vertices plus a float32 residual attribute
-so that the float64 local coordinates come back to ~1e-15 m after a save and reload); the scene
-carries the origin shift (``global = local + origin``) and the input path.  The fitted
-:class:`BridgeModel` of a scene stays in memory (:data:`_CACHE`, keyed by the scene's session id)
-so that Export IFC writes exactly what Run Twinning fitted and nothing is fitted twice.
+and index as custom properties; positions as float32 vertices for display plus the exact float64
+bits in three INT32_2D point attributes, so that a saved and reopened scene gives back the loader's
+values bit for bit: the fitters are not continuous at 1e-14 m); the scene carries the origin shift
+(``global = local + origin``) and the input path.  The fitted :class:`BridgeModel` of a scene stays
+in memory (:data:`_CACHE`, keyed by the scene's session id) and is saved with the scene
+(:data:`S_MODEL`, with the fingerprint of the clusters and the parameters it was fitted from), so
+that Export IFC writes exactly what Run Twinning fitted, also after reopening the file, and nothing
+is fitted twice.
 """
 
 from __future__ import annotations
@@ -28,8 +31,11 @@ S_ORIGIN = "bt_origin"          # on the scene: [x, y, z] float64
 S_SOURCE = "bt_input"           # on the scene: the input that was imported
 S_UNITS = "bt_units"
 S_C2C = "bt_c2c_stats"          # on the scene: C2C statistics for the panel
+S_MODEL = "bt_model"            # on the scene: the fitted model (model_store.encode)
+S_MODEL_KEY = "bt_model_key"    # on the scene: {"params": ..., "clusters": fingerprint} of it
 
-RESIDUAL_ATTR = "bt_residual"   # float64 position - float32 position, as float32
+#: The float64 bits of x, y and z (local metres) as int32 pairs, one attribute per axis.
+EXACT_ATTRS = ("bt_x64", "bt_y64", "bt_z64")
 DISPLAY_ATTR = "bt_display"     # the colour the points are shown in (label or C2C)
 LABEL_COLOR_ATTR = "bt_label_color"
 C2C_ATTR = "bt_c2c"             # real -> model distance per point (m)
@@ -154,18 +160,45 @@ def scene_origin(scene) -> np.ndarray:
     return np.asarray(scene.get(S_ORIGIN, (0.0, 0.0, 0.0)), dtype=np.float64).reshape(3)
 
 
+def set_exact_points(mesh, points: np.ndarray) -> None:
+    """Store (N, 3) float64 ``points`` exactly beside the mesh's float32 positions."""
+    bits = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3).view(np.int32)  # (N, 6)
+    for axis, name in enumerate(EXACT_ATTRS):
+        attr = mesh.attributes.get(name)
+        if attr is None or attr.data_type != 'INT32_2D' or attr.domain != 'POINT':
+            if attr is not None:
+                mesh.attributes.remove(attr)
+            attr = mesh.attributes.new(name, 'INT32_2D', 'POINT')
+        attr.data.foreach_set("value", np.ascontiguousarray(bits[:, 2 * axis:2 * axis + 2]).ravel())
+
+
+def _exact_points(mesh, n: int) -> np.ndarray | None:
+    """The stored float64 points (N, 3), or None when the mesh has none."""
+    bits = np.empty((n, 6), dtype=np.int32)
+    for axis, name in enumerate(EXACT_ATTRS):
+        attr = mesh.attributes.get(name)
+        if attr is None or attr.data_type != 'INT32_2D' or attr.domain != 'POINT':
+            return None
+        pair = np.empty(2 * n, dtype=np.int32)
+        attr.data.foreach_get("value", pair)
+        bits[:, 2 * axis:2 * axis + 2] = pair.reshape(n, 2)
+    return bits.view(np.float64)
+
+
 def object_points(obj) -> np.ndarray:
-    """The object's points as float64 local bridge coordinates (N, 3)."""
+    """The object's points as float64 local bridge coordinates (N, 3): the exact stored values,
+    except for points the user moved in Edit Mode (their float32 position then)."""
     mesh = obj.data
     n = len(mesh.vertices)
     pos = np.empty(n * 3, dtype=np.float32)
     mesh.attributes["position"].data.foreach_get("vector", pos)
-    pts = pos.reshape(n, 3).astype(np.float64)
-    res = mesh.attributes.get(RESIDUAL_ATTR)
-    if res is not None and res.data_type == 'FLOAT_VECTOR' and res.domain == 'POINT':
-        r = np.empty(n * 3, dtype=np.float32)
-        res.data.foreach_get("vector", r)
-        pts += r.reshape(n, 3)
+    pos = pos.reshape(n, 3)
+    pts = _exact_points(mesh, n)
+    if pts is None:
+        pts = pos.astype(np.float64)
+    else:
+        moved = np.any(pts.astype(np.float32) != pos, axis=1)
+        pts[moved] = pos[moved]
     m = np.array(obj.matrix_world, dtype=np.float64)
     if not np.allclose(m, np.eye(4)):
         pts = pts @ m[:3, :3].T + m[:3, 3]
@@ -200,7 +233,7 @@ def _same_clusters(cached, clusters) -> bool:
     for a, b in zip(cached.clusters, clusters):
         if a.name != b.name or a.label != b.label or a.n_points != b.n_points:
             return False
-        if not np.allclose(a.points, b.points, rtol=0, atol=1e-6):
+        if not np.array_equal(a.points, b.points):
             return False
     return True
 

@@ -156,8 +156,8 @@ def test_import_makes_one_coloured_object_per_cluster(fresh, mini, mini_clusters
     scene_mod = _addon_module("scene")
     for obj, cluster in zip(objs, cs.clusters):
         assert len(obj.data.vertices) == cluster.n_points
-        # float32 vertices + residual give back the float64 local coordinates
-        np.testing.assert_allclose(scene_mod.object_points(obj), cluster.points, rtol=0, atol=1e-9)
+        # the stored float64 bits give back the loader's local coordinates exactly
+        np.testing.assert_array_equal(scene_mod.object_points(obj), cluster.points)
         pos = np.empty(cluster.n_points * 3, dtype=np.float32)
         obj.data.attributes["position"].data.foreach_get("vector", pos)
         np.testing.assert_allclose(pos.reshape(-1, 3), cluster.points, rtol=0, atol=1e-3)
@@ -343,7 +343,7 @@ def _ifc_products(path):
     import ifcopenshell
     f = ifcopenshell.open(str(path))
     rows = sorted((e.GlobalId, e.is_a(), e.Name or "") for e in f.by_type("IfcElement"))
-    depths = sorted(round(s.Depth, 6) for s in f.by_type("IfcExtrudedAreaSolid"))
+    depths = sorted(s.Depth for s in f.by_type("IfcExtrudedAreaSolid"))
     return f.schema, rows, depths
 
 
@@ -367,20 +367,107 @@ def test_export_ifc_matches_the_command_line(fresh, mini, tmp_path):
     assert _ifc_products(ifc4)[0] == "IFC4"
 
 
-def test_saved_file_refits_to_the_same_ifc(fresh, mini, tmp_path):
+def _ifc_data(path) -> str:
+    """The DATA section of an IFC file (the header holds the time it was written)."""
+    text = Path(path).read_text()
+    return text[text.index("DATA;"):]
+
+
+def _ifc_points(path) -> np.ndarray:
+    import ifcopenshell
+    f = ifcopenshell.open(str(path))
+    return np.array([p.Coordinates + (0.0,) * (3 - len(p.Coordinates))
+                     for p in f.by_type("IfcCartesianPoint")])
+
+
+def test_saved_file_exports_the_same_ifc_without_refitting(fresh, mini, mini_clusters, tmp_path,
+                                                           monkeypatch):
+    import bridgetwin_core.fit as fit
+    calls = []
+    real = fit.twin
+    monkeypatch.setattr(fit, "twin", lambda *a, **k: calls.append(1) or real(*a, **k))
     _imported(fresh, mini)
     bpy.ops.bridgetwin.run_twinning()
+    assert len(calls) == 1
     first = tmp_path / "first.ifc"
     bpy.ops.bridgetwin.export_ifc(filepath=str(first))
     blend = tmp_path / "mini.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(blend))
     bpy.ops.wm.open_mainfile(filepath=str(blend))        # the in-memory model is gone
+    scene = bpy.context.scene
+    # the clusters come back bit for bit as the loader read them
+    cs = _addon_module("scene").clusters_from_scene(scene)
+    for got, want in zip(cs.clusters, mini_clusters.clusters, strict=True):
+        np.testing.assert_array_equal(got.points, want.points)
     again = tmp_path / "again.ifc"
-    bpy.ops.bridgetwin.export_ifc(filepath=str(again))   # refits from the saved clusters
-    _, rows1, depths1 = _ifc_products(first)
-    _, rows2, depths2 = _ifc_products(again)
-    assert rows1 == rows2
-    np.testing.assert_allclose(depths1, depths2, atol=1e-6)
+    bpy.ops.bridgetwin.export_ifc(filepath=str(again))   # the model saved in the .blend
+    assert len(calls) == 1, "Export IFC refitted after reopening"
+    assert _ifc_data(again) == _ifc_data(first)
+    # without the saved model it refits, from the same float64 values as right after the import
+    del scene["bt_model"]
+    _addon_module("scene").clear_cache()
+    refit = tmp_path / "refit.ifc"
+    bpy.ops.bridgetwin.export_ifc(filepath=str(refit))
+    assert len(calls) == 2
+    assert _ifc_products(refit)[1:] == _ifc_products(first)[1:]
+    np.testing.assert_array_equal(_ifc_points(refit), _ifc_points(first))
+
+
+def _assert_same(a, b, where="model"):
+    """``a`` and ``b`` equal field by field, arrays and floats bit for bit."""
+    import dataclasses
+    assert type(a) is type(b), where
+    if dataclasses.is_dataclass(a):
+        for f in dataclasses.fields(a):
+            _assert_same(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}")
+    elif isinstance(a, np.ndarray):
+        assert a.dtype == b.dtype and a.shape == b.shape, where
+        assert a.tobytes() == b.tobytes(), where
+    elif isinstance(a, dict):
+        assert list(a) == list(b), where
+        for k in a:
+            _assert_same(a[k], b[k], f"{where}[{k!r}]")
+    elif isinstance(a, (list, tuple)):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_same(x, y, f"{where}[{i}]")
+    elif isinstance(a, float) and a != a:
+        assert b != b, where
+    else:
+        assert a == b, where
+
+
+def test_model_store_round_trips_any_model_fields(addon, mini_model, monkeypatch):
+    import dataclasses
+    import bridgetwin_core.model as model_mod
+    store = _addon_module("model_store")
+    back = store.decode(store.encode(mini_model))
+    _assert_same(back, mini_model)
+    assert back.elements and back.elements[0].solids[0].sweep.shape == (3,)
+    # a field added to the model later (an alignment, say) needs no change in the store
+    @dataclasses.dataclass
+    class Alignment:
+        kind: str
+        coefficients: np.ndarray
+        stations: tuple = (0.0, 1.0)
+
+    @dataclasses.dataclass
+    class ModelWithAlignment(model_mod.BridgeModel):
+        alignment: Alignment | None = None
+        extra: dict = dataclasses.field(default_factory=dict)
+
+    for cls in (Alignment, ModelWithAlignment):
+        cls.__module__, cls.__qualname__ = model_mod.__name__, cls.__name__
+        monkeypatch.setattr(model_mod, cls.__name__, cls, raising=False)
+    grown = ModelWithAlignment(elements=mini_model.elements, origin=mini_model.origin,
+                               alignment=Alignment("poly2", np.array([0.1, 1 / 3, np.pi])),
+                               extra={"n": np.int64(3), "nan": float("nan"), 1: "int key"})
+    back = store.decode(store.encode(grown))
+    _assert_same(back, grown)
+    assert isinstance(back.alignment, Alignment) and back.alignment.stations == (0.0, 1.0)
+    # only the core's own dataclasses are rebuilt from a file
+    with pytest.raises(ValueError, match="not a bridgetwin_core class"):
+        store._class("os:system")
 
 
 def test_twin_job_runs_in_a_thread_and_cancels(addon, mini_clusters):
