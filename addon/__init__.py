@@ -7,9 +7,9 @@ own wheel in the extension); this package only holds the Blender side: operators
 
 from __future__ import annotations
 
-from . import operators, panel, preferences, scene
+from . import legend, operators, panel, preferences, scene
 
-_modules = (scene, preferences, operators, panel)
+_modules = (scene, preferences, operators, panel, legend)
 
 
 def register():

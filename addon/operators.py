@@ -25,7 +25,7 @@ import numpy as np
 from bpy.props import BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
 
-from . import meshes, model_store, points
+from . import legend, meshes, model_store, points
 from . import scene as sc
 
 
@@ -120,6 +120,7 @@ def build_model(context, model) -> list:
     if old is not None:
         meshes.remove_collection(old)
     sc.settings(scene).show_slices = False
+    sc.settings(scene).c2c_shown = False
     if sc.S_C2C in scene:
         del scene[sc.S_C2C]
     _, objs = meshes.build_model_objects(model, scene, _bridge_name(scene))
@@ -427,8 +428,11 @@ class BRIDGETWIN_OT_show_slices(bpy.types.Operator):
 # ------------------------------------------------------------------------------------------------
 
 def c2c_statistics(distances: dict[str, np.ndarray], model_to_real: np.ndarray) -> dict:
-    """The figures the panel shows: both directions (distance_stats with the paper's matched
-    percentages), C2C = the larger mean (paper Eq. 12), Hausdorff, the mean per cluster."""
+    """The figures the panel shows, each named for what it is: real->model exact point-to-mesh
+    distances and model->real nearest-neighbour distances (``distance_stats`` of each: mean,
+    median, p95, p99, points beyond 1 m, the paper's matched percentages), and the mean per
+    cluster.  (``c2c``/``hausdorff`` of ``c2c_pair`` stay in the dict for scripts; the paper's
+    quadric C2C is what ``bridgetwin evaluate`` reports.)"""
     from bridgetwin_core.evaluation import c2c_pair
     real_to_model = np.concatenate(list(distances.values())) if distances else np.zeros(0)
     stats = c2c_pair(model_to_real, real_to_model)
@@ -459,64 +463,80 @@ class BRIDGETWIN_OT_c2c_colour_map(bpy.types.Operator):
                             description="Measure the distances again (off: only recolour with "
                                         "the current range)")
 
+    @staticmethod
+    def _check_range(vmin: float, vmax: float) -> None:
+        if vmax <= vmin:
+            from bridgetwin_core.errors import InputError
+            raise InputError(f"the C2C range is empty ({vmin:g} to {vmax:g} m)",
+                             hint="set Red at above Blue at, or tick Fit to data")
+
+    def _distances(self, s, clusters, elements):
+        """{cluster name: (N,) real->model distances (m)}, the clusters' points, and the whole
+        model's (V, F) when it was built."""
+        from bridgetwin_core.evaluation import MeshDistance, point_to_mesh_distance
+        by_cluster: dict[str, list] = {}
+        for obj in elements:
+            by_cluster.setdefault(str(obj.get(sc.P_CLUSTER, "")), []).append(obj)
+        whole = None                # (V, F) of the whole model and its MeshDistance, once
+        distances: dict[str, np.ndarray] = {}
+        real_points: list[np.ndarray] = []
+        for obj in clusters:
+            name = str(obj.get(sc.P_NAME, obj.name))
+            d = None if self.recompute else points.get_float_attribute(obj.data, sc.C2C_ATTR)
+            pts = sc.object_points(obj)
+            real_points.append(pts)
+            if d is None:
+                own = by_cluster.get(name)
+                if own and not s.c2c_whole_model:
+                    d = point_to_mesh_distance(pts, *meshes.world_triangles(own))
+                else:
+                    if whole is None:
+                        V, F = meshes.world_triangles(elements)
+                        whole = (V, F), MeshDistance(V, F)
+                    d = whole[1].distance(pts)
+                points.set_float_attribute(obj.data, sc.C2C_ATTR, np.asarray(d, dtype=np.float64))
+            distances[name] = np.asarray(d, dtype=np.float64)
+        return distances, real_points, (whole[0] if whole else None)
+
     def execute(self, context):
         try:
             from bridgetwin_core.errors import InputError
-            from bridgetwin_core.evaluation import MeshDistance, colour_ramp, point_to_mesh_distance
+            from bridgetwin_core.evaluation import colour_ramp
             scene = context.scene
             s = sc.settings(scene)
-            vmin, vmax = float(s.c2c_min), float(s.c2c_max)
-            if vmax <= vmin:
-                raise InputError(f"the C2C range is empty ({vmin:g} to {vmax:g} m)",
-                                 hint="set C2C max above C2C min")
+            if not s.c2c_auto_range:
+                self._check_range(float(s.c2c_min), float(s.c2c_max))
             clusters = sc.cluster_objects(scene)
             elements = sc.element_objects(scene)
             if not clusters:
                 raise InputError("the scene has no imported clusters", hint="import clusters first")
             if not elements:
                 raise InputError("there is no fitted model in this scene", hint="run Run Twinning first")
-            by_cluster: dict[str, list] = {}
-            for obj in elements:
-                by_cluster.setdefault(str(obj.get(sc.P_CLUSTER, "")), []).append(obj)
-            whole = None                # (V, F) of the whole model and its MeshDistance, once
-            distances: dict[str, np.ndarray] = {}
-            real_points: list[np.ndarray] = []
-            for obj in clusters:
-                name = str(obj.get(sc.P_NAME, obj.name))
-                d = None if self.recompute else points.get_float_attribute(obj.data, sc.C2C_ATTR)
-                pts = sc.object_points(obj)
-                real_points.append(pts)
-                if d is None:
-                    own = by_cluster.get(name)
-                    if own and not s.c2c_whole_model:
-                        d = point_to_mesh_distance(pts, *meshes.world_triangles(own))
-                    else:
-                        if whole is None:
-                            V, F = meshes.world_triangles(elements)
-                            whole = (V, F), MeshDistance(V, F)
-                        d = whole[1].distance(pts)
-                    d = np.asarray(d, dtype=np.float64)
-                    points.set_float_attribute(obj.data, sc.C2C_ATTR, d)
-                d = np.asarray(d, dtype=np.float64)
+            distances, real_points, triangles = self._distances(s, clusters, elements)
+            if s.c2c_auto_range:
+                sc.set_c2c_range(s, *legend.fitted_range(np.concatenate(list(distances.values()))))
+            vmin, vmax = float(s.c2c_min), float(s.c2c_max)
+            self._check_range(vmin, vmax)
+            for obj, d in zip(clusters, distances.values()):
                 rgb = np.asarray(colour_ramp(d, vmin, vmax), dtype=np.float32)
                 points.set_color_attribute(obj.data, sc.C2C_COLOR_ATTR, rgb)
                 points.show_colors(obj.data, sc.C2C_COLOR_ATTR)
                 obj.data.update()
-                distances[name] = d
-            old = scene.get(sc.S_C2C)
-            if self.recompute or not old or "model_to_real_distances" not in sc.cache(scene):
-                m2r = model_to_real_distances(elements, real_points,
-                                              triangles=whole[0] if whole else None)
-                sc.cache(scene)["model_to_real_distances"] = m2r
-            m2r = sc.cache(scene)["model_to_real_distances"]
-            stats = c2c_statistics(distances, m2r)
+            entry = sc.cache(scene)
+            if self.recompute or not scene.get(sc.S_C2C) or "model_to_real_distances" not in entry:
+                entry["model_to_real_distances"] = model_to_real_distances(
+                    elements, real_points, triangles=triangles)
+            stats = c2c_statistics(distances, entry["model_to_real_distances"])
             stats["range"] = [vmin, vmax]
             scene[sc.S_C2C] = sc.id_props(stats)
+            s.c2c_shown = True
         except Exception as exc:  # noqa: BLE001
             return _fail(self, exc)
-        r2m = stats["real_to_model"]
-        self.report({'INFO'}, f"real->model mean {r2m['mean'] * 100:.2f} cm, C2C "
-                              f"{stats['c2c'] * 100:.2f} cm over {r2m['n']:,} points")
+        r2m, m2r = stats["real_to_model"], stats["model_to_real"]
+        self.report({'INFO'}, f"real->model (exact): mean {r2m['mean'] * 100:.2f} cm, p99 "
+                              f"{r2m['p99'] * 100:.2f} cm over {r2m['n']:,} points; model->real "
+                              f"(nearest): mean {m2r['mean'] * 100:.2f} cm; colours 0 to "
+                              f"{vmax * 100:.1f} cm")
         return {'FINISHED'}
 
 
@@ -531,6 +551,7 @@ class BRIDGETWIN_OT_label_colours(bpy.types.Operator):
         for obj in sc.cluster_objects(context.scene):
             points.show_colors(obj.data, sc.LABEL_COLOR_ATTR)
             obj.data.update()
+        sc.settings(context.scene).c2c_shown = False
         return {'FINISHED'}
 
 
@@ -601,17 +622,12 @@ class BRIDGETWIN_OT_render_c2c(bpy.types.Operator):
     @staticmethod
     def _legend(coll, centre, right, up, width, height, vmin, vmax) -> None:
         """A colour bar with its range in the lower left of the picture (in front of the points)."""
-        from bridgetwin_core.evaluation import colour_ramp
         n = 64
         x0, y0 = -0.46 * width, -0.44 * height
         bar_w, bar_h = 0.3 * width, 0.035 * height
-        xs = x0 + np.linspace(0.0, bar_w, n + 1)
-        quad = np.array([[0, 0], [1, 0], [1, 1], [0, 1]])
-        corners = np.stack([np.column_stack([xs[i + quad[:, 0]], y0 + bar_h * quad[:, 1]])
-                            for i in range(n)])                          # (n, 4, 2)
-        world = centre + corners[..., :1] * right + corners[..., 1:] * up
-        rgb = np.asarray(colour_ramp(np.linspace(vmin, vmax, n), vmin, vmax), dtype=np.float32)
-        rgba = np.repeat(np.column_stack([rgb, np.ones(n, dtype=np.float32)]), 4, axis=0)
+        corners, rgba, _ = legend.bar(x0, y0, bar_w, bar_h, vmin, vmax, n)   # the viewport's bar
+        corners = corners.astype(np.float64)
+        world = centre + corners[:, :1] * right + corners[:, 1:] * up
         mesh = bpy.data.meshes.new("BridgeTwin C2C legend")
         mesh.vertices.add(4 * n)
         mesh.attributes["position"].data.foreach_set("vector", world.reshape(-1, 3).astype(np.float32).ravel())
@@ -626,9 +642,9 @@ class BRIDGETWIN_OT_render_c2c(bpy.types.Operator):
         coll.objects.link(bar)
         from mathutils import Matrix
         rot = Matrix(np.column_stack([right, up, np.cross(right, up)]).tolist()).to_4x4()
-        for text, x, y in ((f"{vmin * 100:.1f} cm", x0, y0 - 0.05 * height),
-                           (f"{vmax * 100:.1f} cm", x0 + bar_w, y0 - 0.05 * height),
-                           ("C2C real -> model", x0, y0 + bar_h + 0.015 * height)):
+        lo, hi = legend.range_texts(vmin, vmax)
+        for text, x, y in ((lo, x0, y0 - 0.05 * height), (hi, x0 + bar_w, y0 - 0.05 * height),
+                           (legend.TITLE, x0, y0 + bar_h + 0.015 * height)):
             curve = bpy.data.curves.new(f"BridgeTwin legend {text}", 'FONT')
             curve.body = text
             curve.size = 0.035 * height
@@ -698,10 +714,10 @@ class BRIDGETWIN_OT_render_c2c(bpy.types.Operator):
             cam.matrix_world = Matrix(m.tolist())
             coll.objects.link(cam)
             scene.camera = cam
-            if sc.S_C2C in scene:                        # a C2C map is shown: say what the colours mean
-                s = sc.settings(scene)
+            span = legend.shown(scene)                   # a C2C map is shown: say what the colours mean
+            if span is not None:
                 self._legend(coll, centre - view * (depth * 0.5), right, up, scale,
-                             scale / aspect, float(s.c2c_min), float(s.c2c_max))
+                             scale / aspect, *span)
             r = scene.render
             r.engine = 'BLENDER_WORKBENCH'
             r.resolution_x, r.resolution_y, r.resolution_percentage = (

@@ -4,7 +4,35 @@ from __future__ import annotations
 
 import bpy
 
+from . import legend
 from . import scene as sc
+
+
+def _cm(metres: float) -> str:
+    return f"{metres * 100:.2f} cm"
+
+
+def stats_lines(stats: dict, shown_range) -> list[str]:
+    """The C2C figures as short lines (the sidebar is narrow), each named for what it measures:
+    real->model exact point-to-mesh distances, model->real nearest-neighbour distances."""
+    r2m, m2r = stats["real_to_model"], stats["model_to_real"]
+    lines = []
+    if shown_range is not None:
+        lo, hi = legend.range_texts(*shown_range)
+        lines.append(f"Colours: {lo[:-3]} to {hi}")
+    lines += ["Real->model (exact):",
+              f"  mean {_cm(r2m['mean'])}",
+              f"  median {_cm(r2m['median'])}",
+              f"  p95 {_cm(r2m['p95'])}",
+              f"  p99 {_cm(r2m['p99'])}",
+              f"  beyond 1 m: {r2m['n_beyond_1m']:,} points",
+              "Model->real (nearest):",
+              f"  mean {_cm(m2r['mean'])}",
+              f"  p99 {_cm(m2r['p99'])}",
+              "Within: real / model"]
+    within, matched = r2m.get("pct_within", {}), m2r.get("pct_within", {})
+    lines += [f"  {key}: {within[key]:.1f} / {matched.get(key, 0.0):.1f} %" for key in within.keys()]
+    return lines
 
 
 class BRIDGETWIN_PT_main(bpy.types.Panel):
@@ -33,7 +61,11 @@ class BRIDGETWIN_PT_main(bpy.types.Panel):
         col = box.column(align=True)
         col.prop(s, "slices")
         col.prop(s, "pier_slices")
-        col.prop(s, "alpha")
+        col.prop(s, "alpha_auto")
+        if s.alpha_auto:
+            col.label(text="Hull alpha: adaptive")
+        else:
+            col.prop(s, "alpha")
         row = box.row()
         row.enabled = n_clusters > 0
         row.operator("bridgetwin.run_twinning", icon='PLAY')
@@ -45,9 +77,12 @@ class BRIDGETWIN_PT_main(bpy.types.Panel):
 
         box = layout.box()
         box.label(text="3. Evaluation", icon='COLOR')
-        row = box.row(align=True)
-        row.prop(s, "c2c_min")
-        row.prop(s, "c2c_max")
+        col = box.column(align=True)
+        col.prop(s, "c2c_auto_range")
+        sub = col.column(align=True)
+        sub.enabled = not s.c2c_auto_range
+        sub.prop(s, "c2c_min")
+        sub.prop(s, "c2c_max")
         box.prop(s, "c2c_whole_model")
         row = box.row(align=True)
         row.enabled = n_elements > 0
@@ -57,17 +92,9 @@ class BRIDGETWIN_PT_main(bpy.types.Panel):
         row.operator("bridgetwin.label_colours", text="", icon='GROUP_VCOL')
         stats = scene.get(sc.S_C2C)
         if stats and "real_to_model" in stats:
-            r2m = stats["real_to_model"]
             col = box.column(align=True)
-            col.label(text=f"Mean real->model {r2m['mean'] * 100:.2f} cm")
-            col.label(text=f"C2C {stats['c2c'] * 100:.2f} cm   Hausdorff {stats['hausdorff'] * 100:.1f} cm")
-            col.label(text=f"Median {r2m['median'] * 100:.2f} cm   95% {r2m['p95'] * 100:.2f} cm")
-            m2r = stats["model_to_real"]
-            col.label(text="Matched points (< threshold): real / model")
-            within, matched = r2m.get("pct_within", {}), m2r.get("pct_within", {})
-            for key in within.keys():
-                col.label(text=f"  {key}: {within[key]:.1f} % / {matched.get(key, 0.0):.1f} %")
-
+            for line in stats_lines(stats, legend.shown(scene)):
+                col.label(text=line)
         box = layout.box()
         box.label(text="4. IFC", icon='EXPORT')
         box.prop(s, "schema")

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import bpy
-from bpy.props import EnumProperty, FloatProperty, IntProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty
 
 from .scene import SCHEMA_ITEMS
 
@@ -15,12 +15,16 @@ class BridgeTwinPreferences(bpy.types.AddonPreferences):
                         description="Default number of deck slab slices (paper: 20)")
     pier_slices: IntProperty(name="Pier slices", default=20, min=1, max=500,
                              description="Default number of slices of stacked piers")
+    alpha_auto: BoolProperty(name="Adaptive hull", default=True,
+                             description="Adapt the concave hull's maximum edge length to the "
+                                         "point spacing")
     alpha: FloatProperty(name="Hull alpha", default=0.0, min=0.0, soft_max=5.0, unit='LENGTH',
-                         description="Default concave hull maximum edge length (m); 0 adapts it "
-                                     "to the point spacing")
+                         description="Concave hull maximum edge length (m) when not adaptive")
     schema: EnumProperty(name="IFC schema", items=SCHEMA_ITEMS, default="IFC4X3_ADD2")
-    c2c_min: FloatProperty(name="C2C min", default=0.0, min=0.0, unit='LENGTH')
-    c2c_max: FloatProperty(name="C2C max", default=0.05, min=0.0001, unit='LENGTH')
+    c2c_auto_range: BoolProperty(name="C2C range fits the data", default=True,
+                                 description="0 to the 95th percentile of the distances, rounded up")
+    c2c_min: FloatProperty(name="C2C blue at", default=0.0, min=0.0, unit='LENGTH')
+    c2c_max: FloatProperty(name="C2C red at", default=0.05, min=0.0001, unit='LENGTH')
 
     def draw(self, context):
         layout = self.layout
@@ -28,11 +32,14 @@ class BridgeTwinPreferences(bpy.types.AddonPreferences):
         col.use_property_split = True
         col.prop(self, "slices")
         col.prop(self, "pier_slices")
-        col.prop(self, "alpha")
+        col.prop(self, "alpha_auto")
+        if not self.alpha_auto:
+            col.prop(self, "alpha")
         col.prop(self, "schema")
-        row = col.row(align=True)
-        row.prop(self, "c2c_min")
-        row.prop(self, "c2c_max")
+        col.prop(self, "c2c_auto_range")
+        if not self.c2c_auto_range:
+            col.prop(self, "c2c_min")
+            col.prop(self, "c2c_max")
 
 
 classes = (BridgeTwinPreferences,)

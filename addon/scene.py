@@ -71,6 +71,29 @@ def _prefs(context):
     return addon.preferences if addon else None
 
 
+_writing_range = False          # True while the add-on itself sets the C2C range
+
+
+def _alpha_edited(self, context) -> None:
+    if self.alpha > 0:              # a chosen alpha (also from a script or the batch) is used
+        self.alpha_auto = False
+
+
+def _range_edited(self, context) -> None:
+    if not _writing_range:          # a range the user (or a script) chose is kept
+        self.c2c_auto_range = False
+
+
+def set_c2c_range(s, vmin: float, vmax: float) -> None:
+    """Set the colour map range without turning "Fit to data" off."""
+    global _writing_range
+    _writing_range = True
+    try:
+        s.c2c_min, s.c2c_max = vmin, vmax
+    finally:
+        _writing_range = False
+
+
 class BridgeTwinSettings(bpy.types.PropertyGroup):
     """The BridgeTwin parameters of one scene (initialised from the add-on preferences)."""
 
@@ -79,14 +102,22 @@ class BridgeTwinSettings(bpy.types.PropertyGroup):
                         description="Number of slices of the deck slab (paper: 20)")
     pier_slices: IntProperty(name="Pier slices", default=20, min=1, max=500,
                              description="Number of slices of stacked (non-prismatic) piers")
+    alpha_auto: BoolProperty(name="Adaptive hull", default=True,
+                             description="Adapt the concave hull's maximum edge length to the "
+                                         "point spacing of every slice")
     alpha: FloatProperty(name="Hull alpha", default=0.0, min=0.0, soft_max=5.0, unit='LENGTH',
-                         description="Concave hull maximum edge length (m); 0 adapts it to the "
-                                     "point spacing")
+                         update=_alpha_edited,
+                         description="Concave hull maximum edge length (m) when not adaptive")
     schema: EnumProperty(name="Schema", items=SCHEMA_ITEMS, default="IFC4X3_ADD2")
-    c2c_min: FloatProperty(name="C2C min", default=0.0, min=0.0, unit='LENGTH',
-                           description="Distance shown in blue")
-    c2c_max: FloatProperty(name="C2C max", default=0.05, min=0.0001, unit='LENGTH',
-                           description="Distance shown in red")
+    c2c_auto_range: BoolProperty(name="Fit to data", default=True,
+                                 description="Colour from 0 (blue) to the 95th percentile of the "
+                                             "distances, rounded up (red)")
+    c2c_min: FloatProperty(name="Blue at", default=0.0, min=0.0, unit='LENGTH',
+                           update=_range_edited, description="Distance shown in blue")
+    c2c_max: FloatProperty(name="Red at", default=0.05, min=0.0001, unit='LENGTH',
+                           update=_range_edited, description="Distance shown in red")
+    c2c_shown: BoolProperty(default=False, options={'HIDDEN'},
+                            description="The points show the C2C map (the legend is drawn)")
     c2c_whole_model: BoolProperty(name="Against whole model", default=False,
                                   description="Measure each point against the whole model instead "
                                               "of its own cluster's element")
@@ -100,14 +131,17 @@ class BridgeTwinSettings(bpy.types.PropertyGroup):
             return
         prefs = _prefs(context)
         if prefs is not None:
-            for key in ("slices", "pier_slices", "alpha", "schema", "c2c_min", "c2c_max"):
+            # the switches after the values their update callbacks would turn off
+            for key in ("slices", "pier_slices", "alpha", "alpha_auto", "schema", "c2c_min",
+                        "c2c_max", "c2c_auto_range"):
                 setattr(self, key, getattr(prefs, key))
         self.initialised = True
 
     def twin_parameters(self) -> dict:
         """Keyword arguments of ``bridgetwin_core.fit.twin``."""
+        manual = not self.alpha_auto and self.alpha > 0
         return {"slices": int(self.slices), "pier_slices": int(self.pier_slices),
-                "alpha": float(self.alpha) if self.alpha > 0 else None, "seed": 0}
+                "alpha": float(self.alpha) if manual else None, "seed": 0}
 
 
 def settings(context_or_scene) -> BridgeTwinSettings:

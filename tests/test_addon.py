@@ -331,12 +331,91 @@ def test_c2c_colour_map(fresh, mini, mini_clusters, mini_model):
     s.c2c_min, s.c2c_max = 0.2, 0.1
     with pytest.raises(RuntimeError, match="C2C range"):
         bpy.ops.bridgetwin.c2c_colour_map()
-    text = "\n".join(_draw_panel(bpy.context))
-    assert f"Mean real->model {r2m['mean'] * 100:.2f} cm" in text
-    assert f"C2C {stats['c2c'] * 100:.2f} cm" in text and "5cm:" in text
+    lines = _draw_panel(bpy.context)
+    text = "\n".join(lines)
+    # each figure named for what it is: no "C2C" that differs from `bridgetwin evaluate`'s
+    assert "Real->model (exact):" in lines and "Model->real (nearest):" in lines
+    assert f"  mean {r2m['mean'] * 100:.2f} cm" in lines
+    assert f"  p99 {r2m['p99'] * 100:.2f} cm" in lines
+    assert f"  beyond 1 m: {r2m['n_beyond_1m']:,} points" in lines and "5cm:" in text
+    assert "Hausdorff" not in text and not any(line.startswith("C2C") for line in lines)
     bpy.ops.bridgetwin.label_colours()
     np.testing.assert_allclose(_color(objs[0].data, "bt_display"),
                                np.broadcast_to(objs[0].color, (len(d0), 4)), atol=1e-6)
+
+
+def test_c2c_range_fits_the_data_and_the_legend_shows_it(fresh, mini):
+    from bridgetwin_core.evaluation import colour_ramp
+    legend = _addon_module("legend")
+    objs = _imported(fresh, mini)
+    bpy.ops.bridgetwin.run_twinning()
+    s = fresh.bridgetwin
+    assert s.c2c_auto_range and legend.shown(fresh) is None
+    bpy.ops.bridgetwin.c2c_colour_map()
+    d = np.concatenate([_float_attr(o.data, "bt_c2c") for o in objs]).astype(np.float64)
+    p95 = np.percentile(d, 95)
+    # 0 to the 95th percentile rounded up to 1, 2, 2.5 or 5 x 10^k: the colours spread
+    assert s.c2c_min == 0.0 and p95 <= s.c2c_max * (1 + 1e-6) <= max(2 * p95, 0.001) * 1.001
+    assert s.c2c_max == pytest.approx(legend.nice_ceiling(p95), rel=1e-6)
+    assert np.median(d) / s.c2c_max > 0.05
+    rgb = _color(objs[0].data, "bt_display")[:, :3]
+    np.testing.assert_allclose(rgb, colour_ramp(_float_attr(objs[0].data, "bt_c2c"), 0.0, s.c2c_max),
+                               atol=1e-5)
+    # the legend: shown in the viewport overlay and named in the panel
+    assert legend.shown(fresh) == pytest.approx((0.0, s.c2c_max))
+    assert legend._handle is not None
+    assert f"Colours: 0.0 to {s.c2c_max * 100:.1f} cm" in _draw_panel(bpy.context)
+    pos, rgba, tris = legend.bar(10, 20, 100, 8, 0.0, s.c2c_max, n=8)
+    assert pos.shape == (32, 2) and rgba.shape == (32, 4) and tris.shape == (16, 3)
+    assert pos[:, 0].min() == 10 and pos[:, 0].max() == 110 and set(pos[:, 1]) == {20, 28}
+    np.testing.assert_allclose(rgba[:, :3], colour_ramp((pos[:, 0] - 10) / 100 * s.c2c_max, 0.0,
+                                                        s.c2c_max), atol=1e-6)
+    # a range the modeller sets is kept
+    s.c2c_max = 0.5
+    assert not s.c2c_auto_range
+    bpy.ops.bridgetwin.c2c_colour_map()
+    assert s.c2c_max == pytest.approx(0.5)
+    bpy.ops.bridgetwin.label_colours()
+    assert legend.shown(fresh) is None
+    assert not any(line.startswith("Colours:") for line in _draw_panel(bpy.context))
+
+
+@pytest.mark.parametrize("x, want", [(0.0134, 0.02), (0.02, 0.02), (0.021, 0.025), (0.03, 0.05),
+                                     (0.07, 0.1), (1.2, 2.0), (0.0004, 0.001), (float("nan"), 0.001)])
+def test_nice_ceiling(addon, x, want):
+    assert _addon_module("legend").nice_ceiling(x) == pytest.approx(want)
+
+
+def test_hull_alpha_shows_adaptive_until_one_is_chosen(fresh):
+    s = fresh.bridgetwin
+    assert s.alpha_auto and s.twin_parameters()["alpha"] is None
+    lines = _draw_panel(bpy.context)
+    assert "Hull alpha: adaptive" in lines
+    s.alpha = 0.3                                 # e.g. the batch's --alpha
+    assert not s.alpha_auto and s.twin_parameters()["alpha"] == pytest.approx(0.3)
+    assert "Hull alpha: adaptive" not in _draw_panel(bpy.context)
+    s.alpha_auto = True
+    assert s.twin_parameters()["alpha"] is None
+
+
+#: The default 3D Viewport sidebar is 220 px wide (UI scale 1); panel and box margins leave about
+#: 180 px for a label.  Labels are measured in the UI font at its default 11 pt.
+LABEL_BUDGET_PX = 170
+
+
+def test_panel_labels_fit_the_default_sidebar(fresh, mini):
+    import blf
+    big = {"n": 12_345_678, "mean": 12.3456, "median": 9.87, "p95": 75.8, "p99": 758.0,
+           "max": 7580.0, "n_beyond_1m": 1_234_567,
+           "pct_within": {"10cm": 100.0, "7.5cm": 100.0, "5cm": 100.0, "2.5cm": 100.0}}
+    panel = _addon_module("panel")
+    lines = panel.stats_lines({"real_to_model": big, "model_to_real": big}, (0.0, 2.5))
+    _imported(fresh, mini)
+    lines += _draw_panel(bpy.context)
+    blf.size(0, 11)
+    too_wide = [(t, blf.dimensions(0, t)[0]) for t in lines
+                if blf.dimensions(0, t)[0] > LABEL_BUDGET_PX]
+    assert not too_wide
 
 
 def _ifc_products(path):
