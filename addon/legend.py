@@ -72,17 +72,13 @@ def shown(scene) -> tuple[float, float] | None:
     return float(s.c2c_min), float(s.c2c_max)
 
 
-def _draw_viewport() -> None:
-    """POST_PIXEL callback of every 3D Viewport: the bar in the lower left, over the view."""
-    context = bpy.context
-    span = shown(context.scene)
-    if span is None or context.region is None:
-        return
+def draw(span: tuple[float, float], x0: float, y0: float, scale: float = 1.0) -> None:
+    """Draw the bar (200 x 12 px at ``scale`` 1) with its lower left corner at pixel (x0, y0),
+    the title above and the range below it, in the current framebuffer with the gpu module."""
     import blf
     import gpu
     from gpu_extras.batch import batch_for_shader
-    scale = context.preferences.view.ui_scale
-    x0, y0, w, h = 20 * scale, 40 * scale, 200 * scale, 12 * scale
+    w, h = 200 * scale, 12 * scale
     pos, rgba, tris = bar(x0, y0, w, h, *span)
     shader = gpu.shader.from_builtin('SMOOTH_COLOR')
     batch_for_shader(shader, 'TRIS', {"pos": pos, "color": rgba}, indices=tris).draw(shader)
@@ -94,6 +90,16 @@ def _draw_viewport() -> None:
                        (hi, x0 + w - blf.dimensions(font, hi)[0], y0 - 16 * scale)):
         blf.position(font, x, y, 0)
         blf.draw(font, text)
+
+
+def _draw_viewport() -> None:
+    """POST_PIXEL callback of every 3D Viewport: the legend in the lower left, over the view."""
+    context = bpy.context
+    span = shown(context.scene)
+    if span is None or context.region is None:
+        return
+    scale = context.preferences.view.ui_scale
+    draw(span, 20 * scale, 40 * scale, scale)
 
 
 _handle = None

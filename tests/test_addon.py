@@ -577,3 +577,55 @@ def test_import_of_a_million_points_is_fast(fresh, tmp_path):
     obj = _objects(fresh, "cluster")[0]
     assert len(obj.data.vertices) == 1_000_000
     assert dt < 6.0, f"1 M points imported in {dt:.2f} s"    # goal 2 s; generous floor (shared CPU)
+
+
+DRAW_LEGEND = r"""
+import json, sys
+sys.path.insert(0, sys.argv[1])
+import blender_env
+import bpy, gpu, importlib
+import numpy as np
+from mathutils import Matrix
+blender_env.enable_source_addon()
+legend = importlib.import_module(blender_env.ADDON_MODULE + ".legend")
+if not hasattr(gpu, "init"):                # bpy 5.0 and older: no GPU drawing in background mode
+    print(json.dumps({"skip": f"bpy {bpy.app.version_string} cannot draw headless (no gpu.init)"}))
+    sys.exit(0)
+gpu.init()                                  # headless: EGL, as the Workbench renders
+W, H = 260, 80
+off = gpu.types.GPUOffScreen(W, H)
+with off.bind():
+    fb = gpu.state.active_framebuffer_get()
+    fb.clear(color=(0.0, 0.0, 0.0, 1.0))
+    with gpu.matrix.push_pop(), gpu.matrix.push_pop_projection():
+        gpu.matrix.load_identity()
+        pixels = Matrix(((2 / W, 0, 0, -1), (0, 2 / H, 0, -1), (0, 0, 1, 0), (0, 0, 0, 1)))
+        gpu.matrix.load_projection_matrix(pixels)
+        legend.draw((0.0, 0.02), 20, 30, 1.0)     # the bar spans x 20..220, y 30..42
+    img = np.array(fb.read_color(0, 0, W, H, 4, 0, 'FLOAT').to_list()).reshape(H, W, 4)
+off.free()
+print(json.dumps({"left": img[36, 22, :3].tolist(), "mid": img[36, 120, :3].tolist(),
+                  "right": img[36, 218, :3].tolist(),
+                  "text_above": float(img[44:60, 20:140, :3].max()),
+                  "text_below": float(img[12:28, 20:220, :3].max()),
+                  "empty": float(img[65:, 230:, :3].max())}))
+"""
+
+
+def test_viewport_legend_draws_the_ramp_with_its_range(addon, tmp_path):
+    """The overlay's drawing code, run into an offscreen buffer (the 3D Viewport calls the same
+    function from its POST_PIXEL handler, which headless Blender never runs)."""
+    import json
+    import os
+    from bridgetwin_core.evaluation import colour_ramp
+    env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"))
+    res = subprocess.run([sys.executable, "-c", DRAW_LEGEND, str(Path(__file__).parent)],
+                         capture_output=True, text=True, env=env, cwd=str(tmp_path), timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    px = json.loads(res.stdout.strip().splitlines()[-1])
+    if "skip" in px:
+        pytest.skip(px["skip"])                # run by the Python 3.13 half of `make test`
+    ramp = colour_ramp(np.array([0.0002, 0.01, 0.0198]), 0.0, 0.02)
+    np.testing.assert_allclose([px["left"], px["mid"], px["right"]], ramp, atol=0.06)
+    assert px["text_above"] > 0.5 and px["text_below"] > 0.5     # title and range texts
+    assert px["empty"] < 0.05
