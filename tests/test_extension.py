@@ -161,7 +161,7 @@ def test_built_extension_installs_and_enables(tmp_path):
     # the bpy of this Python: 5.0 under 3.11 (Blender 4.2-5.0), 5.2+ under 3.13 (Blender 5.1-5.3)
     assert info["python"] == list(sys.version_info[:2])
     if sys.version_info[:2] == (3, 11):
-        assert info["bpy"] == [5, 0]
+        assert [4, 2] <= info["bpy"] <= [5, 0]
     else:
         assert info["bpy"] >= [5, 1]
     assert info["addons"] == ["bl_ext.user_default.bridgetwin"]
