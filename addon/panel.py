@@ -16,6 +16,7 @@ def stats_lines(stats: dict, shown_range) -> list[str]:
     """The C2C figures as short lines (the sidebar is narrow), each named for what it measures:
     real->model exact point-to-mesh distances, model->real nearest-neighbour distances."""
     r2m, m2r = stats["real_to_model"], stats["model_to_real"]
+    nan = float("nan")              # figures a scene saved by an older version lacks
     lines = []
     if shown_range is not None:
         lo, hi = legend.range_texts(*shown_range)
@@ -24,11 +25,11 @@ def stats_lines(stats: dict, shown_range) -> list[str]:
               f"  mean {_cm(r2m['mean'])}",
               f"  median {_cm(r2m['median'])}",
               f"  p95 {_cm(r2m['p95'])}",
-              f"  p99 {_cm(r2m['p99'])}",
-              f"  beyond 1 m: {r2m['n_beyond_1m']:,} points",
+              f"  p99 {_cm(r2m.get('p99', nan))}",
+              f"  beyond 1 m: {r2m.get('n_beyond_1m', 0):,} points",
               "Model->real (nearest):",
               f"  mean {_cm(m2r['mean'])}",
-              f"  p99 {_cm(m2r['p99'])}",
+              f"  p99 {_cm(m2r.get('p99', nan))}",
               "Within: real / model"]
     within, matched = r2m.get("pct_within", {}), m2r.get("pct_within", {})
     lines += [f"  {key}: {within[key]:.1f} / {matched.get(key, 0.0):.1f} %" for key in within.keys()]

@@ -31,8 +31,9 @@ S_ORIGIN = "bt_origin"          # on the scene: [x, y, z] float64
 S_SOURCE = "bt_input"           # on the scene: the input that was imported
 S_UNITS = "bt_units"
 S_C2C = "bt_c2c_stats"          # on the scene: C2C statistics for the panel
-S_MODEL = "bt_model"            # on the scene: the fitted model (model_store.encode)
-S_MODEL_KEY = "bt_model_key"    # on the scene: {"params": ..., "clusters": fingerprint} of it
+# (a leading "_" keeps these long texts out of the Custom Properties panel)
+S_MODEL = "_bt_model"           # on the scene: the fitted model (model_store.encode)
+S_MODEL_KEY = "_bt_model_key"   # on the scene: {"params": ..., "clusters": fingerprint} of it
 
 #: The float64 bits of x, y and z (local metres) as int32 pairs, one attribute per axis.
 EXACT_ATTRS = ("bt_x64", "bt_y64", "bt_z64")

@@ -485,7 +485,8 @@ def test_saved_file_exports_the_same_ifc_without_refitting(fresh, mini, mini_clu
     assert len(calls) == 1, "Export IFC refitted after reopening"
     assert _ifc_data(again) == _ifc_data(first)
     # without the saved model it refits, from the same float64 values as right after the import
-    del scene["bt_model"]
+    assert _addon_module("scene").S_MODEL in scene
+    del scene[_addon_module("scene").S_MODEL]
     _addon_module("scene").clear_cache()
     refit = tmp_path / "refit.ifc"
     bpy.ops.bridgetwin.export_ifc(filepath=str(refit))
