@@ -121,6 +121,15 @@ def points_node_group():
     return ng
 
 
+def set_exact_points(mesh, points: np.ndarray) -> None:
+    """Store (N, 3) float64 ``points`` bit for bit beside the mesh's float32 positions: their
+    int32 halves in one INT32_2D attribute per axis (read back by scene.object_points)."""
+    bits = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3).view(np.int32)  # (N, 6)
+    for axis, name in enumerate(sc.EXACT_ATTRS):
+        attr = _point_attribute(mesh.attributes, name, 'INT32_2D')
+        attr.data.foreach_set("value", np.ascontiguousarray(bits[:, 2 * axis:2 * axis + 2]).ravel())
+
+
 def points_mesh(name: str, points: np.ndarray):
     """A vertex-only mesh with ``points`` (float64, local) as float32 positions (what Blender
     draws) and their exact float64 values (what the fitters read back, see scene.object_points)."""
@@ -128,7 +137,7 @@ def points_mesh(name: str, points: np.ndarray):
     mesh = bpy.data.meshes.new(name)
     mesh.vertices.add(len(pts))
     mesh.attributes["position"].data.foreach_set("vector", _f32(pts))
-    sc.set_exact_points(mesh, pts)
+    set_exact_points(mesh, pts)
     mesh.update()
     return mesh
 

@@ -195,18 +195,6 @@ def scene_origin(scene) -> np.ndarray:
     return np.asarray(scene.get(S_ORIGIN, (0.0, 0.0, 0.0)), dtype=np.float64).reshape(3)
 
 
-def set_exact_points(mesh, points: np.ndarray) -> None:
-    """Store (N, 3) float64 ``points`` exactly beside the mesh's float32 positions."""
-    bits = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3).view(np.int32)  # (N, 6)
-    for axis, name in enumerate(EXACT_ATTRS):
-        attr = mesh.attributes.get(name)
-        if attr is None or attr.data_type != 'INT32_2D' or attr.domain != 'POINT':
-            if attr is not None:
-                mesh.attributes.remove(attr)
-            attr = mesh.attributes.new(name, 'INT32_2D', 'POINT')
-        attr.data.foreach_set("value", np.ascontiguousarray(bits[:, 2 * axis:2 * axis + 2]).ravel())
-
-
 def _exact_points(mesh, n: int) -> np.ndarray | None:
     """The stored float64 points (N, 3), or None when the mesh has none."""
     bits = np.empty((n, 6), dtype=np.int32)

@@ -166,6 +166,12 @@ def test_import_makes_one_coloured_object_per_cluster(fresh, mini, mini_clusters
         assert any(m.type == 'NODES' and m.node_group.name == "BridgeTwin Points"
                    for m in obj.modifiers)
         assert obj.users_collection[0].name.endswith(" clusters")
+    # a point the modeller moves in Edit Mode is read where it now is
+    first = objs[0]
+    first.data.vertices[0].co = (1.5, 2.5, 3.5)
+    got = scene_mod.object_points(first)
+    np.testing.assert_array_equal(got[0], [1.5, 2.5, 3.5])
+    np.testing.assert_array_equal(got[1:], cs.clusters[0].points[1:])
     label_colours = {tuple(np.round(o.color[:3], 1)) for o in objs}
     assert len(label_colours) >= min(3, len({c.label for c in cs.clusters}))
     # the points are drawn: Geometry Nodes turn the mesh into a point cloud carrying the colours
