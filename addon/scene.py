@@ -1,11 +1,14 @@
 """Scene-level state of the add-on: settings, the origin shift, the in-memory model cache.
 
 The cluster objects carry everything needed to rebuild the :class:`ClusterSet` (label, name, source
-and index as custom properties, positions as float32 vertices plus a float32 residual attribute
-so that the float64 local coordinates come back to ~1e-15 m after a save and reload); the scene
-carries the origin shift (``global = local + origin``) and the input path.  The fitted
-:class:`BridgeModel` of a scene stays in memory (:data:`_CACHE`, keyed by the scene's session id)
-so that Export IFC writes exactly what Run Twinning fitted and nothing is fitted twice.
+and index as custom properties; positions as float32 vertices for display plus the exact float64
+bits in three INT32_2D point attributes, so that a saved and reopened scene gives back the loader's
+values bit for bit: the fitters are not continuous at 1e-14 m); the scene carries the origin shift
+(``global = local + origin``) and the input path.  The fitted :class:`BridgeModel` of a scene stays
+in memory (:data:`_CACHE`, keyed by the scene's session id) and is saved with the scene
+(:data:`S_MODEL`, with the fingerprint of the clusters and the parameters it was fitted from), so
+that Export IFC writes exactly what Run Twinning fitted, also after reopening the file, and nothing
+is fitted twice.
 """
 
 from __future__ import annotations
@@ -30,8 +33,12 @@ S_UNITS = "bt_units"
 S_IDENTITY = "bt_identity"      # on the scene: the imported clusters' content identity (GlobalIds)
 S_NAME = "bt_bridge_name"       # on the scene: the bridge's name from its input
 S_C2C = "bt_c2c_stats"          # on the scene: C2C statistics for the panel
+# (a leading "_" keeps these long texts out of the Custom Properties panel)
+S_MODEL = "_bt_model"           # on the scene: the fitted model (model_store.encode)
+S_MODEL_KEY = "_bt_model_key"   # on the scene: {"params": ..., "clusters": fingerprint} of it
 
-RESIDUAL_ATTR = "bt_residual"   # float64 position - float32 position, as float32
+#: The float64 bits of x, y and z (local metres) as int32 pairs, one attribute per axis.
+EXACT_ATTRS = ("bt_x64", "bt_y64", "bt_z64")
 DISPLAY_ATTR = "bt_display"     # the colour the points are shown in (label or C2C)
 LABEL_COLOR_ATTR = "bt_label_color"
 C2C_ATTR = "bt_c2c"             # real -> model distance per point (m)
@@ -67,6 +74,29 @@ def _prefs(context):
     return addon.preferences if addon else None
 
 
+_writing_range = False          # True while the add-on itself sets the C2C range
+
+
+def _alpha_edited(self, context) -> None:
+    if self.alpha > 0:              # a chosen alpha (also from a script or the batch) is used
+        self.alpha_auto = False
+
+
+def _range_edited(self, context) -> None:
+    if not _writing_range:          # a range the user (or a script) chose is kept
+        self.c2c_auto_range = False
+
+
+def set_c2c_range(s, vmin: float, vmax: float) -> None:
+    """Set the colour map range without turning "Fit to data" off."""
+    global _writing_range
+    _writing_range = True
+    try:
+        s.c2c_min, s.c2c_max = vmin, vmax
+    finally:
+        _writing_range = False
+
+
 class BridgeTwinSettings(bpy.types.PropertyGroup):
     """The BridgeTwin parameters of one scene (initialised from the add-on preferences)."""
 
@@ -75,14 +105,22 @@ class BridgeTwinSettings(bpy.types.PropertyGroup):
                         description="Number of slices of the deck slab (paper: 20)")
     pier_slices: IntProperty(name="Pier slices", default=20, min=1, max=500,
                              description="Number of slices of stacked (non-prismatic) piers")
+    alpha_auto: BoolProperty(name="Adaptive hull", default=True,
+                             description="Adapt the concave hull's maximum edge length to the "
+                                         "point spacing of every slice")
     alpha: FloatProperty(name="Hull alpha", default=0.0, min=0.0, soft_max=5.0, unit='LENGTH',
-                         description="Concave hull maximum edge length (m); 0 adapts it to the "
-                                     "point spacing")
+                         update=_alpha_edited,
+                         description="Concave hull maximum edge length (m) when not adaptive")
     schema: EnumProperty(name="Schema", items=SCHEMA_ITEMS, default="IFC4X3_ADD2")
-    c2c_min: FloatProperty(name="C2C min", default=0.0, min=0.0, unit='LENGTH',
-                           description="Distance shown in blue")
-    c2c_max: FloatProperty(name="C2C max", default=0.05, min=0.0001, unit='LENGTH',
-                           description="Distance shown in red")
+    c2c_auto_range: BoolProperty(name="Fit to data", default=True,
+                                 description="Colour from 0 (blue) to the 95th percentile of the "
+                                             "distances, rounded up (red)")
+    c2c_min: FloatProperty(name="Blue at", default=0.0, min=0.0, unit='LENGTH',
+                           update=_range_edited, description="Distance shown in blue")
+    c2c_max: FloatProperty(name="Red at", default=0.05, min=0.0001, unit='LENGTH',
+                           update=_range_edited, description="Distance shown in red")
+    c2c_shown: BoolProperty(default=False, options={'HIDDEN'},
+                            description="The points show the C2C map (the legend is drawn)")
     c2c_whole_model: BoolProperty(name="Against whole model", default=False,
                                   description="Measure each point against the whole model instead "
                                               "of its own cluster's element")
@@ -96,14 +134,17 @@ class BridgeTwinSettings(bpy.types.PropertyGroup):
             return
         prefs = _prefs(context)
         if prefs is not None:
-            for key in ("slices", "pier_slices", "alpha", "schema", "c2c_min", "c2c_max"):
+            # the switches after the values their update callbacks would turn off
+            for key in ("slices", "pier_slices", "alpha", "alpha_auto", "schema", "c2c_min",
+                        "c2c_max", "c2c_auto_range"):
                 setattr(self, key, getattr(prefs, key))
         self.initialised = True
 
     def twin_parameters(self) -> dict:
         """Keyword arguments of ``bridgetwin_core.fit.twin``."""
+        manual = not self.alpha_auto and self.alpha > 0
         return {"slices": int(self.slices), "pier_slices": int(self.pier_slices),
-                "alpha": float(self.alpha) if self.alpha > 0 else None, "seed": 0}
+                "alpha": float(self.alpha) if manual else None, "seed": 0}
 
 
 def settings(context_or_scene) -> BridgeTwinSettings:
@@ -156,18 +197,33 @@ def scene_origin(scene) -> np.ndarray:
     return np.asarray(scene.get(S_ORIGIN, (0.0, 0.0, 0.0)), dtype=np.float64).reshape(3)
 
 
+def _exact_points(mesh, n: int) -> np.ndarray | None:
+    """The stored float64 points (N, 3), or None when the mesh has none."""
+    bits = np.empty((n, 6), dtype=np.int32)
+    for axis, name in enumerate(EXACT_ATTRS):
+        attr = mesh.attributes.get(name)
+        if attr is None or attr.data_type != 'INT32_2D' or attr.domain != 'POINT':
+            return None
+        pair = np.empty(2 * n, dtype=np.int32)
+        attr.data.foreach_get("value", pair)
+        bits[:, 2 * axis:2 * axis + 2] = pair.reshape(n, 2)
+    return bits.view(np.float64)
+
+
 def object_points(obj) -> np.ndarray:
-    """The object's points as float64 local bridge coordinates (N, 3)."""
+    """The object's points as float64 local bridge coordinates (N, 3): the exact stored values,
+    except for points the user moved in Edit Mode (their float32 position then)."""
     mesh = obj.data
     n = len(mesh.vertices)
     pos = np.empty(n * 3, dtype=np.float32)
     mesh.attributes["position"].data.foreach_get("vector", pos)
-    pts = pos.reshape(n, 3).astype(np.float64)
-    res = mesh.attributes.get(RESIDUAL_ATTR)
-    if res is not None and res.data_type == 'FLOAT_VECTOR' and res.domain == 'POINT':
-        r = np.empty(n * 3, dtype=np.float32)
-        res.data.foreach_get("vector", r)
-        pts += r.reshape(n, 3)
+    pos = pos.reshape(n, 3)
+    pts = _exact_points(mesh, n)
+    if pts is None:
+        pts = pos.astype(np.float64)
+    else:
+        moved = np.any(pts.astype(np.float32) != pos, axis=1)
+        pts[moved] = pos[moved]
     m = np.array(obj.matrix_world, dtype=np.float64)
     if not np.allclose(m, np.eye(4)):
         pts = pts @ m[:3, :3].T + m[:3, 3]
@@ -203,7 +259,7 @@ def _same_clusters(cached, clusters) -> bool:
     for a, b in zip(cached.clusters, clusters):
         if a.name != b.name or a.label != b.label or a.n_points != b.n_points:
             return False
-        if not np.allclose(a.points, b.points, rtol=0, atol=1e-6):
+        if not np.array_equal(a.points, b.points):
             return False
     return True
 

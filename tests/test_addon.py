@@ -156,8 +156,8 @@ def test_import_makes_one_coloured_object_per_cluster(fresh, mini, mini_clusters
     scene_mod = _addon_module("scene")
     for obj, cluster in zip(objs, cs.clusters):
         assert len(obj.data.vertices) == cluster.n_points
-        # float32 vertices + residual give back the float64 local coordinates
-        np.testing.assert_allclose(scene_mod.object_points(obj), cluster.points, rtol=0, atol=1e-9)
+        # the stored float64 bits give back the loader's local coordinates exactly
+        np.testing.assert_array_equal(scene_mod.object_points(obj), cluster.points)
         pos = np.empty(cluster.n_points * 3, dtype=np.float32)
         obj.data.attributes["position"].data.foreach_get("vector", pos)
         np.testing.assert_allclose(pos.reshape(-1, 3), cluster.points, rtol=0, atol=1e-3)
@@ -166,15 +166,23 @@ def test_import_makes_one_coloured_object_per_cluster(fresh, mini, mini_clusters
         assert any(m.type == 'NODES' and m.node_group.name == "BridgeTwin Points"
                    for m in obj.modifiers)
         assert obj.users_collection[0].name.endswith(" clusters")
+    # a point the modeller moves in Edit Mode is read where it now is
+    first = objs[0]
+    first.data.vertices[0].co = (1.5, 2.5, 3.5)
+    got = scene_mod.object_points(first)
+    np.testing.assert_array_equal(got[0], [1.5, 2.5, 3.5])
+    np.testing.assert_array_equal(got[1:], cs.clusters[0].points[1:])
     label_colours = {tuple(np.round(o.color[:3], 1)) for o in objs}
     assert len(label_colours) >= min(3, len({c.label for c in cs.clusters}))
     # the points are drawn: Geometry Nodes turn the mesh into a point cloud carrying the colours
     deps = bpy.context.evaluated_depsgraph_get()
     deps.update()
-    geom = objs[0].evaluated_get(deps).evaluated_geometry()
-    assert geom.pointcloud is not None
-    assert len(geom.pointcloud.points) == cs.clusters[0].n_points
-    assert "bt_display" in [a.name for a in geom.pointcloud.attributes]
+    evaluated = objs[0].evaluated_get(deps)
+    if hasattr(evaluated, "evaluated_geometry"):     # not in bpy 4.2: it cannot look inside
+        geom = evaluated.evaluated_geometry()
+        assert geom.pointcloud is not None
+        assert len(geom.pointcloud.points) == cs.clusters[0].n_points
+        assert "bt_display" in [a.name for a in geom.pointcloud.attributes]
 
 
 @pytest.mark.parametrize("case", ["missing", "empty"])
@@ -331,19 +339,98 @@ def test_c2c_colour_map(fresh, mini, mini_clusters, mini_model):
     s.c2c_min, s.c2c_max = 0.2, 0.1
     with pytest.raises(RuntimeError, match="C2C range"):
         bpy.ops.bridgetwin.c2c_colour_map()
-    text = "\n".join(_draw_panel(bpy.context))
-    assert f"Mean real->model {r2m['mean'] * 100:.2f} cm" in text
-    assert f"C2C {stats['c2c'] * 100:.2f} cm" in text and "5cm:" in text
+    lines = _draw_panel(bpy.context)
+    text = "\n".join(lines)
+    # each figure named for what it is: no "C2C" that differs from `bridgetwin evaluate`'s
+    assert "Real->model (exact):" in lines and "Model->real (nearest):" in lines
+    assert f"  mean {r2m['mean'] * 100:.2f} cm" in lines
+    assert f"  p99 {r2m['p99'] * 100:.2f} cm" in lines
+    assert f"  beyond 1 m: {r2m['n_beyond_1m']:,} points" in lines and "5cm:" in text
+    assert "Hausdorff" not in text and not any(line.startswith("C2C") for line in lines)
     bpy.ops.bridgetwin.label_colours()
     np.testing.assert_allclose(_color(objs[0].data, "bt_display"),
                                np.broadcast_to(objs[0].color, (len(d0), 4)), atol=1e-6)
+
+
+def test_c2c_range_fits_the_data_and_the_legend_shows_it(fresh, mini):
+    from bridgetwin_core.evaluation import colour_ramp
+    legend = _addon_module("legend")
+    objs = _imported(fresh, mini)
+    bpy.ops.bridgetwin.run_twinning()
+    s = fresh.bridgetwin
+    assert s.c2c_auto_range and legend.shown(fresh) is None
+    bpy.ops.bridgetwin.c2c_colour_map()
+    d = np.concatenate([_float_attr(o.data, "bt_c2c") for o in objs]).astype(np.float64)
+    p95 = np.percentile(d, 95)
+    # 0 to the 95th percentile rounded up to 1, 2, 2.5 or 5 x 10^k: the colours spread
+    assert s.c2c_min == 0.0 and p95 <= s.c2c_max * (1 + 1e-6) <= max(2 * p95, 0.001) * 1.001
+    assert s.c2c_max == pytest.approx(legend.nice_ceiling(p95), rel=1e-6)
+    assert np.median(d) / s.c2c_max > 0.05
+    rgb = _color(objs[0].data, "bt_display")[:, :3]
+    np.testing.assert_allclose(rgb, colour_ramp(_float_attr(objs[0].data, "bt_c2c"), 0.0, s.c2c_max),
+                               atol=1e-5)
+    # the legend: shown in the viewport overlay and named in the panel
+    assert legend.shown(fresh) == pytest.approx((0.0, s.c2c_max))
+    assert legend._handle is not None
+    assert f"Colours: 0.0 to {s.c2c_max * 100:.1f} cm" in _draw_panel(bpy.context)
+    pos, rgba, tris = legend.bar(10, 20, 100, 8, 0.0, s.c2c_max, n=8)
+    assert pos.shape == (32, 2) and rgba.shape == (32, 4) and tris.shape == (16, 3)
+    assert pos[:, 0].min() == 10 and pos[:, 0].max() == 110 and set(pos[:, 1]) == {20, 28}
+    np.testing.assert_allclose(rgba[:, :3], colour_ramp((pos[:, 0] - 10) / 100 * s.c2c_max, 0.0,
+                                                        s.c2c_max), atol=1e-6)
+    # a range the modeller sets is kept
+    s.c2c_max = 0.5
+    assert not s.c2c_auto_range
+    bpy.ops.bridgetwin.c2c_colour_map()
+    assert s.c2c_max == pytest.approx(0.5)
+    bpy.ops.bridgetwin.label_colours()
+    assert legend.shown(fresh) is None
+    assert not any(line.startswith("Colours:") for line in _draw_panel(bpy.context))
+
+
+@pytest.mark.parametrize("x, want", [(0.0134, 0.02), (0.02, 0.02), (0.021, 0.025), (0.03, 0.05),
+                                     (0.07, 0.1), (1.2, 2.0), (0.0004, 0.001), (float("nan"), 0.001)])
+def test_nice_ceiling(addon, x, want):
+    assert _addon_module("legend").nice_ceiling(x) == pytest.approx(want)
+
+
+def test_hull_alpha_shows_adaptive_until_one_is_chosen(fresh):
+    s = fresh.bridgetwin
+    assert s.alpha_auto and s.twin_parameters()["alpha"] is None
+    lines = _draw_panel(bpy.context)
+    assert "Hull alpha: adaptive" in lines
+    s.alpha = 0.3                                 # e.g. the batch's --alpha
+    assert not s.alpha_auto and s.twin_parameters()["alpha"] == pytest.approx(0.3)
+    assert "Hull alpha: adaptive" not in _draw_panel(bpy.context)
+    s.alpha_auto = True
+    assert s.twin_parameters()["alpha"] is None
+
+
+#: The default 3D Viewport sidebar is 220 px wide (UI scale 1); panel and box margins leave about
+#: 180 px for a label.  Labels are measured in the UI font at its default 11 pt.
+LABEL_BUDGET_PX = 170
+
+
+def test_panel_labels_fit_the_default_sidebar(fresh, mini):
+    import blf
+    big = {"n": 12_345_678, "mean": 12.3456, "median": 9.87, "p95": 75.8, "p99": 758.0,
+           "max": 7580.0, "n_beyond_1m": 1_234_567,
+           "pct_within": {"10cm": 100.0, "7.5cm": 100.0, "5cm": 100.0, "2.5cm": 100.0}}
+    panel = _addon_module("panel")
+    lines = panel.stats_lines({"real_to_model": big, "model_to_real": big}, (0.0, 2.5))
+    _imported(fresh, mini)
+    lines += _draw_panel(bpy.context)
+    blf.size(0, 11)
+    too_wide = [(t, blf.dimensions(0, t)[0]) for t in lines
+                if blf.dimensions(0, t)[0] > LABEL_BUDGET_PX]
+    assert not too_wide
 
 
 def _ifc_products(path):
     import ifcopenshell
     f = ifcopenshell.open(str(path))
     rows = sorted((e.GlobalId, e.is_a(), e.Name or "") for e in f.by_type("IfcElement"))
-    depths = sorted(round(s.Depth, 6) for s in f.by_type("IfcExtrudedAreaSolid"))
+    depths = sorted(s.Depth for s in f.by_type("IfcExtrudedAreaSolid"))
     return f.schema, rows, depths
 
 
@@ -367,20 +454,108 @@ def test_export_ifc_matches_the_command_line(fresh, mini, tmp_path):
     assert _ifc_products(ifc4)[0] == "IFC4"
 
 
-def test_saved_file_refits_to_the_same_ifc(fresh, mini, tmp_path):
+def _ifc_data(path) -> str:
+    """The DATA section of an IFC file (the header holds the time it was written)."""
+    text = Path(path).read_text()
+    return text[text.index("DATA;"):]
+
+
+def _ifc_points(path) -> np.ndarray:
+    import ifcopenshell
+    f = ifcopenshell.open(str(path))
+    return np.array([p.Coordinates + (0.0,) * (3 - len(p.Coordinates))
+                     for p in f.by_type("IfcCartesianPoint")])
+
+
+def test_saved_file_exports_the_same_ifc_without_refitting(fresh, mini, mini_clusters, tmp_path,
+                                                           monkeypatch):
+    import bridgetwin_core.fit as fit
+    calls = []
+    real = fit.twin
+    monkeypatch.setattr(fit, "twin", lambda *a, **k: calls.append(1) or real(*a, **k))
     _imported(fresh, mini)
     bpy.ops.bridgetwin.run_twinning()
+    assert len(calls) == 1
     first = tmp_path / "first.ifc"
     bpy.ops.bridgetwin.export_ifc(filepath=str(first))
     blend = tmp_path / "mini.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(blend))
     bpy.ops.wm.open_mainfile(filepath=str(blend))        # the in-memory model is gone
+    scene = bpy.context.scene
+    # the clusters come back bit for bit as the loader read them
+    cs = _addon_module("scene").clusters_from_scene(scene)
+    for got, want in zip(cs.clusters, mini_clusters.clusters, strict=True):
+        np.testing.assert_array_equal(got.points, want.points)
     again = tmp_path / "again.ifc"
-    bpy.ops.bridgetwin.export_ifc(filepath=str(again))   # refits from the saved clusters
-    _, rows1, depths1 = _ifc_products(first)
-    _, rows2, depths2 = _ifc_products(again)
-    assert rows1 == rows2
-    np.testing.assert_allclose(depths1, depths2, atol=1e-6)
+    bpy.ops.bridgetwin.export_ifc(filepath=str(again))   # the model saved in the .blend
+    assert len(calls) == 1, "Export IFC refitted after reopening"
+    assert _ifc_data(again) == _ifc_data(first)
+    # without the saved model it refits, from the same float64 values as right after the import
+    assert _addon_module("scene").S_MODEL in scene
+    del scene[_addon_module("scene").S_MODEL]
+    _addon_module("scene").clear_cache()
+    refit = tmp_path / "refit.ifc"
+    bpy.ops.bridgetwin.export_ifc(filepath=str(refit))
+    assert len(calls) == 2
+    assert _ifc_products(refit)[1:] == _ifc_products(first)[1:]
+    np.testing.assert_array_equal(_ifc_points(refit), _ifc_points(first))
+
+
+def _assert_same(a, b, where="model"):
+    """``a`` and ``b`` equal field by field, arrays and floats bit for bit."""
+    import dataclasses
+    assert type(a) is type(b), where
+    if dataclasses.is_dataclass(a):
+        for f in dataclasses.fields(a):
+            _assert_same(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}")
+    elif isinstance(a, np.ndarray):
+        assert a.dtype == b.dtype and a.shape == b.shape, where
+        assert a.tobytes() == b.tobytes(), where
+    elif isinstance(a, dict):
+        assert list(a) == list(b), where
+        for k in a:
+            _assert_same(a[k], b[k], f"{where}[{k!r}]")
+    elif isinstance(a, (list, tuple)):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_same(x, y, f"{where}[{i}]")
+    elif isinstance(a, float) and a != a:
+        assert b != b, where
+    else:
+        assert a == b, where
+
+
+def test_model_store_round_trips_any_model_fields(addon, mini_model, monkeypatch):
+    import dataclasses
+    import bridgetwin_core.model as model_mod
+    store = _addon_module("model_store")
+    back = store.decode(store.encode(mini_model))
+    _assert_same(back, mini_model)
+    assert back.elements and back.elements[0].solids[0].sweep.shape == (3,)
+    # a field added to the model later (an alignment, say) needs no change in the store
+    @dataclasses.dataclass
+    class Alignment:
+        kind: str
+        coefficients: np.ndarray
+        stations: tuple = (0.0, 1.0)
+
+    @dataclasses.dataclass
+    class ModelWithAlignment(model_mod.BridgeModel):
+        alignment: Alignment | None = None
+        extra: dict = dataclasses.field(default_factory=dict)
+
+    for cls in (Alignment, ModelWithAlignment):
+        cls.__module__, cls.__qualname__ = model_mod.__name__, cls.__name__
+        monkeypatch.setattr(model_mod, cls.__name__, cls, raising=False)
+    grown = ModelWithAlignment(elements=mini_model.elements, origin=mini_model.origin,
+                               alignment=Alignment("poly2", np.array([0.1, 1 / 3, np.pi])),
+                               extra={"n": np.int64(3), "nan": float("nan"), 1: "int key"})
+    back = store.decode(store.encode(grown))
+    _assert_same(back, grown)
+    assert isinstance(back.alignment, Alignment) and back.alignment.stations == (0.0, 1.0)
+    # only the core's own dataclasses are rebuilt from a file
+    with pytest.raises(ValueError, match="not a bridgetwin_core class"):
+        store._class("os:system")
 
 
 def test_twin_job_runs_in_a_thread_and_cancels(addon, mini_clusters):
@@ -411,3 +586,55 @@ def test_import_of_a_million_points_is_fast(fresh, tmp_path):
     obj = _objects(fresh, "cluster")[0]
     assert len(obj.data.vertices) == 1_000_000
     assert dt < 6.0, f"1 M points imported in {dt:.2f} s"    # goal 2 s; generous floor (shared CPU)
+
+
+DRAW_LEGEND = r"""
+import json, sys
+sys.path.insert(0, sys.argv[1])
+import blender_env
+import bpy, gpu, importlib
+import numpy as np
+from mathutils import Matrix
+blender_env.enable_source_addon()
+legend = importlib.import_module(blender_env.ADDON_MODULE + ".legend")
+if not hasattr(gpu, "init"):                # bpy 5.0 and older: no GPU drawing in background mode
+    print(json.dumps({"skip": f"bpy {bpy.app.version_string} cannot draw headless (no gpu.init)"}))
+    sys.exit(0)
+gpu.init()                                  # headless: EGL, as the Workbench renders
+W, H = 260, 80
+off = gpu.types.GPUOffScreen(W, H)
+with off.bind():
+    fb = gpu.state.active_framebuffer_get()
+    fb.clear(color=(0.0, 0.0, 0.0, 1.0))
+    with gpu.matrix.push_pop(), gpu.matrix.push_pop_projection():
+        gpu.matrix.load_identity()
+        pixels = Matrix(((2 / W, 0, 0, -1), (0, 2 / H, 0, -1), (0, 0, 1, 0), (0, 0, 0, 1)))
+        gpu.matrix.load_projection_matrix(pixels)
+        legend.draw((0.0, 0.02), 20, 30, 1.0)     # the bar spans x 20..220, y 30..42
+    img = np.array(fb.read_color(0, 0, W, H, 4, 0, 'FLOAT').to_list()).reshape(H, W, 4)
+off.free()
+print(json.dumps({"left": img[36, 22, :3].tolist(), "mid": img[36, 120, :3].tolist(),
+                  "right": img[36, 218, :3].tolist(),
+                  "text_above": float(img[44:60, 20:140, :3].max()),
+                  "text_below": float(img[12:28, 20:220, :3].max()),
+                  "empty": float(img[65:, 230:, :3].max())}))
+"""
+
+
+def test_viewport_legend_draws_the_ramp_with_its_range(addon, tmp_path):
+    """The overlay's drawing code, run into an offscreen buffer (the 3D Viewport calls the same
+    function from its POST_PIXEL handler, which headless Blender never runs)."""
+    import json
+    import os
+    from bridgetwin_core.evaluation import colour_ramp
+    env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"))
+    res = subprocess.run([sys.executable, "-c", DRAW_LEGEND, str(Path(__file__).parent)],
+                         capture_output=True, text=True, env=env, cwd=str(tmp_path), timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    px = json.loads(res.stdout.strip().splitlines()[-1])
+    if "skip" in px:
+        pytest.skip(px["skip"])                # run by the Python 3.13 half of `make test`
+    ramp = colour_ramp(np.array([0.0002, 0.01, 0.0198]), 0.0, 0.02)
+    np.testing.assert_allclose([px["left"], px["mid"], px["right"]], ramp, atol=0.06)
+    assert px["text_above"] > 0.5 and px["text_below"] > 0.5     # title and range texts
+    assert px["empty"] < 0.05
