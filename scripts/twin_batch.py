@@ -75,7 +75,8 @@ def parse_args(args: list[str]) -> argparse.Namespace:
     ap.add_argument("--pier-slices", type=int, default=20)
     ap.add_argument("--alpha", type=float, default=0.0, help="hull alpha in m (0: adaptive)")
     ap.add_argument("--schema", default="IFC4X3_ADD2", choices=["IFC4X3_ADD2", "IFC4"])
-    ap.add_argument("--c2c-max", type=float, default=0.05, help="distance shown in red (m)")
+    ap.add_argument("--c2c-max", type=float, default=None,
+                    help="distance shown in red (m; default: fitted to the data, 0 to the p95)")
     ap.add_argument("--resolution", default="960x540", type=_resolution,
                     help="PNG size WxH (default 960x540)")
     ap.add_argument("--no-render", action="store_true", help="skip the PNG")
@@ -161,7 +162,9 @@ def import_bridge(bpy, input_path: str, args) -> None:
     else:
         bpy.ops.bridgetwin.import_clusters(filepath=input_path, **load)
     s.slices, s.pier_slices, s.alpha = args.slices, args.pier_slices, args.alpha
-    s.schema, s.c2c_min, s.c2c_max = args.schema, 0.0, args.c2c_max
+    s.schema = args.schema
+    if args.c2c_max is not None:            # a range set by hand turns "Fit to data" off
+        s.c2c_min, s.c2c_max = 0.0, args.c2c_max
 
 
 def blender_outputs(bpy, module: str, name: str, args):
@@ -221,10 +224,8 @@ def twin_one(bpy, module: str, input_path: str, outdir: Path, args):
         rec = BridgeRecord(name=name, input=path, error=error_text("import", exc))
         if os.environ.get("BRIDGETWIN_DEBUG"):
             traceback.print_exc()
-    stats = bpy.context.scene.get("bt_c2c_stats")
-    if rec.status == "ok" and stats:
-        row["c2c_mean"] = float(stats["real_to_model"]["mean"])
-        row["c2c"] = float(stats["c2c"])
+    if rec.status == "ok":                  # the figures `bridgetwin evaluate` reports
+        row["c2c_mean"], row["c2c"] = rec.exact_real_to_model, rec.c2c
     row.update(status=rec.status, points=rec.points, elements=rec.elements, error=rec.error,
                seconds=time.perf_counter() - t0,
                outputs={k: str(job.folder / f) for k, f in rec.outputs.items()})
@@ -232,7 +233,7 @@ def twin_one(bpy, module: str, input_path: str, outdir: Path, args):
 
 
 def summary_table(rows: list[dict]) -> str:
-    head = (f"{'bridge':<24} {'status':<7} {'points':>10} {'elements':>8} {'real->model':>11} "
+    head = (f"{'bridge':<24} {'status':<7} {'points':>10} {'elements':>8} {'exact r->m':>11} "
             f"{'C2C':>9} {'time':>7}")
     lines = [head, "-" * len(head)]
     for r in rows:
