@@ -14,23 +14,7 @@ from bridgetwin_core.errors import InputError
 from bridgetwin_core.formats.ply import write_ply
 from bridgetwin_core.loading import content_identity, load_clusters, parse_label_mapping
 
-
-def box(lo, hi, n=400, seed=0):
-    return np.random.default_rng(seed).uniform(lo, hi, size=(n, 3))
-
-
-def _las(path, xyz, cls=None):
-    import laspy
-
-    h = laspy.LasHeader(point_format=1, version="1.2")
-    h.scales = [0.001] * 3
-    h.offsets = np.floor(xyz.min(axis=0))
-    las = laspy.LasData(h)
-    las.x, las.y, las.z = xyz.T
-    if cls is not None:
-        las.classification = np.asarray(cls, dtype=np.uint8)
-    las.write(path)
-    return path
+from clouds import box, write_las as _las
 
 
 def _deck_and_piers():

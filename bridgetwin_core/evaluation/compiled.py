@@ -75,6 +75,18 @@ def voxel_order(points: np.ndarray, cells: int) -> np.ndarray:
     return np.argsort((c[:, 0] * n + c[:, 1]) * n + c[:, 2], kind="stable")
 
 
+def _model_arrays(m: int):
+    """Empty outputs for ``m`` local models: gravity centres (m, 3), height axis (m,),
+    coefficients (m, 6), valid (m,)."""
+    return (np.empty((m, 3)), np.empty(m, dtype=np.int64), np.empty((m, 6)),
+            np.empty(m, dtype=np.bool_))
+
+
+def _mark_used() -> None:
+    global _used
+    _used = True
+
+
 def fit_quadrics(ref: np.ndarray, ref_single: np.ndarray | None, dist: np.ndarray,
                  nbr: np.ndarray, workers: int):
     """CloudCompare's local quadric of each neighbourhood (rows of ``nbr``, nearest first;
@@ -85,14 +97,10 @@ def fit_quadrics(ref: np.ndarray, ref_single: np.ndarray | None, dist: np.ndarra
     single precision (the centring is then done in single precision, as CloudCompare does).
     Returns (gravity centres (M, 3), height axis (M,), coefficients (M, 6), valid (M,))."""
     m = len(nbr)
-    g = np.empty((m, 3))
-    axis = np.empty(m, dtype=np.int64)
-    coef = np.empty((m, 6))
-    valid = np.empty(m, dtype=np.bool_)
+    g, axis, coef, valid = _model_arrays(m)
     single = ref_single is not None
     r32 = ref_single if single else np.zeros((1, 3), dtype=np.float32)
-    global _used
-    _used = True
+    _mark_used()
     with _threads(workers):
         _kernels().fit_all(np.ascontiguousarray(ref, dtype=np.float64), np.ascontiguousarray(r32),
                            single, np.ascontiguousarray(dist), np.ascontiguousarray(nbr),
@@ -118,14 +126,10 @@ def fit_quadric_spheres(grid, ref_single: np.ndarray | None, centres: np.ndarray
     :func:`fit_quadrics`).  Returns (gravity centres (M, 3), height axis (M,), coefficients
     (M, 6), valid (M,))."""
     m = len(centres)
-    g = np.empty((m, 3))
-    axis = np.empty(m, dtype=np.int64)
-    coef = np.empty((m, 6))
-    valid = np.empty(m, dtype=np.bool_)
+    g, axis, coef, valid = _model_arrays(m)
     single = ref_single is not None
     r32 = ref_single if single else np.zeros((1, 3), dtype=np.float32)
-    global _used
-    _used = True
+    _mark_used()
     with _threads(workers):
         _kernels().sphere_fit_all(grid.points, np.ascontiguousarray(r32), single, grid.starts,
                                   grid.lo, grid.dims, float(grid.cell),
