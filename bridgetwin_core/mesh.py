@@ -23,11 +23,11 @@ import shapely
 
 from .errors import InputError
 from .files import atomic_target
-from .model import BridgeModel, Element, Extrusion, Profile
+from .model import BridgeModel, Element, Extrusion, Loft, Profile
 
 __all__ = [
     "ElementMesh", "extrusion_mesh", "element_mesh", "model_meshes", "profile_ring",
-    "mesh_volume", "write_obj", "write_glb", "concat_meshes",
+    "mesh_volume", "write_obj", "write_glb", "concat_meshes", "loft_mesh",
 ]
 
 
@@ -127,6 +127,22 @@ def extrusion_mesh(ext: Extrusion, *, circle_segments: int = 64) -> tuple[np.nda
     return verts, np.ascontiguousarray(faces)
 
 
+def loft_mesh(loft: Loft) -> tuple[np.ndarray, np.ndarray]:
+    """A closed, outward-oriented triangle mesh ``(V, F)`` of ``loft``: quads between corresponding
+    points of consecutive sections (split into two triangles) and the two end sections as caps."""
+    k, m, _ = loft.rings.shape
+    verts = loft.rings.reshape(-1, 3)
+    i = np.arange(m, dtype=np.int64)
+    j = (i + 1) % m
+    quads = np.concatenate([np.column_stack([i, j, j + m]), np.column_stack([i, j + m, i + m])])
+    sides = (quads[None, :, :] + (np.arange(k - 1, dtype=np.int64) * m)[:, None, None]).reshape(-1, 3)
+    first, last = _triangulate_ring(loft.sections[0]), _triangulate_ring(loft.sections[-1])
+    faces = np.concatenate([first[:, ::-1], last + (k - 1) * m, sides])
+    if mesh_volume(verts, faces) < 0:        # sections stacked against their own normal
+        faces = faces[:, ::-1]
+    return verts, np.ascontiguousarray(faces)
+
+
 def mesh_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
     """Signed volume of a closed triangle mesh (positive when the faces point outwards)."""
     v = np.asarray(vertices, dtype=np.float64)
@@ -154,6 +170,8 @@ def concat_meshes(parts: list[tuple[np.ndarray, np.ndarray]]
 
 
 def _element_parts(element: Element, circle_segments: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    if element.body is not None:             # the one gap-free solid of a sliced element
+        return [loft_mesh(element.body)]
     parts = []
     for k, ext in enumerate(element.solids):
         try:

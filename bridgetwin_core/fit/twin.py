@@ -16,6 +16,7 @@ from ..clusters import LABELS, Cluster, ClusterSet
 from ..errors import Cancelled, FitError
 from ..model import BridgeModel, Element, Extrusion
 from ..progress import ProgressCallback, report
+from .alignment import add_bodies
 from .outliers import OutlierResult, find_outliers
 from .girder import fit_girder
 from .pier import fit_pier
@@ -469,6 +470,7 @@ def twin(clusters: ClusterSet, *, slices: int = 20, pier_slices: int = 20,
     if remove_outliers:
         timings["outliers"] = t_filter
     timings["total"] = time.perf_counter() - t_start
+    alignments = add_bodies(elements, contexts)      # IFC 4.3: one solid per component, the deck's alignment
     report(progress, "twin", 1.0)
     src = clusters.source or ""
     model_name = name or (Path(src).stem if src else "Bridge") or "Bridge"
@@ -478,4 +480,4 @@ def twin(clusters: ClusterSet, *, slices: int = 20, pier_slices: int = 20,
                     "alpha": float(alpha) if alpha is not None else "adaptive",
                     "seed": int(seed), "sample_fraction": 0.1,
                     "remove_outliers": bool(remove_outliers)},
-        timings=timings, warnings=warnings)
+        timings=timings, warnings=warnings, alignments=alignments)

@@ -1,0 +1,358 @@
+"""IFC 4.3 bodies of the fitted bridge: the deck's alignment as layout segments, and one gap-free
+solid per sliced component.
+
+1. Horizontal layout (:func:`fit_horizontal`): the plan curvature of the fitted deck alignment is
+   approximated by a continuous piecewise-linear function of length over n equal pieces (a chain of
+   clothoids), least squares on the heading; a piece whose curvature is nearly zero becomes a LINE,
+   one whose curvature hardly changes a CIRCULARARC.  n grows until the plan residual (largest
+   distance between the layout and the fitted curve) is below :data:`TOLERANCE`.
+2. Vertical layout (:func:`fit_vertical`): z(d) as a C1 chain of parabolic arcs (gradient linear in
+   length, least squares on the heights); a piece with nearly no curvature becomes a
+   CONSTANTGRADIENT.  Same stopping rule.
+3. Cant stays in the cross-sections: each section is the measured outline (offset, height above
+   the alignment), crossfall and superelevation included, so no IfcAlignmentCant is written (it is
+   also a railway entity: its RailHeadDistance has no meaning on a road deck).
+4. The deck becomes one :class:`~bridgetwin_core.model.Loft` along that alignment
+   (:func:`deck_loft`): the paper's slice sections at the slices' mid stations, the end slices' at
+   the deck ends, all resampled to one point count with corresponding points
+   (:func:`corresponding_rings`), plus interpolated sections every :data:`LOFT_STEP` so a mesh
+   follows the curve.  A sliced pier or a catalogue-fallback girder becomes one loft through its
+   slices' mid sections (:func:`slices_loft`).
+5. Every polygon outline keeps at least :data:`CLEARANCE` between a vertex and the edges not at
+   that vertex (:func:`open_narrow`): OpenCASCADE builds near-self-touching profiles too small.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import shapely
+
+from ..mesh import profile_ring
+from ..model import (Alignment, BridgeModel, Element, Extrusion, HorizontalSegment, Loft, Profile,
+                     VerticalSegment)
+
+__all__ = ["fit_horizontal", "fit_vertical", "fit_deck_alignment", "deck_loft", "slices_loft",
+           "corresponding_rings", "open_narrow", "min_clearance", "add_bodies"]
+
+#: Largest distance (m) of a fitted layout from the curve it approximates before it gets more pieces.
+TOLERANCE = 0.002
+#: Most pieces per layout.
+MAX_PIECES = 12
+#: A piece whose curvature moves the curve less than this (m) from the simpler segment is one.
+SNAP = 0.0005
+#: Spacing (m) of the interpolated sections of a deck loft along the alignment.
+LOFT_STEP = 1.0
+#: Least distance (m) between an outline vertex and the outline's other edges.
+CLEARANCE = 0.001
+_SAMPLES = 801
+
+
+# --------------------------------------------------------------------------------------------------
+# layouts
+
+def _integrals(d: np.ndarray, knots: np.ndarray) -> np.ndarray:
+    """(len(d), n+1): the integral from 0 to d of each hat function on ``knots`` (exact)."""
+    grid = np.union1d(np.linspace(knots[0], knots[-1], 4 * _SAMPLES), knots)
+    hats = np.column_stack([np.interp(grid, knots, np.eye(len(knots))[j]) for j in range(len(knots))])
+    cum = np.concatenate([np.zeros((1, len(knots))),
+                          np.cumsum(0.5 * (hats[1:] + hats[:-1]) * np.diff(grid)[:, None], axis=0)])
+    return np.column_stack([np.interp(d, grid, cum[:, j]) for j in range(len(knots))])
+
+
+def _horizontal_segments(start, heading0, knots, kappa) -> list[HorizontalSegment]:
+    segs, p, th = [], np.asarray(start, dtype=np.float64), float(heading0)
+    for j in range(len(knots) - 1):
+        L = float(knots[j + 1] - knots[j])
+        k0, k1 = float(kappa[j]), float(kappa[j + 1])
+        if max(abs(k0), abs(k1)) * L * L / 8.0 < SNAP:
+            kind, k0, k1 = "LINE", 0.0, 0.0
+        elif abs(k1 - k0) * L * L / 16.0 < SNAP:
+            kind, k0 = "CIRCULARARC", 0.5 * (k0 + k1)
+            k1 = k0
+        else:
+            kind = "CLOTHOID"
+        seg = HorizontalSegment(kind, p.copy(), th, k0, k1, L)
+        segs.append(seg)
+        p, th = seg.point([L])[0], float(seg.heading(L))
+    return segs
+
+
+def _residual(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    e = np.linalg.norm(np.atleast_2d(a - b).reshape(len(a), -1), axis=1)
+    return float(e.max()), float(np.sqrt(np.mean(e * e)))
+
+
+def fit_horizontal(point_xy, tangent_xy, s0: float, s1: float):
+    """Plan layout of the curve ``point_xy(s) -> (N, 2)`` (unit tangents ``tangent_xy``) over
+    stations [s0, s1]: (segments, max residual m, rms residual m)."""
+    s = np.linspace(s0, s1, _SAMPLES)
+    d = s - s0
+    p = point_xy(s)
+    t = tangent_xy(s)
+    theta = np.unwrap(np.arctan2(t[:, 1], t[:, 0]))
+    best = None
+    for n in range(1, MAX_PIECES + 1):
+        knots = np.linspace(0.0, d[-1], n + 1)
+        B = _integrals(d, knots)
+        kappa, *_ = np.linalg.lstsq(B, theta - theta[0], rcond=None)
+        segs = _horizontal_segments(p[0], theta[0], knots, kappa)
+        al = Alignment("", segs, [])
+        worst, rms = _residual(al.point_xy(d), p)
+        if best is None or worst < best[1]:
+            best = (segs, worst, rms)
+        if worst <= TOLERANCE:
+            break
+    return best
+
+
+def _vertical_segments(knots, z0, g0, c) -> list[VerticalSegment]:
+    segs, z, g = [], float(z0), float(g0)
+    for j in range(len(knots) - 1):
+        L = float(knots[j + 1] - knots[j])
+        g1 = g + float(c[j]) * L
+        seg = VerticalSegment("PARABOLICARC" if c[j] != 0 else "CONSTANTGRADIENT",
+                              float(knots[j]), L, z, g, g1)
+        segs.append(seg)
+        z, g = float(seg.height(knots[j + 1])), g1
+    return segs
+
+
+def fit_vertical(z_of_s, s0: float, s1: float):
+    """Vertical layout of heights ``z_of_s(s)`` over stations [s0, s1] (distance 0 at s0):
+    (segments, max residual m, rms residual m)."""
+    s = np.linspace(s0, s1, _SAMPLES)
+    d = s - s0
+    z = np.asarray(z_of_s(s), dtype=np.float64)
+    best = None
+    for n in range(1, MAX_PIECES + 1):
+        knots = np.linspace(0.0, d[-1], n + 1)
+        # z = z0 + g0 d + sum_j c_j * (double integral of the box of piece j)
+        Q = np.column_stack([_double(d, knots, j) for j in range(n)])
+        free = np.ones(n, dtype=bool)
+        for _ in range(2):           # fit, snap the nearly straight pieces, refit without them
+            A = np.column_stack([np.ones_like(d), d, Q[:, free]])
+            coef, *_ = np.linalg.lstsq(A, z, rcond=None)
+            c = np.zeros(n)
+            c[free] = coef[2:]
+            L = np.diff(knots)
+            straight = np.abs(c) * L * L / 8.0 < SNAP
+            if not np.any(straight & free):
+                break
+            free &= ~straight
+        segs = _vertical_segments(knots, coef[0], coef[1], c)
+        al = Alignment("", [], segs)
+        worst, rms = _residual(al.z(d)[:, None], z[:, None])
+        if best is None or worst < best[1]:
+            best = (segs, worst, rms)
+        if worst <= TOLERANCE:
+            break
+    return best
+
+
+def _double(d: np.ndarray, knots: np.ndarray, j: int) -> np.ndarray:
+    """Double integral from 0 of the indicator of piece j: 0 before it, (d-a)^2/2 in it, linear after."""
+    a, b = knots[j], knots[j + 1]
+    inside = np.clip(d, a, b) - a
+    return 0.5 * inside * inside + (b - a) * np.maximum(d - b, 0.0)
+
+
+def fit_deck_alignment(name: str, al, s_lo: float, s_hi: float, station0: float) -> Alignment:
+    """The IFC layouts of the slab fitter's alignment ``al`` (``point_xy``, ``tangent_xy``, ``z``)
+    from station ``s_lo`` to ``s_hi``; ``station0`` is the station written at its start."""
+    h, h_max, h_rms = fit_horizontal(al.point_xy, al.tangent_xy, s_lo, s_hi)
+    v, v_max, v_rms = fit_vertical(al.z, s_lo, s_hi)
+    return Alignment(name, h, v, start_station=float(station0), residuals={
+        "HorizontalMax": h_max, "HorizontalRms": h_rms, "VerticalMax": v_max, "VerticalRms": v_rms,
+        "HorizontalSegments": len(h), "VerticalSegments": len(v)})
+
+
+# --------------------------------------------------------------------------------------------------
+# outlines
+
+def open_narrow(ring: np.ndarray, clearance: float = CLEARANCE) -> np.ndarray:
+    """``ring`` (M, 2, counter-clockwise) with necks and slivers narrower than ~1.5 x ``clearance``
+    opened (a morphological opening, mitred corners) and collinear points dropped; unchanged when it
+    already keeps ``clearance``."""
+    ring = np.asarray(ring, dtype=np.float64)
+    if len(ring) < 4 or min_clearance(ring) >= clearance:
+        return ring
+    r = 0.75 * clearance
+    poly = shapely.Polygon(ring).buffer(-r, join_style="mitre").buffer(r, join_style="mitre")
+    if poly.geom_type != "Polygon":
+        poly = max(shapely.get_parts(poly), key=lambda g: g.area)
+    poly = shapely.simplify(poly, 1e-5)
+    out = np.asarray(poly.exterior.coords)[:-1]
+    return out if shapely.Polygon(out).exterior.is_ccw else out[::-1].copy()
+
+
+def min_clearance(ring: np.ndarray) -> float:
+    """Least distance between a vertex of ``ring`` (M, 2) and an edge not ending at that vertex."""
+    p = np.asarray(ring, dtype=np.float64)
+    m = len(p)
+    if m < 4:
+        return np.inf
+    a, b = p, np.roll(p, -1, axis=0)                       # edge j = (p[j], p[j+1])
+    ab = b - a
+    t = np.einsum("ijk,jk->ij", p[:, None, :] - a[None], ab) / np.maximum((ab * ab).sum(1), 1e-30)
+    q = a[None] + np.clip(t, 0, 1)[..., None] * ab[None]
+    dist = np.linalg.norm(p[:, None, :] - q, axis=2)
+    i = np.arange(m)
+    dist[i, i] = np.inf                                    # edge starting at the vertex
+    dist[i, (i - 1) % m] = np.inf                          # edge ending at it
+    return float(dist.min())
+
+
+def _project_params(points: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """Arc-length parameter in [0, 1) of the nearest point of closed ring ``ref`` to each point."""
+    a, b = ref, np.roll(ref, -1, axis=0)
+    ab = b - a
+    seg = np.linalg.norm(ab, axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    t = np.einsum("ijk,jk->ij", points[:, None, :] - a[None], ab) / np.maximum(seg * seg, 1e-30)
+    t = np.clip(t, 0.0, 1.0)
+    q = a[None] + t[..., None] * ab[None]
+    j = np.argmin(np.linalg.norm(points[:, None, :] - q, axis=2), axis=1)
+    return ((cum[j] + t[np.arange(len(points)), j] * seg[j]) / cum[-1]) % 1.0
+
+
+def _sample(ring: np.ndarray, params: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """Points of ``ring`` whose vertices sit at increasing ``params`` (cyclic), at parameters ``at``."""
+    closed = np.vstack([ring, ring[:1]])
+    tp = np.concatenate([params, [params[0] + 1.0]])
+    u = np.where(at < tp[0], at + 1.0, at)
+    return np.column_stack([np.interp(u, tp, closed[:, 0]), np.interp(u, tp, closed[:, 1])])
+
+
+def corresponding_rings(rings: list[np.ndarray], clearance: float = CLEARANCE) -> np.ndarray:
+    """(K, M, 2): the counter-clockwise ``rings`` resampled to one point count with corresponding
+    points (point i of every ring on the same feature).
+
+    Every vertex of every ring is projected onto a reference ring (the one with the median vertex
+    count) to give it a parameter there; each ring is then sampled at the union of all those
+    parameters, so it keeps all of its own vertices (corners meet corners between sections) and
+    gains points on its edges.  Parameters closer than ``clearance`` on any ring are merged, so
+    no ring gets (nearly) duplicate consecutive points.
+    """
+    rings = [np.asarray(r, dtype=np.float64) for r in rings]
+    ref = rings[int(np.argsort([len(r) for r in rings])[len(rings) // 2])]
+    perimeter = float(np.linalg.norm(np.roll(ref, -1, axis=0) - ref, axis=1).sum())
+    own = []
+    for r in rings:
+        t = _project_params(r, ref)
+        k = int(np.argmin(t))
+        r, t = np.roll(r, -k, axis=0), np.roll(t, -k)
+        t = np.maximum.accumulate(t)                    # keep the order (a bump can fold back)
+        own.append((r, t))
+    union = np.unique(np.concatenate([t for _, t in own] + [_project_params(ref, ref)]))
+    for _ in range(4):
+        keep = np.ones(len(union), dtype=bool)
+        keep[1:] = np.diff(union) * perimeter > 0.2 * clearance
+        union = union[keep]
+        out = np.stack([_sample(r, t, union) for r, t in own])
+        gap = np.linalg.norm(np.roll(out, -1, axis=1) - out, axis=2).min(axis=0)   # (M,)
+        close = gap < clearance
+        if not close.any():
+            break
+        drop = (np.flatnonzero(close) + 1) % len(union)
+        union = np.delete(union, drop)
+    return np.stack([_sample(r, t, union) for r, t in own])
+
+
+# --------------------------------------------------------------------------------------------------
+# lofts
+
+def _clean_profiles(el: Element) -> None:
+    for k, ext in enumerate(el.solids):
+        p = ext.profile
+        if p.kind == "polygon":
+            ring = profile_ring(p)
+            fixed = open_narrow(ring)
+            if fixed is not ring:
+                el.solids[k] = Extrusion(Profile("polygon", points=fixed, name=p.name), ext.origin,
+                                         ext.x_axis, ext.z_axis, ext.depth, ext.direction)
+
+
+def slices_loft(el: Element) -> Loft:
+    """One loft through the mid sections of the stacked slices of ``el`` (and both end sections)."""
+    rings2 = [open_narrow(profile_ring(e.profile)) for e in el.solids]
+    rings2 = [rings2[0]] + rings2 + [rings2[-1]]
+    sec = corresponding_rings(rings2)
+    frames = [(e, 0.0) for e in el.solids[:1]] + [(e, 0.5) for e in el.solids] + \
+             [(e, 1.0) for e in el.solids[-1:]]
+    rings = np.stack([e.to_world(np.column_stack([s, np.zeros(len(s))])) + f * e.sweep
+                      for (e, f), s in zip(frames, sec)])
+    return Loft(rings=rings, sections=sec)
+
+
+def _frame(al: Alignment, d: np.ndarray, x: np.ndarray, y: np.ndarray, tan_skew: float) -> np.ndarray:
+    """Bridge-frame points of section coordinates (x offset left, y height) at distances ``d``."""
+    cos = 1.0 / np.sqrt(1.0 + tan_skew * tan_skew)
+    w = x * cos                                          # x runs along the (skewed) cut line
+    dd = d + w * tan_skew
+    p = al.point_xy(dd)
+    th = al.heading(dd)
+    normal = np.column_stack([-np.sin(th), np.cos(th)])
+    return np.column_stack([p + w[:, None] * normal, al.z(dd) + y])
+
+
+def deck_loft(el: Element, al: Alignment, fitted, profiles: list[np.ndarray], d0: float,
+              s_start: float, tan_skew: float) -> Loft:
+    """The deck ``el`` as one loft along ``al``: slice k's section (``profiles[k]``: offset, height
+    above the fitted profile, with the slab fitter's chord shift removed) at its mid station, the
+    end slices' at the deck ends; ``d0`` is the distance along ``al`` of station ``s_start``."""
+    props = el.slice_properties
+    rings = []
+    for k, (p, pr) in enumerate(zip(profiles, props)):
+        L = pr["StationEnd"] - pr["Station"]
+        mid = 0.5 * (pr["StationEnd"] + pr["Station"])
+        shift = np.array([-float(fitted.curvature(mid)[0]), -float(fitted.z_curvature(mid))]) * L * L / 16
+        ring = np.asarray(p, dtype=np.float64) - shift
+        if tan_skew:                                     # along the cut line, as the slices were cut
+            ring = ring * np.array([np.sqrt(1.0 + tan_skew * tan_skew), 1.0])
+        ring = shapely.Polygon(ring)
+        ring = np.asarray(shapely.orient_polygons(ring).exterior.coords)[:-1]
+        rings.append(open_narrow(ring))
+    mids = [0.5 * (p["Station"] + p["StationEnd"]) for p in props]
+    key_st = np.array([props[0]["Station"]] + mids + [props[-1]["StationEnd"]]) - s_start + d0
+    sec = corresponding_rings([rings[0]] + rings + [rings[-1]])
+    n_sub = np.maximum(1, np.ceil(np.diff(key_st) / LOFT_STEP).astype(int))
+    stations, sections, keys = [], [], []
+    for j in range(len(key_st) - 1):
+        keys.append(len(stations))
+        for f in np.arange(n_sub[j]) / n_sub[j]:
+            stations.append(key_st[j] + f * (key_st[j + 1] - key_st[j]))
+            sections.append((1 - f) * sec[j] + f * sec[j + 1])
+    keys.append(len(stations))
+    stations.append(key_st[-1])
+    sections.append(sec[-1])
+    sections = np.stack(sections)
+    rings3 = np.stack([_frame(al, np.full(sections.shape[1], st), s[:, 0], s[:, 1], tan_skew)
+                       for st, s in zip(stations, sections)])
+    return Loft(rings=rings3, sections=sections, stations=np.asarray(stations), alignment=al.name,
+                keys=np.asarray(keys), tan_skew=float(tan_skew))
+
+
+def add_bodies(elements: list[Element], contexts: list[dict]) -> list[Alignment]:
+    """Give every sliced element its one-solid :class:`Loft` (in place) and return one
+    :class:`Alignment` per deck slab (``contexts``: the twin's slab contexts)."""
+    alignments = []
+    by_name = {c["slab"]: c for c in contexts}
+    for el in elements:
+        _clean_profiles(el)
+        ctx = by_name.get(el.name) if el.kind == "slab" else None
+        if ctx is not None:
+            fitted, profiles = ctx["alignment"], ctx["slab_soffit"].profiles
+            tan_skew = float(np.tan(np.radians(el.psets["Pset_SlabProperties"].get("Skew", 0.0))))
+            half = max(float(np.abs(p[:, 0]).max()) for p in profiles)
+            ext = half * abs(tan_skew) + (0.5 if tan_skew else 0.0)
+            s0, s1 = fitted.s_start, fitted.s_end
+            al = fit_deck_alignment(f"{el.name} alignment", fitted, s0 - ext, s1 + ext, -ext)
+            el.body = deck_loft(el, al, fitted, profiles, ext, s0, tan_skew)
+            alignments.append(al)
+        elif len(el.solids) >= 2:
+            el.body = slices_loft(el)
+    return alignments
+
+
+def model_alignment(model: BridgeModel, name: str) -> Alignment | None:
+    return next((a for a in model.alignments if a.name == name), None)
