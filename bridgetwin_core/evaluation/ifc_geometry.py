@@ -171,6 +171,11 @@ def triangulate_ifc(path, *, progress=None) -> IfcGeometry:
             shape = it.get()
             el = ifc.by_id(shape.id)
             geom = shape.geometry
+            if getattr(shape, "context", "") == "Body-FallBack" and any(e.guid == el.GlobalId for e in elements):
+                done += 1                  # the element's Body was built: not its fallback too
+                if not it.next():
+                    break
+                continue
             v = np.asarray(geom.verts, dtype=np.float64).reshape(-1, 3)
             f = np.asarray(geom.faces, dtype=np.int64).reshape(-1, 3)
             if len(f):

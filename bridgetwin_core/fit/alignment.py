@@ -44,6 +44,11 @@ SNAP = 0.0005
 LOFT_STEP = 1.0
 #: Least distance (m) between an outline vertex and the outline's other edges.
 CLEARANCE = 0.001
+#: Least spacing (m) of consecutive resampled section points: OpenCASCADE builds an
+#: IfcSectionedSolidHorizontal with faces tens of cm off where points are 1-2 mm apart.
+MIN_SPACING = 0.005
+#: A section vertex this close (m, along the outline) to a reference vertex is matched to it.
+SNAP_ALONG = 0.15
 _SAMPLES = 801
 
 
@@ -230,15 +235,25 @@ def corresponding_rings(rings: list[np.ndarray], clearance: float = CLEARANCE) -
     Every vertex of every ring is projected onto a reference ring (the one with the median vertex
     count) to give it a parameter there; each ring is then sampled at the union of all those
     parameters, so it keeps all of its own vertices (corners meet corners between sections) and
-    gains points on its edges.  Parameters closer than ``clearance`` on any ring are merged, so
-    no ring gets (nearly) duplicate consecutive points.
+    gains points on its edges.  Parameters closer than :data:`MIN_SPACING` on any ring are
+    merged, so no ring gets (nearly) duplicate consecutive points.
     """
     rings = [np.asarray(r, dtype=np.float64) for r in rings]
     ref = rings[int(np.argsort([len(r) for r in rings])[len(rings) // 2])]
     perimeter = float(np.linalg.norm(np.roll(ref, -1, axis=0) - ref, axis=1).sum())
+    ref_t = _project_params(ref, ref)
+    snap = SNAP_ALONG / perimeter
     own = []
     for r in rings:
         t = _project_params(r, ref)
+        # a vertex near a reference vertex takes its parameter exactly: corners meet corners
+        # (each reference vertex once, its nearest), so the faces between sections do not twist
+        gap = np.abs((t[:, None] - ref_t[None, :] + 0.5) % 1.0 - 0.5)
+        j = np.argmin(gap, axis=1)
+        near = gap[np.arange(len(t)), j] < snap
+        for jj in np.unique(j[near]):
+            idx = np.flatnonzero(near & (j == jj))
+            t[idx[np.argmin(gap[idx, jj])]] = ref_t[jj]
         k = int(np.argmin(t))
         r, t = np.roll(r, -k, axis=0), np.roll(t, -k)
         t = np.maximum.accumulate(t)                    # keep the order (a bump can fold back)
@@ -246,11 +261,11 @@ def corresponding_rings(rings: list[np.ndarray], clearance: float = CLEARANCE) -
     union = np.unique(np.concatenate([t for _, t in own] + [_project_params(ref, ref)]))
     for _ in range(4):
         keep = np.ones(len(union), dtype=bool)
-        keep[1:] = np.diff(union) * perimeter > 0.2 * clearance
+        keep[1:] = np.diff(union) * perimeter > MIN_SPACING
         union = union[keep]
         out = np.stack([_sample(r, t, union) for r, t in own])
         gap = np.linalg.norm(np.roll(out, -1, axis=1) - out, axis=2).min(axis=0)   # (M,)
-        close = gap < clearance
+        close = gap < MIN_SPACING
         if not close.any():
             break
         drop = (np.flatnonzero(close) + 1) % len(union)

@@ -54,6 +54,7 @@ import shapely
 
 import ifcopenshell
 import ifcopenshell.api.aggregate
+import ifcopenshell.api.alignment
 import ifcopenshell.api.context
 import ifcopenshell.api.georeference
 import ifcopenshell.api.material
@@ -63,8 +64,8 @@ import ifcopenshell.api.unit
 from .. import __version__
 from ..errors import InputError
 from ..files import atomic_target
-from ..mesh import profile_ring
-from ..model import ELEMENT_KINDS, BridgeModel, Element, Extrusion
+from ..mesh import extrusion_mesh, loft_mesh, profile_ring
+from ..model import ELEMENT_KINDS, Alignment, BridgeModel, Element, Extrusion
 from ..progress import ProgressCallback, report
 from .guids import GuidMaker
 
@@ -88,9 +89,17 @@ _SLICE_TYPE_4X3 = {"slab": ("USERDEFINED", "DECK_SLICE"), "piercap": ("PIERCAP",
 #: kind -> ObjectType of the element / of a slice in IFC4 (PredefinedType USERDEFINED)
 _IFC4_TYPE = {"slab": ("DECK", "DECK_SLICE"), "piercap": ("PIERCAP", "PIERCAP"),
               "pier": ("PIERSTEM", "PIERSTEM_SEGMENT"), "girder": ("GIRDER_SEGMENT", "GIRDER_SEGMENT")}
-#: kind -> name of the per-slice property set
-SLICE_PSET = {"slab": "Pset_SlabSliceProperties", "piercap": "Pset_PierCapSliceProperties",
-              "pier": "Pset_PierSliceProperties", "girder": "Pset_GirderSliceProperties"}
+#: kind -> name of the per-slice property set (the project's prefix: buildingSMART rule PSE001
+#: reserves ``Pset_`` for the standard sets)
+SLICE_PSET = {"slab": "BridgeTwin_SlabSlice", "piercap": "BridgeTwin_PierCapSlice",
+              "pier": "BridgeTwin_PierSlice", "girder": "BridgeTwin_GirderSlice"}
+ALIGNMENT_PSET = "BridgeTwin_AlignmentFit"
+#: How the deck is written: one IfcSectionedSolidHorizontal along its IfcAlignment, or the paper's
+#: stacked extrusions (one element per slice).
+DECK_MODES = ("sectioned", "slices")
+#: Header view definitions (buildingSMART rule IFC432 accepts these two for IFC4X3).
+VIEW_ALIGNMENT = "Alignment-basedView"
+VIEW_REFERENCE = "ReferenceView"
 ELEMENT_PSET = "BridgeTwin_Element"
 MODEL_PSET = "BridgeTwin_Model"
 PARAMETERS_PSET = "BridgeTwin_Parameters"
@@ -164,6 +173,19 @@ def _check_model(model: BridgeModel) -> list[list[np.ndarray | None]]:
 # --------------------------------------------------------------------------------------------------
 # property values
 
+def pset_name(name: str) -> str:
+    """The IFC name of a model property set: ``Pset_`` is reserved for buildingSMART's standard sets
+    (rule PSE001) and none of the fitters' sets is one, so ``Pset_SlabProperties`` is written as
+    ``BridgeTwin_Slab`` and ``Pset_PierShape`` as ``BridgeTwin_PierShape``."""
+    name = str(name)
+    if not name.startswith("Pset_"):
+        return name
+    core = name[5:]
+    if core.endswith("Properties") and len(core) > len("Properties"):
+        core = core[: -len("Properties")]
+    return "BridgeTwin_" + core
+
+
 def _measure(name: str, value: float) -> str:
     low = name.lower()
     if low.endswith("area"):
@@ -175,8 +197,9 @@ def _measure(name: str, value: float) -> str:
     return "IfcReal"
 
 
-def _scalar(f: ifcopenshell.file, name: str, v: Any):
-    """An IFC value for a scalar, or None when it cannot be stored (NaN, None)."""
+def _scalar(f: ifcopenshell.file, name: str, v: Any, text_type: str | None = None):
+    """An IFC value for a scalar, or None when it cannot be stored (NaN, None); strings are
+    ``text_type`` when given (one type for a whole list: IfcPropertyListValue.WR31)."""
     if v is None:
         return None
     if isinstance(v, (bool, np.bool_)):
@@ -187,7 +210,7 @@ def _scalar(f: ifcopenshell.file, name: str, v: Any):
         v = float(v)
         return f.create_entity(_measure(name, v), v) if math.isfinite(v) else None
     text = str(v)
-    return f.create_entity("IfcLabel" if len(text) <= 255 else "IfcText", text)
+    return f.create_entity(text_type or ("IfcLabel" if len(text) <= 255 else "IfcText"), text)
 
 
 def _property(f: ifcopenshell.file, name: str, v: Any):
@@ -208,7 +231,8 @@ def _property(f: ifcopenshell.file, name: str, v: Any):
                 flat = [float(x) for x in flat]
         else:
             flat = [str(x) for x in flat]
-        values = [x for x in (_scalar(f, name, x) for x in flat) if x is not None]
+        text_type = "IfcText" if any(isinstance(x, str) and len(x) > 255 for x in flat) else None
+        values = [x for x in (_scalar(f, name, x, text_type) for x in flat) if x is not None]
         return f.create_entity("IfcPropertyListValue", Name=name, ListValues=values or None)
     return f.create_entity("IfcPropertySingleValue", Name=name, NominalValue=_scalar(f, name, v))
 
@@ -217,10 +241,14 @@ def _property(f: ifcopenshell.file, name: str, v: Any):
 # the builder
 
 class _Builder:
-    def __init__(self, model: BridgeModel, schema: str, crs_name: str | None):
+    def __init__(self, model: BridgeModel, schema: str, crs_name: str | None, deck: str = "sectioned"):
         self.model = model
         self.schema = schema
         self.ifc4x3 = schema != "IFC4"
+        # IFC4 has no alignment: the paper's slices there
+        self.sectioned = self.ifc4x3 and deck == "sectioned"
+        self.curves: dict[str, Any] = {}
+        self.fallback = None
         self.crs_name = crs_name
         self.f = ifcopenshell.file(schema=schema)
         self.guid = GuidMaker(model.source, model.name)
@@ -274,6 +302,100 @@ class _Builder:
                               Items=[solid])
         return f.create_entity("IfcProductDefinitionShape", Representations=[rep])
 
+    def tessellation(self, verts: np.ndarray, faces: np.ndarray):
+        """An IfcTriangulatedFaceSet of a closed mesh (vertices (n, 3) m, faces (m, 3) 0-based)."""
+        f = self.f
+        pts = f.create_entity("IfcCartesianPointList3D", CoordList=[tuple(v) for v in verts.tolist()])
+        return f.create_entity("IfcTriangulatedFaceSet", Coordinates=pts, Closed=True,
+                               CoordIndex=[tuple(t) for t in (faces + 1).tolist()])
+
+    def representation(self, identifier: str, kind: str, item):
+        context = self.body
+        if identifier == "Body-FallBack":
+            # its own subcontext, so a consumer that builds the Body (context "Body") gets one shape
+            if self.fallback is None:
+                self.fallback = ifcopenshell.api.context.add_context(
+                    self.f, context_type="Model", context_identifier="Body-FallBack",
+                    target_view="MODEL_VIEW", parent=self.context)
+            context = self.fallback
+        return self.f.create_entity("IfcShapeRepresentation", ContextOfItems=context,
+                                    RepresentationIdentifier=identifier, RepresentationType=kind,
+                                    Items=[item])
+
+    def sectioned_solid(self, el: Element, curve):
+        """The deck loft's fitted sections as an IfcSectionedSolidHorizontal along ``curve``."""
+        f, body = self.f, el.body
+        profiles, positions = [], []
+        for j, k in enumerate(body.key_indices):
+            ring = body.sections[k]
+            pts = f.create_entity("IfcCartesianPointList2D", CoordList=[tuple(r) for r in ring.tolist()])
+            seg = f.create_entity("IfcLineIndex", tuple(range(1, len(ring) + 1)) + (1,))
+            outline = f.create_entity("IfcIndexedPolyCurve", Points=pts, Segments=[seg], SelfIntersect=False)
+            profiles.append(f.create_entity("IfcArbitraryClosedProfileDef", ProfileType="AREA",
+                                            ProfileName=f"{el.name} section {j}", OuterCurve=outline))
+            where = f.create_entity("IfcPointByDistanceExpression", BasisCurve=curve,
+                                    DistanceAlong=f.create_entity("IfcLengthMeasure", float(body.stations[k])))
+            positions.append(f.create_entity("IfcAxis2PlacementLinear", Location=where))
+        return f.create_entity("IfcSectionedSolidHorizontal", Directrix=curve, CrossSections=profiles,
+                               CrossSectionPositions=positions)
+
+    def body_shape(self, el: Element, ring) -> Any:
+        """The one solid of ``el`` for the Alignment-based View: the deck along its alignment as an
+        IfcSectionedSolidHorizontal with a tessellated Body-FallBack, everything else tessellated
+        (the view admits no extruded solids or circle profiles)."""
+        body = el.body
+        if body is None:
+            if not el.solids:
+                return None
+            mesh = extrusion_mesh(el.solids[0])
+        else:
+            mesh = loft_mesh(body)
+        reps = []
+        curve = self.curves.get(body.alignment) if body is not None and body.stations is not None else None
+        if curve is not None and not body.tan_skew:
+            # a skewed deck's sections lie in the skewed cut planes, which IfcSectionedSolidHorizontal
+            # cannot place (its sections stand square to the directrix): tessellated only
+            reps.append(self.representation("Body", "AdvancedSweptSolid", self.sectioned_solid(el, curve)))
+            reps.append(self.representation("Body-FallBack", "Tessellation", self.tessellation(*mesh)))
+        else:
+            reps.append(self.representation("Body", "Tessellation", self.tessellation(*mesh)))
+        return self.f.create_entity("IfcProductDefinitionShape", Representations=reps)
+
+    def alignment(self, index: int, al: Alignment) -> None:
+        """One IfcAlignment (horizontal + vertical layouts, their IfcCompositeCurve and
+        IfcGradientCurve, a stationing referent at its start) aggregated to the project."""
+        f, api = self.f, ifcopenshell.api.alignment
+        first_new = max((e.id() for e in f), default=0)
+        entity = api.create(f, al.name, include_vertical=True)
+        horizontal, vertical = api.get_horizontal_layout(entity), api.get_vertical_layout(entity)
+        radius = (lambda k: 1.0 / k if k else 0.0)
+        for seg in al.horizontal:
+            api.create_layout_segment(f, horizontal, f.create_entity(
+                "IfcAlignmentHorizontalSegment", StartPoint=self.point(seg.start),
+                StartDirection=float(seg.direction), StartRadiusOfCurvature=radius(seg.start_curvature),
+                EndRadiusOfCurvature=radius(seg.end_curvature), SegmentLength=float(seg.length),
+                PredefinedType=seg.kind))
+        for seg in al.vertical:
+            bend = seg.end_gradient - seg.start_gradient
+            api.create_layout_segment(f, vertical, f.create_entity(
+                "IfcAlignmentVerticalSegment", StartDistAlong=float(seg.start),
+                HorizontalLength=float(seg.length), StartHeight=float(seg.start_height),
+                StartGradient=float(seg.start_gradient), EndGradient=float(seg.end_gradient),
+                RadiusOfCurvature=float(seg.length / bend) if seg.kind == "PARABOLICARC" and bend else None,
+                PredefinedType=seg.kind))
+        referent = api.add_stationing_referent(f, name=f"{al.start_station:.3f}", alignment=entity,
+                                               distance_along=0.0, station=float(al.start_station))
+        if referent.ObjectPlacement.is_a("IfcLinearPlacement"):
+            referent.ObjectPlacement.PlacementRelTo = entity.ObjectPlacement
+        # the API makes random GlobalIds: the same model must always get the same ones
+        roots = sorted((e for e in f.by_type("IfcRoot") if e.id() > first_new), key=lambda e: e.id())
+        for n, e in enumerate(roots):
+            e.GlobalId = self.guid("alignment", index, al.name, n)
+        self.pset(entity, ALIGNMENT_PSET, dict(al.residuals, StartStation=al.start_station,
+                                               Cant="kept in the deck cross-sections (crossfall)"),
+                  "alignment", index)
+        self.curves[al.name] = api.get_curve(entity)
+
     def placement(self, relative_to) -> Any:
         return self.f.create_entity("IfcLocalPlacement", PlacementRelTo=relative_to,
                                     RelativePlacement=self.identity)
@@ -311,7 +433,8 @@ class _Builder:
     # the file -----------------------------------------------------------------------------------
     def header(self, path: Path) -> None:
         h = self.f.header
-        h.file_description.description = ("ViewDefinition [DesignTransferView]",)
+        view = (VIEW_ALIGNMENT if self.sectioned else VIEW_REFERENCE) if self.ifc4x3 else "DesignTransferView"
+        h.file_description.description = (f"ViewDefinition [{view}]",)
         h.file_name.name = path.name
         epoch = os.environ.get("SOURCE_DATE_EPOCH")
         when = (_dt.datetime.fromtimestamp(int(epoch), _dt.timezone.utc) if epoch and epoch.isdigit()
@@ -335,6 +458,9 @@ class _Builder:
         self.body = ifcopenshell.api.context.add_context(
             f, context_type="Model", context_identifier="Body", target_view="MODEL_VIEW",
             parent=self.context)
+        if self.sectioned:         # the alignment API's curves go here, not into a second context
+            ifcopenshell.api.context.add_context(f, context_type="Model", context_identifier="Axis",
+                                                 target_view="MODEL_VIEW", parent=self.context)
         self.identity = f.create_entity("IfcAxis2Placement3D", Location=self.point((0.0, 0.0, 0.0)))
         self.georeference()
         info = {
@@ -347,6 +473,9 @@ class _Builder:
         }
         self.pset(project, MODEL_PSET, info, "project")
         self.pset(project, PARAMETERS_PSET, dict(model.parameters), "project")
+        if self.sectioned:
+            for i, al in enumerate(model.alignments):
+                self.alignment(i, al)
 
     def georeference(self) -> None:
         f, model = self.f, self.model
@@ -405,15 +534,38 @@ class _Builder:
         self.material_products.append(e)
         return e
 
+    def whole_element(self, el: Element, rings: list, container, unique: str) -> Any:
+        """``el`` as one element with one solid; a sliced element keeps one slice property set per
+        slice (``BridgeTwin_SlabSlice_003``: slice 3, station ``Station`` .. ``StationEnd``)."""
+        key = ("element", unique)
+        placement = self.placement(container.ObjectPlacement)
+        n = len(el.solids)
+        entity = self.element_entity(el, key, el.name, placement, is_slice=False,
+                                     shape=self.body_shape(el, rings[0] if rings else None))
+        for pset_name_, props in el.psets.items():
+            self.pset(entity, pset_name(pset_name_), dict(props), *key)
+        self.pset(entity, ELEMENT_PSET, {
+            "Cluster": el.cluster, "Kind": el.kind, "BridgePart": _PART_OF_KIND[el.kind],
+            "SolidCount": 1 if n else 0, "Sliced": n >= 2, "SliceCount": n if n >= 2 else None,
+            "Flags": list(el.flags) or None}, *key)
+        if n == 1 and el.slice_properties:
+            self.pset(entity, SLICE_PSET[el.kind], self.slice_props(el, 0, rings[0]), *key)
+        elif n >= 2 and el.slice_properties:
+            for k in range(n):
+                self.pset(entity, f"{SLICE_PSET[el.kind]}_{k:03d}", self.slice_props(el, k, rings[k]), *key)
+        return entity
+
     def element(self, el: Element, rings: list, container, unique: str) -> Any:
+        if self.sectioned:
+            return self.whole_element(el, rings, container, unique)
         key = ("element", unique)
         placement = self.placement(container.ObjectPlacement)
         n = len(el.solids)
         sliced = n >= 2
         shape = None if sliced or n == 0 else self.shape(el.solids[0], rings[0], el.name)
         entity = self.element_entity(el, key, el.name, placement, is_slice=False, shape=shape)
-        for pset_name, props in el.psets.items():
-            self.pset(entity, str(pset_name), dict(props), *key)
+        for name, props in el.psets.items():
+            self.pset(entity, pset_name(name), dict(props), *key)
         part = _PART_OF_KIND[el.kind]
         self.pset(entity, ELEMENT_PSET, {
             "Cluster": el.cluster, "Kind": el.kind, "BridgePart": part, "SolidCount": n,
@@ -470,19 +622,35 @@ class _Builder:
         return self.f
 
 
+def _check_crs(crs_name: str | None) -> str | None:
+    if crs_name is None:
+        return None
+    text = str(crs_name).strip()
+    auth, _, code = text.partition(":")
+    if not (auth.isalpha() and code.isdigit()):
+        raise InputError(f"CRS {crs_name!r} is not of the form AUTHORITY:CODE",
+                         hint="name the projected CRS of the input coordinates, e.g. EPSG:25832")
+    return f"{auth.upper()}:{code}"
+
+
 def build_ifc(model: BridgeModel, *, schema: str = "IFC4X3_ADD2", progress: ProgressCallback | None = None,
-              crs_name: str | None = None, file_name: str = "bridge.ifc") -> ifcopenshell.file:
+              crs_name: str | None = None, file_name: str = "bridge.ifc",
+              deck: str = "sectioned") -> ifcopenshell.file:
     """The IFC file of ``model`` in memory (see :func:`write_ifc`)."""
     schema = _check_schema(schema)
+    if deck not in DECK_MODES:
+        raise InputError(f"unknown deck representation {deck!r}", hint=f"use one of {', '.join(DECK_MODES)}")
+    crs_name = _check_crs(crs_name)
     rings = _check_model(model)
     report(progress, STAGE, 0.0)
-    b = _Builder(model, schema, crs_name)
+    b = _Builder(model, schema, crs_name, deck)
     b.header(Path(file_name))
     return b.build(rings, progress)
 
 
 def write_ifc(model: BridgeModel, path, *, schema: str = "IFC4X3_ADD2",
-              progress: ProgressCallback | None = None, crs_name: str | None = None) -> Path:
+              progress: ProgressCallback | None = None, crs_name: str | None = None,
+              deck: str = "sectioned") -> Path:
     """Write ``model`` as an IFC file at ``path`` (atomically) and return the path.
 
     ``schema`` is "IFC4X3_ADD2" (IfcBridge > IfcBridgePart) or "IFC4" (closest IFC4 encoding, see the
@@ -490,9 +658,13 @@ def write_ifc(model: BridgeModel, path, *, schema: str = "IFC4X3_ADD2",
     degenerate geometry (naming the element and solid).  ``crs_name`` names the IfcProjectedCRS (default
     ``model.parameters["crs"]`` or "unknown"); the IfcMapConversion always carries ``model.origin``.
     ``progress(stage, fraction)`` is called with stage "writing IFC"; it may raise Cancelled.
+    ``deck`` is "sectioned" (IFC4X3: every component one solid, the deck an
+    IfcSectionedSolidHorizontal along its IfcAlignment; Alignment-based View) or "slices" (the
+    paper's stacked extrusions, one element per slice; Reference View, no alignment).
     """
     path = Path(path)
-    f = build_ifc(model, schema=schema, progress=progress, crs_name=crs_name, file_name=path.name)
+    f = build_ifc(model, schema=schema, progress=progress, crs_name=crs_name, file_name=path.name,
+                  deck=deck)
     report(progress, STAGE, 0.95)
     with atomic_target(path, what="IFC file") as tmp:
         try:
