@@ -71,6 +71,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="IFC schema (default: IFC4X3, i.e. IFC4X3_ADD2)")
     p.add_argument("--mesh", metavar="MODEL.obj", help="also write a mesh (.obj or .glb)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random alignment sample")
+    p.add_argument("--deck", default="sectioned", choices=("sectioned", "slices"),
+                   help="deck as one IfcSectionedSolidHorizontal along an IfcAlignment (default) or the "
+                        "paper's stacked slices")
+    p.add_argument("--crs", metavar="EPSG:NNNN", help="projected CRS of the input coordinates")
     _add_input_options(p)
     p.set_defaults(func=cmd_twin)
 
@@ -203,6 +207,9 @@ def twin_report(model, ifc_path) -> dict:
     return plain({
         "ifc": str(ifc_path), "source": model.source, "origin": model.origin,
         "parameters": model.parameters, "timings_s": model.timings, "warnings": model.warnings,
+        "alignments": [{"name": a.name, "residuals_m": a.residuals,          # fit residual per layout
+                        "horizontal": [s.kind for s in a.horizontal], "vertical": [s.kind for s in a.vertical]}
+                       for a in model.alignments],
         "elements": [{
             "name": e.name, "kind": e.kind, "cluster": e.cluster, "ifc_class": e.ifc_class,
             "predefined_type": e.predefined_type, "solids": len(e.solids), "psets": e.psets,
@@ -212,7 +219,7 @@ def twin_report(model, ifc_path) -> dict:
 
 
 def run_twin(input_path, output, *, report=None, mesh=None, slices=20, pier_slices=20, alpha=None,
-             schema="IFC4X3_ADD2", seed=0, load_options=None, progress=None):
+             schema="IFC4X3_ADD2", seed=0, load_options=None, progress=None, deck="sectioned", crs=None):
     """Load, fit and write: the whole ``bridgetwin twin`` job. Returns (model, timings, clusters)."""
     from .fit import twin
     from .ifc import write_ifc
@@ -228,7 +235,7 @@ def run_twin(input_path, output, *, report=None, mesh=None, slices=20, pier_slic
     model = twin(clusters, slices=slices, pier_slices=pier_slices, alpha=alpha, seed=seed,
                  progress=progress)
     t1 = time.perf_counter()
-    write_ifc(model, out, schema=schema, progress=progress)
+    write_ifc(model, out, schema=schema, progress=progress, deck=deck, crs_name=crs)
     t_ifc = time.perf_counter() - t1
     timings = {"load": t_load, **model.timings, "write_ifc": t_ifc}
     timings["wall"] = time.perf_counter() - t0
@@ -251,12 +258,16 @@ def cmd_twin(args) -> int:
         raise InputError("--slices and --pier-slices must be at least 1")
     if args.alpha is not None and args.alpha <= 0:
         raise InputError("--alpha must be a positive length in metres")
+    if args.crs:
+        from .ifc.writer import check_crs
+        check_crs(args.crs)                           # before the fit, not after it
     t0 = time.perf_counter()
     load_options = dict(units=args.units, labels=args.labels, label_field=args.label_field, gap=args.gap)
     model, timings, clusters = run_twin(_inputs(args), args.output, report=args.report, mesh=args.mesh,
                                         slices=args.slices, pier_slices=args.pier_slices,
                                         alpha=args.alpha, schema=SCHEMAS[args.schema], seed=args.seed,
-                                        load_options=load_options, progress=_progress(args))
+                                        load_options=load_options, progress=_progress(args),
+                                        deck=args.deck, crs=args.crs)
     dt = time.perf_counter() - t0
     n = clusters.n_points
     model.timings = timings

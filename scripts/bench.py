@@ -36,9 +36,30 @@ from bridgetwin_core.fit import twin  # noqa: E402
 from bridgetwin_core.formats.ply import read_ply_mesh  # noqa: E402
 from bridgetwin_core.ifc import write_ifc  # noqa: E402
 from bridgetwin_core.loading import load_clusters  # noqa: E402
-from bridgetwin_core.mesh import extrusion_mesh  # noqa: E402
+from bridgetwin_core.mesh import extrusion_mesh, loft_mesh  # noqa: E402
 
 SAMPLES = 20_000          # surface samples per component and direction
+DECK_MODE = "sectioned"   # --deck: how write_ifc writes sliced components
+
+
+def joint_share(ifc_path) -> float:
+    """Share (%) of the written model's surface that is joint faces: triangles of one IFC element
+    lying on another element of the same component (a slice's cut face on its neighbour's),
+    measured on the file as ifcopenshell triangulates it."""
+    from bridgetwin_core.evaluation.ifc_geometry import triangulate_ifc
+    from bridgetwin_core.evaluation.sampling import triangle_areas
+    geom = triangulate_ifc(ifc_path)
+    total = joint = 0.0
+    for e in geom.elements:
+        areas = triangle_areas(e.vertices, e.faces)
+        total += float(areas.sum())
+        others = [(o.vertices, o.faces) for o in geom.elements
+                  if o.component_guid == e.component_guid and o.guid != e.guid]
+        if others:
+            ov, of, _ = concat_meshes(others)
+            d = point_to_mesh_distance(e.vertices[e.faces].mean(axis=1), ov, of)
+            joint += float(areas[d < 1e-4].sum())
+    return 100.0 * joint / max(total, 1e-12)
 
 
 def bridge_dir(preset: str, seed: int, cache: Path) -> Path:
@@ -58,7 +79,10 @@ def bridge_dir(preset: str, seed: int, cache: Path) -> Path:
 def exterior_mesh(element) -> tuple[np.ndarray, np.ndarray]:
     """The element's mesh without the cut faces between consecutive slices (they lie inside the
     component, so they are no part of its surface): every slice's start cap but the first one's and
-    every end cap but the last one's are dropped."""
+    every end cap but the last one's are dropped.  An element written as one solid (its loft) has
+    no cut faces."""
+    if element.body is not None and DECK_MODE == "sectioned":
+        return loft_mesh(element.body)
     verts, faces, offset = [], [], 0
     n = len(element.solids)
     for i, ext in enumerate(element.solids):
@@ -161,8 +185,9 @@ def bench_preset(preset: str, seed: int, cache: Path, c2c: bool, labelled: bool 
     with tempfile.TemporaryDirectory() as tmp:
         ifc_path = Path(tmp) / f"{preset}.ifc"
         t1 = time.perf_counter()
-        write_ifc(model, ifc_path)
+        write_ifc(model, ifc_path, deck=DECK_MODE)
         t_ifc = time.perf_counter() - t1
+        joints = joint_share(ifc_path)
         evaluation = None
         if c2c:
             from bridgetwin_core.evaluation import evaluate
@@ -191,7 +216,7 @@ def bench_preset(preset: str, seed: int, cache: Path, c2c: bool, labelled: bool 
     n = clusters.n_points
     m2t_all = np.array([r["m2t"] for r in rows])
     t2m_all = np.array([r["t2m"] for r in rows])
-    return dict(preset=preset, points=n, t_load=t_load, t_fit=t_fit, t_ifc=t_ifc,
+    return dict(preset=preset, points=n, t_load=t_load, t_fit=t_fit, t_ifc=t_ifc, joints=joints,
                 s_per_mpt=(t_load + t_fit) / n * 1e6, rows=rows, wrong=wrong,
                 m2t_mean=float(m2t_all.mean()), m2t_max=float(m2t_all.max()),
                 t2m_mean=float(t2m_all.mean()), t2m_max=float(t2m_all.max()),
@@ -212,15 +237,16 @@ def print_components(res: dict) -> None:
 def print_summary(results: list[dict]) -> None:
     print("\n## Twinning: speed and accuracy against the exact truth\n")
     print("| preset | points | load+fit (s) | s per M points | IFC write (s) | model->truth mean / worst component (mm) "
-          "| truth->model mean / worst (mm) | piers right | girders right |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+          "| truth->model mean / worst (mm) | piers right | girders right | joint faces (% of surface) |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in results:
         wp = sum(1 for w in r["wrong"] if "pier" in w)
         wg = len(r["wrong"]) - wp
         print(f"| {r['preset']} | {r['points']:,} | {r['t_load'] + r['t_fit']:.2f} | {r['s_per_mpt']:.2f} "
               f"| {r['t_ifc']:.2f} | {r['m2t_mean'] * 1e3:.1f} / {r['m2t_max'] * 1e3:.1f} "
               f"| {r['t2m_mean'] * 1e3:.1f} / {r['t2m_max'] * 1e3:.1f} "
-              f"| {r['n_piers'] - wp}/{r['n_piers']} | {r['n_girders'] - wg}/{r['n_girders']} |")
+              f"| {r['n_piers'] - wp}/{r['n_piers']} | {r['n_girders'] - wg}/{r['n_girders']} "
+              f"| {r['joints']:.1f} |")
     for r in results:
         for w in r["wrong"]:
             print(f"- {r['preset']}: wrong {w}")
@@ -260,8 +286,12 @@ def main(argv=None) -> int:
                     help="twin each preset from one classified LAS cloud instead of its cluster "
                          "folder (instances found by the loader)")
     ap.add_argument("--cache", type=Path, default=ROOT / "build" / "bench")
+    ap.add_argument("--deck", default="sectioned", choices=("sectioned", "slices"),
+                    help="write sliced components as one solid (default) or as the paper's slices")
     ap.add_argument("--json", type=Path, help="write all figures as JSON")
     args = ap.parse_args(argv)
+    global DECK_MODE
+    DECK_MODE = args.deck
     names = args.presets or [p.name for p in synth.list_presets() if args.all or p.name != "large"]
     results = []
     for name in names:

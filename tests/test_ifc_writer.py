@@ -45,22 +45,22 @@ def make_model(source: str = "scans/bridge.las") -> BridgeModel:
     cylinder = Element("pier", "pier_1", "pier_1",
                        [Extrusion(Profile("circle", radius=0.6), [10, 0, 0], [1, 0, 0], [0, 0, 1], 6.8,
                                   direction=[0.02, 0.0, 1.0])], [],
-                       {"Pset_CylinderProperties": {"Position": [10.0, 0.0, 0.0], "Direction": [0.02, 0, 1],
+                       {"BridgeTwin_Cylinder": {"Position": [10.0, 0.0, 0.0], "Direction": [0.02, 0, 1],
                                                     "Diameter": 1.2, "Length": 6.8}})
     box = [Extrusion(Profile("polygon", np.array([[-1.5, -0.6], [1.5, -0.6], [1.5, 0.6], [-1.5, 0.6]])
                              * (1 - 0.05 * k)), [20, 0, 1.36 * k], [1, 0, 0], [0, 0, 1], 1.36) for k in range(5)]
     stacked = Element("pier", "pier_2", "pier_2", box,
                       [{"CrossSectionArea": float(s.profile.area), "Elevation": 1.36 * k} for k, s in enumerate(box)],
-                      {"Pset_PierShape": {"ShapeGroup": "quadrilateral", "ThinnessRatio": 16.2}})
+                      {"BridgeTwin_PierShape": {"ShapeGroup": "quadrilateral", "ThinnessRatio": 16.2}})
     cap = Element("piercap", "piercap_2", "piercap_2",
                   [Extrusion(Profile("polygon", [[-5, -0.8], [5, -0.8], [5.5, 0.8], [-5.5, 0.8], [-5, 0.4]]),
                              [20, 0, 6.8], [1, 0, 0], [0, 0, 1], 1.2)], [],
-                  {"Pset_PierCapProperties": {"Height": 1.2, "Width": 11.0}})
+                  {"BridgeTwin_PierCap": {"Height": 1.2, "Width": 11.0}})
     sec = get_section("AASHTO Type IV")
     girder = Element("girder", "girder_1", "girder_1",
                      [Extrusion(Profile("polygon", sec.profile, name=sec.name), [0, 2, 7.0], [0, 1, 0], [1, 0, 0],
                                 20.0, direction=[0, 0.1, 1])], [],
-                     {"Pset_GirderProperties": {"GirderType": sec.name, "Length": 20.0, "Slope": 0.0}},
+                     {"BridgeTwin_Girder": {"GirderType": sec.name, "Length": 20.0, "Slope": 0.0}},
                      ["girder_catalogue_fallback"])
     return BridgeModel([deck_element(20), cylinder, stacked, cap, girder], origin=ORIGIN, name="Test bridge",
                        source=source, parameters={"slices": 20, "alpha": 0.05, "crs": "EPSG:25830"},
@@ -75,7 +75,7 @@ def model():
 @pytest.fixture(scope="module")
 def written(model, tmp_path_factory):
     folder = tmp_path_factory.mktemp("ifc")
-    return {s: write_ifc(model, folder / f"bridge_{s}.ifc", schema=s) for s in SCHEMAS}
+    return {s: write_ifc(model, folder / f"bridge_{s}.ifc", schema=s, deck="slices") for s in SCHEMAS}
 
 
 @pytest.fixture(scope="module")
@@ -174,13 +174,13 @@ def test_slices_are_aggregated_elements_with_queryable_psets(opened, model, sche
             for k, (part, props) in enumerate(zip(parts, el.slice_properties)):
                 assert part.is_a(el.ifc_class) and part.Representation is not None
                 sp = ifcopenshell.util.element.get_psets(part)
-                (name,) = [n for n in sp if n.endswith("SliceProperties")]
+                (name,) = [n for n in sp if n.endswith("Slice")]
                 assert sp[name]["SliceIndex"] == k
                 for key, v in props.items():
                     assert np.allclose(sp[name][key], v)
         else:
             assert parts == [] and entity.Representation is not None
-    slab_slice = ifcopenshell.util.element.get_psets(by_name["deck_slab/slice_003"])["Pset_SlabSliceProperties"]
+    slab_slice = ifcopenshell.util.element.get_psets(by_name["deck_slab/slice_003"])["BridgeTwin_SlabSlice"]
     assert slab_slice["CrossSectionArea"] == pytest.approx(model.elements[0].slice_properties[3]["CrossSectionArea"])
     # every slice aggregation is one relationship per parent
     assert len(f.by_type("IfcRelAggregates")) == (3 if schema == "IFC4X3_ADD2" else 1) + 2
@@ -324,7 +324,7 @@ def test_progress_reaches_one_and_cancel_leaves_nothing(tmp_path):
 def test_2000_slices_are_written_quickly(tmp_path):
     m = BridgeModel([deck_element(2000)], origin=ORIGIN, name="Long deck", source="long.las")
     t = time.perf_counter()
-    path = write_ifc(m, tmp_path / "long.ifc")
+    path = write_ifc(m, tmp_path / "long.ifc", deck="slices")
     elapsed = time.perf_counter() - t
     assert elapsed < 30.0                      # measured ~1.5-2.5 s on the shared 2-core machine
     f = ifcopenshell.open(str(path))

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -139,6 +142,25 @@ def read_map_conversion(ifc) -> MapConversion:
                          map_scale, True)
 
 
+@contextlib.contextmanager
+def quiet_stdout():
+    """Silence file descriptor 1 for a while: ifcopenshell 0.9.0's IfcSectionedSolidHorizontal
+    prints its cross-section loops there from C++, which would garble a command's output."""
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+    except OSError:                    # no real stdout (embedded interpreters): nothing to silence
+        yield
+        return
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 def triangulate_ifc(path, *, progress=None) -> IfcGeometry:
     """Triangulate every element with a body in the IFC file at ``path``.
 
@@ -158,37 +180,38 @@ def triangulate_ifc(path, *, progress=None) -> IfcGeometry:
     settings.set("use-world-coords", True)
     products = [e for e in ifc.by_type("IfcElement") if getattr(e, "Representation", None)]
     elements: list[ElementMesh] = []
+    fallback: list[bool] = []          # from a Body-FallBack representation
     warnings: list[str] = []
-    if products:
-        try:
-            it = ifcopenshell.geom.iterator(settings, ifc, 1, include=products,
-                                            geometry_library=GEOMETRY_LIBRARY)
-            ok = it.initialize()
-        except Exception as exc:
-            raise InputError(f"the IFC geometry cannot be processed ({exc})", where=str(path)) from None
-        done = 0
-        while ok:
-            shape = it.get()
-            el = ifc.by_id(shape.id)
-            geom = shape.geometry
-            if getattr(shape, "context", "") == "Body-FallBack" and any(e.guid == el.GlobalId for e in elements):
-                done += 1                  # the element's Body was built: not its fallback too
+    with quiet_stdout():
+        if products:
+            try:
+                it = ifcopenshell.geom.iterator(settings, ifc, 1, include=products,
+                                                geometry_library=GEOMETRY_LIBRARY)
+                ok = it.initialize()
+            except Exception as exc:
+                raise InputError(f"the IFC geometry cannot be processed ({exc})", where=str(path)) from None
+            done = 0
+            while ok:
+                shape = it.get()
+                el = ifc.by_id(shape.id)
+                geom = shape.geometry
+                v = np.asarray(geom.verts, dtype=np.float64).reshape(-1, 3)
+                f = np.asarray(geom.faces, dtype=np.int64).reshape(-1, 3)
+                if len(f):
+                    top = _top_component(el)
+                    lab = element_label(top) if top is not el else element_label(el)
+                    if lab == top.is_a() and top is not el:
+                        lab = element_label(el)
+                    elements.append(ElementMesh(el.GlobalId, el.Name or f"#{el.id()}", el.is_a(), lab,
+                                                top.Name or f"#{top.id()}", top.GlobalId, v, f))
+                    fallback.append(getattr(shape, "context", "") == "Body-FallBack")
+                done += 1
+                report(progress, "triangulating the IFC", done / len(products))
                 if not it.next():
                     break
-                continue
-            v = np.asarray(geom.verts, dtype=np.float64).reshape(-1, 3)
-            f = np.asarray(geom.faces, dtype=np.int64).reshape(-1, 3)
-            if len(f):
-                top = _top_component(el)
-                lab = element_label(top) if top is not el else element_label(el)
-                if lab == top.is_a() and top is not el:
-                    lab = element_label(el)
-                elements.append(ElementMesh(el.GlobalId, el.Name or f"#{el.id()}", el.is_a(), lab,
-                                            top.Name or f"#{top.id()}", top.GlobalId, v, f))
-            done += 1
-            report(progress, "triangulating the IFC", done / len(products))
-            if not it.next():
-                break
+    # an element whose Body was built is not counted again from its Body-FallBack
+    built = {e.guid for e, fb in zip(elements, fallback) if not fb}
+    elements = [e for e, fb in zip(elements, fallback) if not (fb and e.guid in built)]
     if not elements:
         raise InputError("the IFC file has no element with triangulable geometry", where=str(path),
                          hint="export the model with body representations (IfcShapeRepresentation)")

@@ -35,11 +35,16 @@ __all__ = ["fit_horizontal", "fit_vertical", "fit_deck_alignment", "deck_loft", 
            "corresponding_rings", "open_narrow", "min_clearance", "add_bodies"]
 
 #: Largest distance (m) of a fitted layout from the curve it approximates before it gets more pieces.
-TOLERANCE = 0.002
+#: The deck sections are placed relative to the layout with its local residual added back
+#: (:func:`deck_loft`), so this bounds the design alignment's deviation, not the deck's.
+TOLERANCE = 0.01
 #: Most pieces per layout.
 MAX_PIECES = 12
-#: A piece whose curvature moves the curve less than this (m) from the simpler segment is one.
-SNAP = 0.0005
+#: A piece whose curvature moves the curve less than this (m) from the simpler segment is one
+#: (a straight deck's fitted curve has radii of tens of km: noise, and web-ifc 0.0.81 stalls on
+#: such arcs).
+SNAP = 0.002
+SNAP_LINE = 0.01
 #: Spacing (m) of the interpolated sections of a deck loft along the alignment.
 LOFT_STEP = 1.0
 #: Least distance (m) between an outline vertex and the outline's other edges.
@@ -47,6 +52,8 @@ CLEARANCE = 0.001
 #: Least spacing (m) of consecutive resampled section points: OpenCASCADE builds an
 #: IfcSectionedSolidHorizontal with faces tens of cm off where points are 1-2 mm apart.
 MIN_SPACING = 0.005
+#: A section point within this (m) of the line through its neighbours on every section is dropped.
+FLAT = 0.002
 #: A section vertex this close (m, along the outline) to a reference vertex is matched to it.
 SNAP_ALONG = 0.15
 _SAMPLES = 801
@@ -64,13 +71,19 @@ def _integrals(d: np.ndarray, knots: np.ndarray) -> np.ndarray:
     return np.column_stack([np.interp(d, grid, cum[:, j]) for j in range(len(knots))])
 
 
-def _horizontal_segments(start, heading0, knots, kappa) -> list[HorizontalSegment]:
+def _horizontal_segments(start, heading0, knots, kappa, at_knots) -> list[HorizontalSegment]:
+    """The layout segments of the curvature ``kappa`` at ``knots``; a piece snapped to a LINE runs
+    along the chord of the fitted curve (``at_knots``: its points at the knots), not along the
+    tangent it starts with."""
     segs, p, th = [], np.asarray(start, dtype=np.float64), float(heading0)
     for j in range(len(knots) - 1):
         L = float(knots[j + 1] - knots[j])
         k0, k1 = float(kappa[j]), float(kappa[j + 1])
-        if max(abs(k0), abs(k1)) * L * L / 8.0 < SNAP:
+        if max(abs(k0), abs(k1)) * L * L / 8.0 < SNAP_LINE:
             kind, k0, k1 = "LINE", 0.0, 0.0
+            chord = at_knots[j + 1] - p
+            th = float(np.arctan2(chord[1], chord[0]))
+            L = float(np.hypot(*chord))
         elif abs(k1 - k0) * L * L / 16.0 < SNAP:
             kind, k0 = "CIRCULARARC", 0.5 * (k0 + k1)
             k1 = k0
@@ -100,7 +113,7 @@ def fit_horizontal(point_xy, tangent_xy, s0: float, s1: float):
         knots = np.linspace(0.0, d[-1], n + 1)
         B = _integrals(d, knots)
         kappa, *_ = np.linalg.lstsq(B, theta - theta[0], rcond=None)
-        segs = _horizontal_segments(p[0], theta[0], knots, kappa)
+        segs = _horizontal_segments(p[0], theta[0], knots, kappa, point_xy(s0 + knots))
         al = Alignment("", segs, [])
         worst, rms = _residual(al.point_xy(d), p)
         if best is None or worst < best[1]:
@@ -270,7 +283,29 @@ def corresponding_rings(rings: list[np.ndarray], clearance: float = CLEARANCE) -
             break
         drop = (np.flatnonzero(close) + 1) % len(union)
         union = np.delete(union, drop)
-    return np.stack([_sample(r, t, union) for r, t in own])
+    return _drop_flat(np.stack([_sample(r, t, union) for r, t in own]))
+
+
+def _drop_flat(sec: np.ndarray, tol: float = FLAT) -> np.ndarray:
+    """``sec`` (K, M, 2) without the points that lie within ``tol`` of the line through their
+    neighbours on every ring: they carry no shape, and collinear runs of points stall web-ifc's
+    IfcSectionedSolidHorizontal."""
+    while sec.shape[1] > 4:
+        a, b, c = np.roll(sec, 1, axis=1), sec, np.roll(sec, -1, axis=1)
+        ac = c - a
+        cross = np.abs(ac[..., 0] * (b - a)[..., 1] - ac[..., 1] * (b - a)[..., 0])
+        dev = (cross / np.maximum(np.linalg.norm(ac, axis=2), 1e-12)).max(axis=0)      # (M,)
+        flat = dev < tol
+        flat &= ~np.roll(flat, 1) | (np.arange(len(flat)) % 2 == 0)    # never two neighbours at once
+        if not flat.any():
+            break
+        sec = sec[:, ~flat]
+    # start every ring where its first three points span the largest triangle (smallest over the
+    # rings): web-ifc takes a profile's plane from its first points and stalls when they are
+    # (nearly) collinear
+    a, b, c = sec, np.roll(sec, -1, axis=1), np.roll(sec, -2, axis=1)
+    area = np.abs((b - a)[..., 0] * (c - a)[..., 1] - (b - a)[..., 1] * (c - a)[..., 0]).min(axis=0)
+    return np.roll(sec, -int(np.argmax(area)), axis=1)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -328,8 +363,17 @@ def deck_loft(el: Element, al: Alignment, fitted, profiles: list[np.ndarray], d0
         ring = np.asarray(shapely.orient_polygons(ring).exterior.coords)[:-1]
         rings.append(open_narrow(ring))
     mids = [0.5 * (p["Station"] + p["StationEnd"]) for p in props]
-    key_st = np.array([props[0]["Station"]] + mids + [props[-1]["StationEnd"]]) - s_start + d0
+    key_s = np.array([props[0]["Station"]] + mids + [props[-1]["StationEnd"]])
+    key_st = key_s - s_start + d0
     sec = corresponding_rings([rings[0]] + rings + [rings[-1]])
+    # the sections were measured from the fitted curve: add back where the layout departs from it
+    # (lateral and vertical), so the deck is where it was fitted whatever the layout's residual
+    th = al.heading(key_st)
+    normal = np.column_stack([-np.sin(th), np.cos(th)])
+    dw = np.einsum("ij,ij->i", fitted.point_xy(key_s) - al.point_xy(key_st), normal)
+    dz = fitted.z(key_s) - al.z(key_st)
+    scale = np.sqrt(1.0 + tan_skew * tan_skew)
+    sec = sec + np.stack([dw * scale, dz], axis=1)[:, None, :]
     n_sub = np.maximum(1, np.ceil(np.diff(key_st) / LOFT_STEP).astype(int))
     stations, sections, keys = [], [], []
     for j in range(len(key_st) - 1):

@@ -64,7 +64,7 @@ import ifcopenshell.api.unit
 from .. import __version__
 from ..errors import InputError
 from ..files import atomic_target
-from ..mesh import extrusion_mesh, loft_mesh, profile_ring
+from ..mesh import element_mesh, loft_mesh, profile_ring
 from ..model import ELEMENT_KINDS, Alignment, BridgeModel, Element, Extrusion
 from ..progress import ProgressCallback, report
 from .guids import GuidMaker
@@ -347,7 +347,7 @@ class _Builder:
         if body is None:
             if not el.solids:
                 return None
-            mesh = extrusion_mesh(el.solids[0])
+            mesh = element_mesh(el)        # a hand-made model's slices, without a loft
         else:
             mesh = loft_mesh(body)
         reps = []
@@ -622,7 +622,7 @@ class _Builder:
         return self.f
 
 
-def _check_crs(crs_name: str | None) -> str | None:
+def check_crs(crs_name: str | None) -> str | None:
     if crs_name is None:
         return None
     text = str(crs_name).strip()
@@ -640,7 +640,7 @@ def build_ifc(model: BridgeModel, *, schema: str = "IFC4X3_ADD2", progress: Prog
     schema = _check_schema(schema)
     if deck not in DECK_MODES:
         raise InputError(f"unknown deck representation {deck!r}", hint=f"use one of {', '.join(DECK_MODES)}")
-    crs_name = _check_crs(crs_name)
+    crs_name = check_crs(crs_name)
     rings = _check_model(model)
     report(progress, STAGE, 0.0)
     b = _Builder(model, schema, crs_name, deck)
