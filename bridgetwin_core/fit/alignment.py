@@ -19,7 +19,8 @@ solid per sliced component.
    follows the curve.  A sliced pier or a catalogue-fallback girder becomes one loft through its
    slices' mid sections (:func:`slices_loft`).
 5. Every polygon outline keeps at least :data:`CLEARANCE` between a vertex and the edges not at
-   that vertex (:func:`open_narrow`): OpenCASCADE builds near-self-touching profiles too small.
+   that vertex (:func:`open_narrow` moves the vertex away): OpenCASCADE builds near-self-touching
+   profiles too small.
 """
 
 from __future__ import annotations
@@ -188,28 +189,52 @@ def fit_deck_alignment(name: str, al, s_lo: float, s_hi: float, station0: float)
 # outlines
 
 def open_narrow(ring: np.ndarray, clearance: float = CLEARANCE) -> np.ndarray:
-    """``ring`` (M, 2, counter-clockwise) with necks and slivers narrower than ~1.5 x ``clearance``
-    opened (a morphological opening, mitred corners) and collinear points dropped; unchanged when it
-    already keeps ``clearance``."""
+    """``ring`` (M, 2, counter-clockwise) with every vertex at least ``clearance`` from the edges
+    not at it: a vertex closer to another edge (a concave hull nearly touching itself across a
+    slit or a neck) is moved straight away from that edge's nearest point.  ``ring`` itself is
+    returned when it already keeps the clearance."""
     ring = np.asarray(ring, dtype=np.float64)
     if len(ring) < 4 or min_clearance(ring) >= clearance:
         return ring
-    r = 0.75 * clearance
-    poly = shapely.Polygon(ring).buffer(-r, join_style="mitre").buffer(r, join_style="mitre")
-    if poly.geom_type != "Polygon":
-        poly = max(shapely.get_parts(poly), key=lambda g: g.area)
-    poly = shapely.simplify(poly, 1e-5)
-    out = np.asarray(poly.exterior.coords)[:-1]
-    return out if shapely.Polygon(out).exterior.is_ccw else out[::-1].copy()
+    keep = np.linalg.norm(ring - np.roll(ring, 1, axis=0), axis=1) > 1e-9     # repeated points
+    out = _push_apart(ring[keep], clearance)
+    if shapely.Polygon(out).is_valid and min_clearance(out) >= clearance:
+        return out
+    # a pinch or a crossing: the outline simplified at a few millimetres, which opens it
+    poly = shapely.make_valid(shapely.Polygon(ring))
+    poly = max(shapely.get_parts(shapely.buffer(poly, 0)), key=lambda g: g.area)
+    poly = shapely.simplify(poly, 2 * clearance)
+    out = np.asarray(shapely.orient_polygons(poly).exterior.coords)[:-1]
+    for _ in range(len(out)):            # last resort: drop the offending vertices (spikes)
+        dist = _vertex_edge_distances(out)[0].min(axis=1) if len(out) >= 4 else np.full(len(out), np.inf)
+        if dist.min() >= clearance or len(out) <= 4:
+            break
+        out = _push_apart(np.delete(out, int(np.argmin(dist)), axis=0), clearance)
+    return out
 
 
-def min_clearance(ring: np.ndarray) -> float:
-    """Least distance between a vertex of ``ring`` (M, 2) and an edge not ending at that vertex."""
-    p = np.asarray(ring, dtype=np.float64)
+def _push_apart(ring: np.ndarray, clearance: float) -> np.ndarray:
+    """``ring`` with each vertex closer than ``clearance`` to an edge not at it moved straight away
+    from that edge (same vertex count)."""
+    out = np.array(ring, dtype=np.float64)
+    for _ in range(5):
+        dist, near = _vertex_edge_distances(out)
+        i = np.flatnonzero(dist.min(axis=1) < clearance)
+        if not len(i):
+            break
+        j = np.argmin(dist[i], axis=1)
+        away = out[i] - near[i, j]
+        norm = np.linalg.norm(away, axis=1, keepdims=True)
+        away = np.where(norm > 1e-12, away / np.maximum(norm, 1e-300), 0.0)
+        out[i] += away * (1.5 * clearance - dist[i, j])[:, None]
+    return out
+
+
+def _vertex_edge_distances(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(M, M) distance of vertex i to edge j (p[j], p[j+1]), inf for the two edges at vertex i,
+    and (M, M, 2) the nearest points."""
     m = len(p)
-    if m < 4:
-        return np.inf
-    a, b = p, np.roll(p, -1, axis=0)                       # edge j = (p[j], p[j+1])
+    a, b = p, np.roll(p, -1, axis=0)
     ab = b - a
     t = np.einsum("ijk,jk->ij", p[:, None, :] - a[None], ab) / np.maximum((ab * ab).sum(1), 1e-30)
     q = a[None] + np.clip(t, 0, 1)[..., None] * ab[None]
@@ -217,7 +242,13 @@ def min_clearance(ring: np.ndarray) -> float:
     i = np.arange(m)
     dist[i, i] = np.inf                                    # edge starting at the vertex
     dist[i, (i - 1) % m] = np.inf                          # edge ending at it
-    return float(dist.min())
+    return dist, q
+
+
+def min_clearance(ring: np.ndarray) -> float:
+    """Least distance between a vertex of ``ring`` (M, 2) and an edge not ending at that vertex."""
+    p = np.asarray(ring, dtype=np.float64)
+    return np.inf if len(p) < 4 else float(_vertex_edge_distances(p)[0].min())
 
 
 def _project_params(points: np.ndarray, ref: np.ndarray) -> np.ndarray:
@@ -234,72 +265,100 @@ def _project_params(points: np.ndarray, ref: np.ndarray) -> np.ndarray:
 
 
 def _sample(ring: np.ndarray, params: np.ndarray, at: np.ndarray) -> np.ndarray:
-    """Points of ``ring`` whose vertices sit at increasing ``params`` (cyclic), at parameters ``at``."""
+    """Points of ``ring`` whose vertices sit at increasing ``params`` (spanning less than one
+    turn), at parameters ``at`` in [0, 1)."""
     closed = np.vstack([ring, ring[:1]])
     tp = np.concatenate([params, [params[0] + 1.0]])
     u = np.where(at < tp[0], at + 1.0, at)
+    u = np.where(u >= tp[-1], u - 1.0, u)
     return np.column_stack([np.interp(u, tp, closed[:, 0]), np.interp(u, tp, closed[:, 1])])
+
+
+def _ring_params(r: np.ndarray, ref: np.ndarray, ref_t: np.ndarray, snap: float):
+    """``r`` rolled to start at its first anchor, and an increasing parameter on ``ref`` for each
+    of its vertices: vertices near a reference vertex (along ``ref``, within ``snap``) are anchors
+    at that vertex's parameter, the others spread between anchors by their arc length on ``r``."""
+    t = _project_params(r, ref)
+    gap = np.abs((t[:, None] - ref_t[None, :] + 0.5) % 1.0 - 0.5)
+    j = np.argmin(gap, axis=1)
+    near = gap[np.arange(len(t)), j] < snap
+    anchor = np.full(len(r), -1.0)
+    for jj in np.unique(j[near]):                 # each reference vertex once, its nearest
+        idx = np.flatnonzero(near & (j == jj))
+        anchor[idx[np.argmin(gap[idx, jj])]] = ref_t[jj]
+    if (anchor >= 0).sum() < 2:                   # nothing to match: start where vertex 0 projects
+        anchor[:] = -1.0
+        anchor[0] = t[0]
+    first = int(np.flatnonzero(anchor >= 0)[0])
+    r, anchor = np.roll(r, -first, axis=0), np.roll(anchor, -first)
+    base = anchor[0]
+    a_idx = [0]
+    for i in np.flatnonzero(anchor >= 0)[1:]:     # keep anchors that go on around the ring
+        u = (anchor[i] - base) % 1.0
+        if u > (anchor[a_idx[-1]] - base) % 1.0:
+            a_idx.append(int(i))
+    seg = np.linalg.norm(np.roll(r, -1, axis=0) - r, axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])   # arc length at each vertex, and round again
+    knots_s = np.array([s[i] for i in a_idx] + [s[-1]])
+    knots_u = np.array([(anchor[i] - base) % 1.0 for i in a_idx] + [1.0])
+    if len(a_idx) == 1:
+        knots_u[-1] = 1.0
+    u = np.interp(s[:-1], knots_s, knots_u)
+    return r, (u + base)                          # increasing, may pass 1 (cyclic)
 
 
 def corresponding_rings(rings: list[np.ndarray], clearance: float = CLEARANCE) -> np.ndarray:
     """(K, M, 2): the counter-clockwise ``rings`` resampled to one point count with corresponding
     points (point i of every ring on the same feature).
 
-    Every vertex of every ring is projected onto a reference ring (the one with the median vertex
-    count) to give it a parameter there; each ring is then sampled at the union of all those
-    parameters, so it keeps all of its own vertices (corners meet corners between sections) and
-    gains points on its edges.  Parameters closer than :data:`MIN_SPACING` on any ring are
-    merged, so no ring gets (nearly) duplicate consecutive points.
+    A reference ring (the one with the median vertex count) gives every ring a parameter: each
+    vertex near a reference vertex takes its parameter (corners meet corners), the vertices in
+    between spread by arc length.  Each ring is then sampled at the union of all rings' vertex
+    parameters, so it keeps all of its own vertices and gains points on its edges.  Parameters
+    closer than :data:`MIN_SPACING` on any ring are merged (no nearly duplicate points), and
+    points that are straight on every ring dropped (:func:`_drop_flat`).
     """
     rings = [np.asarray(r, dtype=np.float64) for r in rings]
     ref = rings[int(np.argsort([len(r) for r in rings])[len(rings) // 2])]
     perimeter = float(np.linalg.norm(np.roll(ref, -1, axis=0) - ref, axis=1).sum())
     ref_t = _project_params(ref, ref)
-    snap = SNAP_ALONG / perimeter
-    own = []
-    for r in rings:
-        t = _project_params(r, ref)
-        # a vertex near a reference vertex takes its parameter exactly: corners meet corners
-        # (each reference vertex once, its nearest), so the faces between sections do not twist
-        gap = np.abs((t[:, None] - ref_t[None, :] + 0.5) % 1.0 - 0.5)
-        j = np.argmin(gap, axis=1)
-        near = gap[np.arange(len(t)), j] < snap
-        for jj in np.unique(j[near]):
-            idx = np.flatnonzero(near & (j == jj))
-            t[idx[np.argmin(gap[idx, jj])]] = ref_t[jj]
-        k = int(np.argmin(t))
-        r, t = np.roll(r, -k, axis=0), np.roll(t, -k)
-        t = np.maximum.accumulate(t)                    # keep the order (a bump can fold back)
-        own.append((r, t))
-    union = np.unique(np.concatenate([t for _, t in own] + [_project_params(ref, ref)]))
-    for _ in range(4):
-        keep = np.ones(len(union), dtype=bool)
-        keep[1:] = np.diff(union) * perimeter > MIN_SPACING
-        union = union[keep]
+    own = [_ring_params(r, ref, ref_t, SNAP_ALONG / perimeter) for r in rings]
+    union = np.unique(np.concatenate([t % 1.0 for _, t in own] + [ref_t]))
+    for _ in range(8):
         out = np.stack([_sample(r, t, union) for r, t in own])
         gap = np.linalg.norm(np.roll(out, -1, axis=1) - out, axis=2).min(axis=0)   # (M,)
         close = gap < MIN_SPACING
-        if not close.any():
+        if not close.any() or len(union) <= 4:
             break
-        drop = (np.flatnonzero(close) + 1) % len(union)
-        union = np.delete(union, drop)
-    return _drop_flat(np.stack([_sample(r, t, union) for r, t in own]))
+        close &= ~np.roll(close, 1)               # of a run of close points keep every other
+        # of two close points drop the one that bends the outlines least (keep the corners)
+        dev = _bend(out)
+        i = np.flatnonzero(close)
+        nxt = (i + 1) % len(union)
+        union = np.delete(union, np.unique(np.where(dev[i] <= dev[nxt], i, nxt)))
+    sec = _drop_flat(np.stack([_sample(r, t, union) for r, t in own]))
+    return np.stack([_push_apart(r, clearance) for r in sec])     # same count: vertices only move
+
+
+def _bend(sec: np.ndarray) -> np.ndarray:
+    """(M,): the largest distance, over the rings, of point i from the line through its neighbours."""
+    a, b, c = np.roll(sec, 1, axis=1), sec, np.roll(sec, -1, axis=1)
+    ac = c - a
+    cross = np.abs(ac[..., 0] * (b - a)[..., 1] - ac[..., 1] * (b - a)[..., 0])
+    return (cross / np.maximum(np.linalg.norm(ac, axis=2), 1e-12)).max(axis=0)
 
 
 def _drop_flat(sec: np.ndarray, tol: float = FLAT) -> np.ndarray:
     """``sec`` (K, M, 2) without the points that lie within ``tol`` of the line through their
     neighbours on every ring: they carry no shape, and collinear runs of points stall web-ifc's
     IfcSectionedSolidHorizontal."""
-    while sec.shape[1] > 4:
-        a, b, c = np.roll(sec, 1, axis=1), sec, np.roll(sec, -1, axis=1)
-        ac = c - a
-        cross = np.abs(ac[..., 0] * (b - a)[..., 1] - ac[..., 1] * (b - a)[..., 0])
-        dev = (cross / np.maximum(np.linalg.norm(ac, axis=2), 1e-12)).max(axis=0)      # (M,)
-        flat = dev < tol
-        flat &= ~np.roll(flat, 1) | (np.arange(len(flat)) % 2 == 0)    # never two neighbours at once
-        if not flat.any():
-            break
-        sec = sec[:, ~flat]
+    if sec.shape[1] > 4:                  # one pass: each dropped point keeps both neighbours,
+        flat = _bend(sec) < tol           # so no ring moves more than tol
+        for i in range(1, len(flat)):    # never two neighbours
+            flat[i] &= not flat[i - 1]
+        flat[-1] &= not flat[0]
+        if sec.shape[1] - flat.sum() >= 4:
+            sec = sec[:, ~flat]
     # start every ring where its first three points span the largest triangle (smallest over the
     # rings): web-ifc takes a profile's plane from its first points and stalls when they are
     # (nearly) collinear
