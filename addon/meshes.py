@@ -65,12 +65,13 @@ def remove_collection(coll) -> None:
 
 
 def build_model_objects(model, scene, bridge_name: str):
-    """One collection per element holding one mesh object per solid (slice).
+    """One collection per element holding its mesh object (one per solid for an element without a
+    loft).
 
     Each object keeps the element name, cluster, kind, IFC class / predefined type, the element's
     property sets and its slice's properties as custom properties.
     """
-    from bridgetwin_core.mesh import extrusion_mesh
+    from bridgetwin_core.mesh import extrusion_mesh, loft_mesh
 
     name = f"{bridge_name}{MODEL_COLLECTION_SUFFIX}"
     old = bpy.data.collections.get(name)
@@ -83,9 +84,11 @@ def build_model_objects(model, scene, bridge_name: str):
     for e_index, element in enumerate(model.elements):
         coll = _child_collection(root, element.name)
         psets = sc.id_props(element.psets)
-        for s_index, ext in enumerate(element.solids):
-            V, F = extrusion_mesh(ext)
-            oname = element.name if len(element.solids) == 1 else f"{element.name}.{s_index:03d}"
+        # a sliced component is one gap-free solid (its loft, as in the IFC); Show Slices draws the slices
+        parts = ([loft_mesh(element.body)] if element.body is not None
+                 else [extrusion_mesh(ext) for ext in element.solids])
+        for s_index, (V, F) in enumerate(parts):
+            oname = element.name if len(parts) == 1 else f"{element.name}.{s_index:03d}"
             obj = bpy.data.objects.new(oname, tri_mesh(oname, V, F))
             obj[sc.P_ROLE] = "element"
             obj[sc.P_ELEMENT] = element.name
@@ -100,7 +103,8 @@ def build_model_objects(model, scene, bridge_name: str):
                 obj["ifc_object_type"] = element.object_type
             if psets:
                 obj["ifc_psets"] = psets
-            if s_index < len(element.slice_properties) and element.slice_properties[s_index]:
+            if element.body is None and s_index < len(element.slice_properties) \
+                    and element.slice_properties[s_index]:
                 obj["bt_slice_properties"] = sc.id_props(element.slice_properties[s_index])
             if element.flags:
                 obj["bt_flags"] = ", ".join(element.flags)

@@ -235,7 +235,7 @@ def test_twin_builds_element_objects_and_nothing_fits_twice(fresh, mini, mini_mo
     assert len(calls) == 1
     elements = _objects(fresh, "element")
     model = mini_model
-    assert len(elements) == sum(len(e.solids) for e in model.elements)
+    assert len(elements) == sum(1 if e.body is not None else len(e.solids) for e in model.elements)
     by_name = {e.name: e for e in model.elements}
     for obj in elements:
         el = by_name[obj["bt_element"]]
@@ -247,12 +247,12 @@ def test_twin_builds_element_objects_and_nothing_fits_twice(fresh, mini, mini_mo
         if el.psets:
             assert set(obj["ifc_psets"].keys()) == set(el.psets)
     # meshes are the core's meshes (same volume up to float32)
-    from bridgetwin_core.mesh import extrusion_mesh, mesh_volume
+    from bridgetwin_core.mesh import element_mesh, mesh_volume
     meshes_mod = _addon_module("meshes")
     first = model.elements[0]
     objs = sorted((o for o in elements if o["bt_element"] == first.name), key=lambda o: o["bt_slice"])
-    V, F = meshes_mod.world_triangles(objs[:1])
-    assert mesh_volume(V, F) == pytest.approx(mesh_volume(*extrusion_mesh(first.solids[0])), rel=1e-4)
+    V, F = meshes_mod.world_triangles(objs)
+    assert mesh_volume(V, F) == pytest.approx(mesh_volume(*element_mesh(first)), rel=1e-4)
     # export and a second run reuse the cached model
     bpy.ops.bridgetwin.export_ifc(filepath=str(tmp_path / "a.ifc"))
     bpy.ops.bridgetwin.run_twinning()
@@ -263,7 +263,7 @@ def test_twin_builds_element_objects_and_nothing_fits_twice(fresh, mini, mini_mo
     assert len(calls) == 2
     slab = [e for e in model.elements if e.kind == "slab"]
     if slab:
-        assert len([o for o in _objects(fresh, "element") if o["bt_label"] == "slab"]) == 5 * len(slab)
+        assert len([o for o in _objects(fresh, "element") if o["bt_label"] == "slab"]) == len(slab)   # one loft each
 
 
 def test_show_slices_toggles_outlines_and_colours(fresh, mini, mini_model):

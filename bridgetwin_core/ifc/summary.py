@@ -36,7 +36,8 @@ def read_ifc_summary(path) -> dict[str, Any]:
     (IfcElement class -> count, slices included); ``predefined_types`` (class -> {type -> count}, the
     ObjectType when PredefinedType is USERDEFINED); ``elements`` (one dict per element that is not a
     slice: name, class, type, global_id, n_slices, psets); ``pset_counts`` (pset name -> count);
-    ``n_solids`` (IfcExtrudedAreaSolid count); ``map_conversion`` (Eastings, Northings,
+    ``n_solids`` (IfcExtrudedAreaSolid count); ``body_items`` (class of every Body item -> count);
+    ``alignments`` (IfcAlignment names); ``map_conversion`` (Eastings, Northings,
     OrthogonalHeight, crs) or None; ``project_psets``.
     """
     path = Path(path)
@@ -87,6 +88,10 @@ def read_ifc_summary(path) -> dict[str, Any]:
         "elements": top,
         "pset_counts": dict(pset_counts),
         "n_solids": len(f.by_type("IfcExtrudedAreaSolid")),
+        "body_items": dict(Counter(i.is_a() for e in elements if e.Representation
+                                   for r in e.Representation.Representations
+                                   if r.RepresentationIdentifier == "Body" for i in r.Items)),
+        "alignments": [a.Name for a in f.by_type("IfcAlignment")],
         "map_conversion": conv,
         "project_psets": ({k: {p: v for p, v in d.items() if p != "id"}
                            for k, d in ifcopenshell.util.element.get_psets(project).items()}

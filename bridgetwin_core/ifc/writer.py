@@ -167,6 +167,11 @@ def _check_model(model: BridgeModel) -> list[list[np.ndarray | None]]:
                              "solids", where=f"element {el.name!r}",
                              hint="give one dict per solid, or none")
         rings.append([_check_solid(el, k, ext) for k, ext in enumerate(el.solids)])
+        body = el.body
+        if body is not None and (not _finite(body.rings) or body.rings.ndim != 3 or len(body.rings) < 2
+                                 or body.sections.shape[:2] != body.rings.shape[:2]):
+            raise InputError("the element's loft is degenerate or not finite", where=f"element {el.name!r}",
+                             hint="the fit produced NaN or infinity; refit this cluster")
     return rings
 
 
