@@ -80,7 +80,7 @@ def test_batch_twins_mini_and_goes_on_after_a_failure(tmp_path):
     import ifcopenshell
     f = ifcopenshell.open(str(b / "mini.ifc"))
     n_ifc = len([e for e in f.by_type("IfcElement") if not e.Decomposes])    # slices are parts
-    n_solids = len(f.by_type("IfcExtrudedAreaSolid"))
+    n_solids = len([e for e in f.by_type("IfcElement") if e.Representation])   # one object each
     assert n_ifc > 0
 
     evaluation = json.loads((b / "mini_evaluation.json").read_text())

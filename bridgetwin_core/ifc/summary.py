@@ -91,7 +91,7 @@ def read_ifc_summary(path) -> dict[str, Any]:
         "body_items": dict(Counter(i.is_a() for e in elements if e.Representation
                                    for r in e.Representation.Representations
                                    if r.RepresentationIdentifier == "Body" for i in r.Items)),
-        "alignments": [a.Name for a in f.by_type("IfcAlignment")],
+        "alignments": ([a.Name for a in f.by_type("IfcAlignment")] if f.schema_identifier != "IFC4" else []),
         "map_conversion": conv,
         "project_psets": ({k: {p: v for p, v in d.items() if p != "id"}
                            for k, d in ifcopenshell.util.element.get_psets(project).items()}
