@@ -336,8 +336,39 @@ def corresponding_rings(rings: list[np.ndarray], clearance: float = CLEARANCE) -
         i = np.flatnonzero(close)
         nxt = (i + 1) % len(union)
         union = np.delete(union, np.unique(np.where(dev[i] <= dev[nxt], i, nxt)))
-    sec = _drop_flat(np.stack([_sample(r, t, union) for r, t in own]))
+    sec = _untwist(_drop_flat(np.stack([_sample(r, t, union) for r, t in own])))
     return np.stack([_push_apart(r, clearance) for r in sec])     # same count: vertices only move
+
+
+def _crossing(a: np.ndarray, b: np.ndarray) -> int | None:
+    """The point nearest to where a section between rings ``a`` and ``b`` (M, 2) crosses or nearly
+    touches itself (checked at every eighth of the way), or None."""
+    for f in (0.5, 0.25, 0.75, 0.125, 0.375, 0.625, 0.875):
+        ring = (1 - f) * a + f * b
+        dist = _vertex_edge_distances(ring)[0].min(axis=1)
+        if dist.min() < CLEARANCE:                    # (nearly) touching itself
+            return int(np.argmin(dist))
+        reason = shapely.is_valid_reason(shapely.Polygon(ring))
+        if reason != "Valid Geometry":
+            try:
+                at = np.array([float(x) for x in reason[reason.index("[") + 1:reason.index("]")].split()])
+            except ValueError:
+                return 0
+            return int(np.argmin(np.linalg.norm(ring - at[:2], axis=1)))
+    return None
+
+
+def _untwist(sec: np.ndarray, max_share: float = 0.15) -> np.ndarray:
+    """``sec`` (K, M, 2) without the points that slide past a corner between consecutive sections
+    (their interpolation crosses itself, and OpenCASCADE then builds faces across the solid): the
+    point nearest each crossing is dropped from every section, at most ``max_share`` of them."""
+    for _ in range(int(max_share * sec.shape[1])):
+        hit = next(((k, i) for k in range(len(sec) - 1)
+                    if (i := _crossing(sec[k], sec[k + 1])) is not None), None)
+        if hit is None or sec.shape[1] <= 8:
+            break
+        sec = np.delete(sec, hit[1], axis=1)
+    return sec
 
 
 def _bend(sec: np.ndarray) -> np.ndarray:
