@@ -55,6 +55,9 @@ CLEARANCE = 0.001
 MIN_SPACING = 0.005
 #: A section point within this (m) of the line through its neighbours on every section is dropped.
 FLAT = 0.002
+#: A point sliding past a corner between sections is dropped only if that changes no outline's
+#: area by more than this share.
+UNTWIST_CUT = 0.002
 #: A section vertex this close (m, along the outline) to a reference vertex is matched to it.
 SNAP_ALONG = 0.15
 _SAMPLES = 801
@@ -360,15 +363,31 @@ def _crossing(a: np.ndarray, b: np.ndarray) -> int | None:
 
 def _untwist(sec: np.ndarray, max_share: float = 0.15) -> np.ndarray:
     """``sec`` (K, M, 2) without the points that slide past a corner between consecutive sections
-    (their interpolation crosses itself, and OpenCASCADE then builds faces across the solid): the
-    point nearest each crossing is dropped from every section, at most ``max_share`` of them."""
+    (their interpolation crosses itself, and OpenCASCADE then builds faces across the solid): a
+    point next to each crossing is dropped from every section, at most ``max_share`` of them and
+    none that carries a feature (:data:`UNTWIST_CUT`)."""
+    skip: set[int] = set()
     for _ in range(int(max_share * sec.shape[1])):
-        hit = next(((k, i) for k in range(len(sec) - 1)
-                    if (i := _crossing(sec[k], sec[k + 1])) is not None), None)
+        hit = next(((k, i) for k in range(len(sec) - 1) if k not in skip
+                    and (i := _crossing(sec[k], sec[k + 1])) is not None), None)
         if hit is None or sec.shape[1] <= 8:
             break
-        sec = np.delete(sec, hit[1], axis=1)
+        # the point at the crossing, or else a neighbour, unless that cuts a real feature (changes
+        # an outline's area by more than UNTWIST_CUT)
+        m = sec.shape[1]
+        areas = np.abs(_areas(sec))
+        for i in (hit[1] + np.array([0, -1, 1, -2, 2])) % m:
+            if np.max(np.abs(np.abs(_areas(np.delete(sec, i, axis=1))) - areas) / areas) <= UNTWIST_CUT:
+                sec = np.delete(sec, i, axis=1)
+                break
+        else:
+            skip.add(hit[0])
     return sec
+
+
+def _areas(sec: np.ndarray) -> np.ndarray:
+    x, y = sec[..., 0], sec[..., 1]
+    return 0.5 * (np.sum(x * np.roll(y, -1, axis=1), axis=1) - np.sum(y * np.roll(x, -1, axis=1), axis=1))
 
 
 def _bend(sec: np.ndarray) -> np.ndarray:
