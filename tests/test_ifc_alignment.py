@@ -171,10 +171,12 @@ def test_the_alignment_is_aggregated_placed_and_stationed(mini):
     reps = {r.RepresentationIdentifier: r.Items[0].is_a() for r in al.Representation.Representations}
     assert reps == {"FootPrint": "IfcCompositeCurve", "Axis": "IfcGradientCurve"}
     fit = ifcopenshell.util.element.get_psets(al)["BridgeTwin_AlignmentFit"]
-    assert fit["HorizontalMax"] <= TOLERANCE and fit["VerticalMax"] <= TOLERANCE
     h_kinds = [s.DesignParameters.PredefinedType for rel in
                ifcopenshell.api.alignment.get_horizontal_layout(al).IsNestedBy for s in rel.RelatedObjects]
     assert h_kinds[:-1] == [s.kind for s in model.alignments[0].horizontal]   # + the zero-length end
+    # within tolerance of the fitted curve, or a straight deck's one LINE (its noise radius dropped)
+    assert fit["VerticalMax"] <= TOLERANCE
+    assert fit["HorizontalMax"] <= TOLERANCE or (h_kinds[:-1] == ["LINE"] and fit["HorizontalMax"] < 0.05)
 
 
 def test_the_deck_is_one_sectioned_solid_with_consistent_sections(mini):

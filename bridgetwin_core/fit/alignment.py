@@ -46,6 +46,9 @@ MAX_PIECES = 12
 #: such arcs).
 SNAP = 0.002
 SNAP_LINE = 0.01
+#: A fitted plan curve whose radius is everywhere above this (m) is a straight line: the paper's
+#: parabola gives a straight deck a radius of tens of km from the scan noise alone.
+STRAIGHT_RADIUS = 20_000.0
 #: Spacing (m) of the interpolated sections of a deck loft along the alignment.
 LOFT_STEP = 1.0
 #: Least distance (m) between an outline vertex and the outline's other edges.
@@ -112,6 +115,11 @@ def fit_horizontal(point_xy, tangent_xy, s0: float, s1: float):
     p = point_xy(s)
     t = tangent_xy(s)
     theta = np.unwrap(np.arctan2(t[:, 1], t[:, 0]))
+    kappa = np.gradient(theta, d)
+    if np.max(np.abs(kappa)) < 1.0 / STRAIGHT_RADIUS:   # a straight deck: one LINE along the chord
+        segs = _horizontal_segments(p[0], theta[0], np.array([0.0, d[-1]]), np.zeros(2), p[[0, -1]])
+        worst, rms = _residual(Alignment("", segs, []).point_xy(d), p)
+        return segs, worst, rms
     best = None
     for n in range(1, MAX_PIECES + 1):
         knots = np.linspace(0.0, d[-1], n + 1)
