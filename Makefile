@@ -7,6 +7,8 @@
 PY_VERSIONS ?= 3.11 3.13
 VENV   := .venv
 PY     := $(VENV)/bin/python
+NPM    ?= npm
+NODE_STAMP := node_modules/.installed
 
 # The virtual environment of a Python version: .venv for 3.11 (demo, bench, extension), .venv313 ...
 venv = $(if $(filter 3.11,$(1)),.venv,.venv$(subst .,,$(1)))
@@ -16,7 +18,7 @@ find_python = $(shell python$(1) -c '' 2>/dev/null && echo python$(1) || { \
     v=$$(pyenv versions --bare 2>/dev/null | grep -E '^$(subst .,\.,$(1))\.[0-9]+$$' | tail -n 1); \
     test -n "$$v" && echo "$$(pyenv root)/versions/$$v/bin/python$(1)"; })
 
-.PHONY: demo test install bench extension clean chromium
+.PHONY: demo test install bench extension clean chromium consumers
 
 .venv/.installed:    PYV := 3.11
 .venv313/.installed: PYV := 3.13
@@ -28,7 +30,14 @@ find_python = $(shell python$(1) -c '' 2>/dev/null && echo python$(1) || { \
 	$(@D)/bin/python -m pip install --quiet -e '.[dev,blender]'
 	@touch $@
 
-install: $(foreach v,$(PY_VERSIONS),$(call venv,$(v))/.installed)
+# IFC consumers the tests load the files with (web-ifc), pinned in package-lock.json
+$(NODE_STAMP): package.json package-lock.json
+	$(NPM) ci --no-audit --no-fund --loglevel=error
+	@touch $(NODE_STAMP)
+
+consumers: $(NODE_STAMP)
+
+install: $(foreach v,$(PY_VERSIONS),$(call venv,$(v))/.installed) $(NODE_STAMP)
 
 demo: $(VENV)/.installed
 	$(VENV)/bin/bridgetwin demo
@@ -43,7 +52,6 @@ bench: $(VENV)/.installed
 extension: $(VENV)/.installed
 	$(PY) scripts/build_extension.py
 
-# Debian's Chromium for the fleet index test (tests/test_fleet.py); CI runs this as root.
 # Debian's Chromium renders the fleet index in tests/test_fleet.py; installed when we are root (CI),
 # else the test is skipped with a note.
 chromium:
@@ -52,4 +60,4 @@ chromium:
 	  echo "chromium is not installed: the fleet page test is skipped (apt-get install chromium)"
 
 clean:
-	rm -rf $(VENV) .venv313 build dist *.egg-info
+	rm -rf $(VENV) .venv313 build dist *.egg-info node_modules

@@ -129,6 +129,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="IFC schema (default: IFC4X3, i.e. IFC4X3_ADD2)")
     p.add_argument("--mesh", metavar="MODEL.obj", help="also write a mesh (.obj or .glb)")
     p.add_argument("--seed", type=_seed, default=0, help="seed of the random alignment sample")
+    p.add_argument("--deck", default="sectioned", choices=("sectioned", "slices"),
+                   help="deck as one IfcSectionedSolidHorizontal along an IfcAlignment (default) or the "
+                        "paper's stacked slices")
+    p.add_argument("--crs", metavar="EPSG:NNNN", help="projected CRS of the input coordinates")
     _add_input_options(p)
     p.set_defaults(func=cmd_twin)
 
@@ -295,6 +299,9 @@ def twin_report(model, ifc_path, skipped=()) -> dict:
         "parameters": model.parameters, "timings_s": model.timings, "warnings": model.warnings,
         "skipped": [{"name": s.name, "label": s.label, "points": s.n_points, "source": s.source}
                     for s in skipped],
+        "alignments": [{"name": a.name, "residuals_m": a.residuals,          # fit residual per layout
+                        "horizontal": [s.kind for s in a.horizontal], "vertical": [s.kind for s in a.vertical]}
+                       for a in model.alignments],
         "elements": [{
             "name": e.name, "kind": e.kind, "cluster": e.cluster, "ifc_class": e.ifc_class,
             "predefined_type": e.predefined_type, "solids": len(e.solids), "psets": e.psets,
@@ -304,7 +311,7 @@ def twin_report(model, ifc_path, skipped=()) -> dict:
 
 
 def run_twin(input_path, output, *, report=None, mesh=None, slices=20, pier_slices=20, alpha=None,
-             schema="IFC4X3_ADD2", seed=0, load_options=None, progress=None):
+             schema="IFC4X3_ADD2", seed=0, load_options=None, progress=None, deck="sectioned", crs=None):
     """Load, fit and write: the whole ``bridgetwin twin`` job. Returns (model, timings, clusters).
 
     Every output is checked before the work starts (:func:`check_outputs`); the IFC, the mesh and
@@ -317,7 +324,8 @@ def run_twin(input_path, output, *, report=None, mesh=None, slices=20, pier_slic
                                         progress=progress)
     with OutputSet(targets) as tmp:
         write_twin_outputs(model, timings, clusters, tmp["-o"], ifc_name=output, schema=schema,
-                           mesh=tmp.get("--mesh"), report=tmp.get("--report"), progress=progress)
+                           mesh=tmp.get("--mesh"), report=tmp.get("--report"), progress=progress,
+                           deck=deck, crs=crs)
     return model, timings, clusters
 
 
@@ -337,12 +345,12 @@ def fit_twin(input_path, *, slices=20, pier_slices=20, alpha=None, seed=0, load_
 
 
 def write_twin_outputs(model, timings, clusters, ifc_path, *, ifc_name=None, schema="IFC4X3_ADD2",
-                       mesh=None, report=None, progress=None) -> None:
+                       mesh=None, report=None, progress=None, deck="sectioned", crs=None) -> None:
     """Write the IFC, and the mesh (.obj/.glb) and JSON report when asked; ``ifc_name`` is the
     IFC's final name, recorded in the report (``ifc_path`` may be a temporary)."""
     from .ifc import write_ifc
     t1 = time.perf_counter()
-    write_ifc(model, ifc_path, schema=schema, progress=progress)
+    write_ifc(model, ifc_path, schema=schema, progress=progress, deck=deck, crs_name=crs)
     timings["write_ifc"] = time.perf_counter() - t1
     timings["wall"] += timings["write_ifc"]
     if mesh is not None:
@@ -356,12 +364,16 @@ def write_twin_outputs(model, timings, clusters, ifc_path, *, ifc_name=None, sch
 
 
 def cmd_twin(args) -> int:
+    if args.crs:
+        from .ifc.writer import check_crs
+        check_crs(args.crs)                           # before the fit, not after it
     t0 = time.perf_counter()
     load_options = _load_options(args)
     model, timings, clusters = run_twin(_inputs(args), args.output, report=args.report, mesh=args.mesh,
                                         slices=args.slices, pier_slices=args.pier_slices,
                                         alpha=args.alpha, schema=SCHEMAS[args.schema], seed=args.seed,
-                                        load_options=load_options, progress=_progress(args))
+                                        load_options=load_options, progress=_progress(args),
+                                        deck=args.deck, crs=args.crs)
     dt = time.perf_counter() - t0
     n = clusters.n_points
     model.timings = timings

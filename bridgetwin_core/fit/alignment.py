@@ -1,0 +1,534 @@
+"""IFC 4.3 bodies of the fitted bridge: the deck's alignment as layout segments, and one gap-free
+solid per sliced component.
+
+1. Horizontal layout (:func:`fit_horizontal`): the plan curvature of the fitted deck alignment is
+   approximated by a continuous piecewise-linear function of length over n equal pieces (a chain of
+   clothoids), least squares on the heading; a piece whose curvature is nearly zero becomes a LINE,
+   one whose curvature hardly changes a CIRCULARARC.  n grows until the plan residual (largest
+   distance between the layout and the fitted curve) is below :data:`TOLERANCE`.
+2. Vertical layout (:func:`fit_vertical`): z(d) as a C1 chain of parabolic arcs (gradient linear in
+   length, least squares on the heights); a piece with nearly no curvature becomes a
+   CONSTANTGRADIENT.  Same stopping rule.
+3. Cant stays in the cross-sections: each section is the measured outline (offset, height above
+   the alignment), crossfall and superelevation included, so no IfcAlignmentCant is written (it is
+   also a railway entity: its RailHeadDistance has no meaning on a road deck).
+4. The deck becomes one :class:`~bridgetwin_core.model.Loft` along that alignment
+   (:func:`deck_loft`): the paper's slice sections at the slices' mid stations, the end slices' at
+   the deck ends, all resampled to one point count with corresponding points
+   (:func:`corresponding_rings`), plus interpolated sections every :data:`LOFT_STEP` so a mesh
+   follows the curve.  A sliced pier or a catalogue-fallback girder becomes one loft through its
+   slices' mid sections (:func:`slices_loft`).
+5. Every polygon outline keeps at least :data:`CLEARANCE` between a vertex and the edges not at
+   that vertex (:func:`open_narrow` moves the vertex away): OpenCASCADE builds near-self-touching
+   profiles too small.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import shapely
+
+from ..mesh import profile_ring
+from ..model import (Alignment, BridgeModel, Element, Extrusion, HorizontalSegment, Loft, Profile,
+                     VerticalSegment)
+
+__all__ = ["fit_horizontal", "fit_vertical", "fit_deck_alignment", "deck_loft", "slices_loft",
+           "corresponding_rings", "open_narrow", "min_clearance", "add_bodies"]
+
+#: Largest distance (m) of a fitted layout from the curve it approximates before it gets more pieces.
+#: The deck sections are placed relative to the layout with its local residual added back
+#: (:func:`deck_loft`), so this bounds the design alignment's deviation, not the deck's.
+TOLERANCE = 0.01
+#: Most pieces per layout.
+MAX_PIECES = 12
+#: A piece whose curvature moves the curve less than this (m) from the simpler segment is one
+#: (a straight deck's fitted curve has radii of tens of km: noise, and web-ifc 0.0.81 stalls on
+#: such arcs).
+SNAP = 0.002
+SNAP_LINE = 0.01
+#: A fitted plan curve whose radius is everywhere above this (m) is a straight line: the paper's
+#: parabola gives a straight deck a radius of tens of km from the scan noise alone.
+STRAIGHT_RADIUS = 20_000.0
+#: Spacing (m) of the interpolated sections of a deck loft along the alignment.
+LOFT_STEP = 1.0
+#: Least distance (m) between an outline vertex and the outline's other edges.
+CLEARANCE = 0.001
+#: Least spacing (m) of consecutive resampled section points: OpenCASCADE builds an
+#: IfcSectionedSolidHorizontal with faces tens of cm off where points are 1-2 mm apart.
+MIN_SPACING = 0.005
+#: A section point within this (m) of the line through its neighbours on every section is dropped.
+FLAT = 0.002
+#: A point sliding past a corner between sections is dropped only if that changes no outline's
+#: area by more than this share.
+UNTWIST_CUT = 0.002
+#: A section vertex this close (m, along the outline) to a reference vertex is matched to it.
+SNAP_ALONG = 0.15
+_SAMPLES = 801
+
+
+# --------------------------------------------------------------------------------------------------
+# layouts
+
+def _integrals(d: np.ndarray, knots: np.ndarray) -> np.ndarray:
+    """(len(d), n+1): the integral from 0 to d of each hat function on ``knots`` (exact)."""
+    grid = np.union1d(np.linspace(knots[0], knots[-1], 4 * _SAMPLES), knots)
+    hats = np.column_stack([np.interp(grid, knots, np.eye(len(knots))[j]) for j in range(len(knots))])
+    cum = np.concatenate([np.zeros((1, len(knots))),
+                          np.cumsum(0.5 * (hats[1:] + hats[:-1]) * np.diff(grid)[:, None], axis=0)])
+    return np.column_stack([np.interp(d, grid, cum[:, j]) for j in range(len(knots))])
+
+
+def _horizontal_segments(start, heading0, knots, kappa, at_knots) -> list[HorizontalSegment]:
+    """The layout segments of the curvature ``kappa`` at ``knots``; a piece snapped to a LINE runs
+    along the chord of the fitted curve (``at_knots``: its points at the knots), not along the
+    tangent it starts with."""
+    segs, p, th = [], np.asarray(start, dtype=np.float64), float(heading0)
+    for j in range(len(knots) - 1):
+        L = float(knots[j + 1] - knots[j])
+        k0, k1 = float(kappa[j]), float(kappa[j + 1])
+        if max(abs(k0), abs(k1)) * L * L / 8.0 < SNAP_LINE:
+            kind, k0, k1 = "LINE", 0.0, 0.0
+            chord = at_knots[j + 1] - p
+            th = float(np.arctan2(chord[1], chord[0]))
+            L = float(np.hypot(*chord))
+        elif abs(k1 - k0) * L * L / 16.0 < SNAP:
+            kind, k0 = "CIRCULARARC", 0.5 * (k0 + k1)
+            k1 = k0
+        else:
+            kind = "CLOTHOID"
+        seg = HorizontalSegment(kind, p.copy(), th, k0, k1, L)
+        segs.append(seg)
+        p, th = seg.point([L])[0], float(seg.heading(L))
+    return segs
+
+
+def _residual(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    e = np.linalg.norm(np.atleast_2d(a - b).reshape(len(a), -1), axis=1)
+    return float(e.max()), float(np.sqrt(np.mean(e * e)))
+
+
+def fit_horizontal(point_xy, tangent_xy, s0: float, s1: float):
+    """Plan layout of the curve ``point_xy(s) -> (N, 2)`` (unit tangents ``tangent_xy``) over
+    stations [s0, s1]: (segments, max residual m, rms residual m)."""
+    s = np.linspace(s0, s1, _SAMPLES)
+    d = s - s0
+    p = point_xy(s)
+    t = tangent_xy(s)
+    theta = np.unwrap(np.arctan2(t[:, 1], t[:, 0]))
+    kappa = np.gradient(theta, d)
+    if np.max(np.abs(kappa)) < 1.0 / STRAIGHT_RADIUS:   # a straight deck: one LINE along the chord
+        segs = _horizontal_segments(p[0], theta[0], np.array([0.0, d[-1]]), np.zeros(2), p[[0, -1]])
+        worst, rms = _residual(Alignment("", segs, []).point_xy(d), p)
+        return segs, worst, rms
+    best = None
+    for n in range(1, MAX_PIECES + 1):
+        knots = np.linspace(0.0, d[-1], n + 1)
+        B = _integrals(d, knots)
+        kappa, *_ = np.linalg.lstsq(B, theta - theta[0], rcond=None)
+        segs = _horizontal_segments(p[0], theta[0], knots, kappa, point_xy(s0 + knots))
+        al = Alignment("", segs, [])
+        worst, rms = _residual(al.point_xy(d), p)
+        if best is None or worst < best[1]:
+            best = (segs, worst, rms)
+        if worst <= TOLERANCE:
+            break
+    return best
+
+
+def _vertical_segments(knots, z0, g0, c) -> list[VerticalSegment]:
+    segs, z, g = [], float(z0), float(g0)
+    for j in range(len(knots) - 1):
+        L = float(knots[j + 1] - knots[j])
+        g1 = g + float(c[j]) * L
+        seg = VerticalSegment("PARABOLICARC" if c[j] != 0 else "CONSTANTGRADIENT",
+                              float(knots[j]), L, z, g, g1)
+        segs.append(seg)
+        z, g = float(seg.height(knots[j + 1])), g1
+    return segs
+
+
+def fit_vertical(z_of_s, s0: float, s1: float):
+    """Vertical layout of heights ``z_of_s(s)`` over stations [s0, s1] (distance 0 at s0):
+    (segments, max residual m, rms residual m)."""
+    s = np.linspace(s0, s1, _SAMPLES)
+    d = s - s0
+    z = np.asarray(z_of_s(s), dtype=np.float64)
+    best = None
+    for n in range(1, MAX_PIECES + 1):
+        knots = np.linspace(0.0, d[-1], n + 1)
+        # z = z0 + g0 d + sum_j c_j * (double integral of the box of piece j)
+        Q = np.column_stack([_double(d, knots, j) for j in range(n)])
+        free = np.ones(n, dtype=bool)
+        for _ in range(2):           # fit, snap the nearly straight pieces, refit without them
+            A = np.column_stack([np.ones_like(d), d, Q[:, free]])
+            coef, *_ = np.linalg.lstsq(A, z, rcond=None)
+            c = np.zeros(n)
+            c[free] = coef[2:]
+            L = np.diff(knots)
+            straight = np.abs(c) * L * L / 8.0 < SNAP
+            if not np.any(straight & free):
+                break
+            free &= ~straight
+        segs = _vertical_segments(knots, coef[0], coef[1], c)
+        al = Alignment("", [], segs)
+        worst, rms = _residual(al.z(d)[:, None], z[:, None])
+        if best is None or worst < best[1]:
+            best = (segs, worst, rms)
+        if worst <= TOLERANCE:
+            break
+    return best
+
+
+def _double(d: np.ndarray, knots: np.ndarray, j: int) -> np.ndarray:
+    """Double integral from 0 of the indicator of piece j: 0 before it, (d-a)^2/2 in it, linear after."""
+    a, b = knots[j], knots[j + 1]
+    inside = np.clip(d, a, b) - a
+    return 0.5 * inside * inside + (b - a) * np.maximum(d - b, 0.0)
+
+
+def fit_deck_alignment(name: str, al, s_lo: float, s_hi: float, station0: float) -> Alignment:
+    """The IFC layouts of the slab fitter's alignment ``al`` (``point_xy``, ``tangent_xy``, ``z``)
+    from station ``s_lo`` to ``s_hi``; ``station0`` is the station written at its start."""
+    h, h_max, h_rms = fit_horizontal(al.point_xy, al.tangent_xy, s_lo, s_hi)
+    v, v_max, v_rms = fit_vertical(al.z, s_lo, s_hi)
+    return Alignment(name, h, v, start_station=float(station0), residuals={
+        "HorizontalMax": h_max, "HorizontalRms": h_rms, "VerticalMax": v_max, "VerticalRms": v_rms,
+        "HorizontalSegments": len(h), "VerticalSegments": len(v)})
+
+
+# --------------------------------------------------------------------------------------------------
+# outlines
+
+def open_narrow(ring: np.ndarray, clearance: float = CLEARANCE) -> np.ndarray:
+    """``ring`` (M, 2, counter-clockwise) with every vertex at least ``clearance`` from the edges
+    not at it: a vertex closer to another edge (a concave hull nearly touching itself across a
+    slit or a neck) is moved straight away from that edge's nearest point.  ``ring`` itself is
+    returned when it already keeps the clearance."""
+    ring = np.asarray(ring, dtype=np.float64)
+    if len(ring) < 4 or min_clearance(ring) >= clearance:
+        return ring
+    keep = np.linalg.norm(ring - np.roll(ring, 1, axis=0), axis=1) > 1e-9     # repeated points
+    out = _push_apart(ring[keep], clearance)
+    if shapely.Polygon(out).is_valid and min_clearance(out) >= clearance:
+        return out
+    # a pinch or a crossing: the outline simplified at a few millimetres, which opens it
+    poly = shapely.make_valid(shapely.Polygon(ring))
+    poly = max(shapely.get_parts(shapely.buffer(poly, 0)), key=lambda g: g.area)
+    poly = shapely.simplify(poly, 2 * clearance)
+    out = np.asarray(shapely.orient_polygons(poly).exterior.coords)[:-1]
+    for _ in range(len(out)):            # last resort: drop the offending vertices (spikes)
+        dist = _vertex_edge_distances(out)[0].min(axis=1) if len(out) >= 4 else np.full(len(out), np.inf)
+        if dist.min() >= clearance or len(out) <= 4:
+            break
+        out = _push_apart(np.delete(out, int(np.argmin(dist)), axis=0), clearance)
+    return out
+
+
+def _push_apart(ring: np.ndarray, clearance: float) -> np.ndarray:
+    """``ring`` with each vertex closer than ``clearance`` to an edge not at it moved straight away
+    from that edge (same vertex count)."""
+    out = np.array(ring, dtype=np.float64)
+    for _ in range(5):
+        dist, near = _vertex_edge_distances(out)
+        i = np.flatnonzero(dist.min(axis=1) < clearance)
+        if not len(i):
+            break
+        j = np.argmin(dist[i], axis=1)
+        away = out[i] - near[i, j]
+        norm = np.linalg.norm(away, axis=1, keepdims=True)
+        away = np.where(norm > 1e-12, away / np.maximum(norm, 1e-300), 0.0)
+        out[i] += away * (1.5 * clearance - dist[i, j])[:, None]
+    return out
+
+
+def _vertex_edge_distances(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(M, M) distance of vertex i to edge j (p[j], p[j+1]), inf for the two edges at vertex i,
+    and (M, M, 2) the nearest points."""
+    m = len(p)
+    a, b = p, np.roll(p, -1, axis=0)
+    ab = b - a
+    t = np.einsum("ijk,jk->ij", p[:, None, :] - a[None], ab) / np.maximum((ab * ab).sum(1), 1e-30)
+    q = a[None] + np.clip(t, 0, 1)[..., None] * ab[None]
+    dist = np.linalg.norm(p[:, None, :] - q, axis=2)
+    i = np.arange(m)
+    dist[i, i] = np.inf                                    # edge starting at the vertex
+    dist[i, (i - 1) % m] = np.inf                          # edge ending at it
+    return dist, q
+
+
+def min_clearance(ring: np.ndarray) -> float:
+    """Least distance between a vertex of ``ring`` (M, 2) and an edge not ending at that vertex."""
+    p = np.asarray(ring, dtype=np.float64)
+    return np.inf if len(p) < 4 else float(_vertex_edge_distances(p)[0].min())
+
+
+def _project_params(points: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """Arc-length parameter in [0, 1) of the nearest point of closed ring ``ref`` to each point."""
+    a, b = ref, np.roll(ref, -1, axis=0)
+    ab = b - a
+    seg = np.linalg.norm(ab, axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    t = np.einsum("ijk,jk->ij", points[:, None, :] - a[None], ab) / np.maximum(seg * seg, 1e-30)
+    t = np.clip(t, 0.0, 1.0)
+    q = a[None] + t[..., None] * ab[None]
+    j = np.argmin(np.linalg.norm(points[:, None, :] - q, axis=2), axis=1)
+    return ((cum[j] + t[np.arange(len(points)), j] * seg[j]) / cum[-1]) % 1.0
+
+
+def _sample(ring: np.ndarray, params: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """Points of ``ring`` whose vertices sit at increasing ``params`` (spanning less than one
+    turn), at parameters ``at`` in [0, 1)."""
+    closed = np.vstack([ring, ring[:1]])
+    tp = np.concatenate([params, [params[0] + 1.0]])
+    u = np.where(at < tp[0], at + 1.0, at)
+    u = np.where(u >= tp[-1], u - 1.0, u)
+    return np.column_stack([np.interp(u, tp, closed[:, 0]), np.interp(u, tp, closed[:, 1])])
+
+
+def _ring_params(r: np.ndarray, ref: np.ndarray, ref_t: np.ndarray, snap: float):
+    """``r`` rolled to start at its first anchor, and an increasing parameter on ``ref`` for each
+    of its vertices: vertices near a reference vertex (along ``ref``, within ``snap``) are anchors
+    at that vertex's parameter, the others spread between anchors by their arc length on ``r``."""
+    t = _project_params(r, ref)
+    gap = np.abs((t[:, None] - ref_t[None, :] + 0.5) % 1.0 - 0.5)
+    j = np.argmin(gap, axis=1)
+    near = gap[np.arange(len(t)), j] < snap
+    anchor = np.full(len(r), -1.0)
+    for jj in np.unique(j[near]):                 # each reference vertex once, its nearest
+        idx = np.flatnonzero(near & (j == jj))
+        anchor[idx[np.argmin(gap[idx, jj])]] = ref_t[jj]
+    if (anchor >= 0).sum() < 2:                   # nothing to match: start where vertex 0 projects
+        anchor[:] = -1.0
+        anchor[0] = t[0]
+    first = int(np.flatnonzero(anchor >= 0)[0])
+    r, anchor = np.roll(r, -first, axis=0), np.roll(anchor, -first)
+    base = anchor[0]
+    a_idx = [0]
+    for i in np.flatnonzero(anchor >= 0)[1:]:     # keep anchors that go on around the ring
+        u = (anchor[i] - base) % 1.0
+        if u > (anchor[a_idx[-1]] - base) % 1.0:
+            a_idx.append(int(i))
+    seg = np.linalg.norm(np.roll(r, -1, axis=0) - r, axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])   # arc length at each vertex, and round again
+    knots_s = np.array([s[i] for i in a_idx] + [s[-1]])
+    knots_u = np.array([(anchor[i] - base) % 1.0 for i in a_idx] + [1.0])
+    if len(a_idx) == 1:
+        knots_u[-1] = 1.0
+    u = np.interp(s[:-1], knots_s, knots_u)
+    return r, (u + base)                          # increasing, may pass 1 (cyclic)
+
+
+def corresponding_rings(rings: list[np.ndarray], clearance: float = CLEARANCE) -> np.ndarray:
+    """(K, M, 2): the counter-clockwise ``rings`` resampled to one point count with corresponding
+    points (point i of every ring on the same feature).
+
+    A reference ring (the one with the median vertex count) gives every ring a parameter: each
+    vertex near a reference vertex takes its parameter (corners meet corners), the vertices in
+    between spread by arc length.  Each ring is then sampled at the union of all rings' vertex
+    parameters, so it keeps all of its own vertices and gains points on its edges.  Parameters
+    closer than :data:`MIN_SPACING` on any ring are merged (no nearly duplicate points), and
+    points that are straight on every ring dropped (:func:`_drop_flat`).
+    """
+    rings = [np.asarray(r, dtype=np.float64) for r in rings]
+    ref = rings[int(np.argsort([len(r) for r in rings])[len(rings) // 2])]
+    perimeter = float(np.linalg.norm(np.roll(ref, -1, axis=0) - ref, axis=1).sum())
+    ref_t = _project_params(ref, ref)
+    own = [_ring_params(r, ref, ref_t, SNAP_ALONG / perimeter) for r in rings]
+    union = np.unique(np.concatenate([t % 1.0 for _, t in own] + [ref_t]))
+    for _ in range(8):
+        out = np.stack([_sample(r, t, union) for r, t in own])
+        gap = np.linalg.norm(np.roll(out, -1, axis=1) - out, axis=2).min(axis=0)   # (M,)
+        close = gap < MIN_SPACING
+        if not close.any() or len(union) <= 4:
+            break
+        close &= ~np.roll(close, 1)               # of a run of close points keep every other
+        # of two close points drop the one that bends the outlines least (keep the corners)
+        dev = _bend(out)
+        i = np.flatnonzero(close)
+        nxt = (i + 1) % len(union)
+        union = np.delete(union, np.unique(np.where(dev[i] <= dev[nxt], i, nxt)))
+    sec = _untwist(_drop_flat(np.stack([_sample(r, t, union) for r, t in own])))
+    return np.stack([_push_apart(r, clearance) for r in sec])     # same count: vertices only move
+
+
+def _crossing(a: np.ndarray, b: np.ndarray) -> int | None:
+    """The point nearest to where a section between rings ``a`` and ``b`` (M, 2) crosses or nearly
+    touches itself (checked at every eighth of the way), or None."""
+    for f in (0.5, 0.25, 0.75, 0.125, 0.375, 0.625, 0.875):
+        ring = (1 - f) * a + f * b
+        dist = _vertex_edge_distances(ring)[0].min(axis=1)
+        if dist.min() < CLEARANCE:                    # (nearly) touching itself
+            return int(np.argmin(dist))
+        reason = shapely.is_valid_reason(shapely.Polygon(ring))
+        if reason != "Valid Geometry":
+            try:
+                at = np.array([float(x) for x in reason[reason.index("[") + 1:reason.index("]")].split()])
+            except ValueError:
+                return 0
+            return int(np.argmin(np.linalg.norm(ring - at[:2], axis=1)))
+    return None
+
+
+def _untwist(sec: np.ndarray, max_share: float = 0.15) -> np.ndarray:
+    """``sec`` (K, M, 2) without the points that slide past a corner between consecutive sections
+    (their interpolation crosses itself, and OpenCASCADE then builds faces across the solid): a
+    point next to each crossing is dropped from every section, at most ``max_share`` of them and
+    none that carries a feature (:data:`UNTWIST_CUT`)."""
+    skip: set[int] = set()
+    for _ in range(int(max_share * sec.shape[1])):
+        hit = next(((k, i) for k in range(len(sec) - 1) if k not in skip
+                    and (i := _crossing(sec[k], sec[k + 1])) is not None), None)
+        if hit is None or sec.shape[1] <= 8:
+            break
+        # the point at the crossing, or else a neighbour, unless that cuts a real feature (changes
+        # an outline's area by more than UNTWIST_CUT)
+        m = sec.shape[1]
+        areas = np.abs(_areas(sec))
+        for i in (hit[1] + np.array([0, -1, 1, -2, 2])) % m:
+            if np.max(np.abs(np.abs(_areas(np.delete(sec, i, axis=1))) - areas) / areas) <= UNTWIST_CUT:
+                sec = np.delete(sec, i, axis=1)
+                break
+        else:
+            skip.add(hit[0])
+    return sec
+
+
+def _areas(sec: np.ndarray) -> np.ndarray:
+    x, y = sec[..., 0], sec[..., 1]
+    return 0.5 * (np.sum(x * np.roll(y, -1, axis=1), axis=1) - np.sum(y * np.roll(x, -1, axis=1), axis=1))
+
+
+def _bend(sec: np.ndarray) -> np.ndarray:
+    """(M,): the largest distance, over the rings, of point i from the line through its neighbours."""
+    a, b, c = np.roll(sec, 1, axis=1), sec, np.roll(sec, -1, axis=1)
+    ac = c - a
+    cross = np.abs(ac[..., 0] * (b - a)[..., 1] - ac[..., 1] * (b - a)[..., 0])
+    return (cross / np.maximum(np.linalg.norm(ac, axis=2), 1e-12)).max(axis=0)
+
+
+def _drop_flat(sec: np.ndarray, tol: float = FLAT) -> np.ndarray:
+    """``sec`` (K, M, 2) without the points that lie within ``tol`` of the line through their
+    neighbours on every ring: they carry no shape, and collinear runs of points stall web-ifc's
+    IfcSectionedSolidHorizontal."""
+    if sec.shape[1] > 4:                  # one pass: each dropped point keeps both neighbours,
+        flat = _bend(sec) < tol           # so no ring moves more than tol
+        for i in range(1, len(flat)):    # never two neighbours
+            flat[i] &= not flat[i - 1]
+        flat[-1] &= not flat[0]
+        if sec.shape[1] - flat.sum() >= 4:
+            sec = sec[:, ~flat]
+    # start every ring where its first three points span the largest triangle (smallest over the
+    # rings): web-ifc takes a profile's plane from its first points and stalls when they are
+    # (nearly) collinear
+    a, b, c = sec, np.roll(sec, -1, axis=1), np.roll(sec, -2, axis=1)
+    area = np.abs((b - a)[..., 0] * (c - a)[..., 1] - (b - a)[..., 1] * (c - a)[..., 0]).min(axis=0)
+    return np.roll(sec, -int(np.argmax(area)), axis=1)
+
+
+# --------------------------------------------------------------------------------------------------
+# lofts
+
+def _clean_profiles(el: Element) -> None:
+    for k, ext in enumerate(el.solids):
+        p = ext.profile
+        if p.kind == "polygon":
+            ring = profile_ring(p)
+            fixed = open_narrow(ring)
+            if fixed is not ring:
+                el.solids[k] = Extrusion(Profile("polygon", points=fixed, name=p.name), ext.origin,
+                                         ext.x_axis, ext.z_axis, ext.depth, ext.direction)
+
+
+def slices_loft(el: Element) -> Loft:
+    """One loft through the mid sections of the stacked slices of ``el`` (and both end sections)."""
+    rings2 = [open_narrow(profile_ring(e.profile)) for e in el.solids]
+    rings2 = [rings2[0]] + rings2 + [rings2[-1]]
+    sec = corresponding_rings(rings2)
+    frames = [(e, 0.0) for e in el.solids[:1]] + [(e, 0.5) for e in el.solids] + \
+             [(e, 1.0) for e in el.solids[-1:]]
+    rings = np.stack([e.to_world(np.column_stack([s, np.zeros(len(s))])) + f * e.sweep
+                      for (e, f), s in zip(frames, sec)])
+    return Loft(rings=rings, sections=sec)
+
+
+def _frame(al: Alignment, d: np.ndarray, x: np.ndarray, y: np.ndarray, tan_skew: float) -> np.ndarray:
+    """Bridge-frame points of section coordinates (x offset left, y height) at distances ``d``."""
+    cos = 1.0 / np.sqrt(1.0 + tan_skew * tan_skew)
+    w = x * cos                                          # x runs along the (skewed) cut line
+    dd = d + w * tan_skew
+    p = al.point_xy(dd)
+    th = al.heading(dd)
+    normal = np.column_stack([-np.sin(th), np.cos(th)])
+    return np.column_stack([p + w[:, None] * normal, al.z(dd) + y])
+
+
+def deck_loft(el: Element, al: Alignment, fitted, profiles: list[np.ndarray], d0: float,
+              s_start: float, tan_skew: float) -> Loft:
+    """The deck ``el`` as one loft along ``al``: slice k's section (``profiles[k]``: offset, height
+    above the fitted profile, with the slab fitter's chord shift removed) at its mid station, the
+    end slices' at the deck ends; ``d0`` is the distance along ``al`` of station ``s_start``."""
+    props = el.slice_properties
+    rings = []
+    for k, (p, pr) in enumerate(zip(profiles, props)):
+        L = pr["StationEnd"] - pr["Station"]
+        mid = 0.5 * (pr["StationEnd"] + pr["Station"])
+        shift = np.array([-float(fitted.curvature(mid)[0]), -float(fitted.z_curvature(mid))]) * L * L / 16
+        ring = np.asarray(p, dtype=np.float64) - shift
+        if tan_skew:                                     # along the cut line, as the slices were cut
+            ring = ring * np.array([np.sqrt(1.0 + tan_skew * tan_skew), 1.0])
+        ring = shapely.Polygon(ring)
+        ring = np.asarray(shapely.orient_polygons(ring).exterior.coords)[:-1]
+        rings.append(open_narrow(ring))
+    mids = [0.5 * (p["Station"] + p["StationEnd"]) for p in props]
+    key_s = np.array([props[0]["Station"]] + mids + [props[-1]["StationEnd"]])
+    key_st = key_s - s_start + d0
+    sec = corresponding_rings([rings[0]] + rings + [rings[-1]])
+    # the sections were measured from the fitted curve: add back where the layout departs from it
+    # (lateral and vertical), so the deck is where it was fitted whatever the layout's residual
+    th = al.heading(key_st)
+    normal = np.column_stack([-np.sin(th), np.cos(th)])
+    dw = np.einsum("ij,ij->i", fitted.point_xy(key_s) - al.point_xy(key_st), normal)
+    dz = fitted.z(key_s) - al.z(key_st)
+    scale = np.sqrt(1.0 + tan_skew * tan_skew)
+    sec = sec + np.stack([dw * scale, dz], axis=1)[:, None, :]
+    n_sub = np.maximum(1, np.ceil(np.diff(key_st) / LOFT_STEP).astype(int))
+    stations, sections, keys = [], [], []
+    for j in range(len(key_st) - 1):
+        keys.append(len(stations))
+        for f in np.arange(n_sub[j]) / n_sub[j]:
+            stations.append(key_st[j] + f * (key_st[j + 1] - key_st[j]))
+            sections.append((1 - f) * sec[j] + f * sec[j + 1])
+    keys.append(len(stations))
+    stations.append(key_st[-1])
+    sections.append(sec[-1])
+    sections = np.stack(sections)
+    rings3 = np.stack([_frame(al, np.full(sections.shape[1], st), s[:, 0], s[:, 1], tan_skew)
+                       for st, s in zip(stations, sections)])
+    return Loft(rings=rings3, sections=sections, stations=np.asarray(stations), alignment=al.name,
+                keys=np.asarray(keys), tan_skew=float(tan_skew))
+
+
+def add_bodies(elements: list[Element], contexts: list[dict]) -> list[Alignment]:
+    """Give every sliced element its one-solid :class:`Loft` (in place) and return one
+    :class:`Alignment` per deck slab (``contexts``: the twin's slab contexts)."""
+    alignments = []
+    by_name = {c["slab"]: c for c in contexts}
+    for el in elements:
+        _clean_profiles(el)
+        ctx = by_name.get(el.name) if el.kind == "slab" else None
+        if ctx is not None:
+            fitted, profiles = ctx["alignment"], ctx["slab_soffit"].profiles
+            tan_skew = float(np.tan(np.radians(el.psets["Pset_SlabProperties"].get("Skew", 0.0))))
+            half = max(float(np.abs(p[:, 0]).max()) for p in profiles)
+            ext = half * abs(tan_skew) + (0.5 if tan_skew else 0.0)
+            s0, s1 = fitted.s_start, fitted.s_end
+            al = fit_deck_alignment(f"{el.name} alignment", fitted, s0 - ext, s1 + ext, -ext)
+            el.body = deck_loft(el, al, fitted, profiles, ext, s0, tan_skew)
+            alignments.append(al)
+        elif len(el.solids) >= 2:
+            el.body = slices_loft(el)
+    return alignments
+
+
+def model_alignment(model: BridgeModel, name: str) -> Alignment | None:
+    return next((a for a in model.alignments if a.name == name), None)
