@@ -90,7 +90,15 @@ def test_batch_twins_mini_and_goes_on_after_a_failure(tmp_path):
     import ifcopenshell
     f = ifcopenshell.open(str(b / "mini.ifc"))
     n_ifc = len([e for e in f.by_type("IfcElement") if not e.Decomposes])    # slices are parts
-    n_solids = len([e for e in f.by_type("IfcElement") if e.Representation])   # one object each
+    # one scene object per IFC element with geometry; an element whose loft failed keeps its slices
+    # (one object each in the scene, one tessellated solid in the IFC)
+    import ifcopenshell.util.element
+    n_solids = 0
+    for e in f.by_type("IfcElement"):
+        if e.Representation:
+            props = ifcopenshell.util.element.get_psets(e).get("BridgeTwin_Element", {})
+            sliced = "loft_fallback_slices" in (props.get("Flags") or [])
+            n_solids += props["SliceCount"] if sliced else 1
     assert n_ifc > 0
 
     evaluation = json.loads((b / "mini_evaluation.json").read_text())

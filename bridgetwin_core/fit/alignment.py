@@ -224,20 +224,20 @@ def open_narrow(ring: np.ndarray, clearance: float = CLEARANCE) -> np.ndarray:
     return out
 
 
-def _push_apart(ring: np.ndarray, clearance: float) -> np.ndarray:
+def _push_apart(ring: np.ndarray, clearance: float, target: float = 1.5) -> np.ndarray:
     """``ring`` with each vertex closer than ``clearance`` to an edge not at it moved straight away
     from that edge (same vertex count)."""
     out = np.array(ring, dtype=np.float64)
-    for _ in range(5):
+    for _ in range(20):                  # a move can bring another vertex near: repeat
         dist, near = _vertex_edge_distances(out)
-        i = np.flatnonzero(dist.min(axis=1) < clearance)
+        i = np.flatnonzero(dist.min(axis=1) < 1.01 * clearance)    # a margin over rounding
         if not len(i):
             break
         j = np.argmin(dist[i], axis=1)
         away = out[i] - near[i, j]
         norm = np.linalg.norm(away, axis=1, keepdims=True)
         away = np.where(norm > 1e-12, away / np.maximum(norm, 1e-300), 0.0)
-        out[i] += away * (1.5 * clearance - dist[i, j])[:, None]
+        out[i] += away * (target * clearance - dist[i, j])[:, None]
     return out
 
 
@@ -348,7 +348,19 @@ def corresponding_rings(rings: list[np.ndarray], clearance: float = CLEARANCE) -
         nxt = (i + 1) % len(union)
         union = np.delete(union, np.unique(np.where(dev[i] <= dev[nxt], i, nxt)))
     sec = _untwist(_drop_flat(np.stack([_sample(r, t, union) for r, t in own])))
-    return np.stack([_push_apart(r, clearance) for r in sec])     # same count: vertices only move
+    return np.stack([_kept_apart(r, clearance) for r in sec])     # same count: vertices only move
+
+
+def _kept_apart(ring: np.ndarray, clearance: float) -> np.ndarray:
+    """``ring`` pushed apart (:func:`_push_apart`), by a shorter move when the push makes it cross
+    itself (a vertex moved across an edge it was not measured against), else the ring as it was."""
+    if not shapely.is_valid(shapely.Polygon(ring)):
+        return _push_apart(ring, clearance)
+    for target in (1.5, 1.2, 1.05):      # a shorter move crosses fewer edges
+        pushed = _push_apart(ring, clearance, target)
+        if shapely.is_valid(shapely.Polygon(pushed)):
+            return pushed
+    return ring
 
 
 def _crossing(a: np.ndarray, b: np.ndarray) -> int | None:
@@ -523,11 +535,26 @@ def add_bodies(elements: list[Element], contexts: list[dict]) -> list[Alignment]
             ext = half * abs(tan_skew) + (0.5 if tan_skew else 0.0)
             s0, s1 = fitted.s_start, fitted.s_end
             al = fit_deck_alignment(f"{el.name} alignment", fitted, s0 - ext, s1 + ext, -ext)
-            el.body = deck_loft(el, al, fitted, profiles, ext, s0, tan_skew)
+            _set_body(el, deck_loft(el, al, fitted, profiles, ext, s0, tan_skew))
             alignments.append(al)
         elif len(el.solids) >= 2:
-            el.body = slices_loft(el)
+            _set_body(el, slices_loft(el))
     return alignments
+
+
+def _set_body(el: Element, loft: Loft) -> None:
+    """``loft`` as the one solid of ``el`` when its key sections are simple polygons that keep the
+    clearance; otherwise ``el`` keeps its stacked slices (a valid solid
+    with joint faces) and is flagged ``loft_fallback_slices``.  Sections of very different shape
+    (a sparse or thinned scan) can fail to correspond, and a self-touching solid is worse for
+    every consumer than the slices it replaces."""
+    keys = loft.sections[loft.key_indices]            # the sections the IFC carries
+    ok = all(shapely.is_valid(shapely.Polygon(s)) for s in keys) and \
+        min(min_clearance(s) for s in keys) >= CLEARANCE
+    if ok:
+        el.body = loft
+    elif "loft_fallback_slices" not in el.flags:
+        el.flags.append("loft_fallback_slices")
 
 
 def model_alignment(model: BridgeModel, name: str) -> Alignment | None:
