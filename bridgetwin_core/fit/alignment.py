@@ -348,7 +348,27 @@ def corresponding_rings(rings: list[np.ndarray], clearance: float = CLEARANCE) -
         nxt = (i + 1) % len(union)
         union = np.delete(union, np.unique(np.where(dev[i] <= dev[nxt], i, nxt)))
     sec = _untwist(_drop_flat(np.stack([_sample(r, t, union) for r, t in own])))
-    return np.stack([_kept_apart(r, clearance) for r in sec])     # same count: vertices only move
+    sec = np.stack([_kept_apart(r, clearance) for r in sec])      # same count: vertices only move
+    return _drop_pinches(sec, clearance)
+
+
+def _drop_pinches(sec: np.ndarray, clearance: float, max_share: float = 0.15) -> np.ndarray:
+    """``sec`` (K, M, 2) without the point at which a ring still comes within ``clearance`` of
+    itself after the push (it could not be moved without crossing an edge), dropped from every
+    ring so that the rings keep corresponding; at most ``max_share`` of the points."""
+    for _ in range(int(max_share * sec.shape[1])):
+        if sec.shape[1] <= 8:
+            break
+        pinch = None
+        for ring in sec:
+            dist = _vertex_edge_distances(ring)[0].min(axis=1)
+            if dist.min() < clearance:
+                pinch = int(np.argmin(dist))
+                break
+        if pinch is None:
+            break
+        sec = np.stack([_kept_apart(r, clearance) for r in np.delete(sec, pinch, axis=1)])
+    return sec
 
 
 def _kept_apart(ring: np.ndarray, clearance: float) -> np.ndarray:
