@@ -227,17 +227,15 @@ def _peak_mb() -> float | None:
 
 
 def _twin_and_write(job: BridgeJob, clusters, ifc_path: Path, report_path: Path, progress):
-    from ..cli import twin_report
+    """Fit once, then the IFC and the twin report exactly as ``bridgetwin twin`` writes them."""
+    from ..cli import write_twin_outputs
     from ..fit import twin
-    from ..ifc import write_ifc
     t0 = time.perf_counter()
     model = twin(clusters, progress=progress, **job.params.twin_options())
-    t1 = time.perf_counter()
-    write_ifc(model, ifc_path, schema=job.params.schema, progress=progress)
-    rep = twin_report(model, ifc_path.name)
-    rep["timings_s"] = {**model.timings, "twin": t1 - t0, "write_ifc": time.perf_counter() - t1}
-    rep["points"] = clusters.n_points
-    write_json_atomic(rep, report_path)
+    timings = {**model.timings, "twin": time.perf_counter() - t0}
+    timings["wall"] = timings["twin"]
+    write_twin_outputs(model, timings, clusters, ifc_path, ifc_name=ifc_path.name,
+                       schema=job.params.schema, report=report_path, progress=progress)
     return model
 
 
