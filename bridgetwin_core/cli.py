@@ -7,7 +7,6 @@ stderr, results to stdout.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import signal
 import sys
@@ -16,6 +15,7 @@ import warnings
 from collections import Counter
 from pathlib import Path
 
+from . import options
 from .errors import BridgeTwinError, InputError, Terminated
 from .files import OutputSet, check_output_folder, check_outputs, plain, write_json_atomic
 from .progress import StderrProgress
@@ -28,10 +28,6 @@ TWIN_KINDS = {"-o": (".ifc",), "--mesh": (".obj", ".glb"), "--report": (".json",
 EVALUATE_KINDS = {"--json": (".json",), "--report": (".md",), "--histogram": (".png",),
                   "--ply": (".ply",)}
 
-#: Seeds are whole numbers from 0 to SEED_MAX.  numpy takes any non-negative seed, but the IFC
-#: records it in the run's parameter set as an IfcInteger (64-bit signed), which 2**63 overflowed
-#: after the whole fit; 32 bits is the range every seed-taking tool shares.
-SEED_MAX = 2**32 - 1
 
 
 # ----------------------------------------------------------------------------------------------
@@ -43,38 +39,6 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message):
         self.exit(2, f"bridgetwin: error: {message} (see '{self.prog} --help')\n")
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"the seed must be a whole number, not {text!r}") from None
-    if not 0 <= value <= SEED_MAX:
-        raise argparse.ArgumentTypeError(f"the seed must be from 0 to {SEED_MAX}, not {text}")
-    return value
-
-
-def _length(text: str) -> float:
-    """A positive, finite length in metres."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a length in metres, not {text!r}") from None
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive finite length in metres, not {text}")
-    return value
-
-
-def _count(text: str) -> int:
-    """A whole number of at least 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, not {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, not {text}")
-    return value
 
 
 # ----------------------------------------------------------------------------------------------
@@ -90,7 +54,7 @@ def _add_input_options(p: argparse.ArgumentParser) -> None:
                    help="label mapping for a single labelled cloud: '1=slab,2=pier,...' or a JSON file")
     g.add_argument("--label-field", metavar="NAME",
                    help="per-point label field of a single labelled cloud (default: classification/label)")
-    g.add_argument("--gap", type=_length, default=0.3, metavar="M",
+    g.add_argument("--gap", type=options.length, default=0.3, metavar="M",
                    help="gap (m) that separates instances of one label in a labelled cloud (default: 0.3)")
 
 
@@ -112,7 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("synth", help="generate a synthetic scanned bridge with exact ground truth")
     p.add_argument("preset", nargs="?", help="preset name (see --list)")
     p.add_argument("-o", "--output", metavar="DIR", help="output folder")
-    p.add_argument("--seed", type=_seed, default=0, help="random seed (default: 0)")
+    p.add_argument("--seed", type=options.seed, default=0, help="random seed (default: 0)")
     p.add_argument("--list", action="store_true", help="list the presets")
     p.set_defaults(func=cmd_synth)
 
@@ -121,14 +85,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("more", nargs="*", help=argparse.SUPPRESS)
     p.add_argument("-o", "--output", required=True, metavar="MODEL.ifc", help="IFC file to write")
     p.add_argument("--report", metavar="REPORT.json", help="write a JSON report of the fit")
-    p.add_argument("--slices", type=_count, default=20, help="deck slab slices (paper: 20)")
-    p.add_argument("--pier-slices", type=_count, default=20, help="slices of stacked piers (paper: 20)")
-    p.add_argument("--alpha", type=_length, default=None, metavar="M",
+    p.add_argument("--slices", type=options.count, default=20, help="deck slab slices (paper: 20)")
+    p.add_argument("--pier-slices", type=options.count, default=20, help="slices of stacked piers (paper: 20)")
+    p.add_argument("--alpha", type=options.length, default=None, metavar="M",
                    help="concave hull maximum edge length in metres (default: adaptive to point spacing)")
     p.add_argument("--schema", default="IFC4X3", type=str.upper, choices=sorted(SCHEMAS),
                    help="IFC schema (default: IFC4X3, i.e. IFC4X3_ADD2)")
     p.add_argument("--mesh", metavar="MODEL.obj", help="also write a mesh (.obj or .glb)")
-    p.add_argument("--seed", type=_seed, default=0, help="seed of the random alignment sample")
+    p.add_argument("--seed", type=options.seed, default=0, help="seed of the random alignment sample")
     p.add_argument("--deck", default="sectioned", choices=("sectioned", "slices"),
                    help="deck as one IfcSectionedSolidHorizontal along an IfcAlignment (default) or the "
                         "paper's stacked slices")
@@ -144,7 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--report", metavar="OUT.md", help="write a Markdown report (paper's Tables 7/8)")
     p.add_argument("--histogram", metavar="OUT.png", help="write a histogram of C2C distances")
     p.add_argument("--ply", metavar="OUT.ply", help="write the real cloud with C2C scalar field and colours")
-    p.add_argument("--radius", type=_length, default=0.3,
+    p.add_argument("--radius", type=options.length, default=0.3,
                    help="quadric neighbourhood radius in metres (paper: 0.3)")
     _add_input_options(p)
     p.set_defaults(func=cmd_evaluate)
@@ -152,7 +116,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="generate a built-in example bridge, twin it and evaluate it")
     p.add_argument("--preset", default="beam-slab", help="synth preset (default: beam-slab)")
     p.add_argument("-o", "--output", default="out/demo", metavar="DIR", help="output folder (default: out/demo)")
-    p.add_argument("--seed", type=_seed, default=0, help="random seed (default: 0)")
+    p.add_argument("--seed", type=options.seed, default=0, help="random seed (default: 0)")
     p.set_defaults(func=cmd_demo)
 
     # the fleet: bridgetwin batch (its options and command live in bridgetwin_core.fleet)

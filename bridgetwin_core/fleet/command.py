@@ -11,6 +11,7 @@ import signal
 import sys
 from pathlib import Path
 
+from .. import options
 from ..errors import InputError
 from .step import BridgeParams
 
@@ -34,35 +35,24 @@ def add_batch_parser(sub, add_input_options) -> None:
     p.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="the stock's folder")
     p.add_argument("--evaluate", action=argparse.BooleanOptionalAction, default=DEFAULTS.evaluate,
                    help="evaluate every twin against its scan (default: on)")
-    p.add_argument("--workers", type=int, metavar="N",
+    p.add_argument("--workers", type=options.count, metavar="N",
                    help="bridges at a time on this machine (default: the number of cores)")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                    help="run on an existing Dask distributed cluster instead")
     p.add_argument("--force", action="store_true", help="redo bridges that are unchanged")
-    p.add_argument("--timeout", type=float, metavar="S", help="seconds per bridge (default: none)")
-    p.add_argument("--memory-limit", type=float, metavar="GB",
+    p.add_argument("--timeout", type=options.positive("number of seconds"), metavar="S", help="seconds per bridge (default: none)")
+    p.add_argument("--memory-limit", type=options.positive("number of GB"), metavar="GB",
                    help="memory per bridge on top of the libraries (address space; default: none)")
-    p.add_argument("--slices", type=int, default=DEFAULTS.slices, help="deck slab slices")
-    p.add_argument("--pier-slices", type=int, default=DEFAULTS.pier_slices,
+    p.add_argument("--slices", type=options.count, default=DEFAULTS.slices, help="deck slab slices")
+    p.add_argument("--pier-slices", type=options.count, default=DEFAULTS.pier_slices,
                    help="slices of stacked piers")
-    p.add_argument("--alpha", type=float, default=DEFAULTS.alpha, metavar="M",
+    p.add_argument("--alpha", type=options.length, default=DEFAULTS.alpha, metavar="M",
                    help="concave hull maximum edge length (m; default: adaptive)")
     p.add_argument("--schema", default=DEFAULTS.schema, choices=["IFC4X3_ADD2", "IFC4"],
                    help="IFC schema")
-    p.add_argument("--seed", type=int, default=DEFAULTS.seed, help="seed of the random samples")
+    p.add_argument("--seed", type=options.seed, default=DEFAULTS.seed, help="seed of the random samples")
     add_input_options(p)
     p.set_defaults(func=cmd_batch)
-
-
-def _check_numbers(args) -> None:
-    if args.slices < 1 or args.pier_slices < 1:
-        raise InputError("--slices and --pier-slices must be at least 1")
-    if args.workers is not None and args.workers < 1:
-        raise InputError("--workers must be at least 1")
-    for opt in ("timeout", "memory_limit", "alpha"):
-        v = getattr(args, opt)
-        if v is not None and v <= 0:
-            raise InputError(f"--{opt.replace('_', '-')} must be positive")
 
 
 def _labels(value):
@@ -93,7 +83,6 @@ def cmd_batch(args) -> int:
     from .inputs import bridge_inputs, code_version, resume_key
     from .step import BridgeJob
     from .summary import write_summary
-    _check_numbers(args)
     bridges = bridge_inputs(args.inputs)
     outdir = Path(args.output).expanduser().resolve()
     outdir.mkdir(parents=True, exist_ok=True)
