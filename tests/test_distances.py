@@ -327,19 +327,30 @@ def test_point_to_mesh_far_point_fallbacks_are_exact(monkeypatch):
     np.testing.assert_allclose(clipped, np.minimum(want, 2.0), atol=1e-9)
 
 
-def test_point_to_mesh_large_cloud_on_a_long_box_is_fast_and_exact():
-    import time
+def _long_box_scan():
+    """200k points within ~5 mm of the faces of a 60 x 1 x 0.3 m box: (points, V, F, lo, hi)."""
     lo, hi = np.array([0.0, 0.0, 0.0]), np.array([60.0, 1.0, 0.3])
     V, F = box_mesh(lo, hi)
     rng = np.random.default_rng(14)
     u = rng.uniform(0, 1, (200000, 3)) * (hi - lo)
     face = rng.integers(0, 3, 200000)
     u[np.arange(200000), face] = np.where(rng.random(200000) < 0.5, lo[face], hi[face])
-    p = u + rng.normal(0, 0.005, u.shape)
-    t = time.perf_counter()
+    return u + rng.normal(0, 0.005, u.shape), V, F, lo, hi
+
+
+def test_point_to_mesh_large_cloud_on_a_long_box_is_exact():
+    p, V, F, lo, hi = _long_box_scan()
     d = point_to_mesh_distance(p, V, F)
-    took = time.perf_counter() - t
     np.testing.assert_allclose(d, box_distance(p, lo, hi), atol=1e-9)
+
+
+@pytest.mark.perf
+def test_point_to_mesh_large_cloud_on_a_long_box_is_fast():
+    import time
+    p, V, F, _, _ = _long_box_scan()
+    t = time.perf_counter()
+    point_to_mesh_distance(p, V, F)
+    took = time.perf_counter() - t
     assert took < 20                                      # generous floor (about 0.5 s here)
 
 

@@ -7,44 +7,7 @@ from bridgetwin_core.catalogue import get_section, load_catalogue
 from bridgetwin_core.clusters import Cluster
 from bridgetwin_core.errors import FitError
 from bridgetwin_core.fit.girder import fit_girder
-
-SIGMA = 0.0025
-START = np.array([12.0, -3.0, 7.5])
-
-
-def scan_girder(ring, length, n, rng, *, mode="full", azim_deg=20.0, slope=0.02):
-    """Surface points of a straight prismatic girder with section ``ring`` (soffit-centre frame).
-
-    The top face is hidden under the slab.  ``mode``: "full" (every other face), "one_side" (the
-    soffit and the faces of one side), "soffit_web" (the soffit and one web, no top flange).
-    """
-    ring = np.asarray(ring, dtype=np.float64)
-    nxt = np.roll(ring, -1, axis=0)
-    depth = ring[:, 1].max()
-    e = nxt - ring
-    el = np.linalg.norm(e, axis=1)
-    u = e / el[:, None]
-    nrm = np.column_stack([u[:, 1], -u[:, 0]])
-    mid = 0.5 * (ring + nxt)
-    top = (np.abs(ring[:, 1] - depth) < 1e-9) & (np.abs(nxt[:, 1] - depth) < 1e-9)
-    soffit = nrm[:, 1] < -0.9
-    keep = {"full": ~top,
-            "one_side": ~top & (((mid[:, 0] > -1e-9) & (nrm[:, 0] > -0.05)) | soffit),
-            "soffit_web": soffit | ((mid[:, 0] > 0) & (nrm[:, 0] > 0.05) & (mid[:, 1] < 0.85 * depth)),
-            }[mode]
-    w = el * keep
-    k = rng.choice(len(ring), n, p=w / w.sum())
-    xy = ring[k] + rng.uniform(0, 1, n)[:, None] * e[k]
-    s = rng.uniform(0, length, n)
-    a = np.radians(azim_deg)
-    t = np.array([np.cos(a), np.sin(a), slope])
-    t /= np.linalg.norm(t)
-    h = np.cross([0.0, 0.0, 1.0], t)
-    h /= np.linalg.norm(h)
-    v = np.cross(t, h)
-    pts = START + s[:, None] * t + xy[:, :1] * h + xy[:, 1:2] * v
-    return pts + rng.normal(0, SIGMA, pts.shape), t
-
+from clouds import GIRDER_START as START, scan_girder
 
 CASES = [("AASHTO Type IV", "AASHTO I-beam"), ("AASHTO Type II", "AASHTO I-beam"),
          ("BT-63", "AASHTO-PCI bulb-tee"), ("WF50G", "WSDOT wide-flange girder"),

@@ -8,37 +8,7 @@ from shapely.geometry import LineString, Point, Polygon, box
 from bridgetwin_core.clusters import Cluster
 from bridgetwin_core.errors import FitError
 from bridgetwin_core.fit.pier import fit_pier
-
-SIGMA = 0.0025
-
-
-def _boundary(poly, n, rng):
-    ring = poly.exterior
-    if not ring.is_ccw:
-        ring = shapely.LinearRing(list(ring.coords)[::-1])
-    d = rng.uniform(0, ring.length, n)
-    p = shapely.get_coordinates(shapely.line_interpolate_point(ring, d))
-    q = shapely.get_coordinates(shapely.line_interpolate_point(ring, (d + 1e-4) % ring.length))
-    t = (q - p) / np.linalg.norm(q - p, axis=1)[:, None]
-    return p, np.column_stack([t[:, 1], -t[:, 0]])
-
-
-def _visible(normals, views):
-    if views is None:
-        return np.ones(len(normals), dtype=bool)
-    v = np.array([[np.cos(np.radians(a)), np.sin(np.radians(a))] for a in views])
-    return (normals @ v.T > 0.05).any(axis=1)
-
-
-def scan_prism(poly, z0, z1, n, rng, *, views=None, taper=0.0):
-    """Side-surface points of a vertical prism over ``poly`` (scaled by 1 - taper * height fraction)."""
-    p, nrm = _boundary(poly, n, rng)
-    z = rng.uniform(z0, z1, n)
-    c = np.asarray(poly.centroid.coords[0])
-    p = c + (p - c) * (1.0 - taper * (z - z0) / (z1 - z0))[:, None]
-    keep = _visible(nrm, views)
-    pts = np.column_stack([p, z])[keep]
-    return pts + rng.normal(0, SIGMA, pts.shape)
+from clouds import SCAN_SIGMA as SIGMA, scan_prism, visible
 
 
 def scan_face(poly, hole, z, n, rng):
@@ -53,7 +23,7 @@ def scan_face(poly, hole, z, n, rng):
 def scan_cylinder(r, h, n, rng, *, views=None, incl_deg=0.0, azim_deg=0.0, base=(10.0, -4.0, 2.0)):
     th = rng.uniform(0, 2 * np.pi, n)
     s = rng.uniform(0, h, n)
-    keep = _visible(np.column_stack([np.cos(th), np.sin(th)]), views)
+    keep = visible(np.column_stack([np.cos(th), np.sin(th)]), views)
     i, a = np.radians(incl_deg), np.radians(azim_deg)
     t = np.array([np.sin(i) * np.cos(a), np.sin(i) * np.sin(a), np.cos(i)])
     e1 = np.array([1.0, 0, 0]) - t[0] * t

@@ -13,33 +13,7 @@ from bridgetwin_core.model import Extrusion, Profile
 from bridgetwin_core.clusters import Cluster
 from bridgetwin_core.errors import FitError
 from bridgetwin_core.fit import fit_piercap
-
-
-def box_cap(n, rng, *, length=8.0, width=2.0, height=1.5, centre=(20.0, -3.0), bottom=8.0,
-            angle=np.radians(30.0), sigma=0.003, faces=("bottom", "x-", "x+", "y-", "y+")):
-    """Points on the faces of a rotated box; returns (points, plan polygon)."""
-    hx, hy = length / 2, width / 2
-    areas = {"bottom": length * width, "top": length * width, "x-": width * height,
-             "x+": width * height, "y-": length * height, "y+": length * height}
-    total = sum(areas[f] for f in faces)
-    parts = []
-    for f in faces:
-        m = int(round(n * areas[f] / total))
-        u = rng.uniform(-1, 1, m)
-        v = rng.uniform(0, 1, m)
-        if f in ("bottom", "top"):
-            p = np.column_stack([u * hx, rng.uniform(-hy, hy, m), np.full(m, 0.0 if f == "bottom" else height)])
-        elif f in ("x-", "x+"):
-            p = np.column_stack([np.full(m, -hx if f == "x-" else hx), u * hy, v * height])
-        else:
-            p = np.column_stack([u * hx, np.full(m, -hy if f == "y-" else hy), v * height])
-        parts.append(p)
-    p = np.vstack(parts)
-    c, s = np.cos(angle), np.sin(angle)
-    xy = p[:, :2] @ np.array([[c, s], [-s, c]]) + centre
-    pts = np.column_stack([xy, p[:, 2] + bottom]) + rng.normal(0, sigma, p.shape)
-    corners = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]]) @ np.array([[c, s], [-s, c]]) + centre
-    return pts, Polygon(corners)
+from clouds import box_cap
 
 
 def test_box_cap_with_hidden_top():

@@ -11,50 +11,11 @@ from bridgetwin_core.clusters import Cluster
 from bridgetwin_core.errors import FitError
 from bridgetwin_core.fit import fit_slab
 from bridgetwin_core.fit.slab import fit_slab_with_alignment
+from clouds import BOX_SECTION, Deck
 
 # cantilevered deck section in (offset left of the centreline, height above the profile), m
 CANTILEVER = orient(Polygon([(-5.0, 0.0), (-5.0, -0.2), (-3.0, -0.3), (-2.2, -1.1), (2.2, -1.1),
                              (3.0, -0.3), (5.0, -0.2), (5.0, 0.0), (0.0, 0.12)]), 1.0)
-BOX_SECTION = orient(Polygon([(-4.0, 0.0), (4.0, 0.0), (4.0, -0.5), (-4.0, -0.5)]), 1.0)
-
-
-class Deck:
-    """A deck swept along a circular (or straight) plan alignment with a grade and vertical curve."""
-
-    def __init__(self, section, *, radius=None, length=40.0, grade=0.0, vertical_radius=None,
-                 start=(10.0, 5.0), heading=0.3, z0=12.0):
-        self.section, self.R, self.length = section, radius, length
-        self.grade, self.Rv = grade, vertical_radius
-        self.start, self.heading, self.z0 = np.asarray(start, float), heading, z0
-
-    def plan(self, s):
-        if self.R is None:
-            d = np.array([np.cos(self.heading), np.sin(self.heading)])
-            return self.start + s[:, None] * d, np.tile([-d[1], d[0]], (len(s), 1))
-        th = self.heading + s / self.R
-        x = self.start[0] + self.R * (np.sin(th) - np.sin(self.heading))
-        y = self.start[1] - self.R * (np.cos(th) - np.cos(self.heading))
-        return np.column_stack([x, y]), np.column_stack([-np.sin(th), np.cos(th)])
-
-    def z(self, s):
-        z = self.z0 + self.grade * s
-        return z + (s ** 2 / (2 * self.Rv) if self.Rv else 0.0)
-
-    def surface(self, n, rng, keep=None):
-        """(points (N, 3), station, offset, height) on the surface, optionally filtered by ``keep``."""
-        ring = self.section.exterior
-        wh = shapely.get_coordinates(shapely.line_interpolate_point(ring, rng.uniform(0, ring.length, n)))
-        s = rng.uniform(0, self.length, n)
-        if keep is not None:
-            k = keep(s, wh[:, 0], wh[:, 1])
-            s, wh = s[k], wh[k]
-        c, nrm = self.plan(s)
-        xy = c + wh[:, :1] * nrm
-        return np.column_stack([xy, self.z(s) + wh[:, 1]]), s, wh[:, 0], wh[:, 1]
-
-    def scan(self, n, rng, sigma=0.003, keep=None):
-        pts = self.surface(n, rng, keep)[0]
-        return pts + rng.normal(0, sigma, pts.shape)
 
 
 def occluded(s, w, h):

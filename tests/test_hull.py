@@ -136,6 +136,7 @@ def test_errors():
         concave_hull(np.random.default_rng(0).uniform(size=(100, 2)), length=-1.0)
 
 
+@pytest.mark.perf
 def test_speed_floor():
     """Generous guard: a 200k-point dense slice takes well under 6 s (measured ~0.2-0.4 s; CI machines are noisy)."""
     rng = np.random.default_rng(7)

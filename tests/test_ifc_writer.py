@@ -321,12 +321,18 @@ def test_progress_reaches_one_and_cancel_leaves_nothing(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ok.ifc"]
 
 
-def test_2000_slices_are_written_quickly(tmp_path):
+def test_2000_slices_are_written(tmp_path):
     m = BridgeModel([deck_element(2000)], origin=ORIGIN, name="Long deck", source="long.las")
-    t = time.perf_counter()
     path = write_ifc(m, tmp_path / "long.ifc", deck="slices")
-    elapsed = time.perf_counter() - t
-    assert elapsed < 30.0                      # measured ~1.5-2.5 s on the shared 2-core machine
     f = ifcopenshell.open(str(path))
     assert len(f.by_type("IfcExtrudedAreaSolid")) == 2000
     assert len(f.by_type("IfcSlab")) == 2001
+
+
+@pytest.mark.perf
+def test_2000_slices_are_written_quickly(tmp_path):
+    m = BridgeModel([deck_element(2000)], origin=ORIGIN, name="Long deck", source="long.las")
+    t = time.perf_counter()
+    write_ifc(m, tmp_path / "long.ifc", deck="slices")
+    elapsed = time.perf_counter() - t
+    assert elapsed < 30.0                      # measured ~1.5-2.5 s on the shared 2-core machine

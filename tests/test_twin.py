@@ -10,14 +10,7 @@ from bridgetwin_core.errors import Cancelled, FitError
 from bridgetwin_core.fit import twin
 from bridgetwin_core.fit.twin import girder_context
 from bridgetwin_core.model import BridgeModel
-from test_fit_piercap import box_cap
-from test_fit_slab import BOX_SECTION, Deck
-
-try:
-    from bridgetwin_core.fit import fit_pier  # noqa: F401
-    HAVE_PIER = True
-except ImportError:
-    HAVE_PIER = False
+from clouds import BOX_SECTION, GIRDER_START as START, Deck, box_cap, scan_girder, scan_prism
 
 
 def cylinder(n, rng, centre, radius, z0, z1, sigma=0.003):
@@ -48,17 +41,14 @@ def bridge():
 
 
 def test_twin_small_bridge(bridge):
+    t0 = time.perf_counter()
     seen = []
     model = twin(bridge, slices=10, progress=lambda st, f: seen.append((st, f)))
     assert isinstance(model, BridgeModel)
     assert np.allclose(model.origin, bridge.origin)
     assert model.name == "bridge" and model.source == "bridge"
     kinds = sorted(e.kind for e in model.elements)
-    if HAVE_PIER:
-        assert kinds == ["pier", "pier", "piercap", "piercap", "slab"]
-    else:
-        assert kinds == ["piercap", "piercap", "slab"]
-        assert any("pier fitter" in w for w in model.warnings)
+    assert kinds == ["pier", "pier", "piercap", "piercap", "slab"]
     slab = model.by_kind("slab")[0]
     assert len(slab.solids) == 10 and slab.cluster == "slab_deck"
     caps = model.by_kind("piercap")
@@ -68,6 +58,7 @@ def test_twin_small_bridge(bridge):
     assert model.parameters["slices"] == 10 and model.parameters["alpha"] == "adaptive"
     assert set(model.timings) >= {"slab", "piercap", "total"}
     assert model.timings["total"] >= model.timings["slab"] > 0
+    assert model.timings["total"] <= time.perf_counter() - t0     # the stages' times, not more
     assert seen[-1] == ("twin", 1.0) and all(st == "twin" for st, _ in seen)
     assert all(b[1] >= a[1] - 1e-12 for a, b in zip(seen, seen[1:]))
 
@@ -117,6 +108,7 @@ def test_twin_errors_name_the_cluster(bridge):
         twin(bridge, slices=5, progress=cancel)
 
 
+@pytest.mark.perf
 def test_twin_speed_floor(bridge):
     """Generous guard for a noisy shared machine (measured ~3-5 s per million points with small
     presets dominated by per-element costs); the benchmark measures the real figure."""
@@ -144,7 +136,6 @@ def test_girders_of_a_span_are_voted_and_odd_ones_refitted():
     from bridgetwin_core.catalogue import get_section
     from bridgetwin_core.fit.girder import fit_girder
     from bridgetwin_core.fit.twin import _vote_girder_sections
-    from test_fit_girder import START, scan_girder
 
     rng = np.random.default_rng(61)
     girders, elements = [], []
@@ -182,11 +173,7 @@ def test_girders_of_a_span_are_voted_and_odd_ones_refitted():
 
 def test_pier_top_is_extended_to_the_deck_soffit():
     """A box pier whose top 15 cm under the deck was not scanned reaches the soffit."""
-    if not HAVE_PIER:
-        pytest.skip("no pier fitter")
     import shapely
-    from test_fit_pier import scan_prism
-    from test_fit_slab import Deck
 
     rng = np.random.default_rng(62)
     deck = Deck(BOX_SECTION, radius=None, length=30.0, grade=0.0, heading=0.0, start=(0.0, 0.0),
@@ -212,7 +199,6 @@ def test_short_girder_ends_are_extended_to_the_span_end_line():
     from bridgetwin_core.fit.girder import fit_girder
     from bridgetwin_core.fit.twin import extend_girder_ends
     from bridgetwin_core.model import Element, Extrusion, Profile
-    from test_fit_girder import START, scan_girder
 
     rng = np.random.default_rng(63)
     ring = get_section("AASHTO Type I").profile
