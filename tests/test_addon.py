@@ -36,14 +36,6 @@ def addon():
 
 
 @pytest.fixture(scope="module")
-def mini(tmp_path_factory):
-    from bridgetwin_core import synth
-    out = tmp_path_factory.mktemp("mini") / "mini"
-    synth.generate("mini", out, seed=0)
-    return out
-
-
-@pytest.fixture(scope="module")
 def mini_clusters(mini):
     return load_clusters(str(mini))
 
@@ -573,6 +565,7 @@ def test_twin_job_runs_in_a_thread_and_cancels(addon, mini_clusters):
     assert 0.0 <= job.fraction <= 1.0 and job.stage != "starting"
 
 
+@pytest.mark.perf
 def test_import_of_a_million_points_is_fast(fresh, tmp_path):
     from bridgetwin_core.formats.ply import write_ply
     rng = np.random.default_rng(1)

@@ -19,10 +19,7 @@ def addon():
     return blender_env.enable_source_addon()
 
 
-def test_export_over_a_cluster_file_is_refused_before_the_fit(addon, tmp_path):
-    from bridgetwin_core import synth
-    mini = tmp_path / "mini"
-    synth.generate("mini", mini, seed=0)
+def test_export_over_a_cluster_file_is_refused_before_the_fit(addon, mini, tmp_path):
     blender_env.reset_scene()
     bpy.ops.bridgetwin.import_clusters(directory=str(mini))
     scan = mini / "pier_1.ply"

@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from clouds import thinned_copy
+
 REPO = Path(__file__).resolve().parent.parent
 SCRIPT = REPO / "scripts" / "twin_batch.py"
 
@@ -47,16 +49,10 @@ print(json.dumps({
 """
 
 
-def test_batch_twins_mini_and_goes_on_after_a_failure(tmp_path):
-    from bridgetwin_core import synth
-    mini = tmp_path / "mini"
-    meta = synth.generate("mini", mini, seed=0)
+def test_batch_twins_mini_and_goes_on_after_a_failure(mini_synth, tmp_path):
+    meta = mini_synth.meta
     # every 3rd point only: the same bridge, a third of the distance computations
-    from bridgetwin_core.formats.ply import write_ply
-    from bridgetwin_core.loading import read_points
-    for ply in mini.glob("*.ply"):
-        xyz, _ = read_points(ply)
-        write_ply(ply, xyz[::3])
+    mini = thinned_copy(mini_synth.folder, tmp_path / "mini", every=3)
     empty = tmp_path / "empty"
     empty.mkdir()
     out = tmp_path / "out"

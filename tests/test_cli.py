@@ -12,13 +12,6 @@ import pytest
 from bridgetwin_core.cli import main
 
 
-@pytest.fixture(scope="module")
-def mini(tmp_path_factory):
-    out = tmp_path_factory.mktemp("mini")
-    assert main(["-q", "synth", "mini", "-o", str(out)]) == 0
-    return out
-
-
 def test_synth_list(capsys):
     assert main(["synth", "--list"]) == 0
     text = capsys.readouterr().out

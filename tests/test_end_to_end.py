@@ -20,13 +20,9 @@ from bridgetwin_core.loading import load_clusters
 
 
 @pytest.fixture(scope="module")
-def mini(tmp_path_factory):
-    out = tmp_path_factory.mktemp("mini-e2e")
-    synth.generate("mini", out, seed=3)
-    clusters = load_clusters(out)
-    model = twin(clusters)
-    ifc_path = write_ifc(model, out.parent / "mini-e2e.ifc")
-    return out, clusters, model, ifc_path
+def mini(mini_seed3, mini_seed3_clusters, mini_seed3_model, tmp_path_factory):
+    ifc_path = write_ifc(mini_seed3_model, tmp_path_factory.mktemp("mini-e2e") / "mini-e2e.ifc")
+    return mini_seed3.folder, mini_seed3_clusters, mini_seed3_model, ifc_path
 
 
 def test_twinned_ifc_validates_with_express_rules(mini):

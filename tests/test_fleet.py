@@ -17,20 +17,9 @@ import numpy as np
 import pytest
 
 from bridgetwin_core.errors import InputError
+from clouds import thin_clusters, thinned_copy
 
 REPO = Path(__file__).resolve().parent.parent
-
-
-def _thin_bridge(path: Path, seed: int) -> Path:
-    """A mini bridge with every 4th point: the same bridge, a quarter of the work."""
-    from bridgetwin_core import synth
-    from bridgetwin_core.formats.ply import write_ply
-    from bridgetwin_core.loading import read_points
-    synth.generate("mini", path, seed=seed)
-    for ply in path.glob("*.ply"):
-        xyz, _ = read_points(ply)
-        write_ply(ply, xyz[::4])
-    return path
 
 
 def batch(*args, timeout=600, **kw) -> subprocess.CompletedProcess:
@@ -48,10 +37,14 @@ def _no_partials(outdir: Path) -> None:
 
 
 @pytest.fixture(scope="module")
-def bridges(tmp_path_factory):
+def bridges(mini, tmp_path_factory):
+    """Two mini bridges (seeds 0 and 2) with every 4th point: the same bridges, a quarter of
+    the work; and a broken one."""
+    from bridgetwin_core import synth
     root = tmp_path_factory.mktemp("stock")
-    a = _thin_bridge(root / "bridge_a", 0)
-    b = _thin_bridge(root / "bridge_b", 2)
+    a = thinned_copy(mini, root / "bridge_a", every=4)
+    synth.generate("mini", root / "bridge_b", seed=2)
+    b = thin_clusters(root / "bridge_b", every=4)
     broken = root / "broken"
     broken.mkdir()
     (broken / "slab_1.ply").write_text("this is not a PLY file\n")

@@ -19,15 +19,12 @@ import ifcopenshell.geom
 import ifcopenshell.util.element
 import ifcopenshell.util.pset
 
-from bridgetwin_core import synth
 from bridgetwin_core.cli import main as cli_main
 from bridgetwin_core.evaluation.ifc_geometry import quiet_stdout
-from bridgetwin_core.fit import twin
 from bridgetwin_core.fit.alignment import (CLEARANCE, TOLERANCE, corresponding_rings, fit_horizontal,
                                            fit_vertical, min_clearance, open_narrow)
 from bridgetwin_core.ifc import write_ifc
 from bridgetwin_core.ifc.writer import pset_name
-from bridgetwin_core.loading import load_clusters
 from bridgetwin_core.mesh import loft_mesh, mesh_volume
 from bridgetwin_core.model import Alignment, HorizontalSegment, VerticalSegment
 
@@ -129,13 +126,13 @@ def test_pset_names_leave_the_standard_prefix_alone():
 # the written file
 
 @pytest.fixture(scope="module")
-def mini(tmp_path_factory):
+def mini(mini_seed3, mini_seed3_model, tmp_path_factory):
+    """(model, {deck: IFC path}, cluster folder) of the seed-3 mini bridge."""
     out = tmp_path_factory.mktemp("mini-ifc43")
-    synth.generate("mini", out / "clusters", seed=3)
-    model = twin(load_clusters(out / "clusters"))
+    model = mini_seed3_model
     paths = {deck: write_ifc(model, out / f"mini_{deck}.ifc", deck=deck, crs_name="epsg:25832")
              for deck in ("sectioned", "slices")}
-    return model, paths, out
+    return model, paths, mini_seed3.folder
 
 
 @pytest.mark.parametrize("deck", ["sectioned", "slices"])
@@ -250,12 +247,12 @@ def test_web_ifc_makes_a_mesh_for_every_element(mini):
 
 
 def test_cli_twin_takes_the_deck_and_crs_options(mini, tmp_path, capsys):
-    _, _, out = mini
+    _, _, clusters = mini
     target = tmp_path / "paper.ifc"
-    assert cli_main(["--quiet", "twin", str(out / "clusters"), "-o", str(target), "--deck", "slices",
+    assert cli_main(["--quiet", "twin", str(clusters), "-o", str(target), "--deck", "slices",
                      "--crs", "EPSG:2157"]) == 0
     f = ifcopenshell.open(str(target))
     assert f.by_type("IfcProjectedCRS")[0].Name == "EPSG:2157" and not f.by_type("IfcAlignment")
     assert any(ifcopenshell.util.element.get_parts(e) for e in f.by_type("IfcSlab"))
-    assert cli_main(["twin", str(out / "clusters"), "-o", str(tmp_path / "x.ifc"), "--crs", "25832"]) == 2
+    assert cli_main(["twin", str(clusters), "-o", str(tmp_path / "x.ifc"), "--crs", "25832"]) == 2
     assert "AUTHORITY:CODE" in capsys.readouterr().err

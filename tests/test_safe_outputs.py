@@ -23,13 +23,6 @@ REPO = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(scope="module")
-def mini(tmp_path_factory):
-    out = tmp_path_factory.mktemp("bridge") / "mini"
-    assert main(["-q", "synth", "mini", "-o", str(out)]) == 0
-    return out
-
-
-@pytest.fixture(scope="module")
 def model(mini, tmp_path_factory):
     path = tmp_path_factory.mktemp("model") / "m.ifc"
     assert main(["-q", "twin", str(mini), "-o", str(path), "--slices", "6", "--pier-slices", "4"]) == 0

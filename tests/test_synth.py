@@ -13,13 +13,9 @@ from scipy.spatial import cKDTree
 from bridgetwin_core.catalogue import get_section
 from bridgetwin_core.clusters import LABELS
 from bridgetwin_core.errors import InputError
+from bridgetwin_core.formats.ply import read_ply, read_ply_mesh
 from bridgetwin_core.synth import PIER_CLASSES, build_bridge, generate, list_presets, scan
 from bridgetwin_core.synth.geometry import Mesh
-
-try:                                    # the shared reader, when it is there
-    from bridgetwin_core.formats.ply import read_ply, read_ply_mesh
-except ImportError:                     # pragma: no cover - fallback for our own binary layout
-    read_ply = read_ply_mesh = None
 
 REQUIRED = {"mini", "slab-2span", "beam-slab", "curved", "skewed", "sparse-slab", "one-side-girders",
             "diaphragm", "georef", "mixed-piers", "large"}
@@ -27,33 +23,12 @@ OTHER_LABELS = {"abutment", "parapet"}
 
 
 def _read_points(path) -> np.ndarray:
-    if read_ply is not None:
-        return read_ply(path)[0]
-    data = path.read_bytes()
-    end = data.index(b"end_header\n") + len(b"end_header\n")
-    n = int(re.search(rb"element vertex (\d+)", data[:end]).group(1))
-    return np.frombuffer(data, dtype="<f8", count=3 * n, offset=end).reshape(n, 3)
-
-
-def _read_mesh(path) -> tuple[np.ndarray, np.ndarray]:
-    if read_ply_mesh is not None:
-        return read_ply_mesh(path)
-    data = path.read_bytes()
-    end = data.index(b"end_header\n") + len(b"end_header\n")
-    head = data[:end]
-    n = int(re.search(rb"element vertex (\d+)", head).group(1))
-    m = int(re.search(rb"element face (\d+)", head).group(1))
-    v = np.frombuffer(data, dtype="<f8", count=3 * n, offset=end).reshape(n, 3)
-    f = np.frombuffer(data, dtype=[("n", "u1"), ("i", "<i4", (3,))], count=m, offset=end + 24 * n)
-    return v, f["i"].astype(np.int64)
+    return read_ply(path)[0]
 
 
 @pytest.fixture(scope="module")
-def mini_dir(tmp_path_factory):
-    out = tmp_path_factory.mktemp("mini")
-    stages = []
-    meta = generate("mini", out, seed=0, progress=lambda s, f: stages.append((s, f)))
-    return out, meta, stages
+def mini_dir(mini_synth):
+    return mini_synth.folder, mini_synth.meta, mini_synth.stages
 
 
 @pytest.fixture(scope="module")
@@ -117,7 +92,7 @@ def test_files_follow_the_folder_convention(mini_dir):
 def test_truth_meshes_are_closed_and_match_the_metadata(mini_dir):
     out, meta, _ = mini_dir
     for c in meta["components"]:
-        v, f = _read_mesh(out / c["truth"])
+        v, f = read_ply_mesh(out / c["truth"])
         edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
         _, counts = np.unique(edges, axis=0, return_counts=True)
         assert (counts == 2).all(), c["name"]
@@ -134,7 +109,7 @@ def test_scan_points_lie_on_their_truth_mesh(mini_dir):
             continue
         pts = _read_points(out / c["file"])
         pts = pts[rng.choice(len(pts), min(len(pts), 3000), replace=False)]
-        v, f = _read_mesh(out / c["truth"])
+        v, f = read_ply_mesh(out / c["truth"])
         d = _point_triangle_distance(pts, v[f])
         assert np.percentile(d, 95) < 0.01, c["name"]
         assert 0.0008 < np.median(d) < 0.004, c["name"]       # range noise of a few mm is there
