@@ -6,7 +6,7 @@ import pytest
 from bridgetwin_core.catalogue import get_section, load_catalogue
 from bridgetwin_core.clusters import Cluster
 from bridgetwin_core.errors import FitError
-from bridgetwin_core.fit.girder import fit_girder
+from bridgetwin_core.fit.girder import GirderContext, fit_girder
 
 SIGMA = 0.0025
 START = np.array([12.0, -3.0, 7.5])
@@ -93,7 +93,7 @@ def test_soffit_and_web_of_sy_beam_needs_the_depth_to_tell_sizes_apart():
     pts, _ = scan_girder(get_section("SY2").profile, 28.0, 6000, rng, mode="soffit_web")
     p = fit_girder(Cluster("girder", "g", pts)).psets["Pset_GirderProperties"]
     assert p["Family"] == "SY beam (IE/UK)"           # SY1..SY6 share everything below the top
-    p = fit_girder(Cluster("girder", "g", pts), context={"depth": 1.6, "span_length": 28.0}
+    p = fit_girder(Cluster("girder", "g", pts), context=GirderContext(depth=1.6, span_length=28.0)
                    ).psets["Pset_GirderProperties"]
     assert p["GirderType"] == "SY2" and p["SpanLength"] == 28.0
 
@@ -138,7 +138,7 @@ def test_too_few_or_degenerate_points_raise_fit_error():
 def test_context_depth_with_a_haunch_still_picks_the_section():
     rng = np.random.default_rng(12)
     pts, _ = scan_girder(get_section("SY3").profile, 30.0, 6000, rng, mode="soffit_web")
-    p = fit_girder(Cluster("girder", "g", pts), context={"depth": 1.75}).psets["Pset_GirderProperties"]
+    p = fit_girder(Cluster("girder", "g", pts), context=GirderContext(depth=1.75)).psets["Pset_GirderProperties"]
     assert p["GirderType"] == "SY3"                    # 5 cm haunch: not SY4 (1.8 m), not SY2
 
 
@@ -180,7 +180,7 @@ def test_placement_is_exact_despite_skewed_coverage_and_strays(mode):
 def test_context_depth_shallower_than_the_visible_girder_is_ignored():
     rng = np.random.default_rng(43)
     pts, _ = scan_girder(get_section("WF42G").profile, 25.0, 8000, rng, mode="one_side")
-    el = fit_girder(Cluster("girder", "g", pts), context={"depth": 0.95, "span_length": 25.5})
+    el = fit_girder(Cluster("girder", "g", pts), context=GirderContext(depth=0.95, span_length=25.5))
     assert el.psets["Pset_GirderProperties"]["GirderType"] == "WF42G"
     assert "girder_context_depth_ignored" in el.flags
 
@@ -189,7 +189,7 @@ def test_a_wrong_context_depth_cannot_overturn_a_clearly_better_match():
     rng = np.random.default_rng(44)
     pts, _ = scan_girder(get_section("AASHTO Type IV").profile, 26.0, 8000, rng, mode="full")
     # 19 cm deeper than the section: a poor slab soffit estimate
-    p = fit_girder(Cluster("girder", "g", pts), context={"depth": 1.565}).psets["Pset_GirderProperties"]
+    p = fit_girder(Cluster("girder", "g", pts), context=GirderContext(depth=1.565)).psets["Pset_GirderProperties"]
     assert p["GirderType"] == "AASHTO Type IV"
 
 
@@ -201,9 +201,9 @@ def test_preferred_section_settles_a_girder_whose_top_is_hidden():
     rel = pts - START
     v = np.cross(t, np.cross([0.0, 0.0, 1.0], t) / np.linalg.norm(np.cross([0.0, 0.0, 1.0], t)))
     pts = pts[rel @ v < 0.9]
-    el = fit_girder(Cluster("girder", "g", pts), context={"preferred_sections": ["Y6"]})
+    el = fit_girder(Cluster("girder", "g", pts), context=GirderContext(preferred_sections=("Y6",)))
     assert el.psets["Pset_GirderProperties"]["GirderType"] == "Y6"
     # a preferred section that does not fit is not taken
-    el = fit_girder(Cluster("girder", "g", pts), context={"preferred_sections": ["AASHTO Type IV"]})
+    el = fit_girder(Cluster("girder", "g", pts), context=GirderContext(preferred_sections=("AASHTO Type IV",)))
     assert el.psets["Pset_GirderProperties"]["GirderType"].startswith("Y")
     assert "girder_preferred_section" not in el.flags

@@ -1,5 +1,6 @@
 """twin(): a small synthetic bridge (curved deck on two pier caps, piers, girders) end to end."""
 
+import dataclasses
 import time
 
 import numpy as np
@@ -80,11 +81,11 @@ def test_girder_context(bridge):
     slab = bridge.get("slab_deck")
     el, al, profiles = fit_slab_with_alignment(slab, slices=10)
     ctx = slab_context(el, al, profiles, bridge.by_label("piercap") + bridge.by_label("pier"))
-    assert ctx["span_lengths"] == pytest.approx([13.0, 14.0, 13.0], abs=0.1)
-    assert ctx["slab_slope"] == pytest.approx(0.02, abs=0.002)
+    assert ctx.span_lengths == pytest.approx([13.0, 14.0, 13.0], abs=0.1)
+    assert ctx.slab_slope == pytest.approx(0.02, abs=0.002)
     heading = np.radians(20.0)
     xy = np.array([[20 * np.cos(heading), 20 * np.sin(heading)], [1000.0, 1000.0]])
-    z = ctx["slab_soffit"](xy)
+    z = ctx.soffit(xy)
     assert z[0] == pytest.approx(10.0 + 0.02 * 20 - 0.5, abs=0.01)
     assert np.isnan(z[1])
     # a girder under the deck in the middle span, 1.0 m deep below the soffit
@@ -94,8 +95,8 @@ def test_girder_context(bridge):
     pts = np.column_stack([s[:, None] * d + rng.uniform(-0.3, 0.3, (4000, 1)) * [-d[1], d[0]],
                            10.0 + 0.02 * s - 1.5 + rng.normal(0, 0.002, 4000)])
     g = girder_context(Cluster("girder", "girder_s2_g1", pts), ctx)
-    assert g["span_length"] == pytest.approx(14.0, abs=0.1)
-    assert g["depth"] == pytest.approx(1.0, abs=0.02)
+    assert g.span_length == pytest.approx(14.0, abs=0.1)
+    assert g.depth == pytest.approx(1.0, abs=0.02)
 
 
 def test_twin_errors_name_the_cluster(bridge):
@@ -142,7 +143,7 @@ def test_girders_of_a_span_are_voted_and_odd_ones_refitted():
     20 cm off (it matches Y8 alone): the span's vote refits it as Y6.  A girder of another span
     and a genuinely different girder (AASHTO Type IV) keep their own types."""
     from bridgetwin_core.catalogue import get_section
-    from bridgetwin_core.fit.girder import fit_girder
+    from bridgetwin_core.fit.girder import GirderContext, fit_girder
     from bridgetwin_core.fit.twin import _vote_girder_sections
     from test_fit_girder import START, scan_girder
 
@@ -156,18 +157,18 @@ def test_girders_of_a_span_are_voted_and_odd_ones_refitted():
 
     for i in range(3):
         pts, _ = scan_girder(get_section("Y6").profile, 18.0, 6000, rng, mode="full")
-        add(pts, f"g{i}", {"slab": "deck", "span_index": 0, "span_length": 18.0})
+        add(pts, f"g{i}", GirderContext(slab="deck", span_index=0, span_length=18.0))
     pts, t = scan_girder(get_section("Y6").profile, 18.0, 6000, rng, mode="full")
     h = np.cross([0.0, 0.0, 1.0], t)
     v = np.cross(t, h / np.linalg.norm(h))
     pts = pts[(pts - START) @ v < 0.9]
-    odd_ctx = {"slab": "deck", "span_index": 0, "span_length": 18.0, "depth": 1.4}
+    odd_ctx = GirderContext(slab="deck", span_index=0, span_length=18.0, depth=1.4)
     add(pts, "g_odd", odd_ctx)
     assert elements[-1].psets["Pset_GirderProperties"]["GirderType"] == "Y8"   # wrong on its own
     pts, _ = scan_girder(get_section("AASHTO Type IV").profile, 18.0, 6000, rng, mode="full")
-    add(pts, "g_aashto", {"slab": "deck", "span_index": 0, "span_length": 18.0})
+    add(pts, "g_aashto", GirderContext(slab="deck", span_index=0, span_length=18.0))
     pts2 = pts[(pts - START) @ v < 0.9]
-    add(pts2, "g_other_span", dict(odd_ctx, span_index=1))
+    add(pts2, "g_other_span", dataclasses.replace(odd_ctx, span_index=1))
     before = elements[-1].psets["Pset_GirderProperties"]["GirderType"]
 
     _vote_girder_sections(girders, elements, alpha=None, slices=20)
@@ -209,7 +210,7 @@ def test_short_girder_ends_are_extended_to_the_span_end_line():
     (they sit on the supports): it is extended to the line where the other two end.  Alone, it is
     not extended; a pier cap whose centre line is nearer than the neighbours' ends limits it."""
     from bridgetwin_core.catalogue import get_section
-    from bridgetwin_core.fit.girder import fit_girder
+    from bridgetwin_core.fit.girder import GirderContext, fit_girder
     from bridgetwin_core.fit.twin import extend_girder_ends
     from bridgetwin_core.model import Element, Extrusion, Profile
     from test_fit_girder import START, scan_girder
@@ -229,7 +230,7 @@ def test_short_girder_ends_are_extended_to_the_span_end_line():
         clusters.append(Cluster("girder", f"g{i}", pts))
 
     def fitted():
-        return [fit_girder(c, context={"span_length": length}) for c in clusters]
+        return [fit_girder(c, context=GirderContext(span_length=length)) for c in clusters]
 
     elements = fitted()
     before = [(e.solids[0].origin.copy(), e.solids[0].depth, e.solids[0].z_axis.copy())

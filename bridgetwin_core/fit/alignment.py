@@ -25,12 +25,17 @@ solid per sliced component.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import shapely
 
 from ..mesh import profile_ring
 from ..model import (Alignment, BridgeModel, Element, Extrusion, HorizontalSegment, Loft, Profile,
                      VerticalSegment)
+
+if TYPE_CHECKING:                    # twin builds the contexts and imports this module
+    from .twin import SlabContext
 
 __all__ = ["fit_horizontal", "fit_vertical", "fit_deck_alignment", "deck_loft", "slices_loft",
            "corresponding_rings", "open_narrow", "min_clearance", "add_bodies"]
@@ -540,16 +545,16 @@ def deck_loft(el: Element, al: Alignment, fitted, profiles: list[np.ndarray], d0
                 keys=np.asarray(keys), tan_skew=float(tan_skew))
 
 
-def add_bodies(elements: list[Element], contexts: list[dict]) -> list[Alignment]:
+def add_bodies(elements: list[Element], contexts: list[SlabContext]) -> list[Alignment]:
     """Give every sliced element its one-solid :class:`Loft` (in place) and return one
     :class:`Alignment` per deck slab (``contexts``: the twin's slab contexts)."""
     alignments = []
-    by_name = {c["slab"]: c for c in contexts}
+    by_name = {c.slab: c for c in contexts}
     for el in elements:
         _clean_profiles(el)
         ctx = by_name.get(el.name) if el.kind == "slab" else None
         if ctx is not None:
-            fitted, profiles = ctx["alignment"], ctx["slab_soffit"].profiles
+            fitted, profiles = ctx.alignment, ctx.soffit.profiles
             tan_skew = float(np.tan(np.radians(el.psets["Pset_SlabProperties"].get("Skew", 0.0))))
             half = max(float(np.abs(p[:, 0]).max()) for p in profiles)
             ext = half * abs(tan_skew) + (0.5 if tan_skew else 0.0)

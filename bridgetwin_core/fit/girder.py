@@ -25,7 +25,7 @@ depth).  Here the measured cross-section itself is matched:
    when the context gives the depth (slab soffit above the girder soffit) that replaces it: deeper
    than it + 2 cm costs 0.5 m per m, shallower (a haunch) 0.05 m per m; a context depth the girder
    is visibly deeper than is ignored - and a weak span-to-depth plausibility term (outside 10-30:
-   2 mm per unit).  ``context["preferred_sections"]`` (e.g. what the neighbours matched) wins when
+   2 mm per unit).  ``context.preferred_sections`` (e.g. what the neighbours matched) wins when
    it explains the points nearly as well.
 4. **Placement**: the best section within ``tolerance`` is placed exactly by
    :func:`refine_placement` (a point-to-outline ICP whose offset varies linearly along the girder:
@@ -37,8 +37,9 @@ depth).  Here the measured cross-section itself is matched:
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any, Iterable, Mapping
+from typing import Iterable, Mapping
 
 import numpy as np
 
@@ -481,29 +482,38 @@ def rank_sections(points2d: np.ndarray, *, depth: float, bottom_flange_width: fl
     return out
 
 
-def _from_context(context: Mapping[str, Any] | None, key: str) -> float | None:
-    if not context:
-        return None
-    val = context.get(key)
-    try:
-        val = float(val) if val is not None else None
-    except (TypeError, ValueError):
-        return None
-    return val if val and val > 0 else None
+@dataclass(frozen=True)
+class GirderContext:
+    """Facts other fitters know about one girder, all optional.
+
+    ``span_length``: its span between the supports (m); ``depth``: slab soffit above the girder's
+    bottom face (m; settles sections that differ only in their hidden top); ``preferred_sections``:
+    section names to prefer (e.g. the section most girders of the span matched); ``slab`` /
+    ``span_index``: the deck slab and the span the girder is under (the span vote groups by them).
+    """
+
+    span_length: float | None = None
+    depth: float | None = None
+    preferred_sections: tuple[str, ...] = ()
+    slab: str | None = None
+    span_index: int | None = None
+
+
+def _positive(val: float | None) -> float | None:
+    return float(val) if val is not None and val > 0 else None
 
 
 def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20,
-               context: Mapping[str, Any] | None = None,
+               context: GirderContext | None = None,
                catalogue: Iterable[GirderSection] | None = None, tolerance: float = 0.08,
                min_inliers: float = 0.8) -> Element:
     """Fit one girder cluster (one girder of one span); see the module docstring.
 
     ``alpha``: hull boundary length (m) for the fallback slices; ``slices``: fallback slice count;
-    ``context``: optional facts from other fitters, read keys: ``span_length`` (m), ``depth``
-    (m, girder soffit to slab soffit: settles sections that differ only in their hidden top;
-    ignored when the girder is seen deeper than that) and ``preferred_sections`` (names, e.g. the
-    section most girders of the span matched: taken when it explains the points within 1.5 x the
-    best residual + 2 mm, flag ``girder_preferred_section``);
+    ``context``: optional facts from other fitters (:class:`GirderContext`): ``span_length``,
+    ``depth`` (ignored when the girder is seen deeper than that) and ``preferred_sections`` (taken
+    when one explains the points within 1.5 x the best residual + 2 mm, flag
+    ``girder_preferred_section``);
     ``catalogue``: sections to match (default: the shipped catalogue; those without profiles are
     skipped); ``tolerance``: largest mean match residual (m) accepted; ``min_inliers``: smallest
     share of the points that must lie within 3 cm of the section outline.  Both must hold: the mean
@@ -538,16 +548,15 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
     m = _measure(sx, sy, s)
     s0, s1 = float(s.min()), float(s.max())
     length = s1 - s0
-    span = _from_context(context, "span_length") or length
-    known_depth = _from_context(context, "depth")
+    context = context or GirderContext()
+    span = _positive(context.span_length) or length
+    known_depth = _positive(context.depth)
     flags: list[str] = []
     if known_depth is not None and m["depth"] > known_depth + CONTEXT_DEPTH_SLACK:
         # the girder is seen deeper than the context allows: the slab soffit estimate is off
         known_depth = None
         flags.append("girder_context_depth_ignored")
-    preferred = set()
-    if context and context.get("preferred_sections"):
-        preferred = {str(n) for n in context["preferred_sections"]}
+    preferred = {str(n) for n in context.preferred_sections}
     sec_pts = np.column_stack([sx - m["x0"], sy - m["y0"]])
     match_pts = sec_pts[stable_sample(sec_pts, MATCH_POINTS, salt=12345)]   # order-free subset
     cat = tuple(load_catalogue() if catalogue is None else catalogue)

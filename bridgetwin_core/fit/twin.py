@@ -7,8 +7,8 @@ piers and girders.  ``BridgeModel.timings`` holds seconds per label and ``total`
 from __future__ import annotations
 
 import dataclasses
-
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
@@ -20,13 +20,13 @@ from ..model import BridgeModel, Element, Extrusion
 from ..progress import ProgressCallback, report
 from .alignment import add_bodies
 from .outliers import OutlierResult, find_outliers
-from .girder import fit_girder
+from .girder import GirderContext, fit_girder
 from .pier import fit_pier
 from .piercap import face_level, fit_piercap
 from .slab import SlabAlignment, fit_slab_with_alignment
 from .stable import stable_sample
 
-__all__ = ["twin", "slab_context", "girder_context", "SlabSoffit", "filter_clusters", "span_section_vote",
+__all__ = ["twin", "SlabContext", "slab_context", "girder_context", "SlabSoffit", "filter_clusters", "span_section_vote",
            "extend_girder_ends"]
 
 #: Supports (pier caps / piers) closer than this along the alignment are one support (m).
@@ -82,42 +82,49 @@ def _support_stations(al: SlabAlignment, clusters: list[Cluster], half_width: fl
     return [float(np.mean(g)) for g in merged]
 
 
-def slab_context(element: Element, alignment: SlabAlignment, profiles: list[np.ndarray],
-                 supports: list[Cluster]) -> dict[str, Any]:
-    """What the girder matcher may want from a fitted deck slab.
+@dataclass(frozen=True)
+class SlabContext:
+    """What the other fitters and the alignment bodies take from one fitted deck slab.
 
     ``span_lengths``: distances between consecutive supports (deck ends, then pier caps / piers
-    projected onto the alignment, merged within 3 m), m.  ``support_stations``: their stations.
-    ``slab_slope``: mean grade (m/m).  ``slab_soffit``: callable xy (N, 2) -> z of the slab
-    underside (NaN off the deck).  ``station_offset``: callable xy -> (station, left offset).
-    ``alignment``: the :class:`SlabAlignment`.  ``slab``: the slab element's name.
+    projected onto the alignment, merged within SUPPORT_MERGE), m; ``support_stations``: their
+    stations (m); ``slab_slope``: mean grade (m/m); ``soffit``: the slab underside
+    (:class:`SlabSoffit`); ``slab``: the slab element's name.
     """
+
+    slab: str
+    alignment: SlabAlignment
+    soffit: SlabSoffit
+    span_lengths: list[float]
+    support_stations: list[float]
+    slab_slope: float
+
+
+def slab_context(element: Element, alignment: SlabAlignment, profiles: list[np.ndarray],
+                 supports: list[Cluster]) -> SlabContext:
+    """The :class:`SlabContext` of a fitted deck slab with the support clusters ``supports``."""
     props = element.slice_properties
     edges = np.array([p["Station"] for p in props] + [props[-1]["StationEnd"]])
     half_width = max(float(np.max(np.abs(r[:, 0]))) for r in profiles)
     inner = _support_stations(alignment, supports, half_width)
     inner = [s for s in inner if alignment.s_start + SUPPORT_MERGE < s < alignment.s_end - SUPPORT_MERGE]
     stations = [alignment.s_start] + inner + [alignment.s_end]
-    return {
-        "span_lengths": [float(b - a) for a, b in zip(stations[:-1], stations[1:])],
-        "support_stations": [float(s) for s in stations],
-        "slab_slope": float(element.psets["Pset_SlabProperties"]["MeanSlope"]),
-        "slab_soffit": SlabSoffit(alignment, edges, profiles),
-        "station_offset": alignment.station_offset,
-        "alignment": alignment,
-        "slab": element.name,
-    }
+    return SlabContext(
+        slab=element.name, alignment=alignment, soffit=SlabSoffit(alignment, edges, profiles),
+        span_lengths=[float(b - a) for a, b in zip(stations[:-1], stations[1:])],
+        support_stations=[float(s) for s in stations],
+        slab_slope=float(element.psets["Pset_SlabProperties"]["MeanSlope"]))
 
 
-def _nearest_context(cluster: Cluster, contexts: list[dict]) -> dict | None:
+def _nearest_context(cluster: Cluster, contexts: list[SlabContext]) -> SlabContext | None:
     if not contexts:
         return None
     if len(contexts) == 1:
         return contexts[0]
     best, best_d = None, np.inf
     for ctx in contexts:
-        s, w = ctx["alignment"].station_offset(cluster.centroid[None, :2])
-        al = ctx["alignment"]
+        al = ctx.alignment
+        s, w = al.station_offset(cluster.centroid[None, :2])
         ds = max(al.s_start - s[0], 0.0, s[0] - al.s_end)
         d = float(np.hypot(ds, w[0]))
         if d < best_d:
@@ -125,45 +132,47 @@ def _nearest_context(cluster: Cluster, contexts: list[dict]) -> dict | None:
     return best
 
 
-def _ceiling(cluster: Cluster, ctx: dict | None) -> float | None:
+def _ceiling(cluster: Cluster, ctx: SlabContext | None) -> float | None:
     """The lowest deck soffit above the plan footprint of ``cluster`` (None off the deck)."""
     if ctx is None or cluster.n_points < 10:
         return None
     sub = cluster.points[stable_sample(cluster.points, 400)]
-    z = ctx["slab_soffit"](sub[:, :2])
+    z = ctx.soffit(sub[:, :2])
     z = z[np.isfinite(z)]
     if len(z) < 0.5 * len(sub):
         return None
     return float(np.percentile(z, 5))
 
 
-def girder_context(cluster: Cluster, ctx: dict | None) -> dict | None:
-    """The slab context plus this girder's ``span_length`` and ``depth`` (slab soffit above the
-    girder's bottom face at its middle, m), the keys :func:`fit_girder` reads."""
+def girder_context(cluster: Cluster, ctx: SlabContext | None) -> GirderContext | None:
+    """The :class:`GirderContext` of a girder under the deck slab of ``ctx``: its span (index
+    and length between the supports around the girder's middle station) and ``depth`` (slab
+    soffit above the girder's bottom face at its middle, m)."""
     if ctx is None:
         return None
-    out = dict(ctx)
     pts = cluster.points
     if len(pts) < 10:
-        return out
-    al: SlabAlignment = ctx["alignment"]
+        return GirderContext(slab=ctx.slab)
     centre = cluster.centroid
-    s_g = float(al.station_offset(centre[None, :2])[0][0])
-    st = ctx["support_stations"]
+    s_g = float(ctx.alignment.station_offset(centre[None, :2])[0][0])
+    st = ctx.support_stations
     i = int(np.clip(np.searchsorted(st, s_g) - 1, 0, len(st) - 2))
-    out["span_length"] = float(st[i + 1] - st[i])
-    out["span_index"] = i
-    out["girder_station"] = s_g
+    return GirderContext(slab=ctx.slab, span_index=i, span_length=float(st[i + 1] - st[i]),
+                         depth=_girder_depth(pts, centre, ctx.soffit))
+
+
+def _girder_depth(pts: np.ndarray, centre: np.ndarray, soffit: SlabSoffit) -> float | None:
+    """Slab soffit above the bottom face of the girder points ``pts`` (N, 3) near their middle
+    (m), or None when too few points are there or the soffit is not above it."""
     xy = pts[:, :2] - centre[:2]
     _, vec = np.linalg.eigh(np.cov(xy.T))
     along = xy @ vec[:, 1]
     mid = np.abs(along) <= max(1.5, 0.05 * np.ptp(along))
-    if mid.sum() >= 20:
-        bottom, _ = face_level(pts[mid, 2], "bottom")
-        soffit = float(ctx["slab_soffit"](centre[None, :2])[0])
-        if np.isfinite(soffit) and soffit > bottom:
-            out["depth"] = soffit - bottom
-    return out
+    if mid.sum() < 20:
+        return None
+    bottom, _ = face_level(pts[mid, 2], "bottom")
+    z = float(soffit(centre[None, :2])[0])
+    return z - bottom if np.isfinite(z) and z > bottom else None
 
 
 def span_section_vote(types: list[str], *, min_share: float = 0.5, min_count: int = 2) -> str | None:
@@ -205,21 +214,27 @@ def filter_clusters(clusters: ClusterSet) -> tuple[ClusterSet, dict[str, Outlier
     return filtered, results
 
 
-def _vote_girder_sections(girders: list[tuple[Cluster, dict | None, int]], elements: list[Element],
-                          *, alpha: float | None, slices: int) -> None:
+def _girder_spans(girders: list[tuple[Cluster, GirderContext | None, int]]
+                  ) -> dict[tuple, list[tuple[Cluster, GirderContext, int]]]:
+    """The girders (cluster, context, element index) grouped by (slab, span index); girders
+    without a span are left out."""
+    spans: dict[tuple, list[tuple[Cluster, GirderContext, int]]] = {}
+    for c, ctx, k in girders:
+        if ctx is not None and ctx.span_index is not None:
+            spans.setdefault((ctx.slab, ctx.span_index), []).append((c, ctx, k))
+    return spans
+
+
+def _vote_girder_sections(girders: list[tuple[Cluster, GirderContext | None, int]],
+                          elements: list[Element], *, alpha: float | None, slices: int) -> None:
     """Girders of one span are normally one type: the section most of a span's girders matched
-    (:func:`span_section_vote`) is offered to the others as ``context["preferred_sections"]``;
+    (:func:`span_section_vote`) is offered to the others as ``preferred_sections``;
     :func:`fit_girder` takes it only when it explains their points nearly as well as their own
     best match, so a girder that really differs keeps its section.  Every girder of a voted span
     records ``SpanSectionVote`` ("<section> <agreeing before the refits>/<girders>"); a refitted
     girder that changed type gets flag ``girder_span_vote`` and ``SpanVoteReplaced`` (its former
     type)."""
-    spans: dict[tuple, list[tuple[Cluster, dict, int]]] = {}
-    for c, ctx, k in girders:
-        if ctx is None or "span_index" not in ctx:
-            continue
-        spans.setdefault((ctx.get("slab"), ctx["span_index"]), []).append((c, ctx, k))
-    for members in spans.values():
+    for members in _girder_spans(girders).values():
         types = [_girder_type(elements[k]) for _, _, k in members]
         major = span_section_vote(types)
         if major is None:
@@ -227,18 +242,25 @@ def _vote_girder_sections(girders: list[tuple[Cluster, dict | None, int]], eleme
         agree = sum(t == major for t in types)
         for (c, ctx, k), t in zip(members, types):
             if t != major:
-                try:
-                    el = fit_girder(c, alpha=alpha, slices=slices,
-                                    context=dict(ctx, preferred_sections=[major]))
-                except FitError:
-                    el = None
-                if el is not None and _girder_type(el) == major:
-                    el.flags.append("girder_span_vote")
-                    el.psets["Pset_GirderProperties"]["SpanVoteReplaced"] = t
-                    elements[k] = el
+                _refit_to_section(c, ctx, k, t, major, elements, alpha=alpha, slices=slices)
             props = elements[k].psets.get("Pset_GirderProperties")
             if props is not None:
                 props["SpanSectionVote"] = f"{major} {agree}/{len(members)}"
+
+
+def _refit_to_section(c: Cluster, ctx: GirderContext, k: int, former: str, major: str,
+                      elements: list[Element], *, alpha: float | None, slices: int) -> None:
+    """Refit girder ``c`` offering it its span's section ``major``; ``elements[k]`` is replaced
+    when the refit takes it."""
+    try:
+        el = fit_girder(c, alpha=alpha, slices=slices,
+                        context=dataclasses.replace(ctx, preferred_sections=(major,)))
+    except FitError:
+        el = None
+    if el is not None and _girder_type(el) == major:
+        el.flags.append("girder_span_vote")
+        el.psets["Pset_GirderProperties"]["SpanVoteReplaced"] = former
+        elements[k] = el
 
 
 #: A girder end is extended to its span's end line over gaps up to this (m); shorter than
@@ -357,6 +379,121 @@ def extend_girder_ends(elements: list[Element], members: list[int], caps: list[E
             el.flags.append("girder_end_extended")
 
 
+class _Runner:
+    """Runs the fitters cluster by cluster: seconds per label (``timings``), ``progress("twin",
+    fraction by points)`` after every cluster, and a FitError that names the cluster."""
+
+    def __init__(self, clusters: ClusterSet, progress: ProgressCallback | None):
+        self.clusters = clusters
+        self.progress = progress
+        self.total = max(clusters.n_points, 1)
+        self.done = 0
+        self.timings = {label: 0.0 for label in LABELS}
+
+    def sub_progress(self, c: Cluster) -> ProgressCallback | None:
+        """A fitter's own progress as a share of this cluster's points (None without progress)."""
+        if not self.progress:
+            return None
+        base, n = self.done, c.n_points
+        return lambda stage, fraction: report(self.progress, "twin", (base + fraction * n) / self.total)
+
+    def __call__(self, c: Cluster, fn: Callable[..., Any], *args, **kwargs) -> Any:
+        t0 = time.perf_counter()
+        try:
+            out = fn(*args, **kwargs)
+        except Cancelled:
+            raise
+        except FitError as exc:
+            raise self._fail(c, exc) from None
+        self.timings[c.label] += time.perf_counter() - t0
+        self.done += c.n_points
+        report(self.progress, "twin", self.done / self.total)
+        return out
+
+    def _fail(self, c: Cluster, exc: FitError) -> FitError:
+        msg = exc.message
+        if c.name not in msg:
+            msg = f"{c.label} cluster {c.name!r}: {msg}"
+        return FitError(f"cannot fit {msg} ({c.n_points} points)",
+                        where=c.source or exc.where or self.clusters.source or None, hint=exc.hint)
+
+
+def _fit_slabs(clusters: ClusterSet, run: _Runner, *, slices: int, alpha: float | None, seed: int
+               ) -> tuple[list[Element], list[SlabContext]]:
+    """The deck slab elements and their contexts (the supports are the pier caps and piers)."""
+    supports = clusters.by_label("piercap") + clusters.by_label("pier")
+    elements, contexts = [], []
+    for c in clusters.by_label("slab"):
+        el, al, profiles = run(c, fit_slab_with_alignment, c, slices=slices, alpha=alpha, seed=seed,
+                               progress=run.sub_progress(c))
+        elements.append(el)
+        contexts.append(slab_context(el, al, profiles, supports))
+    return elements, contexts
+
+
+def _fit_supports(clusters: ClusterSet, run: _Runner, contexts: list[SlabContext], *,
+                  pier_slices: int, alpha: float | None) -> list[Element]:
+    """The pier cap and pier elements, each under the deck soffit above it (its ceiling: an
+    unscanned strip at a pier's top is filled up to it)."""
+    out = []
+    for c in clusters.by_label("piercap"):
+        ceiling = _ceiling(c, _nearest_context(c, contexts))
+        out.append(run(c, fit_piercap, c, alpha=alpha, ceiling=ceiling))
+    for c in clusters.by_label("pier"):
+        ceiling = _ceiling(c, _nearest_context(c, contexts))
+        out.append(run(c, fit_pier, c, slices=pier_slices, alpha=alpha, ceiling=ceiling))
+    return out
+
+
+def _fit_girders(clusters: ClusterSet, run: _Runner, contexts: list[SlabContext],
+                 elements: list[Element], *, slices: int, alpha: float | None) -> None:
+    """Append the girder elements to ``elements``, then vote each span's section and extend the
+    girder ends to the span's end line (that time counts as the girders')."""
+    girders: list[tuple[Cluster, GirderContext | None, int]] = []
+    for c in clusters.by_label("girder"):
+        ctx = girder_context(c, _nearest_context(c, contexts))
+        elements.append(run(c, fit_girder, c, alpha=alpha, slices=slices, context=ctx))
+        girders.append((c, ctx, len(elements) - 1))
+    if not girders:
+        return
+    t0 = time.perf_counter()
+    _vote_girder_sections(girders, elements, alpha=alpha, slices=slices)
+    caps = [e for e in elements if e.kind == "piercap"]
+    for members in _girder_spans(girders).values():
+        extend_girder_ends(elements, [k for _, _, k in members], caps)
+    run.timings["girder"] += time.perf_counter() - t0
+
+
+def _record_filter(elements: list[Element], filtered: dict[str, OutlierResult]) -> str | None:
+    """Put each element's stray-point counts into its FILTER_PSET; the one warning line naming
+    the elements that lost points (None when none did)."""
+    removed = []
+    for el in elements:
+        res = filtered.get(el.cluster)
+        if res is not None:
+            el.psets[FILTER_PSET] = {"StrayPointsRemoved": res.removed, "IsolatedPoints": res.isolated,
+                                     "DetachedPoints": res.detached}
+            if res.removed:
+                removed.append(f"{el.name} {res.removed}")
+    if not removed:
+        return None
+    return "stray points removed before fitting (mixed pixels / detached): " + ", ".join(removed)
+
+
+def _model_warnings(clusters: ClusterSet, elements: list[Element], filter_note: str | None) -> list[str]:
+    """The loader's warnings, the clusters not fitted, the stray-point note and every element flag."""
+    warnings = list(clusters.warnings)
+    for c in clusters:
+        if c.label not in LABELS:
+            warnings.append(f"cluster {c.name!r} has label {c.label!r}, which is not fitted")
+    if filter_note:
+        warnings.append(filter_note)
+    for el in elements:
+        for f in el.flags:
+            warnings.append(f"{el.name}: {f}")
+    return warnings
+
+
 def twin(clusters: ClusterSet, *, slices: int = 20, pier_slices: int = 20,
          alpha: float | None = None, seed: int = 0, progress: ProgressCallback | None = None,
          name: str | None = None, remove_outliers: bool = True) -> BridgeModel:
@@ -378,97 +515,13 @@ def twin(clusters: ClusterSet, *, slices: int = 20, pier_slices: int = 20,
     if remove_outliers:
         clusters, filtered = filter_clusters(clusters)
     t_filter = time.perf_counter() - t_start
-    total_points = max(clusters.n_points, 1)
-    done = 0
-    timings = {label: 0.0 for label in LABELS}
-    warnings = list(clusters.warnings)
-    elements: list[Element] = []
-    contexts: list[dict] = []
-    supports = clusters.by_label("piercap") + clusters.by_label("pier")
+    run = _Runner(clusters, progress)
     report(progress, "twin", 0.0)
-
-    def fail(c: Cluster, exc: FitError) -> FitError:
-        msg = exc.message
-        if c.name not in msg:
-            msg = f"{c.label} cluster {c.name!r}: {msg}"
-        return FitError(f"cannot fit {msg} ({c.n_points} points)",
-                        where=c.source or exc.where or clusters.source or None, hint=exc.hint)
-
-    def run(c: Cluster, fn: Callable[[], Element]) -> Element:
-        nonlocal done
-        t0 = time.perf_counter()
-        try:
-            el = fn()
-        except Cancelled:
-            raise
-        except FitError as exc:
-            raise fail(c, exc) from None
-        timings[c.label] += time.perf_counter() - t0
-        done += c.n_points
-        report(progress, "twin", done / total_points)
-        return el
-
-    for c in clusters.by_label("slab"):
-        base = done
-
-        def sub(stage, fraction, base=base, n=c.n_points):
-            report(progress, "twin", (base + fraction * n) / total_points)
-
-        holder: dict = {}
-
-        def fit(c=c, holder=holder, sub=sub):
-            el, al, profiles = fit_slab_with_alignment(c, slices=slices, alpha=alpha, seed=seed,
-                                                       progress=sub if progress else None)
-            holder["ctx"] = (el, al, profiles)
-            return el
-
-        elements.append(run(c, fit))
-        el, al, profiles = holder["ctx"]
-        contexts.append(slab_context(el, al, profiles, supports))
-    for c in clusters.by_label("piercap"):
-        ceiling = _ceiling(c, _nearest_context(c, contexts))
-        elements.append(run(c, lambda c=c, ceiling=ceiling: fit_piercap(c, alpha=alpha,
-                                                                         ceiling=ceiling)))
-    for c in clusters.by_label("pier"):
-        # the deck soffit over the pier: an unscanned strip at the top is filled up to it
-        ceiling = _ceiling(c, _nearest_context(c, contexts))
-        elements.append(run(c, lambda c=c, ceiling=ceiling: fit_pier(c, slices=pier_slices,
-                                                                      alpha=alpha, ceiling=ceiling)))
-    girders: list[tuple[Cluster, dict | None, int]] = []
-    for c in clusters.by_label("girder"):
-        ctx = girder_context(c, _nearest_context(c, contexts))
-        elements.append(run(c, lambda c=c, ctx=ctx: fit_girder(c, alpha=alpha, slices=slices,
-                                                                context=ctx)))
-        girders.append((c, ctx, len(elements) - 1))
-    if girders:
-        t0 = time.perf_counter()
-        _vote_girder_sections(girders, elements, alpha=alpha, slices=slices)
-        spans: dict[tuple, list[int]] = {}
-        for c, ctx, k in girders:
-            if ctx is not None and "span_index" in ctx:
-                spans.setdefault((ctx.get("slab"), ctx["span_index"]), []).append(k)
-        caps = [e for e in elements if e.kind == "piercap"]
-        for members in spans.values():
-            extend_girder_ends(elements, members, caps)
-        timings["girder"] += time.perf_counter() - t0
-    for c in clusters:
-        if c.label not in LABELS:
-            warnings.append(f"cluster {c.name!r} has label {c.label!r}, which is not fitted")
-    removed = []
-    for el in elements:
-        res = filtered.get(el.cluster)
-        if res is not None:
-            el.psets[FILTER_PSET] = {"StrayPointsRemoved": res.removed, "IsolatedPoints": res.isolated,
-                                     "DetachedPoints": res.detached}
-            if res.removed:
-                removed.append(f"{el.name} {res.removed}")
-    if removed:
-        warnings.append("stray points removed before fitting (mixed pixels / detached): "
-                        + ", ".join(removed))
-    for el in elements:
-        for f in el.flags:
-            warnings.append(f"{el.name}: {f}")
-    timings = {k: v for k, v in timings.items() if clusters.by_label(k)}
+    elements, contexts = _fit_slabs(clusters, run, slices=slices, alpha=alpha, seed=seed)
+    elements += _fit_supports(clusters, run, contexts, pier_slices=pier_slices, alpha=alpha)
+    _fit_girders(clusters, run, contexts, elements, slices=slices, alpha=alpha)
+    warnings = _model_warnings(clusters, elements, _record_filter(elements, filtered))
+    timings = {k: v for k, v in run.timings.items() if clusters.by_label(k)}
     if remove_outliers:
         timings["outliers"] = t_filter
     timings["total"] = time.perf_counter() - t_start
