@@ -522,6 +522,59 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
     Returns an Element of kind ``"girder"``: one Extrusion of the matched section, or per-slice
     Extrusions with flag ``girder_catalogue_fallback``.  Raises FitError for too few or degenerate points.
     """
+    pts = _girder_points(cluster, slices, tolerance)
+    try:
+        fr = girder_frame(pts)
+    except FitError as exc:
+        raise FitError(f"girder {cluster.name!r}: {exc.message}", where=cluster.where,
+                       hint="is this cluster really one girder of one span?") from None
+    rel = pts - fr["c"]
+    s = rel @ fr["t"]
+    sx, sy = rel @ fr["h"], rel @ fr["v"]
+    if np.ptp(sy) < 0.05:
+        raise FitError(f"girder {cluster.name!r} has no depth ({np.ptp(sy):.3f} m): only a flat "
+                       "surface was scanned", where=cluster.where, hint="the cluster is degenerate")
+    m = _measure(sx, sy, s)
+    length = float(s.max()) - float(s.min())
+    context = context or GirderContext()
+    span = _positive(context.span_length) or length
+    known_depth = _positive(context.depth)
+    flags: list[str] = []
+    if known_depth is not None and m["depth"] > known_depth + CONTEXT_DEPTH_SLACK:
+        # the girder is seen deeper than the context allows: the slab soffit estimate is off
+        known_depth = None
+        flags.append("girder_context_depth_ignored")
+    sec_pts = np.column_stack([sx - m["x0"], sy - m["y0"]])
+    match_pts = sec_pts[stable_sample(sec_pts, MATCH_POINTS, salt=12345)]   # order-free subset
+    cat = tuple(load_catalogue() if catalogue is None else catalogue)
+    common = dict(depth=m["depth"], bottom_flange_width=m["bottom_flange_width"],
+                  span_length=span, known_depth=known_depth)
+    ranked = _rank_coarse_to_fine(match_pts, cat, common)
+    preferred = {str(n) for n in context.preferred_sections}
+    if preferred and ranked and ranked[0]["section"].name not in preferred:
+        ranked, taken = _prefer(ranked, match_pts, cat, common, preferred)
+        if taken:
+            flags.append("girder_preferred_section")
+    best = ranked[0] if ranked else None
+    pset = {"Length": length, "Slope": fr["slope"], "BottomFlangeWidth": m["bottom_flange_width"],
+            "Depth": m["depth"], "SpanLength": span}
+    if best is not None and best["residual"] <= tolerance and best["inliers"] >= min_inliers:
+        solid = _placed_section(best["section"], fr, m, best["shift"], s, sx, sy, pset)
+        pset.update(_match_properties(best, ranked))
+        return Element(kind="girder", name=cluster.name, cluster=cluster.name, solids=[solid],
+                       psets={"Pset_GirderProperties": pset}, flags=flags)
+    solids, props = _fallback_slices(cluster, fr, m, s, sec_pts, slices, alpha, flags)
+    pset.update(GirderType="unmatched", Family="",
+                MatchResidual=best["residual"] if best else float("nan"),
+                MatchInlierFraction=best["inliers"] if best else 0.0,
+                Source="stacked hull slices (no catalogue section within tolerance)",
+                NearestSection=best["section"].name if best else "")
+    return Element(kind="girder", name=cluster.name, cluster=cluster.name, solids=solids,
+                   slice_properties=props, psets={"Pset_GirderProperties": pset}, flags=flags)
+
+
+def _girder_points(cluster: Cluster, slices, tolerance: float) -> np.ndarray:
+    """The cluster's finite points (N, 3) after the checks of fit_girder's arguments."""
     where = cluster.where
     pts = np.asarray(cluster.points, dtype=np.float64)
     pts = pts[np.isfinite(pts).all(axis=1)]
@@ -534,35 +587,13 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
     if not (np.isfinite(tolerance) and tolerance > 0):
         raise FitError(f"girder tolerance must be a positive number of metres, got {tolerance!r}",
                        where=where)
-    try:
-        fr = girder_frame(pts)
-    except FitError as exc:
-        raise FitError(f"girder {cluster.name!r}: {exc.message}", where=where,
-                       hint="is this cluster really one girder of one span?") from None
-    rel = pts - fr["c"]
-    s = rel @ fr["t"]
-    sx, sy = rel @ fr["h"], rel @ fr["v"]
-    if np.ptp(sy) < 0.05:
-        raise FitError(f"girder {cluster.name!r} has no depth ({np.ptp(sy):.3f} m): only a flat "
-                       "surface was scanned", where=where, hint="the cluster is degenerate")
-    m = _measure(sx, sy, s)
-    s0, s1 = float(s.min()), float(s.max())
-    length = s1 - s0
-    context = context or GirderContext()
-    span = _positive(context.span_length) or length
-    known_depth = _positive(context.depth)
-    flags: list[str] = []
-    if known_depth is not None and m["depth"] > known_depth + CONTEXT_DEPTH_SLACK:
-        # the girder is seen deeper than the context allows: the slab soffit estimate is off
-        known_depth = None
-        flags.append("girder_context_depth_ignored")
-    preferred = {str(n) for n in context.preferred_sections}
-    sec_pts = np.column_stack([sx - m["x0"], sy - m["y0"]])
-    match_pts = sec_pts[stable_sample(sec_pts, MATCH_POINTS, salt=12345)]   # order-free subset
-    cat = tuple(load_catalogue() if catalogue is None else catalogue)
-    common = dict(depth=m["depth"], bottom_flange_width=m["bottom_flange_width"],
-                  span_length=span, known_depth=known_depth)
-    # coarse to fine: every candidate on a small subsample, the best few on the full one
+    return pts
+
+
+def _rank_coarse_to_fine(match_pts: np.ndarray, cat: tuple[GirderSection, ...], common: dict
+                         ) -> list[dict]:
+    """:func:`rank_sections` of every candidate on a small subsample, the best few on all of
+    ``match_pts``."""
     ranked = rank_sections(match_pts[:COARSE_POINTS], catalogue=cat, iterations=COARSE_ITERATIONS,
                            **common)
     if len(match_pts) > COARSE_POINTS and len(ranked) > 1:
@@ -570,54 +601,65 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
         ranked = rank_sections(match_pts, catalogue=[r["section"] for r in ranked[:FINE_CANDIDATES]],
                                shifts={r["section"].name: r["shift"] for r in ranked},
                                iterations=FINE_ITERATIONS, **common)
-    if preferred and ranked and ranked[0]["section"].name not in preferred:
-        # a section the neighbours agree on wins when it explains these points nearly as well
-        # (the visible part of sections of one family is often identical)
-        fits = rank_sections(match_pts, catalogue=[sec for sec in cat if sec.name in preferred],
-                             shifts={ranked[0]["section"].name: ranked[0]["shift"]}, **common)
-        for r in fits:
-            if (r["residual"] <= 1.5 * ranked[0]["residual"] + 0.002
-                    and r["inliers"] >= min(ranked[0]["inliers"] - 0.02, 0.95)):
-                ranked = [r] + [q for q in ranked if q["section"].name != r["section"].name]
-                flags.append("girder_preferred_section")
-                break
-    best = ranked[0] if ranked else None
-    pset = {"Length": length, "Slope": fr["slope"], "BottomFlangeWidth": m["bottom_flange_width"],
-            "Depth": m["depth"], "SpanLength": span}
+    return ranked
 
-    if best is not None and best["residual"] <= tolerance and best["inliers"] >= min_inliers:
-        sec: GirderSection = best["section"]
-        off = np.array([m["x0"], m["y0"]]) - best["shift"]       # soffit centre in the section plane
-        s_mid = 0.5 * (s0 + s1)
-        a, b = refine_placement(sec, s - s_mid, np.column_stack([sx, sy]) - off)
 
-        def soffit_centre(st: float) -> np.ndarray:
-            o = off + a + b * (st - s_mid)
-            return fr["c"] + st * fr["t"] + o[0] * fr["h"] + o[1] * fr["v"]
+def _prefer(ranked: list[dict], match_pts: np.ndarray, cat: tuple[GirderSection, ...], common: dict,
+            preferred: set[str]) -> tuple[list[dict], bool]:
+    """``ranked`` with a preferred section first when it explains the points nearly as well as
+    the best (the visible part of sections of one family is often identical), and whether one was."""
+    fits = rank_sections(match_pts, catalogue=[sec for sec in cat if sec.name in preferred],
+                         shifts={ranked[0]["section"].name: ranked[0]["shift"]}, **common)
+    for r in fits:
+        if (r["residual"] <= 1.5 * ranked[0]["residual"] + 0.002
+                and r["inliers"] >= min(ranked[0]["inliers"] - 0.02, 0.95)):
+            return [r] + [q for q in ranked if q["section"].name != r["section"].name], True
+    return ranked, False
 
-        s0, s1 = _girder_ends(sec, s, np.column_stack([sx, sy]) - off, a, b, s_mid)
-        start, end = soffit_centre(s0), soffit_centre(s1)
-        axis = end - start
-        length = float(np.linalg.norm(axis))
-        t_axis = axis / length
-        h_axis = np.cross([0.0, 0.0, 1.0], t_axis)
-        h_axis /= np.linalg.norm(h_axis)
-        pset.update(Length=length, Slope=float(t_axis[2] / np.hypot(t_axis[0], t_axis[1])))
-        ring = np.asarray(sec.profile, dtype=np.float64)
-        if ring_area(ring) < 0:
-            ring = ring[::-1]
-        prof = Profile(kind="polygon", points=ring, name=sec.name)
-        solid = Extrusion(profile=prof, origin=start, x_axis=h_axis, z_axis=t_axis, depth=length)
-        pset.update(GirderType=sec.name, Family=sec.family, MatchResidual=best["residual"],
-                    MatchInlierFraction=best["inliers"],
-                    Source=sec.source, CatalogueDepth=sec.depth,
-                    RunnerUp=ranked[1]["section"].name if len(ranked) > 1 else "",
-                    RunnerUpResidual=ranked[1]["residual"] if len(ranked) > 1 else float("nan"))
-        return Element(kind="girder", name=cluster.name, cluster=cluster.name, solids=[solid],
-                       psets={"Pset_GirderProperties": pset}, flags=flags)
 
-    # fallback: stacked slices of the measured section along the axis
-    n = int(max(1, min(slices, len(pts) // MIN_SLICE_POINTS)))
+def _placed_section(sec: GirderSection, fr: dict, m: dict, shift: np.ndarray, s: np.ndarray,
+                    sx: np.ndarray, sy: np.ndarray, pset: dict) -> Extrusion:
+    """The matched section's extrusion, placed exactly (:func:`refine_placement`) between the
+    girder's ends; ``pset`` gets its Length and Slope."""
+    off = np.array([m["x0"], m["y0"]]) - shift       # soffit centre in the section plane
+    s_mid = 0.5 * (float(s.min()) + float(s.max()))
+    a, b = refine_placement(sec, s - s_mid, np.column_stack([sx, sy]) - off)
+
+    def soffit_centre(st: float) -> np.ndarray:
+        o = off + a + b * (st - s_mid)
+        return fr["c"] + st * fr["t"] + o[0] * fr["h"] + o[1] * fr["v"]
+
+    s0, s1 = _girder_ends(sec, s, np.column_stack([sx, sy]) - off, a, b, s_mid)
+    start, end = soffit_centre(s0), soffit_centre(s1)
+    axis = end - start
+    length = float(np.linalg.norm(axis))
+    t_axis = axis / length
+    h_axis = np.cross([0.0, 0.0, 1.0], t_axis)
+    h_axis /= np.linalg.norm(h_axis)
+    pset.update(Length=length, Slope=float(t_axis[2] / np.hypot(t_axis[0], t_axis[1])))
+    ring = np.asarray(sec.profile, dtype=np.float64)
+    if ring_area(ring) < 0:
+        ring = ring[::-1]
+    prof = Profile(kind="polygon", points=ring, name=sec.name)
+    return Extrusion(profile=prof, origin=start, x_axis=h_axis, z_axis=t_axis, depth=length)
+
+
+def _match_properties(best: dict, ranked: list[dict]) -> dict:
+    sec: GirderSection = best["section"]
+    return dict(GirderType=sec.name, Family=sec.family, MatchResidual=best["residual"],
+                MatchInlierFraction=best["inliers"],
+                Source=sec.source, CatalogueDepth=sec.depth,
+                RunnerUp=ranked[1]["section"].name if len(ranked) > 1 else "",
+                RunnerUpResidual=ranked[1]["residual"] if len(ranked) > 1 else float("nan"))
+
+
+def _fallback_slices(cluster: Cluster, fr: dict, m: dict, s: np.ndarray, sec_pts: np.ndarray,
+                     slices: int, alpha: float | None, flags: list[str]
+                     ) -> tuple[list[Extrusion], list[dict]]:
+    """Stacked slices of the measured section along the axis (no section matched) and their
+    properties; ``flags`` gets ``girder_catalogue_fallback`` first (and ``girder_slice_borrowed``)."""
+    s0, s1 = float(s.min()), float(s.max())
+    n = int(max(1, min(slices, len(s) // MIN_SLICE_POINTS)))
     edges = np.linspace(s0, s1, n + 1)
     idx = np.clip(np.searchsorted(edges, s, side="right") - 1, 0, n - 1)
     order = np.argsort(idx, kind="stable")
@@ -637,8 +679,8 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
     valid = [i for i, r in enumerate(rings) if r is not None]
     if not valid:
         raise FitError(f"girder {cluster.name!r}: no catalogue section fits and no slice has an "
-                       "outline", where=where, hint="use fewer slices")
-    flags = ["girder_catalogue_fallback"] + flags
+                       "outline", where=cluster.where, hint="use fewer slices")
+    flags.insert(0, "girder_catalogue_fallback")
     solids, props = [], []
     origin0 = fr["c"] + m["x0"] * fr["h"] + m["y0"] * fr["v"]
     for i in range(n):
@@ -650,11 +692,4 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
                                 z_axis=fr["t"], depth=float(edges[i + 1] - edges[i])))
         props.append({"Area": float(prof.area), "Length": float(edges[i + 1] - edges[i]),
                       "PointCount": int(counts[i]), "Station": float(edges[i] - s0)})
-    pset.update(GirderType="unmatched", Family="",
-                MatchResidual=best["residual"] if best else float("nan"),
-                MatchInlierFraction=best["inliers"] if best else 0.0,
-                Source="stacked hull slices (no catalogue section within tolerance)",
-                NearestSection=best["section"].name if best else "")
-    return Element(kind="girder", name=cluster.name, cluster=cluster.name, solids=solids,
-                   slice_properties=props, psets={"Pset_GirderProperties": pset}, flags=flags)
-
+    return solids, props

@@ -500,44 +500,63 @@ def _fmt(values) -> str:
     return ",".join(f"{float(x):.10g}" for x in np.ravel(values))
 
 
-def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
-                            sample_fraction: float = 0.1, seed: int = 0,
-                            progress: ProgressCallback | None = None
-                            ) -> tuple[Element, SlabAlignment, list]:
-    """:func:`fit_slab` plus the fitted :class:`SlabAlignment` and the slice profiles (for twin())."""
-    where = cluster.where
-    pts = cluster.points
-    n = len(pts)
+@dataclass
+class _Cuts:
+    """Where a deck's J slices are cut: ``edges`` (J + 1,) stations of the cuts (m) along the
+    alignment, ``A`` (J + 1, 2) / ``Z`` (J + 1,) the alignment's plan point and height there,
+    ``chords`` (J, 2) / ``chord_len`` (J,) / ``grades`` (J,) of the straight slices between them,
+    and the skew of the cuts (``tan_skew`` 0 = square; ``end_skews`` the two ends' skews, degrees)."""
+
+    edges: np.ndarray
+    A: np.ndarray
+    Z: np.ndarray
+    chords: np.ndarray
+    chord_len: np.ndarray
+    grades: np.ndarray
+    tan_skew: float
+    end_skews: list[float]
+
+    @property
+    def cos_skew(self) -> float:
+        return 1.0 / np.sqrt(1.0 + self.tan_skew * self.tan_skew)
+
+    @property
+    def sin_skew(self) -> float:
+        return self.tan_skew * self.cos_skew
+
+
+def _check_slab(cluster: Cluster, slices, sample_fraction: float) -> None:
+    where, n = cluster.where, len(cluster.points)
     if not isinstance(slices, (int, np.integer)) or slices < 1:
         raise FitError(f"slab {cluster.name}: the number of slices must be a positive integer, "
                        f"got {slices!r}", where=where)
     if n < max(50, 3 * slices):
         raise FitError(f"slab {cluster.name}: only {n} points, too few for {slices} slices",
                        where=where, hint="use fewer slices or check the cluster")
-    if not np.all(np.isfinite(pts)):
+    if not np.all(np.isfinite(cluster.points)):
         raise FitError(f"slab {cluster.name}: the points contain NaN or infinite coordinates",
                        where=where)
     if not 0 < sample_fraction <= 1:
         raise FitError(f"slab: sample_fraction must be in (0, 1], got {sample_fraction!r}")
-    report(progress, "slab", 0.0)
-    m = int(min(n, max(2000, round(n * sample_fraction))))
-    # an order-free subset (fixed by ``seed``): permuting or dropping points does not redraw it
-    sample = np.sort(stable_sample(pts, m, salt=seed)) if m < n else np.arange(n)
 
-    al = _fit_alignment(pts, sample, where)
+
+def _alignment_and_cuts(cluster: Cluster, sample: np.ndarray, slices: int
+                        ) -> tuple[SlabAlignment, _Cuts, np.ndarray, np.ndarray, np.ndarray]:
+    """The fitted alignment, the slice cuts, and per point (N,): its offset w (m), height h above
+    the profile (m) and slice index j."""
+    pts = cluster.points
+    al = _fit_alignment(pts, sample, cluster.where)
     s, w = al.station_offset(pts[:, :2])
     al.s_start, al.s_end = float(s.min()), float(s.max())
     length = al.s_end - al.s_start
     if length <= 0.01:
-        raise FitError(f"slab {cluster.name}: the deck has no length along its alignment", where=where)
+        raise FitError(f"slab {cluster.name}: the deck has no length along its alignment",
+                       where=cluster.where)
     _fit_profile(al, s[sample], w[sample], pts[sample, 2], slices)
     h = pts[:, 2] - al.z(s)
-    report(progress, "slab", 0.1)
-
     # Skewed ends: cut every slice parallel to them.  sigma is the station where the point's cut
     # line meets the alignment; the slices are equal intervals of sigma.
     tan_skew, end_skews = _end_skew(s, w)
-    cos_skew = 1.0 / np.sqrt(1.0 + tan_skew * tan_skew)
     sigma = s - w * tan_skew if tan_skew else s
     if tan_skew:
         al.s_start, al.s_end = float(sigma.min()), float(sigma.max())
@@ -549,14 +568,22 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float 
     chord_len = np.hypot(chords[:, 0], chords[:, 1])
     grades = np.diff(Z) / np.maximum(chord_len, 1e-12)
     j = np.clip(((sigma - al.s_start) / (length / slices)).astype(np.int64), 0, slices - 1)
+    cuts = _Cuts(edges=edges, A=A, Z=Z, chords=chords, chord_len=chord_len, grades=grades,
+                 tan_skew=tan_skew, end_skews=end_skews)
+    return al, cuts, w, h, j
+
+
+def _slice_sections(cuts: _Cuts, w: np.ndarray, h: np.ndarray, j: np.ndarray, slices: int
+                    ) -> tuple[list, np.ndarray, list[str]]:
+    """Each slice's section points (M, 2) (None when sparse), the point count per slice and the
+    notes ("sparse")."""
     order = np.argsort(j, kind="stable")
     bounds = np.searchsorted(j[order], np.arange(slices + 1))
     counts = np.diff(bounds)
     median_count = float(np.median(counts))
-    hulls: list = [None] * slices
     notes: list[str] = [""] * slices
-    mirrored = np.zeros(slices)
     sections: list = [None] * slices
+    tan_skew, cos_skew = cuts.tan_skew, cuts.cos_skew
     for k in range(slices):
         idx = order[bounds[k]:bounds[k + 1]]
         if len(idx) < max(MIN_SLICE_POINTS, 0.05 * median_count):
@@ -565,22 +592,35 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float 
             # section coordinates in the (skewed) cut plane: along the cut, and the height above
             # the profile at the cut (the solid follows the chord's grade from there)
             sections[k] = (np.column_stack([w[idx] / cos_skew,
-                                            h[idx] + grades[k] * w[idx] * tan_skew])
+                                            h[idx] + cuts.grades[k] * w[idx] * tan_skew])
                            if tan_skew else np.column_stack([w[idx], h[idx]]))
-    clipped = clip_soffit_spikes(sections)
+    return sections, counts, notes
+
+
+def _slice_hulls(sections: list, notes: list[str], name: str, alpha: float | None,
+                 progress: ProgressCallback | None) -> tuple[list, np.ndarray]:
+    """The hull of every slice's section, completed by symmetry where it was scanned from one
+    side (None where sparse or degenerate, noted in ``notes``), and the mirrored width per slice."""
+    slices = len(sections)
+    hulls: list = [None] * slices
+    mirrored = np.zeros(slices)
     for k in range(slices):
         if sections[k] is not None:
             sec, mirrored[k] = mirror_complete_section(sections[k])
             try:
-                hulls[k] = fit_hull(sec, length=alpha, what=f"slab {cluster.name} slice {k}")
+                hulls[k] = fit_hull(sec, length=alpha, what=f"slab {name} slice {k}")
             except FitError:
                 notes[k] = "degenerate"
         report(progress, "slab", 0.1 + 0.85 * (k + 1) / slices)
+    return hulls, mirrored
+
+
+def _profile_sources(hulls: list, notes: list[str], mirrored: np.ndarray) -> np.ndarray:
+    """The slice each slice takes its section from: itself, or the nearest good slice when its
+    own section is missing or much smaller than the median (noted "incomplete").  ``hulls`` is
+    updated in place.  The caller has checked that some slice has a hull."""
+    slices = len(hulls)
     areas = np.array([hh.area if hh is not None else np.nan for hh in hulls])
-    if np.all(np.isnan(areas)):
-        raise FitError(f"slab {cluster.name}: no slice has enough points for a cross-section "
-                       f"({n} points in {slices} slices)", where=where,
-                       hint="use fewer slices or check the cluster")
     med_area = float(np.nanmedian(areas))
     for k in range(slices):
         if hulls[k] is not None and areas[k] < 0.5 * med_area:
@@ -593,68 +633,64 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float 
             notes[k] = "incomplete"
     good = np.array([hh is not None for hh in hulls])
     good_idx = np.flatnonzero(good)
-    source = np.array([good_idx[np.argmin(np.abs(good_idx - k))] for k in range(slices)])
+    return np.array([good_idx[np.argmin(np.abs(good_idx - k))] for k in range(slices)])
 
-    solids: list[Extrusion] = []
-    props: list[dict] = []
-    profiles: list[np.ndarray] = []
-    flags: list[str] = []
-    volumes: list[float] = []
-    sin_skew = tan_skew * cos_skew
-    for k in range(slices):
-        src = int(source[k])
-        hull = hulls[src]
-        chord = chords[k]
-        L = float(chord_len[k])
-        if L <= 0:
-            raise FitError(f"slab {cluster.name}: slice {k} has zero length", where=where)
-        t = np.array([chord[0] / L, chord[1] / L, 0.0])
-        normal = np.cross(UP, t)
-        grade = float(grades[k])
-        s_mid = 0.5 * (edges[k] + edges[k + 1])
-        shift = np.array([-float(al.curvature(s_mid)[0]) * L * L / 16.0,
-                          -float(al.z_curvature(s_mid)) * L * L / 16.0])
-        ring = hull.ring
-        if tan_skew:   # back to (offset, height above the profile) for the returned profiles
-            wh = np.column_stack([ring[:, 0] * cos_skew, ring[:, 1] - grade * ring[:, 0] * sin_skew])
-            profiles.append(wh + shift)
-            ring = ring + shift * np.array([1.0 / cos_skew, 1.0])
-        else:
-            ring = ring + shift
-            profiles.append(ring)
-        profile = Profile("polygon", points=ring, name=f"{cluster.name} slice {k}")
-        origin = np.array([A[k, 0], A[k, 1], Z[k]])
-        # the profile plane contains the cut line (x, along normal*cos + tangent*sin) and up (y);
-        # the sweep runs along the chord with its grade: oblique in the plane of a skewed cut
-        x_axis = normal * cos_skew + t * sin_skew
-        z_axis = np.cross(x_axis, UP)
-        direction = np.array([sin_skew, grade, cos_skew])
-        depth = L * float(np.sqrt(1.0 + grade * grade))
-        solids.append(Extrusion(profile=profile, origin=origin, x_axis=x_axis, z_axis=z_axis,
-                                depth=depth, direction=direction))
-        borrowed = src != k
-        if borrowed:
-            flags.append(f"slab_slice_borrowed:{k}:{notes[k]}:from:{src}")
-        if not borrowed and mirrored[k] > 0:
-            flags.append(f"slab_slice_mirrored:{k}")
-        if not borrowed and clipped[k]:
-            flags.append(f"slab_slice_clipped:{k}")
-        for f in hull.flags:
-            if not borrowed and f != "hull_gaps_sealed":
-                flags.append(f"slab_slice_{f}:{k}")
-        azimuth = float(np.degrees(np.arctan2(t[1], t[0])) % 360.0)
-        props.append({
-            "Area": float(profile.area), "Length": depth, "Orientation": azimuth, "Slope": grade,
-            "PointCount": int(counts[k]), "Station": float(edges[k]),
-            "StationEnd": float(edges[k + 1]), "Borrowed": bool(borrowed),
-            "ProfileSource": src, "HullLength": float(hull.length),
-            "MirroredWidth": float(mirrored[src]), "ClippedPoints": int(clipped[src]),
-        })
-        volumes.append(float(profile.area) * L * cos_skew)
-    volume = float(sum(volumes))
+
+def _slice_solid(cluster: Cluster, al: SlabAlignment, cuts: _Cuts, k: int, hull
+                 ) -> tuple[Extrusion, np.ndarray, float]:
+    """Slice ``k``'s extrusion of ``hull``, its profile in (offset, height above the profile) and
+    its azimuth (degrees)."""
+    chord = cuts.chords[k]
+    L = float(cuts.chord_len[k])
+    if L <= 0:
+        raise FitError(f"slab {cluster.name}: slice {k} has zero length", where=cluster.where)
+    cos_skew, sin_skew = cuts.cos_skew, cuts.sin_skew
+    t = np.array([chord[0] / L, chord[1] / L, 0.0])
+    normal = np.cross(UP, t)
+    grade = float(cuts.grades[k])
+    s_mid = 0.5 * (cuts.edges[k] + cuts.edges[k + 1])
+    shift = np.array([-float(al.curvature(s_mid)[0]) * L * L / 16.0,
+                      -float(al.z_curvature(s_mid)) * L * L / 16.0])
+    ring = hull.ring
+    if cuts.tan_skew:   # back to (offset, height above the profile) for the returned profiles
+        wh = np.column_stack([ring[:, 0] * cos_skew, ring[:, 1] - grade * ring[:, 0] * sin_skew])
+        section = wh + shift
+        ring = ring + shift * np.array([1.0 / cos_skew, 1.0])
+    else:
+        ring = ring + shift
+        section = ring
+    profile = Profile("polygon", points=ring, name=f"{cluster.name} slice {k}")
+    origin = np.array([cuts.A[k, 0], cuts.A[k, 1], cuts.Z[k]])
+    # the profile plane contains the cut line (x, along normal*cos + tangent*sin) and up (y);
+    # the sweep runs along the chord with its grade: oblique in the plane of a skewed cut
+    x_axis = normal * cos_skew + t * sin_skew
+    z_axis = np.cross(x_axis, UP)
+    direction = np.array([sin_skew, grade, cos_skew])
+    depth = L * float(np.sqrt(1.0 + grade * grade))
+    solid = Extrusion(profile=profile, origin=origin, x_axis=x_axis, z_axis=z_axis,
+                      depth=depth, direction=direction)
+    return solid, section, float(np.degrees(np.arctan2(t[1], t[0])) % 360.0)
+
+
+def _slice_flags(k: int, src: int, notes: list[str], mirrored: np.ndarray, clipped: np.ndarray,
+                 hull) -> list[str]:
+    if src != k:
+        return [f"slab_slice_borrowed:{k}:{notes[k]}:from:{src}"]
+    out = []
+    if mirrored[k] > 0:
+        out.append(f"slab_slice_mirrored:{k}")
+    if clipped[k]:
+        out.append(f"slab_slice_clipped:{k}")
+    out += [f"slab_slice_{f}:{k}" for f in hull.flags if f != "hull_gaps_sealed"]
+    return out
+
+
+def _slab_pset(al: SlabAlignment, cuts: _Cuts, props: list[dict], volume: float, n: int,
+               source: np.ndarray, sample_fraction: float, seed: int) -> dict:
+    slices = len(props)
     grades = np.array([p["Slope"] for p in props])
-    curv = np.abs(al.curvature(edges))
-    psets = {"Pset_SlabProperties": {
+    curv = np.abs(al.curvature(cuts.edges))
+    return {
         "Slices": int(slices), "PointCount": int(n),
         "Length": float(sum(p["Length"] for p in props)),
         "StationStart": al.s_start, "StationEnd": al.s_end,
@@ -666,10 +702,55 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float 
         "VerticalProfileCoefficients": _fmt(al.profile),
         "VerticalProfileStationScale": _fmt([al.s_mid, al.s_half]),
         "BorrowedSlices": int(np.sum(source != np.arange(slices))),
-        "Skew": float(np.degrees(np.arctan(tan_skew))),
-        "EndSkews": _fmt(end_skews),
+        "Skew": float(np.degrees(np.arctan(cuts.tan_skew))),
+        "EndSkews": _fmt(cuts.end_skews),
         "SampleFraction": float(sample_fraction), "Seed": int(seed),
-    }}
+    }
+
+
+def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
+                            sample_fraction: float = 0.1, seed: int = 0,
+                            progress: ProgressCallback | None = None
+                            ) -> tuple[Element, SlabAlignment, list]:
+    """:func:`fit_slab` plus the fitted :class:`SlabAlignment` and the slice profiles (for twin())."""
+    _check_slab(cluster, slices, sample_fraction)
+    pts = cluster.points
+    n = len(pts)
+    report(progress, "slab", 0.0)
+    m = int(min(n, max(2000, round(n * sample_fraction))))
+    # an order-free subset (fixed by ``seed``): permuting or dropping points does not redraw it
+    sample = np.sort(stable_sample(pts, m, salt=seed)) if m < n else np.arange(n)
+    al, cuts, w, h, j = _alignment_and_cuts(cluster, sample, slices)
+    report(progress, "slab", 0.1)
+
+    sections, counts, notes = _slice_sections(cuts, w, h, j, slices)
+    clipped = clip_soffit_spikes(sections)
+    hulls, mirrored = _slice_hulls(sections, notes, cluster.name, alpha, progress)
+    if all(hh is None for hh in hulls):
+        raise FitError(f"slab {cluster.name}: no slice has enough points for a cross-section "
+                       f"({n} points in {slices} slices)", where=cluster.where,
+                       hint="use fewer slices or check the cluster")
+    source = _profile_sources(hulls, notes, mirrored)
+
+    solids, props, profiles, flags, volumes = [], [], [], [], []
+    for k in range(slices):
+        src = int(source[k])
+        hull = hulls[src]
+        solid, section, azimuth = _slice_solid(cluster, al, cuts, k, hull)
+        solids.append(solid)
+        profiles.append(section)
+        flags += _slice_flags(k, src, notes, mirrored, clipped, hull)
+        area = float(solid.profile.area)
+        props.append({
+            "Area": area, "Length": solid.depth, "Orientation": azimuth,
+            "Slope": float(cuts.grades[k]), "PointCount": int(counts[k]),
+            "Station": float(cuts.edges[k]), "StationEnd": float(cuts.edges[k + 1]),
+            "Borrowed": bool(src != k), "ProfileSource": src, "HullLength": float(hull.length),
+            "MirroredWidth": float(mirrored[src]), "ClippedPoints": int(clipped[src]),
+        })
+        volumes.append(area * float(cuts.chord_len[k]) * cuts.cos_skew)
+    psets = {"Pset_SlabProperties": _slab_pset(al, cuts, props, float(sum(volumes)), n, source,
+                                               sample_fraction, seed)}
     element = Element(kind="slab", name=cluster.name, cluster=cluster.name, solids=solids,
                       slice_properties=props, psets=psets, flags=flags)
     report(progress, "slab", 1.0)
