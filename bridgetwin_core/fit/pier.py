@@ -36,6 +36,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import shapely
 from shapely.geometry import Polygon
@@ -649,15 +651,77 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
     paper's features of the XY projection), ``Pset_CylinderProperties`` for cylinders and per-slice
     Area / Height / PointCount / Elevation.  Raises FitError for too few or degenerate points.
     """
+    pts, n_strays, flags = _pier_points(cluster, slices)
+    proj, proj_class = _projection(cluster, pts, alpha)
+    n_slices = int(max(1, min(slices, len(pts) // MIN_SLICE_POINTS)))
+    n_full = int(max(1, min(n_slices, len(pts) // MIN_OUTLINE_POINTS)))
+    out = _Outlines.sliced(pts, min(n_full, MAX_OUTLINES), alpha, share_outline)
+    if not out.valid:
+        raise FitError(f"pier {cluster.name!r}: no slice has enough points for an outline "
+                       f"({len(pts)} points in {out.n} slices)", where=cluster.where,
+                       hint="use fewer slices")
+    shape_class, voted, tried = _voted_class(out, proj_class)
+    cyl, cone = None, False
+    if shape_class == "circular":
+        shape_class, cyl, cone = _circular(pts, slices, voted, tried, flags)
+
+    # the output slices, each with the outline slice it takes its section from
+    z = pts[:, 2]
+    plane, z_lo, z_hi, top_gap = _top(pts, cyl, ceiling, max_top_gap)
+    edges = np.linspace(float(z.min()), z_lo, n_slices + 1)
+    counts = np.bincount(np.clip(np.searchsorted(edges, np.minimum(z, z_lo), side="right") - 1,
+                                 0, n_slices - 1), minlength=n_slices)
+    z_mid = 0.5 * (edges[:-1] + edges[1:])
+    quads = prismatic = None
+    if shape_class == "quadrilateral":
+        quads = _straight_quads(out.recs, z_mid)
+        if quads is None:
+            shape_class = "other"
+    if shape_class == "other":
+        prismatic = _outlines_prismatic(out.recs, out.valid)
+        if n_full > out.n and not prismatic:
+            # not one prism (a hammerhead): an outline of its own for every output slice
+            out = _Outlines.sliced(pts, n_full, alpha, share_outline)
+            prismatic = False
+
+    pset_shape = _shape_pset(proj, proj_class, shape_class, out.share, n_strays, ceiling, top_gap)
+    if top_gap:
+        flags.append("pier_top_extended")
+    n_open = sum(out.recs[i]["section"].open for i in out.valid)
+    if proj.get("open") or n_open > len(out.valid) // 2:
+        flags.append("pier_partial_scan_completed")
+    if cyl is not None:
+        return _cylinder_element(cluster, cyl, cone, top_gap, slices, pset_shape, flags)
+
+    prism = _prism_model(out.recs, out.valid) if shape_class == "other" and prismatic else None
+    solids, props, ring = _stacked_slices(cluster.name, out, out.owner(z_mid), quads, prism, edges,
+                                          counts, z_mid, flags)
+    hammerhead_like = shape_class == "other" and prismatic is False and quads is None
+    if hammerhead_like and plane is None and len(solids) >= 3:
+        solids, props = _with_flare(cluster.name, pts, edges, solids, props, alpha, flags)
+    if plane is not None:
+        _add_sloped_top(cluster.name, ring, plane, z, z_lo, z_hi, solids, props)
+        flags.append("pier_sloped_top")
+        pset_shape["TopSlope"] = float(np.hypot(plane[1], plane[2]))
+    return Element(kind="pier", name=cluster.name, cluster=cluster.name, solids=solids,
+                   slice_properties=props, psets={"Pset_PierShape": pset_shape}, flags=flags)
+
+
+def _pier_points(cluster: Cluster, slices: int) -> tuple[np.ndarray, int, list[str]]:
+    """The checked points (N, 3) without the strays (:func:`stray_mask`), their count and the
+    flags so far."""
     pts = _check(cluster, slices)
-    where = cluster.where
-    flags: list[str] = []
     keep = stray_mask(pts)
     n_strays = int(np.count_nonzero(~keep))
+    flags: list[str] = []
     if n_strays:
         pts = _check(Cluster(cluster.label, cluster.name, pts[keep], source=cluster.source), slices)
         flags.append("pier_strays_dropped")
+    return pts, n_strays, flags
 
+
+def _projection(cluster: Cluster, pts: np.ndarray, alpha: float | None) -> tuple[dict, str]:
+    """The paper's shape features of the XY projection (at most PROJECTION_POINTS) and its class."""
     proj_pts = pts[:, :2]
     if len(proj_pts) > PROJECTION_POINTS:
         proj_pts = proj_pts[stable_sample(pts, PROJECTION_POINTS)]
@@ -665,53 +729,72 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
         proj = shape_features(proj_pts, length=alpha)
     except FitError as exc:
         raise FitError(f"pier {cluster.name!r}: its XY projection has no usable outline "
-                       f"({exc.message})", where=where, hint="the cluster is degenerate") from None
-    proj_class = classify_section(proj)
+                       f"({exc.message})", where=cluster.where, hint="the cluster is degenerate") from None
+    return proj, classify_section(proj)
 
-    n_slices = int(max(1, min(slices, len(pts) // MIN_SLICE_POINTS)))
-    n_full = int(max(1, min(n_slices, len(pts) // MIN_OUTLINE_POINTS)))
-    n_outlines = min(n_full, MAX_OUTLINES)
-    recs = _slice_sections(pts, n_outlines, alpha, share_outline)
-    valid = [i for i, r in enumerate(recs) if r["section"] is not None]
-    if not valid:
-        raise FitError(f"pier {cluster.name!r}: no slice has enough points for an outline "
-                       f"({len(pts)} points in {n_outlines} slices)", where=where,
-                       hint="use fewer slices")
-    shape_class, share = _vote(recs)
-    if n_outlines < 3:                          # too few slices to vote: the paper's projection rule
+
+@dataclass
+class _Outlines:
+    """The outline slices of a pier: one record per slice (:func:`_slice_sections`), the ones
+    with a section (``valid``), the winning class's share of the slice vote and the count ``n``."""
+
+    recs: list[dict]
+    valid: list[int]
+    share: float
+    n: int
+
+    @classmethod
+    def sliced(cls, pts: np.ndarray, n: int, alpha: float | None, share_outline: bool) -> "_Outlines":
+        recs = _slice_sections(pts, n, alpha, share_outline)
+        valid = [i for i, r in enumerate(recs) if r["section"] is not None]
+        return cls(recs=recs, valid=valid, share=_vote(recs)[1], n=n)
+
+    def owner(self, z_mid: np.ndarray) -> np.ndarray:
+        """The outline slice each output slice (mid heights ``z_mid``) lies in."""
+        o_edges = np.array([self.recs[0]["z0"]] + [r["z1"] for r in self.recs])
+        return np.clip(np.searchsorted(o_edges, z_mid, side="right") - 1, 0, self.n - 1)
+
+
+def _voted_class(out: _Outlines, proj_class: str) -> tuple[str, str, bool]:
+    """The class to try (the slices' vote, the projection's with fewer than 3 slices, or
+    "circular" to be tried), the class voted, and whether "circular" is only a try."""
+    shape_class = _vote(out.recs)[0]
+    if out.n < 3:                              # too few slices to vote: the paper's projection rule
         shape_class = proj_class
-    votes = [r["class"] for r in recs if r["class"] is not None]
+    votes = [r["class"] for r in out.recs if r["class"] is not None]
     circular_share = votes.count("circular") / len(votes) if votes else 0.0
-    voted, tried = shape_class, False
-    if shape_class != "circular" and (n_outlines < 3 or (
+    if shape_class != "circular" and (out.n < 3 or (
             shape_class == "other" and circular_share >= CIRCULAR_EVIDENCE)):
         # partly scanned or tilted round columns split the vote (an arc's outline, a smeared
         # projection): the cylinder (or cone) fitted to all the points settles it when it
         # explains them to the noise - the class is the section's shape
-        shape_class, tried = "circular", True
+        return "circular", shape_class, True
+    return shape_class, shape_class, False
 
-    cyl = None
-    cone = False
-    if shape_class == "circular":
-        try:
-            cyl = fit_cylinder(pts, slices=slices)
-        except FitError:
-            cyl = None
-        if cyl is not None and not _cylinder_ok(cyl) and _cone_ok(cyl):
-            cone = True                     # still circular: the class is the section's shape
-            flags.append("pier_tapered")
-        elif cyl is None or not _cylinder_ok(cyl):
-            if tried:                       # only a try: the vote (or the projection) stands
-                shape_class, cyl = voted, None
-            else:
-                shape_class, cyl = "other", None
-                flags.append("pier_cylinder_rejected")
 
-    def output_owner() -> np.ndarray:
-        o_edges = np.array([recs[0]["z0"]] + [r["z1"] for r in recs])
-        return np.clip(np.searchsorted(o_edges, z_mid, side="right") - 1, 0, n_outlines - 1)
+def _circular(pts: np.ndarray, slices: int, voted: str, tried: bool, flags: list[str]
+              ) -> tuple[str, dict | None, bool]:
+    """The class after fitting the cylinder (or cone), the cylinder (None when rejected) and
+    whether it is a cone."""
+    try:
+        cyl = fit_cylinder(pts, slices=slices)
+    except FitError:
+        cyl = None
+    if cyl is not None and not _cylinder_ok(cyl) and _cone_ok(cyl):
+        flags.append("pier_tapered")           # still circular: the class is the section's shape
+        return "circular", cyl, True
+    if cyl is None or not _cylinder_ok(cyl):
+        if tried:                              # only a try: the vote (or the projection) stands
+            return voted, None, False
+        flags.append("pier_cylinder_rejected")
+        return "other", None, False
+    return "circular", cyl, False
 
-    # the output slices, each with the outline slice it takes its section from
+
+def _top(pts: np.ndarray, cyl: dict | None, ceiling: float | None, max_top_gap: float
+         ) -> tuple[np.ndarray | None, float, float, float]:
+    """The sloped top's plane (or None), the low and high heights of the top (m) and the gap
+    (m) by which the top is raised to the ceiling."""
     z = pts[:, 2]
     plane = _top_plane(pts) if cyl is None else None
     z_lo = z_hi = float(z.max())
@@ -726,33 +809,22 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
         z_lo, z_hi = z_lo + top_gap, z_hi + top_gap
         if plane is not None:
             plane = plane + np.array([top_gap, 0.0, 0.0])
-    edges = np.linspace(float(z.min()), z_lo, n_slices + 1)
-    counts = np.bincount(np.clip(np.searchsorted(edges, np.minimum(z, z_lo), side="right") - 1,
-                                 0, n_slices - 1), minlength=n_slices)
-    z_mid = 0.5 * (edges[:-1] + edges[1:])
-    owner = output_owner()
+    return plane, z_lo, z_hi, top_gap
 
-    quads = None
-    if shape_class == "quadrilateral":
-        q_out = _slice_quads(recs)
-        quads = _linear_quads(recs, q_out, z_mid) if _quads_consistent(recs, q_out) else None
-        if quads is not None and not _dissenters_inside(recs, q_out):
-            quads = None                        # a slice that disagrees sticks out (a hammerhead)
-        if quads is None:
-            shape_class = "other"
-    prismatic = None
-    if shape_class == "other":
-        prismatic = _outlines_prismatic(recs, valid)
-        if n_full > n_outlines and not prismatic:
-            # not one prism (a hammerhead): an outline of its own for every output slice
-            n_outlines = n_full
-            recs = _slice_sections(pts, n_outlines, alpha, share_outline)
-            valid = [i for i, r in enumerate(recs) if r["section"] is not None]
-            share = _vote(recs)[1]
-            prismatic = False
-            owner = output_owner()
 
-    pset_shape = {
+def _straight_quads(recs: list[dict], z_mid: np.ndarray) -> list[np.ndarray] | None:
+    """The output slices' quadrilaterals, linear in height, when the slices' quadrilaterals agree
+    and no dissenting slice sticks out (a hammerhead); else None."""
+    q_out = _slice_quads(recs)
+    quads = _linear_quads(recs, q_out, z_mid) if _quads_consistent(recs, q_out) else None
+    if quads is not None and not _dissenters_inside(recs, q_out):
+        return None
+    return quads
+
+
+def _shape_pset(proj: dict, proj_class: str, shape_class: str, share: float, n_strays: int,
+                ceiling: float | None, top_gap: float) -> dict:
+    pset = {
         "ShapeClass": shape_class,
         "ThinnessRatio": float(proj["thinness"]),
         "AchOverAer": float(proj["ch_over_er"]),
@@ -764,101 +836,109 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
         "StrayPointsDropped": n_strays,
     }
     if ceiling is not None and np.isfinite(ceiling):
-        pset_shape["Ceiling"] = float(ceiling)
-        pset_shape["TopExtension"] = float(top_gap)
+        pset["Ceiling"] = float(ceiling)
+        pset["TopExtension"] = float(top_gap)
+    return pset
+
+
+def _cylinder_element(cluster: Cluster, cyl: dict, cone: bool, top_gap: float, slices: int,
+                      pset_shape: dict, flags: list[str]) -> Element:
+    r, length = cyl["radius"], cyl["length"]
+    b, d = cyl["bottom"], cyl["direction"]
     if top_gap:
-        flags.append("pier_top_extended")
-    n_open = sum(recs[i]["section"].open for i in valid)
-    if proj.get("open") or n_open > len(valid) // 2:
-        flags.append("pier_partial_scan_completed")
+        length += top_gap / max(float(d[2]), 1e-6)
+    prof = Profile(kind="circle", radius=r, name=f"Circle D={2 * r:.3f} m")
+    solids = ([Extrusion(profile=prof, origin=b, x_axis=cyl["x_axis"], z_axis=d, depth=length)]
+              if not cone else _cone_solids(cyl, top_gap, slices))
+    pset_shape["SliceRadiusStd"] = float(np.std(cyl["radii"]))
+    props = {"Position": f"{b[0]:.4f},{b[1]:.4f},{b[2]:.4f}",
+             "Direction": f"{d[0]:.6f},{d[1]:.6f},{d[2]:.6f}",
+             "Diameter": 2.0 * r, "Length": length}
+    if cone:
+        props.update(BottomDiameter=2.0 * float(np.polyval(cyl["taper"], 0.0)),
+                     TopDiameter=2.0 * float(np.polyval(cyl["taper"], cyl["length"])),
+                     TaperResidual=float(np.percentile(np.abs(
+                         cyl["radii"] - np.polyval(cyl["taper"], cyl["stations"])), 90)))
+    return Element(
+        kind="pier", name=cluster.name, cluster=cluster.name, solids=solids,
+        psets={"Pset_PierShape": pset_shape, "Pset_CylinderProperties": props},
+        flags=flags)
 
-    if cyl is not None:
-        r, length = cyl["radius"], cyl["length"]
-        b, d = cyl["bottom"], cyl["direction"]
-        if top_gap:
-            length += top_gap / max(float(d[2]), 1e-6)
-        prof = Profile(kind="circle", radius=r, name=f"Circle D={2 * r:.3f} m")
-        solids = ([Extrusion(profile=prof, origin=b, x_axis=cyl["x_axis"], z_axis=d, depth=length)]
-                  if not cone else _cone_solids(cyl, top_gap, slices))
-        pset_shape["SliceRadiusStd"] = float(np.std(cyl["radii"]))
-        props = {"Position": f"{b[0]:.4f},{b[1]:.4f},{b[2]:.4f}",
-                 "Direction": f"{d[0]:.6f},{d[1]:.6f},{d[2]:.6f}",
-                 "Diameter": 2.0 * r, "Length": length}
-        if cone:
-            props.update(BottomDiameter=2.0 * float(np.polyval(cyl["taper"], 0.0)),
-                         TopDiameter=2.0 * float(np.polyval(cyl["taper"], cyl["length"])),
-                         TaperResidual=float(np.percentile(np.abs(
-                             cyl["radii"] - np.polyval(cyl["taper"], cyl["stations"])), 90)))
-        return Element(
-            kind="pier", name=cluster.name, cluster=cluster.name, solids=solids,
-            psets={"Pset_PierShape": pset_shape, "Pset_CylinderProperties": props},
-            flags=flags)
 
-    prism = _prism_model(recs, valid) if shape_class == "other" and prismatic else None
-    hammerhead_like = shape_class == "other" and prismatic is False and quads is None
+def _level_slice(ring: np.ndarray, z0: float, z1: float, name: str) -> Extrusion:
+    """A vertical extrusion of plan ring ``ring`` (M, 2) from z0 to z1, placed at its centroid."""
+    centre = np.asarray(Polygon(ring).centroid.coords[0])
+    prof = Profile(kind="polygon", points=ring - centre, name=name)
+    return Extrusion(profile=prof, origin=[centre[0], centre[1], z0],
+                     x_axis=[1.0, 0.0, 0.0], z_axis=[0.0, 0.0, 1.0], depth=z1 - z0)
+
+
+def _stacked_slices(name: str, out: _Outlines, owner: np.ndarray, quads: list | None,
+                    prism: dict | None, edges: np.ndarray, counts: np.ndarray, z_mid: np.ndarray,
+                    flags: list[str]) -> tuple[list[Extrusion], list[dict], np.ndarray]:
+    """One extrusion per output slice with its properties, and the top slice's ring (plan)."""
     solids, props = [], []
-    for i in range(n_slices):
+    ring = None
+    for i in range(len(z_mid)):
         src = int(owner[i])
-        if src not in valid:
-            src = _nearest_valid(src, valid)
+        if src not in out.valid:
+            src = _nearest_valid(src, out.valid)
             if "pier_slice_borrowed" not in flags:
                 flags.append("pier_slice_borrowed")
-        ring = quads[i] if quads is not None else recs[src]["section"].ring
+        sec = out.recs[src]["section"]
+        ring = quads[i] if quads is not None else sec.ring
         if ring_area(ring) < 0:
             ring = ring[::-1]
         if quads is None and prism is not None:
             # a prism (tapered / inclined): the outline scaled and moved to this slice's height
-            c_src = np.asarray(recs[src]["section"].polygon.centroid.coords[0])
-            f = float(np.sqrt(max(prism["area"](z_mid[i]), 1e-9) / recs[src]["section"].polygon.area))
+            c_src = np.asarray(sec.polygon.centroid.coords[0])
+            f = float(np.sqrt(max(prism["area"](z_mid[i]), 1e-9) / sec.polygon.area))
             ring = (ring - c_src) * f + prism["centre"](z_mid[i])
-        centre = np.asarray(Polygon(ring).centroid.coords[0])
-        prof = Profile(kind="polygon", points=ring - centre, name=f"{cluster.name} slice {i}")
         z0, z1 = float(edges[i]), float(edges[i + 1])
-        solids.append(Extrusion(profile=prof, origin=[centre[0], centre[1], z0],
-                                x_axis=[1.0, 0.0, 0.0], z_axis=[0.0, 0.0, 1.0], depth=z1 - z0))
-        sec = recs[src]["section"]
-        props.append({"Area": float(prof.area), "Height": z1 - z0, "PointCount": int(counts[i]),
-                      "Elevation": z0,
-                      "ShapeClass": recs[src]["class"] or "",
+        solid = _level_slice(ring, z0, z1, f"{name} slice {i}")
+        solids.append(solid)
+        props.append({"Area": float(solid.profile.area), "Height": z1 - z0,
+                      "PointCount": int(counts[i]), "Elevation": z0,
+                      "ShapeClass": out.recs[src]["class"] or "",
                       "Outline": "closed" if sec.completion is None else sec.completion})
-    if hammerhead_like and plane is None and len(solids) >= 3:
-        flare = _flare_slices(pts, edges, np.array([pr["Area"] for pr in props]), alpha)
-        if flare is not None:
-            keep_s = [(i, sl, pr) for i, (sl, pr) in enumerate(zip(solids, props))
-                      if not any(edges[i] - 1e-9 <= a and b <= edges[i + 1] + 1e-9
-                                     for a, b, _, _ in flare)]
-            items = [(float(edges[i]), sl, pr) for i, sl, pr in keep_s]
-            for j, (a, b, ring, cnt) in enumerate(flare):
-                centre = np.asarray(Polygon(ring).centroid.coords[0])
-                prof = Profile(kind="polygon", points=ring - centre, name=f"{cluster.name} flare {j}")
-                items.append((a, Extrusion(profile=prof, origin=[centre[0], centre[1], a],
-                                           x_axis=[1.0, 0.0, 0.0], z_axis=[0.0, 0.0, 1.0],
-                                           depth=b - a),
-                              {"Area": float(prof.area), "Height": b - a, "PointCount": cnt,
-                               "Elevation": a, "ShapeClass": "other",
-                               "Outline": "flare, mid-height section"}))
-            items.sort(key=lambda it: it[0])
-            solids, props = [it[1] for it in items], [it[2] for it in items]
-            flags.append("pier_flare_sliced")
-    if plane is not None:
-        # a sloped top: thin slices of the top section, each cut where the top plane is below it
-        top_ring = ring
-        n_top = int(np.clip(np.ceil((z_hi - z_lo) / TOP_STEP), 1, 40))
-        t_edges = np.linspace(z_lo, z_hi, n_top + 1)
-        t_counts = np.histogram(z[z > z_lo], bins=t_edges)[0]
-        for j in range(n_top):
-            cut = _clip_below_plane(top_ring, plane, 0.5 * (t_edges[j] + t_edges[j + 1]))
-            if cut is None:
-                continue
-            centre = np.asarray(Polygon(cut).centroid.coords[0])
-            prof = Profile(kind="polygon", points=cut - centre, name=f"{cluster.name} top {j}")
-            h = float(t_edges[j + 1] - t_edges[j])
-            solids.append(Extrusion(profile=prof, origin=[centre[0], centre[1], t_edges[j]],
-                                    x_axis=[1.0, 0.0, 0.0], z_axis=[0.0, 0.0, 1.0], depth=h))
-            props.append({"Area": float(prof.area), "Height": h, "PointCount": int(t_counts[j]),
-                          "Elevation": float(t_edges[j]), "ShapeClass": props[-1]["ShapeClass"],
-                          "Outline": "cut by the sloped top"})
-        flags.append("pier_sloped_top")
-        pset_shape["TopSlope"] = float(np.hypot(plane[1], plane[2]))
-    return Element(kind="pier", name=cluster.name, cluster=cluster.name, solids=solids,
-                   slice_properties=props, psets={"Pset_PierShape": pset_shape}, flags=flags)
+    return solids, props, ring
+
+
+def _with_flare(name: str, pts: np.ndarray, edges: np.ndarray, solids: list, props: list,
+                alpha: float | None, flags: list[str]) -> tuple[list, list]:
+    """The slices with the flare's thin slices (:func:`_flare_slices`) in place of the output
+    slices they cover, when the pier flares."""
+    flare = _flare_slices(pts, edges, np.array([pr["Area"] for pr in props]), alpha)
+    if flare is None:
+        return solids, props
+    keep_s = [(i, sl, pr) for i, (sl, pr) in enumerate(zip(solids, props))
+              if not any(edges[i] - 1e-9 <= a and b <= edges[i + 1] + 1e-9
+                         for a, b, _, _ in flare)]
+    items = [(float(edges[i]), sl, pr) for i, sl, pr in keep_s]
+    for j, (a, b, ring, cnt) in enumerate(flare):
+        solid = _level_slice(ring, a, b, f"{name} flare {j}")
+        items.append((a, solid, {"Area": float(solid.profile.area), "Height": b - a,
+                                 "PointCount": cnt, "Elevation": a, "ShapeClass": "other",
+                                 "Outline": "flare, mid-height section"}))
+    items.sort(key=lambda it: it[0])
+    flags.append("pier_flare_sliced")
+    return [it[1] for it in items], [it[2] for it in items]
+
+
+def _add_sloped_top(name: str, top_ring: np.ndarray, plane: np.ndarray, z: np.ndarray, z_lo: float,
+                    z_hi: float, solids: list, props: list) -> None:
+    """Append thin slices of the top section ``top_ring``, each cut where the top plane is below
+    it (a sloped top)."""
+    n_top = int(np.clip(np.ceil((z_hi - z_lo) / TOP_STEP), 1, 40))
+    t_edges = np.linspace(z_lo, z_hi, n_top + 1)
+    t_counts = np.histogram(z[z > z_lo], bins=t_edges)[0]
+    for j in range(n_top):
+        cut = _clip_below_plane(top_ring, plane, 0.5 * (t_edges[j] + t_edges[j + 1]))
+        if cut is None:
+            continue
+        solid = _level_slice(cut, float(t_edges[j]), float(t_edges[j + 1]), f"{name} top {j}")
+        h = float(t_edges[j + 1] - t_edges[j])
+        solids.append(solid)
+        props.append({"Area": float(solid.profile.area), "Height": h, "PointCount": int(t_counts[j]),
+                      "Elevation": float(t_edges[j]), "ShapeClass": props[-1]["ShapeClass"],
+                      "Outline": "cut by the sloped top"})
