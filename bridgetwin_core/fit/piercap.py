@@ -235,18 +235,9 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: dict, alpha: f
 
     Returns None when the points do not give an elevation outline."""
     centre, ax0, _, _ = plan["frame"]
-    what = f"pier cap {cluster.name} elevation"
     sub = pts[stable_sample(pts, 20000)]
     rel_s = sub[:, :2] - centre
-    # the long axis: the direction across which the points are thinnest (the side faces are
-    # planes), searched around the plan outline's axis
-    th0 = float(np.arctan2(ax0[1], ax0[0]))
-    th = th0
-    for span, n_steps in ((np.radians(4.0), 81), (np.radians(0.1), 21)):
-        cand = th + np.linspace(-span, span, n_steps)
-        wv = np.vstack([np.sin(cand), -np.cos(cand)]).T @ rel_s.T       # (candidate, point)
-        lo, hi = _row_percentiles(wv, (1.0, 99.0))
-        th = plateau_argmin(cand, hi - lo, PLATEAU_TOL)
+    th = _thinnest_direction(rel_s, float(np.arctan2(ax0[1], ax0[0])))
     ax = np.array([np.cos(th), np.sin(th)])
     nrm = np.array([ax[1], -ax[0]])
     rel = pts[:, :2] - centre
@@ -258,8 +249,64 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: dict, alpha: f
     width = w1 - w0
     if width <= 0.05:
         return None
-    # skew: the shear du/dw that makes the ends thinnest (the end faces are planes)
-    us, ws = rel_s @ ax, rel_s @ nrm
+    su = _end_shear(rel_s @ ax, rel_s @ nrm, w0, width)
+    umin, umax = float(np.percentile(u, 0.5)), float(np.percentile(u, 99.5))
+    length = umax - umin
+    sz = _bottom_grade(u, w, z, length, w0, w1)
+    up = u - su * (w - w0)
+    zp = z - sz * (w - w0)
+    coef = _top_line(up, zp, length)
+    if coef is None:
+        return None
+    t_mid = coef[0] + coef[1] * 0.5 * (umin + umax)
+    top_source = "top_face" if top_face else "side_envelope"
+    if (not top_face and ceiling is not None and np.isfinite(ceiling)):
+        # the deck soffit over the footprint (its low end) when the cap meets the deck
+        lo = min(coef[0] + coef[1] * umin, coef[0] + coef[1] * umax)
+        if lo - 0.05 <= ceiling <= lo + 0.15:
+            coef = coef + np.array([ceiling - lo, 0.0])
+            top_source = "deck_soffit"
+    margin = max(0.03, 0.08 * width)
+    inner = (w > w0 + margin) & (w < w1 - margin)       # soffit, ends, chamfers (and top if seen)
+    poly = _elevation_hull(up, zp, inner, coef, (umin, umax), top_face, alpha,
+                           f"pier cap {cluster.name} elevation")
+    poly = _under_top_line(poly, coef, t_mid) if poly is not None else None
+    if poly is None:
+        return None
+    ring = np.asarray(poly.exterior.coords)[:-1]
+    zref = float(np.floor(ring[:, 1].min() * 100) / 100)
+    prof_pts = ring - np.array([0.0, zref])
+    profile = Profile("polygon", points=prof_pts, name=f"{cluster.name} elevation")
+    origin2 = centre + w0 * nrm
+    d = np.array([su, sz, 1.0])
+    norm = float(np.linalg.norm(d))
+    solid = Extrusion(profile=profile, origin=np.array([origin2[0], origin2[1], zref]),
+                      x_axis=np.array([ax[0], ax[1], 0.0]), z_axis=np.array([nrm[0], nrm[1], 0.0]),
+                      depth=width * norm, direction=d / norm)
+    zs = np.array([ring[:, 1].min(), ring[:, 1].max()])
+    return dict(solid=solid, plan_area=float(np.ptp(ring[:, 0]) * width),
+                profile_area=float(profile.area), length=float(np.ptp(ring[:, 0])), width=width,
+                bottom=float(zs[0] + min(0.0, sz * width)), top=float(zs[1] + max(0.0, sz * width)),
+                top_slope=float(coef[1]), grade=sz, skew=su, top_source=top_source,
+                rectangular=bool(profile.area >= 0.995 * shapely.oriented_envelope(poly).area
+                                 and abs(coef[1]) < 0.003 and abs(sz) < 0.003))
+
+
+def _thinnest_direction(rel: np.ndarray, th0: float) -> float:
+    """The cap's long axis (radians): the direction across which the plan points ``rel`` (N, 2)
+    are thinnest (the side faces are planes), searched around ``th0`` (the plan outline's axis)."""
+    th = th0
+    for span, n_steps in ((np.radians(4.0), 81), (np.radians(0.1), 21)):
+        cand = th + np.linspace(-span, span, n_steps)
+        wv = np.vstack([np.sin(cand), -np.cos(cand)]).T @ rel.T       # (candidate, point)
+        lo, hi = _row_percentiles(wv, (1.0, 99.0))
+        th = plateau_argmin(cand, hi - lo, PLATEAU_TOL)
+    return th
+
+
+def _end_shear(us: np.ndarray, ws: np.ndarray, w0: float, width: float) -> float:
+    """The skew of the ends: the shear du/dw that makes them thinnest (the end faces are planes),
+    0 when it is not a real skew.  ``us``, ``ws``: along / across coordinates (m) of the points."""
     su, best = 0.0, np.inf
     for span, n_steps in ((0.7, 57), (0.025, 21)):
         cand = su + np.linspace(-span, span, n_steps)
@@ -271,13 +318,13 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: dict, alpha: f
     # a spurious small shear
     if abs(su) * width < 0.01 or (hi - lo) - best < 0.5 * abs(su) * width:
         su = 0.0
-    umin, umax = float(np.percentile(u, 0.5)), float(np.percentile(u, 99.5))
-    length = umax - umin
-    sz = _bottom_grade(u, w, z, length, w0, w1)
-    up = u - su * (w - w0)
-    zp = z - sz * (w - w0)
-    # the top: a line through the upper envelope of the points (the top face is usually hidden
-    # by the deck / girders; where it was scanned the envelope is the face)
+    return su
+
+
+def _top_line(up: np.ndarray, zp: np.ndarray, length: float) -> np.ndarray | None:
+    """The top as a line z = c0 + c1 u through the upper envelope of the elevation points (the
+    top face is usually hidden by the deck / girders; where it was scanned the envelope is the
+    face), or None with too few envelope bins."""
     bin_w = max(0.1, length / 40)
     ib = np.floor((up - up.min()) / bin_w).astype(np.int64)
     order = np.lexsort((-zp, ib))
@@ -290,17 +337,14 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: dict, alpha: f
     env_u = up.min() + (sb[starts][ok] + 0.5) * bin_w
     if len(env_u) < 4:
         return None
-    coef = _line_fit(env_u, env_z, keep_above=0.03)
-    top_source = "top_face" if top_face else "side_envelope"
-    t_mid = coef[0] + coef[1] * 0.5 * (umin + umax)
-    if (not top_face and ceiling is not None and np.isfinite(ceiling)):
-        # the deck soffit over the footprint (its low end) when the cap meets the deck
-        lo = min(coef[0] + coef[1] * umin, coef[0] + coef[1] * umax)
-        if lo - 0.05 <= ceiling <= lo + 0.15:
-            coef = coef + np.array([ceiling - lo, 0.0])
-            top_source = "deck_soffit"
-    margin = max(0.03, 0.08 * width)
-    inner = (w > w0 + margin) & (w < w1 - margin)       # soffit, ends, chamfers (and top if seen)
+    return _line_fit(env_u, env_z, keep_above=0.03)
+
+
+def _elevation_hull(up: np.ndarray, zp: np.ndarray, inner: np.ndarray, coef: np.ndarray,
+                    u_range: tuple[float, float], top_face: bool, alpha: float | None, what: str):
+    """The outline (shapely polygon) of the elevation points (up, zp), or None."""
+    umin, umax = u_range
+    length = umax - umin
     closed = np.column_stack([up, zp])
     if not top_face:
         # the hidden top closed by samples of the top line: the hull of the open band (soffit
@@ -323,6 +367,12 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: dict, alpha: f
                 pass
     except FitError:
         return None
+    return poly
+
+
+def _under_top_line(poly, coef: np.ndarray, t_mid: float):
+    """The outline cut at the top line (filled up to it where the outline is near it), simplified
+    and oriented counter-clockwise; None when it is not one valid polygon of some depth."""
     poly = shapely.make_valid(poly)
     x0, y0, x1, y1 = poly.bounds
     depth = t_mid - y0
@@ -350,24 +400,7 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: dict, alpha: f
     poly = shapely.Polygon(poly.exterior).simplify(0.005, preserve_topology=True)
     if poly.is_empty or poly.geom_type != "Polygon" or not poly.is_valid:
         return None
-    poly = shapely.geometry.polygon.orient(poly, 1.0)
-    ring = np.asarray(poly.exterior.coords)[:-1]
-    zref = float(np.floor(ring[:, 1].min() * 100) / 100)
-    prof_pts = ring - np.array([0.0, zref])
-    profile = Profile("polygon", points=prof_pts, name=f"{cluster.name} elevation")
-    origin2 = centre + w0 * nrm
-    d = np.array([su, sz, 1.0])
-    norm = float(np.linalg.norm(d))
-    solid = Extrusion(profile=profile, origin=np.array([origin2[0], origin2[1], zref]),
-                      x_axis=np.array([ax[0], ax[1], 0.0]), z_axis=np.array([nrm[0], nrm[1], 0.0]),
-                      depth=width * norm, direction=d / norm)
-    zs = np.array([ring[:, 1].min(), ring[:, 1].max()])
-    return dict(solid=solid, plan_area=float(np.ptp(ring[:, 0]) * width),
-                profile_area=float(profile.area), length=float(np.ptp(ring[:, 0])), width=width,
-                bottom=float(zs[0] + min(0.0, sz * width)), top=float(zs[1] + max(0.0, sz * width)),
-                top_slope=float(coef[1]), grade=sz, skew=su, top_source=top_source,
-                rectangular=bool(profile.area >= 0.995 * shapely.oriented_envelope(poly).area
-                                 and abs(coef[1]) < 0.003 and abs(sz) < 0.003))
+    return shapely.geometry.polygon.orient(poly, 1.0)
 
 
 def _score(solid: Extrusion, pts: np.ndarray, n: int = 3000) -> float:
@@ -426,25 +459,7 @@ def fit_piercap(cluster: Cluster, *, alpha: float | None = None,
     """
     where = cluster.where
     pts = cluster.points
-    if len(pts) < 10:
-        raise FitError(f"pier cap {cluster.name}: only {len(pts)} points, too few to fit",
-                       where=where, hint="check the cluster")
-    if not np.all(np.isfinite(pts)):
-        raise FitError(f"pier cap {cluster.name}: the points contain NaN or infinite coordinates",
-                       where=where)
-    bottom, bottom_face = face_level(pts[:, 2], "bottom")
-    top, top_face = face_level(pts[:, 2], "top")
-    top_source = "top_face" if top_face else "percentile"
-    if not top_face:
-        edge = side_top(pts[:, 2])
-        if edge > bottom:
-            top, top_source = edge, "side_faces"
-        if ceiling is not None and np.isfinite(ceiling) and top - 0.05 <= ceiling <= top + 0.15:
-            top, top_source = float(ceiling), "deck_soffit"
-    height = top - bottom
-    if height <= 0.01:
-        raise FitError(f"pier cap {cluster.name}: the points have no height ({height:.3f} m)",
-                       where=where, hint="a pier cap needs points on its sides")
+    bottom, bottom_face, top, top_face, top_source = _levels(cluster, ceiling)
     try:
         hull, source = _outline(pts, bottom, top, alpha, f"pier cap {cluster.name}")
     except FitError as exc:
@@ -481,3 +496,29 @@ def fit_piercap(cluster: Cluster, *, alpha: float | None = None,
     }
     return Element(kind="piercap", name=cluster.name, cluster=cluster.name, solids=[solid],
                    psets={"Pset_PierCapProperties": pset}, flags=flags)
+
+
+def _levels(cluster: Cluster, ceiling: float | None) -> tuple[float, bool, float, bool, str]:
+    """The checked cap's bottom level, whether its bottom face was scanned, its top level,
+    whether its top face was scanned and where the top comes from (m, local frame)."""
+    where, pts = cluster.where, cluster.points
+    if len(pts) < 10:
+        raise FitError(f"pier cap {cluster.name}: only {len(pts)} points, too few to fit",
+                       where=where, hint="check the cluster")
+    if not np.all(np.isfinite(pts)):
+        raise FitError(f"pier cap {cluster.name}: the points contain NaN or infinite coordinates",
+                       where=where)
+    bottom, bottom_face = face_level(pts[:, 2], "bottom")
+    top, top_face = face_level(pts[:, 2], "top")
+    top_source = "top_face" if top_face else "percentile"
+    if not top_face:
+        edge = side_top(pts[:, 2])
+        if edge > bottom:
+            top, top_source = edge, "side_faces"
+        if ceiling is not None and np.isfinite(ceiling) and top - 0.05 <= ceiling <= top + 0.15:
+            top, top_source = float(ceiling), "deck_soffit"
+    height = top - bottom
+    if height <= 0.01:
+        raise FitError(f"pier cap {cluster.name}: the points have no height ({height:.3f} m)",
+                       where=where, hint="a pier cap needs points on its sides")
+    return bottom, bottom_face, top, top_face, top_source
