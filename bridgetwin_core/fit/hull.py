@@ -175,21 +175,37 @@ def _gap_seals(pts: np.ndarray, idx: np.ndarray, u: np.ndarray, gap: float, max_
     if len(ends) < 2:
         return np.zeros((0, 2))
     E = pts[ends]
-    odir = u[ends] * np.where(open_pos[ends], 1.0, -1.0)[:, None]
-    # the face direction at an end from its neighbours' directions (median axial angle): the last
-    # few points of a band often hook away (mixed pixels, the edge of what occludes it)
-    nb_u = u[idx[ends]]                                   # (n_ends, k+1, 2)
-    ang = np.arctan2(nb_u[:, :, 1], nb_u[:, :, 0])
-    ref = np.arctan2(odir[:, 1], odir[:, 0])
-    dev = (ang - ref[:, None] + 0.5 * np.pi) % np.pi - 0.5 * np.pi   # axial difference
-    face = ref + np.median(dev, axis=1)
-    odir = np.column_stack([np.cos(face), np.sin(face)])
+    odir = _face_directions(u[ends] * np.where(open_pos[ends], 1.0, -1.0)[:, None], u[idx[ends]])
     k = min(len(ends), 32)
     dd, jj = cKDTree(E).query(E, k=k)
     dd = np.atleast_2d(dd)
     jj = np.atleast_2d(jj)
     finite = np.isfinite(dd)
     jj = np.where(finite, jj, 0)
+    score = _seal_scores(E, odir, pts[idx[ends]].mean(axis=1), dd, jj, finite, gap, max_gap)
+    choice = np.argmin(score, axis=1)
+    rows = np.flatnonzero(np.isfinite(score[np.arange(len(E)), choice]))
+    if len(rows) == 0:
+        return np.zeros((0, 2))
+    return _sample_segments(E[rows], E[jj[rows, choice[rows]]], step, 50 * len(pts))
+
+
+def _face_directions(odir: np.ndarray, nb_u: np.ndarray) -> np.ndarray:
+    """The face direction (n_ends, 2) at each end from its neighbours' line directions ``nb_u``
+    (n_ends, k+1, 2): their median axial angle, pointing to the open side ``odir``.  The last
+    few points of a band often hook away (mixed pixels, the edge of what occludes it)."""
+    ang = np.arctan2(nb_u[:, :, 1], nb_u[:, :, 0])
+    ref = np.arctan2(odir[:, 1], odir[:, 0])
+    dev = (ang - ref[:, None] + 0.5 * np.pi) % np.pi - 0.5 * np.pi   # axial difference
+    face = ref + np.median(dev, axis=1)
+    return np.column_stack([np.cos(face), np.sin(face)])
+
+
+def _seal_scores(E: np.ndarray, odir: np.ndarray, C: np.ndarray, dd: np.ndarray, jj: np.ndarray,
+                 finite: np.ndarray, gap: float, max_gap: float) -> np.ndarray:
+    """Cost (n_ends, k) of sealing end i (at E, facing ``odir``, neighbourhood centre C) to its
+    k-th nearest end jj at distance dd: in-line partners first (nearest, best aligned), then the
+    nearest end not behind; inf where no seal may go."""
     vec = E[jj] - E[:, None, :]
     dsafe = np.maximum(dd, 1e-300)
     along = np.einsum("ijk,ik->ij", vec, odir)
@@ -198,7 +214,6 @@ def _gap_seals(pts: np.ndarray, idx: np.ndarray, u: np.ndarray, gap: float, max_
     back = -np.einsum("ijk,ijk->ij", vec, oj)           # the chord runs along -d_j at j
     # how far each end's face passes the other end, between the ends' neighbourhood centres (an
     # end point itself may sit on a hook)
-    C = pts[idx[ends]].mean(axis=1)
     cvec = C[jj] - C[:, None, :]
     across_i = np.abs(cvec[:, :, 1] * odir[:, None, 0] - cvec[:, :, 0] * odir[:, None, 1])
     across_j = np.abs(cvec[:, :, 1] * oj[:, :, 0] - cvec[:, :, 0] * oj[:, :, 1])
@@ -209,18 +224,16 @@ def _gap_seals(pts: np.ndarray, idx: np.ndarray, u: np.ndarray, gap: float, max_
               & (off_lo <= np.maximum(gap, INLINE_SLOPE * dd))
               & (off_hi <= np.maximum(gap, INLINE_SLOPE_OTHER * dd)))
     near = in_range & (along / dsafe > -0.25)
-    # in-line partners first (nearest, best aligned), then the nearest end not behind
-    score = np.where(inline, dd + 10.0 * off_lo, np.where(near, 1e6 + dd, np.inf))
-    choice = np.argmin(score, axis=1)
-    rows = np.flatnonzero(np.isfinite(score[np.arange(len(E)), choice]))
-    if len(rows) == 0:
-        return np.zeros((0, 2))
-    A0 = E[rows]
-    B0 = E[jj[rows, choice[rows]]]
+    return np.where(inline, dd + 10.0 * off_lo, np.where(near, 1e6 + dd, np.inf))
+
+
+def _sample_segments(A0: np.ndarray, B0: np.ndarray, step: float, max_total: int) -> np.ndarray:
+    """Points every ``step`` (at the middles of equal parts) along the segments A0-B0 (S, 2); none
+    when there would be more than ``max_total`` (implausible: do not flood the hull)."""
     seg_len = np.linalg.norm(B0 - A0, axis=1)
     n_samples = np.maximum(1, np.ceil(seg_len / step).astype(np.int64))
     total = int(n_samples.sum())
-    if total > 50 * len(pts):  # implausible: do not flood the hull
+    if total > max_total:
         return np.zeros((0, 2))
     rep = np.repeat(np.arange(len(A0)), n_samples)
     offs = np.arange(total) - np.repeat(np.cumsum(n_samples) - n_samples, n_samples)
@@ -466,7 +479,26 @@ def _refine_edges(poly: Polygon, pts: np.ndarray, band: float) -> Polygon:
     L2 = np.einsum("ij,ij->i", E, E)
     if np.any(L2 <= 0):
         return poly
-    # distance of every point to every edge (n x m), chunked to bound memory
+    best_d, best_i, best_t = _nearest_edges(pts, A, E, L2)
+    lengths = np.sqrt(L2)
+    margin = np.minimum(0.25, 2.0 * band / lengths)
+    ok = (best_d < band) & (best_t > margin[best_i]) & (best_t < 1.0 - margin[best_i])
+    centres, dirs = _edge_lines(pts[ok], best_i[ok], 0.5 * (A + B), E / lengths[:, None])
+    new = V.copy()
+    for j in range(m):
+        x = _corner(centres[j - 1], dirs[j - 1], centres[j], dirs[j], V[j])
+        new[j] = V[j] if np.hypot(*(x - V[j])) > 3.0 * band else x
+    cand = Polygon(new)
+    if not cand.is_valid or cand.area <= 0 or abs(cand.area / poly.area - 1.0) > 0.05:
+        return poly
+    return orient(cand, 1.0)
+
+
+def _nearest_edges(pts: np.ndarray, A: np.ndarray, E: np.ndarray, L2: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For every point (N, 2): its distance to the nearest edge A + t E (edges (M, 2), squared
+    lengths L2), that edge's index and the parameter t in [0, 1]; chunked to bound memory."""
+    m = len(A)
     best_d = np.full(len(pts), np.inf)
     best_i = np.zeros(len(pts), dtype=np.int64)
     best_t = np.zeros(len(pts))
@@ -489,14 +521,18 @@ def _refine_edges(poly: Polygon, pts: np.ndarray, band: float) -> Polygon:
         best_d[s:s + chunk] = np.sqrt(d[r, i])
         best_i[s:s + chunk] = i
         best_t[s:s + chunk] = t[r, i]
-    lengths = np.sqrt(L2)
-    margin = np.minimum(0.25, 2.0 * band / lengths)
-    ok = (best_d < band) & (best_t > margin[best_i]) & (best_t < 1.0 - margin[best_i])
-    centres = 0.5 * (A + B)
-    dirs = E / lengths[:, None]
-    order = np.argsort(best_i[ok], kind="stable")
-    sel_i = best_i[ok][order]
-    sel_p = pts[ok][order]
+    return best_d, best_i, best_t
+
+
+def _edge_lines(pts: np.ndarray, edge: np.ndarray, centres: np.ndarray, dirs: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Each edge's line (centre, unit direction; (M, 2) each, updated in place) re-fitted as the
+    total-least-squares line of its points ``pts[edge == j]``, when at least 5 agree with it
+    within 15 degrees."""
+    m = len(centres)
+    order = np.argsort(edge, kind="stable")
+    sel_i = edge[order]
+    sel_p = pts[order]
     bounds = np.searchsorted(sel_i, np.arange(m + 1))
     for j in range(m):
         q = sel_p[bounds[j]:bounds[j + 1]]
@@ -513,28 +549,22 @@ def _refine_edges(poly: Polygon, pts: np.ndarray, band: float) -> Polygon:
             continue  # the points disagree with the edge: keep the chord
         centres[j] = c
         dirs[j] = u
-    new = V.copy()
-    for j in range(m):
-        p0, u0 = centres[j - 1], dirs[j - 1]
-        p1, u1 = centres[j], dirs[j]
-        cross = u0[0] * u1[1] - u0[1] * u1[0]
-        if abs(cross) > np.sin(np.radians(20.0)):
-            # p0 + a u0 = p1 + b u1
-            rhs = p1 - p0
-            a = (rhs[0] * u1[1] - rhs[1] * u1[0]) / cross
-            x = p0 + a * u0
-        else:
-            # nearly straight through: project the vertex onto both lines, average
-            x0 = p0 + np.dot(V[j] - p0, u0) * u0
-            x1 = p1 + np.dot(V[j] - p1, u1) * u1
-            x = 0.5 * (x0 + x1)
-        if np.hypot(*(x - V[j])) > 3.0 * band:
-            x = V[j]
-        new[j] = x
-    cand = Polygon(new)
-    if not cand.is_valid or cand.area <= 0 or abs(cand.area / poly.area - 1.0) > 0.05:
-        return poly
-    return orient(cand, 1.0)
+    return centres, dirs
+
+
+def _corner(p0: np.ndarray, u0: np.ndarray, p1: np.ndarray, u1: np.ndarray, v: np.ndarray
+            ) -> np.ndarray:
+    """The corner between the lines p0 + a u0 and p1 + b u1 (their intersection; where they are
+    nearly parallel the mean of the projections of the old vertex ``v`` onto both)."""
+    cross = u0[0] * u1[1] - u0[1] * u1[0]
+    if abs(cross) > np.sin(np.radians(20.0)):
+        # p0 + a u0 = p1 + b u1
+        rhs = p1 - p0
+        a = (rhs[0] * u1[1] - rhs[1] * u1[0]) / cross
+        return p0 + a * u0
+    x0 = p0 + np.dot(v - p0, u0) * u0
+    x1 = p1 + np.dot(v - p1, u1) * u1
+    return 0.5 * (x0 + x1)
 
 
 def fit_hull(points2d, *, length: float | None = None, simplify: float = 0.01,
@@ -570,14 +600,10 @@ def fit_hull(points2d, *, length: float | None = None, simplify: float = 0.01,
 
 def _fit_centred(pts: np.ndarray, n_in: int, length, simplify, grid, debias, what) -> Hull:
     flags: list[str] = []
-    extent = _col_ptp(pts)
-    diag = float(np.hypot(*extent))
-
+    diag = float(np.hypot(*_col_ptp(pts)))
     work = pts
     if grid and grid > 0 and len(pts) > GRID_MIN_POINTS:
-        cell = min(grid, 0.02 * diag)
-        work = grid_reduce(pts, cell)
-
+        work = grid_reduce(pts, min(grid, 0.02 * diag))
     if len(work) < 8:
         poly = _largest_polygon(MultiPoint(work).convex_hull)
         if poly is None:
@@ -585,17 +611,10 @@ def _fit_centred(pts: np.ndarray, n_in: int, length, simplify, grid, debias, wha
         flags.append("hull_convex_fallback")
         return _finish(poly, np.inf, 0.0, n_in, len(work), flags, 0.0, what)
 
-    tree = cKDTree(work)
     k = min(MLS_NEIGHBOURS, len(work) - 1)
-    dist, idx = tree.query(work, k=k + 1)
+    dist, idx = cKDTree(work).query(work, k=k + 1)
     spacing = float(np.median(dist[:, 2]))  # 2nd neighbour: ~ the spacing along a scanned curve
-    if length is None:
-        length0 = max(4.0 * spacing, 0.02)
-    else:
-        length0 = float(length)
-        if not np.isfinite(length0) or length0 <= 0:
-            raise FitError(f"{what}: the hull length (alpha) must be a positive number of metres, "
-                           f"got {length!r}")
+    length0 = _start_length(length, spacing, what)
     hull_pts = work
     if debias:
         work, u = _mls(work, idx, MLS_LINEARITY)
@@ -605,73 +624,13 @@ def _fit_centred(pts: np.ndarray, n_in: int, length, simplify, grid, debias, wha
         if len(seals):
             flags.append("hull_gaps_sealed")
 
-    by_length = _by_length()
-    if by_length is not None:
-        # GEOS' concave hull by length: one triangulation per try, none for the edge range
-        mp, emin, emax = shapely.multipoints(hull_pts), 0.0, np.inf
-        convex_area = float(mp.convex_hull.area)
-    else:
-        mp, emin, emax = _triangulable(hull_pts, spacing)
-    delta = float(np.clip(1.5 * spacing, 0.01, 0.05))
-    delta = min(delta, 0.02 * diag)
-    cur = length0
-    poly = None
-    failures = 0
-
-    def hull_at(length: float) -> Polygon | None:
-        if by_length is not None:
-            return _largest_polygon(by_length(mp, length))
-        return _geos_hull(mp, length, emin, emax)
-
-    def solid(cand: Polygon | None, length: float) -> bool:
-        """Whether the hull is a solid region (not collapsed into a band through a gap)."""
-        if cand is None:
-            return False
-        test = cand.simplify(0.25 * delta, preserve_topology=True)   # fewer vertices: faster
-        if test.geom_type != "Polygon" or test.is_empty:
-            test = cand
-        return (_thin_fraction(test, delta) <= THIN_FRACTION
-                and _channel_fraction(test, max(0.75 * length, delta), delta) <= THIN_FRACTION)
-
-    def attempt(length: float) -> Polygon | None:
-        try:
-            cand = hull_at(length)
-        except shapely.errors.GEOSException:
-            return None
-        return cand if solid(cand, length) else None
-
-    while True:
-        try:
-            cand = hull_at(cur)
-        except shapely.errors.GEOSException:
-            failures += 1
-            if failures > 2 or (failures == 2 and by_length is None):
-                raise FitError(f"{what}: the points cannot be triangulated") from None
-            if by_length is not None and failures == 1:    # as _triangulable: duplicates first
-                q = np.round(hull_pts / 1e-4).astype(np.int64)
-                _, keep = np.unique(q, axis=0, return_index=True)
-                hull_pts = hull_pts[np.sort(keep)]
-            else:
-                hull_pts = hull_pts + np.random.default_rng(0).normal(0, 5e-5, hull_pts.shape)
-            if by_length is not None:
-                mp = shapely.multipoints(hull_pts)
-                convex_area = float(mp.convex_hull.area)
-            else:
-                mp, emin, emax = _triangulable(hull_pts, spacing)
-            continue
-        if solid(cand, cur):
-            poly = cand
-            break
-        if cur >= emax:  # already the convex hull
-            break
-        if by_length is not None and (cur > 2.0 * diag or (
-                cand is not None and cand.area >= convex_area * (1.0 - 1e-12))):
-            break        # the convex hull: no longer length changes anything
-        cur *= LENGTH_GROWTH
+    delta = min(float(np.clip(1.5 * spacing, 0.01, 0.05)), 0.02 * diag)
+    search = _HullSearch(hull_pts, spacing, delta)
+    poly, cur = search.grow(length0, diag, what)
     if poly is not None and cur > length0 * 1.0001:
-        poly, cur = _continuous_length(attempt, cur / LENGTH_GROWTH, cur, length0, poly)
+        poly, cur = _continuous_length(search.attempt, cur / LENGTH_GROWTH, cur, length0, poly)
     if poly is None:
-        poly = _largest_polygon(mp.convex_hull)
+        poly = _largest_polygon(search.mp.convex_hull)
         if poly is None:
             raise FitError(f"{what}: the points do not enclose an area")
         flags.append("hull_convex_fallback")
@@ -680,18 +639,109 @@ def _fit_centred(pts: np.ndarray, n_in: int, length, simplify, grid, debias, wha
         flags.append("hull_length_increased")
 
     # outline samples (a scanned ring) or a filled area (e.g. a visible top face)?
-    filled = False
-    if debias:
-        # the concave hull contains every point: "deep inside" = far from its boundary
-        dense = shapely.get_coordinates(shapely.segmentize(poly.exterior, delta))
-        far, _ = cKDTree(dense).query(work, distance_upper_bound=3.0 * delta)
-        filled = float(np.mean(~np.isfinite(far))) > 0.2
+    filled = debias and _filled(poly, work, delta)
     if filled:
         flags.append("hull_filled_area")
     refine = debias and not filled and simplify and simplify > 0
     return _finish(poly, cur, spacing, n_in, len(work), flags, simplify, what,
                    refine_points=work if refine else None,
                    band=max(1.5 * simplify, 2.0 * spacing) if refine else 0.0)
+
+
+def _start_length(length, spacing: float, what: str) -> float:
+    """The first hull length to try (m): ``length``, or 4 x the point spacing (at least 2 cm)."""
+    if length is None:
+        return max(4.0 * spacing, 0.02)
+    length0 = float(length)
+    if not np.isfinite(length0) or length0 <= 0:
+        raise FitError(f"{what}: the hull length (alpha) must be a positive number of metres, "
+                       f"got {length!r}")
+    return length0
+
+
+def _filled(poly: Polygon, work: np.ndarray, delta: float) -> bool:
+    """Whether the points fill an area (a visible face) rather than sample an outline: more than
+    20 % of them deep inside the hull (which contains every point), far from its boundary."""
+    dense = shapely.get_coordinates(shapely.segmentize(poly.exterior, delta))
+    far, _ = cKDTree(dense).query(work, distance_upper_bound=3.0 * delta)
+    return float(np.mean(~np.isfinite(far))) > 0.2
+
+
+class _HullSearch:
+    """Concave hulls of one point set (M, 2) at growing lengths until one is a solid region.
+
+    Uses GEOS' concave hull by length when the installed shapely has it (one triangulation per
+    try), else :func:`_geos_hull` over the Delaunay edge range.  A triangulation that fails is
+    retried on the points without duplicates, then slightly jittered (fixed seed)."""
+
+    def __init__(self, hull_pts: np.ndarray, spacing: float, delta: float):
+        self.by_length = _by_length()
+        self.spacing = spacing
+        self.delta = delta
+        self._triangulate(hull_pts)
+
+    def _triangulate(self, hull_pts: np.ndarray) -> None:
+        self.hull_pts = hull_pts
+        if self.by_length is not None:
+            self.mp, self.emin, self.emax = shapely.multipoints(hull_pts), 0.0, np.inf
+            self.convex_area = float(self.mp.convex_hull.area)
+        else:
+            self.mp, self.emin, self.emax = _triangulable(hull_pts, self.spacing)
+
+    def hull_at(self, length: float) -> Polygon | None:
+        if self.by_length is not None:
+            return _largest_polygon(self.by_length(self.mp, length))
+        return _geos_hull(self.mp, length, self.emin, self.emax)
+
+    def solid(self, cand: Polygon | None, length: float) -> bool:
+        """Whether the hull is a solid region (not collapsed into a band through a gap)."""
+        if cand is None:
+            return False
+        delta = self.delta
+        test = cand.simplify(0.25 * delta, preserve_topology=True)   # fewer vertices: faster
+        if test.geom_type != "Polygon" or test.is_empty:
+            test = cand
+        return (_thin_fraction(test, delta) <= THIN_FRACTION
+                and _channel_fraction(test, max(0.75 * length, delta), delta) <= THIN_FRACTION)
+
+    def attempt(self, length: float) -> Polygon | None:
+        try:
+            cand = self.hull_at(length)
+        except shapely.errors.GEOSException:
+            return None
+        return cand if self.solid(cand, length) else None
+
+    def _retry(self, failures: int, what: str) -> None:
+        if failures > 2 or (failures == 2 and self.by_length is None):
+            raise FitError(f"{what}: the points cannot be triangulated") from None
+        hull_pts = self.hull_pts
+        if self.by_length is not None and failures == 1:    # as _triangulable: duplicates first
+            q = np.round(hull_pts / 1e-4).astype(np.int64)
+            _, keep = np.unique(q, axis=0, return_index=True)
+            hull_pts = hull_pts[np.sort(keep)]
+        else:
+            hull_pts = hull_pts + np.random.default_rng(0).normal(0, 5e-5, hull_pts.shape)
+        self._triangulate(hull_pts)
+
+    def grow(self, length0: float, diag: float, what: str) -> tuple[Polygon | None, float]:
+        """The first solid hull from ``length0`` on, growing by LENGTH_GROWTH, and its length;
+        (None, last length) when even the convex hull is reached without one."""
+        cur, failures = length0, 0
+        while True:
+            try:
+                cand = self.hull_at(cur)
+            except shapely.errors.GEOSException:
+                failures += 1
+                self._retry(failures, what)
+                continue
+            if self.solid(cand, cur):
+                return cand, cur
+            if cur >= self.emax:  # already the convex hull
+                return None, cur
+            if self.by_length is not None and (cur > 2.0 * diag or (
+                    cand is not None and cand.area >= self.convex_area * (1.0 - 1e-12))):
+                return None, cur  # the convex hull: no longer length changes anything
+            cur *= LENGTH_GROWTH
 
 
 #: Bisection steps that locate the shortest solid length between two growth steps, and the margin

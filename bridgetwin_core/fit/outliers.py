@@ -129,38 +129,76 @@ def find_outliers(points: np.ndarray, *, min_cell: float = MIN_CELL, levels: int
     n = len(pts)
     if n < 50 or not np.all(np.isfinite(pts)):
         return OutlierResult(np.ones(n, dtype=bool), 0, 0, 0.0)
-    lo = _col_min(pts)
-    # Everything below runs on occupied voxels, not points: the points are sorted once (level 0,
-    # min_cell voxels) and every coarser level is built from the level below's voxels.
-    scaled = pts - lo
-    scaled *= 1.0 / min_cell                         # in place: one temporary (same bits)
-    ijk = scaled.astype(np.int64)
-    del scaled
-    top0 = _col_max(ijk)                             # the largest index per axis at level 0
-    point_vox, first, counts0 = _group(_keys(ijk, top0 + 1))   # point -> level-0 voxel
-    uijk = [ijk[first]]                              # per level: occupied voxels (sorted keys)
-    counts = [counts0]
-    up = []                                          # level L voxel -> level L+1 voxel
-    for L in range(1, levels):
-        cur = uijk[-1] >> 1
-        inv, first, _ = _group(_keys(cur, (top0 >> L) + 1))
-        up.append(inv)
-        uijk.append(cur[first])
-        counts.append(np.bincount(inv, weights=counts[-1], minlength=len(first)).astype(np.int64))
-    to_top = [None] * levels                         # level L voxel -> top voxel
-    to_top[-1] = np.arange(len(counts[-1]))
-    for L in range(levels - 2, -1, -1):
-        to_top[L] = to_top[L + 1][up[L]]
-    top_ijk, top_counts = uijk[-1], counts[-1]
+    pyr = _Pyramid.of(pts, min_cell, levels)
+    tkey, dims_t = pyr.top_keys()
+    region_level = _region_levels(pyr, tkey, dims_t, lonely_share)
+    level0 = region_level[pyr.to_top[0]]             # per level-0 voxel
+    isolated0 = _isolated(pyr, region_level, level0, min_neighbours)
+    detached0 = _detached(pyr, isolated0, tkey, dims_t, min_component, max_component_points)
+    counts0 = pyr.counts[0]
+    keep = ~(isolated0 | detached0)[pyr.point_vox]
+    return OutlierResult(keep, int(counts0[isolated0].sum()), int(counts0[detached0].sum()),
+                         _median_cell(level0, counts0, n, min_cell, levels))
+
+
+@dataclass
+class _Pyramid:
+    """Occupied voxels of one point set at ``levels`` sizes (min_cell x 2**L).
+
+    Per level L: ``uijk[L]`` (V_L, 3) voxel indices (sorted keys), ``counts[L]`` (V_L,) points;
+    ``up[L]`` maps a level-L voxel to its level-(L+1) voxel, ``to_top[L]`` to its top voxel;
+    ``point_vox`` (N,) maps a point to its level-0 voxel; ``top0`` (3,) is the largest level-0
+    index per axis."""
+
+    point_vox: np.ndarray
+    uijk: list[np.ndarray]
+    counts: list[np.ndarray]
+    up: list[np.ndarray]
+    to_top: list[np.ndarray]
+    top0: np.ndarray
+
+    @classmethod
+    def of(cls, pts: np.ndarray, min_cell: float, levels: int) -> "_Pyramid":
+        # Everything runs on occupied voxels, not points: the points are sorted once (level 0,
+        # min_cell voxels) and every coarser level is built from the level below's voxels.
+        scaled = pts - _col_min(pts)
+        scaled *= 1.0 / min_cell                         # in place: one temporary (same bits)
+        ijk = scaled.astype(np.int64)
+        del scaled
+        top0 = _col_max(ijk)                             # the largest index per axis at level 0
+        point_vox, first, counts0 = _group(_keys(ijk, top0 + 1))   # point -> level-0 voxel
+        uijk = [ijk[first]]
+        counts = [counts0]
+        up = []
+        for L in range(1, levels):
+            cur = uijk[-1] >> 1
+            inv, first, _ = _group(_keys(cur, (top0 >> L) + 1))
+            up.append(inv)
+            uijk.append(cur[first])
+            counts.append(np.bincount(inv, weights=counts[-1], minlength=len(first)).astype(np.int64))
+        to_top = [None] * levels
+        to_top[-1] = np.arange(len(counts[-1]))
+        for L in range(levels - 2, -1, -1):
+            to_top[L] = to_top[L + 1][up[L]]
+        return cls(point_vox=point_vox, uijk=uijk, counts=counts, up=up, to_top=to_top, top0=top0)
+
+    def top_keys(self) -> tuple[np.ndarray, np.ndarray]:
+        """Keys of the top voxels offset by one (room for the 3x3x3 block) and their grid dims."""
+        dims_t = (self.top0 >> (len(self.counts) - 1)) + 3
+        return _keys(self.uijk[-1] + 1, dims_t), dims_t
+
+
+def _region_levels(pyr: _Pyramid, tkey: np.ndarray, dims_t: np.ndarray, lonely_share: float
+                   ) -> np.ndarray:
+    """Per top voxel, the finest level at which its region is dense (few lonely points)."""
+    levels = len(pyr.counts)
+    top_counts = pyr.counts[-1]
     n_top = len(top_counts)
-    top_top = top0 >> (levels - 1)
     # the share of lonely points (alone in their voxel) per top voxel and level
     lonely = np.empty((levels, n_top))
     for L in range(levels):
-        lonely[L] = np.bincount(to_top[L][counts[L] < 2], minlength=n_top) / top_counts
+        lonely[L] = np.bincount(pyr.to_top[L][pyr.counts[L] < 2], minlength=n_top) / top_counts
     # smooth over the top voxel's 3x3x3 block (a stray point's own top voxel can be nearly empty)
-    dims_t = top_top + 3
-    tkey = _keys(top_ijk + 1, dims_t)
     order_t = np.argsort(tkey)
     tkey_s = tkey[order_t]
     w_sum = top_counts.astype(np.float64).copy()
@@ -179,50 +217,60 @@ def find_outliers(points: np.ndarray, *, min_cell: float = MIN_CELL, levels: int
     # own, coarser level); a nearly empty one (a stray point) takes its block's
     own = top_counts >= OWN_VOXEL_POINTS
     lonely_block[:, own] = lonely[:, own]
-    # the finest level at which the region is dense (few lonely points)
     dense = lonely_block <= lonely_share
     dense[-1] = True
-    region_level = np.argmax(dense, axis=0)
-    level0 = region_level[to_top[0]]                 # per level-0 voxel
+    return np.argmax(dense, axis=0)
 
-    isolated0 = np.zeros(len(counts0), dtype=bool)
+
+def _isolated(pyr: _Pyramid, region_level: np.ndarray, level0: np.ndarray, min_neighbours: int
+              ) -> np.ndarray:
+    """Per level-0 voxel: whether its points are isolated (fewer than ``min_neighbours`` points
+    in the 3x3x3 block of voxels of its region's level)."""
+    isolated0 = np.zeros(len(pyr.counts[0]), dtype=bool)
     for L in np.unique(region_level):
-        cnt = counts[L]
-        cand = np.flatnonzero((cnt < min_neighbours) & (region_level[to_top[L]] == L))
+        cnt = pyr.counts[L]
+        cand = np.flatnonzero((cnt < min_neighbours) & (region_level[pyr.to_top[L]] == L))
         if not len(cand):
             continue
-        dims = (top0 >> L) + 3
-        ukey = _keys(uijk[L] + 1, dims)              # sorted (np.unique order), offset by one
+        dims = (pyr.top0 >> L) + 3
+        ukey = _keys(pyr.uijk[L] + 1, dims)          # sorted (np.unique order), offset by one
         total = cnt[cand] + _block_counts(ukey, cnt, ukey[cand], dims)
         bad = np.zeros(len(cnt), dtype=bool)
         bad[cand[total < min_neighbours]] = True
         mine = np.flatnonzero(level0 == L)
         sub = mine                                   # the level-0 voxels of this level only
         for j in range(L):
-            sub = up[j][sub]
+            sub = pyr.up[j][sub]
         isolated0[mine] = bad[sub]
+    return isolated0
 
-    # detached pieces among the top voxels that keep points
-    kept_cnt = np.bincount(to_top[0], weights=np.where(isolated0, 0, counts0),
+
+def _detached(pyr: _Pyramid, isolated0: np.ndarray, tkey: np.ndarray, dims_t: np.ndarray,
+              min_component: float, max_component_points: int) -> np.ndarray:
+    """Per level-0 voxel: whether it is in a small detached piece among the top voxels that
+    keep points (not the largest piece; under ``min_component`` of the kept points and under
+    ``max_component_points``)."""
+    counts0, to_top0 = pyr.counts[0], pyr.to_top[0]
+    n_top = len(pyr.counts[-1])
+    kept_cnt = np.bincount(to_top0, weights=np.where(isolated0, 0, counts0),
                            minlength=n_top).astype(np.int64)
     occupied = np.flatnonzero(kept_cnt > 0)
     detached0 = np.zeros(len(counts0), dtype=bool)
-    if len(occupied) > 1:
-        okey = tkey[occupied]
-        o = np.argsort(okey)
-        comp = np.empty(len(occupied), dtype=np.int64)
-        comp[o] = occupied_components(okey[o], dims_t)
-        sizes = np.bincount(comp, weights=kept_cnt[occupied])
-        n_kept = float(sizes.sum())
-        small = (sizes < min_component * n_kept) & (sizes < max_component_points)
-        small[np.argmax(sizes)] = False
-        if np.any(small):
-            bad_vox = np.zeros(n_top, dtype=bool)
-            bad_vox[occupied[small[comp]]] = True
-            detached0 = bad_vox[to_top[0]] & ~isolated0
-    keep = ~(isolated0 | detached0)[point_vox]
-    return OutlierResult(keep, int(counts0[isolated0].sum()), int(counts0[detached0].sum()),
-                         _median_cell(level0, counts0, n, min_cell, levels))
+    if len(occupied) <= 1:
+        return detached0
+    okey = tkey[occupied]
+    o = np.argsort(okey)
+    comp = np.empty(len(occupied), dtype=np.int64)
+    comp[o] = occupied_components(okey[o], dims_t)
+    sizes = np.bincount(comp, weights=kept_cnt[occupied])
+    n_kept = float(sizes.sum())
+    small = (sizes < min_component * n_kept) & (sizes < max_component_points)
+    small[np.argmax(sizes)] = False
+    if np.any(small):
+        bad_vox = np.zeros(n_top, dtype=bool)
+        bad_vox[occupied[small[comp]]] = True
+        detached0 = bad_vox[to_top0] & ~isolated0
+    return detached0
 
 
 def _median_cell(level0: np.ndarray, counts0: np.ndarray, n: int, min_cell: float,
