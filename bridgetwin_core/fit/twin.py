@@ -333,8 +333,16 @@ def extend_girder_ends(elements: list[Element], members: list[int], caps: list[E
                and _girder_type(elements[k]) not in ("", "unmatched")]
     if len(matched) < 2:
         return
-    caps = _cap_lines(caps)
     sol = [elements[k].solids[0] for k in matched]
+    ext = _end_gaps(sol, _cap_lines(caps))
+    for i, k in enumerate(matched):
+        if ext[i].any():
+            _extend(elements[k], sol[i], ext[i])
+
+
+def _end_gaps(sol: list[Extrusion], caps: list[tuple[np.ndarray, np.ndarray, float]]) -> np.ndarray:
+    """Per girder extrusion of one span: the lengths (m) by which its start and its end are to be
+    extended to the span's end lines (0 where they are not), (G, 2)."""
     t3 = np.array([s.z_axis for s in sol])
     t2 = t3[:, :2] / np.linalg.norm(t3[:, :2], axis=1, keepdims=True)
     ref = t2[0]
@@ -343,12 +351,12 @@ def extend_girder_ends(elements: list[Element], members: list[int], caps: list[E
     axis /= np.linalg.norm(axis)
     starts = np.array([s.origin[:2] for s in sol])
     stops = np.array([(s.origin + s.z_axis * s.depth)[:2] for s in sol])
-    ext = np.zeros((len(matched), 2))                 # per girder: (start, end) of its extrusion
+    ext = np.zeros((len(sol), 2))                     # per girder: (start, end) of its extrusion
     for side in (-1.0, 1.0):                          # the low and the high end along ``axis``
         # which extrusion end of each girder is on this side
         at_start = (sign * side) < 0
         ends = np.where(at_start[:, None], starts, stops)
-        for i in range(len(matched)):
+        for i in range(len(sol)):
             others = np.delete(ends, i, axis=0)
             u, cap_c = _end_line(ends, others, axis, caps)
             n = np.array([u[1], -u[0]])
@@ -365,18 +373,20 @@ def extend_girder_ends(elements: list[Element], members: list[int], caps: list[E
             gap = (reach - float(ends[i] @ n)) / cos
             if END_EXTENSION_MIN < gap < END_EXTENSION_MAX:
                 ext[i, 0 if at_start[i] else 1] = gap
-    for i, k in enumerate(matched):
-        if not ext[i].any():
-            continue
-        el, s = elements[k], sol[i]
-        el.solids[0] = Extrusion(profile=s.profile, origin=s.origin - s.z_axis * ext[i, 0],
-                                 x_axis=s.x_axis, z_axis=s.z_axis, depth=s.depth + ext[i].sum(),
-                                 direction=s.direction)
-        props = el.psets.setdefault("Pset_GirderProperties", {})
-        props["Length"] = float(el.solids[0].depth)
-        props["EndExtension"] = f"start {ext[i, 0]:.2f} m, end {ext[i, 1]:.2f} m"
-        if "girder_end_extended" not in el.flags:
-            el.flags.append("girder_end_extended")
+    return ext
+
+
+def _extend(el: Element, s: Extrusion, ext: np.ndarray) -> None:
+    """Replace girder ``el``'s extrusion ``s`` by one ``ext`` (start, end) m longer, keeping its
+    axis, and record it."""
+    el.solids[0] = Extrusion(profile=s.profile, origin=s.origin - s.z_axis * ext[0],
+                             x_axis=s.x_axis, z_axis=s.z_axis, depth=s.depth + ext.sum(),
+                             direction=s.direction)
+    props = el.psets.setdefault("Pset_GirderProperties", {})
+    props["Length"] = float(el.solids[0].depth)
+    props["EndExtension"] = f"start {ext[0]:.2f} m, end {ext[1]:.2f} m"
+    if "girder_end_extended" not in el.flags:
+        el.flags.append("girder_end_extended")
 
 
 class _Runner:
