@@ -23,7 +23,7 @@ _LAZY = {
     "model_meshes": "mesh", "element_mesh": "mesh", "extrusion_mesh": "mesh",
     "write_obj": "mesh", "write_glb": "mesh",
     "evaluate": "evaluation", "run_evaluation": "evaluation",
-    "point_to_mesh_distance": "evaluation", "sample_surface": "evaluation",
+    "point_to_mesh_distance": "geometry", "sample_surface": "geometry",
     "list_presets": "synth", "generate": "synth",
     "load_catalogue": "catalogue",
 }

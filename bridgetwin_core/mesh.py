@@ -1,4 +1,6 @@
-"""Triangle meshes of a fitted :class:`~bridgetwin_core.model.BridgeModel` (no IFC, no Blender).
+"""Triangle meshes of a fitted :class:`~bridgetwin_core.model.BridgeModel`, and their OBJ / glTF
+writers (no IFC, no Blender).  The array geometry (caps, prisms, lofts, volumes) is
+:mod:`bridgetwin_core.geometry.mesh`; this module turns the model's solids into it.
 
 Every :class:`~bridgetwin_core.model.Extrusion` becomes a closed, outward-oriented triangle mesh of
 exactly the solid the IFC writer encodes (an IfcExtrudedAreaSolid): the profile ring at the placement
@@ -19,15 +21,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import shapely
 
 from .errors import InputError
 from .files import atomic_target
+from .geometry.mesh import concat_meshes, prism_mesh, triangulate_ring
+from .geometry.mesh import loft_mesh as geometry_loft_mesh
+from .geometry.polygon import polygon_area
 from .model import BridgeModel, Element, Extrusion, Loft, Profile
 
 __all__ = [
     "ElementMesh", "extrusion_mesh", "element_mesh", "model_meshes", "profile_ring",
-    "mesh_volume", "write_obj", "write_glb", "concat_meshes", "loft_mesh",
+    "write_obj", "write_glb", "loft_mesh",
 ]
 
 
@@ -68,43 +72,12 @@ def profile_ring(profile: Profile, *, circle_segments: int = 64) -> np.ndarray:
     pts = pts[keep]
     if len(pts) < 3:
         raise InputError(f"polygon profile {profile.name!r} has fewer than 3 distinct vertices")
-    x, y = pts[:, 0], pts[:, 1]
-    area2 = np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))
-    if area2 < 0:
+    area = polygon_area(pts)
+    if area < 0:
         pts = pts[::-1].copy()
-    elif area2 == 0:
+    elif area == 0:
         raise InputError(f"polygon profile {profile.name!r} has zero area")
     return pts
-
-
-def _triangulate_ring(ring: np.ndarray) -> np.ndarray:
-    """(T, 3) indices into ``ring`` of counter-clockwise triangles covering the polygon."""
-    m = len(ring)
-    if m == 3:
-        return np.array([[0, 1, 2]], dtype=np.int64)
-    poly = shapely.Polygon(ring)
-    if not poly.is_valid:
-        raise InputError(f"polygon profile is not a simple polygon ({shapely.is_valid_reason(poly)})",
-                         hint="the outline crosses itself; simplify or refit it")
-    tri = shapely.get_parts(shapely.constrained_delaunay_triangles(poly))
-    coords = shapely.get_coordinates(tri).reshape(len(tri), 4, 2)[:, :3, :]     # (T, 3, 2)
-    # map triangle corners back to ring indices (the triangulation adds no Steiner points)
-    order = np.lexsort((ring[:, 1], ring[:, 0]))
-    sorted_ring = ring[order]
-    flat = coords.reshape(-1, 2)
-    key_r = sorted_ring[:, 0] + 0j + 1j * sorted_ring[:, 1]
-    key_f = flat[:, 0] + 1j * flat[:, 1]
-    # searchsorted on lexicographic (x, y): numpy sorts complex numbers lexicographically
-    pos = np.searchsorted(key_r, key_f)
-    pos = np.clip(pos, 0, m - 1)
-    if not np.array_equal(sorted_ring[pos], flat):
-        raise InputError("polygon profile could not be triangulated (duplicate or degenerate vertices)",
-                         hint="simplify the outline")
-    idx = order[pos].reshape(-1, 3).astype(np.int64)
-    a, b, c = ring[idx[:, 0]], ring[idx[:, 1]], ring[idx[:, 2]]
-    cross = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
-    idx[cross < 0] = idx[cross < 0][:, [0, 2, 1]]
-    return idx[cross != 0]
 
 
 def extrusion_mesh(ext: Extrusion, *, circle_segments: int = 64) -> tuple[np.ndarray, np.ndarray]:
@@ -114,14 +87,8 @@ def extrusion_mesh(ext: Extrusion, *, circle_segments: int = 64) -> tuple[np.nda
     by ``ext.sweep``; the caps are a constrained Delaunay triangulation of the profile.
     """
     ring = profile_ring(ext.profile, circle_segments=circle_segments)
-    m = len(ring)
-    base = ext.to_world(np.column_stack([ring, np.zeros(m)]))
-    verts = np.concatenate([base, base + ext.sweep])
-    cap = _triangulate_ring(ring)
-    i = np.arange(m, dtype=np.int64)
-    j = (i + 1) % m
-    sides = np.concatenate([np.column_stack([i, j, j + m]), np.column_stack([i, j + m, i + m])])
-    faces = np.concatenate([cap[:, ::-1], cap + m, sides])
+    base = ext.to_world(np.column_stack([ring, np.zeros(len(ring))]))
+    verts, faces = prism_mesh(base, ext.sweep, triangulate_ring(ring))
     if ext.direction[2] < 0:          # swept "downwards" in its own frame: everything turns inside out
         faces = faces[:, ::-1]
     return verts, np.ascontiguousarray(faces)
@@ -130,44 +97,11 @@ def extrusion_mesh(ext: Extrusion, *, circle_segments: int = 64) -> tuple[np.nda
 def loft_mesh(loft: Loft) -> tuple[np.ndarray, np.ndarray]:
     """A closed, outward-oriented triangle mesh ``(V, F)`` of ``loft``: quads between corresponding
     points of consecutive sections (split into two triangles) and the two end sections as caps."""
-    k, m, _ = loft.rings.shape
-    verts = loft.rings.reshape(-1, 3)
-    i = np.arange(m, dtype=np.int64)
-    j = (i + 1) % m
-    quads = np.concatenate([np.column_stack([i, j, j + m]), np.column_stack([i, j + m, i + m])])
-    sides = (quads[None, :, :] + (np.arange(k - 1, dtype=np.int64) * m)[:, None, None]).reshape(-1, 3)
-    first, last = _triangulate_ring(loft.sections[0]), _triangulate_ring(loft.sections[-1])
-    faces = np.concatenate([first[:, ::-1], last + (k - 1) * m, sides])
-    if mesh_volume(verts, faces) < 0:        # sections stacked against their own normal
-        faces = faces[:, ::-1]
-    return verts, np.ascontiguousarray(faces)
-
-
-def mesh_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
-    """Signed volume of a closed triangle mesh (positive when the faces point outwards)."""
-    v = np.asarray(vertices, dtype=np.float64)
-    f = np.asarray(faces)
-    if len(f) == 0:
-        return 0.0
-    c = v.mean(axis=0)                 # shift for precision
-    a, b, d = v[f[:, 0]] - c, v[f[:, 1]] - c, v[f[:, 2]] - c
-    return float(np.einsum("ij,ij->i", a, np.cross(b, d)).sum() / 6.0)
+    return geometry_loft_mesh(loft.rings, loft.sections[0], loft.sections[-1])
 
 
 # --------------------------------------------------------------------------------------------------
 # elements and models
-
-def concat_meshes(parts: list[tuple[np.ndarray, np.ndarray]]
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(vertices, faces, index of the part of each face) of the (V, F) ``parts`` as one mesh."""
-    if not parts:
-        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), np.zeros(0, dtype=np.int64)
-    offsets = np.cumsum([0] + [len(v) for v, _ in parts[:-1]])
-    verts = np.concatenate([v for v, _ in parts])
-    faces = np.concatenate([f + o for (_, f), o in zip(parts, offsets)])
-    solid = np.repeat(np.arange(len(parts), dtype=np.int64), [len(f) for _, f in parts])
-    return verts, faces, solid
-
 
 def _element_parts(element: Element, circle_segments: int) -> list[tuple[np.ndarray, np.ndarray]]:
     if element.body is not None:             # the one gap-free solid of a sliced element

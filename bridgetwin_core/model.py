@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from .geometry.polygon import polygon_area
+
 #: Element kinds and the IFC entity / predefined type each becomes.
 ELEMENT_KINDS = {
     "slab": ("IfcSlab", "USERDEFINED", "DECK"),
@@ -57,8 +59,7 @@ class Profile:
     def area(self) -> float:
         if self.kind == "circle":
             return float(np.pi * self.radius ** 2)
-        x, y = self.points[:, 0], self.points[:, 1]
-        return float(0.5 * (np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+        return polygon_area(self.points)
 
 
 @dataclass

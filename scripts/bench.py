@@ -31,9 +31,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 
 from bridgetwin_core import synth  # noqa: E402
-from bridgetwin_core.evaluation.distances import point_to_mesh_distance  # noqa: E402
-from bridgetwin_core.evaluation.sampling import sample_surface  # noqa: E402
-from bridgetwin_core.mesh import concat_meshes  # noqa: E402
+from bridgetwin_core.geometry import concat_meshes, point_to_mesh_distance, sample_surface  # noqa: E402
 from bridgetwin_core.fit import twin  # noqa: E402
 from bridgetwin_core.formats.ply import read_ply_mesh  # noqa: E402
 from bridgetwin_core.ifc import write_ifc  # noqa: E402
@@ -49,7 +47,7 @@ def joint_share(ifc_path) -> float:
     lying on another element of the same component (a slice's cut face on its neighbour's),
     measured on the file as ifcopenshell triangulates it."""
     from bridgetwin_core.evaluation.ifc_geometry import triangulate_ifc
-    from bridgetwin_core.evaluation.sampling import triangle_areas
+    from bridgetwin_core.geometry import triangle_areas
     geom = triangulate_ifc(ifc_path)
     total = joint = 0.0
     for e in geom.elements:

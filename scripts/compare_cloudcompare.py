@@ -153,9 +153,8 @@ def preset_pair(preset: str, folder: Path, seed: int = 0):
     points, area-weighted, exactly as ``bridgetwin evaluate`` does (local coordinates)."""
     from bridgetwin_core.evaluation.ifc_geometry import triangulate_ifc
     from bridgetwin_core.evaluation.pipeline import model_in_frame
-    from bridgetwin_core.evaluation.sampling import sample_surface
+    from bridgetwin_core.geometry import concat_meshes, sample_surface
     from bridgetwin_core.loading import load_clusters
-    from bridgetwin_core.mesh import concat_meshes
     clusters, ifc = preset_files(preset, folder, seed)
     real = load_clusters(clusters)
     V, F, _ = concat_meshes(model_in_frame(triangulate_ifc(ifc), real.origin))

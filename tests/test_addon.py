@@ -255,7 +255,8 @@ def test_twin_builds_element_objects_and_nothing_fits_twice(fresh, mini, mini_mo
         if el.psets:
             assert set(obj["ifc_psets"].keys()) == set(el.psets)
     # meshes are the core's meshes (same volume up to float32)
-    from bridgetwin_core.mesh import element_mesh, mesh_volume
+    from bridgetwin_core.geometry import mesh_volume
+    from bridgetwin_core.mesh import element_mesh
     meshes_mod = _addon_module("meshes")
     first = model.elements[0]
     objs = sorted((o for o in elements if o["bt_element"] == first.name), key=lambda o: o["bt_slice"])

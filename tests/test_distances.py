@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from bridgetwin_core.evaluation import (MeshDistance, nn_distance, point_to_mesh_distance,
-                                        quadric_distance, sample_surface, triangle_areas)
-from bridgetwin_core.evaluation.distances import _closest_on_triangles
+from bridgetwin_core.evaluation import nn_distance, quadric_distance
+from bridgetwin_core.geometry import MeshDistance, point_to_mesh_distance, sample_surface, triangle_areas
+from bridgetwin_core.geometry.distance import _closest_on_triangles
 from bridgetwin_core.evaluation.quadric import _smallest_eigenvector, _solve_spd6
 
 
@@ -312,7 +312,7 @@ def test_point_to_mesh_exact_on_slivers_and_degenerate_triangles(seed):
 
 
 def test_point_to_mesh_far_point_fallbacks_are_exact(monkeypatch):
-    import bridgetwin_core.evaluation.distances as D
+    import bridgetwin_core.geometry.distance as D
     rng = np.random.default_rng(13)
     V, F = sliver_mesh(rng, 120)
     p = np.concatenate([rng.uniform(-300, 300, (200, 3)), rng.uniform(0, 5, (100, 3))])
@@ -344,7 +344,7 @@ def test_point_to_mesh_large_cloud_on_a_long_box_is_fast_and_exact():
 
 
 def test_small_problems_take_the_every_pair_path_and_agree_with_the_grid():
-    from bridgetwin_core.evaluation import distances as D
+    from bridgetwin_core.geometry import distance as D
     rng = np.random.default_rng(7)
     V = rng.normal(size=(40, 3))
     F = rng.integers(0, 40, (60, 3))

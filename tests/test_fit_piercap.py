@@ -5,8 +5,7 @@ import pytest
 import shapely
 from shapely.geometry import Polygon
 
-from bridgetwin_core.evaluation import point_to_mesh_distance
-from bridgetwin_core.evaluation.sampling import sample_surface
+from bridgetwin_core.geometry import point_to_mesh_distance, sample_surface
 from bridgetwin_core.mesh import extrusion_mesh
 from bridgetwin_core.model import Extrusion, Profile
 
@@ -203,7 +202,7 @@ def test_rectangular_elevation_keeps_the_plan_extrusion():
 def test_prism_score_matches_the_mesh_distance():
     """The exact prism score (no mesh) equals the mean mesh distance of the same plan solid."""
     import shapely
-    from bridgetwin_core.evaluation.distances import point_to_mesh_distance
+    from bridgetwin_core.geometry import point_to_mesh_distance
     from bridgetwin_core.fit.piercap import _prism_score
     from bridgetwin_core.mesh import extrusion_mesh
     from bridgetwin_core.model import Extrusion, Profile

@@ -28,7 +28,8 @@ from bridgetwin_core.fit.alignment import (CLEARANCE, TOLERANCE, corresponding_r
 from bridgetwin_core.ifc import write_ifc
 from bridgetwin_core.ifc.writer import pset_name
 from bridgetwin_core.loading import load_clusters
-from bridgetwin_core.mesh import loft_mesh, mesh_volume
+from bridgetwin_core.geometry import mesh_volume
+from bridgetwin_core.mesh import loft_mesh
 from bridgetwin_core.model import Alignment, HorizontalSegment, VerticalSegment
 
 ROOT = Path(__file__).resolve().parent.parent

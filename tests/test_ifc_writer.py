@@ -17,7 +17,8 @@ import ifcopenshell.validate
 from bridgetwin_core.catalogue import get_section
 from bridgetwin_core.errors import Cancelled, InputError
 from bridgetwin_core.ifc import SCHEMAS, read_ifc_summary, write_ifc
-from bridgetwin_core.mesh import extrusion_mesh, mesh_volume
+from bridgetwin_core.geometry import mesh_volume
+from bridgetwin_core.mesh import extrusion_mesh
 from bridgetwin_core.model import BridgeModel, Element, Extrusion, Profile
 
 ORIGIN = [512345.0, 4312678.0, 120.0]

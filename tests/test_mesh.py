@@ -13,7 +13,8 @@ from hypothesis import strategies as st
 
 from bridgetwin_core.catalogue import get_section
 from bridgetwin_core.errors import InputError
-from bridgetwin_core.mesh import (ElementMesh, element_mesh, extrusion_mesh, mesh_volume, model_meshes,
+from bridgetwin_core.geometry import mesh_volume
+from bridgetwin_core.mesh import (ElementMesh, element_mesh, extrusion_mesh, model_meshes,
                                   write_glb, write_obj)
 from bridgetwin_core.model import BridgeModel, Element, Extrusion, Profile
 

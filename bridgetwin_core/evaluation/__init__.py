@@ -4,15 +4,15 @@
 triangulation, the colour ramp) are public because the benchmark and the Blender add-on reuse them.
 """
 
-from .distances import MeshDistance, nn_distance, point_to_mesh_distance
+from ..geometry.distance import MeshDistance, point_to_mesh_distance
+from ..geometry.sampling import sample_surface, triangle_areas
 from .ifc_geometry import ElementMesh, IfcGeometry, MapConversion, element_label, triangulate_ifc
 from .metrics import c2c_pair, distance_stats, pct_within
-from .neighbours import PointIndex
+from .neighbours import PointIndex, nn_distance
 from .pipeline import evaluate, run_evaluation
 from .quadric import quadric_distance
 from .report import (colour_ramp, format_summary, write_colored_ply, write_histogram_png,
                      write_json, write_report_md)
-from .sampling import sample_surface, triangle_areas
 
 __all__ = [
     "MeshDistance", "PointIndex", "nn_distance", "point_to_mesh_distance", "quadric_distance",

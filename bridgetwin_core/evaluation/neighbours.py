@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from pykdtree.kdtree import KDTree
 
+from ..geometry.points import as_points
 from . import compiled
 
 #: Points per leaf of the kd-trees (32 was the fastest of 16/32/64 for 1 M points, k = 1 and 12).
@@ -60,13 +61,6 @@ class SphereGrid:
     cell: float
 
 
-def _as_points(a, what: str) -> np.ndarray:
-    a = np.ascontiguousarray(a, dtype=np.float64)
-    if a.ndim != 2 or a.shape[1] != 3:
-        raise ValueError(f"{what} must be an (N, 3) array, got shape {a.shape}")
-    return a
-
-
 def spatial_order(points: np.ndarray, cells: int = 64) -> np.ndarray:
     """A permutation that visits ``points`` voxel by voxel (``cells`` voxels along the longest
     side), in index order within a voxel: queries in this order touch tree nodes that are
@@ -86,7 +80,7 @@ class PointIndex:
     """
 
     def __init__(self, points, *, leaf_size: int = LEAF_SIZE):
-        self.points = _as_points(points, "points")
+        self.points = as_points(points, "points")
         if len(self.points) == 0:
             raise ValueError("a point index needs at least one point")
         self.order = spatial_order(self.points)
@@ -137,7 +131,7 @@ class PointIndex:
         Distances are float64 and exact; beyond ``max_distance`` (exclusive) the distance is inf
         and the index -1.  ``sorted_indices`` returns indices into :attr:`sorted` instead of
         into the points given."""
-        query = _as_points(query, "query")
+        query = as_points(query, "query")
         n = len(query)
         d = np.empty(n)
         i = np.empty(n, dtype=np.int64)
@@ -196,3 +190,17 @@ class PointIndex:
             dist[far] = np.inf
             nbr[far] = len(self.points)
         return dist, nbr
+
+
+def nn_distance(query, ref, *, index: PointIndex | None = None, return_index: bool = False):
+    """Distance from every ``query`` point to its nearest ``ref`` point (plain C2C), exact.
+
+    It overestimates the distance to the surface by up to about half the sampling spacing.
+    ``index`` may be a prebuilt :class:`PointIndex` of ``ref`` (``ref`` is then not read).  With
+    ``return_index`` also returns the index of the nearest reference point.
+    """
+    query = as_points(query, "query")
+    if index is None:
+        index = PointIndex(ref)
+    d, i = index.nearest(query)
+    return (d, i) if return_index else d

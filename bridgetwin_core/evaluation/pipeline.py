@@ -28,13 +28,13 @@ import numpy as np
 from ..clusters import ClusterSet
 from ..errors import InputError
 from ..progress import report
-from ..mesh import concat_meshes
-from .distances import MeshDistance, nn_distance
-from .neighbours import PointIndex
+from ..geometry.distance import MeshDistance
+from ..geometry.mesh import concat_meshes
+from ..geometry.sampling import sample_surface, triangle_areas
+from .neighbours import PointIndex, nn_distance
 from .quadric import quadric_distance
 from .ifc_geometry import IfcGeometry, triangulate_ifc
 from .metrics import c2c_pair, distance_stats
-from .sampling import sample_surface, triangle_areas
 
 
 def model_in_frame(geom: IfcGeometry, origin) -> list[tuple[np.ndarray, np.ndarray]]:

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..geometry.points import as_points
 from ..progress import report
 from . import compiled
-from .neighbours import PointIndex, _as_points
+from .neighbours import PointIndex
 
 #: Fewest neighbours CloudCompare fits a quadric to (CC_LOCAL_MODEL_MIN_SIZE[QUADRIC]).
 QUADRIC_MIN_POINTS = 6
@@ -268,7 +269,7 @@ def quadric_distance(query, ref, *, radius: float | None = 0.3, k: int | None = 
     (OpenMP); ``workers`` sets the threads of the compiled fits (-1: all).  ``return_nn`` also
     returns the plain nearest-neighbour distances.
     """
-    query = _as_points(query, "query")
+    query = as_points(query, "query")
     if k is None and (radius is None or radius <= 0):
         raise ValueError("give a neighbour count k or a positive radius")
     if index is None:

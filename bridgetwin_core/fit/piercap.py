@@ -27,7 +27,7 @@ import shapely
 
 from ..clusters import Cluster
 from ..errors import FitError
-from ..evaluation.distances import point_to_mesh_distance
+from ..geometry.distance import point_to_mesh_distance
 from ..mesh import extrusion_mesh
 from ..model import Element, Extrusion, Profile
 from .hull import Hull, fit_hull

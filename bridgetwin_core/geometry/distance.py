@@ -1,16 +1,12 @@
-"""Point distances: nearest neighbour, CloudCompare's local quadric model, exact point-to-mesh.
+"""Exact Euclidean distance from points to a triangle mesh (:class:`MeshDistance`,
+:func:`point_to_mesh_distance`): the physically meaningful figure when the surface is known as
+triangles (a fitted model or a ground-truth mesh).  The fitters use it (a pier cap's candidates are
+scored by it) as well as the evaluation, so it lives here, below both.
 
-Three ways to measure how far a point is from a surface that is known only through samples or
-through triangles:
+The distances to point clouds (nearest neighbour, CloudCompare's local quadric) are the
+evaluation's: :mod:`bridgetwin_core.evaluation.neighbours` and :mod:`~bridgetwin_core.evaluation.quadric`.
 
-* :func:`nn_distance` -- distance to the nearest point of a reference cloud (CloudCompare's plain
-  C2C).  It overestimates the distance to the surface by up to about half the sampling spacing.
-* :func:`~bridgetwin_core.evaluation.quadric.quadric_distance` -- CloudCompare's C2C with a local
-  model (``-MODEL HF``), the figure the paper reports (Lu & Brilakis, Eq. 10-11); its own module.
-* :func:`point_to_mesh_distance` -- the exact Euclidean distance to a triangle mesh, the physically
-  meaningful figure when the surface is known as triangles (a model or a ground-truth mesh).
-
-All take and return float64 metres; all are vectorised (no per-point Python loops).
+Takes and returns float64 metres; vectorised (no per-point Python loops).
 """
 
 from __future__ import annotations
@@ -22,7 +18,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..progress import report
-from .neighbours import PointIndex, _as_points
+from .points import as_points
 from .sampling import triangle_areas
 
 #: Points per batch in the vectorised steps (bounds the temporary memory to a few hundred MB).
@@ -43,19 +39,6 @@ def _ckdtree(points: np.ndarray) -> cKDTree:
     """A cKDTree built the fast way (unbalanced, not compacted: ~3x faster to build, same queries)."""
     return cKDTree(np.asarray(points, dtype=np.float64).reshape(-1, 3),
                    balanced_tree=False, compact_nodes=False)
-
-
-def nn_distance(query, ref, *, index: PointIndex | None = None, return_index: bool = False):
-    """Distance from every ``query`` point to its nearest ``ref`` point (plain C2C), exact.
-
-    ``index`` may be a prebuilt :class:`PointIndex` of ``ref`` (``ref`` is then not read).  With
-    ``return_index`` also returns the index of the nearest reference point.
-    """
-    query = _as_points(query, "query")
-    if index is None:
-        index = PointIndex(ref)
-    d, i = index.nearest(query)
-    return (d, i) if return_index else d
 
 
 # ----------------------------------------------------------------------------------------------
@@ -492,7 +475,7 @@ class MeshDistance:
     """
 
     def __init__(self, V, F, *, target_pieces: int = 20000, cell_size: float | None = None):
-        V = _as_points(V, "vertices")
+        V = as_points(V, "vertices")
         F = np.asarray(F, dtype=np.int64).reshape(-1, 3)
         if len(F) == 0:
             raise ValueError("the mesh has no triangles")
@@ -615,7 +598,7 @@ class MeshDistance:
         """Exact distances (N,) from ``points`` to the surface (see :func:`point_to_mesh_distance`).
 
         ``k`` is the candidate count of the far-point fallback only."""
-        pts = _as_points(points, "points")
+        pts = as_points(points, "points")
         cap = np.inf if max_distance is None else float(max_distance)
         best2, piece, level = self._search(pts, cap, k, workers, progress, stage)
         out = np.minimum(np.sqrt(best2), cap)
@@ -623,7 +606,7 @@ class MeshDistance:
 
     def closest(self, points, *, progress=None, stage: str = "point-to-mesh distances"):
         """(distances (N,), index of the closest triangle in F (N,), closest points (N, 3))."""
-        pts = _as_points(points, "points")
+        pts = as_points(points, "points")
         d, tri = self.distance(pts, return_triangle=True, progress=progress, stage=stage)
         q = np.empty_like(pts)
         for s in range(0, len(pts), CHUNK):
