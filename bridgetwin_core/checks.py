@@ -16,6 +16,7 @@ import numpy as np
 from .clusters import Cluster
 from .errors import FitError, InputError
 from .formats import POINT_EXTENSIONS
+from .geometry.axes import principal_axes
 
 #: Length units accepted for ``units`` and their size in metres (usft: the US survey foot).
 UNITS = {"mm": 0.001, "cm": 0.01, "m": 1.0, "ft": 0.3048, "usft": 1200.0 / 3937.0}
@@ -189,8 +190,7 @@ def _principal_extents(points: np.ndarray) -> np.ndarray:
     step = max(1, len(points) // 200_000)
     p = points[::step]
     c = p - p.mean(axis=0)
-    _, _, vt = np.linalg.svd(c, full_matrices=False)
-    proj = c @ vt.T
+    proj = c @ principal_axes(c).axes.T
     return proj.max(axis=0) - proj.min(axis=0)
 
 

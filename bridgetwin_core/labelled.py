@@ -23,6 +23,7 @@ import numpy as np
 from .checks import CONVENTION, validate_cluster
 from .clusters import LABEL_ALIASES, LABELS, NOT_FITTED, Cluster, SkippedCluster, canonical_label
 from .errors import FitError, InputError
+from .geometry.axes import principal_axis
 from .progress import report
 from .voxels import occupied_components
 
@@ -203,10 +204,7 @@ def principal_horizontal_direction(points: np.ndarray) -> np.ndarray:
     xy = pts[::step, :2] - pts[::step, :2].mean(axis=0)
     if len(xy) < 2:
         return np.array([1.0, 0.0, 0.0])
-    w, v = np.linalg.eigh(xy.T @ xy)
-    d = v[:, int(np.argmax(w))]
-    if d[0] < -1e-12 or (abs(d[0]) <= 1e-12 and d[1] < 0):
-        d = -d
+    d = principal_axis(xy)
     return np.array([d[0], d[1], 0.0])
 
 

@@ -8,9 +8,10 @@ import shapely
 from shapely.geometry import LineString, Point, Polygon, box
 
 from bridgetwin_core.errors import FitError
+from bridgetwin_core.geometry import polygon_area
 from bridgetwin_core.fit.shape_features import (
     FOUR_PI, bretschneider_area, classify_section, fit_circle, largest_quadrilateral,
-    oriented_bounding_rectangle, ring_area, section_polygon, shape_features,
+    oriented_bounding_rectangle, section_polygon, shape_features,
 )
 
 
@@ -114,19 +115,19 @@ def test_bretschneider_equals_shoelace():
         quad = np.column_stack([rad * np.cos(ang), rad * np.sin(ang)])
         if not Polygon(quad).convex_hull.equals(Polygon(quad)):
             continue                                    # Bretschneider as used here: convex quads
-        assert bretschneider_area(quad) == pytest.approx(abs(ring_area(quad)), rel=1e-9, abs=1e-12)
+        assert bretschneider_area(quad) == pytest.approx(abs(polygon_area(quad)), rel=1e-9, abs=1e-12)
 
 
 def test_largest_quadrilateral_is_the_largest():
     rng = np.random.default_rng(2)
     pts = rng.normal(size=(300, 2)) * [2.0, 1.0]
     quad, area = largest_quadrilateral(pts)
-    assert area == pytest.approx(abs(ring_area(quad)), rel=1e-9)
+    assert area == pytest.approx(abs(polygon_area(quad)), rel=1e-9)
     # brute force over the convex hull vertices
     from itertools import combinations
     from scipy.spatial import ConvexHull
     hv = pts[ConvexHull(pts).vertices]
-    best = max(abs(ring_area(hv[list(c)])) for c in combinations(range(len(hv)), 4))
+    best = max(abs(polygon_area(hv[list(c)])) for c in combinations(range(len(hv)), 4))
     assert area >= best - 1e-9
     assert Polygon(hv).buffer(1e-9).contains(Polygon(quad))
 
@@ -135,7 +136,7 @@ def test_oriented_bounding_rectangle_of_a_rotated_rectangle():
     poly = shapely.affinity.rotate(box(0, 0, 3, 1), 33)
     corners, area = oriented_bounding_rectangle(np.asarray(poly.exterior.coords))
     assert area == pytest.approx(3.0, rel=1e-9)
-    assert ring_area(corners) == pytest.approx(3.0, rel=1e-9)
+    assert polygon_area(corners) == pytest.approx(3.0, rel=1e-9)
 
 
 def test_circle_fit_on_a_short_noisy_arc():

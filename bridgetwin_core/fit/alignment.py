@@ -28,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
+from ..geometry.polygon import polygon_area
 from ..mesh import profile_ring
 from ..model import (Alignment, BridgeModel, Element, Extrusion, HorizontalSegment, Loft, Profile,
                      VerticalSegment)
@@ -415,19 +416,14 @@ def _untwist(sec: np.ndarray, max_share: float = 0.15) -> np.ndarray:
         # the point at the crossing, or else a neighbour, unless that cuts a real feature (changes
         # an outline's area by more than UNTWIST_CUT)
         m = sec.shape[1]
-        areas = np.abs(_areas(sec))
+        areas = np.abs(polygon_area(sec))
         for i in (hit[1] + np.array([0, -1, 1, -2, 2])) % m:
-            if np.max(np.abs(np.abs(_areas(np.delete(sec, i, axis=1))) - areas) / areas) <= UNTWIST_CUT:
+            if np.max(np.abs(np.abs(polygon_area(np.delete(sec, i, axis=1))) - areas) / areas) <= UNTWIST_CUT:
                 sec = np.delete(sec, i, axis=1)
                 break
         else:
             skip.add(hit[0])
     return sec
-
-
-def _areas(sec: np.ndarray) -> np.ndarray:
-    x, y = sec[..., 0], sec[..., 1]
-    return 0.5 * (np.sum(x * np.roll(y, -1, axis=1), axis=1) - np.sum(y * np.roll(x, -1, axis=1), axis=1))
 
 
 def _bend(sec: np.ndarray) -> np.ndarray:

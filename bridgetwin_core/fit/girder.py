@@ -45,6 +45,7 @@ import numpy as np
 from ..catalogue import GirderSection, load_catalogue
 from ..clusters import Cluster
 from ..errors import FitError
+from ..geometry.axes import principal_axis
 from ..model import Element, Extrusion, Profile
 from .shape_features import ring_area, section_polygon
 from .stable import stable_sample
@@ -351,13 +352,9 @@ def girder_frame(points: np.ndarray) -> dict:
     (horizontal across), ``v`` (up, perpendicular to ``t``), and the slope (rise / run)."""
     c = points.mean(axis=0)
     xy = points[:, :2] - c[:2]
-    cov = xy.T @ xy / len(xy)
-    w, vec = np.linalg.eigh(cov)
-    d = vec[:, 1]
-    if abs(d[0]) >= abs(d[1]):
-        d = d if d[0] > 0 else -d
-    else:
-        d = d if d[1] > 0 else -d
+    d = principal_axis(xy)
+    if abs(d[1]) > abs(d[0]) and d[1] < 0:     # a girder's own sign: its larger component positive
+        d = -d
     sh = xy @ d
     cross = xy @ np.array([-d[1], d[0]])
     run = float(np.ptp(sh))

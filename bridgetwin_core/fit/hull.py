@@ -42,6 +42,7 @@ from shapely.geometry import MultiPoint, Polygon
 from shapely.geometry.polygon import orient
 
 from ..errors import FitError
+from ..geometry.axes import principal_axis
 from .stable import stable_sample
 
 __all__ = ["Hull", "fit_hull", "concave_hull", "hull_polygon", "polygon_ring",
@@ -503,12 +504,7 @@ def _refine_edges(poly: Polygon, pts: np.ndarray, band: float) -> Polygon:
         if len(q) < 5:
             continue
         c = q.mean(axis=0)
-        d = q - c
-        cov = d.T @ d
-        w, vec = np.linalg.eigh(cov)
-        u = vec[:, 1]
-        if np.dot(u, dirs[j]) < 0:
-            u = -u
+        u = principal_axis(q, towards=dirs[j])
         if abs(np.dot(u, dirs[j])) < np.cos(np.radians(15.0)):
             continue  # the points disagree with the edge: keep the chord
         centres[j] = c

@@ -42,6 +42,7 @@ from shapely.geometry import Polygon
 
 from ..clusters import Cluster
 from ..errors import FitError
+from ..geometry.axes import principal_axis
 from ..model import Element, Extrusion, Profile
 from .shape_features import (
     classify_section, densify_ring, fit_circle, polygon_features, polygon_ring,
@@ -621,8 +622,7 @@ def _flare_slices(pts: np.ndarray, edges: np.ndarray, areas: np.ndarray, alpha: 
         target = float(np.interp(z_m, z_wide[order], area[order]))
         f = min(1.0, target / max(a_own, 1e-9))
         c = ring.mean(axis=0)
-        _, vec = np.linalg.eigh(np.cov((ring - c).T))
-        ax = vec[:, 1]
+        ax = principal_axis(ring)
         along = (ring - c) @ ax
         ring = ring + np.outer(along * (f - 1.0), ax)
         out.append((a, b, ring, cnt))

@@ -29,6 +29,9 @@ from scipy.spatial import ConvexHull, QhullError
 from shapely.geometry import Polygon
 
 from ..errors import FitError
+from ..geometry.axes import principal_axis
+from ..geometry.polygon import polygon_area
+from ..geometry.polygon import polygon_area as ring_area   # the name pier.py / girder.py import
 from .hull import fit_hull
 
 FOUR_PI = 4.0 * np.pi
@@ -59,16 +62,10 @@ def _as_points2d(points2d, what: str = "points2d") -> np.ndarray:
     return pts
 
 
-def ring_area(ring: np.ndarray) -> float:
-    """Signed shoelace area of a ring (positive when counter-clockwise)."""
-    x, y = ring[:, 0], ring[:, 1]
-    return float(0.5 * (np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
-
-
 def polygon_ring(poly: Polygon) -> np.ndarray:
     """The CCW exterior ring of ``poly`` as an (M, 2) array, closing vertex dropped."""
     ring = np.asarray(poly.exterior.coords, dtype=np.float64)[:-1, :2]
-    if ring_area(ring) < 0:
+    if polygon_area(ring) < 0:
         ring = ring[::-1]
     return np.ascontiguousarray(ring)
 
@@ -250,7 +247,7 @@ def largest_quadrilateral(points2d, *, max_vertices: int = 80) -> tuple[np.ndarr
         raise FitError("the section has fewer than 3 hull vertices")
     if n == 3:
         quad = np.vstack([hull, hull[2]])
-        return quad, abs(ring_area(hull))
+        return quad, abs(polygon_area(hull))
     # cross(p_k - p_i, p_j - p_i) = C[k, j] - C[i, j] + const(i, k) with C[a, b] = cross(p_a, p_b):
     # the constant cancels in max_j - min_j, so twice the best area on diagonal (i, k) is the
     # spread over j of C[k, j] - C[i, j]
@@ -266,7 +263,7 @@ def largest_quadrilateral(points2d, *, max_vertices: int = 80) -> tuple[np.ndarr
             best = (float(twice[b, k]), i0 + b, k, int(np.argmin(row)), int(np.argmax(row)))
     _, i, k, l, j = best
     quad = hull[[i, l, k, j]]                                      # CCW: right side, then left side
-    if ring_area(quad) < 0:
+    if polygon_area(quad) < 0:
         quad = quad[::-1]
     return quad, bretschneider_area(quad)
 
@@ -349,7 +346,7 @@ def refine_quadrilateral(points2d, quad, *, band: float | None = None) -> np.nda
     """
     pts = _as_points2d(points2d)
     q = np.asarray(quad, dtype=np.float64).reshape(4, 2)
-    if ring_area(q) < 0:
+    if polygon_area(q) < 0:
         q = q[::-1]
     sides = [(q[i], q[(i + 1) % 4]) for i in range(4)]
     lens = np.array([np.linalg.norm(b - a) for a, b in sides])
@@ -375,8 +372,7 @@ def refine_quadrilateral(points2d, quad, *, band: float | None = None) -> np.nda
             if span >= 0.3:
                 sp = pts[sel]
                 c = sp.mean(axis=0)
-                _, _, vt = np.linalg.svd(sp - c, full_matrices=False)
-                d = vt[0] if np.dot(vt[0], dirs[s]) >= 0 else -vt[0]
+                d = principal_axis(sp, towards=dirs[s])
                 if abs(np.dot(d, dirs[s])) > np.cos(np.radians(10)):
                     lines.append((c, d))
                     ok = True
@@ -389,7 +385,7 @@ def refine_quadrilateral(points2d, quad, *, band: float | None = None) -> np.nda
             return q
         out.append(p)
     out = np.array(out)
-    a0, a1 = abs(ring_area(q)), ring_area(out)
+    a0, a1 = abs(polygon_area(q)), polygon_area(out)
     if not (0.7 * a0 <= a1 <= 1.3 * a0) or not Polygon(out).is_valid:
         return q
     return out

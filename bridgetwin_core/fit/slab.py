@@ -46,6 +46,7 @@ import numpy as np
 
 from ..clusters import Cluster
 from ..errors import FitError
+from ..geometry.axes import principal_axes
 from ..model import Element, Extrusion, Profile
 from ..progress import ProgressCallback, report
 from .hull import fit_hull
@@ -162,13 +163,8 @@ class SlabAlignment:
 
 
 def _pca_axis(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    c = xy.mean(axis=0)
-    cov = np.cov((xy - c).T)
-    w, vec = np.linalg.eigh(cov)
-    axis = vec[:, 1]
-    if axis[0] < 0 or (axis[0] == 0 and axis[1] < 0):
-        axis = -axis
-    return c, axis
+    pa = principal_axes(xy)
+    return pa.centre, pa.major
 
 
 def _robust_lstsq(A: np.ndarray, y: np.ndarray, iterations: int = 4, floor: float = 0.02):

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..clusters import LABELS, Cluster, ClusterSet
 from ..errors import Cancelled, FitError
+from ..geometry.axes import principal_axis
 from ..model import BridgeModel, Element, Extrusion
 from ..progress import ProgressCallback, report
 from .alignment import add_bodies
@@ -155,8 +156,7 @@ def girder_context(cluster: Cluster, ctx: dict | None) -> dict | None:
     out["span_index"] = i
     out["girder_station"] = s_g
     xy = pts[:, :2] - centre[:2]
-    _, vec = np.linalg.eigh(np.cov(xy.T))
-    along = xy @ vec[:, 1]
+    along = xy @ principal_axis(xy)
     mid = np.abs(along) <= max(1.5, 0.05 * np.ptp(along))
     if mid.sum() >= 20:
         bottom, _ = face_level(pts[mid, 2], "bottom")
@@ -263,8 +263,7 @@ def _cap_lines(caps: list[Element]) -> list[tuple[np.ndarray, np.ndarray, float]
             continue
         xy = np.vstack(verts)
         c = xy.mean(axis=0)
-        _, vec = np.linalg.eigh(np.cov((xy - c).T))
-        u = vec[:, 1]
+        u = principal_axis(xy)
         along = (xy - c) @ u
         c = c + 0.5 * (along.max() + along.min()) * u
         out.append((c, u, 0.5 * float(np.ptp(along))))
@@ -285,8 +284,7 @@ def _end_line(ends: np.ndarray, others: np.ndarray, axis: np.ndarray,
             return u, c
     if len(others) >= 2:
         c = others.mean(axis=0)
-        _, vec = np.linalg.eigh(np.cov((others - c).T))
-        u = vec[:, 1]
+        u = principal_axis(others)
         resid = np.abs((others - c) @ np.array([-u[1], u[0]]))
         if resid.max() <= END_LINE_TOLERANCE:
             return u, None

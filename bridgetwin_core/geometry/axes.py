@@ -45,7 +45,7 @@ def principal_axes(points, *, towards=None) -> PrincipalAxes:
     c = p.mean(axis=0)
     d = p - c
     w, vec = np.linalg.eigh(d.T @ d / len(d))
-    order = np.argsort(w, kind="stable")[::-1]
+    order = np.argsort(-w, kind="stable")      # equal spreads: eigh's order, as argmax picks
     axes = np.array([_positive_first(vec[:, k]) for k in order])
     if towards is not None and np.dot(axes[0], towards) < 0:
         axes[0] = -axes[0]

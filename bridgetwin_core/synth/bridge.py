@@ -19,7 +19,8 @@ import numpy as np
 
 from ..catalogue import get_section, load_catalogue
 from .alignment import Alignment
-from .geometry import (MESH_TOLERANCE, Mesh, circle_polygon, octagon_polygon, polygon_area, prism,
+from ..geometry.polygon import polygon_area
+from .geometry import (MESH_TOLERANCE, Mesh, circle_polygon, octagon_polygon, prism,
                        rectangle_polygon, stadium_polygon, triangulate_polygon, tube)
 
 #: Pier shape detail -> the paper's three classes (section 3.4.3).

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..geometry.polygon import polygon_area
+
 #: Chord tolerance of curved outlines and swept alignments (metres): meshes are exact to this.
 MESH_TOLERANCE = 0.0005
 
@@ -118,12 +120,6 @@ def merge_meshes(meshes: list[Mesh]) -> Mesh:
 
 
 # --------------------------------------------------------------------------- polygons
-
-def polygon_area(poly: np.ndarray) -> float:
-    """Signed area of a 2D ring (positive when counter-clockwise)."""
-    x, y = poly[:, 0], poly[:, 1]
-    return float(0.5 * (np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
-
 
 def segments_for_arc(radius: float, angle: float = 2 * np.pi, tol: float = MESH_TOLERANCE) -> int:
     """Number of chords so that an arc of ``radius`` over ``angle`` deviates less than ``tol``."""
