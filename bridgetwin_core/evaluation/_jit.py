@@ -94,11 +94,10 @@ def _fit_one(i, ref, ref32, single, dist, nbr, xs, nrm, A, b, x, gr, hd, Ah, zer
                 b, x, gr, hd, Ah, zero, g, axis, coef, valid)
 
 
-@njit(cache=True, error_model="numpy")
-def _fit_points(i, idx, cnt, spread, ref, ref32, single, xs, nrm, A, b, x, gr, hd, Ah, zero,
-                g, axis, coef, valid):
-    # CloudCompare's quadric of the points ref[idx[:cnt]] into row i of g, axis, coef, valid;
-    # spread: the neighbourhood is not all copies of one point (xs holds at least cnt rows)
+@njit(cache=True, error_model="numpy", inline="always")
+def _centre(i, idx, cnt, ref, ref32, single, xs, g):
+    # gravity centre of ref[idx[:cnt]] into g[i], the centred points into xs[:cnt];
+    # returns the scatter sums (xx, yy, zz, xy, xz, yz)
     gx = gy = gz = 0.0
     for j in range(cnt):
         t = idx[j]
@@ -125,15 +124,22 @@ def _fit_points(i, idx, cnt, spread, ref, ref32, single, xs, nrm, A, b, x, gr, h
         cxy += px * py
         cxz += px * pz
         cyz += py * pz
-    _smallest_eigenvector(cxx, cyy, czz, cxy, cxz, cyz, nrm)
+    return cxx, cyy, czz, cxy, cxz, cyz
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _height_axis(nrm):
+    # the global axis with the largest component of the plane normal nrm
     nx, ny, nz = nrm[0] ** 2, nrm[1] ** 2, nrm[2] ** 2
     if nx > ny:
-        ax = 0 if nx > nz else 2
-    else:
-        ax = 1 if ny > nz else 2
-    axis[i] = ax
-    iu = (1, 2, 0)[ax]
-    iv = (2, 0, 1)[ax]
+        return 0 if nx > nz else 2
+    return 1 if ny > nz else 2
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _normal_equations(xs, cnt, iu, iv, ax, single, A, b):
+    # the 6x6 normal equations A x = b of h = x0 + x1 u + x2 v + x3 uu + x4 uv + x5 vv over
+    # xs[:cnt]; returns the largest squared centred coordinate
     su = sv = suu = suv = svv = suuu = suuv = suvv = svvv = 0.0
     s40 = s31 = s22 = s13 = s04 = sh = shu = shv = shuu = shuv = shvv = lmax2 = 0.0
     for j in range(cnt):
@@ -173,16 +179,19 @@ def _fit_points(i, idx, cnt, spread, ref, ref32, single, xs, nrm, A, b, x, gr, h
         for q in range(r):
             A[q, r] = A[r, q]
     b[0], b[1], b[2], b[3], b[4], b[5] = sh, shu, shv, shuu, shuv, shvv
-    # CloudCompare's conjugate gradient from the LS plane, stopped at 1e-8 of the largest
-    # squared centred coordinate (see quadric._solve_cg6)
-    nu, nv, nh = nrm[iu], nrm[iv], nrm[ax]
+    return lmax2
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _solve_cg6(A, b, x, nu, nv, nh, thr, gr, hd, Ah, zero):
+    # CloudCompare's conjugate gradient from the LS plane (normal components nu, nv along the
+    # base axes, nh along the height), stopped at thr (see quadric._solve_cg6); x: the solution
     for r in range(6):
         x[r] = 0.0
     x[1] = -nu / nh if nh != 0.0 else np.nan
     x[2] = -nv / nh if nh != 0.0 else np.nan
     if x[1] == 0.0 and x[2] == 0.0:
         x[0] = 1.0
-    thr = lmax2 * 1e-8
     _residual(A, x, b, gr)
     for r in range(6):
         hd[r] = gr[r]
@@ -205,6 +214,22 @@ def _fit_points(i, idx, cnt, spread, ref, ref32, single, xs, nrm, A, b, x, gr, h
             hd[r] = gr[r] + hd[r] * beta
         if not (e / 6.0 >= thr and math.isfinite(e)):
             break
+
+
+@njit(cache=True, error_model="numpy")
+def _fit_points(i, idx, cnt, spread, ref, ref32, single, xs, nrm, A, b, x, gr, hd, Ah, zero,
+                g, axis, coef, valid):
+    # CloudCompare's quadric of the points ref[idx[:cnt]] into row i of g, axis, coef, valid;
+    # spread: the neighbourhood is not all copies of one point (xs holds at least cnt rows)
+    cxx, cyy, czz, cxy, cxz, cyz = _centre(i, idx, cnt, ref, ref32, single, xs, g)
+    _smallest_eigenvector(cxx, cyy, czz, cxy, cxz, cyz, nrm)
+    ax = _height_axis(nrm)
+    axis[i] = ax
+    iu = (1, 2, 0)[ax]
+    iv = (2, 0, 1)[ax]
+    lmax2 = _normal_equations(xs, cnt, iu, iv, ax, single, A, b)
+    # stopped at 1e-8 of the largest squared centred coordinate
+    _solve_cg6(A, b, x, nrm[iu], nrm[iv], nrm[ax], lmax2 * 1e-8, gr, hd, Ah, zero)
     ok = math.isfinite(nrm[0]) and cnt >= 6 and spread
     for r in range(6):
         coef[i, r] = x[r]

@@ -275,13 +275,7 @@ def quadric_distance(query, ref, *, radius: float | None = 0.3, k: int | None = 
     if index is None:
         index = PointIndex(ref)
     report(progress, stage, 0.0)
-    if nearest is None:
-        d_nn, nearest = index.nearest(query, sorted_indices=True)
-    else:
-        d_nn, i_nn = (np.asarray(a) for a in nearest)
-        if d_nn.shape != (len(query),) or i_nn.shape != (len(query),):
-            raise ValueError("nearest must hold one distance and one index per query point")
-        nearest = index.rank[i_nn]
+    d_nn, nearest = _nearest_ranks(index, query, nearest)
     report(progress, stage, 0.2)
     jit = compiled.available() and not exact_fit
     if jit and not compiled.loaded():
@@ -293,18 +287,36 @@ def quadric_distance(query, ref, *, radius: float | None = 0.3, k: int | None = 
     else:
         g, axis, coef, valid, model = _table_models(index, nearest, k, radius, max_neighbours,
                                                     jit, exact_fit, workers, progress, stage)
+    out = _lowered_by_models(query, d_nn, model, g, axis, coef, valid, jit)
+    report(progress, stage, 1.0)
+    return (out, d_nn) if return_nn else out
+
+
+def _nearest_ranks(index: PointIndex, query: np.ndarray, nearest):
+    """(distances (N,) to the nearest reference point of each query point, that point's rank in
+    ``index.sorted``): searched, or from the (distances, indices) ``nearest`` given."""
+    if nearest is None:
+        return index.nearest(query, sorted_indices=True)
+    d_nn, i_nn = (np.asarray(a) for a in nearest)
+    if d_nn.shape != (len(query),) or i_nn.shape != (len(query),):
+        raise ValueError("nearest must hold one distance and one index per query point")
+    return d_nn, index.rank[i_nn]
+
+
+def _lowered_by_models(query, d_nn, model, g, axis, coef, valid, jit: bool) -> np.ndarray:
+    """The plain distances ``d_nn`` (N,), lowered to each query point's height distance from its
+    model ``model[i]`` where that model is valid and nearer (a new array)."""
     out = d_nn.copy()
     if jit:
         compiled.height_distances(query, model, g, axis, coef, valid, out)
-    else:
-        for start in range(0, len(query), CHUNK * 4):
-            sl = slice(start, start + CHUNK * 4)
-            j = model[sl]
-            dm = _height_distance(query[sl], g[j], axis[j], coef[j])
-            keep = valid[j] & (dm < out[sl])
-            out[sl][keep] = dm[keep]
-    report(progress, stage, 1.0)
-    return (out, d_nn) if return_nn else out
+        return out
+    for start in range(0, len(query), CHUNK * 4):
+        sl = slice(start, start + CHUNK * 4)
+        j = model[sl]
+        dm = _height_distance(query[sl], g[j], axis[j], coef[j])
+        keep = valid[j] & (dm < out[sl])
+        out[sl][keep] = dm[keep]
+    return out
 
 
 def _single_precision(points: np.ndarray) -> np.ndarray | None:

@@ -91,9 +91,26 @@ def _closest_on_triangles(p, a, b, c, return_point: bool = False):
 
 def _closest_on_triangles_block(p, a, b, c, return_point=False):
     """Closest points on triangles (a, b, c) to points p, all (M, 3): Ericson's region tests,
-    vectorised.  Returns the squared distances (M,)."""
+    vectorised.  Returns the squared distances (M,) (and the closest points (M, 3))."""
     ab = b - a
     ac = c - a
+    s, t = _region_weights(p, a, b, c, ab, ac)
+    bad = ~(np.isfinite(s) & np.isfinite(t))
+    if bad.any():                                          # degenerate triangle = its three edges
+        s[bad] = 0.0
+        t[bad] = 0.0
+    q = a + s[:, None] * ab + t[:, None] * ac
+    r = p - q
+    d2q = np.einsum("ij,ij->i", r, r)
+    if bad.any():
+        rows = np.nonzero(bad)[0]
+        d2q[rows], q[rows] = _closest_on_edges(p[rows], a[rows], b[rows], c[rows])
+    return (d2q, q) if return_point else d2q
+
+
+def _region_weights(p, a, b, c, ab, ac):
+    """(s, t) (M,): the closest point of each triangle is ``a + s ab + t ac`` (Ericson's Voronoi
+    regions of the vertices, edges and face); not finite for a degenerate triangle."""
     ap = p - a
     bp = p - b
     cp = p - c
@@ -137,34 +154,28 @@ def _closest_on_triangles_block(p, a, b, c, return_point=False):
         m = (d1 <= 0) & (d2 <= 0)
         s = np.where(m, 0.0, s)
         t = np.where(m, 0.0, t)
-    bad = ~(np.isfinite(s) & np.isfinite(t))
-    if bad.any():                                          # degenerate triangle = its three edges
-        s[bad] = 0.0
-        t[bad] = 0.0
-    q = a + s[:, None] * ab + t[:, None] * ac
-    r = p - q
-    d2q = np.einsum("ij,ij->i", r, r)
-    if bad.any():
-        rows = np.nonzero(bad)[0]
-        pb, ab_, bb, cb = p[rows], a[rows], b[rows], c[rows]
-        best_d, best_q = None, None
-        for s0, s1 in ((ab_, bb), (bb, cb), (cb, ab_)):
-            e = s1 - s0
-            ee = np.einsum("ij,ij->i", e, e)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                u = np.clip(np.einsum("ij,ij->i", pb - s0, e) / ee, 0.0, 1.0)
-            u = np.where(ee > 0, u, 0.0)
-            qq = s0 + u[:, None] * e
-            dd = np.einsum("ij,ij->i", pb - qq, pb - qq)
-            if best_d is None:
-                best_d, best_q = dd, qq
-            else:
-                take = dd < best_d
-                best_d = np.where(take, dd, best_d)
-                best_q = np.where(take[:, None], qq, best_q)
-        d2q[rows] = best_d
-        q[rows] = best_q
-    return (d2q, q) if return_point else d2q
+    return s, t
+
+
+def _closest_on_edges(p, a, b, c):
+    """(squared distances (M,), closest points (M, 3)) of points p to the three edges of the
+    (degenerate) triangles (a, b, c)."""
+    best_d, best_q = None, None
+    for s0, s1 in ((a, b), (b, c), (c, a)):
+        e = s1 - s0
+        ee = np.einsum("ij,ij->i", e, e)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = np.clip(np.einsum("ij,ij->i", p - s0, e) / ee, 0.0, 1.0)
+        u = np.where(ee > 0, u, 0.0)
+        qq = s0 + u[:, None] * e
+        dd = np.einsum("ij,ij->i", p - qq, p - qq)
+        if best_d is None:
+            best_d, best_q = dd, qq
+        else:
+            take = dd < best_d
+            best_d = np.where(take, dd, best_d)
+            best_q = np.where(take[:, None], qq, best_q)
+    return best_d, best_q
 
 
 def _subdivide(V: np.ndarray, F: np.ndarray, max_edge: float, split_if=None):
@@ -518,72 +529,81 @@ class MeshDistance:
         piece = np.zeros(n, dtype=np.int64)
         level = np.zeros(n, dtype=np.int64)
         todo = np.arange(n)
-        cap2 = cap * cap
-        nl = self._n_levels()
-        for li in range(nl):
-            lev = self._level(li)
-            cell = lev.cell_of(pts[todo])
-            if li == 0:                       # visit cell by cell (cache) and in batches
-                order = np.argsort(cell, kind="stable")
-                todo, cell = todo[order], cell[order]
-            b2 = best2[todo]
-            pc = np.zeros(len(todo), dtype=np.int64)
-            improved_before = b2.copy()
-            step = max(1024, POINT_BATCH)
-
-            def run(s, lev=lev, todo=todo, cell=cell, b2=b2, pc=pc):
-                sl = slice(s, s + step)                  # views: each batch fills its own slice
-                lev.search(pts[todo[sl]], cell[sl], b2[sl], pc[sl])
-
-            starts = range(0, len(todo), step)
-            threads = min(len(starts), _thread_count(workers))
-            if threads > 1:                              # numpy's array loops release the GIL
-                with ThreadPoolExecutor(threads) as pool:
-                    for i, _ in enumerate(pool.map(run, starts), 1):
-                        if li == 0 and i % 16 == 0:
-                            report(progress, stage, 0.9 * i / len(starts))
-            else:
-                for i, s in enumerate(starts, 1):
-                    run(s)
-                    if li == 0 and i % 16 == 0:
-                        report(progress, stage, 0.9 * i / len(starts))
-            moved = b2 < improved_before
-            best2[todo], piece[todo[moved]], level[todo[moved]] = b2, pc[moved], li
-            m2 = lev.margin ** 2
-            # resolved: the answer is within the margin, or clipped (margin past the cap and a
-            # triangle already known)
-            done = (b2 <= m2) | ((lev.margin >= cap) & np.isfinite(b2))
-            todo = todo[~done]
+        for li in range(self._n_levels()):
+            todo = self._search_level(li, pts, todo, cap, best2, piece, level, workers, progress,
+                                      stage)
             if not len(todo):
                 break
         if len(todo) and len(todo) * self.n_faces <= BRUTE_PAIRS:
-            # a few far points: every triangle, with the same lower-bound pruning
-            if self._all is None:
-                self._all = _Pieces(self.V[self.F])
-            per = max(1, BRUTE_PAIRS // 64 // self.n_faces)
-            for s in range(0, len(todo), per):
-                t = todo[s:s + per]
-                b2, pc = best2[t], np.zeros(len(t), dtype=np.int64)
-                cnt = np.full(len(t), self.n_faces)
-                owner = np.repeat(np.arange(len(t)), self.n_faces)
-                before = b2.copy()
-                self._all.compare(pts[t], owner, np.tile(np.arange(self.n_faces), len(t)),
-                                  np.arange(len(t)) * self.n_faces, cnt, b2, pc)
-                moved = b2 < before
-                best2[t], piece[t[moved]], level[t[moved]] = b2, pc[moved], -1
+            self._search_every_triangle(pts, todo, best2, piece, level)
         elif len(todo):
-            # many far points: bounding spheres of pieces on a cKDTree
-            if self._sphere is None:
-                self._sphere = _SphereSearch(self.V, self.F, self.target_pieces)
-            for s in range(0, len(todo), CHUNK):
-                t = todo[s:s + CHUNK]
-                d, tri = self._sphere.distance(pts[t], cap, k, workers)
-                better = d * d < best2[t]
-                best2[t[better]] = d[better] ** 2
-                piece[t[better]] = tri[better]
-                level[t[better]] = -1
+            self._search_spheres(pts, todo, cap, k, workers, best2, piece, level)
         report(progress, stage, 1.0)
         return best2, piece, level
+
+    def _search_level(self, li, pts, todo, cap, best2, piece, level, workers, progress, stage):
+        """Search the points ``todo`` among the pieces of level ``li`` (``best2``, ``piece``,
+        ``level`` updated in place); returns the points still unresolved."""
+        lev = self._level(li)
+        cell = lev.cell_of(pts[todo])
+        if li == 0:                       # visit cell by cell (cache) and in batches
+            order = np.argsort(cell, kind="stable")
+            todo, cell = todo[order], cell[order]
+        b2 = best2[todo]
+        pc = np.zeros(len(todo), dtype=np.int64)
+        improved_before = b2.copy()
+        step = max(1024, POINT_BATCH)
+
+        def run(s):
+            sl = slice(s, s + step)                  # views: each batch fills its own slice
+            lev.search(pts[todo[sl]], cell[sl], b2[sl], pc[sl])
+
+        starts = range(0, len(todo), step)
+        threads = min(len(starts), _thread_count(workers))
+        if threads > 1:                              # numpy's array loops release the GIL
+            with ThreadPoolExecutor(threads) as pool:
+                for i, _ in enumerate(pool.map(run, starts), 1):
+                    if li == 0 and i % 16 == 0:
+                        report(progress, stage, 0.9 * i / len(starts))
+        else:
+            for i, s in enumerate(starts, 1):
+                run(s)
+                if li == 0 and i % 16 == 0:
+                    report(progress, stage, 0.9 * i / len(starts))
+        moved = b2 < improved_before
+        best2[todo], piece[todo[moved]], level[todo[moved]] = b2, pc[moved], li
+        # resolved: the answer is within the margin, or clipped (margin past the cap and a
+        # triangle already known)
+        done = (b2 <= lev.margin ** 2) | ((lev.margin >= cap) & np.isfinite(b2))
+        return todo[~done]
+
+    def _search_every_triangle(self, pts, todo, best2, piece, level):
+        """A few far points: every triangle, with the same lower-bound pruning (in place)."""
+        if self._all is None:
+            self._all = _Pieces(self.V[self.F])
+        per = max(1, BRUTE_PAIRS // 64 // self.n_faces)
+        for s in range(0, len(todo), per):
+            t = todo[s:s + per]
+            b2, pc = best2[t], np.zeros(len(t), dtype=np.int64)
+            cnt = np.full(len(t), self.n_faces)
+            owner = np.repeat(np.arange(len(t)), self.n_faces)
+            before = b2.copy()
+            self._all.compare(pts[t], owner, np.tile(np.arange(self.n_faces), len(t)),
+                              np.arange(len(t)) * self.n_faces, cnt, b2, pc)
+            moved = b2 < before
+            best2[t], piece[t[moved]], level[t[moved]] = b2, pc[moved], -1
+
+    def _search_spheres(self, pts, todo, cap, k, workers, best2, piece, level):
+        """Many far points: bounding spheres of pieces on a cKDTree (in place)."""
+        if self._sphere is None:
+            self._sphere = _SphereSearch(self.V, self.F, self.target_pieces)
+        for s in range(0, len(todo), CHUNK):
+            t = todo[s:s + CHUNK]
+            d, tri = self._sphere.distance(pts[t], cap, k, workers)
+            better = d * d < best2[t]
+            best2[t[better]] = d[better] ** 2
+            piece[t[better]] = tri[better]
+            level[t[better]] = -1
 
     def _triangle(self, piece, level):
         out = piece.copy()
