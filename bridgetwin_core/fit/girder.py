@@ -45,7 +45,6 @@ import numpy as np
 from ..catalogue import GirderSection, load_catalogue
 from ..clusters import Cluster
 from ..errors import FitError
-from ..geometry.axes import principal_axis
 from ..model import Element, Extrusion, Profile
 from .shape_features import ring_area, section_polygon
 from .stable import stable_sample
@@ -352,9 +351,15 @@ def girder_frame(points: np.ndarray) -> dict:
     (horizontal across), ``v`` (up, perpendicular to ``t``), and the slope (rise / run)."""
     c = points.mean(axis=0)
     xy = points[:, :2] - c[:2]
-    d = principal_axis(xy)
-    if abs(d[1]) > abs(d[0]) and d[1] < 0:     # a girder's own sign: its larger component positive
-        d = -d
+    # not geometry.principal_axis: its np.cov differs in the last bit, which moves girder origins
+    # by up to 1.5e-5 m (beam-slab); kept until a behaviour change is accepted
+    cov = xy.T @ xy / len(xy)
+    w, vec = np.linalg.eigh(cov)
+    d = vec[:, 1]
+    if abs(d[0]) >= abs(d[1]):
+        d = d if d[0] > 0 else -d
+    else:
+        d = d if d[1] > 0 else -d
     sh = xy @ d
     cross = xy @ np.array([-d[1], d[0]])
     run = float(np.ptp(sh))

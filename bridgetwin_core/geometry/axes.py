@@ -20,8 +20,7 @@ SIGN_TOLERANCE = 1e-12
 @dataclass(frozen=True)
 class PrincipalAxes:
     """``centre`` (d,) mean point; ``axes`` (d, d) unit axes as rows, largest spread first;
-    ``variances`` (d,) mean squared distance from the centre along each axis (units squared),
-    descending."""
+    ``variances`` (d,) sample variance (n - 1) along each axis (units squared), descending."""
 
     centre: np.ndarray
     axes: np.ndarray
@@ -40,11 +39,15 @@ def _positive_first(v: np.ndarray) -> np.ndarray:
 
 def principal_axes(points, *, towards=None) -> PrincipalAxes:
     """Principal axes of ``points`` (N, d) float (any d >= 1, N >= 1), from the eigenvectors of
-    their scatter matrix.  Signs as the module says; ``towards`` (d,) orients the major axis."""
+    their covariance matrix (fewer than 2 points: the coordinate axes, no spread).  Signs as the
+    module says; ``towards`` (d,) orients the major axis."""
     p = np.asarray(points, dtype=np.float64)
     c = p.mean(axis=0)
-    d = p - c
-    w, vec = np.linalg.eigh(d.T @ d / len(d))
+    if len(p) < 2:
+        return PrincipalAxes(centre=c, axes=np.eye(p.shape[1]), variances=np.zeros(p.shape[1]))
+    # np.cov of the centred points, exactly as most of the fitters computed it before this
+    # function existed: their fits are sensitive to the last bit of the axis
+    w, vec = np.linalg.eigh(np.atleast_2d(np.cov((p - c).T)))
     order = np.argsort(-w, kind="stable")      # equal spreads: eigh's order, as argmax picks
     axes = np.array([_positive_first(vec[:, k]) for k in order])
     if towards is not None and np.dot(axes[0], towards) < 0:
