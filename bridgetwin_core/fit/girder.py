@@ -352,6 +352,8 @@ def girder_frame(points: np.ndarray) -> dict:
     (horizontal across), ``v`` (up, perpendicular to ``t``), and the slope (rise / run)."""
     c = points.mean(axis=0)
     xy = points[:, :2] - c[:2]
+    # not geometry.principal_axis: its np.cov differs in the last bit, which moves girder origins
+    # by up to 1.5e-5 m (beam-slab); kept until a behaviour change is accepted
     cov = xy.T @ xy / len(xy)
     w, vec = np.linalg.eigh(cov)
     d = vec[:, 1]
