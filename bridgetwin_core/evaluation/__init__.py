@@ -2,6 +2,8 @@
 
 ``evaluate`` / ``run_evaluation`` do the whole job; the building blocks (distances, sampling, IFC
 triangulation, the colour ramp) are public because the benchmark and the Blender add-on reuse them.
+The point-to-mesh distance and the surface sampling live in :mod:`bridgetwin_core.geometry` (the
+fitters use them too) and are re-exported here for the add-on.
 """
 
 from ..geometry.distance import MeshDistance, point_to_mesh_distance

@@ -12,7 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..geometry.mesh import concat_meshes
 from ..geometry.polygon import polygon_area
+from ..geometry.sampling import triangle_areas
 
 #: Chord tolerance of curved outlines and swept alignments (metres): meshes are exact to this.
 MESH_TOLERANCE = 0.0005
@@ -52,8 +54,7 @@ class Mesh:
         return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
 
     def face_areas(self) -> np.ndarray:
-        t = self.triangles
-        return 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+        return triangle_areas(self.vertices, self.faces)
 
     @property
     def area(self) -> float:
@@ -111,12 +112,8 @@ def sample_triangles(tris: np.ndarray, counts: np.ndarray, rng: np.random.Genera
 
 
 def merge_meshes(meshes: list[Mesh]) -> Mesh:
-    verts, faces, off = [], [], 0
-    for m in meshes:
-        verts.append(m.vertices)
-        faces.append(m.faces + off)
-        off += len(m.vertices)
-    return Mesh(np.concatenate(verts), np.concatenate(faces))
+    verts, faces, _ = concat_meshes([(m.vertices, m.faces) for m in meshes])
+    return Mesh(verts, faces)
 
 
 # --------------------------------------------------------------------------- polygons
