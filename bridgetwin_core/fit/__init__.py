@@ -5,12 +5,12 @@
 the concave hull's maximum boundary edge length in metres (``None`` = adaptive).
 """
 
-from .girder import fit_girder
+from .girder import GirderContext, fit_girder
 from .hull import concave_hull, fit_hull, hull_polygon
 from .pier import fit_pier
 from .piercap import fit_piercap
 from .slab import fit_slab
-from .twin import twin
+from .twin import SlabContext, twin
 
 __all__ = ["twin", "fit_slab", "fit_piercap", "fit_pier", "fit_girder", "concave_hull", "fit_hull",
-           "hull_polygon"]
+           "hull_polygon", "GirderContext", "SlabContext"]

@@ -347,9 +347,20 @@ def _station_soffit(idx: np.ndarray, n_bins: int, sh: np.ndarray, z: np.ndarray,
     return st, z_med, cs
 
 
-def girder_frame(points: np.ndarray) -> dict:
-    """Axis frame of a girder cluster: centre ``c``, unit ``t`` (along, with slope), ``h``
-    (horizontal across), ``v`` (up, perpendicular to ``t``), and the slope (rise / run)."""
+@dataclass(frozen=True)
+class GirderFrame:
+    """Axis frame of a girder cluster: centre ``c`` (3,), unit ``t`` (3,) along (with slope),
+    ``h`` (3,) horizontal across, ``v`` (3,) up, perpendicular to ``t``; ``slope`` rise / run."""
+
+    c: np.ndarray
+    t: np.ndarray
+    h: np.ndarray
+    v: np.ndarray
+    slope: float
+
+
+def girder_frame(points: np.ndarray) -> GirderFrame:
+    """The :class:`GirderFrame` of a girder cluster's points (N, 3)."""
     c = points.mean(axis=0)
     xy = points[:, :2] - c[:2]
     # not geometry.principal_axis: its np.cov differs in the last bit, which moves girder origins
@@ -399,7 +410,7 @@ def girder_frame(points: np.ndarray) -> dict:
     h = np.cross([0.0, 0.0, 1.0], t)
     h /= np.linalg.norm(h)
     v = np.cross(t, h)
-    return {"c": c, "t": t, "h": h, "v": v, "slope": float(slope)}
+    return GirderFrame(c=c, t=t, h=h, v=v, slope=float(slope))
 
 
 def _visible_top(s: np.ndarray, sy: np.ndarray, *, station: float = 0.5, rank: int = 3) -> float:
@@ -418,7 +429,18 @@ def _visible_top(s: np.ndarray, sy: np.ndarray, *, station: float = 0.5, rank: i
     return float(np.quantile(tops, 0.9))
 
 
-def _measure(sx: np.ndarray, sy: np.ndarray, s: np.ndarray | None = None) -> dict:
+@dataclass(frozen=True)
+class _Measures:
+    """A girder's section measured in its frame (m): soffit level ``y0``, soffit centre ``x0``
+    across, bottom flange width and visible depth (soffit to the visible top)."""
+
+    y0: float
+    x0: float
+    bottom_flange_width: float
+    depth: float
+
+
+def _measure(sx: np.ndarray, sy: np.ndarray, s: np.ndarray | None = None) -> _Measures:
     """Soffit level, soffit centre, bottom flange width and visible depth in the section plane."""
     y_low = float(np.quantile(sy, 0.01))
     y0 = float(np.median(sy[sy <= y_low + 0.05]))
@@ -431,8 +453,8 @@ def _measure(sx: np.ndarray, sy: np.ndarray, s: np.ndarray | None = None) -> dic
     if flange.sum() < 5:
         flange = sy <= y0 + 0.10
     xl, xr = np.quantile(sx[flange], [0.005, 0.995])
-    return {"y0": y0, "x0": float(0.5 * (xl + xr)), "bottom_flange_width": float(xr - xl),
-            "depth": (_visible_top(s, sy) if s is not None else float(np.quantile(sy, 0.998))) - y0}
+    return _Measures(y0=y0, x0=float(0.5 * (xl + xr)), bottom_flange_width=float(xr - xl),
+                     depth=(_visible_top(s, sy) if s is not None else float(np.quantile(sy, 0.998))) - y0)
 
 
 def rank_sections(points2d: np.ndarray, *, depth: float, bottom_flange_width: float,
@@ -530,9 +552,9 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
     except FitError as exc:
         raise FitError(f"girder {cluster.name!r}: {exc.message}", where=cluster.where,
                        hint="is this cluster really one girder of one span?") from None
-    rel = pts - fr["c"]
-    s = rel @ fr["t"]
-    sx, sy = rel @ fr["h"], rel @ fr["v"]
+    rel = pts - fr.c
+    s = rel @ fr.t
+    sx, sy = rel @ fr.h, rel @ fr.v
     if np.ptp(sy) < 0.05:
         raise FitError(f"girder {cluster.name!r} has no depth ({np.ptp(sy):.3f} m): only a flat "
                        "surface was scanned", where=cluster.where, hint="the cluster is degenerate")
@@ -542,14 +564,14 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
     span = _positive(context.span_length) or length
     known_depth = _positive(context.depth)
     flags: list[str] = []
-    if known_depth is not None and m["depth"] > known_depth + CONTEXT_DEPTH_SLACK:
+    if known_depth is not None and m.depth > known_depth + CONTEXT_DEPTH_SLACK:
         # the girder is seen deeper than the context allows: the slab soffit estimate is off
         known_depth = None
         flags.append("girder_context_depth_ignored")
-    sec_pts = np.column_stack([sx - m["x0"], sy - m["y0"]])
+    sec_pts = np.column_stack([sx - m.x0, sy - m.y0])
     match_pts = sec_pts[stable_sample(sec_pts, MATCH_POINTS, salt=12345)]   # order-free subset
     cat = tuple(load_catalogue() if catalogue is None else catalogue)
-    common = dict(depth=m["depth"], bottom_flange_width=m["bottom_flange_width"],
+    common = dict(depth=m.depth, bottom_flange_width=m.bottom_flange_width,
                   span_length=span, known_depth=known_depth)
     ranked = _rank_coarse_to_fine(match_pts, cat, common)
     preferred = {str(n) for n in context.preferred_sections}
@@ -558,8 +580,8 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
         if taken:
             flags.append("girder_preferred_section")
     best = ranked[0] if ranked else None
-    pset = {"Length": length, "Slope": fr["slope"], "BottomFlangeWidth": m["bottom_flange_width"],
-            "Depth": m["depth"], "SpanLength": span}
+    pset = {"Length": length, "Slope": fr.slope, "BottomFlangeWidth": m.bottom_flange_width,
+            "Depth": m.depth, "SpanLength": span}
     if best is not None and best["residual"] <= tolerance and best["inliers"] >= min_inliers:
         solid = _placed_section(best["section"], fr, m, best["shift"], s, sx, sy, pset)
         pset.update(_match_properties(best, ranked))
@@ -619,17 +641,17 @@ def _prefer(ranked: list[dict], match_pts: np.ndarray, cat: tuple[GirderSection,
     return ranked, False
 
 
-def _placed_section(sec: GirderSection, fr: dict, m: dict, shift: np.ndarray, s: np.ndarray,
+def _placed_section(sec: GirderSection, fr: GirderFrame, m: _Measures, shift: np.ndarray, s: np.ndarray,
                     sx: np.ndarray, sy: np.ndarray, pset: dict) -> Extrusion:
     """The matched section's extrusion, placed exactly (:func:`refine_placement`) between the
     girder's ends; ``pset`` gets its Length and Slope."""
-    off = np.array([m["x0"], m["y0"]]) - shift       # soffit centre in the section plane
+    off = np.array([m.x0, m.y0]) - shift       # soffit centre in the section plane
     s_mid = 0.5 * (float(s.min()) + float(s.max()))
     a, b = refine_placement(sec, s - s_mid, np.column_stack([sx, sy]) - off)
 
     def soffit_centre(st: float) -> np.ndarray:
         o = off + a + b * (st - s_mid)
-        return fr["c"] + st * fr["t"] + o[0] * fr["h"] + o[1] * fr["v"]
+        return fr.c + st * fr.t + o[0] * fr.h + o[1] * fr.v
 
     s0, s1 = _girder_ends(sec, s, np.column_stack([sx, sy]) - off, a, b, s_mid)
     start, end = soffit_centre(s0), soffit_centre(s1)
@@ -655,7 +677,7 @@ def _match_properties(best: dict, ranked: list[dict]) -> dict:
                 RunnerUpResidual=ranked[1]["residual"] if len(ranked) > 1 else float("nan"))
 
 
-def _fallback_slices(cluster: Cluster, fr: dict, m: dict, s: np.ndarray, sec_pts: np.ndarray,
+def _fallback_slices(cluster: Cluster, fr: GirderFrame, m: _Measures, s: np.ndarray, sec_pts: np.ndarray,
                      slices: int, alpha: float | None, flags: list[str]
                      ) -> tuple[list[Extrusion], list[dict]]:
     """Stacked slices of the measured section along the axis (no section matched) and their
@@ -684,14 +706,14 @@ def _fallback_slices(cluster: Cluster, fr: dict, m: dict, s: np.ndarray, sec_pts
                        "outline", where=cluster.where, hint="use fewer slices")
     flags.insert(0, "girder_catalogue_fallback")
     solids, props = [], []
-    origin0 = fr["c"] + m["x0"] * fr["h"] + m["y0"] * fr["v"]
+    origin0 = fr.c + m.x0 * fr.h + m.y0 * fr.v
     for i in range(n):
         src = i if rings[i] is not None else min(valid, key=lambda j: (abs(j - i), j))
         if src != i and "girder_slice_borrowed" not in flags:
             flags.append("girder_slice_borrowed")
         prof = Profile(kind="polygon", points=rings[src], name=f"{cluster.name} slice {i}")
-        solids.append(Extrusion(profile=prof, origin=origin0 + edges[i] * fr["t"], x_axis=fr["h"],
-                                z_axis=fr["t"], depth=float(edges[i + 1] - edges[i])))
+        solids.append(Extrusion(profile=prof, origin=origin0 + edges[i] * fr.t, x_axis=fr.h,
+                                z_axis=fr.t, depth=float(edges[i + 1] - edges[i])))
         props.append({"Area": float(prof.area), "Length": float(edges[i + 1] - edges[i]),
                       "PointCount": int(counts[i]), "Station": float(edges[i] - s0)})
     return solids, props

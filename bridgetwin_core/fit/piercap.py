@@ -22,6 +22,8 @@ Accuracy measures beyond the paper's literal recipe (plan mode):
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import shapely
 
@@ -117,7 +119,28 @@ def _frame(hull: Hull) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     return centre, ax, nrm, np.column_stack([rel @ ax, rel @ nrm])
 
 
-def _plan_candidate(cluster: Cluster, hull: Hull, bottom: float, top: float) -> dict:
+@dataclass
+class _Candidate:
+    """One way to model the cap: its ``solid`` and what Pset_PierCapProperties records of it
+    (areas m2, lengths and levels m, slopes m/m; ``top_source`` where the top comes from).
+    ``frame`` (plan candidate): the outline's plan frame (:func:`_frame`)."""
+
+    solid: Extrusion
+    plan_area: float
+    profile_area: float
+    length: float
+    width: float
+    bottom: float
+    top: float
+    top_source: str = ""
+    top_slope: float = 0.0
+    grade: float = 0.0
+    skew: float = 0.0
+    rectangular: bool = False
+    frame: tuple | None = None
+
+
+def _plan_candidate(cluster: Cluster, hull: Hull, bottom: float, top: float) -> _Candidate:
     centre, ax, nrm, local = _frame(hull)
     # profile y = Z x ax = -nrm: the plan ring in (ax, -nrm) keeps its counter-clockwise order
     prof_pts = np.column_stack([local[:, 0], -local[:, 1]])
@@ -125,9 +148,9 @@ def _plan_candidate(cluster: Cluster, hull: Hull, bottom: float, top: float) -> 
     solid = Extrusion(profile=profile, origin=np.array([centre[0], centre[1], bottom]),
                       x_axis=np.array([ax[0], ax[1], 0.0]), z_axis=np.array([0.0, 0.0, 1.0]),
                       depth=top - bottom)
-    return dict(solid=solid, plan_area=float(profile.area), profile_area=float(profile.area),
-                length=float(np.ptp(local[:, 0])), width=float(np.ptp(local[:, 1])),
-                bottom=bottom, top=top, frame=(centre, ax, nrm, local))
+    return _Candidate(solid=solid, plan_area=float(profile.area), profile_area=float(profile.area),
+                      length=float(np.ptp(local[:, 0])), width=float(np.ptp(local[:, 1])),
+                      bottom=bottom, top=top, frame=(centre, ax, nrm, local))
 
 
 def _line_fit(x: np.ndarray, y: np.ndarray, keep_above: float, iters: int = 6) -> np.ndarray:
@@ -229,12 +252,12 @@ def _outside_fraction(poly, x: np.ndarray, y: np.ndarray, tol: float, n: int = 4
     return float(far.sum()) / len(xs)
 
 
-def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: dict, alpha: float | None,
-                         ceiling: float | None, top_face: bool) -> dict | None:
+def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: _Candidate, alpha: float | None,
+                         ceiling: float | None, top_face: bool) -> _Candidate | None:
     """The cap as its side elevation (outline in the (along-cap, z) plane) swept across its width.
 
     Returns None when the points do not give an elevation outline."""
-    centre, ax0, _, _ = plan["frame"]
+    centre, ax0, _, _ = plan.frame
     sub = pts[stable_sample(pts, 20000)]
     rel_s = sub[:, :2] - centre
     th = _thinnest_direction(rel_s, float(np.arctan2(ax0[1], ax0[0])))
@@ -284,12 +307,13 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: dict, alpha: f
                       x_axis=np.array([ax[0], ax[1], 0.0]), z_axis=np.array([nrm[0], nrm[1], 0.0]),
                       depth=width * norm, direction=d / norm)
     zs = np.array([ring[:, 1].min(), ring[:, 1].max()])
-    return dict(solid=solid, plan_area=float(np.ptp(ring[:, 0]) * width),
-                profile_area=float(profile.area), length=float(np.ptp(ring[:, 0])), width=width,
-                bottom=float(zs[0] + min(0.0, sz * width)), top=float(zs[1] + max(0.0, sz * width)),
-                top_slope=float(coef[1]), grade=sz, skew=su, top_source=top_source,
-                rectangular=bool(profile.area >= 0.995 * shapely.oriented_envelope(poly).area
-                                 and abs(coef[1]) < 0.003 and abs(sz) < 0.003))
+    return _Candidate(solid=solid, plan_area=float(np.ptp(ring[:, 0]) * width),
+                      profile_area=float(profile.area), length=float(np.ptp(ring[:, 0])), width=width,
+                      bottom=float(zs[0] + min(0.0, sz * width)),
+                      top=float(zs[1] + max(0.0, sz * width)),
+                      top_slope=float(coef[1]), grade=sz, skew=su, top_source=top_source,
+                      rectangular=bool(profile.area >= 0.995 * shapely.oriented_envelope(poly).area
+                                       and abs(coef[1]) < 0.003 and abs(sz) < 0.003))
 
 
 def _thinnest_direction(rel: np.ndarray, th0: float) -> float:
@@ -465,32 +489,31 @@ def fit_piercap(cluster: Cluster, *, alpha: float | None = None,
     except FitError as exc:
         raise FitError(f"pier cap {cluster.name}: {exc.message}", where=where, hint=exc.hint) from None
     plan = _plan_candidate(cluster, hull, bottom, top)
-    plan["top_source"] = top_source
-    plan["top_slope"], plan["grade"] = 0.0, 0.0
+    plan.top_source = top_source
     elev = None
     if len(pts) >= 200:
         elev = _elevation_candidate(cluster, pts, plan, alpha, ceiling, top_face)
     plan_score = elev_score = float("nan")
     chosen, mode = plan, "plan"
-    if elev is not None and not elev["rectangular"]:
+    if elev is not None and not elev.rectangular:
         plan_score = _prism_score(hull.polygon, bottom, top, pts)
-        elev_score = _score(elev["solid"], pts)
+        elev_score = _score(elev.solid, pts)
         if elev_score < 0.9 * plan_score:
             chosen, mode = elev, "elevation"
-    solid = chosen["solid"]
+    solid = chosen.solid
     flags = list(hull.flags)
     if not top_face:
         flags.append("piercap_top_not_scanned")
     pset = {
         "ExtrusionMode": mode,
-        "Area": float(chosen["plan_area"]), "ProfileArea": float(chosen["profile_area"]),
-        "Volume": float(abs(chosen["profile_area"]) * float(np.dot(solid.sweep, solid.z_axis))),
-        "Height": float(chosen["top"] - chosen["bottom"]), "PointCount": int(len(pts)),
-        "BottomElevation": float(chosen["bottom"]), "TopElevation": float(chosen["top"]),
-        "Length": float(chosen["length"]), "Width": float(chosen["width"]),
-        "TopSlope": float(chosen["top_slope"]), "SweepGrade": float(chosen["grade"]),
+        "Area": float(chosen.plan_area), "ProfileArea": float(chosen.profile_area),
+        "Volume": float(abs(chosen.profile_area) * float(np.dot(solid.sweep, solid.z_axis))),
+        "Height": float(chosen.top - chosen.bottom), "PointCount": int(len(pts)),
+        "BottomElevation": float(chosen.bottom), "TopElevation": float(chosen.top),
+        "Length": float(chosen.length), "Width": float(chosen.width),
+        "TopSlope": float(chosen.top_slope), "SweepGrade": float(chosen.grade),
         "OutlineSource": source if mode == "plan" else "elevation_hull",
-        "TopSource": chosen["top_source"], "BottomFaceScanned": bool(bottom_face),
+        "TopSource": chosen.top_source, "BottomFaceScanned": bool(bottom_face),
         "TopFaceScanned": bool(top_face), "HullLength": float(hull.length),
         "PlanScore": plan_score, "ElevationScore": elev_score,
     }
