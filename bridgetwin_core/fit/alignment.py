@@ -25,12 +25,18 @@ solid per sliced component.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import shapely
 
+from ..geometry.polygon import polygon_area
 from ..mesh import profile_ring
 from ..model import (Alignment, BridgeModel, Element, Extrusion, HorizontalSegment, Loft, Profile,
                      VerticalSegment)
+
+if TYPE_CHECKING:                    # twin builds the contexts and imports this module
+    from .twin import SlabContext
 
 __all__ = ["fit_horizontal", "fit_vertical", "fit_deck_alignment", "deck_loft", "slices_loft",
            "corresponding_rings", "open_narrow", "min_clearance", "add_bodies"]
@@ -415,19 +421,14 @@ def _untwist(sec: np.ndarray, max_share: float = 0.15) -> np.ndarray:
         # the point at the crossing, or else a neighbour, unless that cuts a real feature (changes
         # an outline's area by more than UNTWIST_CUT)
         m = sec.shape[1]
-        areas = np.abs(_areas(sec))
+        areas = np.abs(polygon_area(sec))
         for i in (hit[1] + np.array([0, -1, 1, -2, 2])) % m:
-            if np.max(np.abs(np.abs(_areas(np.delete(sec, i, axis=1))) - areas) / areas) <= UNTWIST_CUT:
+            if np.max(np.abs(np.abs(polygon_area(np.delete(sec, i, axis=1))) - areas) / areas) <= UNTWIST_CUT:
                 sec = np.delete(sec, i, axis=1)
                 break
         else:
             skip.add(hit[0])
     return sec
-
-
-def _areas(sec: np.ndarray) -> np.ndarray:
-    x, y = sec[..., 0], sec[..., 1]
-    return 0.5 * (np.sum(x * np.roll(y, -1, axis=1), axis=1) - np.sum(y * np.roll(x, -1, axis=1), axis=1))
 
 
 def _bend(sec: np.ndarray) -> np.ndarray:
@@ -540,16 +541,16 @@ def deck_loft(el: Element, al: Alignment, fitted, profiles: list[np.ndarray], d0
                 keys=np.asarray(keys), tan_skew=float(tan_skew))
 
 
-def add_bodies(elements: list[Element], contexts: list[dict]) -> list[Alignment]:
+def add_bodies(elements: list[Element], contexts: list[SlabContext]) -> list[Alignment]:
     """Give every sliced element its one-solid :class:`Loft` (in place) and return one
     :class:`Alignment` per deck slab (``contexts``: the twin's slab contexts)."""
     alignments = []
-    by_name = {c["slab"]: c for c in contexts}
+    by_name = {c.slab: c for c in contexts}
     for el in elements:
         _clean_profiles(el)
         ctx = by_name.get(el.name) if el.kind == "slab" else None
         if ctx is not None:
-            fitted, profiles = ctx["alignment"], ctx["slab_soffit"].profiles
+            fitted, profiles = ctx.alignment, ctx.soffit.profiles
             tan_skew = float(np.tan(np.radians(el.psets["Pset_SlabProperties"].get("Skew", 0.0))))
             half = max(float(np.abs(p[:, 0]).max()) for p in profiles)
             ext = half * abs(tan_skew) + (0.5 if tan_skew else 0.0)

@@ -25,7 +25,7 @@ depth).  Here the measured cross-section itself is matched:
    when the context gives the depth (slab soffit above the girder soffit) that replaces it: deeper
    than it + 2 cm costs 0.5 m per m, shallower (a haunch) 0.05 m per m; a context depth the girder
    is visibly deeper than is ignored - and a weak span-to-depth plausibility term (outside 10-30:
-   2 mm per unit).  ``context["preferred_sections"]`` (e.g. what the neighbours matched) wins when
+   2 mm per unit).  ``context.preferred_sections`` (e.g. what the neighbours matched) wins when
    it explains the points nearly as well.
 4. **Placement**: the best section within ``tolerance`` is placed exactly by
    :func:`refine_placement` (a point-to-outline ICP whose offset varies linearly along the girder:
@@ -37,8 +37,9 @@ depth).  Here the measured cross-section itself is matched:
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import lru_cache
-from typing import Any, Iterable, Mapping
+from typing import Iterable, Mapping
 
 import numpy as np
 
@@ -346,11 +347,24 @@ def _station_soffit(idx: np.ndarray, n_bins: int, sh: np.ndarray, z: np.ndarray,
     return st, z_med, cs
 
 
-def girder_frame(points: np.ndarray) -> dict:
-    """Axis frame of a girder cluster: centre ``c``, unit ``t`` (along, with slope), ``h``
-    (horizontal across), ``v`` (up, perpendicular to ``t``), and the slope (rise / run)."""
+@dataclass(frozen=True)
+class GirderFrame:
+    """Axis frame of a girder cluster: centre ``c`` (3,), unit ``t`` (3,) along (with slope),
+    ``h`` (3,) horizontal across, ``v`` (3,) up, perpendicular to ``t``; ``slope`` rise / run."""
+
+    c: np.ndarray
+    t: np.ndarray
+    h: np.ndarray
+    v: np.ndarray
+    slope: float
+
+
+def girder_frame(points: np.ndarray) -> GirderFrame:
+    """The :class:`GirderFrame` of a girder cluster's points (N, 3)."""
     c = points.mean(axis=0)
     xy = points[:, :2] - c[:2]
+    # not geometry.principal_axis: its np.cov differs in the last bit, which moves girder origins
+    # by up to 1.5e-5 m (beam-slab); kept until a behaviour change is accepted
     cov = xy.T @ xy / len(xy)
     w, vec = np.linalg.eigh(cov)
     d = vec[:, 1]
@@ -396,7 +410,7 @@ def girder_frame(points: np.ndarray) -> dict:
     h = np.cross([0.0, 0.0, 1.0], t)
     h /= np.linalg.norm(h)
     v = np.cross(t, h)
-    return {"c": c, "t": t, "h": h, "v": v, "slope": float(slope)}
+    return GirderFrame(c=c, t=t, h=h, v=v, slope=float(slope))
 
 
 def _visible_top(s: np.ndarray, sy: np.ndarray, *, station: float = 0.5, rank: int = 3) -> float:
@@ -415,7 +429,18 @@ def _visible_top(s: np.ndarray, sy: np.ndarray, *, station: float = 0.5, rank: i
     return float(np.quantile(tops, 0.9))
 
 
-def _measure(sx: np.ndarray, sy: np.ndarray, s: np.ndarray | None = None) -> dict:
+@dataclass(frozen=True)
+class _Measures:
+    """A girder's section measured in its frame (m): soffit level ``y0``, soffit centre ``x0``
+    across, bottom flange width and visible depth (soffit to the visible top)."""
+
+    y0: float
+    x0: float
+    bottom_flange_width: float
+    depth: float
+
+
+def _measure(sx: np.ndarray, sy: np.ndarray, s: np.ndarray | None = None) -> _Measures:
     """Soffit level, soffit centre, bottom flange width and visible depth in the section plane."""
     y_low = float(np.quantile(sy, 0.01))
     y0 = float(np.median(sy[sy <= y_low + 0.05]))
@@ -428,8 +453,8 @@ def _measure(sx: np.ndarray, sy: np.ndarray, s: np.ndarray | None = None) -> dic
     if flange.sum() < 5:
         flange = sy <= y0 + 0.10
     xl, xr = np.quantile(sx[flange], [0.005, 0.995])
-    return {"y0": y0, "x0": float(0.5 * (xl + xr)), "bottom_flange_width": float(xr - xl),
-            "depth": (_visible_top(s, sy) if s is not None else float(np.quantile(sy, 0.998))) - y0}
+    return _Measures(y0=y0, x0=float(0.5 * (xl + xr)), bottom_flange_width=float(xr - xl),
+                     depth=(_visible_top(s, sy) if s is not None else float(np.quantile(sy, 0.998))) - y0)
 
 
 def rank_sections(points2d: np.ndarray, *, depth: float, bottom_flange_width: float,
@@ -481,29 +506,38 @@ def rank_sections(points2d: np.ndarray, *, depth: float, bottom_flange_width: fl
     return out
 
 
-def _from_context(context: Mapping[str, Any] | None, key: str) -> float | None:
-    if not context:
-        return None
-    val = context.get(key)
-    try:
-        val = float(val) if val is not None else None
-    except (TypeError, ValueError):
-        return None
-    return val if val and val > 0 else None
+@dataclass(frozen=True)
+class GirderContext:
+    """Facts other fitters know about one girder, all optional.
+
+    ``span_length``: its span between the supports (m); ``depth``: slab soffit above the girder's
+    bottom face (m; settles sections that differ only in their hidden top); ``preferred_sections``:
+    section names to prefer (e.g. the section most girders of the span matched); ``slab`` /
+    ``span_index``: the deck slab and the span the girder is under (the span vote groups by them).
+    """
+
+    span_length: float | None = None
+    depth: float | None = None
+    preferred_sections: tuple[str, ...] = ()
+    slab: str | None = None
+    span_index: int | None = None
+
+
+def _positive(val: float | None) -> float | None:
+    return float(val) if val is not None and val > 0 else None
 
 
 def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20,
-               context: Mapping[str, Any] | None = None,
+               context: GirderContext | None = None,
                catalogue: Iterable[GirderSection] | None = None, tolerance: float = 0.08,
                min_inliers: float = 0.8) -> Element:
     """Fit one girder cluster (one girder of one span); see the module docstring.
 
     ``alpha``: hull boundary length (m) for the fallback slices; ``slices``: fallback slice count;
-    ``context``: optional facts from other fitters, read keys: ``span_length`` (m), ``depth``
-    (m, girder soffit to slab soffit: settles sections that differ only in their hidden top;
-    ignored when the girder is seen deeper than that) and ``preferred_sections`` (names, e.g. the
-    section most girders of the span matched: taken when it explains the points within 1.5 x the
-    best residual + 2 mm, flag ``girder_preferred_section``);
+    ``context``: optional facts from other fitters (:class:`GirderContext`): ``span_length``,
+    ``depth`` (ignored when the girder is seen deeper than that) and ``preferred_sections`` (taken
+    when one explains the points within 1.5 x the best residual + 2 mm, flag
+    ``girder_preferred_section``);
     ``catalogue``: sections to match (default: the shipped catalogue; those without profiles are
     skipped); ``tolerance``: largest mean match residual (m) accepted; ``min_inliers``: smallest
     share of the points that must lie within 3 cm of the section outline.  Both must hold: the mean
@@ -512,6 +546,59 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
     Returns an Element of kind ``"girder"``: one Extrusion of the matched section, or per-slice
     Extrusions with flag ``girder_catalogue_fallback``.  Raises FitError for too few or degenerate points.
     """
+    pts = _girder_points(cluster, slices, tolerance)
+    try:
+        fr = girder_frame(pts)
+    except FitError as exc:
+        raise FitError(f"girder {cluster.name!r}: {exc.message}", where=cluster.where,
+                       hint="is this cluster really one girder of one span?") from None
+    rel = pts - fr.c
+    s = rel @ fr.t
+    sx, sy = rel @ fr.h, rel @ fr.v
+    if np.ptp(sy) < 0.05:
+        raise FitError(f"girder {cluster.name!r} has no depth ({np.ptp(sy):.3f} m): only a flat "
+                       "surface was scanned", where=cluster.where, hint="the cluster is degenerate")
+    m = _measure(sx, sy, s)
+    length = float(s.max()) - float(s.min())
+    context = context or GirderContext()
+    span = _positive(context.span_length) or length
+    known_depth = _positive(context.depth)
+    flags: list[str] = []
+    if known_depth is not None and m.depth > known_depth + CONTEXT_DEPTH_SLACK:
+        # the girder is seen deeper than the context allows: the slab soffit estimate is off
+        known_depth = None
+        flags.append("girder_context_depth_ignored")
+    sec_pts = np.column_stack([sx - m.x0, sy - m.y0])
+    match_pts = sec_pts[stable_sample(sec_pts, MATCH_POINTS, salt=12345)]   # order-free subset
+    cat = tuple(load_catalogue() if catalogue is None else catalogue)
+    common = dict(depth=m.depth, bottom_flange_width=m.bottom_flange_width,
+                  span_length=span, known_depth=known_depth)
+    ranked = _rank_coarse_to_fine(match_pts, cat, common)
+    preferred = {str(n) for n in context.preferred_sections}
+    if preferred and ranked and ranked[0]["section"].name not in preferred:
+        ranked, taken = _prefer(ranked, match_pts, cat, common, preferred)
+        if taken:
+            flags.append("girder_preferred_section")
+    best = ranked[0] if ranked else None
+    pset = {"Length": length, "Slope": fr.slope, "BottomFlangeWidth": m.bottom_flange_width,
+            "Depth": m.depth, "SpanLength": span}
+    if best is not None and best["residual"] <= tolerance and best["inliers"] >= min_inliers:
+        solid = _placed_section(best["section"], fr, m, best["shift"], s, sx, sy, pset)
+        pset.update(_match_properties(best, ranked))
+        return Element(kind="girder", name=cluster.name, cluster=cluster.name, solids=[solid],
+                       psets={"Pset_GirderProperties": pset}, flags=flags)
+    solids, props = _fallback_slices(cluster, fr, m, s, sec_pts, slices, alpha, flags)
+    pset.update(GirderType="unmatched", Family="",
+                MatchResidual=best["residual"] if best else float("nan"),
+                MatchInlierFraction=best["inliers"] if best else 0.0,
+                Source="stacked hull slices (no catalogue section within tolerance)",
+                NearestSection=best["section"].name if best else "")
+    return Element(kind="girder", name=cluster.name, cluster=cluster.name, solids=solids,
+                   slice_properties=props, psets={"Pset_GirderProperties": pset}, flags=flags)
+
+
+def _girder_points(cluster: Cluster, slices, tolerance: float) -> np.ndarray:
+    """The cluster's finite points (N, 3) after the checks of fit_girder's arguments."""
     where = cluster.where
     pts = np.asarray(cluster.points, dtype=np.float64)
     pts = pts[np.isfinite(pts).all(axis=1)]
@@ -524,36 +611,13 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
     if not (np.isfinite(tolerance) and tolerance > 0):
         raise FitError(f"girder tolerance must be a positive number of metres, got {tolerance!r}",
                        where=where)
-    try:
-        fr = girder_frame(pts)
-    except FitError as exc:
-        raise FitError(f"girder {cluster.name!r}: {exc.message}", where=where,
-                       hint="is this cluster really one girder of one span?") from None
-    rel = pts - fr["c"]
-    s = rel @ fr["t"]
-    sx, sy = rel @ fr["h"], rel @ fr["v"]
-    if np.ptp(sy) < 0.05:
-        raise FitError(f"girder {cluster.name!r} has no depth ({np.ptp(sy):.3f} m): only a flat "
-                       "surface was scanned", where=where, hint="the cluster is degenerate")
-    m = _measure(sx, sy, s)
-    s0, s1 = float(s.min()), float(s.max())
-    length = s1 - s0
-    span = _from_context(context, "span_length") or length
-    known_depth = _from_context(context, "depth")
-    flags: list[str] = []
-    if known_depth is not None and m["depth"] > known_depth + CONTEXT_DEPTH_SLACK:
-        # the girder is seen deeper than the context allows: the slab soffit estimate is off
-        known_depth = None
-        flags.append("girder_context_depth_ignored")
-    preferred = set()
-    if context and context.get("preferred_sections"):
-        preferred = {str(n) for n in context["preferred_sections"]}
-    sec_pts = np.column_stack([sx - m["x0"], sy - m["y0"]])
-    match_pts = sec_pts[stable_sample(sec_pts, MATCH_POINTS, salt=12345)]   # order-free subset
-    cat = tuple(load_catalogue() if catalogue is None else catalogue)
-    common = dict(depth=m["depth"], bottom_flange_width=m["bottom_flange_width"],
-                  span_length=span, known_depth=known_depth)
-    # coarse to fine: every candidate on a small subsample, the best few on the full one
+    return pts
+
+
+def _rank_coarse_to_fine(match_pts: np.ndarray, cat: tuple[GirderSection, ...], common: dict
+                         ) -> list[dict]:
+    """:func:`rank_sections` of every candidate on a small subsample, the best few on all of
+    ``match_pts``."""
     ranked = rank_sections(match_pts[:COARSE_POINTS], catalogue=cat, iterations=COARSE_ITERATIONS,
                            **common)
     if len(match_pts) > COARSE_POINTS and len(ranked) > 1:
@@ -561,54 +625,65 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
         ranked = rank_sections(match_pts, catalogue=[r["section"] for r in ranked[:FINE_CANDIDATES]],
                                shifts={r["section"].name: r["shift"] for r in ranked},
                                iterations=FINE_ITERATIONS, **common)
-    if preferred and ranked and ranked[0]["section"].name not in preferred:
-        # a section the neighbours agree on wins when it explains these points nearly as well
-        # (the visible part of sections of one family is often identical)
-        fits = rank_sections(match_pts, catalogue=[sec for sec in cat if sec.name in preferred],
-                             shifts={ranked[0]["section"].name: ranked[0]["shift"]}, **common)
-        for r in fits:
-            if (r["residual"] <= 1.5 * ranked[0]["residual"] + 0.002
-                    and r["inliers"] >= min(ranked[0]["inliers"] - 0.02, 0.95)):
-                ranked = [r] + [q for q in ranked if q["section"].name != r["section"].name]
-                flags.append("girder_preferred_section")
-                break
-    best = ranked[0] if ranked else None
-    pset = {"Length": length, "Slope": fr["slope"], "BottomFlangeWidth": m["bottom_flange_width"],
-            "Depth": m["depth"], "SpanLength": span}
+    return ranked
 
-    if best is not None and best["residual"] <= tolerance and best["inliers"] >= min_inliers:
-        sec: GirderSection = best["section"]
-        off = np.array([m["x0"], m["y0"]]) - best["shift"]       # soffit centre in the section plane
-        s_mid = 0.5 * (s0 + s1)
-        a, b = refine_placement(sec, s - s_mid, np.column_stack([sx, sy]) - off)
 
-        def soffit_centre(st: float) -> np.ndarray:
-            o = off + a + b * (st - s_mid)
-            return fr["c"] + st * fr["t"] + o[0] * fr["h"] + o[1] * fr["v"]
+def _prefer(ranked: list[dict], match_pts: np.ndarray, cat: tuple[GirderSection, ...], common: dict,
+            preferred: set[str]) -> tuple[list[dict], bool]:
+    """``ranked`` with a preferred section first when it explains the points nearly as well as
+    the best (the visible part of sections of one family is often identical), and whether one was."""
+    fits = rank_sections(match_pts, catalogue=[sec for sec in cat if sec.name in preferred],
+                         shifts={ranked[0]["section"].name: ranked[0]["shift"]}, **common)
+    for r in fits:
+        if (r["residual"] <= 1.5 * ranked[0]["residual"] + 0.002
+                and r["inliers"] >= min(ranked[0]["inliers"] - 0.02, 0.95)):
+            return [r] + [q for q in ranked if q["section"].name != r["section"].name], True
+    return ranked, False
 
-        s0, s1 = _girder_ends(sec, s, np.column_stack([sx, sy]) - off, a, b, s_mid)
-        start, end = soffit_centre(s0), soffit_centre(s1)
-        axis = end - start
-        length = float(np.linalg.norm(axis))
-        t_axis = axis / length
-        h_axis = np.cross([0.0, 0.0, 1.0], t_axis)
-        h_axis /= np.linalg.norm(h_axis)
-        pset.update(Length=length, Slope=float(t_axis[2] / np.hypot(t_axis[0], t_axis[1])))
-        ring = np.asarray(sec.profile, dtype=np.float64)
-        if ring_area(ring) < 0:
-            ring = ring[::-1]
-        prof = Profile(kind="polygon", points=ring, name=sec.name)
-        solid = Extrusion(profile=prof, origin=start, x_axis=h_axis, z_axis=t_axis, depth=length)
-        pset.update(GirderType=sec.name, Family=sec.family, MatchResidual=best["residual"],
-                    MatchInlierFraction=best["inliers"],
-                    Source=sec.source, CatalogueDepth=sec.depth,
-                    RunnerUp=ranked[1]["section"].name if len(ranked) > 1 else "",
-                    RunnerUpResidual=ranked[1]["residual"] if len(ranked) > 1 else float("nan"))
-        return Element(kind="girder", name=cluster.name, cluster=cluster.name, solids=[solid],
-                       psets={"Pset_GirderProperties": pset}, flags=flags)
 
-    # fallback: stacked slices of the measured section along the axis
-    n = int(max(1, min(slices, len(pts) // MIN_SLICE_POINTS)))
+def _placed_section(sec: GirderSection, fr: GirderFrame, m: _Measures, shift: np.ndarray, s: np.ndarray,
+                    sx: np.ndarray, sy: np.ndarray, pset: dict) -> Extrusion:
+    """The matched section's extrusion, placed exactly (:func:`refine_placement`) between the
+    girder's ends; ``pset`` gets its Length and Slope."""
+    off = np.array([m.x0, m.y0]) - shift       # soffit centre in the section plane
+    s_mid = 0.5 * (float(s.min()) + float(s.max()))
+    a, b = refine_placement(sec, s - s_mid, np.column_stack([sx, sy]) - off)
+
+    def soffit_centre(st: float) -> np.ndarray:
+        o = off + a + b * (st - s_mid)
+        return fr.c + st * fr.t + o[0] * fr.h + o[1] * fr.v
+
+    s0, s1 = _girder_ends(sec, s, np.column_stack([sx, sy]) - off, a, b, s_mid)
+    start, end = soffit_centre(s0), soffit_centre(s1)
+    axis = end - start
+    length = float(np.linalg.norm(axis))
+    t_axis = axis / length
+    h_axis = np.cross([0.0, 0.0, 1.0], t_axis)
+    h_axis /= np.linalg.norm(h_axis)
+    pset.update(Length=length, Slope=float(t_axis[2] / np.hypot(t_axis[0], t_axis[1])))
+    ring = np.asarray(sec.profile, dtype=np.float64)
+    if ring_area(ring) < 0:
+        ring = ring[::-1]
+    prof = Profile(kind="polygon", points=ring, name=sec.name)
+    return Extrusion(profile=prof, origin=start, x_axis=h_axis, z_axis=t_axis, depth=length)
+
+
+def _match_properties(best: dict, ranked: list[dict]) -> dict:
+    sec: GirderSection = best["section"]
+    return dict(GirderType=sec.name, Family=sec.family, MatchResidual=best["residual"],
+                MatchInlierFraction=best["inliers"],
+                Source=sec.source, CatalogueDepth=sec.depth,
+                RunnerUp=ranked[1]["section"].name if len(ranked) > 1 else "",
+                RunnerUpResidual=ranked[1]["residual"] if len(ranked) > 1 else float("nan"))
+
+
+def _fallback_slices(cluster: Cluster, fr: GirderFrame, m: _Measures, s: np.ndarray, sec_pts: np.ndarray,
+                     slices: int, alpha: float | None, flags: list[str]
+                     ) -> tuple[list[Extrusion], list[dict]]:
+    """Stacked slices of the measured section along the axis (no section matched) and their
+    properties; ``flags`` gets ``girder_catalogue_fallback`` first (and ``girder_slice_borrowed``)."""
+    s0, s1 = float(s.min()), float(s.max())
+    n = int(max(1, min(slices, len(s) // MIN_SLICE_POINTS)))
     edges = np.linspace(s0, s1, n + 1)
     idx = np.clip(np.searchsorted(edges, s, side="right") - 1, 0, n - 1)
     order = np.argsort(idx, kind="stable")
@@ -628,24 +703,17 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
     valid = [i for i, r in enumerate(rings) if r is not None]
     if not valid:
         raise FitError(f"girder {cluster.name!r}: no catalogue section fits and no slice has an "
-                       "outline", where=where, hint="use fewer slices")
-    flags = ["girder_catalogue_fallback"] + flags
+                       "outline", where=cluster.where, hint="use fewer slices")
+    flags.insert(0, "girder_catalogue_fallback")
     solids, props = [], []
-    origin0 = fr["c"] + m["x0"] * fr["h"] + m["y0"] * fr["v"]
+    origin0 = fr.c + m.x0 * fr.h + m.y0 * fr.v
     for i in range(n):
         src = i if rings[i] is not None else min(valid, key=lambda j: (abs(j - i), j))
         if src != i and "girder_slice_borrowed" not in flags:
             flags.append("girder_slice_borrowed")
         prof = Profile(kind="polygon", points=rings[src], name=f"{cluster.name} slice {i}")
-        solids.append(Extrusion(profile=prof, origin=origin0 + edges[i] * fr["t"], x_axis=fr["h"],
-                                z_axis=fr["t"], depth=float(edges[i + 1] - edges[i])))
+        solids.append(Extrusion(profile=prof, origin=origin0 + edges[i] * fr.t, x_axis=fr.h,
+                                z_axis=fr.t, depth=float(edges[i + 1] - edges[i])))
         props.append({"Area": float(prof.area), "Length": float(edges[i + 1] - edges[i]),
                       "PointCount": int(counts[i]), "Station": float(edges[i] - s0)})
-    pset.update(GirderType="unmatched", Family="",
-                MatchResidual=best["residual"] if best else float("nan"),
-                MatchInlierFraction=best["inliers"] if best else 0.0,
-                Source="stacked hull slices (no catalogue section within tolerance)",
-                NearestSection=best["section"].name if best else "")
-    return Element(kind="girder", name=cluster.name, cluster=cluster.name, solids=solids,
-                   slice_properties=props, psets={"Pset_GirderProperties": pset}, flags=flags)
-
+    return solids, props
