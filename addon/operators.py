@@ -24,6 +24,7 @@ import bpy
 import numpy as np
 from bpy.props import BoolProperty, CollectionProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper, ImportHelper
+from bridgetwin_core.params import LOAD_DEFAULTS
 
 from . import legend, meshes, model_store, points
 from . import scene as sc
@@ -69,12 +70,13 @@ def _bridge_name(scene) -> str:
     return "Bridge"
 
 
-def _params_key(params: dict) -> tuple:
-    return tuple(sorted(params.items()))
+def _params_key(params) -> tuple:
+    """``params`` (TwinParameters) as a cache key."""
+    return tuple(sorted(params.to_dict().items()))
 
 
-def _stored_key(cs, params: dict) -> str:
-    return json.dumps({"params": sorted(params.items()), "clusters": model_store.fingerprint(cs)})
+def _stored_key(cs, params) -> str:
+    return json.dumps({"params": _params_key(params), "clusters": model_store.fingerprint(cs)})
 
 
 def cached_model(scene, params: dict):
@@ -98,7 +100,7 @@ def fit_model(scene, params: dict, progress=None):
     cs, model = cached_model(scene, params)
     if model is None:
         from bridgetwin_core.fit import twin
-        model = twin(cs, progress=progress, **params)
+        model = twin(cs, params, progress=progress)
         store_model(scene, cs, model, params)
     return model
 
@@ -151,7 +153,7 @@ class BRIDGETWIN_OT_import_clusters(bpy.types.Operator, ImportHelper):
     directory: StringProperty(subtype='DIR_PATH', options={'HIDDEN', 'SKIP_SAVE'})
     files: CollectionProperty(type=bpy.types.OperatorFileListElement,
                               options={'HIDDEN', 'SKIP_SAVE'})
-    units: EnumProperty(name="Units", items=sc.UNIT_ITEMS, default="m",
+    units: EnumProperty(name="Units", items=sc.UNIT_ITEMS, default=LOAD_DEFAULTS.units,
                         description="Units of the input coordinates")
     labels: StringProperty(name="Label mapping", default="",
                            description="Single labelled cloud only: which label each value of "
@@ -161,7 +163,7 @@ class BRIDGETWIN_OT_import_clusters(bpy.types.Operator, ImportHelper):
                                 description="Single labelled cloud only: the per-point field "
                                             "holding the labels (empty: classification, label, "
                                             "class, ...)")
-    gap: FloatProperty(name="Instance gap", default=0.3, min=0.0, unit='LENGTH',
+    gap: FloatProperty(name="Instance gap", default=LOAD_DEFAULTS.gap, min=0.0, unit='LENGTH',
                        description="Gap that separates instances of one label in a single "
                                    "labelled cloud")
 
@@ -233,7 +235,7 @@ class TwinJob:
 
     def __init__(self, clusters, params: dict):
         self.clusters = clusters
-        self.params = dict(params)
+        self.params = params
         self.stage = "starting"
         self.fraction = 0.0
         self.model = None
@@ -250,7 +252,7 @@ class TwinJob:
     def _run(self) -> None:
         try:
             from bridgetwin_core.fit import twin
-            self.model = twin(self.clusters, progress=self.progress, **self.params)
+            self.model = twin(self.clusters, self.params, progress=self.progress)
         except BaseException as exc:  # noqa: BLE001 - handed to the main thread
             self.error = exc
 
@@ -307,8 +309,8 @@ class BRIDGETWIN_OT_run_twinning(bpy.types.Operator):
                 from bridgetwin_core.fit import twin
                 from bridgetwin_core.progress import StderrProgress
                 # headless (blender -b, the batch): the progress goes to stderr
-                model = twin(cs, progress=StderrProgress() if bpy.app.background else None,
-                             **params)
+                model = twin(cs, params,
+                             progress=StderrProgress() if bpy.app.background else None)
             return self._finish(context, model, params, cs, time.perf_counter() - t0)
         except Exception as exc:  # noqa: BLE001
             return _fail(self, exc)

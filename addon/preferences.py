@@ -3,24 +3,22 @@
 from __future__ import annotations
 
 import bpy
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty
 
-from .scene import SCHEMA_ITEMS
+from .scene import SCHEMA_ITEMS, count_property, max_edge_properties
+
+_MAX_EDGE = max_edge_properties()
 
 
 class BridgeTwinPreferences(bpy.types.AddonPreferences):
     bl_idname = __package__
 
-    slices: IntProperty(name="Slices", default=20, min=1, max=500,
-                        description="Default number of deck slab slices (paper: 20)")
-    pier_slices: IntProperty(name="Pier slices", default=20, min=1, max=500,
-                             description="Default number of slices of stacked piers")
-    alpha_auto: BoolProperty(name="Adaptive hull", default=True,
-                             description="Adapt the concave hull's maximum edge length to the "
-                                         "point spacing")
-    alpha: FloatProperty(name="Hull alpha", default=0.0, min=0.0, soft_max=5.0, unit='LENGTH',
-                         description="Concave hull maximum edge length (m) when not adaptive")
-    schema: EnumProperty(name="IFC schema", items=SCHEMA_ITEMS, default="IFC4X3_ADD2")
+    slices: count_property("slices")
+    pier_slices: count_property("pier_slices")
+    girder_slices: count_property("girder_slices")
+    alpha_auto: _MAX_EDGE[0]
+    alpha: _MAX_EDGE[1]
+    schema: EnumProperty(name="IFC schema", items=SCHEMA_ITEMS, default=SCHEMA_ITEMS[0][0])
     c2c_auto_range: BoolProperty(name="C2C range fits the data", default=True,
                                  description="0 to the 95th percentile of the distances, rounded up")
     c2c_min: FloatProperty(name="C2C blue at", default=0.0, min=0.0, unit='LENGTH')
@@ -32,6 +30,7 @@ class BridgeTwinPreferences(bpy.types.AddonPreferences):
         col.use_property_split = True
         col.prop(self, "slices")
         col.prop(self, "pier_slices")
+        col.prop(self, "girder_slices")
         col.prop(self, "alpha_auto")
         if not self.alpha_auto:
             col.prop(self, "alpha")

@@ -17,6 +17,8 @@ import bpy
 import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 from bridgetwin_core.files import plain
+from bridgetwin_core.params import (
+    LOAD_DEFAULTS, SCHEMA, TWIN_DEFAULTS, TwinParameters, max_edge_from_ui, max_edge_to_ui, spec)
 
 # Custom-property keys (on objects and scenes).
 P_ROLE = "bt_role"              # "cluster", "element", "slice_outline", "c2c_render"
@@ -52,7 +54,7 @@ LABEL_COLORS = {
     "girder": (0.65, 0.30, 0.70),
 }
 SCHEMA_ITEMS = [
-    ("IFC4X3_ADD2", "IFC4X3 ADD2", "IFC 4.3 (bridge entities, the default)"),
+    (SCHEMA, "IFC4X3 ADD2", "IFC 4.3 (bridge entities, the default)"),
     ("IFC4", "IFC4", "IFC 4 ADD2 TC1 (wider viewer support, no bridge entities)"),
 ]
 UNIT_ITEMS = [
@@ -67,6 +69,30 @@ def label_color(label: str, index: int = 0) -> tuple[float, float, float, float]
     shade = 1.0 + 0.12 * (((index * 7) % 5) - 2) / 2
     r, g, b = np.clip(base * shade, 0, 1)
     return (float(r), float(g), float(b), 1.0)
+
+
+def _description(help_text: str) -> str:
+    return help_text[:1].upper() + help_text[1:]
+
+
+def count_property(name: str):
+    """The Blender property of the whole-number twinning parameter ``name`` (slices, ...), with
+    the default, limits and description of :class:`TwinParameters`."""
+    s = spec(TwinParameters, name)
+    return IntProperty(name=s.label, default=getattr(TWIN_DEFAULTS, name), min=int(s.ui_min),
+                       max=int(s.ui_max), description=_description(s.help))
+
+
+def max_edge_properties(update=None) -> tuple:
+    """The "Adaptive hull" switch and the length (m) that stand for ``max_edge`` in Blender,
+    which cannot store None (:func:`max_edge_from_ui` converts)."""
+    s = spec(TwinParameters, "max_edge")
+    adaptive, length = max_edge_to_ui(TWIN_DEFAULTS.max_edge)
+    return (BoolProperty(name="Adaptive hull", default=adaptive,
+                         description=_description(f"hull maximum edge length {s.unset}")),
+            FloatProperty(name=s.label, default=length, min=s.ui_min, soft_max=s.ui_soft_max,
+                          unit='LENGTH', update=update,
+                          description=_description(s.help) + ", when not adaptive"))
 
 
 def _prefs(context):
@@ -97,21 +123,20 @@ def set_c2c_range(s, vmin: float, vmax: float) -> None:
         _writing_range = False
 
 
+_MAX_EDGE = max_edge_properties(update=_alpha_edited)
+
+
 class BridgeTwinSettings(bpy.types.PropertyGroup):
     """The BridgeTwin parameters of one scene (initialised from the add-on preferences)."""
 
     initialised: BoolProperty(default=False, options={'HIDDEN'})
-    slices: IntProperty(name="Slices", default=20, min=1, max=500,
-                        description="Number of slices of the deck slab (paper: 20)")
-    pier_slices: IntProperty(name="Pier slices", default=20, min=1, max=500,
-                             description="Number of slices of stacked (non-prismatic) piers")
-    alpha_auto: BoolProperty(name="Adaptive hull", default=True,
-                             description="Adapt the concave hull's maximum edge length to the "
-                                         "point spacing of every slice")
-    alpha: FloatProperty(name="Hull alpha", default=0.0, min=0.0, soft_max=5.0, unit='LENGTH',
-                         update=_alpha_edited,
-                         description="Concave hull maximum edge length (m) when not adaptive")
-    schema: EnumProperty(name="Schema", items=SCHEMA_ITEMS, default="IFC4X3_ADD2")
+    slices: count_property("slices")
+    pier_slices: count_property("pier_slices")
+    girder_slices: count_property("girder_slices")
+    # max_edge, under the identifiers saved scenes have
+    alpha_auto: _MAX_EDGE[0]
+    alpha: _MAX_EDGE[1]
+    schema: EnumProperty(name="Schema", items=SCHEMA_ITEMS, default=SCHEMA)
     c2c_auto_range: BoolProperty(name="Fit to data", default=True,
                                  description="Colour from 0 (blue) to the 95th percentile of the "
                                              "distances, rounded up (red)")
@@ -125,7 +150,7 @@ class BridgeTwinSettings(bpy.types.PropertyGroup):
                                   description="Measure each point against the whole model instead "
                                               "of its own cluster's element")
     show_slices: BoolProperty(name="Slices shown", default=False)
-    units: EnumProperty(name="Units", items=UNIT_ITEMS, default="m",
+    units: EnumProperty(name="Units", items=UNIT_ITEMS, default=LOAD_DEFAULTS.units,
                         description="Units of the input coordinates")
 
     def init_from_prefs(self, context) -> None:
@@ -135,16 +160,23 @@ class BridgeTwinSettings(bpy.types.PropertyGroup):
         prefs = _prefs(context)
         if prefs is not None:
             # the switches after the values their update callbacks would turn off
-            for key in ("slices", "pier_slices", "alpha", "alpha_auto", "schema", "c2c_min",
+            for key in ("slices", "pier_slices", "girder_slices", "alpha", "alpha_auto", "schema", "c2c_min",
                         "c2c_max", "c2c_auto_range"):
                 setattr(self, key, getattr(prefs, key))
         self.initialised = True
 
-    def twin_parameters(self) -> dict:
-        """Keyword arguments of ``bridgetwin_core.fit.twin``."""
-        manual = not self.alpha_auto and self.alpha > 0
-        return {"slices": int(self.slices), "pier_slices": int(self.pier_slices),
-                "alpha": float(self.alpha) if manual else None, "seed": 0}
+    def twin_parameters(self) -> TwinParameters:
+        """The scene's twinning parameters (those it does not hold at their defaults)."""
+        return TwinParameters(slices=int(self.slices), pier_slices=int(self.pier_slices),
+                              girder_slices=int(self.girder_slices),
+                              max_edge=max_edge_from_ui(self.alpha_auto, self.alpha))
+
+    def set_twin_parameters(self, params: TwinParameters) -> None:
+        """Show ``params`` in the scene (the fields it holds; see :meth:`twin_parameters`)."""
+        self.slices, self.pier_slices = params.slices, params.pier_slices
+        self.girder_slices = params.girder_slices
+        adaptive, self.alpha = max_edge_to_ui(params.max_edge)
+        self.alpha_auto = adaptive          # after the length, whose update turns it off
 
 
 def settings(context_or_scene) -> BridgeTwinSettings:

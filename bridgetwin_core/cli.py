@@ -18,9 +18,10 @@ from pathlib import Path
 from . import options
 from .errors import BridgeTwinError, InputError, Terminated
 from .files import OutputSet, check_output_folder, check_outputs, plain, write_json_atomic
+from .params import DECK, EVALUATION_RADIUS, SCHEMA, LoadParameters, TwinParameters
 from .progress import StderrProgress
 
-SCHEMAS = {"IFC4X3": "IFC4X3_ADD2", "IFC4X3_ADD2": "IFC4X3_ADD2", "IFC4": "IFC4"}
+SCHEMAS = {"IFC4X3": SCHEMA, SCHEMA: SCHEMA, "IFC4": "IFC4"}
 
 #: Suffixes the file outputs of twin and evaluate may have: a file is never written under a
 #: name that says it is of another kind (an OBJ named .stl, JSON named .ifc).
@@ -46,16 +47,7 @@ class _Parser(argparse.ArgumentParser):
 # ----------------------------------------------------------------------------------------------
 
 def _add_input_options(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("reading clusters")
-    g.add_argument("--units", default="m", metavar="UNIT",
-                   help="units of the input coordinates: mm, cm, m, ft or usft, or their names "
-                        "(feet, metres, us_survey_foot, ...; default: m)")
-    g.add_argument("--labels", metavar="MAP",
-                   help="label mapping for a single labelled cloud: '1=slab,2=pier,...' or a JSON file")
-    g.add_argument("--label-field", metavar="NAME",
-                   help="per-point label field of a single labelled cloud (default: classification/label)")
-    g.add_argument("--gap", type=options.length, default=0.3, metavar="M",
-                   help="gap (m) that separates instances of one label in a labelled cloud (default: 0.3)")
+    LoadParameters.add_arguments(p.add_argument_group("reading clusters"))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -85,15 +77,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("more", nargs="*", help=argparse.SUPPRESS)
     p.add_argument("-o", "--output", required=True, metavar="MODEL.ifc", help="IFC file to write")
     p.add_argument("--report", metavar="REPORT.json", help="write a JSON report of the fit")
-    p.add_argument("--slices", type=options.count, default=20, help="deck slab slices (paper: 20)")
-    p.add_argument("--pier-slices", type=options.count, default=20, help="slices of stacked piers (paper: 20)")
-    p.add_argument("--alpha", type=options.length, default=None, metavar="M",
-                   help="concave hull maximum edge length in metres (default: adaptive to point spacing)")
-    p.add_argument("--schema", default="IFC4X3", type=str.upper, choices=sorted(SCHEMAS),
-                   help="IFC schema (default: IFC4X3, i.e. IFC4X3_ADD2)")
+    TwinParameters.add_arguments(p.add_argument_group("fitting"))
+    p.add_argument("--schema", default=SCHEMA, type=str.upper, choices=sorted(SCHEMAS),
+                   help=f"IFC schema (default: {SCHEMA}; IFC4X3 is the same)")
     p.add_argument("--mesh", metavar="MODEL.obj", help="also write a mesh (.obj or .glb)")
-    p.add_argument("--seed", type=options.seed, default=0, help="seed of the random alignment sample")
-    p.add_argument("--deck", default="sectioned", choices=("sectioned", "slices"),
+    p.add_argument("--deck", default=DECK, choices=("sectioned", "slices"),
                    help="deck as one IfcSectionedSolidHorizontal along an IfcAlignment (default) or the "
                         "paper's stacked slices")
     p.add_argument("--crs", metavar="EPSG:NNNN", help="projected CRS of the input coordinates")
@@ -108,8 +96,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--report", metavar="OUT.md", help="write a Markdown report (paper's Tables 7/8)")
     p.add_argument("--histogram", metavar="OUT.png", help="write a histogram of C2C distances")
     p.add_argument("--ply", metavar="OUT.ply", help="write the real cloud with C2C scalar field and colours")
-    p.add_argument("--radius", type=options.length, default=0.3,
-                   help="quadric neighbourhood radius in metres (paper: 0.3)")
+    p.add_argument("--radius", type=options.length, default=EVALUATION_RADIUS,
+                   help=f"quadric neighbourhood radius in metres (default: the paper's "
+                        f"{EVALUATION_RADIUS})")
     _add_input_options(p)
     p.set_defaults(func=cmd_evaluate)
 
@@ -136,7 +125,7 @@ def _inputs(args) -> str | list[str]:
 def _load_options(args) -> dict:
     """The keyword arguments of :func:`~bridgetwin_core.loading.load_clusters` given on the
     command line (units, label mapping and field, instance gap)."""
-    return dict(units=args.units, labels=args.labels, label_field=args.label_field, gap=args.gap)
+    return LoadParameters.from_args(args).to_dict()
 
 
 def _load(args, progress=None):
@@ -274,17 +263,17 @@ def twin_report(model, ifc_path, skipped=()) -> dict:
     })
 
 
-def run_twin(input_path, output, *, report=None, mesh=None, slices=20, pier_slices=20, alpha=None,
-             schema="IFC4X3_ADD2", seed=0, load_options=None, progress=None, deck="sectioned", crs=None):
-    """Load, fit and write: the whole ``bridgetwin twin`` job. Returns (model, timings, clusters).
+def run_twin(input_path, output, params: TwinParameters, *, report=None, mesh=None, schema=SCHEMA,
+             load_options=None, progress=None, deck=DECK, crs=None):
+    """Load, fit with ``params`` and write: the whole ``bridgetwin twin`` job. Returns
+    (model, timings, clusters).
 
     Every output is checked before the work starts (:func:`check_outputs`); the IFC, the mesh and
     the report are written as a set (all or none, :class:`OutputSet`)."""
     load_options = load_options or {}
     targets = _check_run_outputs({"-o": output, "--mesh": mesh, "--report": report},
                                  _input_paths(input_path, load_options.get("labels")), TWIN_KINDS)
-    model, timings, clusters = fit_twin(input_path, slices=slices, pier_slices=pier_slices,
-                                        alpha=alpha, seed=seed, load_options=load_options,
+    model, timings, clusters = fit_twin(input_path, params, load_options=load_options,
                                         progress=progress)
     with OutputSet(targets) as tmp:
         write_twin_outputs(model, timings, clusters, tmp["-o"], ifc_name=output, schema=schema,
@@ -293,23 +282,22 @@ def run_twin(input_path, output, *, report=None, mesh=None, slices=20, pier_slic
     return model, timings, clusters
 
 
-def fit_twin(input_path, *, slices=20, pier_slices=20, alpha=None, seed=0, load_options=None,
-             progress=None):
-    """Load the clusters and fit them: ``(model, timings, clusters)``; nothing written."""
+def fit_twin(input_path, params: TwinParameters, *, load_options=None, progress=None):
+    """Load the clusters and fit them with ``params``: ``(model, timings, clusters)``; nothing
+    written."""
     from .fit import twin
     from .loading import load_clusters
     t0 = time.perf_counter()
     clusters = load_clusters(input_path, progress=progress, **(load_options or {}))
     t_load = time.perf_counter() - t0
-    model = twin(clusters, slices=slices, pier_slices=pier_slices, alpha=alpha, seed=seed,
-                 progress=progress)
+    model = twin(clusters, params, progress=progress)
     timings = {"load": t_load, **model.timings}
     timings["wall"] = time.perf_counter() - t0
     return model, timings, clusters
 
 
-def write_twin_outputs(model, timings, clusters, ifc_path, *, ifc_name=None, schema="IFC4X3_ADD2",
-                       mesh=None, report=None, progress=None, deck="sectioned", crs=None) -> None:
+def write_twin_outputs(model, timings, clusters, ifc_path, *, ifc_name=None, schema=SCHEMA,
+                       mesh=None, report=None, progress=None, deck=DECK, crs=None) -> None:
     """Write the IFC, and the mesh (.obj/.glb) and JSON report when asked; ``ifc_name`` is the
     IFC's final name, recorded in the report (``ifc_path`` may be a temporary)."""
     from .ifc import write_ifc
@@ -333,9 +321,9 @@ def cmd_twin(args) -> int:
         check_crs(args.crs)                           # before the fit, not after it
     t0 = time.perf_counter()
     load_options = _load_options(args)
-    model, timings, clusters = run_twin(_inputs(args), args.output, report=args.report, mesh=args.mesh,
-                                        slices=args.slices, pier_slices=args.pier_slices,
-                                        alpha=args.alpha, schema=SCHEMAS[args.schema], seed=args.seed,
+    model, timings, clusters = run_twin(_inputs(args), args.output, TwinParameters.from_args(args),
+                                        report=args.report, mesh=args.mesh,
+                                        schema=SCHEMAS[args.schema],
                                         load_options=load_options, progress=_progress(args),
                                         deck=args.deck, crs=args.crs)
     dt = time.perf_counter() - t0
@@ -396,7 +384,7 @@ def cmd_demo(args) -> int:
     t0 = time.perf_counter()
     synth.generate(args.preset, clusters_dir, seed=args.seed, progress=progress)
     t_synth = time.perf_counter() - t0
-    model, timings, clusters = fit_twin(str(clusters_dir), progress=progress)
+    model, timings, clusters = fit_twin(str(clusters_dir), TwinParameters(), progress=progress)
     # two sets: the twin's, then the evaluation's, which reads (and names) the IFC in its place
     twin_files = {k: files[k] for k in ("IFC model", "mesh", "twin report")}
     with OutputSet(twin_files) as tmp:

@@ -51,3 +51,22 @@ def count(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, not {text}")
     return value
+
+
+def fraction(text: str) -> float:
+    """A share: a number above 0 and at most 1."""
+    value = _parsed(text, float, "a fraction")
+    if not 0 < value <= 1:
+        raise argparse.ArgumentTypeError(f"must be above 0 and at most 1, not {text}")
+    return value
+
+
+def units(text: str) -> str:
+    """Units of input coordinates, by symbol or name: the canonical symbol (mm, cm, m, ft, usft)."""
+    from .checks import UNITS, parse_units
+    from .errors import InputError
+    try:
+        return parse_units(text)
+    except InputError:
+        raise argparse.ArgumentTypeError(f"unknown units {text!r} (use one of "
+                                         + ", ".join(UNITS) + " or their names)") from None

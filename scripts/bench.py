@@ -39,6 +39,7 @@ from bridgetwin_core.formats.ply import read_ply_mesh  # noqa: E402
 from bridgetwin_core.ifc import write_ifc  # noqa: E402
 from bridgetwin_core.loading import load_clusters  # noqa: E402
 from bridgetwin_core.mesh import extrusion_mesh, loft_mesh  # noqa: E402
+from bridgetwin_core.params import TwinParameters  # noqa: E402
 
 SAMPLES = 20_000          # surface samples per component and direction
 DECK_MODE = "sectioned"   # --deck: how write_ifc writes sliced components
@@ -182,7 +183,7 @@ def bench_preset(preset: str, seed: int, cache: Path, c2c: bool, labelled: bool 
                 if labelled else load_clusters(d))
     t_load = time.perf_counter() - t0
     folder_name = _folder_names(clusters, folder) if labelled else {}
-    model = twin(clusters, seed=seed)
+    model = twin(clusters, TwinParameters(seed=seed))
     t_fit = time.perf_counter() - t0 - t_load
     with tempfile.TemporaryDirectory() as tmp:
         ifc_path = Path(tmp) / f"{preset}.ifc"
@@ -322,10 +323,10 @@ def stability(d: Path, seed: int) -> list[dict]:
     """Twin the bridge in ``d`` as read and three times slightly changed; per change and element,
     how far it moved and whether its flags, class or type changed."""
     clusters = load_clusters(d)
-    base = {e.name: e for e in twin(clusters, seed=seed).elements}
+    base = {e.name: e for e in twin(clusters, TwinParameters(seed=seed)).elements}
     out = []
     for how in ("move", "permute", "drop"):
-        other = {e.name: e for e in twin(_perturbed(clusters, how, seed), seed=seed).elements}
+        other = {e.name: e for e in twin(_perturbed(clusters, how, seed), TwinParameters(seed=seed)).elements}
         for name, e in base.items():
             o = other.get(name)
             if o is None:

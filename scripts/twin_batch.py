@@ -59,22 +59,16 @@ def _resolution(text: str) -> tuple[int, int]:
 
 
 def parse_args(args: list[str]) -> argparse.Namespace:
+    from bridgetwin_core.params import SCHEMA, LoadParameters, TwinParameters
     ap = argparse.ArgumentParser(prog="twin_batch.py", description="Twin bridges with Blender, "
                                  "headless: import, twin, evaluate, colour map, save.")
     ap.add_argument("inputs", nargs="+", metavar="INPUT",
                     help="bridge cluster folder(s) (or labelled cloud files)")
     ap.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="output folder")
-    ap.add_argument("--units", default="m", choices=["m", "cm", "mm", "ft", "usft"])
-    ap.add_argument("--labels", default="", metavar="MAP",
-                    help="label mapping of single labelled clouds, e.g. 1=slab,2=pier,3=piercap,4=girder")
-    ap.add_argument("--label-field", default="", metavar="NAME",
-                    help="per-point label field of single labelled clouds (default: found)")
-    ap.add_argument("--gap", type=float, default=0.3, metavar="M",
-                    help="gap (m) that separates instances of one label in a labelled cloud")
-    ap.add_argument("--slices", type=int, default=20)
-    ap.add_argument("--pier-slices", type=int, default=20)
-    ap.add_argument("--alpha", type=float, default=0.0, help="hull alpha in m (0: adaptive)")
-    ap.add_argument("--schema", default="IFC4X3_ADD2", choices=["IFC4X3_ADD2", "IFC4"])
+    LoadParameters.add_arguments(ap.add_argument_group("reading clusters"))
+    # the fitting options the add-on's scene holds: Run Twinning then finds the step's model
+    TwinParameters.add_arguments(ap.add_argument_group("fitting"), only_ui=True)
+    ap.add_argument("--schema", default=SCHEMA, choices=["IFC4X3_ADD2", "IFC4"])
     ap.add_argument("--c2c-max", type=float, default=None,
                     help="distance shown in red (m; default: fitted to the data, 0 to the p95)")
     ap.add_argument("--resolution", default="960x540", type=_resolution,
@@ -143,25 +137,24 @@ def _op_error(exc: RuntimeError) -> str:
 
 
 def _params(args):
-    """The batch's parameters as the shared step's; alpha 0 and the scene's seed 0 as the add-on."""
+    """The batch's parameters as the shared step's (the fitting ones as the scene holds them)."""
     from bridgetwin_core.fleet.step import BridgeParams
-    return BridgeParams(units=args.units, labels=args.labels.strip() or None,
-                        label_field=args.label_field.strip() or None, gap=args.gap,
-                        slices=args.slices, pier_slices=args.pier_slices,
-                        alpha=args.alpha if args.alpha > 0 else None, schema=args.schema, seed=0,
-                        evaluate=True)
+    from bridgetwin_core.params import LoadParameters, TwinParameters
+    return BridgeParams(load=LoadParameters.from_args(args), twin=TwinParameters.from_args(args),
+                        schema=args.schema, evaluate=True)
 
 
 def import_bridge(bpy, input_path: str, args) -> None:
     """A fresh scene with the bridge's clusters imported and the batch's settings."""
     bpy.ops.wm.read_homefile(use_empty=True)
     s = bpy.context.scene.bridgetwin
-    load = dict(units=args.units, labels=args.labels, label_field=args.label_field, gap=args.gap)
+    # the operator's text properties take "" for "not given"
+    load = {k: "" if v is None else v for k, v in _params(args).load.to_dict().items()}
     if Path(input_path).is_dir():
         bpy.ops.bridgetwin.import_clusters(directory=input_path, **load)
     else:
         bpy.ops.bridgetwin.import_clusters(filepath=input_path, **load)
-    s.slices, s.pier_slices, s.alpha = args.slices, args.pier_slices, args.alpha
+    s.set_twin_parameters(_params(args).twin)
     s.schema = args.schema
     if args.c2c_max is not None:            # a range set by hand turns "Fit to data" off
         s.c2c_min, s.c2c_max = 0.0, args.c2c_max

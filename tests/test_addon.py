@@ -115,6 +115,32 @@ def _imported(scene, mini):
 
 # ------------------------------------------------------------------------------------------------
 
+def test_parameter_properties_carry_the_core_defaults(addon, fresh):
+    """The preferences and the scene settings are built from TwinParameters: same defaults,
+    limits and help; a fresh scene twins with exactly the core's defaults."""
+    from bridgetwin_core.params import TwinParameters, spec
+    prefs = bpy.context.preferences.addons[blender_env.ADDON_MODULE].preferences
+    s = fresh.bridgetwin
+    defaults = TwinParameters()
+    for owner in (prefs, s):
+        props = owner.bl_rna.properties
+        for name in ("slices", "pier_slices", "girder_slices"):
+            want = spec(TwinParameters, name)
+            assert props[name].default == getattr(defaults, name)
+            assert (props[name].hard_min, props[name].hard_max) == (want.ui_min, want.ui_max)
+            assert want.help[1:] in props[name].description
+        assert props["alpha_auto"].default is (defaults.max_edge is None)
+        assert props["alpha"].name == spec(TwinParameters, "max_edge").label
+    assert s.twin_parameters() == defaults
+    s.slices = 0                                  # Blender clamps to the spec's minimum
+    assert s.slices == spec(TwinParameters, "slices").ui_min
+    chosen = TwinParameters(slices=7, pier_slices=9, girder_slices=11, max_edge=0.4)
+    s.set_twin_parameters(chosen)
+    assert s.twin_parameters() == chosen and not s.alpha_auto
+    s.set_twin_parameters(defaults)
+    assert s.twin_parameters() == defaults and s.alpha_auto
+
+
 def test_registration_preferences_and_menus(addon):
     for op in ("import_clusters", "run_twinning", "show_slices", "c2c_colour_map", "export_ifc",
                "render_c2c", "label_colours"):
@@ -122,7 +148,8 @@ def test_registration_preferences_and_menus(addon):
     assert hasattr(bpy.types, "BRIDGETWIN_PT_main")
     assert bpy.types.BRIDGETWIN_PT_main.bl_category == "BridgeTwin"
     prefs = bpy.context.preferences.addons[blender_env.ADDON_MODULE].preferences
-    assert (prefs.slices, prefs.pier_slices, prefs.schema) == (20, 20, "IFC4X3_ADD2")
+    from bridgetwin_core.params import SCHEMA
+    assert prefs.schema == SCHEMA
     ops = _addon_module("operators")
     assert ops.menu_import in bpy.types.TOPBAR_MT_file_import._dyn_ui_initialize()
     assert ops.menu_export in bpy.types.TOPBAR_MT_file_export._dyn_ui_initialize()
@@ -396,14 +423,14 @@ def test_nice_ceiling(addon, x, want):
 
 def test_hull_alpha_shows_adaptive_until_one_is_chosen(fresh):
     s = fresh.bridgetwin
-    assert s.alpha_auto and s.twin_parameters()["alpha"] is None
+    assert s.alpha_auto and s.twin_parameters().max_edge is None
     lines = _draw_panel(bpy.context)
     assert "Hull alpha: adaptive" in lines
-    s.alpha = 0.3                                 # e.g. the batch's --alpha
-    assert not s.alpha_auto and s.twin_parameters()["alpha"] == pytest.approx(0.3)
+    s.alpha = 0.3                                 # e.g. the batch's --max-edge
+    assert not s.alpha_auto and s.twin_parameters().max_edge == pytest.approx(0.3)
     assert "Hull alpha: adaptive" not in _draw_panel(bpy.context)
     s.alpha_auto = True
-    assert s.twin_parameters()["alpha"] is None
+    assert s.twin_parameters().max_edge is None
 
 
 #: The default 3D Viewport sidebar is 220 px wide (UI scale 1); panel and box margins leave about
@@ -561,12 +588,13 @@ def test_model_store_round_trips_any_model_fields(addon, mini_model, monkeypatch
 def test_twin_job_runs_in_a_thread_and_cancels(addon, mini_clusters):
     from bridgetwin_core.errors import Cancelled
     ops = _addon_module("operators")
-    job = ops.TwinJob(mini_clusters, {"slices": 20, "pier_slices": 20, "alpha": None, "seed": 0})
+    from bridgetwin_core.params import TwinParameters
+    job = ops.TwinJob(mini_clusters, TwinParameters())
     job.cancel()
     job.start()
     assert job.wait(120)
     assert isinstance(job.error, Cancelled) and job.model is None
-    job = ops.TwinJob(mini_clusters, {"slices": 4, "pier_slices": 4, "alpha": None, "seed": 0})
+    job = ops.TwinJob(mini_clusters, TwinParameters(slices=4, pier_slices=4, girder_slices=4))
     job.start()
     assert job.wait(300)
     assert job.error is None and job.model.elements

@@ -118,7 +118,7 @@ def test_length_is_metres():
     rng = np.random.default_rng(6)
     pts = ring_samples(DECK, 20000, 0.003, rng)
     fine = hull_polygon(pts)
-    coarse = hull_polygon(pts, length=3.0)
+    coarse = hull_polygon(pts, max_edge=3.0)
     assert coarse.area > fine.area * 1.1
     assert abs(fine.area / DECK.area - 1) < 0.02
 
@@ -133,7 +133,7 @@ def test_errors():
     with pytest.raises(FitError):
         concave_hull(np.zeros((10, 3, 2)))
     with pytest.raises(FitError, match="positive"):
-        concave_hull(np.random.default_rng(0).uniform(size=(100, 2)), length=-1.0)
+        concave_hull(np.random.default_rng(0).uniform(size=(100, 2)), max_edge=-1.0)
 
 
 def test_speed_floor():

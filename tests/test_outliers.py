@@ -5,6 +5,7 @@ import numpy as np
 from bridgetwin_core.clusters import Cluster, ClusterSet
 from bridgetwin_core.fit import twin
 from bridgetwin_core.fit.outliers import find_outliers, outlier_summary, remove_outliers
+from bridgetwin_core.params import TwinParameters
 
 
 def _box_surface(rng, lo, hi, spacing):
@@ -93,6 +94,7 @@ def test_twin_records_removed_points():
     p = el.psets["Pset_PierCapProperties"]
     assert abs(p["Length"] - 4.0) < 0.03 and abs(p["Width"] - 1.0) < 0.03
     assert abs(p["TopElevation"] - 1.0) < 0.03 and abs(p["BottomElevation"]) < 0.01
-    raw = twin(ClusterSet([Cluster("piercap", "piercap_1", cap)], source="test"), remove_outliers=False)
+    raw = twin(ClusterSet([Cluster("piercap", "piercap_1", cap)], source="test"),
+               TwinParameters(remove_outliers=False))
     assert "BridgeTwin_PointFilter" not in raw.elements[0].psets
     del rng

@@ -10,6 +10,7 @@ from bridgetwin_core.errors import Cancelled, FitError
 from bridgetwin_core.fit import twin
 from bridgetwin_core.fit.twin import girder_context
 from bridgetwin_core.model import BridgeModel
+from bridgetwin_core.params import TwinParameters
 from test_fit_piercap import box_cap
 from test_fit_slab import BOX_SECTION, Deck
 
@@ -49,7 +50,7 @@ def bridge():
 
 def test_twin_small_bridge(bridge):
     seen = []
-    model = twin(bridge, slices=10, progress=lambda st, f: seen.append((st, f)))
+    model = twin(bridge, TwinParameters(slices=10), progress=lambda st, f: seen.append((st, f)))
     assert isinstance(model, BridgeModel)
     assert np.allclose(model.origin, bridge.origin)
     assert model.name == "bridge" and model.source == "bridge"
@@ -65,7 +66,7 @@ def test_twin_small_bridge(bridge):
     for cap in caps:
         assert cap.psets["Pset_PierCapProperties"]["Area"] == pytest.approx(7.0 * 1.6, rel=0.03)
         assert cap.psets["Pset_PierCapProperties"]["Height"] == pytest.approx(1.2, abs=0.03)
-    assert model.parameters["slices"] == 10 and model.parameters["alpha"] == "adaptive"
+    assert model.parameters["slices"] == 10 and model.parameters["max_edge"] is None
     assert set(model.timings) >= {"slab", "piercap", "total"}
     assert model.timings["total"] >= model.timings["slab"] > 0
     assert seen[-1] == ("twin", 1.0) and all(st == "twin" for st, _ in seen)
@@ -103,7 +104,7 @@ def test_twin_errors_name_the_cluster(bridge):
         Cluster("piercap", "piercap_9", np.random.default_rng(0).uniform(size=(4, 3)), "bridge/piercap_9.ply")],
         source="bridge")
     with pytest.raises(FitError) as info:
-        twin(bad, slices=5)
+        twin(bad, TwinParameters(slices=5))
     text = str(info.value)
     assert "piercap_9" in text and "bridge/piercap_9.ply" in text
     with pytest.raises(FitError, match="no clusters"):
@@ -114,14 +115,14 @@ def test_twin_errors_name_the_cluster(bridge):
             raise Cancelled()
 
     with pytest.raises(Cancelled):
-        twin(bridge, slices=5, progress=cancel)
+        twin(bridge, TwinParameters(slices=5), progress=cancel)
 
 
 def test_twin_speed_floor(bridge):
     """Generous guard for a noisy shared machine (measured ~3-5 s per million points with small
     presets dominated by per-element costs); the benchmark measures the real figure."""
     t = time.perf_counter()
-    model = twin(bridge, slices=20)
+    model = twin(bridge)
     elapsed = time.perf_counter() - t
     assert elapsed < 60.0 * max(bridge.n_points / 1e6, 0.25)
     assert model.timings["total"] <= elapsed + 1e-6
@@ -170,7 +171,7 @@ def test_girders_of_a_span_are_voted_and_odd_ones_refitted():
     add(pts2, "g_other_span", dict(odd_ctx, span_index=1))
     before = elements[-1].psets["Pset_GirderProperties"]["GirderType"]
 
-    _vote_girder_sections(girders, elements, alpha=None, slices=20)
+    _vote_girder_sections(girders, elements, max_edge=None, slices=20)
     types = [e.psets["Pset_GirderProperties"]["GirderType"] for e in elements]
     assert types[:4] == ["Y6"] * 4
     assert "girder_span_vote" in elements[3].flags
@@ -195,7 +196,7 @@ def test_pier_top_is_extended_to_the_deck_soffit():
     soffit_z = 10.0 - 0.5                         # BOX_SECTION: the soffit 0.5 m under the top
     pier_poly = shapely.geometry.box(14.4, -0.5, 15.6, 0.5)
     pts = scan_prism(pier_poly, 0.0, soffit_z - 0.15, 8000, rng)
-    model = twin(ClusterSet([slab, Cluster("pier", "pier_1", pts)], source="t"), slices=6)
+    model = twin(ClusterSet([slab, Cluster("pier", "pier_1", pts)], source="t"), TwinParameters(slices=6))
     pier = model.by_kind("pier")[0]
     top = max(s.origin[2] + s.depth for s in pier.solids)
     ps = pier.psets["Pset_PierShape"]

@@ -1,7 +1,7 @@
 """Fitters: labelled point clusters -> model elements (paper 3.4).
 
 ``twin(clusters)`` fits a whole bridge; ``fit_slab``, ``fit_piercap``, ``fit_pier`` and
-``fit_girder`` fit one cluster; ``concave_hull`` is the shared outline fitter.  Every ``alpha`` is
+``fit_girder`` fit one cluster; ``concave_hull`` is the shared outline fitter.  Every ``max_edge`` is
 the concave hull's maximum boundary edge length in metres (``None`` = adaptive).
 """
 

@@ -46,6 +46,7 @@ from ..catalogue import GirderSection, load_catalogue
 from ..clusters import Cluster
 from ..errors import FitError
 from ..model import Element, Extrusion, Profile
+from ..params import TWIN_DEFAULTS
 from .shape_features import ring_area, section_polygon
 from .stable import stable_sample
 
@@ -492,13 +493,14 @@ def _from_context(context: Mapping[str, Any] | None, key: str) -> float | None:
     return val if val and val > 0 else None
 
 
-def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20,
+def fit_girder(cluster: Cluster, *, max_edge: float | None = None,
+               slices: int = TWIN_DEFAULTS.girder_slices,
                context: Mapping[str, Any] | None = None,
                catalogue: Iterable[GirderSection] | None = None, tolerance: float = 0.08,
                min_inliers: float = 0.8) -> Element:
     """Fit one girder cluster (one girder of one span); see the module docstring.
 
-    ``alpha``: hull boundary length (m) for the fallback slices; ``slices``: fallback slice count;
+    ``max_edge``: hull boundary length (m) for the fallback slices; ``slices``: fallback slice count;
     ``context``: optional facts from other fitters, read keys: ``span_length`` (m), ``depth``
     (m, girder soffit to slab soffit: settles sections that differ only in their hidden top;
     ignored when the girder is seen deeper than that) and ``preferred_sections`` (names, e.g. the
@@ -621,7 +623,7 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
         ring = None
         if len(sel) >= MIN_SLICE_POINTS:
             try:
-                ring = section_polygon(sec_pts[sel], length=alpha, what=f"girder slice {i}").ring
+                ring = section_polygon(sec_pts[sel], max_edge=max_edge, what=f"girder slice {i}").ring
             except FitError:
                 ring = None
         rings.append(ring)

@@ -26,7 +26,7 @@ pipeline (see /work/shared/reference/algorithm-notes.md for the measurements beh
 
 The paper's ``alpha = 0.98`` (a kNN concave hull parameter) read as an alpha-shape radius fills the
 inside corners of a deck section; here the hull parameter is a **maximum boundary edge length in
-metres** (``length``; the fitters call it ``alpha``), ``None`` meaning adaptive: a few times the
+metres** (``max_edge``; the paper's ``alpha``), ``None`` meaning adaptive: a few times the
 point spacing, a few cm on dense scans.
 """
 
@@ -537,11 +537,11 @@ def _refine_edges(poly: Polygon, pts: np.ndarray, band: float) -> Polygon:
     return orient(cand, 1.0)
 
 
-def fit_hull(points2d, *, length: float | None = None, simplify: float = 0.01,
+def fit_hull(points2d, *, max_edge: float | None = None, simplify: float = 0.01,
              grid: float = DEFAULT_GRID, debias: bool = True, what: str = "concave hull") -> Hull:
     """Fit the outline of 2D scanned points; see the module docstring for the pipeline.
 
-    ``length``: maximum boundary edge length in metres (the fitters' ``alpha``); ``None`` = adaptive
+    ``max_edge``: maximum boundary edge length in metres (the paper's ``alpha``); ``None`` = adaptive
     (4x the point spacing after the grid reduction, at least 2 cm).  It grows automatically when the
     outline would collapse through an occlusion gap (flag ``hull_length_increased``).
     ``simplify``: Douglas-Peucker tolerance in metres (0 = none); the simplified edges are re-fitted
@@ -557,7 +557,7 @@ def fit_hull(points2d, *, length: float | None = None, simplify: float = 0.01,
     cell = grid if grid and grid > 0 else 1e-3
     shift = np.round(_col_mean(pts) / cell) * cell
     pts = pts - shift
-    hull = _fit_centred(pts, n_in, length, simplify, grid, debias, what)
+    hull = _fit_centred(pts, n_in, max_edge, simplify, grid, debias, what)
     if np.any(shift != 0):
         hull.polygon = shapely.transform(hull.polygon, lambda c: c + shift)
         if not hull.polygon.is_valid:     # a near-touching ring can cross after the rounding
@@ -568,7 +568,7 @@ def fit_hull(points2d, *, length: float | None = None, simplify: float = 0.01,
     return hull
 
 
-def _fit_centred(pts: np.ndarray, n_in: int, length, simplify, grid, debias, what) -> Hull:
+def _fit_centred(pts: np.ndarray, n_in: int, max_edge, simplify, grid, debias, what) -> Hull:
     flags: list[str] = []
     extent = _col_ptp(pts)
     diag = float(np.hypot(*extent))
@@ -589,13 +589,13 @@ def _fit_centred(pts: np.ndarray, n_in: int, length, simplify, grid, debias, wha
     k = min(MLS_NEIGHBOURS, len(work) - 1)
     dist, idx = tree.query(work, k=k + 1)
     spacing = float(np.median(dist[:, 2]))  # 2nd neighbour: ~ the spacing along a scanned curve
-    if length is None:
+    if max_edge is None:
         length0 = max(4.0 * spacing, 0.02)
     else:
-        length0 = float(length)
+        length0 = float(max_edge)
         if not np.isfinite(length0) or length0 <= 0:
-            raise FitError(f"{what}: the hull length (alpha) must be a positive number of metres, "
-                           f"got {length!r}")
+            raise FitError(f"{what}: the hull's maximum edge length (max_edge) must be a positive "
+                           f"number of metres, got {max_edge!r}")
     hull_pts = work
     if debias:
         work, u = _mls(work, idx, MLS_LINEARITY)
@@ -742,18 +742,18 @@ def _finish(poly: Polygon, length: float, spacing: float, n_in: int, n_used: int
                 n_used=n_used, flags=flags)
 
 
-def hull_polygon(points2d, *, length: float | None = None, simplify: float = 0.01) -> Polygon:
+def hull_polygon(points2d, *, max_edge: float | None = None, simplify: float = 0.01) -> Polygon:
     """The outline of 2D points as a shapely Polygon (CCW, valid, simple); see :func:`fit_hull`."""
-    return fit_hull(points2d, length=length, simplify=simplify).polygon
+    return fit_hull(points2d, max_edge=max_edge, simplify=simplify).polygon
 
 
-def concave_hull(points2d, *, length: float | None = None, simplify: float = 0.01) -> np.ndarray:
+def concave_hull(points2d, *, max_edge: float | None = None, simplify: float = 0.01) -> np.ndarray:
     """The concave hull of 2D points: an (M, 2) counter-clockwise outer ring, not closed.
 
-    ``length`` is the maximum boundary edge length in metres (the fitters' ``alpha``; ``None`` =
+    ``max_edge`` is the maximum boundary edge length in metres (the paper's ``alpha``; ``None`` =
     adaptive from the point spacing, a few cm on dense scans).  ``simplify`` is the Douglas-Peucker
     tolerance in metres.  Robust to noise (grid reduction + moving-least-squares de-biasing),
     occlusion gaps and sparse points; see :func:`fit_hull`.  Raises FitError for fewer than 3
     distinct points or collinear input.
     """
-    return fit_hull(points2d, length=length, simplify=simplify).ring
+    return fit_hull(points2d, max_edge=max_edge, simplify=simplify).ring

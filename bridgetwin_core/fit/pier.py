@@ -43,6 +43,7 @@ from shapely.geometry import Polygon
 from ..clusters import Cluster
 from ..errors import FitError
 from ..model import Element, Extrusion, Profile
+from ..params import TWIN_DEFAULTS
 from .shape_features import (
     classify_section, densify_ring, fit_circle, polygon_features, polygon_ring,
     refine_quadrilateral, ring_area, section_polygon, shape_features, stray_mask,
@@ -132,7 +133,7 @@ def _slice_circles(s: np.ndarray, uv: np.ndarray, n_slices: int) -> list[tuple]:
     return out
 
 
-def fit_cylinder(points: np.ndarray, *, slices: int = 20) -> dict:
+def fit_cylinder(points: np.ndarray, *, slices: int = TWIN_DEFAULTS.pier_slices) -> dict:
     """Axis, radius and extent of a (possibly inclined, partly scanned) cylinder.
 
     Returns dict(bottom, direction, radius, length, radii, rms, x_axis).  Raises FitError when fewer
@@ -292,16 +293,16 @@ class SharedOutline:
         return self._coverage(d, near) >= self.coverage - 0.1
 
 
-def _slice_section(pts2d: np.ndarray, alpha: float | None, i: int) -> dict | None:
+def _slice_section(pts2d: np.ndarray, max_edge: float | None, i: int) -> dict | None:
     try:
-        sec = section_polygon(pts2d, length=alpha, what=f"pier slice {i}")
+        sec = section_polygon(pts2d, max_edge=max_edge, what=f"pier slice {i}")
         feats = polygon_features(sec.polygon)
     except FitError:
         return None
     return {"section": sec, "features": feats, "class": classify_section(feats)}
 
 
-def _slice_sections(pts: np.ndarray, slices: int, alpha: float | None,
+def _slice_sections(pts: np.ndarray, slices: int, max_edge: float | None,
                     share: bool = True) -> list[dict]:
     """One record per outline slice: z range, its points and (when it has enough) its section.
 
@@ -325,8 +326,8 @@ def _slice_sections(pts: np.ndarray, slices: int, alpha: float | None,
         check = min((j for j in range(slices) if j != ref and counts[j] >= MIN_SLICE_POINTS),
                     key=lambda j: (-abs(j - ref), j), default=None)
         if counts[ref] >= MIN_SLICE_POINTS and check is not None:
-            got = _slice_section(out[ref]["points"], alpha, ref)
-            other = _slice_section(out[check]["points"], alpha, check)
+            got = _slice_section(out[ref]["points"], max_edge, ref)
+            other = _slice_section(out[check]["points"], max_edge, check)
             if got is not None:
                 out[ref].update(got)
             if other is not None:
@@ -341,7 +342,7 @@ def _slice_sections(pts: np.ndarray, slices: int, alpha: float | None,
             rec.update(section=shared.section, features=shared.features, shared=True,
                        **{"class": shared.shape_class})
             continue
-        got = _slice_section(rec["points"], alpha, i)
+        got = _slice_section(rec["points"], max_edge, i)
         if got is not None:
             rec.update(got)
     return out
@@ -583,7 +584,7 @@ FLARE_AREA_CHANGE = 0.05
 FLARE_STEP = 0.06
 
 
-def _flare_slices(pts: np.ndarray, edges: np.ndarray, areas: np.ndarray, alpha: float | None,
+def _flare_slices(pts: np.ndarray, edges: np.ndarray, areas: np.ndarray, max_edge: float | None,
                   ) -> list[tuple[float, float, np.ndarray, int]] | None:
     """Thin slices (z0, z1, ring, n) through the output slices whose section changes (a flare),
     or None when no slice changes.  A hull of a slice's points is the section at its wider end;
@@ -606,7 +607,7 @@ def _flare_slices(pts: np.ndarray, edges: np.ndarray, areas: np.ndarray, alpha: 
             sel = (z >= a) & (z < b) if b < edges[-1] else (z >= a) & (z <= b)
             if sel.sum() < MIN_SLICE_POINTS:
                 return None
-            got = _slice_section(pts[sel, :2], alpha, i)
+            got = _slice_section(pts[sel, :2], max_edge, i)
             if got is None:
                 return None
             sub.append((float(a), float(b), got["section"], int(sel.sum())))
@@ -633,12 +634,13 @@ def _flare_slices(pts: np.ndarray, edges: np.ndarray, areas: np.ndarray, alpha: 
 # the fitter
 # --------------------------------------------------------------------------------------------
 
-def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
+def fit_pier(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.pier_slices,
+             max_edge: float | None = None,
              ceiling: float | None = None, max_top_gap: float = MAX_TOP_GAP,
              share_outline: bool = True) -> Element:
     """Fit one pier cluster; see the module docstring.
 
-    ``slices``: number of horizontal slices (the paper used 20).  ``alpha``: concave hull boundary
+    ``slices``: number of horizontal slices (the paper used 20).  ``max_edge``: concave hull boundary
     length in metres (``None`` = adaptive).  ``ceiling``: height of what the pier carries right
     above it (the deck soffit, m), when known: a top less than ``max_top_gap`` below it is
     extended up to it (the top of a pier under a deck is often not scanned; flag
@@ -662,7 +664,7 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
     if len(proj_pts) > PROJECTION_POINTS:
         proj_pts = proj_pts[stable_sample(pts, PROJECTION_POINTS)]
     try:
-        proj = shape_features(proj_pts, length=alpha)
+        proj = shape_features(proj_pts, max_edge=max_edge)
     except FitError as exc:
         raise FitError(f"pier {cluster.name!r}: its XY projection has no usable outline "
                        f"({exc.message})", where=where, hint="the cluster is degenerate") from None
@@ -671,7 +673,7 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
     n_slices = int(max(1, min(slices, len(pts) // MIN_SLICE_POINTS)))
     n_full = int(max(1, min(n_slices, len(pts) // MIN_OUTLINE_POINTS)))
     n_outlines = min(n_full, MAX_OUTLINES)
-    recs = _slice_sections(pts, n_outlines, alpha, share_outline)
+    recs = _slice_sections(pts, n_outlines, max_edge, share_outline)
     valid = [i for i, r in enumerate(recs) if r["section"] is not None]
     if not valid:
         raise FitError(f"pier {cluster.name!r}: no slice has enough points for an outline "
@@ -746,7 +748,7 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
         if n_full > n_outlines and not prismatic:
             # not one prism (a hammerhead): an outline of its own for every output slice
             n_outlines = n_full
-            recs = _slice_sections(pts, n_outlines, alpha, share_outline)
+            recs = _slice_sections(pts, n_outlines, max_edge, share_outline)
             valid = [i for i, r in enumerate(recs) if r["section"] is not None]
             share = _vote(recs)[1]
             prismatic = False
@@ -822,7 +824,7 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
                       "ShapeClass": recs[src]["class"] or "",
                       "Outline": "closed" if sec.completion is None else sec.completion})
     if hammerhead_like and plane is None and len(solids) >= 3:
-        flare = _flare_slices(pts, edges, np.array([pr["Area"] for pr in props]), alpha)
+        flare = _flare_slices(pts, edges, np.array([pr["Area"] for pr in props]), max_edge)
         if flare is not None:
             keep_s = [(i, sl, pr) for i, (sl, pr) in enumerate(zip(solids, props))
                       if not any(edges[i] - 1e-9 <= a and b <= edges[i + 1] + 1e-9

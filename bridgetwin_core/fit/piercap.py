@@ -62,7 +62,7 @@ def face_level(z: np.ndarray, side: str, band: float = 0.03) -> tuple[float, boo
     return float(np.percentile(z, 0.1 if side == "bottom" else 99.9)), False
 
 
-def _outline(points: np.ndarray, bottom: float, top: float, alpha: float | None,
+def _outline(points: np.ndarray, bottom: float, top: float, max_edge: float | None,
              what: str) -> tuple[Hull, str]:
     height = top - bottom
     margin = max(0.03, 0.1 * height)
@@ -70,9 +70,9 @@ def _outline(points: np.ndarray, bottom: float, top: float, alpha: float | None,
     side = (z > bottom + margin) & (z < top - margin)
     if side.sum() >= 100:
         try:
-            ring = fit_hull(points[side, :2], length=alpha, what=what)
+            ring = fit_hull(points[side, :2], max_edge=max_edge, what=what)
         except FitError:
-            return fit_hull(points[:, :2], length=alpha, what=what), "all_points"
+            return fit_hull(points[:, :2], max_edge=max_edge, what=what), "all_points"
         # the side band must cover the plan outline (the full projection) to be trusted: (almost)
         # no point outside it, and (almost) the area of the full projection's outline.  That area
         # is bounded by the convex hull's and, failing that, estimated by a plain concave hull
@@ -83,11 +83,11 @@ def _outline(points: np.ndarray, bottom: float, top: float, alpha: float | None,
         if outside.mean() < 0.01:
             if ring.area >= 0.97 * float(shapely.multipoints(points[:, :2]).convex_hull.area):
                 return ring, "side_faces"
-            rough = fit_hull(points[:, :2], length=alpha, what=what, grid=0.03, debias=False,
+            rough = fit_hull(points[:, :2], max_edge=max_edge, what=what, grid=0.03, debias=False,
                              simplify=0.0)
             if ring.area >= 0.97 * rough.area:
                 return ring, "side_faces"
-    return fit_hull(points[:, :2], length=alpha, what=what), "all_points"
+    return fit_hull(points[:, :2], max_edge=max_edge, what=what), "all_points"
 
 
 def side_top(z: np.ndarray) -> float:
@@ -229,7 +229,7 @@ def _outside_fraction(poly, x: np.ndarray, y: np.ndarray, tol: float, n: int = 4
     return float(far.sum()) / len(xs)
 
 
-def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: dict, alpha: float | None,
+def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: dict, max_edge: float | None,
                          ceiling: float | None, top_face: bool) -> dict | None:
     """The cap as its side elevation (outline in the (along-cap, z) plane) swept across its width.
 
@@ -309,15 +309,15 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: dict, alpha: f
         uu = np.linspace(umin, umax, max(3, int(np.ceil(length / 0.02))))
         closed = np.vstack([closed, np.column_stack([uu, coef[0] + coef[1] * uu])])
     try:
-        full = fit_hull(closed, length=alpha, what=what)
+        full = fit_hull(closed, max_edge=max_edge, what=what)
         poly = full.polygon
         if inner.sum() >= 100 and _outside_fraction(poly, up[inner], zp[inner], 0.01) > 0.002:
             # without a scanned top face the inner points form an open band (soffit, ends), whose
             # hull only stops collapsing into the band at a length of the order of the cap's
             # (a dozen tries from the default): start at half the cap's length
-            start = alpha if top_face else max(alpha or 0.0, 0.5 * length)
+            start = max_edge if top_face else max(max_edge or 0.0, 0.5 * length)
             try:
-                ring = fit_hull(np.column_stack([up[inner], zp[inner]]), length=start, what=what)
+                ring = fit_hull(np.column_stack([up[inner], zp[inner]]), max_edge=start, what=what)
                 poly = poly.union(ring.polygon)
             except FitError:
                 pass
@@ -395,7 +395,7 @@ def _prism_score(polygon: shapely.Polygon, bottom: float, top: float, pts: np.nd
     return float(np.mean(np.minimum(d, 1.0)))
 
 
-def fit_piercap(cluster: Cluster, *, alpha: float | None = None,
+def fit_piercap(cluster: Cluster, *, max_edge: float | None = None,
                 ceiling: float | None = None) -> Element:
     """Fit a pier cap cluster as one extrusion (kind "piercap").
 
@@ -410,7 +410,7 @@ def fit_piercap(cluster: Cluster, *, alpha: float | None = None,
 
     The plan extrusion is kept when the elevation is a rectangle with level top and soffit;
     otherwise the candidate whose surface lies closer to the points (mean point distance) wins.
-    ``alpha`` is the concave hull's maximum boundary edge length in metres (``None`` = adaptive,
+    ``max_edge`` is the concave hull's maximum boundary edge length in metres (``None`` = adaptive,
     a few cm on dense scans; see :mod:`.hull`).  When the top face was not scanned the top is where
     the side faces end (:func:`side_top`, or in elevation mode a line through the upper envelope
     of the points); ``ceiling`` (the deck soffit above the cap, m, from twin()) replaces it when it
@@ -446,7 +446,7 @@ def fit_piercap(cluster: Cluster, *, alpha: float | None = None,
         raise FitError(f"pier cap {cluster.name}: the points have no height ({height:.3f} m)",
                        where=where, hint="a pier cap needs points on its sides")
     try:
-        hull, source = _outline(pts, bottom, top, alpha, f"pier cap {cluster.name}")
+        hull, source = _outline(pts, bottom, top, max_edge, f"pier cap {cluster.name}")
     except FitError as exc:
         raise FitError(f"pier cap {cluster.name}: {exc.message}", where=where, hint=exc.hint) from None
     plan = _plan_candidate(cluster, hull, bottom, top)
@@ -454,7 +454,7 @@ def fit_piercap(cluster: Cluster, *, alpha: float | None = None,
     plan["top_slope"], plan["grade"] = 0.0, 0.0
     elev = None
     if len(pts) >= 200:
-        elev = _elevation_candidate(cluster, pts, plan, alpha, ceiling, top_face)
+        elev = _elevation_candidate(cluster, pts, plan, max_edge, ceiling, top_face)
     plan_score = elev_score = float("nan")
     chosen, mode = plan, "plan"
     if elev is not None and not elev["rectangular"]:

@@ -86,17 +86,17 @@ def convex_ring(points2d: np.ndarray) -> np.ndarray:
     return pts[hull.vertices]          # Qhull gives 2D hull vertices counter-clockwise
 
 
-def outline(points2d: np.ndarray, *, length: float | None = None, simplify: float = 0.01,
+def outline(points2d: np.ndarray, *, max_edge: float | None = None, simplify: float = 0.01,
             what: str = "section") -> tuple[Polygon, list[str]]:
     """De-biased concave hull of 2D points (:func:`bridgetwin_core.fit.hull.fit_hull`) and its flags."""
     try:
-        hull = fit_hull(points2d, length=length, simplify=simplify, what=what)
+        hull = fit_hull(points2d, max_edge=max_edge, simplify=simplify, what=what)
     except shapely.errors.GEOSException:
         # GEOS's Delaunay can fail on near-degenerate input: retry once with a 1 micron jitter
         pts = _as_points2d(points2d)
         jitter = np.random.default_rng(0).normal(0.0, 1e-6, pts.shape)
         try:
-            hull = fit_hull(pts + jitter, length=length, simplify=simplify, what=what)
+            hull = fit_hull(pts + jitter, max_edge=max_edge, simplify=simplify, what=what)
         except shapely.errors.GEOSException as exc:
             raise FitError(f"{what}: the outline could not be computed ({exc})") from None
     return hull.polygon, list(hull.flags)
@@ -455,7 +455,7 @@ def unsupported_length(poly: Polygon, points2d: np.ndarray, *, distance: float =
     return float(np.count_nonzero(~np.isfinite(d)) * poly.length / len(samples))
 
 
-def section_polygon(points2d, *, length: float | None = None, simplify: float = 0.01,
+def section_polygon(points2d, *, max_edge: float | None = None, simplify: float = 0.01,
                     what: str = "section") -> SectionPolygon:
     """The closed section outline of 2D points from a scanned surface.
 
@@ -472,7 +472,7 @@ def section_polygon(points2d, *, length: float | None = None, simplify: float = 
     extent = float(np.ptp(pts, axis=0).max())
     if extent < 1e-3:
         raise FitError("the section points are coincident (extent under 1 mm)")
-    poly, flags = outline(pts, length=length, simplify=simplify, what=what)
+    poly, flags = outline(pts, max_edge=max_edge, simplify=simplify, what=what)
     band = 2.0 * poly.area / max(poly.length, 1e-12)
     poly_unsupported = unsupported_length(poly, pts)          # needed below too: once
     bridged = bool(OPEN_FLAGS.intersection(flags)) or poly_unsupported > max(
@@ -522,7 +522,7 @@ def polygon_features(poly: Polygon) -> dict:
     }
 
 
-def shape_features(points2d_or_polygon, *, length: float | None = None) -> dict:
+def shape_features(points2d_or_polygon, *, max_edge: float | None = None) -> dict:
     """The paper's shape features of a section.
 
     ``points2d_or_polygon``: (N, 2) points (their section outline is found with
@@ -535,7 +535,7 @@ def shape_features(points2d_or_polygon, *, length: float | None = None) -> dict:
         feats = polygon_features(points2d_or_polygon)
         feats.update(open=False, completion=None, section=points2d_or_polygon)
         return feats
-    sec = section_polygon(points2d_or_polygon, length=length)
+    sec = section_polygon(points2d_or_polygon, max_edge=max_edge)
     feats = polygon_features(sec.polygon)
     feats.update(open=sec.open, completion=sec.completion, section=sec.polygon)
     if sec.circle is not None:

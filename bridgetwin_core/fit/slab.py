@@ -47,6 +47,7 @@ import numpy as np
 from ..clusters import Cluster
 from ..errors import FitError
 from ..model import Element, Extrusion, Profile
+from ..params import TWIN_DEFAULTS
 from ..progress import ProgressCallback, report
 from .hull import fit_hull
 from .stable import stable_sample
@@ -500,8 +501,10 @@ def _fmt(values) -> str:
     return ",".join(f"{float(x):.10g}" for x in np.ravel(values))
 
 
-def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
-                            sample_fraction: float = 0.1, seed: int = 0,
+def fit_slab_with_alignment(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.slices,
+                            max_edge: float | None = None,
+                            sample_fraction: float = TWIN_DEFAULTS.sample_fraction,
+                            seed: int = TWIN_DEFAULTS.seed,
                             progress: ProgressCallback | None = None
                             ) -> tuple[Element, SlabAlignment, list]:
     """:func:`fit_slab` plus the fitted :class:`SlabAlignment` and the slice profiles (for twin())."""
@@ -572,7 +575,7 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float 
         if sections[k] is not None:
             sec, mirrored[k] = mirror_complete_section(sections[k])
             try:
-                hulls[k] = fit_hull(sec, length=alpha, what=f"slab {cluster.name} slice {k}")
+                hulls[k] = fit_hull(sec, max_edge=max_edge, what=f"slab {cluster.name} slice {k}")
             except FitError:
                 notes[k] = "degenerate"
         report(progress, "slab", 0.1 + 0.85 * (k + 1) / slices)
@@ -676,15 +679,15 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float 
     return element, al, profiles
 
 
-def fit_slab(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
-             sample_fraction: float = 0.1, seed: int = 0,
+def fit_slab(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.slices, max_edge: float | None = None,
+             sample_fraction: float = TWIN_DEFAULTS.sample_fraction, seed: int = TWIN_DEFAULTS.seed,
              progress: ProgressCallback | None = None) -> Element:
     """Fit a deck slab cluster as ``slices`` straight extrusions along its alignment (kind "slab").
 
-    ``alpha`` is the concave hull's maximum boundary edge length in metres (``None`` = adaptive, a
+    ``max_edge`` is the concave hull's maximum boundary edge length in metres (``None`` = adaptive, a
     few cm on dense scans; see :mod:`.hull`).  ``sample_fraction`` of the points (at least 2,000),
     drawn with ``seed``, fit the horizontal parabola.  ``progress("slab", fraction)`` is called per
     slice.  See the module docstring for the method; raises FitError for too few / degenerate points.
     """
-    return fit_slab_with_alignment(cluster, slices=slices, alpha=alpha,
+    return fit_slab_with_alignment(cluster, slices=slices, max_edge=max_edge,
                                    sample_fraction=sample_fraction, seed=seed, progress=progress)[0]

@@ -17,6 +17,7 @@ import numpy as np
 from ..clusters import LABELS, Cluster, ClusterSet
 from ..errors import Cancelled, FitError
 from ..model import BridgeModel, Element, Extrusion
+from ..params import TWIN_DEFAULTS, TwinParameters
 from ..progress import ProgressCallback, report
 from .alignment import add_bodies
 from .outliers import OutlierResult, find_outliers
@@ -206,7 +207,7 @@ def filter_clusters(clusters: ClusterSet) -> tuple[ClusterSet, dict[str, Outlier
 
 
 def _vote_girder_sections(girders: list[tuple[Cluster, dict | None, int]], elements: list[Element],
-                          *, alpha: float | None, slices: int) -> None:
+                          *, max_edge: float | None, slices: int) -> None:
     """Girders of one span are normally one type: the section most of a span's girders matched
     (:func:`span_section_vote`) is offered to the others as ``context["preferred_sections"]``;
     :func:`fit_girder` takes it only when it explains their points nearly as well as their own
@@ -228,7 +229,7 @@ def _vote_girder_sections(girders: list[tuple[Cluster, dict | None, int]], eleme
         for (c, ctx, k), t in zip(members, types):
             if t != major:
                 try:
-                    el = fit_girder(c, alpha=alpha, slices=slices,
+                    el = fit_girder(c, max_edge=max_edge, slices=slices,
                                     context=dict(ctx, preferred_sections=[major]))
                 except FitError:
                     el = None
@@ -357,25 +358,24 @@ def extend_girder_ends(elements: list[Element], members: list[int], caps: list[E
             el.flags.append("girder_end_extended")
 
 
-def twin(clusters: ClusterSet, *, slices: int = 20, pier_slices: int = 20,
-         alpha: float | None = None, seed: int = 0, progress: ProgressCallback | None = None,
-         name: str | None = None, remove_outliers: bool = True) -> BridgeModel:
-    """Fit every cluster of ``clusters`` and return the bridge model (paper 3.3-3.4).
+def twin(clusters: ClusterSet, params: TwinParameters = TWIN_DEFAULTS, *,
+         progress: ProgressCallback | None = None, name: str | None = None) -> BridgeModel:
+    """Fit every cluster of ``clusters`` with ``params`` and return the bridge model (paper 3.3-3.4).
 
-    ``slices``: deck slab slices; ``pier_slices``: slices of sliced piers; ``alpha``: the concave
-    hull's maximum boundary edge length in metres for every outline (``None`` = adaptive, a few cm
-    on dense scans); ``seed``: the slab's random 10 % sample.  ``progress("twin", fraction)`` is
-    called after every element (fraction by points); it may raise Cancelled.  A cluster that cannot
-    be fitted raises FitError naming the cluster and its source file.  ``remove_outliers``: drop
-    every cluster's stray points (mixed pixels, detached pieces; :mod:`.outliers`) before fitting;
-    the counts are in each element's ``BridgeTwin_PointFilter`` pset and one warning line.
+    ``params`` (:class:`~bridgetwin_core.params.TwinParameters`) are recorded in
+    ``model.parameters``.  ``progress("twin", fraction)`` is called after every element (fraction
+    by points); it may raise Cancelled.  A cluster that cannot be fitted raises FitError naming the
+    cluster and its source file.  With ``params.remove_outliers`` every cluster's stray points
+    (mixed pixels, detached pieces; :mod:`.outliers`) are dropped before fitting; the counts are in
+    each element's ``BridgeTwin_PointFilter`` pset and one warning line.
     """
     t_start = time.perf_counter()
+    max_edge = params.max_edge
     if len(clusters) == 0:
         raise FitError("there are no clusters to fit", where=clusters.source or None,
                        hint="the input needs labelled slab / piercap / pier / girder clusters")
     filtered: dict[str, OutlierResult] = {}
-    if remove_outliers:
+    if params.remove_outliers:
         clusters, filtered = filter_clusters(clusters)
     t_filter = time.perf_counter() - t_start
     total_points = max(clusters.n_points, 1)
@@ -417,8 +417,9 @@ def twin(clusters: ClusterSet, *, slices: int = 20, pier_slices: int = 20,
         holder: dict = {}
 
         def fit(c=c, holder=holder, sub=sub):
-            el, al, profiles = fit_slab_with_alignment(c, slices=slices, alpha=alpha, seed=seed,
-                                                       progress=sub if progress else None)
+            el, al, profiles = fit_slab_with_alignment(
+                c, slices=params.slices, max_edge=max_edge, seed=params.seed,
+                sample_fraction=params.sample_fraction, progress=sub if progress else None)
             holder["ctx"] = (el, al, profiles)
             return el
 
@@ -427,22 +428,24 @@ def twin(clusters: ClusterSet, *, slices: int = 20, pier_slices: int = 20,
         contexts.append(slab_context(el, al, profiles, supports))
     for c in clusters.by_label("piercap"):
         ceiling = _ceiling(c, _nearest_context(c, contexts))
-        elements.append(run(c, lambda c=c, ceiling=ceiling: fit_piercap(c, alpha=alpha,
+        elements.append(run(c, lambda c=c, ceiling=ceiling: fit_piercap(c, max_edge=max_edge,
                                                                          ceiling=ceiling)))
     for c in clusters.by_label("pier"):
         # the deck soffit over the pier: an unscanned strip at the top is filled up to it
         ceiling = _ceiling(c, _nearest_context(c, contexts))
-        elements.append(run(c, lambda c=c, ceiling=ceiling: fit_pier(c, slices=pier_slices,
-                                                                      alpha=alpha, ceiling=ceiling)))
+        elements.append(run(c, lambda c=c, ceiling=ceiling: fit_pier(c, slices=params.pier_slices,
+                                                                      max_edge=max_edge,
+                                                                      ceiling=ceiling)))
     girders: list[tuple[Cluster, dict | None, int]] = []
     for c in clusters.by_label("girder"):
         ctx = girder_context(c, _nearest_context(c, contexts))
-        elements.append(run(c, lambda c=c, ctx=ctx: fit_girder(c, alpha=alpha, slices=slices,
+        elements.append(run(c, lambda c=c, ctx=ctx: fit_girder(c, max_edge=max_edge,
+                                                                slices=params.girder_slices,
                                                                 context=ctx)))
         girders.append((c, ctx, len(elements) - 1))
     if girders:
         t0 = time.perf_counter()
-        _vote_girder_sections(girders, elements, alpha=alpha, slices=slices)
+        _vote_girder_sections(girders, elements, max_edge=max_edge, slices=params.girder_slices)
         spans: dict[tuple, list[int]] = {}
         for c, ctx, k in girders:
             if ctx is not None and "span_index" in ctx:
@@ -469,7 +472,7 @@ def twin(clusters: ClusterSet, *, slices: int = 20, pier_slices: int = 20,
         for f in el.flags:
             warnings.append(f"{el.name}: {f}")
     timings = {k: v for k, v in timings.items() if clusters.by_label(k)}
-    if remove_outliers:
+    if params.remove_outliers:
         timings["outliers"] = t_filter
     timings["total"] = time.perf_counter() - t_start
     alignments = add_bodies(elements, contexts)      # IFC 4.3: one solid per component, the deck's alignment
@@ -479,8 +482,5 @@ def twin(clusters: ClusterSet, *, slices: int = 20, pier_slices: int = 20,
     return BridgeModel(
         elements=elements, origin=clusters.origin.copy(), name=model_name, source=src,
         identity=clusters.identity,
-        parameters={"slices": int(slices), "pier_slices": int(pier_slices),
-                    "alpha": float(alpha) if alpha is not None else "adaptive",
-                    "seed": int(seed), "sample_fraction": 0.1,
-                    "remove_outliers": bool(remove_outliers)},
+        parameters=params.to_dict(),
         timings=timings, warnings=warnings, alignments=alignments)

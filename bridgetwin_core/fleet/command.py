@@ -7,12 +7,14 @@ Kept apart from :mod:`bridgetwin_core.cli` so that the CLI module only registers
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import signal
 import sys
 from pathlib import Path
 
 from .. import options
 from ..errors import InputError
+from ..params import LoadParameters, TwinParameters
 from .step import BridgeParams
 
 DEFAULTS = BridgeParams()
@@ -43,14 +45,9 @@ def add_batch_parser(sub, add_input_options) -> None:
     p.add_argument("--timeout", type=options.positive("number of seconds"), metavar="S", help="seconds per bridge (default: none)")
     p.add_argument("--memory-limit", type=options.positive("number of GB"), metavar="GB",
                    help="memory per bridge on top of the libraries (address space; default: none)")
-    p.add_argument("--slices", type=options.count, default=DEFAULTS.slices, help="deck slab slices")
-    p.add_argument("--pier-slices", type=options.count, default=DEFAULTS.pier_slices,
-                   help="slices of stacked piers")
-    p.add_argument("--alpha", type=options.length, default=DEFAULTS.alpha, metavar="M",
-                   help="concave hull maximum edge length (m; default: adaptive)")
+    TwinParameters.add_arguments(p.add_argument_group("fitting"))
     p.add_argument("--schema", default=DEFAULTS.schema, choices=["IFC4X3_ADD2", "IFC4"],
-                   help="IFC schema")
-    p.add_argument("--seed", type=options.seed, default=DEFAULTS.seed, help="seed of the random samples")
+                   help=f"IFC schema (default: {DEFAULTS.schema})")
     add_input_options(p)
     p.set_defaults(func=cmd_batch)
 
@@ -87,9 +84,9 @@ def cmd_batch(args) -> int:
     outdir = Path(args.output).expanduser().resolve()
     outdir.mkdir(parents=True, exist_ok=True)
     _check_paths(bridges, outdir)
-    params = BridgeParams(units=args.units, labels=_labels(args.labels), label_field=args.label_field,
-                          gap=args.gap, slices=args.slices, pier_slices=args.pier_slices,
-                          alpha=args.alpha, schema=args.schema, seed=args.seed,
+    load = LoadParameters.from_args(args)
+    params = BridgeParams(load=dataclasses.replace(load, labels=_labels(load.labels)),
+                          twin=TwinParameters.from_args(args), schema=args.schema,
                           evaluate=args.evaluate)
     jobs = [BridgeJob(b.name, b.path, str(outdir), params, resume_key(b.path, params))
             for b in bridges]
@@ -101,7 +98,7 @@ def cmd_batch(args) -> int:
         records, interrupted = run_stock(jobs, opts, stream=None if args.quiet else sys.stderr)
     finally:
         signal.signal(signal.SIGTERM, old)
-    meta = {"code_version": code_version(), "parameters": params.__dict__,
+    meta = {"code_version": code_version(), "parameters": params.to_dict(),
             "engine": args.scheduler or f"local, {args.workers or 'all'} workers"}
     paths = write_summary(records, outdir, meta)
     return _report(records, paths, interrupted)

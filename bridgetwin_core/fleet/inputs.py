@@ -127,10 +127,11 @@ def code_version() -> str:
 
 
 def resume_key(path, parameters) -> str:
-    """The key a finished bridge is stored with: input fingerprint, parameters (a dataclass; a
-    label mapping file counts by its fingerprint too) and code version.  A rerun skips a bridge
+    """The key a finished bridge is stored with: input fingerprint, parameters (a
+    :class:`~.step.BridgeParams`; a label mapping file counts by its fingerprint too) and code
+    version.  A rerun skips a bridge
     whose stored key equals this."""
-    labels = getattr(parameters, "labels", None)
+    labels = parameters.load.labels
     label_file = fingerprint(labels) if labels and Path(labels).is_file() else None
     blob = json.dumps({"input": fingerprint(path), "parameters": asdict(parameters),
                        "label_file": label_file, "code": code_version()}, sort_keys=True,

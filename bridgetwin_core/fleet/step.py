@@ -17,6 +17,7 @@ from typing import Callable, Optional
 
 from ..errors import BridgeTwinError
 from ..files import check_outputs, write_json_atomic
+from ..params import SCHEMA, LoadParameters, TwinParameters
 
 RECORD_FILE = "bridge.json"
 PARTIAL_PREFIX = ".partial-"
@@ -25,27 +26,25 @@ OLD_PREFIX = ".old-"
 
 @dataclass(frozen=True)
 class BridgeParams:
-    """Everything that shapes a bridge's outputs (and so its resume key).  The one place the
-    batch defaults are declared; ``bridgetwin batch`` reads its option defaults from here."""
+    """Everything that shapes a bridge's outputs (and so its resume key): how its clusters are
+    read, how they are fitted, the IFC schema and whether it is evaluated."""
 
-    units: str = "m"
-    labels: Optional[str] = None
-    label_field: Optional[str] = None
-    gap: float = 0.3
-    slices: int = 20
-    pier_slices: int = 20
-    alpha: Optional[float] = None
-    schema: str = "IFC4X3_ADD2"
-    seed: int = 0
+    load: LoadParameters = field(default_factory=LoadParameters)
+    twin: TwinParameters = field(default_factory=TwinParameters)
+    schema: str = SCHEMA
     evaluate: bool = True
 
     def load_options(self) -> dict:
-        return {"units": self.units, "labels": self.labels, "label_field": self.label_field,
-                "gap": self.gap}
+        return self.load.to_dict()
 
-    def twin_options(self) -> dict:
-        return {"slices": self.slices, "pier_slices": self.pier_slices, "alpha": self.alpha,
-                "seed": self.seed}
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "BridgeParams":
+        return cls(load=LoadParameters.from_dict(d.get("load", {})),
+                   twin=TwinParameters.from_dict(d.get("twin", {})),
+                   **{k: v for k, v in d.items() if k not in ("load", "twin")})
 
 
 @dataclass(frozen=True)
@@ -63,7 +62,7 @@ class BridgeJob:
 
     @classmethod
     def from_dict(cls, d: dict) -> "BridgeJob":
-        return cls(**{**d, "params": BridgeParams(**d["params"])})
+        return cls(**{**d, "params": BridgeParams.from_dict(d["params"])})
 
     @property
     def folder(self) -> Path:
@@ -231,7 +230,7 @@ def _twin_and_write(job: BridgeJob, clusters, ifc_path: Path, report_path: Path,
     from ..cli import write_twin_outputs
     from ..fit import twin
     t0 = time.perf_counter()
-    model = twin(clusters, progress=progress, **job.params.twin_options())
+    model = twin(clusters, job.params.twin, progress=progress)
     timings = {**model.timings, "twin": time.perf_counter() - t0}
     timings["wall"] = timings["twin"]
     write_twin_outputs(model, timings, clusters, ifc_path, ifc_name=ifc_path.name,
@@ -253,7 +252,7 @@ def _evaluate(job: BridgeJob, clusters, partial: Path, names: dict, progress) ->
     return run_evaluation(partial / names["ifc"], clusters,
                           truth_dir=truth if truth.is_dir() else None,
                           json_path=partial / names["evaluation_json"],
-                          report_path=partial / names["evaluation_md"], seed=job.params.seed,
+                          report_path=partial / names["evaluation_md"], seed=job.params.twin.seed,
                           progress=progress)
 
 
