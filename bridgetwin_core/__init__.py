@@ -2,7 +2,7 @@
 
 Headless: numpy, scipy, shapely and ifcopenshell only; never Blender.  The data flows one way::
 
-    load_clusters(path) -> ClusterSet -> twin(clusters) -> BridgeModel -> write_ifc / write_obj / write_glb
+    load_clusters(path) -> ClusterSet -> twin(clusters, TwinParameters()) -> BridgeModel -> write_ifc / ...
     evaluate(ifc_path, clusters) -> the paper's C2C figures and more
 
 The heavier entry points are imported on first use, so ``import bridgetwin_core`` stays cheap.
@@ -13,6 +13,7 @@ from importlib import import_module
 from .clusters import LABELS, Cluster, ClusterSet, canonical_label
 from .errors import BridgeTwinError, Cancelled, FitError, InputError
 from .model import BridgeModel, Element, Extrusion, Profile
+from .params import LoadParameters, TwinParameters
 
 __version__ = "0.1.0"
 
@@ -31,7 +32,7 @@ _LAZY = {
 __all__ = [
     "LABELS", "Cluster", "ClusterSet", "canonical_label",
     "BridgeTwinError", "Cancelled", "FitError", "InputError",
-    "BridgeModel", "Element", "Extrusion", "Profile", *_LAZY,
+    "BridgeModel", "Element", "Extrusion", "Profile", "LoadParameters", "TwinParameters", *_LAZY,
 ]
 
 

@@ -35,6 +35,7 @@ from .checks import (CONVENTION, MIN_THICKNESS, PLAUSIBLE_SPAN, UNITS, check_ent
 from .clusters import LABEL_ALIASES, LABELS, Cluster, ClusterSet, SkippedCluster, canonical_label
 from .errors import InputError
 from .formats import POINT_EXTENSIONS, cheap_point_count, read_points
+from .params import LOAD_DEFAULTS
 from .labelled import (LABEL_FIELDS, LabelledCloud, connected_components, join_clouds,
                        parse_label_mapping, principal_horizontal_direction, shared_labels_warning,
                        split_girder_groups, split_labelled)
@@ -176,8 +177,8 @@ def _natural_key(name: str):
 # the loader
 # --------------------------------------------------------------------------------------------------
 
-def load_clusters(path, *, units: str = "m", labels=None, label_field: str | None = None,
-                  gap: float = 0.3, min_points: int = 30, max_invalid_fraction: float = 0.01,
+def load_clusters(path, *, units: str = LOAD_DEFAULTS.units, labels=None,
+                  label_field: str | None = None, gap: float = LOAD_DEFAULTS.gap, min_points: int = 30, max_invalid_fraction: float = 0.01,
                   progress: ProgressCallback | None = None) -> ClusterSet:
     """Read the labelled clusters of one bridge.
 

@@ -143,7 +143,7 @@ class BridgeModel:
     name: str = "Bridge"
     source: str = ""                            # the input it was fitted from
     identity: str = ""                          # digest of the input's content (GlobalId key)
-    parameters: dict[str, Any] = field(default_factory=dict)          # slices, alpha, ...
+    parameters: dict[str, Any] = field(default_factory=dict)          # TwinParameters.to_dict()
     timings: dict[str, float] = field(default_factory=dict)           # seconds per stage
     warnings: list[str] = field(default_factory=list)
     alignments: list["Alignment"] = field(default_factory=list)       # one per deck slab

@@ -18,6 +18,8 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Callable, Optional
 
+import numpy as np
+
 from . import options
 from .errors import InputError
 
@@ -177,8 +179,11 @@ LOAD_DEFAULTS = LoadParameters()
 
 def max_edge_from_ui(adaptive: bool, length: float) -> Optional[float]:
     """The add-on's "Adaptive hull" switch and length (m) as ``max_edge`` (None = adaptive; a
-    length of 0 is Blender's "not chosen")."""
-    return None if adaptive or not length > 0 else float(length)
+    length of 0 is Blender's "not chosen").  Blender keeps the length as float32: it is read back
+    as the shortest decimal that float32 holds (0.4, not 0.4000000059604645), the value typed."""
+    if adaptive or not length > 0:
+        return None
+    return float(np.format_float_positional(np.float32(length), unique=True, trim="0"))
 
 
 def max_edge_to_ui(max_edge: Optional[float]) -> tuple[bool, float]:

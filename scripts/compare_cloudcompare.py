@@ -44,6 +44,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bridgetwin_core.evaluation import PointIndex, nn_distance, quadric_distance  # noqa: E402
 from bridgetwin_core.formats.ply import read_ply, write_ply  # noqa: E402
+from bridgetwin_core.params import EVALUATION_RADIUS  # noqa: E402
 
 
 def cloudcompare_available() -> bool:
@@ -163,7 +164,7 @@ def preset_pair(preset: str, folder: Path, seed: int = 0):
     return pts, sample_surface(V, F, len(pts), seed)
 
 
-def whole_process(preset: str, folder: Path, *, radius: float = 0.3, octree_level: int = 9,
+def whole_process(preset: str, folder: Path, *, radius: float = EVALUATION_RADIUS, octree_level: int = 9,
                   repeat: int = 1) -> dict:
     """Wall time of ``bridgetwin evaluate`` on a preset against the four CloudCompare runs that
     compute the same four C2C distances (NN and quadric sphere, both ways) on the same clouds,
@@ -210,8 +211,9 @@ def main(argv=None) -> int:
     ap.add_argument("--preset", action="append", default=[], help="synth preset (repeatable)")
     ap.add_argument("--synthetic", type=int, metavar="N", help="N x N synthetic noisy surfaces")
     ap.add_argument("--knn", type=int, default=12, help="k of the quadric (default 12; 0 to skip)")
-    ap.add_argument("--sphere", type=float, default=0.3,
-                    help="sphere radius of the quadric, m (default: the paper's 0.3; 0 to skip)")
+    ap.add_argument("--sphere", type=float, default=EVALUATION_RADIUS,
+                    help=f"sphere radius of the quadric, m (default: the paper's {EVALUATION_RADIUS}; "
+                         "0 to skip)")
     ap.add_argument("--no-nn", action="store_true", help="skip the plain nearest neighbour")
     ap.add_argument("--whole", action="store_true",
                     help="time the whole process: bridgetwin evaluate against CloudCompare")
@@ -229,7 +231,7 @@ def main(argv=None) -> int:
         if not args.preset:
             ap.error("--whole needs --preset")
         for p in args.preset:
-            r = whole_process(p, args.folder, radius=args.sphere or 0.3,
+            r = whole_process(p, args.folder, radius=args.sphere or EVALUATION_RADIUS,
                               octree_level=args.octree_level, repeat=args.repeat)
             print(f"{p:<16} {r['n']:>9,} points: bridgetwin evaluate {r['ours_s']:.1f} s, "
                   f"CloudCompare (NN + quadric, both ways) {r['cc_s']:.1f} s, ratio "

@@ -10,7 +10,6 @@ import ifcopenshell
 import pytest
 
 from bridgetwin_core.cli import main
-from bridgetwin_core.params import TwinParameters
 
 
 @pytest.fixture(scope="module")
@@ -88,7 +87,7 @@ def test_console_script_exit_status_without_traceback(tmp_path):
 def test_public_api_runs_the_whole_job(mini, tmp_path):
     import bridgetwin_core as bt
     clusters = bt.load_clusters(mini)
-    model = bt.twin(clusters, TwinParameters(slices=8, pier_slices=6))
+    model = bt.twin(clusters, bt.TwinParameters(slices=8, pier_slices=6))
     path = bt.write_ifc(model, tmp_path / "api.ifc")
     assert {e.kind for e in model.elements} == {"slab", "pier", "piercap", "girder"}
     assert len(ifcopenshell.open(str(path)).by_type("IfcBridgePart")) == 2

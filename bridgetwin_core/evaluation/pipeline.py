@@ -29,6 +29,7 @@ from ..clusters import ClusterSet
 from ..errors import InputError
 from ..progress import report
 from ..mesh import concat_meshes
+from ..params import EVALUATION_RADIUS
 from .distances import MeshDistance, nn_distance
 from .neighbours import PointIndex
 from .quadric import quadric_distance
@@ -109,8 +110,8 @@ def _group(values_by_dir: dict, masks: dict) -> dict:
     return {k: distance_stats(values_by_dir[k][masks[k]]) for k in values_by_dir}
 
 
-def evaluate(ifc_path, real: ClusterSet, *, truth_dir=None, radius: float = 0.3, seed: int = 0,
-             coverage_radius: float = 0.05, progress=None) -> dict:
+def evaluate(ifc_path, real: ClusterSet, *, truth_dir=None, radius: float = EVALUATION_RADIUS,
+             seed: int = 0, coverage_radius: float = 0.05, progress=None) -> dict:
     """Compare the IFC model at ``ifc_path`` with the real cloud ``real`` (see the module text).
 
     ``radius``: the local quadric's neighbourhood, every point in a sphere of ``radius`` metres
@@ -262,8 +263,8 @@ def evaluate(ifc_path, real: ClusterSet, *, truth_dir=None, radius: float = 0.3,
 
 
 def run_evaluation(ifc_path, real_input, *, truth_dir=None, json_path=None, report_path=None,
-                   histogram_path=None, ply_path=None, radius: float = 0.3, seed: int = 0,
-                   load_options: dict | None = None, progress=None) -> dict:
+                   histogram_path=None, ply_path=None, radius: float = EVALUATION_RADIUS,
+                   seed: int = 0, load_options: dict | None = None, progress=None) -> dict:
     """The whole job of ``bridgetwin evaluate``: load the real clusters (a path for
     :func:`bridgetwin_core.loading.load_clusters`, or a ClusterSet), evaluate, write the requested
     files (JSON, Markdown report, histogram PNG of the model->real quadric distances, the real cloud

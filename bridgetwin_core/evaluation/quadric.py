@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..params import EVALUATION_RADIUS
 from ..progress import report
 from . import compiled
 from .neighbours import PointIndex, _as_points
@@ -218,7 +219,7 @@ def _height_distance(p: np.ndarray, g: np.ndarray, axis: np.ndarray, coef: np.nd
     return np.abs(h - z)
 
 
-def quadric_distance(query, ref, *, radius: float | None = 0.3, k: int | None = None,
+def quadric_distance(query, ref, *, radius: float | None = EVALUATION_RADIUS, k: int | None = None,
                      max_neighbours: int | None = None, index: PointIndex | None = None,
                      nearest=None, return_nn: bool = False, workers: int = -1, progress=None,
                      stage: str = "quadric distances", exact_fit: bool = False):

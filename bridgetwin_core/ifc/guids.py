@@ -5,7 +5,7 @@ The rule: a GlobalId is the uuid5 of (the model key, the entity's role key), com
 (:func:`bridgetwin_core.loading.content_identity`: a digest of every cluster's name and points
 and of the origin), so ``mini``, ``/abs/mini``, ``.`` from inside it, a copy or a renamed folder
 all give the same GlobalIds, and elements can be tracked across runs with other parameters
-(slices, alpha, schema).  A changed point or a renamed cluster makes a new bridge, with new
+(slices, max_edge, schema).  A changed point or a renamed cluster makes a new bridge, with new
 GlobalIds.  A model built without an identity (by hand, in memory) falls back to its source and
 name.  The role key names the entity within the model: ``("element", "pier_2", "slice", 3)``.
 """
