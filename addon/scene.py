@@ -80,7 +80,7 @@ def count_property(name: str):
     the default, limits and description of :class:`TwinParameters`."""
     s = spec(TwinParameters, name)
     return IntProperty(name=s.label, default=getattr(TWIN_DEFAULTS, name), min=int(s.ui_min),
-                       max=int(s.ui_max), description=_description(s.help))
+                       soft_max=int(s.ui_soft_max), description=_description(s.help))
 
 
 def max_edge_properties(update=None) -> tuple:

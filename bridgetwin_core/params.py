@@ -36,9 +36,9 @@ class Spec:
 
     ``check``: an argparse ``type=`` of :mod:`.options` (text -> value, one-line error), also used
     on values given in code; None for switches.  ``flags``: the CLI option and its aliases, first
-    the name shown.  ``ui_min`` / ``ui_max`` / ``ui_soft_max``: limits of the Blender property;
-    ``ui``: whether the add-on's scene holds it (the batch script offers exactly those).
-    ``unset``: what ``None`` means, for help texts."""
+    the name shown.  ``ui_min`` / ``ui_soft_max``: limits of the Blender property (the soft one
+    bounds its slider); ``ui``: whether the add-on's scene holds it (the batch script offers
+    exactly those).  ``unset``: what ``None`` means, for help texts."""
 
     help: str
     flags: tuple[str, ...]
@@ -47,7 +47,6 @@ class Spec:
     metavar: Optional[str] = None
     ui: bool = False
     ui_min: Optional[float] = None
-    ui_max: Optional[float] = None
     ui_soft_max: Optional[float] = None
     unset: str = ""
 
@@ -123,7 +122,8 @@ def _check(f: dataclasses.Field, value) -> None:
         raise InputError(f"{f.name} {err}", where=s.flags[0]) from None
 
 
-_SLICE_LIMITS = dict(ui=True, check=options.count, metavar="N", ui_min=1, ui_max=500)
+#: No hard maximum: the scene holds any count the command line takes (the batch script sets it).
+_SLICE_LIMITS = dict(ui=True, check=options.count, metavar="N", ui_min=1, ui_soft_max=500)
 
 
 @dataclass(frozen=True)

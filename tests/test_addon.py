@@ -127,14 +127,14 @@ def test_parameter_properties_carry_the_core_defaults(addon, fresh):
         for name in ("slices", "pier_slices", "girder_slices"):
             want = spec(TwinParameters, name)
             assert props[name].default == getattr(defaults, name)
-            assert (props[name].hard_min, props[name].hard_max) == (want.ui_min, want.ui_max)
+            assert (props[name].hard_min, props[name].soft_max) == (want.ui_min, want.ui_soft_max)
             assert want.help[1:] in props[name].description
         assert props["alpha_auto"].default is (defaults.max_edge is None)
         assert props["alpha"].name == spec(TwinParameters, "max_edge").label
     assert s.twin_parameters() == defaults
     s.slices = 0                                  # Blender clamps to the spec's minimum
     assert s.slices == spec(TwinParameters, "slices").ui_min
-    chosen = TwinParameters(slices=7, pier_slices=9, girder_slices=11, max_edge=0.4)
+    chosen = TwinParameters(slices=700, pier_slices=9, girder_slices=11, max_edge=0.4)
     s.set_twin_parameters(chosen)
     assert s.twin_parameters() == chosen and not s.alpha_auto
     s.set_twin_parameters(defaults)
