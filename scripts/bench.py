@@ -39,10 +39,10 @@ from bridgetwin_core.formats.ply import read_ply_mesh  # noqa: E402
 from bridgetwin_core.ifc import write_ifc  # noqa: E402
 from bridgetwin_core.loading import load_clusters  # noqa: E402
 from bridgetwin_core.mesh import extrusion_mesh, loft_mesh  # noqa: E402
-from bridgetwin_core.params import TwinParameters  # noqa: E402
+from bridgetwin_core.params import DECK, TwinParameters  # noqa: E402
 
 SAMPLES = 20_000          # surface samples per component and direction
-DECK_MODE = "sectioned"   # --deck: how write_ifc writes sliced components
+DECK_MODE = DECK          # --deck: how write_ifc writes sliced components
 
 
 def joint_share(ifc_path) -> float:
@@ -442,7 +442,7 @@ def main(argv=None) -> int:
                     help="twin each preset from one classified LAS cloud instead of its cluster "
                          "folder (instances found by the loader)")
     ap.add_argument("--cache", type=Path, default=ROOT / "build" / "bench")
-    ap.add_argument("--deck", default="sectioned", choices=("sectioned", "slices"),
+    ap.add_argument("--deck", default=DECK, choices=("sectioned", "slices"),
                     help="write sliced components as one solid (default) or as the paper's slices")
     ap.add_argument("--json", type=Path, help="write all figures as JSON")
     ap.add_argument("--random", type=int, metavar="N", help="bench N bridges of the random family")

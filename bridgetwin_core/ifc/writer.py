@@ -66,6 +66,7 @@ from ..errors import InputError
 from ..files import atomic_target
 from ..mesh import element_mesh, loft_mesh, profile_ring
 from ..model import ELEMENT_KINDS, Alignment, BridgeModel, Element, Extrusion
+from ..params import DECK, SCHEMA
 from ..progress import ProgressCallback, report
 from .guids import GuidMaker
 
@@ -246,7 +247,7 @@ def _property(f: ifcopenshell.file, name: str, v: Any):
 # the builder
 
 class _Builder:
-    def __init__(self, model: BridgeModel, schema: str, crs_name: str | None, deck: str = "sectioned"):
+    def __init__(self, model: BridgeModel, schema: str, crs_name: str | None, deck: str = DECK):
         self.model = model
         self.schema = schema
         self.ifc4x3 = schema != "IFC4"
@@ -638,9 +639,9 @@ def check_crs(crs_name: str | None) -> str | None:
     return f"{auth.upper()}:{code}"
 
 
-def build_ifc(model: BridgeModel, *, schema: str = "IFC4X3_ADD2", progress: ProgressCallback | None = None,
+def build_ifc(model: BridgeModel, *, schema: str = SCHEMA, progress: ProgressCallback | None = None,
               crs_name: str | None = None, file_name: str = "bridge.ifc",
-              deck: str = "sectioned") -> ifcopenshell.file:
+              deck: str = DECK) -> ifcopenshell.file:
     """The IFC file of ``model`` in memory (see :func:`write_ifc`)."""
     schema = _check_schema(schema)
     if deck not in DECK_MODES:
@@ -653,9 +654,9 @@ def build_ifc(model: BridgeModel, *, schema: str = "IFC4X3_ADD2", progress: Prog
     return b.build(rings, progress)
 
 
-def write_ifc(model: BridgeModel, path, *, schema: str = "IFC4X3_ADD2",
+def write_ifc(model: BridgeModel, path, *, schema: str = SCHEMA,
               progress: ProgressCallback | None = None, crs_name: str | None = None,
-              deck: str = "sectioned") -> Path:
+              deck: str = DECK) -> Path:
     """Write ``model`` as an IFC file at ``path`` (atomically) and return the path.
 
     ``schema`` is "IFC4X3_ADD2" (IfcBridge > IfcBridgePart) or "IFC4" (closest IFC4 encoding, see the
