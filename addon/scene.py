@@ -160,8 +160,8 @@ class BridgeTwinSettings(bpy.types.PropertyGroup):
         prefs = _prefs(context)
         if prefs is not None:
             # the switches after the values their update callbacks would turn off
-            for key in ("slices", "pier_slices", "girder_slices", "alpha", "alpha_auto", "schema", "c2c_min",
-                        "c2c_max", "c2c_auto_range"):
+            for key in ("slices", "pier_slices", "girder_slices", "alpha", "alpha_auto", "schema",
+                        "c2c_min", "c2c_max", "c2c_auto_range"):
                 setattr(self, key, getattr(prefs, key))
         self.initialised = True
 

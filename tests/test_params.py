@@ -1,4 +1,5 @@
-"""TwinParameters: one declaration from the command lines to model.parameters and the IFC's run pset."""
+"""TwinParameters: one declaration, from the command lines to model.parameters and the IFC's
+run property set and back."""
 
 from __future__ import annotations
 
@@ -33,7 +34,8 @@ def _run_pset(path) -> dict:
 
 
 def _twin_batch_module():
-    spec = importlib.util.spec_from_file_location("twin_batch_for_params", REPO / "scripts" / "twin_batch.py")
+    spec = importlib.util.spec_from_file_location("twin_batch_for_params",
+                                                  REPO / "scripts" / "twin_batch.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
