@@ -37,9 +37,10 @@ from bridgetwin_core.formats.ply import read_ply_mesh  # noqa: E402
 from bridgetwin_core.ifc import write_ifc  # noqa: E402
 from bridgetwin_core.loading import load_clusters  # noqa: E402
 from bridgetwin_core.mesh import extrusion_mesh, loft_mesh  # noqa: E402
+from bridgetwin_core.params import DECK, TwinParameters  # noqa: E402
 
 SAMPLES = 20_000          # surface samples per component and direction
-DECK_MODE = "sectioned"   # --deck: how write_ifc writes sliced components
+DECK_MODE = DECK          # --deck: how write_ifc writes sliced components
 
 
 def joint_share(ifc_path) -> float:
@@ -180,7 +181,7 @@ def bench_preset(preset: str, seed: int, cache: Path, c2c: bool, labelled: bool 
                 if labelled else load_clusters(d))
     t_load = time.perf_counter() - t0
     folder_name = _folder_names(clusters, folder) if labelled else {}
-    model = twin(clusters, seed=seed)
+    model = twin(clusters, TwinParameters(seed=seed))
     t_fit = time.perf_counter() - t0 - t_load
     with tempfile.TemporaryDirectory() as tmp:
         ifc_path = Path(tmp) / f"{preset}.ifc"
@@ -320,10 +321,10 @@ def stability(d: Path, seed: int) -> list[dict]:
     """Twin the bridge in ``d`` as read and three times slightly changed; per change and element,
     how far it moved and whether its flags, class or type changed."""
     clusters = load_clusters(d)
-    base = {e.name: e for e in twin(clusters, seed=seed).elements}
+    base = {e.name: e for e in twin(clusters, TwinParameters(seed=seed)).elements}
     out = []
     for how in ("move", "permute", "drop"):
-        other = {e.name: e for e in twin(_perturbed(clusters, how, seed), seed=seed).elements}
+        other = {e.name: e for e in twin(_perturbed(clusters, how, seed), TwinParameters(seed=seed)).elements}
         for name, e in base.items():
             o = other.get(name)
             if o is None:
@@ -439,7 +440,7 @@ def main(argv=None) -> int:
                     help="twin each preset from one classified LAS cloud instead of its cluster "
                          "folder (instances found by the loader)")
     ap.add_argument("--cache", type=Path, default=ROOT / "build" / "bench")
-    ap.add_argument("--deck", default="sectioned", choices=("sectioned", "slices"),
+    ap.add_argument("--deck", default=DECK, choices=("sectioned", "slices"),
                     help="write sliced components as one solid (default) or as the paper's slices")
     ap.add_argument("--json", type=Path, help="write all figures as JSON")
     ap.add_argument("--random", type=int, metavar="N", help="bench N bridges of the random family")

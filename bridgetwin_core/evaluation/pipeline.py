@@ -33,6 +33,7 @@ from ..geometry.distance import MeshDistance
 from ..geometry.mesh import concat_meshes
 from ..geometry.sampling import sample_surface, triangle_areas
 from .neighbours import PointIndex, nn_distance
+from ..params import EVALUATION_RADIUS
 from .quadric import quadric_distance
 from .ifc_geometry import IfcGeometry, triangulate_ifc
 from .metrics import c2c_pair, distance_stats
@@ -274,8 +275,8 @@ def _truth_figures(truth_dir, real: ClusterSet, real_p: np.ndarray, d: CloudDist
             "truth_to_model": distance_stats(t2m), "per_mesh": per}
 
 
-def evaluate(ifc_path, real: ClusterSet, *, truth_dir=None, radius: float = 0.3, seed: int = 0,
-             coverage_radius: float = 0.05, progress=None) -> dict:
+def evaluate(ifc_path, real: ClusterSet, *, truth_dir=None, radius: float = EVALUATION_RADIUS,
+             seed: int = 0, coverage_radius: float = 0.05, progress=None) -> dict:
     """Compare the IFC model at ``ifc_path`` with the real cloud ``real`` (see the module text).
 
     ``radius``: the local quadric's neighbourhood, every point in a sphere of ``radius`` metres
@@ -324,8 +325,8 @@ def evaluate(ifc_path, real: ClusterSet, *, truth_dir=None, radius: float = 0.3,
 
 
 def run_evaluation(ifc_path, real_input, *, truth_dir=None, json_path=None, report_path=None,
-                   histogram_path=None, ply_path=None, radius: float = 0.3, seed: int = 0,
-                   load_options: dict | None = None, progress=None) -> dict:
+                   histogram_path=None, ply_path=None, radius: float = EVALUATION_RADIUS,
+                   seed: int = 0, load_options: dict | None = None, progress=None) -> dict:
     """The whole job of ``bridgetwin evaluate``: load the real clusters (a path for
     :func:`bridgetwin_core.loading.load_clusters`, or a ClusterSet), evaluate, write the requested
     files (JSON, Markdown report, histogram PNG of the model->real quadric distances, the real cloud

@@ -47,6 +47,7 @@ from ..catalogue import GirderSection, load_catalogue
 from ..clusters import Cluster
 from ..errors import FitError
 from ..model import Element, Extrusion, Profile
+from ..params import TWIN_DEFAULTS
 from .shape_features import ring_area, section_polygon
 from .stable import stable_sample
 
@@ -527,13 +528,14 @@ def _positive(val: float | None) -> float | None:
     return float(val) if val is not None and val > 0 else None
 
 
-def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20,
+def fit_girder(cluster: Cluster, *, max_edge: float | None = None,
+               slices: int = TWIN_DEFAULTS.girder_slices,
                context: GirderContext | None = None,
                catalogue: Iterable[GirderSection] | None = None, tolerance: float = 0.08,
                min_inliers: float = 0.8) -> Element:
     """Fit one girder cluster (one girder of one span); see the module docstring.
 
-    ``alpha``: hull boundary length (m) for the fallback slices; ``slices``: fallback slice count;
+    ``max_edge``: hull boundary length (m) for the fallback slices; ``slices``: fallback slice count;
     ``context``: optional facts from other fitters (:class:`GirderContext`): ``span_length``,
     ``depth`` (ignored when the girder is seen deeper than that) and ``preferred_sections`` (taken
     when one explains the points within 1.5 x the best residual + 2 mm, flag
@@ -587,7 +589,7 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
         pset.update(_match_properties(best, ranked))
         return Element(kind="girder", name=cluster.name, cluster=cluster.name, solids=[solid],
                        psets={"Pset_GirderProperties": pset}, flags=flags)
-    solids, props = _fallback_slices(cluster, fr, m, s, sec_pts, slices, alpha, flags)
+    solids, props = _fallback_slices(cluster, fr, m, s, sec_pts, slices, max_edge, flags)
     pset.update(GirderType="unmatched", Family="",
                 MatchResidual=best["residual"] if best else float("nan"),
                 MatchInlierFraction=best["inliers"] if best else 0.0,
@@ -678,7 +680,7 @@ def _match_properties(best: dict, ranked: list[dict]) -> dict:
 
 
 def _fallback_slices(cluster: Cluster, fr: GirderFrame, m: _Measures, s: np.ndarray, sec_pts: np.ndarray,
-                     slices: int, alpha: float | None, flags: list[str]
+                     slices: int, max_edge: float | None, flags: list[str]
                      ) -> tuple[list[Extrusion], list[dict]]:
     """Stacked slices of the measured section along the axis (no section matched) and their
     properties; ``flags`` gets ``girder_catalogue_fallback`` first (and ``girder_slice_borrowed``)."""
@@ -696,7 +698,7 @@ def _fallback_slices(cluster: Cluster, fr: GirderFrame, m: _Measures, s: np.ndar
         ring = None
         if len(sel) >= MIN_SLICE_POINTS:
             try:
-                ring = section_polygon(sec_pts[sel], length=alpha, what=f"girder slice {i}").ring
+                ring = section_polygon(sec_pts[sel], max_edge=max_edge, what=f"girder slice {i}").ring
             except FitError:
                 ring = None
         rings.append(ring)

@@ -48,6 +48,7 @@ from ..clusters import Cluster
 from ..errors import FitError
 from ..geometry.axes import principal_axes
 from ..model import Element, Extrusion, Profile
+from ..params import TWIN_DEFAULTS
 from ..progress import ProgressCallback, report
 from .hull import fit_hull
 from .stable import stable_sample
@@ -593,7 +594,7 @@ def _slice_sections(cuts: _Cuts, w: np.ndarray, h: np.ndarray, j: np.ndarray, sl
     return sections, counts, notes
 
 
-def _slice_hulls(sections: list, notes: list[str], name: str, alpha: float | None,
+def _slice_hulls(sections: list, notes: list[str], name: str, max_edge: float | None,
                  progress: ProgressCallback | None) -> tuple[list, np.ndarray]:
     """The hull of every slice's section, completed by symmetry where it was scanned from one
     side (None where sparse or degenerate, noted in ``notes``), and the mirrored width per slice."""
@@ -604,7 +605,7 @@ def _slice_hulls(sections: list, notes: list[str], name: str, alpha: float | Non
         if sections[k] is not None:
             sec, mirrored[k] = mirror_complete_section(sections[k])
             try:
-                hulls[k] = fit_hull(sec, length=alpha, what=f"slab {name} slice {k}")
+                hulls[k] = fit_hull(sec, max_edge=max_edge, what=f"slab {name} slice {k}")
             except FitError:
                 notes[k] = "degenerate"
         report(progress, "slab", 0.1 + 0.85 * (k + 1) / slices)
@@ -704,8 +705,10 @@ def _slab_pset(al: SlabAlignment, cuts: _Cuts, props: list[dict], volume: float,
     }
 
 
-def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
-                            sample_fraction: float = 0.1, seed: int = 0,
+def fit_slab_with_alignment(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.slices,
+                            max_edge: float | None = None,
+                            sample_fraction: float = TWIN_DEFAULTS.sample_fraction,
+                            seed: int = TWIN_DEFAULTS.seed,
                             progress: ProgressCallback | None = None
                             ) -> tuple[Element, SlabAlignment, list]:
     """:func:`fit_slab` plus the fitted :class:`SlabAlignment` and the slice profiles (for twin())."""
@@ -721,7 +724,7 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float 
 
     sections, counts, notes = _slice_sections(cuts, w, h, j, slices)
     clipped = clip_soffit_spikes(sections)
-    hulls, mirrored = _slice_hulls(sections, notes, cluster.name, alpha, progress)
+    hulls, mirrored = _slice_hulls(sections, notes, cluster.name, max_edge, progress)
     if all(hh is None for hh in hulls):
         raise FitError(f"slab {cluster.name}: no slice has enough points for a cross-section "
                        f"({n} points in {slices} slices)", where=cluster.where,
@@ -753,15 +756,15 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float 
     return element, al, profiles
 
 
-def fit_slab(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
-             sample_fraction: float = 0.1, seed: int = 0,
+def fit_slab(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.slices, max_edge: float | None = None,
+             sample_fraction: float = TWIN_DEFAULTS.sample_fraction, seed: int = TWIN_DEFAULTS.seed,
              progress: ProgressCallback | None = None) -> Element:
     """Fit a deck slab cluster as ``slices`` straight extrusions along its alignment (kind "slab").
 
-    ``alpha`` is the concave hull's maximum boundary edge length in metres (``None`` = adaptive, a
+    ``max_edge`` is the concave hull's maximum boundary edge length in metres (``None`` = adaptive, a
     few cm on dense scans; see :mod:`.hull`).  ``sample_fraction`` of the points (at least 2,000),
     drawn with ``seed``, fit the horizontal parabola.  ``progress("slab", fraction)`` is called per
     slice.  See the module docstring for the method; raises FitError for too few / degenerate points.
     """
-    return fit_slab_with_alignment(cluster, slices=slices, alpha=alpha,
+    return fit_slab_with_alignment(cluster, slices=slices, max_edge=max_edge,
                                    sample_fraction=sample_fraction, seed=seed, progress=progress)[0]

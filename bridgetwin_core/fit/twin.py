@@ -18,6 +18,7 @@ from ..clusters import LABELS, Cluster, ClusterSet
 from ..errors import Cancelled, FitError
 from ..geometry.axes import principal_axis
 from ..model import BridgeModel, Element, Extrusion
+from ..params import TWIN_DEFAULTS, TwinParameters
 from ..progress import ProgressCallback, report
 from .alignment import add_bodies
 from .outliers import OutlierResult, find_outliers
@@ -226,7 +227,7 @@ def _girder_spans(girders: list[tuple[Cluster, GirderContext | None, int]]
 
 
 def _vote_girder_sections(girders: list[tuple[Cluster, GirderContext | None, int]],
-                          elements: list[Element], *, alpha: float | None, slices: int) -> None:
+                          elements: list[Element], *, max_edge: float | None, slices: int) -> None:
     """Girders of one span are normally one type: the section most of a span's girders matched
     (:func:`span_section_vote`) is offered to the others as ``preferred_sections``;
     :func:`fit_girder` takes it only when it explains their points nearly as well as their own
@@ -242,18 +243,18 @@ def _vote_girder_sections(girders: list[tuple[Cluster, GirderContext | None, int
         agree = sum(t == major for t in types)
         for (c, ctx, k), t in zip(members, types):
             if t != major:
-                _refit_to_section(c, ctx, k, t, major, elements, alpha=alpha, slices=slices)
+                _refit_to_section(c, ctx, k, t, major, elements, max_edge=max_edge, slices=slices)
             props = elements[k].psets.get("Pset_GirderProperties")
             if props is not None:
                 props["SpanSectionVote"] = f"{major} {agree}/{len(members)}"
 
 
 def _refit_to_section(c: Cluster, ctx: GirderContext, k: int, former: str, major: str,
-                      elements: list[Element], *, alpha: float | None, slices: int) -> None:
+                      elements: list[Element], *, max_edge: float | None, slices: int) -> None:
     """Refit girder ``c`` offering it its span's section ``major``; ``elements[k]`` is replaced
     when the refit takes it."""
     try:
-        el = fit_girder(c, alpha=alpha, slices=slices,
+        el = fit_girder(c, max_edge=max_edge, slices=slices,
                         context=dataclasses.replace(ctx, preferred_sections=(major,)))
     except FitError:
         el = None
@@ -426,46 +427,49 @@ class _Runner:
                         where=c.source or exc.where or self.clusters.source or None, hint=exc.hint)
 
 
-def _fit_slabs(clusters: ClusterSet, run: _Runner, *, slices: int, alpha: float | None, seed: int
+def _fit_slabs(clusters: ClusterSet, run: _Runner, params: TwinParameters
                ) -> tuple[list[Element], list[SlabContext]]:
     """The deck slab elements and their contexts (the supports are the pier caps and piers)."""
     supports = clusters.by_label("piercap") + clusters.by_label("pier")
     elements, contexts = [], []
     for c in clusters.by_label("slab"):
-        el, al, profiles = run(c, fit_slab_with_alignment, c, slices=slices, alpha=alpha, seed=seed,
-                               progress=run.sub_progress(c))
+        el, al, profiles = run(c, fit_slab_with_alignment, c, slices=params.slices,
+                               max_edge=params.max_edge, seed=params.seed,
+                               sample_fraction=params.sample_fraction, progress=run.sub_progress(c))
         elements.append(el)
         contexts.append(slab_context(el, al, profiles, supports))
     return elements, contexts
 
 
-def _fit_supports(clusters: ClusterSet, run: _Runner, contexts: list[SlabContext], *,
-                  pier_slices: int, alpha: float | None) -> list[Element]:
+def _fit_supports(clusters: ClusterSet, run: _Runner, contexts: list[SlabContext],
+                  params: TwinParameters) -> list[Element]:
     """The pier cap and pier elements, each under the deck soffit above it (its ceiling: an
     unscanned strip at a pier's top is filled up to it)."""
     out = []
     for c in clusters.by_label("piercap"):
         ceiling = _ceiling(c, _nearest_context(c, contexts))
-        out.append(run(c, fit_piercap, c, alpha=alpha, ceiling=ceiling))
+        out.append(run(c, fit_piercap, c, max_edge=params.max_edge, ceiling=ceiling))
     for c in clusters.by_label("pier"):
         ceiling = _ceiling(c, _nearest_context(c, contexts))
-        out.append(run(c, fit_pier, c, slices=pier_slices, alpha=alpha, ceiling=ceiling))
+        out.append(run(c, fit_pier, c, slices=params.pier_slices, max_edge=params.max_edge,
+                       ceiling=ceiling))
     return out
 
 
 def _fit_girders(clusters: ClusterSet, run: _Runner, contexts: list[SlabContext],
-                 elements: list[Element], *, slices: int, alpha: float | None) -> None:
+                 elements: list[Element], params: TwinParameters) -> None:
     """Append the girder elements to ``elements``, then vote each span's section and extend the
     girder ends to the span's end line (that time counts as the girders')."""
     girders: list[tuple[Cluster, GirderContext | None, int]] = []
     for c in clusters.by_label("girder"):
         ctx = girder_context(c, _nearest_context(c, contexts))
-        elements.append(run(c, fit_girder, c, alpha=alpha, slices=slices, context=ctx))
+        elements.append(run(c, fit_girder, c, max_edge=params.max_edge, slices=params.girder_slices,
+                            context=ctx))
         girders.append((c, ctx, len(elements) - 1))
     if not girders:
         return
     t0 = time.perf_counter()
-    _vote_girder_sections(girders, elements, alpha=alpha, slices=slices)
+    _vote_girder_sections(girders, elements, max_edge=params.max_edge, slices=params.girder_slices)
     caps = [e for e in elements if e.kind == "piercap"]
     for members in _girder_spans(girders).values():
         extend_girder_ends(elements, [k for _, _, k in members], caps)
@@ -502,35 +506,33 @@ def _model_warnings(clusters: ClusterSet, elements: list[Element], filter_note: 
     return warnings
 
 
-def twin(clusters: ClusterSet, *, slices: int = 20, pier_slices: int = 20,
-         alpha: float | None = None, seed: int = 0, progress: ProgressCallback | None = None,
-         name: str | None = None, remove_outliers: bool = True) -> BridgeModel:
-    """Fit every cluster of ``clusters`` and return the bridge model (paper 3.3-3.4).
+def twin(clusters: ClusterSet, params: TwinParameters = TWIN_DEFAULTS, *,
+         progress: ProgressCallback | None = None, name: str | None = None) -> BridgeModel:
+    """Fit every cluster of ``clusters`` with ``params`` and return the bridge model (paper 3.3-3.4).
 
-    ``slices``: deck slab slices; ``pier_slices``: slices of sliced piers; ``alpha``: the concave
-    hull's maximum boundary edge length in metres for every outline (``None`` = adaptive, a few cm
-    on dense scans); ``seed``: the slab's random 10 % sample.  ``progress("twin", fraction)`` is
-    called after every element (fraction by points); it may raise Cancelled.  A cluster that cannot
-    be fitted raises FitError naming the cluster and its source file.  ``remove_outliers``: drop
-    every cluster's stray points (mixed pixels, detached pieces; :mod:`.outliers`) before fitting;
-    the counts are in each element's ``BridgeTwin_PointFilter`` pset and one warning line.
+    ``params`` (:class:`~bridgetwin_core.params.TwinParameters`) are recorded in
+    ``model.parameters``.  ``progress("twin", fraction)`` is called after every element (fraction
+    by points); it may raise Cancelled.  A cluster that cannot be fitted raises FitError naming the
+    cluster and its source file.  With ``params.remove_outliers`` every cluster's stray points
+    (mixed pixels, detached pieces; :mod:`.outliers`) are dropped before fitting; the counts are in
+    each element's ``BridgeTwin_PointFilter`` pset and one warning line.
     """
     t_start = time.perf_counter()
     if len(clusters) == 0:
         raise FitError("there are no clusters to fit", where=clusters.source or None,
                        hint="the input needs labelled slab / piercap / pier / girder clusters")
     filtered: dict[str, OutlierResult] = {}
-    if remove_outliers:
+    if params.remove_outliers:
         clusters, filtered = filter_clusters(clusters)
     t_filter = time.perf_counter() - t_start
     run = _Runner(clusters, progress)
     report(progress, "twin", 0.0)
-    elements, contexts = _fit_slabs(clusters, run, slices=slices, alpha=alpha, seed=seed)
-    elements += _fit_supports(clusters, run, contexts, pier_slices=pier_slices, alpha=alpha)
-    _fit_girders(clusters, run, contexts, elements, slices=slices, alpha=alpha)
+    elements, contexts = _fit_slabs(clusters, run, params)
+    elements += _fit_supports(clusters, run, contexts, params)
+    _fit_girders(clusters, run, contexts, elements, params)
     warnings = _model_warnings(clusters, elements, _record_filter(elements, filtered))
     timings = {k: v for k, v in run.timings.items() if clusters.by_label(k)}
-    if remove_outliers:
+    if params.remove_outliers:
         timings["outliers"] = t_filter
     timings["total"] = time.perf_counter() - t_start
     alignments = add_bodies(elements, contexts)      # IFC 4.3: one solid per component, the deck's alignment
@@ -540,8 +542,5 @@ def twin(clusters: ClusterSet, *, slices: int = 20, pier_slices: int = 20,
     return BridgeModel(
         elements=elements, origin=clusters.origin.copy(), name=model_name, source=src,
         identity=clusters.identity,
-        parameters={"slices": int(slices), "pier_slices": int(pier_slices),
-                    "alpha": float(alpha) if alpha is not None else "adaptive",
-                    "seed": int(seed), "sample_fraction": 0.1,
-                    "remove_outliers": bool(remove_outliers)},
+        parameters=params.to_dict(),
         timings=timings, warnings=warnings, alignments=alignments)
