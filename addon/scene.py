@@ -17,6 +17,7 @@ import bpy
 import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 from bridgetwin_core.files import plain
+from bridgetwin_core.kinds import display_colour, srgb, srgb_to_linear
 
 # Custom-property keys (on objects and scenes).
 P_ROLE = "bt_role"              # "cluster", "element", "slice_outline", "c2c_render"
@@ -44,13 +45,6 @@ LABEL_COLOR_ATTR = "bt_label_color"
 C2C_ATTR = "bt_c2c"             # real -> model distance per point (m)
 C2C_COLOR_ATTR = "bt_c2c_color"
 
-#: Label colours (linear RGB): slab, pier cap, pier, girder.
-LABEL_COLORS = {
-    "slab": (0.45, 0.55, 0.75),
-    "piercap": (0.90, 0.50, 0.10),
-    "pier": (0.20, 0.65, 0.30),
-    "girder": (0.65, 0.30, 0.70),
-}
 SCHEMA_ITEMS = [
     ("IFC4X3_ADD2", "IFC4X3 ADD2", "IFC 4.3 (bridge entities, the default)"),
     ("IFC4", "IFC4", "IFC 4 ADD2 TC1 (wider viewer support, no bridge entities)"),
@@ -62,8 +56,9 @@ UNIT_ITEMS = [
 
 
 def label_color(label: str, index: int = 0) -> tuple[float, float, float, float]:
-    """The display colour of a label; instances get slightly different shades."""
-    base = np.array(LABEL_COLORS.get(label, (0.6, 0.6, 0.6)))
+    """The display colour of a label (linear RGBA; the kind's colour of :mod:`bridgetwin_core.kinds`,
+    as in the QA sheets); instances get slightly different shades."""
+    base = np.array(srgb_to_linear(srgb(display_colour(label))))
     shade = 1.0 + 0.12 * (((index * 7) % 5) - 2) / 2
     r, g, b = np.clip(base * shade, 0, 1)
     return (float(r), float(g), float(b), 1.0)

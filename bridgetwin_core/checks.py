@@ -16,6 +16,7 @@ import numpy as np
 from .clusters import Cluster
 from .errors import FitError, InputError
 from .formats import POINT_EXTENSIONS
+from .kinds import KINDS, example_mapping
 
 #: Length units accepted for ``units`` and their size in metres (usft: the US survey foot).
 UNITS = {"mm": 0.001, "cm": 0.01, "m": 1.0, "ft": 0.3048, "usft": 1200.0 / 3937.0}
@@ -35,10 +36,17 @@ _UNIT_ALIASES = {
     "us_survey_foot": "usft", "us_survey_feet": "usft",
 }
 
+
+
+def _convention() -> str:
+    spelled = [f"{k.label} ({', '.join(k.aliases)})" if k.aliases else k.label for k in KINDS.values()]
+    labels = ", ".join(spelled[:-1]) + " or " + spelled[-1] if len(spelled) > 1 else spelled[0]
+    return (f"name each cluster file <label>_<anything>.<ext>, label one of {labels}, e.g. pier_1.ply; "
+            f"or give one labelled cloud with --labels {example_mapping()}")
+
+
 #: What a user is told when the input does not follow the naming convention.
-CONVENTION = ("name each cluster file <label>_<anything>.<ext>, label one of slab (deck, deck_slab), "
-               "pier (column, pierstem), piercap (pier_cap, cap, crosshead) or girder (beam), "
-               "e.g. pier_1.ply; or give one labelled cloud with --labels 1=slab,2=pier,3=piercap,4=girder")
+CONVENTION = _convention()
 
 
 def parse_units(units: str) -> str:

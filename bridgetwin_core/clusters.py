@@ -12,30 +12,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-#: The four component labels the method fits, in fitting order.
-LABELS = ("slab", "piercap", "pier", "girder")
+from .kinds import LABELS, NOT_FITTED, canonical_label, label_aliases
 
-#: Case-insensitive aliases -> canonical label.
-LABEL_ALIASES = {
-    "slab": "slab", "deck": "slab", "deckslab": "slab", "deck_slab": "slab",
-    "pier": "pier", "column": "pier", "pierstem": "pier",
-    "piercap": "piercap", "pier_cap": "piercap", "cap": "piercap", "crosshead": "piercap",
-    "girder": "girder", "beam": "girder",
-}
+#: Case-insensitive aliases -> canonical label (from the kinds table, :mod:`.kinds`).
+LABEL_ALIASES = label_aliases()
 
-
-#: Class names a label mapping may use for points that are not fitted (listed as skipped).  A name
-#: that is neither one of these nor a label alias is a typo until proven otherwise: an error.
-NOT_FITTED = ("abutment", "parapet", "barrier", "railing", "bearing", "wingwall",
-              "ground", "terrain", "vegetation", "noise", "other", "unclassified", "ignore")
-
-
-def canonical_label(text: str) -> str | None:
-    """The canonical label for ``text`` (an alias, any case), or None when it is not one we fit."""
-    key = text.strip().lower().replace("-", "_").replace(" ", "_")
-    if key in LABEL_ALIASES:
-        return LABEL_ALIASES[key]
-    return LABEL_ALIASES.get(key.replace("_", ""))
+__all__ = ["LABELS", "LABEL_ALIASES", "NOT_FITTED", "canonical_label", "Cluster", "SkippedCluster",
+           "ClusterSet"]
 
 
 @dataclass

@@ -22,15 +22,13 @@ import numpy as np
 
 from .checks import CONVENTION, validate_cluster
 from .clusters import LABEL_ALIASES, LABELS, NOT_FITTED, Cluster, SkippedCluster, canonical_label
+from .kinds import example_mapping
 from .errors import FitError, InputError
 from .progress import report
 from .voxels import occupied_components
 
 #: Field names searched, in this order (case-insensitive), for the per-point label of a labelled cloud.
 LABEL_FIELDS = ("classification", "label", "class", "scalar_label", "scalar_classification")
-
-_EXAMPLE_LABELS = ("slab", "pier", "piercap", "girder")
-
 
 # --------------------------------------------------------------------------------------------------
 # the label mapping
@@ -58,7 +56,7 @@ def parse_label_mapping(labels) -> dict:
         labels = list(labels.items())
     if not isinstance(labels, list) or not labels:
         raise InputError("the label mapping is empty", where=where,
-                         hint="write it as 1=slab,2=pier,3=piercap,4=girder")
+                         hint=f"write it as {example_mapping()}")
     out = {}
     for k, v in labels:
         key = _mapping_key(k)
@@ -100,7 +98,7 @@ def _parse_mapping_text(text: str, where: str) -> list[tuple[str, str]]:
         m = re.fullmatch(r"([^=:]+)[=:](.+)", item)
         if not m:
             raise InputError(f"cannot read {item!r} in the label mapping {text!r}", where=where,
-                             hint="write it as 1=slab,2=pier,3=piercap,4=girder")
+                             hint=f"write it as {example_mapping()}")
         pairs.append((m.group(1).strip(), m.group(2).strip()))
     return pairs
 
@@ -345,7 +343,7 @@ def _mapping_or_default(values: _LabelValues, mapping: dict, where: str) -> dict
     u, counts = values.keys, values.counts
     shown = ", ".join(f"{_fmt_value(v)} ({c} points)" for v, c in list(zip(u, counts))[:20])
     more = f" and {len(u) - 20} more" if len(u) > 20 else ""
-    example = ",".join(f"{_fmt_value(v)}={_EXAMPLE_LABELS[i % 4]}" for i, v in enumerate(u[:4]))
+    example = ",".join(f"{_fmt_value(v)}={LABELS[i % len(LABELS)]}" for i, v in enumerate(u[:4]))
     raise InputError(
         f"a single labelled cloud needs a label mapping; field {values.name!r} holds the values "
         f"{shown}{more}", where=where,

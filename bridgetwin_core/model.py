@@ -26,13 +26,7 @@ from typing import Any
 
 import numpy as np
 
-#: Element kinds and the IFC entity / predefined type each becomes.
-ELEMENT_KINDS = {
-    "slab": ("IfcSlab", "USERDEFINED", "DECK"),
-    "piercap": ("IfcBeam", "PIERCAP", None),
-    "pier": ("IfcColumn", "PIERSTEM", None),
-    "girder": ("IfcBeam", "GIRDER_SEGMENT", None),
-}
+from .kinds import KINDS, IfcType
 
 
 @dataclass
@@ -112,7 +106,7 @@ class Element:
     ``psets`` are element-level property sets: {"Pset_CylinderProperties": {"Diameter": 1.2, ...}}.
     """
 
-    kind: str                                   # key of ELEMENT_KINDS
+    kind: str                                   # a label of kinds.KINDS
     name: str                                   # e.g. "pier_2"
     cluster: str                                # name of the cluster it was fitted to
     solids: list[Extrusion]
@@ -122,16 +116,21 @@ class Element:
     body: "Loft | None" = None                  # the one gap-free solid of a sliced element
 
     @property
+    def ifc_type(self) -> IfcType:
+        """The element's IFC4X3 class and type (:mod:`.kinds`; the writer picks per schema)."""
+        return KINDS[self.kind].ifc_type()
+
+    @property
     def ifc_class(self) -> str:
-        return ELEMENT_KINDS[self.kind][0]
+        return self.ifc_type.ifc_class
 
     @property
     def predefined_type(self) -> str:
-        return ELEMENT_KINDS[self.kind][1]
+        return self.ifc_type.predefined_type
 
     @property
     def object_type(self) -> str | None:
-        return ELEMENT_KINDS[self.kind][2]
+        return self.ifc_type.object_type
 
 
 @dataclass

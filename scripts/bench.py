@@ -37,6 +37,7 @@ from bridgetwin_core.mesh import concat_meshes  # noqa: E402
 from bridgetwin_core.fit import twin  # noqa: E402
 from bridgetwin_core.formats.ply import read_ply_mesh  # noqa: E402
 from bridgetwin_core.ifc import write_ifc  # noqa: E402
+from bridgetwin_core.kinds import KINDS, LABELS  # noqa: E402
 from bridgetwin_core.loading import load_clusters  # noqa: E402
 from bridgetwin_core.mesh import extrusion_mesh, loft_mesh  # noqa: E402
 
@@ -134,8 +135,8 @@ def pset_value(element, key):
     return None
 
 
-#: LAS classes of the one classified cloud that ``--labelled`` writes (LAS 1.4 user classes).
-LABEL_CODES = {"slab": 64, "piercap": 65, "pier": 66, "girder": 67}
+#: LAS classes of the one classified cloud that ``--labelled`` writes (the kinds' LAS 1.4 user classes).
+LABEL_CODES = {k.label: k.las_class for k in KINDS.values()}
 
 
 def classified_cloud(d: Path, folder) -> Path:
@@ -352,7 +353,7 @@ def bench_random(seed: int, cache: Path) -> dict:
         r["exact"] = truth[r["name"]].get("exact", True)
     fitted = {r["name"] for r in res["rows"]}
     res["missing"] = [c["name"] for c in meta["components"]
-                      if c["label"] in ("slab", "pier", "piercap", "girder") and c["name"] not in fitted]
+                      if c["label"] in LABELS and c["name"] not in fitted]
     res["seed"] = seed
     return res
 
@@ -369,7 +370,7 @@ def print_random(results: list[dict], stab: list[dict]) -> None:
     print(f"\n## Random family: {len(results)} bridges, seeds {results[0]['seed']}-{results[-1]['seed']}\n")
     print("| label | components | median (mm) | p90 (mm) | p95 (mm) | max (mm) | within 1 cm | over 5 cm |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
-    for label in ("slab", "piercap", "pier", "girder", "all"):
+    for label in (*LABELS, "all"):
         x = np.array([r["m2t"] for r in rows if label == "all" or r["kind"] == label])
         if not len(x):
             continue

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..clusters import canonical_label
 from ..errors import InputError
+from ..kinds import label_of_ifc
 from ..progress import report
 
 #: The fastest kernel for extruded solids on this kind of machine (~2 ms a shape, ~16 ms default).
@@ -111,27 +111,15 @@ def check_complete(path, ifc) -> None:
 
 
 def element_label(element) -> str:
-    """slab / pier / piercap / girder from the IFC class and (predefined or object) type; the IFC
-    class name for anything else."""
+    """The kind label (slab / pier / piercap / girder; :func:`..kinds.label_of_ifc`) from the IFC
+    class and (predefined or object) type; the IFC class name for anything else."""
     import ifcopenshell.util.element as ue
-    cls = element.is_a()
     try:
         ptype = ue.get_predefined_type(element) or ""
     except Exception:
         ptype = ""
     ptype = str(ptype).upper()
-    if element.is_a("IfcSlab"):
-        return "slab"
-    if element.is_a("IfcColumn"):
-        return "pier"
-    if element.is_a("IfcBeam"):
-        if ptype == "PIERCAP":
-            return "piercap"
-        if ptype == "GIRDER_SEGMENT":
-            return "girder"
-        lab = canonical_label(ptype) if ptype else None
-        return lab or cls
-    return cls
+    return label_of_ifc(element.is_a, ptype) or element.is_a()
 
 
 def _top_component(element):

@@ -373,7 +373,7 @@ def twin(clusters: ClusterSet, *, slices: int = 20, pier_slices: int = 20,
     t_start = time.perf_counter()
     if len(clusters) == 0:
         raise FitError("there are no clusters to fit", where=clusters.source or None,
-                       hint="the input needs labelled slab / piercap / pier / girder clusters")
+                       hint=f"the input needs labelled {' / '.join(LABELS)} clusters")
     filtered: dict[str, OutlierResult] = {}
     if remove_outliers:
         clusters, filtered = filter_clusters(clusters)

@@ -13,12 +13,12 @@ from pathlib import Path
 import numpy as np
 
 from ..files import atomic_target
+from ..kinds import display_colour
 
 #: Distance (m) shown in red; the scale runs blue (0) - green - yellow - red (this or more).
 C2C_MAX = 0.05
 #: Points drawn at most (a random subset beyond); enough to see every element.
 MAX_POINTS = 60_000
-LABEL_COLOURS = {"slab": "#4a6fb5", "piercap": "#e07b1a", "pier": "#2f9e4f", "girder": "#9b4db3"}
 
 
 def _frame(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -44,7 +44,7 @@ def _point_values(clusters, evaluation) -> tuple[np.ndarray, np.ndarray]:
         d = np.asarray(evaluation.get("_real_mesh_distances", evaluation["_real_distances"]))
         return colour_ramp(d, 0.0, C2C_MAX), np.nan_to_num(d)
     n = clusters.n_points
-    return np.concatenate([np.tile(to_rgb(LABEL_COLOURS.get(c.label, "#888888")), (c.n_points, 1))
+    return np.concatenate([np.tile(to_rgb(display_colour(c.label)), (c.n_points, 1))
                            for c in clusters.clusters]), np.zeros(n)
 
 

@@ -65,7 +65,8 @@ from .. import __version__
 from ..errors import InputError
 from ..files import atomic_target
 from ..mesh import element_mesh, loft_mesh, profile_ring
-from ..model import ELEMENT_KINDS, Alignment, BridgeModel, Element, Extrusion
+from ..kinds import BRIDGE_PARTS, KINDS
+from ..model import Alignment, BridgeModel, Element, Extrusion
 from ..progress import ProgressCallback, report
 from .guids import GuidMaker
 
@@ -77,22 +78,6 @@ _SCHEMA_ALIASES = {"IFC4X3_ADD2": "IFC4X3_ADD2", "IFC4X3": "IFC4X3_ADD2", "IFC4"
 
 STAGE = "writing IFC"
 
-#: kind -> bridge part (IFC4X3 IfcBridgePart predefined type)
-_PART_OF_KIND = {"slab": "SUPERSTRUCTURE", "girder": "SUPERSTRUCTURE",
-                 "piercap": "SUBSTRUCTURE", "pier": "SUBSTRUCTURE"}
-_PART_USAGE = {"SUPERSTRUCTURE": "LONGITUDINAL", "SUBSTRUCTURE": "VERTICAL"}
-_PART_NAME = {"SUPERSTRUCTURE": "Superstructure", "SUBSTRUCTURE": "Substructure"}
-
-#: kind -> (predefined type, object type) of a slice in IFC4X3
-_SLICE_TYPE_4X3 = {"slab": ("USERDEFINED", "DECK_SLICE"), "piercap": ("PIERCAP", None),
-                   "pier": ("PIERSTEM_SEGMENT", None), "girder": ("GIRDER_SEGMENT", None)}
-#: kind -> ObjectType of the element / of a slice in IFC4 (PredefinedType USERDEFINED)
-_IFC4_TYPE = {"slab": ("DECK", "DECK_SLICE"), "piercap": ("PIERCAP", "PIERCAP"),
-              "pier": ("PIERSTEM", "PIERSTEM_SEGMENT"), "girder": ("GIRDER_SEGMENT", "GIRDER_SEGMENT")}
-#: kind -> name of the per-slice property set (the project's prefix: buildingSMART rule PSE001
-#: reserves ``Pset_`` for the standard sets)
-SLICE_PSET = {"slab": "BridgeTwin_SlabSlice", "piercap": "BridgeTwin_PierCapSlice",
-              "pier": "BridgeTwin_PierSlice", "girder": "BridgeTwin_GirderSlice"}
 ALIGNMENT_PSET = "BridgeTwin_AlignmentFit"
 #: How the deck is written: one IfcSectionedSolidHorizontal along its IfcAlignment, or the paper's
 #: stacked extrusions (one element per slice).
@@ -159,9 +144,9 @@ def _check_model(model: BridgeModel) -> list[list[np.ndarray | None]]:
                          where=f"model {model.name!r}")
     rings = []
     for el in model.elements:
-        if el.kind not in ELEMENT_KINDS:
+        if el.kind not in KINDS:
             raise InputError(f"unknown element kind {el.kind!r}", where=f"element {el.name!r}",
-                             hint=f"use one of {', '.join(ELEMENT_KINDS)}")
+                             hint=f"use one of {', '.join(KINDS)}")
         if el.slice_properties and len(el.slice_properties) != len(el.solids):
             raise InputError(f"{len(el.slice_properties)} slice property sets for {len(el.solids)} "
                              "solids", where=f"element {el.name!r}",
@@ -513,29 +498,23 @@ class _Builder:
         bridge.ObjectPlacement = self.placement(site.ObjectPlacement)
         self.aggregate(site, [bridge], "site")
         parts = {}
-        for part in ("SUPERSTRUCTURE", "SUBSTRUCTURE"):
-            if not any(_PART_OF_KIND[k] == part for k in kinds):
+        for part in BRIDGE_PARTS:
+            if not any(KINDS[k].part == part for k in kinds):
                 continue
-            p = self.spatial("IfcBridgePart", _PART_NAME[part], "bridgepart", part,
-                             predefined_type=part, UsageType=_PART_USAGE[part])
+            p = self.spatial("IfcBridgePart", part.name, "bridgepart", part.predefined_type,
+                             predefined_type=part.predefined_type, UsageType=part.usage)
             p.ObjectPlacement = self.placement(bridge.ObjectPlacement)
-            parts[part] = p
+            parts[part.predefined_type] = p
         self.aggregate(bridge, list(parts.values()), "bridge")
         return parts
 
     def element_entity(self, el: Element, key: tuple, name: str, placement, *, is_slice: bool,
                        shape=None, description: str | None = None):
-        if self.ifc4x3:
-            if is_slice:
-                predefined, object_type = _SLICE_TYPE_4X3[el.kind]
-            else:
-                predefined, object_type = el.predefined_type, el.object_type
-        else:
-            predefined, object_type = "USERDEFINED", _IFC4_TYPE[el.kind][1 if is_slice else 0]
-        e = self.f.create_entity(el.ifc_class, GlobalId=self.guid(*key), Name=name,
-                                 Description=description, ObjectType=object_type,
+        t = KINDS[el.kind].ifc_type(self.schema, is_slice=is_slice)
+        e = self.f.create_entity(t.ifc_class, GlobalId=self.guid(*key), Name=name,
+                                 Description=description, ObjectType=t.object_type,
                                  ObjectPlacement=placement, Representation=shape,
-                                 PredefinedType=predefined)
+                                 PredefinedType=t.predefined_type)
         self.material_products.append(e)
         return e
 
@@ -543,6 +522,7 @@ class _Builder:
         """``el`` as one element with one solid; a sliced element keeps one slice property set per
         slice (``BridgeTwin_SlabSlice_003``: slice 3, station ``Station`` .. ``StationEnd``)."""
         key = ("element", unique)
+        kind = KINDS[el.kind]
         placement = self.placement(container.ObjectPlacement)
         n = len(el.solids)
         entity = self.element_entity(el, key, el.name, placement, is_slice=False,
@@ -550,14 +530,14 @@ class _Builder:
         for pset_name_, props in el.psets.items():
             self.pset(entity, pset_name(pset_name_), dict(props), *key)
         self.pset(entity, ELEMENT_PSET, {
-            "Cluster": el.cluster, "Kind": el.kind, "BridgePart": _PART_OF_KIND[el.kind],
+            "Cluster": el.cluster, "Kind": el.kind, "BridgePart": kind.part.predefined_type,
             "SolidCount": 1 if n else 0, "Sliced": n >= 2, "SliceCount": n if n >= 2 else None,
             "Flags": list(el.flags) or None}, *key)
         if n == 1 and el.slice_properties:
-            self.pset(entity, SLICE_PSET[el.kind], self.slice_props(el, 0, rings[0]), *key)
+            self.pset(entity, kind.slice_pset, self.slice_props(el, 0, rings[0]), *key)
         elif n >= 2 and el.slice_properties:
             for k in range(n):
-                self.pset(entity, f"{SLICE_PSET[el.kind]}_{k:03d}", self.slice_props(el, k, rings[k]), *key)
+                self.pset(entity, f"{kind.slice_pset}_{k:03d}", self.slice_props(el, k, rings[k]), *key)
         return entity
 
     def element(self, el: Element, rings: list, container, unique: str) -> Any:
@@ -571,12 +551,13 @@ class _Builder:
         entity = self.element_entity(el, key, el.name, placement, is_slice=False, shape=shape)
         for name, props in el.psets.items():
             self.pset(entity, pset_name(name), dict(props), *key)
-        part = _PART_OF_KIND[el.kind]
+        kind = KINDS[el.kind]
+        part = kind.part.predefined_type
         self.pset(entity, ELEMENT_PSET, {
             "Cluster": el.cluster, "Kind": el.kind, "BridgePart": part, "SolidCount": n,
             "Sliced": sliced, "Flags": list(el.flags) or None}, *key)
         if n == 1 and el.slice_properties:
-            self.pset(entity, SLICE_PSET[el.kind], self.slice_props(el, 0, rings[0]), *key)
+            self.pset(entity, kind.slice_pset, self.slice_props(el, 0, rings[0]), *key)
         if sliced:
             slices = []
             for k, (ext, ring) in enumerate(zip(el.solids, rings)):
@@ -585,7 +566,7 @@ class _Builder:
                 s = self.element_entity(el, skey, sname, self.placement(placement), is_slice=True,
                                         shape=self.shape(ext, ring, sname),
                                         description=f"slice {k + 1} of {n} of {el.name}")
-                self.pset(s, SLICE_PSET[el.kind], self.slice_props(el, k, ring), *skey)
+                self.pset(s, kind.slice_pset, self.slice_props(el, k, ring), *skey)
                 slices.append(s)
             self.aggregate(entity, slices, *key)
         return entity
@@ -612,7 +593,7 @@ class _Builder:
         for el, el_rings in zip(self.model.elements, rings):
             names[el.name] += 1
             unique = el.name if names[el.name] == 1 else f"{el.name}#{names[el.name]}"
-            part = _PART_OF_KIND[el.kind] if self.ifc4x3 else "SITE"
+            part = KINDS[el.kind].part.predefined_type if self.ifc4x3 else "SITE"
             members[part].append(self.element(el, el_rings, containers[part], unique))
             done += max(1, len(el.solids))
             if done / total >= next_report:
