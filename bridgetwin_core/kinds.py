@@ -4,8 +4,9 @@ Each :class:`ComponentKind` says how the kind is spelled in inputs (its label an
 loaders accept), what it becomes in IFC for each schema (class, predefined type, object type; of the
 whole element and of one of its slices), which IfcBridgePart holds it, the names of its property
 sets, its display colour (QA sheets, Blender) and the LAS class a labelled cloud written by this
-project gives it.  The loaders, the fitting order, the IFC writer, the IFC reader of the evaluation,
-the add-on and the scripts all read this table; nothing else lists the kinds.
+project gives it.  The loaders and their hints, the fitters' property sets, the IFC writer, the IFC
+reader of the evaluation, the QA sheets, the add-on and the benchmark read this table instead of
+keeping lists of their own.
 
 :data:`KINDS` is in fitting order (slab, piercap, pier, girder): later fitters use what earlier ones
 found (the deck soffit caps the piers, the caps seat the girders), and clusters, elements and the
@@ -13,7 +14,8 @@ IFC are written in this order too.
 
 How to add a kind (an abutment, say):
 
-1. add one entry to :data:`KINDS`, at its place in the fitting order::
+1. add one entry to the table (``_TABLE`` below, read as :data:`KINDS`), at its place in the
+   fitting order::
 
        ComponentKind(
            label="abutment", aliases=("abut", "end_support"), title="abutment",

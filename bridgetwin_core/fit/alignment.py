@@ -28,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
+from ..kinds import KINDS
 from ..mesh import profile_ring
 from ..model import (Alignment, BridgeModel, Element, Extrusion, HorizontalSegment, Loft, Profile,
                      VerticalSegment)
@@ -550,7 +551,7 @@ def add_bodies(elements: list[Element], contexts: list[dict]) -> list[Alignment]
         ctx = by_name.get(el.name) if el.kind == "slab" else None
         if ctx is not None:
             fitted, profiles = ctx["alignment"], ctx["slab_soffit"].profiles
-            tan_skew = float(np.tan(np.radians(el.psets["Pset_SlabProperties"].get("Skew", 0.0))))
+            tan_skew = float(np.tan(np.radians(el.psets[KINDS["slab"].element_pset].get("Skew", 0.0))))
             half = max(float(np.abs(p[:, 0]).max()) for p in profiles)
             ext = half * abs(tan_skew) + (0.5 if tan_skew else 0.0)
             s0, s1 = fitted.s_start, fitted.s_end

@@ -45,6 +45,7 @@ import numpy as np
 from ..catalogue import GirderSection, load_catalogue
 from ..clusters import Cluster
 from ..errors import FitError
+from ..kinds import KINDS
 from ..model import Element, Extrusion, Profile
 from .shape_features import ring_area, section_polygon
 from .stable import stable_sample
@@ -605,7 +606,7 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
                     RunnerUp=ranked[1]["section"].name if len(ranked) > 1 else "",
                     RunnerUpResidual=ranked[1]["residual"] if len(ranked) > 1 else float("nan"))
         return Element(kind="girder", name=cluster.name, cluster=cluster.name, solids=[solid],
-                       psets={"Pset_GirderProperties": pset}, flags=flags)
+                       psets={KINDS["girder"].element_pset: pset}, flags=flags)
 
     # fallback: stacked slices of the measured section along the axis
     n = int(max(1, min(slices, len(pts) // MIN_SLICE_POINTS)))
@@ -647,5 +648,5 @@ def fit_girder(cluster: Cluster, *, alpha: float | None = None, slices: int = 20
                 Source="stacked hull slices (no catalogue section within tolerance)",
                 NearestSection=best["section"].name if best else "")
     return Element(kind="girder", name=cluster.name, cluster=cluster.name, solids=solids,
-                   slice_properties=props, psets={"Pset_GirderProperties": pset}, flags=flags)
+                   slice_properties=props, psets={KINDS["girder"].element_pset: pset}, flags=flags)
 

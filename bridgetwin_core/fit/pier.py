@@ -42,6 +42,7 @@ from shapely.geometry import Polygon
 
 from ..clusters import Cluster
 from ..errors import FitError
+from ..kinds import KINDS
 from ..model import Element, Extrusion, Profile
 from .shape_features import (
     classify_section, densify_ring, fit_circle, polygon_features, polygon_ring,
@@ -791,7 +792,7 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
                              cyl["radii"] - np.polyval(cyl["taper"], cyl["stations"])), 90)))
         return Element(
             kind="pier", name=cluster.name, cluster=cluster.name, solids=solids,
-            psets={"Pset_PierShape": pset_shape, "Pset_CylinderProperties": props},
+            psets={KINDS["pier"].element_pset: pset_shape, "Pset_CylinderProperties": props},
             flags=flags)
 
     prism = _prism_model(recs, valid) if shape_class == "other" and prismatic else None
@@ -861,4 +862,4 @@ def fit_pier(cluster: Cluster, *, slices: int = 20, alpha: float | None = None,
         flags.append("pier_sloped_top")
         pset_shape["TopSlope"] = float(np.hypot(plane[1], plane[2]))
     return Element(kind="pier", name=cluster.name, cluster=cluster.name, solids=solids,
-                   slice_properties=props, psets={"Pset_PierShape": pset_shape}, flags=flags)
+                   slice_properties=props, psets={KINDS["pier"].element_pset: pset_shape}, flags=flags)

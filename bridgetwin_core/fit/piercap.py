@@ -28,6 +28,7 @@ import shapely
 from ..clusters import Cluster
 from ..errors import FitError
 from ..evaluation.distances import point_to_mesh_distance
+from ..kinds import KINDS
 from ..mesh import extrusion_mesh
 from ..model import Element, Extrusion, Profile
 from .hull import Hull, fit_hull
@@ -480,4 +481,4 @@ def fit_piercap(cluster: Cluster, *, alpha: float | None = None,
         "PlanScore": plan_score, "ElevationScore": elev_score,
     }
     return Element(kind="piercap", name=cluster.name, cluster=cluster.name, solids=[solid],
-                   psets={"Pset_PierCapProperties": pset}, flags=flags)
+                   psets={KINDS["piercap"].element_pset: pset}, flags=flags)

@@ -46,6 +46,7 @@ import numpy as np
 
 from ..clusters import Cluster
 from ..errors import FitError
+from ..kinds import KINDS
 from ..model import Element, Extrusion, Profile
 from ..progress import ProgressCallback, report
 from .hull import fit_hull
@@ -654,7 +655,7 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = 20, alpha: float 
     volume = float(sum(volumes))
     grades = np.array([p["Slope"] for p in props])
     curv = np.abs(al.curvature(edges))
-    psets = {"Pset_SlabProperties": {
+    psets = {KINDS["slab"].element_pset: {
         "Slices": int(slices), "PointCount": int(n),
         "Length": float(sum(p["Length"] for p in props)),
         "StationStart": al.s_start, "StationEnd": al.s_end,

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..clusters import LABELS, Cluster, ClusterSet
 from ..errors import Cancelled, FitError
+from ..kinds import KINDS
 from ..model import BridgeModel, Element, Extrusion
 from ..progress import ProgressCallback, report
 from .alignment import add_bodies
@@ -101,7 +102,7 @@ def slab_context(element: Element, alignment: SlabAlignment, profiles: list[np.n
     return {
         "span_lengths": [float(b - a) for a, b in zip(stations[:-1], stations[1:])],
         "support_stations": [float(s) for s in stations],
-        "slab_slope": float(element.psets["Pset_SlabProperties"]["MeanSlope"]),
+        "slab_slope": float(element.psets[KINDS["slab"].element_pset]["MeanSlope"]),
         "slab_soffit": SlabSoffit(alignment, edges, profiles),
         "station_offset": alignment.station_offset,
         "alignment": alignment,
@@ -180,7 +181,7 @@ def span_section_vote(types: list[str], *, min_share: float = 0.5, min_count: in
 
 
 def _girder_type(el: Element) -> str:
-    return str(el.psets.get("Pset_GirderProperties", {}).get("GirderType", ""))
+    return str(el.psets.get(KINDS["girder"].element_pset, {}).get("GirderType", ""))
 
 
 #: Property set recording the stray-point filter of every element.
@@ -234,9 +235,9 @@ def _vote_girder_sections(girders: list[tuple[Cluster, dict | None, int]], eleme
                     el = None
                 if el is not None and _girder_type(el) == major:
                     el.flags.append("girder_span_vote")
-                    el.psets["Pset_GirderProperties"]["SpanVoteReplaced"] = t
+                    el.psets[KINDS["girder"].element_pset]["SpanVoteReplaced"] = t
                     elements[k] = el
-            props = elements[k].psets.get("Pset_GirderProperties")
+            props = elements[k].psets.get(KINDS["girder"].element_pset)
             if props is not None:
                 props["SpanSectionVote"] = f"{major} {agree}/{len(members)}"
 
@@ -350,7 +351,7 @@ def extend_girder_ends(elements: list[Element], members: list[int], caps: list[E
         el.solids[0] = Extrusion(profile=s.profile, origin=s.origin - s.z_axis * ext[i, 0],
                                  x_axis=s.x_axis, z_axis=s.z_axis, depth=s.depth + ext[i].sum(),
                                  direction=s.direction)
-        props = el.psets.setdefault("Pset_GirderProperties", {})
+        props = el.psets.setdefault(KINDS["girder"].element_pset, {})
         props["Length"] = float(el.solids[0].depth)
         props["EndExtension"] = f"start {ext[i, 0]:.2f} m, end {ext[i, 1]:.2f} m"
         if "girder_end_extended" not in el.flags:
