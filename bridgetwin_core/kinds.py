@@ -18,8 +18,7 @@ How to add a kind (an abutment, say):
    fitting order::
 
        ComponentKind(
-           label="abutment", aliases=("abut", "end_support"), title="abutment",
-           part=SUBSTRUCTURE,
+           label="abutment", aliases=("abut", "end_support"), part=SUBSTRUCTURE,
            ifc={IFC4X3: IfcTypes(element=IfcType("IfcWall", "USERDEFINED", "ABUTMENT"),
                                  slice=IfcType("IfcWall", "USERDEFINED", "ABUTMENT_SLICE")),
                 IFC4: IfcTypes(element=IfcType("IfcWall", "USERDEFINED", "ABUTMENT"),
@@ -96,7 +95,6 @@ class ComponentKind:
 
     label: str                      # canonical label: cluster label and Element.kind
     aliases: tuple[str, ...]        # further spellings of the label in file names and label maps
-    title: str                      # the kind in prose ("pier cap")
     part: BridgePart                # the IfcBridgePart that contains its elements
     ifc: Mapping[str, IfcTypes]     # schema (IFC4X3, IFC4) -> its IFC types there
     element_pset: str               # the fitter's main property set on every element of the kind
@@ -119,7 +117,7 @@ class ComponentKind:
         return (self.label, *self.aliases)
 
 
-def _same(element: IfcType, slice_: IfcType) -> dict[str, IfcTypes]:
+def _both_schemas(element: IfcType, slice_: IfcType) -> dict[str, IfcTypes]:
     """The types of a kind in both schemas, IFC4 encoding them the one way IFC4 can: IFC4 lacks the
     bridge predefined types (PIERCAP, PIERSTEM, DECK, ...), so there they are USERDEFINED with the
     IFC4X3 name in ObjectType."""
@@ -130,23 +128,24 @@ def _same(element: IfcType, slice_: IfcType) -> dict[str, IfcTypes]:
 
 _TABLE = {k.label: k for k in (
     ComponentKind(
-        label="slab", aliases=("deck", "deck_slab"), title="deck slab", part=SUPERSTRUCTURE,
-        ifc=_same(IfcType("IfcSlab", "USERDEFINED", "DECK"), IfcType("IfcSlab", "USERDEFINED", "DECK_SLICE")),
+        label="slab", aliases=("deck", "deck_slab"), part=SUPERSTRUCTURE,
+        ifc=_both_schemas(IfcType("IfcSlab", "USERDEFINED", "DECK"),
+                          IfcType("IfcSlab", "USERDEFINED", "DECK_SLICE")),
         element_pset="Pset_SlabProperties", slice_pset="BridgeTwin_SlabSlice",
         colour="#4a6fb5", las_class=64),
     ComponentKind(
-        label="piercap", aliases=("pier_cap", "cap", "crosshead"), title="pier cap", part=SUBSTRUCTURE,
-        ifc=_same(IfcType("IfcBeam", "PIERCAP"), IfcType("IfcBeam", "PIERCAP")),
+        label="piercap", aliases=("pier_cap", "cap", "crosshead"), part=SUBSTRUCTURE,
+        ifc=_both_schemas(IfcType("IfcBeam", "PIERCAP"), IfcType("IfcBeam", "PIERCAP")),
         element_pset="Pset_PierCapProperties", slice_pset="BridgeTwin_PierCapSlice",
         colour="#e07b1a", las_class=65),
     ComponentKind(
-        label="pier", aliases=("column", "pierstem"), title="pier", part=SUBSTRUCTURE,
-        ifc=_same(IfcType("IfcColumn", "PIERSTEM"), IfcType("IfcColumn", "PIERSTEM_SEGMENT")),
+        label="pier", aliases=("column", "pierstem"), part=SUBSTRUCTURE,
+        ifc=_both_schemas(IfcType("IfcColumn", "PIERSTEM"), IfcType("IfcColumn", "PIERSTEM_SEGMENT")),
         element_pset="Pset_PierShape", slice_pset="BridgeTwin_PierSlice",
         colour="#2f9e4f", las_class=66),
     ComponentKind(
-        label="girder", aliases=("beam",), title="girder", part=SUPERSTRUCTURE,
-        ifc=_same(IfcType("IfcBeam", "GIRDER_SEGMENT"), IfcType("IfcBeam", "GIRDER_SEGMENT")),
+        label="girder", aliases=("beam",), part=SUPERSTRUCTURE,
+        ifc=_both_schemas(IfcType("IfcBeam", "GIRDER_SEGMENT"), IfcType("IfcBeam", "GIRDER_SEGMENT")),
         element_pset="Pset_GirderProperties", slice_pset="BridgeTwin_GirderSlice",
         colour="#9b4db3", las_class=67),
 )}

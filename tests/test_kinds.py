@@ -76,7 +76,7 @@ def test_bridge_parts_are_valid_ifc4x3():
 def test_names_codes_and_colours_are_unique_and_well_formed():
     table = list(KINDS.values())
     assert list(KINDS) == [k.label for k in table] == list(LABELS)
-    for field in ("title", "element_pset", "slice_pset", "colour", "las_class"):
+    for field in ("element_pset", "slice_pset", "colour", "las_class"):
         values = [getattr(k, field) for k in table]
         assert len(set(values)) == len(values), field
     for k in table:
@@ -116,11 +116,11 @@ def test_the_reverse_map_inverts_the_forward_one():
         assert label_of_ifc(e.is_a, ifcopenshell.util.element.get_predefined_type(e)) == k.label
         assert element_label(e) == k.label
     # other files' elements: a class one kind owns names it; a shared class needs a type
-    f = ifcopenshell.file(schema="IFC4")
-    assert element_label(f.create_entity("IfcSlabStandardCase", PredefinedType="FLOOR")) == "slab"
-    assert element_label(f.create_entity("IfcBeam", PredefinedType="USERDEFINED", ObjectType="Beam")) == "girder"
-    assert element_label(f.create_entity("IfcBeam", PredefinedType="LINTEL")) == "IfcBeam"
-    assert element_label(f.create_entity("IfcWall", PredefinedType="USERDEFINED", ObjectType="PIER")) == "IfcWall"
+    new = ifcopenshell.file(schema="IFC4").create_entity
+    assert element_label(new("IfcSlabStandardCase", PredefinedType="FLOOR")) == "slab"
+    assert element_label(new("IfcBeam", PredefinedType="USERDEFINED", ObjectType="Beam")) == "girder"
+    assert element_label(new("IfcBeam", PredefinedType="LINTEL")) == "IfcBeam"
+    assert element_label(new("IfcWall", PredefinedType="USERDEFINED", ObjectType="PIER")) == "IfcWall"
 
 
 # --------------------------------------------------------------------------------------------------
@@ -183,7 +183,8 @@ def _check_file(path, schema: str, deck: str, labels=LABELS) -> None:
     # elements come out in model order
     assert seen == [lab for lab in labels for _ in (0, 1)]
     if schema == kinds.IFC4X3:
-        order = [p.PredefinedType for rel in f.by_type("IfcBridge")[0].IsDecomposedBy for p in rel.RelatedObjects]
+        bridge = f.by_type("IfcBridge")[0]
+        order = [p.PredefinedType for rel in bridge.IsDecomposedBy for p in rel.RelatedObjects]
         assert order == [p.predefined_type for p in kinds.BRIDGE_PARTS]
 
 
@@ -198,10 +199,10 @@ def test_a_new_table_entry_is_written_and_read_back_without_other_edits(tmp_path
     """An abutment added to the table alone: the writer places and types it, the evaluation's IFC
     reader names it, from the table."""
     pier = KINDS["pier"]
-    wall4x3, wall4 = IfcType("IfcWall", "USERDEFINED", "ABUTMENT"), IfcType("IfcWall", "USERDEFINED", "ABUTMENT")
+    wall = IfcType("IfcWall", "USERDEFINED", "ABUTMENT")
     slice_ = IfcType("IfcWall", "USERDEFINED", "ABUTMENT_SLICE")
-    abutment = replace(pier, label="abutment", aliases=("abut",), title="abutment",
-                       ifc={kinds.IFC4X3: IfcTypes(wall4x3, slice_), kinds.IFC4: IfcTypes(wall4, slice_)},
+    abutment = replace(pier, label="abutment", aliases=("abut",),
+                       ifc={kinds.IFC4X3: IfcTypes(wall, slice_), kinds.IFC4: IfcTypes(wall, slice_)},
                        element_pset="Pset_AbutmentProperties", slice_pset="BridgeTwin_AbutmentSlice",
                        colour="#b5894a", las_class=68)
     monkeypatch.setitem(kinds._TABLE, "abutment", abutment)
