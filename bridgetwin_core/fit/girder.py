@@ -46,6 +46,7 @@ import numpy as np
 from ..catalogue import GirderSection, load_catalogue
 from ..clusters import Cluster
 from ..errors import FitError
+from ..kinds import KINDS
 from ..model import Element, Extrusion, Profile
 from ..params import TWIN_DEFAULTS
 from .shape_features import ring_area, section_polygon
@@ -588,7 +589,7 @@ def fit_girder(cluster: Cluster, *, max_edge: float | None = None,
         solid = _placed_section(best["section"], fr, m, best["shift"], s, sx, sy, pset)
         pset.update(_match_properties(best, ranked))
         return Element(kind="girder", name=cluster.name, cluster=cluster.name, solids=[solid],
-                       psets={"Pset_GirderProperties": pset}, flags=flags)
+                       psets={KINDS["girder"].element_pset: pset}, flags=flags)
     solids, props = _fallback_slices(cluster, fr, m, s, sec_pts, slices, max_edge, flags)
     pset.update(GirderType="unmatched", Family="",
                 MatchResidual=best["residual"] if best else float("nan"),
@@ -596,7 +597,7 @@ def fit_girder(cluster: Cluster, *, max_edge: float | None = None,
                 Source="stacked hull slices (no catalogue section within tolerance)",
                 NearestSection=best["section"].name if best else "")
     return Element(kind="girder", name=cluster.name, cluster=cluster.name, solids=solids,
-                   slice_properties=props, psets={"Pset_GirderProperties": pset}, flags=flags)
+                   slice_properties=props, psets={KINDS["girder"].element_pset: pset}, flags=flags)
 
 
 def _girder_points(cluster: Cluster, slices, tolerance: float) -> np.ndarray:

@@ -45,6 +45,7 @@ from shapely.geometry import Polygon
 from ..clusters import Cluster
 from ..errors import FitError
 from ..geometry.axes import principal_axis
+from ..kinds import KINDS
 from ..model import Element, Extrusion, Profile
 from ..params import TWIN_DEFAULTS
 from .shape_features import (
@@ -706,7 +707,7 @@ def fit_pier(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.pier_slices,
         flags.append("pier_sloped_top")
         pset_shape["TopSlope"] = float(np.hypot(plane[1], plane[2]))
     return Element(kind="pier", name=cluster.name, cluster=cluster.name, solids=solids,
-                   slice_properties=props, psets={"Pset_PierShape": pset_shape}, flags=flags)
+                   slice_properties=props, psets={KINDS["pier"].element_pset: pset_shape}, flags=flags)
 
 
 def _pier_points(cluster: Cluster, slices: int) -> tuple[np.ndarray, int, list[str]]:
@@ -863,7 +864,7 @@ def _cylinder_element(cluster: Cluster, cyl: dict, cone: bool, top_gap: float, s
                          cyl["radii"] - np.polyval(cyl["taper"], cyl["stations"])), 90)))
     return Element(
         kind="pier", name=cluster.name, cluster=cluster.name, solids=solids,
-        psets={"Pset_PierShape": pset_shape, "Pset_CylinderProperties": props},
+        psets={KINDS["pier"].element_pset: pset_shape, "Pset_CylinderProperties": props},
         flags=flags)
 
 

@@ -47,6 +47,7 @@ import numpy as np
 from ..clusters import Cluster
 from ..errors import FitError
 from ..geometry.axes import principal_axes
+from ..kinds import KINDS
 from ..model import Element, Extrusion, Profile
 from ..params import TWIN_DEFAULTS
 from ..progress import ProgressCallback, report
@@ -748,7 +749,7 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.sli
             "MirroredWidth": float(mirrored[src]), "ClippedPoints": int(clipped[src]),
         })
         volumes.append(area * float(cuts.chord_len[k]) * cuts.cos_skew)
-    psets = {"Pset_SlabProperties": _slab_pset(al, cuts, props, float(sum(volumes)), n, source,
+    psets = {KINDS["slab"].element_pset: _slab_pset(al, cuts, props, float(sum(volumes)), n, source,
                                                sample_fraction, seed)}
     element = Element(kind="slab", name=cluster.name, cluster=cluster.name, solids=solids,
                       slice_properties=props, psets=psets, flags=flags)

@@ -17,6 +17,7 @@ import numpy as np
 from ..clusters import LABELS, Cluster, ClusterSet
 from ..errors import Cancelled, FitError
 from ..geometry.axes import principal_axis
+from ..kinds import KINDS
 from ..model import BridgeModel, Element, Extrusion
 from ..params import TWIN_DEFAULTS, TwinParameters
 from ..progress import ProgressCallback, report
@@ -115,7 +116,7 @@ def slab_context(element: Element, alignment: SlabAlignment, profiles: list[np.n
         slab=element.name, alignment=alignment, soffit=SlabSoffit(alignment, edges, profiles),
         span_lengths=[float(b - a) for a, b in zip(stations[:-1], stations[1:])],
         support_stations=[float(s) for s in stations],
-        slab_slope=float(element.psets["Pset_SlabProperties"]["MeanSlope"]))
+        slab_slope=float(element.psets[KINDS["slab"].element_pset]["MeanSlope"]))
 
 
 def _nearest_context(cluster: Cluster, contexts: list[SlabContext]) -> SlabContext | None:
@@ -190,7 +191,7 @@ def span_section_vote(types: list[str], *, min_share: float = 0.5, min_count: in
 
 
 def _girder_type(el: Element) -> str:
-    return str(el.psets.get("Pset_GirderProperties", {}).get("GirderType", ""))
+    return str(el.psets.get(KINDS["girder"].element_pset, {}).get("GirderType", ""))
 
 
 #: Property set recording the stray-point filter of every element.
@@ -244,7 +245,7 @@ def _vote_girder_sections(girders: list[tuple[Cluster, GirderContext | None, int
         for (c, ctx, k), t in zip(members, types):
             if t != major:
                 _refit_to_section(c, ctx, k, t, major, elements, max_edge=max_edge, slices=slices)
-            props = elements[k].psets.get("Pset_GirderProperties")
+            props = elements[k].psets.get(KINDS["girder"].element_pset)
             if props is not None:
                 props["SpanSectionVote"] = f"{major} {agree}/{len(members)}"
 
@@ -260,7 +261,7 @@ def _refit_to_section(c: Cluster, ctx: GirderContext, k: int, former: str, major
         el = None
     if el is not None and _girder_type(el) == major:
         el.flags.append("girder_span_vote")
-        el.psets["Pset_GirderProperties"]["SpanVoteReplaced"] = former
+        el.psets[KINDS["girder"].element_pset]["SpanVoteReplaced"] = former
         elements[k] = el
 
 
@@ -381,7 +382,7 @@ def _extend(el: Element, s: Extrusion, ext: np.ndarray) -> None:
     el.solids[0] = Extrusion(profile=s.profile, origin=s.origin - s.z_axis * ext[0],
                              x_axis=s.x_axis, z_axis=s.z_axis, depth=s.depth + ext.sum(),
                              direction=s.direction)
-    props = el.psets.setdefault("Pset_GirderProperties", {})
+    props = el.psets.setdefault(KINDS["girder"].element_pset, {})
     props["Length"] = float(el.solids[0].depth)
     props["EndExtension"] = f"start {ext[0]:.2f} m, end {ext[1]:.2f} m"
     if "girder_end_extended" not in el.flags:
@@ -520,7 +521,7 @@ def twin(clusters: ClusterSet, params: TwinParameters = TWIN_DEFAULTS, *,
     t_start = time.perf_counter()
     if len(clusters) == 0:
         raise FitError("there are no clusters to fit", where=clusters.source or None,
-                       hint="the input needs labelled slab / piercap / pier / girder clusters")
+                       hint=f"the input needs labelled {' / '.join(LABELS)} clusters")
     filtered: dict[str, OutlierResult] = {}
     if params.remove_outliers:
         clusters, filtered = filter_clusters(clusters)
