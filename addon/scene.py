@@ -18,6 +18,8 @@ import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 from bridgetwin_core.files import plain
 
+from .core import SceneMemory
+
 # Custom-property keys (on objects and scenes).
 P_ROLE = "bt_role"              # "cluster", "element", "slice_outline", "c2c_render"
 P_LABEL = "bt_label"
@@ -156,16 +158,16 @@ def settings(context_or_scene) -> BridgeTwinSettings:
 # the model cache
 # ------------------------------------------------------------------------------------------------
 
-_CACHE: dict[int, dict] = {}
+_CACHE: dict[int, SceneMemory] = {}
 
 
 def _key(scene) -> int:
     return int(scene.session_uid)
 
 
-def cache(scene) -> dict:
-    """The in-memory entry of ``scene``: {"clusters": ClusterSet, "model": BridgeModel, ...}."""
-    return _CACHE.setdefault(_key(scene), {})
+def cache(scene) -> SceneMemory:
+    """The in-memory state of ``scene`` (its ClusterSet, the model fitted from it, ...)."""
+    return _CACHE.setdefault(_key(scene), SceneMemory())
 
 
 def clear_cache(scene=None) -> None:
@@ -239,8 +241,8 @@ def clusters_from_scene(scene):
     if not objs:
         raise InputError("the scene has no imported clusters",
                          hint="use File > Import > BridgeTwin Clusters first")
-    entry = cache(scene)
-    cached = entry.get("clusters")
+    memo = cache(scene)
+    cached = memo.clusters
     clusters = [Cluster(label=str(o[P_LABEL]), name=str(o.get(P_NAME, o.name)),
                         points=object_points(o), source=str(o.get(P_SOURCE, ""))) for o in objs]
     if cached is not None and _same_clusters(cached, clusters):
@@ -248,8 +250,7 @@ def clusters_from_scene(scene):
     cs = ClusterSet(clusters=clusters, origin=scene_origin(scene),
                     units=str(scene.get(S_UNITS, "m")), source=str(scene.get(S_SOURCE, "")),
                     name=str(scene.get(S_NAME, "")), identity=str(scene.get(S_IDENTITY, "")))
-    entry["clusters"] = cs
-    entry.pop("model", None)
+    memo.clusters, memo.model = cs, None
     return cs
 
 

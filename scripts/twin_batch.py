@@ -171,15 +171,15 @@ def blender_outputs(bpy, module: str, name: str, args):
     """The shared step's extra outputs in Blender: the fitted model into the scene (the model the
     step fitted and wrote, not a second fit), the C2C colours, the render and the .blend."""
     from bridgetwin_core.errors import BridgeTwinError
-    operators = importlib.import_module(f"{module}.operators")
+    core = importlib.import_module(f"{module}.core")
+    scene_tool = importlib.import_module(f"{module}.tool").SceneTool
 
     def extra(folder: Path, result) -> dict:
-        scene = bpy.context.scene
+        tool = scene_tool.of(bpy.context)
         stage = "twin"
         try:
             # cached under the scene's parameters, Run Twinning builds it without fitting again
-            operators.store_model(scene, result.clusters, result.model,
-                                  scene.bridgetwin.twin_parameters())
+            core.remember(tool, result.clusters, result.model, tool.twin_parameters())
             bpy.ops.bridgetwin.run_twinning()
             stage = "colour map"
             bpy.ops.bridgetwin.c2c_colour_map()
@@ -215,7 +215,7 @@ def twin_one(bpy, module: str, input_path: str, outdir: Path, args):
     job = BridgeJob(name, path, str(outdir), params, resume_key(path, params))
     try:
         import_bridge(bpy, path, args)
-        clusters = importlib.import_module(f"{module}.scene").clusters_from_scene(bpy.context.scene)
+        clusters = importlib.import_module(f"{module}.tool").SceneTool.of(bpy.context).clusters()
         rec = run_bridge(job, clusters=clusters, extra=blender_outputs(bpy, module, name, args),
                          progress=StderrProgress())
     except RuntimeError as exc:             # the import operator reported an error
