@@ -79,8 +79,11 @@ def cached_model(tool, params):
 def remember(tool, clusters, model, params) -> None:
     """Keep ``model`` in memory and in the scene (saved with the .blend)."""
     memo = tool.memory()
+    key, stored = stored_key(clusters, params), tool.stored_model()
+    if memo.model is model and stored is not None and stored[1] == key:
+        return                              # kept already (encoding it takes ~1 % of a fit)
     memo.clusters, memo.model, memo.params = clusters, model, params_key(params)
-    tool.store_model(model_store.encode(model), stored_key(clusters, params))
+    tool.store_model(model_store.encode(model), key)
 
 
 def model_for(tool, params, progress=None):

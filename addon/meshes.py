@@ -64,6 +64,28 @@ def remove_collection(coll) -> None:
     bpy.data.collections.remove(coll)
 
 
+def _tag_element_object(obj, element, e_index: int, s_index: int, psets: dict) -> None:
+    """The element's identity, IFC class and properties as the object's custom properties."""
+    obj[sc.P_ROLE] = "element"
+    obj[sc.P_ELEMENT] = element.name
+    obj[sc.P_CLUSTER] = element.cluster
+    obj[sc.P_LABEL] = element.kind
+    obj[sc.P_SLICE] = s_index
+    obj[sc.P_INDEX] = e_index
+    obj["bt_n_slices"] = len(element.solids)
+    obj["ifc_class"] = element.ifc_class
+    obj["ifc_predefined_type"] = element.predefined_type
+    if element.object_type:
+        obj["ifc_object_type"] = element.object_type
+    if psets:
+        obj["ifc_psets"] = psets
+    if element.body is None and s_index < len(element.slice_properties) \
+            and element.slice_properties[s_index]:
+        obj["bt_slice_properties"] = sc.id_props(element.slice_properties[s_index])
+    if element.flags:
+        obj["bt_flags"] = ", ".join(element.flags)
+
+
 def build_model_objects(model, scene, bridge_name: str):
     """One collection per element holding its mesh object (one per solid for an element without a
     loft).
@@ -90,24 +112,7 @@ def build_model_objects(model, scene, bridge_name: str):
         for s_index, (V, F) in enumerate(parts):
             oname = element.name if len(parts) == 1 else f"{element.name}.{s_index:03d}"
             obj = bpy.data.objects.new(oname, tri_mesh(oname, V, F))
-            obj[sc.P_ROLE] = "element"
-            obj[sc.P_ELEMENT] = element.name
-            obj[sc.P_CLUSTER] = element.cluster
-            obj[sc.P_LABEL] = element.kind
-            obj[sc.P_SLICE] = s_index
-            obj[sc.P_INDEX] = e_index
-            obj["bt_n_slices"] = len(element.solids)
-            obj["ifc_class"] = element.ifc_class
-            obj["ifc_predefined_type"] = element.predefined_type
-            if element.object_type:
-                obj["ifc_object_type"] = element.object_type
-            if psets:
-                obj["ifc_psets"] = psets
-            if element.body is None and s_index < len(element.slice_properties) \
-                    and element.slice_properties[s_index]:
-                obj["bt_slice_properties"] = sc.id_props(element.slice_properties[s_index])
-            if element.flags:
-                obj["bt_flags"] = ", ".join(element.flags)
+            _tag_element_object(obj, element, e_index, s_index, psets)
             obj.data.materials.append(_material(element.kind))
             obj.color = sc.label_color(element.kind, e_index)
             coll.objects.link(obj)

@@ -6,8 +6,10 @@ worker thread under a modal operator with a timer: progress in the status bar an
 manager's progress indicator, Esc cancels (the progress callback raises ``Cancelled`` in the
 worker).  Blender data is only touched in the main thread.
 
-User errors (``BridgeTwinError``) and unexpected exceptions reach the user through
-``self.report({'ERROR'}, ...)`` and ``{'CANCELLED'}``, never as a traceback.
+Each operator reads its arguments, calls one use case of ``core.py`` over the scene's
+:class:`~.tool.SceneTool` and reports; the logic lives there.  User errors (``BridgeTwinError``)
+and unexpected exceptions reach the user through ``self.report({'ERROR'}, ...)`` and
+``{'CANCELLED'}``, never as a traceback.
 """
 
 from __future__ import annotations
@@ -146,10 +148,11 @@ class BRIDGETWIN_OT_run_twinning(bpy.types.Operator):
     def execute(self, context):
         try:
             from bridgetwin_core.progress import StderrProgress
-            params = SceneTool.of(context).twin_parameters()
+            tool = SceneTool.of(context)
+            params = tool.twin_parameters()
             t0 = time.perf_counter()
             # headless (blender -b, the batch): the progress goes to stderr
-            cs, model = core.model_for(SceneTool.of(context), params,
+            cs, model = core.model_for(tool, params,
                                        progress=StderrProgress() if bpy.app.background else None)
             return self._finish(context, model, params, cs, time.perf_counter() - t0)
         except Exception as exc:  # noqa: BLE001

@@ -113,6 +113,7 @@ class FakeTool:
         return self.stored
 
     def store_model(self, text, key):
+        self.log.append("store_model")
         self.stored = (text, key)
 
     def forget_stored_model(self):
@@ -272,6 +273,13 @@ def test_show_model_drops_outlines_and_colour_map_figures(fitted):
     assert objs == list(model.elements) and tool.outlines == 0 and tool.c2c_stats is None
     assert not tool.settings.show_slices and not tool.settings.c2c_shown
     assert core.cached_model(tool, _params())[1] is model
+    # shown again: kept already, not encoded again; after an undo took the saved copy: saved again
+    writes = tool.log.count("store_model")
+    core.show_model(tool, cs, model, _params())
+    assert tool.log.count("store_model") == writes
+    tool.stored = None
+    core.show_model(tool, cs, model, _params())
+    assert tool.log.count("store_model") == writes + 1 and tool.stored is not None
 
 
 def test_slices_toggle(fitted, fits):
