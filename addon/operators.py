@@ -24,7 +24,7 @@ from bpy_extras.io_utils import ExportHelper, ImportHelper
 
 from . import core
 from . import scene as sc
-from .core import TwinJob  # noqa: F401 - the worker of Run Twinning, for scripts and tests
+from .core import TwinJob
 from .tool import SceneTool
 
 
