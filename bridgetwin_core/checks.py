@@ -18,25 +18,13 @@ from .errors import FitError, InputError
 from .formats import POINT_EXTENSIONS
 from .geometry.axes import principal_axes
 from .kinds import KINDS, example_mapping
-
-#: Length units accepted for ``units`` and their size in metres (usft: the US survey foot).
-UNITS = {"mm": 0.001, "cm": 0.01, "m": 1.0, "ft": 0.3048, "usft": 1200.0 / 3937.0}
+from .units import UNITS, parse_units
 
 #: A cluster whose smallest principal extent is below this (metres) is flat: it has no volume.
 MIN_THICKNESS = 0.005
 
 #: Plausible extent of a whole bridge along its largest direction, metres.
 PLAUSIBLE_SPAN = (0.5, 5000.0)
-
-_UNIT_ALIASES = {
-    "mm": "mm", "millimetre": "mm", "millimetres": "mm", "millimeter": "mm", "millimeters": "mm",
-    "cm": "cm", "centimetre": "cm", "centimetres": "cm", "centimeter": "cm", "centimeters": "cm",
-    "m": "m", "metre": "m", "metres": "m", "meter": "m", "meters": "m",
-    "ft": "ft", "foot": "ft", "feet": "ft",
-    "usft": "usft", "us_ft": "usft", "us-ft": "usft", "ftus": "usft", "survey_ft": "usft",
-    "us_survey_foot": "usft", "us_survey_feet": "usft",
-}
-
 
 
 def _convention() -> str:
@@ -48,15 +36,6 @@ def _convention() -> str:
 
 #: What a user is told when the input does not follow the naming convention.
 CONVENTION = _convention()
-
-
-def parse_units(units: str) -> str:
-    """The canonical unit name (``mm``, ``cm``, ``m``, ``ft``, ``usft``) of ``units``."""
-    key = str(units).strip().lower().replace(" ", "_")
-    if key not in _UNIT_ALIASES:
-        raise InputError(f"unknown units {units!r}", where="--units",
-                         hint="use one of " + ", ".join(UNITS))
-    return _UNIT_ALIASES[key]
 
 
 def to_metres(xyz: np.ndarray, units: str) -> np.ndarray:

@@ -63,8 +63,8 @@ def fraction(text: str) -> float:
 
 def units(text: str) -> str:
     """Units of input coordinates, by symbol or name: the canonical symbol (mm, cm, m, ft, usft)."""
-    from .checks import UNITS, parse_units
     from .errors import InputError
+    from .units import UNITS, parse_units
     try:
         return parse_units(text)
     except InputError:

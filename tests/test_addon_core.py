@@ -197,10 +197,15 @@ def mini_clusters(mini):
 
 @pytest.fixture()
 def fits(monkeypatch):
-    """The calls of the real ``fit.twin`` (a list that grows by one per fit)."""
+    """The parameters of each call of the real ``fit.twin`` (a list that grows by one per fit)."""
     import bridgetwin_core.fit as fit
     calls, real = [], fit.twin
-    monkeypatch.setattr(fit, "twin", lambda *a, **k: calls.append(k) or real(*a, **k))
+
+    def counted(clusters, params, **kw):
+        calls.append(params)
+        return real(clusters, params, **kw)
+
+    monkeypatch.setattr(fit, "twin", counted)
     return calls
 
 
@@ -234,7 +239,7 @@ def test_model_is_fitted_once_then_cached_then_read_back(mini_clusters, fits):
             np.testing.assert_array_equal(sa.sweep, sb.sweep)
     # other parameters, or moved points, fit again
     core.model_for(tool, _params(slices=3))
-    assert len(fits) == 2 and fits[-1]["slices"] == 3
+    assert len(fits) == 2 and fits[-1].slices == 3
     moved = dataclasses.replace(mini_clusters, clusters=[
         dataclasses.replace(c, points=c.points + (0.01 if i == 0 else 0.0))
         for i, c in enumerate(mini_clusters.clusters)])

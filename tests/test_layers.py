@@ -19,8 +19,10 @@ ROOT = Path(bridgetwin_core.__file__).parent
 #: Lowest first.  A unit may import its own modules and any unit of a lower layer, never one of
 #: its own layer or above.  ``__init__`` is the package facade (``__version__``, the data types).
 LAYERS: list[set[str]] = [
-    {"errors", "progress", "options"},
-    {"files", "catalogue", "voxels"},
+    {"errors", "progress"},
+    {"files", "catalogue", "voxels", "kinds", "units"},
+    {"options"},
+    {"params"},
     {"formats"},
     {"geometry"},
     {"model", "clusters"},
