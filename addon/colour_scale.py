@@ -15,6 +15,9 @@ TITLE = "Distance real->model"
 #: The range fitted to the data ends at this percentile of the distances.
 FIT_PERCENTILE = 95.0
 _STEPS = (1.0, 2.0, 2.5, 5.0, 10.0)
+#: The range (m, blue at / red at) of a new scene when "Fit to data" is switched off, until the
+#: user types one; the preferences and the scene settings both start from it.
+MANUAL_RANGE = (0.0, 0.05)
 
 
 def nice_ceiling(x: float) -> float:

@@ -62,9 +62,10 @@ class BRIDGETWIN_PT_main(bpy.types.Panel):
         col = box.column(align=True)
         col.prop(s, "slices")
         col.prop(s, "pier_slices")
+        col.prop(s, "girder_slices")
         col.prop(s, "alpha_auto")
         if s.alpha_auto:
-            col.label(text="Hull alpha: adaptive")
+            col.label(text="Hull max edge: adaptive")
         else:
             col.prop(s, "alpha")
         row = box.row()

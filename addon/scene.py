@@ -21,6 +21,7 @@ from bridgetwin_core.params import (
     LOAD_DEFAULTS, SCHEMA, TWIN_DEFAULTS, TwinParameters, max_edge_from_ui, max_edge_to_ui, spec)
 from bridgetwin_core.kinds import display_colour, srgb, srgb_to_linear
 
+from .colour_scale import MANUAL_RANGE
 from .core import SceneMemory
 
 # Custom-property keys (on objects and scenes).
@@ -137,9 +138,9 @@ class BridgeTwinSettings(bpy.types.PropertyGroup):
     c2c_auto_range: BoolProperty(name="Fit to data", default=True,
                                  description="Colour from 0 (blue) to the 95th percentile of the "
                                              "distances, rounded up (red)")
-    c2c_min: FloatProperty(name="Blue at", default=0.0, min=0.0, unit='LENGTH',
+    c2c_min: FloatProperty(name="Blue at", default=MANUAL_RANGE[0], min=0.0, unit='LENGTH',
                            update=_range_edited, description="Distance shown in blue")
-    c2c_max: FloatProperty(name="Red at", default=0.05, min=0.0001, unit='LENGTH',
+    c2c_max: FloatProperty(name="Red at", default=MANUAL_RANGE[1], min=0.0001, unit='LENGTH',
                            update=_range_edited, description="Distance shown in red")
     c2c_shown: BoolProperty(default=False, options={'HIDDEN'},
                             description="The points show the C2C map (the legend is drawn)")

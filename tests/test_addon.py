@@ -414,14 +414,14 @@ def test_nice_ceiling(addon, x, want):
     assert _addon_module("legend").nice_ceiling(x) == pytest.approx(want)
 
 
-def test_hull_alpha_shows_adaptive_until_one_is_chosen(fresh):
+def test_hull_max_edge_shows_adaptive_until_one_is_chosen(fresh):
     s = fresh.bridgetwin
     assert s.alpha_auto and s.twin_parameters().max_edge is None
     lines = _draw_panel(bpy.context)
-    assert "Hull alpha: adaptive" in lines
+    assert "Hull max edge: adaptive" in lines
     s.alpha = 0.3                                 # e.g. the batch's --max-edge
     assert not s.alpha_auto and s.twin_parameters().max_edge == pytest.approx(0.3)
-    assert "Hull alpha: adaptive" not in _draw_panel(bpy.context)
+    assert "Hull max edge: adaptive" not in _draw_panel(bpy.context)
     s.alpha_auto = True
     assert s.twin_parameters().max_edge is None
 
