@@ -11,6 +11,7 @@ and prints that as one Markdown table.
     python scripts/bench.py --presets mini curved --c2c
     python scripts/bench.py --all --c2c        # 'large' too (about 4 M points)
     python scripts/bench.py --labelled         # from one classified LAS per preset instead
+    python scripts/bench.py --validate         # also ifcopenshell.validate --rules on every IFC
     python scripts/bench.py --random 20        # the randomised family, seeds 0-19 (see below)
     python scripts/bench.py --random 20 --seeds 1000   # seeds 1000-1019 (held out while developing)
 
@@ -42,6 +43,7 @@ from bridgetwin_core.mesh import extrusion_mesh, loft_mesh  # noqa: E402
 
 SAMPLES = 20_000          # surface samples per component and direction
 DECK_MODE = "sectioned"   # --deck: how write_ifc writes sliced components
+VALIDATE = False          # --validate: run ifcopenshell's validator with EXPRESS rules on every IFC
 
 
 def joint_share(ifc_path) -> float:
@@ -62,6 +64,15 @@ def joint_share(ifc_path) -> float:
             d = point_to_mesh_distance(e.vertices[e.faces].mean(axis=1), ov, of)
             joint += float(areas[d < 1e-4].sum())
     return 100.0 * joint / max(total, 1e-12)
+
+
+def validation_issues(ifc_path) -> list[str]:
+    """What ``python -m ifcopenshell.validate --rules`` reports on the file (schema and EXPRESS
+    WHERE rules; empty when it passes)."""
+    import ifcopenshell.validate
+    log = ifcopenshell.validate.json_logger()
+    ifcopenshell.validate.validate(str(ifc_path), log, express_rules=True)
+    return [str(s.get("message", s)) if isinstance(s, dict) else str(s) for s in log.statements]
 
 
 def bridge_dir(preset: str, seed: int, cache: Path) -> Path:
@@ -190,6 +201,7 @@ def bench_preset(preset: str, seed: int, cache: Path, c2c: bool, labelled: bool 
         write_ifc(model, ifc_path, deck=DECK_MODE)
         t_ifc = time.perf_counter() - t1
         joints = joint_share(ifc_path)
+        issues = validation_issues(ifc_path) if VALIDATE else None
         evaluation = None
         if c2c:
             from bridgetwin_core.evaluation import evaluate
@@ -218,7 +230,7 @@ def bench_preset(preset: str, seed: int, cache: Path, c2c: bool, labelled: bool 
     n = clusters.n_points
     m2t_all = np.array([r["m2t"] for r in rows])
     t2m_all = np.array([r["t2m"] for r in rows])
-    return dict(preset=preset, points=n, t_load=t_load, t_fit=t_fit, t_ifc=t_ifc, joints=joints,
+    return dict(preset=preset, points=n, t_load=t_load, t_fit=t_fit, t_ifc=t_ifc, joints=joints, issues=issues,
                 s_per_mpt=(t_load + t_fit) / n * 1e6, rows=rows, wrong=wrong,
                 m2t_mean=float(m2t_all.mean()), m2t_max=float(m2t_all.max()),
                 t2m_mean=float(t2m_all.mean()), t2m_max=float(t2m_all.max()),
@@ -252,6 +264,19 @@ def print_summary(results: list[dict]) -> None:
     for r in results:
         for w in r["wrong"]:
             print(f"- {r['preset']}: wrong {w}")
+    print_validation(results)
+
+
+def print_validation(results: list[dict]) -> None:
+    """With --validate: one line per bridge, whether its IFC passes ifcopenshell.validate --rules."""
+    checked = [r for r in results if r.get("issues") is not None]
+    if not checked:
+        return
+    print(f"\nifcopenshell.validate --rules: {sum(not r['issues'] for r in checked)}/{len(checked)} pass")
+    for r in checked:
+        name = f"seed {r['seed']}" if "seed" in r else r["preset"]
+        print(f"- {name}: " + (f"{len(r['issues'])} issue(s), first: {r['issues'][0][:200]}"
+                               if r["issues"] else "passes"))
 
 
 def print_paper_table(results: list[dict]) -> None:
@@ -403,6 +428,7 @@ def print_random(results: list[dict], stab: list[dict]) -> None:
             what.append(f"{r['got']} (truth {r['expect']}{'' if r['exact'] else ', a variant'})")
         if what:
             print(f"- seed {r['seed']}, {r['name']}: " + "; ".join(what))
+    print_validation(results)
     if stab:
         moved = [s for s in stab if s["move"] > MOVE or s["changed"]]
         worst = max(s["move"] for s in stab)
@@ -443,6 +469,8 @@ def main(argv=None) -> int:
     ap.add_argument("--cache", type=Path, default=ROOT / "build" / "bench")
     ap.add_argument("--deck", default="sectioned", choices=("sectioned", "slices"),
                     help="write sliced components as one solid (default) or as the paper's slices")
+    ap.add_argument("--validate", action="store_true",
+                    help="run ifcopenshell.validate with EXPRESS rules on every preset's IFC (slow)")
     ap.add_argument("--json", type=Path, help="write all figures as JSON")
     ap.add_argument("--random", type=int, metavar="N", help="bench N bridges of the random family")
     ap.add_argument("--seeds", type=int, nargs="*", help="with --random: the first seed (one value, "
@@ -450,8 +478,8 @@ def main(argv=None) -> int:
     ap.add_argument("--stability", type=int, default=5, metavar="K",
                     help="with --random: test stability on the first K seeds (default 5)")
     args = ap.parse_args(argv)
-    global DECK_MODE
-    DECK_MODE = args.deck
+    global DECK_MODE, VALIDATE
+    DECK_MODE, VALIDATE = args.deck, args.validate
     if args.random:
         return run_random(args)
     names = args.presets or [p.name for p in synth.list_presets() if args.all or p.name != "large"]
