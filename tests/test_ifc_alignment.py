@@ -21,6 +21,7 @@ import ifcopenshell.util.pset
 
 from bridgetwin_core import synth
 from bridgetwin_core.cli import main as cli_main
+from bridgetwin_core.evaluation.distances import point_to_mesh_distance
 from bridgetwin_core.evaluation.ifc_geometry import quiet_stdout
 from bridgetwin_core.fit import twin
 from bridgetwin_core.fit.alignment import (CLEARANCE, TOLERANCE, corresponding_rings, fit_horizontal,
@@ -220,9 +221,8 @@ def test_opencascade_and_cgal_agree_on_every_element(mini):
     with quiet_stdout():
         for el in f.by_type("IfcElement"):
             reps = {r.RepresentationIdentifier: r for r in el.Representation.Representations}
-            # CGAL cannot build IfcSectionedSolidHorizontal, and OpenCASCADE's caps of one are
-            # wrong in ifcopenshell 0.9.0 (#7674): the kernels are compared on the Body-FallBack,
-            # the tessellation every consumer can build
+            # the deck's IfcSectionedSolidHorizontal has no volume both kernels build (see the
+            # next test): they are compared on its Body-FallBack, the tessellation every consumer builds
             rep = reps.get("Body-FallBack", reps["Body"])
             vols = [_volume(ifcopenshell.geom.create_shape(settings, el, rep, geometry_library=lib))
                     for lib in ("opencascade", "cgal")]
@@ -230,6 +230,41 @@ def test_opencascade_and_cgal_agree_on_every_element(mini):
             m = by_name[el.Name]
             if m.body is not None:
                 assert vols[0] == pytest.approx(mesh_volume(*loft_mesh(m.body)), rel=0.01)
+
+
+def test_the_sectioned_deck_itself_lies_on_the_loft(mini):
+    """The real IfcSectionedSolidHorizontal, as each kernel of the pinned ifcopenshell builds it.
+
+    Measured with 0.9.0.post1 (the only release on PyPI; IfcOpenShell#7674 is closed upstream, the
+    fix is not in this wheel): OpenCASCADE builds the side faces where the sections say, but its caps
+    are wrong (a 4-point rectangle along a LINE gets the start section again and the first sampled
+    step's section as extra forward-facing faces: 54.3 m3 for 80; on a twinned deck faces are also
+    missing), whatever the settings (reorient-shells, function-step-type/-param, weld-vertices; the
+    hybrid kernel is the same).  CGAL fails on every IfcSectionedSolidHorizontal.  So the side surface
+    is checked here against the loft, and a volume only where a kernel builds one that closes."""
+    model, paths, _ = mini
+    f = ifcopenshell.open(str(paths["sectioned"]))
+    deck = next(e for e in model.elements if e.kind == "slab")
+    (slab,) = f.by_type("IfcSlab")
+    body = next(r for r in slab.Representation.Representations if r.RepresentationIdentifier == "Body")
+    assert body.Items[0].is_a("IfcSectionedSolidHorizontal")
+    lv, lf = loft_mesh(deck.body)
+    with quiet_stdout():
+        occ = ifcopenshell.geom.create_shape(ifcopenshell.geom.settings(), slab, body)
+        try:
+            cgal = ifcopenshell.geom.create_shape(ifcopenshell.geom.settings(), slab, body,
+                                                  geometry_library="cgal")
+        except RuntimeError:
+            cgal = None
+    v = np.asarray(occ.geometry.verts, dtype=float).reshape(-1, 3)
+    assert len(v) > 0
+    assert point_to_mesh_distance(v, lv, lf).max() < 0.02           # every vertex on the deck's surface
+    # it runs the whole deck: its extent along the deck is the loft's
+    axis = deck.body.rings[-1].mean(axis=0) - deck.body.rings[0].mean(axis=0)
+    axis /= np.linalg.norm(axis)
+    assert np.ptp(v @ axis) == pytest.approx(np.ptp(lv @ axis), rel=0.01)
+    if cgal is not None:        # a kernel that builds it must build its volume
+        assert _volume(cgal) == pytest.approx(mesh_volume(lv, lf), rel=0.01)
 
 
 @pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed")
