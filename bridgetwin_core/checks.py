@@ -18,7 +18,7 @@ from .errors import FitError, InputError
 from .formats import POINT_EXTENSIONS
 from .geometry.axes import principal_axes
 from .kinds import KINDS, example_mapping
-from .units import UNITS, parse_units
+from .units import UNITS
 
 #: A cluster whose smallest principal extent is below this (metres) is flat: it has no volume.
 MIN_THICKNESS = 0.005

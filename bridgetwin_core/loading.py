@@ -29,11 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .checks import (CONVENTION, MIN_THICKNESS, PLAUSIBLE_SPAN, UNITS, check_entries,
-                     check_extremes, check_float32, check_span, drop_invalid, parse_units, to_metres,
-                     validate_cluster)
+from .checks import (CONVENTION, MIN_THICKNESS, PLAUSIBLE_SPAN, check_entries, check_extremes,
+                     check_float32, check_span, drop_invalid, to_metres, validate_cluster)
 from .clusters import LABEL_ALIASES, LABELS, Cluster, ClusterSet, SkippedCluster, canonical_label
 from .errors import InputError
+from .units import UNITS, parse_units
 from .formats import POINT_EXTENSIONS, cheap_point_count, read_points
 from .params import LOAD_DEFAULTS
 from .labelled import (LABEL_FIELDS, LabelledCloud, connected_components, join_clouds,

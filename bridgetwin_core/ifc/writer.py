@@ -483,7 +483,7 @@ class _Builder:
 
     def structure(self) -> dict[str, Any]:
         """The spatial structure; returns bridge part (or "SITE") -> its spatial element."""
-        f, model = self.f, self.model
+        model = self.model
         site = self.spatial("IfcSite", "Site", "site", CompositionType="ELEMENT")
         site.ObjectPlacement = self.placement(None)
         self.aggregate(self.project_entity, [site], "project")
