@@ -126,15 +126,23 @@ def box_cap(n, rng, *, length=8.0, width=2.0, height=1.5, centre=(20.0, -3.0), b
     return pts, Polygon(corners)
 
 
-def _boundary(poly, n, rng):
+def ccw_exterior(poly):
+    """The exterior ring of ``poly``, counter-clockwise."""
     ring = poly.exterior
-    if not ring.is_ccw:
-        ring = shapely.LinearRing(list(ring.coords)[::-1])
-    d = rng.uniform(0, ring.length, n)
+    return ring if ring.is_ccw else shapely.LinearRing(list(ring.coords)[::-1])
+
+
+def ring_points(ring, d):
+    """Points (N, 2) at arc lengths ``d`` (N,) along the CCW ``ring`` and their outward unit normals."""
     p = shapely.get_coordinates(shapely.line_interpolate_point(ring, d))
     q = shapely.get_coordinates(shapely.line_interpolate_point(ring, (d + 1e-4) % ring.length))
     t = (q - p) / np.linalg.norm(q - p, axis=1)[:, None]
     return p, np.column_stack([t[:, 1], -t[:, 0]])
+
+
+def _boundary(poly, n, rng):
+    ring = ccw_exterior(poly)
+    return ring_points(ring, rng.uniform(0, ring.length, n))
 
 
 def visible(normals, views):

@@ -8,6 +8,7 @@ import shapely
 from shapely.geometry import LineString, Point, Polygon, box
 
 from bridgetwin_core.errors import FitError
+from clouds import ccw_exterior, ring_points
 from bridgetwin_core.geometry import polygon_area
 from bridgetwin_core.fit.shape_features import (
     FOUR_PI, bretschneider_area, classify_section, fit_circle, largest_quadrilateral,
@@ -18,14 +19,8 @@ from bridgetwin_core.fit.shape_features import (
 def scan_outline(poly, rng, *, spacing=0.004, sigma=0.0025, views=None):
     """Points on the boundary of ``poly`` with Gaussian noise; with ``views`` (degrees) only the faces
     whose outward normal points towards one of those directions (a scanner far away) are kept."""
-    ring = poly.exterior
-    if not ring.is_ccw:
-        ring = shapely.LinearRing(list(ring.coords)[::-1])
-    d = np.arange(0.0, ring.length, spacing)
-    p = shapely.get_coordinates(shapely.line_interpolate_point(ring, d))
-    q = shapely.get_coordinates(shapely.line_interpolate_point(ring, (d + 1e-4) % ring.length))
-    t = (q - p) / np.linalg.norm(q - p, axis=1)[:, None]
-    normal = np.column_stack([t[:, 1], -t[:, 0]])
+    ring = ccw_exterior(poly)
+    p, normal = ring_points(ring, np.arange(0.0, ring.length, spacing))
     if views is not None:
         v = np.array([[np.cos(np.radians(a)), np.sin(np.radians(a))] for a in views])
         p = p[(normal @ v.T > 0.05).any(axis=1)]
