@@ -20,7 +20,7 @@ import ifcopenshell.util.element
 import ifcopenshell.util.pset
 
 from bridgetwin_core.cli import main as cli_main
-from bridgetwin_core.evaluation.distances import point_to_mesh_distance
+from bridgetwin_core.geometry.distance import point_to_mesh_distance
 from bridgetwin_core.evaluation.ifc_geometry import quiet_stdout
 from bridgetwin_core.fit.alignment import (CLEARANCE, TOLERANCE, corresponding_rings, fit_horizontal,
                                            fit_vertical, min_clearance, open_narrow)

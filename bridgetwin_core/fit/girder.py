@@ -47,9 +47,11 @@ from ..catalogue import GirderSection, load_catalogue
 from ..clusters import Cluster
 from ..errors import FitError
 from ..kinds import KINDS
+from ..geometry.axes import principal_axis
+from ..geometry.polygon import polygon_area
 from ..model import Element, Extrusion, Profile
 from ..params import TWIN_DEFAULTS
-from .shape_features import ring_area, section_polygon
+from .shape_features import section_polygon
 from .stable import stable_sample
 
 #: Fewest points a girder cluster may have.
@@ -93,7 +95,7 @@ def _outline_segments(key: bytes) -> tuple[np.ndarray, ...]:
     """Start points, edge vectors, 1 / squared lengths and outward unit normals of the edges of a
     profile outline, counter-clockwise (the exact outline the matcher measures distances to)."""
     ring = np.frombuffer(key, dtype=np.float64).reshape(-1, 2)
-    if ring_area(ring) < 0:
+    if polygon_area(ring) < 0:
         ring = ring[::-1]
     seg = np.roll(ring, -1, axis=0) - ring
     lens = np.linalg.norm(seg, axis=1)
@@ -365,15 +367,9 @@ def girder_frame(points: np.ndarray) -> GirderFrame:
     """The :class:`GirderFrame` of a girder cluster's points (N, 3)."""
     c = points.mean(axis=0)
     xy = points[:, :2] - c[:2]
-    # not geometry.principal_axis: its np.cov differs in the last bit, which moves girder origins
-    # by up to 1.5e-5 m (beam-slab); kept until a behaviour change is accepted
-    cov = xy.T @ xy / len(xy)
-    w, vec = np.linalg.eigh(cov)
-    d = vec[:, 1]
-    if abs(d[0]) >= abs(d[1]):
-        d = d if d[0] > 0 else -d
-    else:
-        d = d if d[1] > 0 else -d
+    d = principal_axis(xy)
+    # the girder runs along its larger plan component's positive direction, whatever PCA's sign
+    d = d if d[int(np.argmax(np.abs(d)))] > 0 else -d
     sh = xy @ d
     cross = xy @ np.array([-d[1], d[0]])
     run = float(np.ptp(sh))
@@ -665,7 +661,7 @@ def _placed_section(sec: GirderSection, fr: GirderFrame, m: _Measures, shift: np
     h_axis /= np.linalg.norm(h_axis)
     pset.update(Length=length, Slope=float(t_axis[2] / np.hypot(t_axis[0], t_axis[1])))
     ring = np.asarray(sec.profile, dtype=np.float64)
-    if ring_area(ring) < 0:
+    if polygon_area(ring) < 0:
         ring = ring[::-1]
     prof = Profile(kind="polygon", points=ring, name=sec.name)
     return Extrusion(profile=prof, origin=start, x_axis=h_axis, z_axis=t_axis, depth=length)

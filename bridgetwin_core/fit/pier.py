@@ -45,12 +45,13 @@ from shapely.geometry import Polygon
 from ..clusters import Cluster
 from ..errors import FitError
 from ..geometry.axes import principal_axis
+from ..geometry.polygon import polygon_area
 from ..kinds import KINDS
 from ..model import Element, Extrusion, Profile
 from ..params import TWIN_DEFAULTS
 from .shape_features import (
     classify_section, densify_ring, fit_circle, polygon_features, polygon_ring,
-    refine_quadrilateral, ring_area, section_polygon, shape_features, stray_mask,
+    refine_quadrilateral, section_polygon, shape_features, stray_mask,
 )
 from .stable import stable_sample
 
@@ -555,7 +556,7 @@ def _aligned_corners(quads: list[np.ndarray]) -> np.ndarray:
     ref = quads[0]
     out = []
     for q in quads:
-        q = q if ring_area(q) > 0 else q[::-1]
+        q = q if polygon_area(q) > 0 else q[::-1]
         shifts = [np.roll(q, -r, axis=0) for r in range(4)]
         out.append(min(shifts, key=lambda c: float(((c - c.mean(axis=0) - ref + ref.mean(axis=0)) ** 2).sum())))
     return np.array(out)
@@ -577,7 +578,7 @@ def _linear_quads(recs: list[dict], quads: list, z_mid: np.ndarray) -> list[np.n
     coef, *_ = np.linalg.lstsq(design * w[:, None], flat * w[:, None], rcond=None)
     pred = np.column_stack([np.ones_like(z_mid), z_mid]) @ coef
     out = [p.reshape(4, 2) for p in pred]
-    if any(ring_area(q) <= 0 or not Polygon(q).is_valid for q in out):
+    if any(polygon_area(q) <= 0 or not Polygon(q).is_valid for q in out):
         return None
     return out
 
@@ -622,7 +623,7 @@ def _flare_slices(pts: np.ndarray, edges: np.ndarray, areas: np.ndarray, max_edg
     order = np.argsort(z_wide)
     out = []
     for (a, b, sec, cnt), z_m, a_own in zip(sub, zm, area):
-        ring = sec.ring if ring_area(sec.ring) > 0 else sec.ring[::-1]
+        ring = sec.ring if polygon_area(sec.ring) > 0 else sec.ring[::-1]
         target = float(np.interp(z_m, z_wide[order], area[order]))
         f = min(1.0, target / max(a_own, 1e-9))
         c = ring.mean(axis=0)
@@ -890,7 +891,7 @@ def _stacked_slices(name: str, out: _Outlines, owner: np.ndarray, quads: list | 
                 flags.append("pier_slice_borrowed")
         sec = out.recs[src]["section"]
         ring = quads[i] if quads is not None else sec.ring
-        if ring_area(ring) < 0:
+        if polygon_area(ring) < 0:
             ring = ring[::-1]
         if quads is None and prism is not None:
             # a prism (tapered / inclined): the outline scaled and moved to this slice's height

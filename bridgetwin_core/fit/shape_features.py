@@ -29,8 +29,8 @@ from scipy.spatial import ConvexHull, QhullError
 from shapely.geometry import Polygon
 
 from ..errors import FitError
+from ..geometry.axes import principal_axis
 from ..geometry.polygon import polygon_area
-from ..geometry.polygon import polygon_area as ring_area   # the name pier.py / girder.py import
 from .hull import fit_hull
 
 FOUR_PI = 4.0 * np.pi
@@ -371,10 +371,7 @@ def refine_quadrilateral(points2d, quad, *, band: float | None = None) -> np.nda
             if span >= 0.3:
                 sp = pts[sel]
                 c = sp.mean(axis=0)
-                # not geometry.principal_axis: a last-bit change of this line moves the start
-                # of the skewed preset's pier loft rings (by metres); kept for the same model
-                _, _, vt = np.linalg.svd(sp - c, full_matrices=False)
-                d = vt[0] if np.dot(vt[0], dirs[s]) >= 0 else -vt[0]
+                d = principal_axis(sp, towards=dirs[s])
                 if abs(np.dot(d, dirs[s])) > np.cos(np.radians(10)):
                     lines.append((c, d))
                     ok = True

@@ -23,7 +23,7 @@ from ..params import TWIN_DEFAULTS, TwinParameters
 from ..progress import ProgressCallback, report
 from .alignment import add_bodies
 from .outliers import OutlierResult, find_outliers
-from .girder import GirderContext, fit_girder
+from .girder import GirderContext, fit_girder, girder_frame
 from .pier import fit_pier
 from .piercap import face_level, fit_piercap
 from .slab import SlabAlignment, fit_slab_with_alignment
@@ -167,8 +167,12 @@ def girder_context(cluster: Cluster, ctx: SlabContext | None) -> GirderContext |
 def _girder_depth(pts: np.ndarray, centre: np.ndarray, soffit: SlabSoffit) -> float | None:
     """Slab soffit above the bottom face of the girder points ``pts`` (N, 3) near their middle
     (m), or None when too few points are there or the soffit is not above it."""
+    try:
+        frame = girder_frame(pts)
+    except FitError:
+        return None                       # not elongated: fit_girder says why
     xy = pts[:, :2] - centre[:2]
-    along = xy @ principal_axis(xy)
+    along = xy @ (frame.t[:2] / np.linalg.norm(frame.t[:2]))
     mid = np.abs(along) <= max(1.5, 0.05 * np.ptp(along))
     if mid.sum() < 20:
         return None
