@@ -71,8 +71,8 @@ def parse_args(args: list[str]) -> argparse.Namespace:
     ap.add_argument("--schema", default=SCHEMA, choices=["IFC4X3_ADD2", "IFC4"])
     ap.add_argument("--c2c-max", type=float, default=None,
                     help="distance shown in red (m; default: fitted to the data, 0 to the p95)")
-    ap.add_argument("--resolution", default="960x540", type=_resolution,
-                    help="PNG size WxH (default 960x540)")
+    ap.add_argument("--resolution", default=None, type=_resolution,
+                    help="PNG size WxH (default: the Render C2C operator's)")
     ap.add_argument("--no-render", action="store_true", help="skip the PNG")
     return ap.parse_args(args)
 
@@ -179,9 +179,9 @@ def blender_outputs(bpy, module: str, name: str, args):
             out = {}
             if not args.no_render:
                 stage = "render"
-                w, h = args.resolution
-                bpy.ops.bridgetwin.render_c2c(filepath=str(folder / f"{name}_c2c.png"),
-                                              resolution_x=w, resolution_y=h)
+                size = {} if args.resolution is None else dict(zip(("resolution_x", "resolution_y"),
+                                                                   args.resolution))
+                bpy.ops.bridgetwin.render_c2c(filepath=str(folder / f"{name}_c2c.png"), **size)
                 out["c2c_render"] = f"{name}_c2c.png"
             stage = "save"
             bpy.ops.wm.save_as_mainfile(filepath=str(folder / f"{name}.blend"), check_existing=False)
