@@ -42,7 +42,6 @@ from shapely.geometry import MultiPoint, Polygon
 from shapely.geometry.polygon import orient
 
 from ..errors import FitError
-from ..geometry.axes import principal_axis
 from .stable import stable_sample
 
 __all__ = ["Hull", "fit_hull", "concave_hull", "hull_polygon", "polygon_ring",
@@ -540,7 +539,14 @@ def _edge_lines(pts: np.ndarray, edge: np.ndarray, centres: np.ndarray, dirs: np
         if len(q) < 5:
             continue
         c = q.mean(axis=0)
-        u = principal_axis(q, towards=dirs[j])
+        # not geometry.principal_axis: its np.cov differs in the last bit, which changes the
+        # random-s0 deck loft's corresponding rings; kept for the same model
+        d = q - c
+        cov = d.T @ d
+        w, vec = np.linalg.eigh(cov)
+        u = vec[:, 1]
+        if np.dot(u, dirs[j]) < 0:
+            u = -u
         if abs(np.dot(u, dirs[j])) < np.cos(np.radians(15.0)):
             continue  # the points disagree with the edge: keep the chord
         centres[j] = c
