@@ -18,7 +18,7 @@ find_python = $(shell python$(1) -c '' 2>/dev/null && echo python$(1) || { \
     v=$$(pyenv versions --bare 2>/dev/null | grep -E '^$(subst .,\.,$(1))\.[0-9]+$$' | tail -n 1); \
     test -n "$$v" && echo "$$(pyenv root)/versions/$$v/bin/python$(1)"; })
 
-.PHONY: demo test install bench extension clean chromium consumers
+.PHONY: demo test install bench extension clean chromium cloudcompare consumers
 
 .venv/.installed:    PYV := 3.11
 .venv313/.installed: PYV := 3.13
@@ -42,7 +42,7 @@ install: $(foreach v,$(PY_VERSIONS),$(call venv,$(v))/.installed) $(NODE_STAMP)
 demo: $(VENV)/.installed
 	$(VENV)/bin/bridgetwin demo
 
-test: install chromium
+test: install chromium cloudcompare
 	@status=0; $(foreach v,$(PY_VERSIONS),echo "== Python $(v) ($(call venv,$(v)))"; \
 	  $(call venv,$(v))/bin/python -m pytest -q || status=1;) exit $$status
 
@@ -58,6 +58,13 @@ chromium:
 	@command -v chromium >/dev/null || { test "$$(id -u)" = 0 && apt-get update -qq && \
 	  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium; } || \
 	  echo "chromium is not installed: the fleet page test is skipped (apt-get install chromium)"
+
+# Debian's CloudCompare is the peer the C2C tests compare against (tests/test_cloudcompare.py);
+# installed when we are root (CI), else those tests are skipped with a note.
+cloudcompare:
+	@command -v CloudCompare >/dev/null || { test "$$(id -u)" = 0 && apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends cloudcompare; } || \
+	  echo "CloudCompare is not installed: the C2C peer tests are skipped (apt-get install cloudcompare)"
 
 clean:
 	rm -rf $(VENV) .venv313 build dist *.egg-info node_modules
