@@ -169,6 +169,49 @@ def _pca_axis(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return pa.centre, pa.major
 
 
+#: The plan outline of the deck for its side edges' direction: grid cell and hull edge length (m),
+#: the half window (degrees) of the edge-direction histogram, and how far (degrees) from the
+#: principal axis the side edges may run.
+OUTLINE_CELL = 0.1
+OUTLINE_EDGE = 1.0
+SIDE_WINDOW_DEG = 5.0
+SIDE_REACH_DEG = 35.0
+
+
+def _deck_axis(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The centre and the direction of travel of a deck from its plan points (N, 2).
+
+    The principal axis of a skewed deck runs towards the long diagonal of its parallelogram (19
+    degrees off on a short 38 degree skewed slab), and no later refinement recovers that: the
+    slices are then cut across the wrong direction.  The deck's sides are the straightest and
+    longest edges of its plan outline, parallel to the alignment: the direction is the
+    length-weighted mean direction of the outline edges within SIDE_WINDOW_DEG of the
+    strongest direction that lies within SIDE_REACH_DEG of the principal axis (the ends of a
+    deck much wider than long can be longer than its sides; they are never that near the
+    principal axis once the sides are).  Falls back to the principal axis when the outline has
+    no such direction."""
+    centre, major = _pca_axis(xy)
+    try:
+        ring = fit_hull(xy, max_edge=OUTLINE_EDGE, grid=OUTLINE_CELL, debias=False,
+                        simplify=0.5 * OUTLINE_CELL, what="slab plan outline").ring
+    except FitError:
+        return centre, major
+    e = np.roll(ring, -1, axis=0) - ring
+    length = np.hypot(e[:, 0], e[:, 1])
+    ang = np.degrees(np.arctan2(e[:, 1], e[:, 0])) % 180.0          # axial: a side runs both ways
+    ref = np.degrees(np.arctan2(major[1], major[0])) % 180.0
+    dev = (ang - ref + 90.0) % 180.0 - 90.0                          # from the principal axis
+    grid = np.arange(-SIDE_REACH_DEG, SIDE_REACH_DEG + 0.25, 0.5)
+    support = np.array([length[np.abs(dev - g) <= SIDE_WINDOW_DEG].sum() for g in grid])
+    if support.max() <= 0.25 * length.sum():
+        return centre, major
+    peak = float(grid[int(np.argmax(support))])
+    near = np.abs(dev - peak) <= SIDE_WINDOW_DEG
+    turn = np.radians(float(np.average(dev[near], weights=length[near])))
+    c, s = np.cos(turn), np.sin(turn)
+    return centre, np.array([c * major[0] - s * major[1], s * major[0] + c * major[1]])
+
+
 def _robust_lstsq(A: np.ndarray, y: np.ndarray, iterations: int = 4, floor: float = 0.02):
     keep = np.ones(len(y), dtype=bool)
     coef = None
@@ -219,7 +262,7 @@ def _upper_envelope_fit(A: np.ndarray, y: np.ndarray, coef: np.ndarray,
 
 def _fit_alignment(points: np.ndarray, sample: np.ndarray, where: str) -> SlabAlignment:
     xy = points[sample, :2]
-    origin, axis = _pca_axis(xy)
+    origin, axis = _deck_axis(xy)
     normal = np.array([-axis[1], axis[0]])
     rel = xy - origin
     u, v = rel @ axis, rel @ normal
@@ -234,40 +277,68 @@ def _fit_alignment(points: np.ndarray, sample: np.ndarray, where: str) -> SlabAl
     al = _alignment_from(origin, axis, np.array([a, b, c]), u_range)
     # The least-squares fit to the points is biased on a wide curved deck: near its ends the
     # (radial) end faces truncate the point band asymmetrically, with the largest leverage on the
-    # quadratic term (R = 200 m came out as ~260 m).  Refine: fit the parabola to the middle of
-    # the lateral extent of station bins (the deck centreline), ends excluded, twice.
+    # quadratic term (R = 200 m came out as ~260 m).  Refine: fit the parabola to the deck's two
+    # side edges, where no end face truncates them, a few times.
     sxy = points[sample]
-    for _ in range(2):
+    for _ in range(3):
         s, w = al.station_offset(sxy[:, :2])
-        length = float(s.max() - s.min())
-        n_bins = int(np.clip(length / 1.0, 5, 200))
-        i = np.clip(((s - s.min()) / (length / n_bins)).astype(np.int64), 0, n_bins - 1)
-        order = np.lexsort((w, i))
-        bounds = np.searchsorted(i[order], np.arange(n_bins + 1))
-        mids, stations, widths = [], [], []
-        for k in range(1, n_bins - 1):
-            ws = w[order[bounds[k]:bounds[k + 1]]]
-            if len(ws) < 10:
-                continue
-            lo_w, hi_w = ws[int(0.005 * (len(ws) - 1))], ws[int(np.ceil(0.995 * (len(ws) - 1)))]
-            mids.append(0.5 * (lo_w + hi_w))
-            widths.append(hi_w - lo_w)
-            stations.append(float(np.mean(s[order[bounds[k]:bounds[k + 1]]])))
-        # only bins across the full width: at a skewed end the deck's end face cuts the band at an
-        # angle, the lateral extent is truncated on one side and its middle pulls the centreline
-        # (a 30 degree skew rotated a straight deck's alignment by ~2 degrees)
-        widths = np.asarray(widths)
-        full = widths >= 0.95 * np.percentile(widths, 90) if len(widths) else widths.astype(bool)
-        if int(full.sum()) < 5:
+        sides = _side_edges(s, w)
+        if sides is None:
             break
-        st = np.asarray(stations)[full]
-        centre = al.point_xy(st) + np.asarray(mids)[full][:, None] * _left_normals(al, st)
-        rel = centre - origin
+        st, ew, side = sides
+        edge = al.point_xy(st) + ew[:, None] * _left_normals(al, st)
+        rel = edge - origin
         cu, cv = rel @ axis, rel @ normal
-        coef = np.polyfit(cu / scale, cv, 2)
+        # both sides share the curve's shape (a, b) and its centreline (c); d is the width
+        A = np.column_stack([(cu / scale) ** 2, cu / scale, np.ones_like(cu), side])
+        coef = _robust_lstsq(A, cv, floor=0.02)
         al = _alignment_from(origin, axis, np.array([coef[0] / scale ** 2, coef[1] / scale, coef[2]]),
                              u_range)
     return al
+
+
+#: Station bins of the side-edge refinement (m), and the margin (m) kept from the end faces.
+SIDE_BIN = 1.0
+SIDE_END_MARGIN = 0.5
+
+
+def _side_edges(s: np.ndarray, w: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The deck's side edges in (station, offset): per SIDE_BIN station bin the right (lowest,
+    0.5 %) and the left (highest, 99.5 %) offset, kept where the bin lies inside both end faces
+    at that offset (the end faces as fitted lines s = s0 + w tan(skew), SIDE_END_MARGIN inside).
+    A skewed or radial end face truncates the bins it crosses on one side only: their middle
+    pulled the centreline (a 38 degree skewed slab got a radius of 400 m).  Returns (station,
+    offset, side +-0.5) of every kept edge point, or None when fewer than 6 are kept."""
+    length = float(s.max() - s.min())
+    n_bins = int(np.clip(length / SIDE_BIN, 5, 400))
+    i = np.clip(((s - s.min()) / (length / n_bins)).astype(np.int64), 0, n_bins - 1)
+    order = np.lexsort((w, i))
+    bounds = np.searchsorted(i[order], np.arange(n_bins + 1))
+    lines = _end_lines(s, w)
+    rows = []
+    for k in range(n_bins):
+        seg = order[bounds[k]:bounds[k + 1]]
+        if len(seg) < 10:
+            continue
+        ws = w[seg]
+        lo_w, hi_w = ws[int(0.005 * (len(ws) - 1))], ws[int(np.ceil(0.995 * (len(ws) - 1)))]
+        a = s.min() + k * length / n_bins
+        b = a + length / n_bins
+        st = float(np.mean(s[seg]))
+        for edge_w, side in ((lo_w, -0.5), (hi_w, 0.5)):
+            if lines is None:
+                inside = 0 < k < n_bins - 1
+            else:
+                (t0, s0), (t1, s1) = lines
+                inside = (a > s0 + t0 * edge_w + SIDE_END_MARGIN
+                          and b < s1 + t1 * edge_w - SIDE_END_MARGIN)
+            if inside:
+                rows.append((st, edge_w, side))
+    if len(rows) < 6 or len({r[2] for r in rows}) < 2:
+        return None
+    out = np.asarray(rows, dtype=np.float64)
+    return out[:, 0], out[:, 1], out[:, 2]
 
 
 def _left_normals(al: "SlabAlignment", s: np.ndarray) -> np.ndarray:
@@ -346,17 +417,16 @@ MIN_SKEW_DEG = 1.0
 SKEW_AGREEMENT_DEG = 1.5
 
 
-def _end_skew(s: np.ndarray, w: np.ndarray) -> tuple[float, list[float]]:
-    """tan of the deck ends' skew: the end faces as lines s = s0 + w tan(skew) in (w, s).
+def _end_lines(s: np.ndarray, w: np.ndarray) -> tuple[tuple[float, float], tuple[float, float]] | None:
+    """The deck's two end faces as lines s = s0 + w tan(skew) in (w, s): ((tan, s0) of the start,
+    (tan, s0) of the end), or None when the deck is too narrow or too sparse to tell.
 
     Per 0.25 m offset bin the lowest and highest station (the two ends), a robust line through
-    each; the bins at the deck edges are left out.  Returns (tan skew, [skew start, skew end] in
-    degrees); tan skew is 0 for square ends or ends that disagree.
-    """
+    each; the bins at the deck edges are left out."""
     lo_w, hi_w = np.percentile(w, [1.0, 99.0])
     width = hi_w - lo_w
     if width <= 0.5:
-        return 0.0, [0.0, 0.0]
+        return None
     keep = (w > lo_w + 0.05 * width) & (w < hi_w - 0.05 * width)
     ww, ss = w[keep], s[keep]
     b = np.floor((ww - lo_w) / 0.25).astype(np.int64)
@@ -369,13 +439,21 @@ def _end_skew(s: np.ndarray, w: np.ndarray) -> tuple[float, list[float]]:
     s_hi = np.maximum.reduceat(so, first)
     big = count > 20
     if big.sum() < 4:
-        return 0.0, [0.0, 0.0]
+        return None
     wc = (bs[first[big]] + 0.5) * 0.25 + lo_w
     A = np.column_stack([wc, np.ones_like(wc)])
-    angles = []
-    for ends in (s_lo[big], s_hi[big]):
-        coef = _robust_lstsq(A, ends, floor=0.1)
-        angles.append(float(np.degrees(np.arctan(coef[0]))))
+    start, end = (_robust_lstsq(A, ends, floor=0.1) for ends in (s_lo[big], s_hi[big]))
+    return (float(start[0]), float(start[1])), (float(end[0]), float(end[1]))
+
+
+def _end_skew(s: np.ndarray, w: np.ndarray) -> tuple[float, list[float]]:
+    """tan of the deck ends' skew from their end lines (:func:`_end_lines`): (tan skew, [skew
+    start, skew end] in degrees); tan skew is 0 for square ends or ends that disagree.
+    """
+    lines = _end_lines(s, w)
+    if lines is None:
+        return 0.0, [0.0, 0.0]
+    angles = [float(np.degrees(np.arctan(t))) for t, _ in lines]
     if abs(angles[0] - angles[1]) > SKEW_AGREEMENT_DEG:
         return 0.0, angles
     skew = 0.5 * (angles[0] + angles[1])
