@@ -279,22 +279,44 @@ def _fit_alignment(points: np.ndarray, sample: np.ndarray, where: str) -> SlabAl
     # (radial) end faces truncate the point band asymmetrically, with the largest leverage on the
     # quadratic term (R = 200 m came out as ~260 m).  Refine: fit the parabola to the deck's two
     # side edges, where no end face truncates them, a few times.
-    sxy = points[sample]
+    # every point: a bin's extreme offsets from a sample scatter by the sample's spacing
     for _ in range(3):
-        s, w = al.station_offset(sxy[:, :2])
+        s, w = al.station_offset(points[:, :2])
         sides = _side_edges(s, w)
         if sides is None:
             break
         st, ew, side = sides
         edge = al.point_xy(st) + ew[:, None] * _left_normals(al, st)
         rel = edge - origin
-        cu, cv = rel @ axis, rel @ normal
-        # both sides share the curve's shape (a, b) and its centreline (c); d is the width
-        A = np.column_stack([(cu / scale) ** 2, cu / scale, np.ones_like(cu), side])
-        coef = _robust_lstsq(A, cv, floor=0.02)
-        al = _alignment_from(origin, axis, np.array([coef[0] / scale ** 2, coef[1] / scale, coef[2]]),
+        al = _alignment_from(origin, axis, _side_parabola(rel @ axis, rel @ normal, side, scale),
                              u_range)
     return al
+
+
+#: The curvature of the side-edge fit is kept only when it is this many standard errors from 0.
+CURVATURE_SIGNIFICANCE = 3.0
+
+
+def _side_parabola(cu: np.ndarray, cv: np.ndarray, side: np.ndarray, scale: float) -> np.ndarray:
+    """The centreline v = a u^2 + b u + c (a, b, c) through deck side edge points (u, v) in the
+    alignment frame (``side`` -0.5 right, +0.5 left): both sides share the curve's shape and
+    centreline, the side term is the width.  The curvature is dropped (a straight deck) unless
+    it is CURVATURE_SIGNIFICANCE standard errors from zero: occluded or sparse stretches of an
+    edge (a parapet on it, a shadow) scatter it by decimetres, and a free quadratic term gave
+    straight decks radii of 400 m."""
+    x = cu / scale
+    A = np.column_stack([x * x, x, np.ones_like(x), side])
+    coef = _robust_lstsq(A, cv, floor=0.02)
+    r = cv - A @ coef
+    sig = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+    try:
+        se = sig * float(np.sqrt(np.linalg.inv(A.T @ A)[0, 0]))
+    except np.linalg.LinAlgError:
+        se = np.inf
+    if not abs(coef[0]) > CURVATURE_SIGNIFICANCE * se:
+        line = _robust_lstsq(A[:, 1:], cv, floor=0.02)
+        coef = np.concatenate([[0.0], line])
+    return np.array([coef[0] / scale ** 2, coef[1] / scale, coef[2]])
 
 
 #: Station bins of the side-edge refinement (m), and the margin (m) kept from the end faces.
@@ -315,7 +337,7 @@ def _side_edges(s: np.ndarray, w: np.ndarray
     i = np.clip(((s - s.min()) / (length / n_bins)).astype(np.int64), 0, n_bins - 1)
     order = np.lexsort((w, i))
     bounds = np.searchsorted(i[order], np.arange(n_bins + 1))
-    lines = _end_lines(s, w)
+    lines = _end_lines(s, w, envelope=False)
     rows = []
     for k in range(n_bins):
         seg = order[bounds[k]:bounds[k + 1]]
@@ -417,12 +439,15 @@ MIN_SKEW_DEG = 1.0
 SKEW_AGREEMENT_DEG = 1.5
 
 
-def _end_lines(s: np.ndarray, w: np.ndarray) -> tuple[tuple[float, float], tuple[float, float]] | None:
+def _end_lines(s: np.ndarray, w: np.ndarray, envelope: bool = True
+               ) -> tuple[tuple[float, float], tuple[float, float]] | None:
     """The deck's two end faces as lines s = s0 + w tan(skew) in (w, s): ((tan, s0) of the start,
     (tan, s0) of the end), or None when the deck is too narrow or too sparse to tell.
 
     Per 0.25 m offset bin the lowest and highest station (the two ends), a robust line through
-    each; the bins at the deck edges are left out."""
+    each (``envelope``: their outer envelope, :func:`_outer_envelope_fit`, for a well fitted
+    alignment; a rough one's stations are too bent for it); the bins at the deck edges are left
+    out."""
     lo_w, hi_w = np.percentile(w, [1.0, 99.0])
     width = hi_w - lo_w
     if width <= 0.5:
@@ -442,8 +467,42 @@ def _end_lines(s: np.ndarray, w: np.ndarray) -> tuple[tuple[float, float], tuple
         return None
     wc = (bs[first[big]] + 0.5) * 0.25 + lo_w
     A = np.column_stack([wc, np.ones_like(wc)])
-    start, end = (_robust_lstsq(A, ends, floor=0.1) for ends in (s_lo[big], s_hi[big]))
+    if envelope:
+        start = _outer_envelope_fit(A, s_lo[big], -1.0)
+        end = _outer_envelope_fit(A, s_hi[big], 1.0)
+    else:
+        start, end = (_robust_lstsq(A, ends, floor=0.1) for ends in (s_lo[big], s_hi[big]))
     return (float(start[0]), float(start[1])), (float(end[0]), float(end[1]))
+
+
+#: A deck edge point (an offset bin's end station, a station bin's extreme offset) this far (m)
+#: inside the fitted edge is taken for a sparse or occluded edge (its outermost point is not on
+#: the face) and left out of the fit.
+EDGE_ENVELOPE_TOLERANCE = 0.05
+
+
+def _outer_envelope_fit(A: np.ndarray, y: np.ndarray, outward) -> np.ndarray:
+    """A least-squares fit ``A @ coef ~ y`` to the *outer* envelope of deck edge points ``y``
+    (``outward``: +-1, scalar or per row, the sign of the direction out of the deck).  Where a
+    deck edge is sparsely scanned (far from every scanner) or occluded, its outermost points lie
+    inside the face, by more where the scan is sparser, which tilted a square end by 5 degrees
+    and bent a straight deck's sides.  After a robust fit, points more than
+    EDGE_ENVELOPE_TOLERANCE inside the fit are dropped and the fit repeated until the kept
+    points do not change; points more than three times the robust spread outside the first fit
+    (stray points) stay dropped."""
+    coef = _robust_lstsq(A, y, floor=0.1)
+    r = (y - A @ coef) * outward
+    sig = max(1.4826 * float(np.median(np.abs(r - np.median(r)))), 0.1)
+    face = r < 3.0 * sig
+    keep = None
+    for _ in range(12):
+        r = (y - A @ coef) * outward
+        new = face & (r > -EDGE_ENVELOPE_TOLERANCE)
+        if new.sum() < A.shape[1] + 2 or (keep is not None and np.array_equal(new, keep)):
+            break
+        keep = new
+        coef, *_ = np.linalg.lstsq(A[keep], y[keep], rcond=None)
+    return coef
 
 
 def _end_skew(s: np.ndarray, w: np.ndarray) -> tuple[float, list[float]]:
