@@ -352,7 +352,7 @@ def _side_edges(s: np.ndarray, w: np.ndarray
             if lines is None:
                 inside = 0 < k < n_bins - 1
             else:
-                (t0, s0), (t1, s1) = lines
+                (t0, s0, _), (t1, s1, _) = lines
                 inside = (a > s0 + t0 * edge_w + SIDE_END_MARGIN
                           and b < s1 + t1 * edge_w - SIDE_END_MARGIN)
             if inside:
@@ -440,9 +440,10 @@ SKEW_AGREEMENT_DEG = 1.5
 
 
 def _end_lines(s: np.ndarray, w: np.ndarray, envelope: bool = True
-               ) -> tuple[tuple[float, float], tuple[float, float]] | None:
-    """The deck's two end faces as lines s = s0 + w tan(skew) in (w, s): ((tan, s0) of the start,
-    (tan, s0) of the end), or None when the deck is too narrow or too sparse to tell.
+               ) -> tuple[tuple[float, float, float], tuple[float, float, float]] | None:
+    """The deck's two end faces as lines s = s0 + w tan(skew) in (w, s): ((tan, s0, standard
+    error of tan) of the start, the same of the end), or None when the deck is too narrow or too
+    sparse to tell.
 
     Per 0.25 m offset bin the lowest and highest station (the two ends), a robust line through
     each (``envelope``: their outer envelope, :func:`_outer_envelope_fit`, for a well fitted
@@ -467,12 +468,17 @@ def _end_lines(s: np.ndarray, w: np.ndarray, envelope: bool = True
         return None
     wc = (bs[first[big]] + 0.5) * 0.25 + lo_w
     A = np.column_stack([wc, np.ones_like(wc)])
-    if envelope:
-        start = _outer_envelope_fit(A, s_lo[big], -1.0)
-        end = _outer_envelope_fit(A, s_hi[big], 1.0)
-    else:
-        start, end = (_robust_lstsq(A, ends, floor=0.1) for ends in (s_lo[big], s_hi[big]))
-    return (float(start[0]), float(start[1])), (float(end[0]), float(end[1]))
+    spread = float(np.sqrt(np.sum((wc - wc.mean()) ** 2)))
+    out = []
+    for ends, outward in ((s_lo[big], -1.0), (s_hi[big], 1.0)):
+        coef = _robust_lstsq(A, ends, floor=0.1)
+        r = ends - A @ coef
+        # the scatter of the bins about the robust line: a sparsely scanned end's is decimetres
+        se = 1.4826 * float(np.median(np.abs(r - np.median(r)))) / max(spread, 1e-9)
+        if envelope:
+            coef = _outer_envelope_fit(A, ends, outward)
+        out.append((float(coef[0]), float(coef[1]), se))
+    return out[0], out[1]
 
 
 #: A deck edge point (an offset bin's end station, a station bin's extreme offset) this far (m)
@@ -508,15 +514,22 @@ def _outer_envelope_fit(A: np.ndarray, y: np.ndarray, outward) -> np.ndarray:
 def _end_skew(s: np.ndarray, w: np.ndarray) -> tuple[float, list[float]]:
     """tan of the deck ends' skew from their end lines (:func:`_end_lines`): (tan skew, [skew
     start, skew end] in degrees); tan skew is 0 for square ends or ends that disagree.
+
+    The ends agree when their skews differ by at most SKEW_AGREEMENT_DEG or three standard
+    errors of the difference (a long deck's ends are scanned from far: sparse, a 22 degree skew
+    read as 19 and 22); the skew is then their mean weighted by the inverse variances.
     """
     lines = _end_lines(s, w)
     if lines is None:
         return 0.0, [0.0, 0.0]
-    angles = [float(np.degrees(np.arctan(t))) for t, _ in lines]
-    if abs(angles[0] - angles[1]) > SKEW_AGREEMENT_DEG:
+    angles = [float(np.degrees(np.arctan(t))) for t, _, _ in lines]
+    # standard errors in degrees (d atan / d tan = cos^2), at least a tenth of a degree
+    se = [max(float(np.degrees(e)) / (1.0 + t * t), 0.1) for t, _, e in lines]
+    if abs(angles[0] - angles[1]) > max(SKEW_AGREEMENT_DEG, 3.0 * float(np.hypot(*se))):
         return 0.0, angles
-    skew = 0.5 * (angles[0] + angles[1])
-    if abs(skew) < MIN_SKEW_DEG:
+    wts = 1.0 / np.square(se)
+    skew = float(np.sum(wts * np.asarray(angles)) / np.sum(wts))
+    if abs(skew) < max(MIN_SKEW_DEG, 3.0 / float(np.sqrt(np.sum(wts)))):
         return 0.0, angles
     return float(np.tan(np.radians(skew))), angles
 
