@@ -40,7 +40,7 @@ Per-slice properties (the paper's Pset_SlabSliceProperties) are in ``Element.sli
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -82,6 +82,9 @@ class SlabAlignment:
     profile: np.ndarray             # z(s) polynomial in normalised station
     s_mid: float
     s_half: float
+    #: the top surface's height above z(s) at offset w (m): a polynomial in w (numpy.polyval
+    #: order), 0 at w = 0 (the crossfall or superelevation of the upper-envelope fit)
+    top: np.ndarray = field(default_factory=lambda: np.zeros(1))
 
     @property
     def normal(self) -> np.ndarray:
@@ -429,6 +432,8 @@ def _fit_profile(al: SlabAlignment, s: np.ndarray, w: np.ndarray, z: np.ndarray,
     if cross:  # put the crossfall's value at the centreline into the constant
         wn0 = (0.0 - cw.mean()) / w_sd
         al.profile[-1] += coef[deg + 1] * wn0 + coef[deg + 2] * wn0 * wn0
+        c1, c2, mu = float(coef[deg + 1]), float(coef[deg + 2]), float(cw.mean())
+        al.top = np.array([c2 / w_sd ** 2, c1 / w_sd - 2.0 * c2 * mu / w_sd ** 2, 0.0])
 
 
 #: End skews below this (degrees) are taken as square ends.
@@ -721,28 +726,71 @@ def _alignment_and_cuts(cluster: Cluster, sample: np.ndarray, slices: int
     return al, cuts, w, h, j
 
 
-def _slice_sections(cuts: _Cuts, w: np.ndarray, h: np.ndarray, j: np.ndarray, slices: int
-                    ) -> tuple[list, np.ndarray, list[str]]:
-    """Each slice's section points (M, 2) (None when sparse), the point count per slice and the
-    notes ("sparse")."""
+def _slice_sections(cuts: _Cuts, w: np.ndarray, h: np.ndarray, j: np.ndarray, slices: int,
+                    top: np.ndarray) -> tuple[list, np.ndarray, list[str], np.ndarray]:
+    """Each slice's section points (M, 2) (None when sparse), completed where its top was not
+    scanned (:func:`complete_top`, the top surface ``top``: its height above the profile as a
+    polynomial in w), the point count per slice, the notes ("sparse") and the completed top
+    width per slice (m)."""
     order = np.argsort(j, kind="stable")
     bounds = np.searchsorted(j[order], np.arange(slices + 1))
     counts = np.diff(bounds)
     median_count = float(np.median(counts))
     notes: list[str] = [""] * slices
     sections: list = [None] * slices
+    completed = np.zeros(slices)
     tan_skew, cos_skew = cuts.tan_skew, cuts.cos_skew
     for k in range(slices):
         idx = order[bounds[k]:bounds[k + 1]]
         if len(idx) < max(MIN_SLICE_POINTS, 0.05 * median_count):
             notes[k] = "sparse"
-        else:
-            # section coordinates in the (skewed) cut plane: along the cut, and the height above
-            # the profile at the cut (the solid follows the chord's grade from there)
-            sections[k] = (np.column_stack([w[idx] / cos_skew,
-                                            h[idx] + cuts.grades[k] * w[idx] * tan_skew])
-                           if tan_skew else np.column_stack([w[idx], h[idx]]))
-    return sections, counts, notes
+            continue
+        wk, hk, completed[k] = complete_top(w[idx], h[idx], top)
+        # section coordinates in the (skewed) cut plane: along the cut, and the height above
+        # the profile at the cut (the solid follows the chord's grade from there)
+        sections[k] = (np.column_stack([wk / cos_skew, hk + cuts.grades[k] * wk * tan_skew])
+                       if tan_skew else np.column_stack([wk, hk]))
+    return sections, counts, notes, completed
+
+
+#: Offset columns (m) of the top completion, a column's top counts as unscanned when its highest
+#: point is this far (m) below the fitted top surface, and the spacing (m) of the points added.
+TOP_COLUMN = 0.1
+TOP_MISSING = 0.1
+TOP_STEP = 0.02
+
+
+def complete_top(w: np.ndarray, h: np.ndarray, top: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, float]:
+    """A slice's (offset, height) points with the deck's top added where it was not scanned.
+
+    Far from every deck scanner the top is seen at grazing angles beyond the scanner's reach
+    while the soffit below is seen from under the deck: a 4 m stretch of a skewed slab's end
+    sections had no top, and the hull ran down into the section.  The deck's top is known from
+    the whole deck (the vertical profile is its upper envelope, with the crossfall ``top``, a
+    polynomial in w): across the slice's offset extent, in every TOP_COLUMN column that is
+    empty or whose highest point is more than TOP_MISSING below that top, points of the top are
+    added every TOP_STEP.  A column showing its top is never changed.  Returns (w, h, the
+    completed width in m)."""
+    if len(w) < 10 or len(top) < 1:
+        return w, h, 0.0
+    w_lo, w_hi = float(w.min()), float(w.max())
+    n_col = int(np.ceil((w_hi - w_lo) / TOP_COLUMN))
+    if n_col < 2:
+        return w, h, 0.0
+    col = np.clip(((w - w_lo) / TOP_COLUMN).astype(np.int64), 0, n_col - 1)
+    hi = np.full(n_col, -np.inf)
+    np.maximum.at(hi, col, h)
+    centres = w_lo + (np.arange(n_col) + 0.5) * TOP_COLUMN
+    missing = hi < np.polyval(top, centres) - TOP_MISSING
+    if not missing.any():
+        return w, h, 0.0
+    per = int(round(TOP_COLUMN / TOP_STEP))
+    cols = np.repeat(np.flatnonzero(missing), per)
+    add_w = w_lo + (cols * per + np.tile(np.arange(per), int(missing.sum())) + 0.5) * TOP_STEP
+    add_w = add_w[add_w <= w_hi]
+    return (np.concatenate([w, add_w]), np.concatenate([h, np.polyval(top, add_w)]),
+            float(missing.sum() * TOP_COLUMN))
 
 
 def _slice_hulls(sections: list, notes: list[str], name: str, max_edge: float | None,
@@ -873,7 +921,7 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.sli
     al, cuts, w, h, j = _alignment_and_cuts(cluster, sample, slices)
     report(progress, "slab", 0.1)
 
-    sections, counts, notes = _slice_sections(cuts, w, h, j, slices)
+    sections, counts, notes, top_width = _slice_sections(cuts, w, h, j, slices, al.top)
     clipped = clip_soffit_spikes(sections)
     hulls, mirrored = _slice_hulls(sections, notes, cluster.name, max_edge, progress)
     if all(hh is None for hh in hulls):
@@ -897,6 +945,7 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.sli
             "Station": float(cuts.edges[k]), "StationEnd": float(cuts.edges[k + 1]),
             "Borrowed": bool(src != k), "ProfileSource": src, "HullLength": float(hull.length),
             "MirroredWidth": float(mirrored[src]), "ClippedPoints": int(clipped[src]),
+            "TopCompletedWidth": float(top_width[src]),
         })
         volumes.append(area * float(cuts.chord_len[k]) * cuts.cos_skew)
     psets = {KINDS["slab"].element_pset: _slab_pset(al, cuts, props, float(sum(volumes)), n, source,
