@@ -348,3 +348,48 @@ def test_a_slice_hanging_below_its_neighbours_soffit_is_clipped():
     secs = _deck_sections(n=4)
     secs[1] = None
     assert clip_soffit_spikes(secs).tolist() == [0, 0, 0, 0]
+
+
+def test_short_wide_skewed_slab_follows_its_sides_not_its_diagonal():
+    """A 15 m long, 10 m wide slab with 38 degree skewed ends: its principal axis runs ~20
+    degrees off towards the long diagonal.  The alignment must follow the side edges (so both
+    end skews agree and the slices are cut parallel to the ends) and be straight."""
+    skew = np.radians(38.0)
+    length = 15.0
+    s0 = 5.0 * np.tan(skew) + 0.5
+    deck = Deck(CANTILEVER, radius=None, length=length + 2 * s0, grade=0.03, heading=np.radians(35.0))
+    ends = lambda s, w, h: (s - s0 - w * np.tan(skew) >= 0) & (s - s0 - w * np.tan(skew) <= length)
+    pts = deck.scan(200000, np.random.default_rng(21), keep=ends)
+    el, al, _ = fit_slab_with_alignment(Cluster("slab", "deck", pts), slices=12)
+    pset = el.psets["Pset_SlabProperties"]
+    assert pset["Skew"] == pytest.approx(38.0, abs=1.0)
+    t = al.tangent_xy(np.array([0.5 * (al.s_start + al.s_end)]))[0]
+    assert abs(np.degrees(np.arctan2(t[1], t[0])) - 35.0) < 0.5
+    assert pset["MinRadius"] > 5000.0                   # straight, no spurious curvature
+    assert pset["Volume"] == pytest.approx(CANTILEVER.area * length, rel=0.03)
+    truth = deck.surface(20000, np.random.default_rng(22), keep=ends)[0]
+    dist, gap = profile_distance(el, truth)
+    assert np.mean(gap < 0.01) > 0.98
+    assert float(np.mean(dist[gap < 0.01])) < 0.01
+
+
+def test_unscanned_top_is_completed_from_the_fitted_top_surface():
+    """Only the soffit and the edges of a section seen (its top beyond the deck scanner's
+    reach): the top is added along the fitted top surface where it is missing, and a section
+    whose top was scanned is left alone."""
+    from bridgetwin_core.fit.slab import complete_top
+    rng = np.random.default_rng(3)
+    top = np.array([0.02, 0.0])                            # 2 % crossfall, 0 at the centreline
+    w_soffit = rng.uniform(-4.0, 4.0, 4000)
+    w_top = np.concatenate([rng.uniform(-4.0, -2.5, 800), rng.uniform(2.0, 4.0, 800)])
+    w = np.concatenate([w_soffit, w_top])
+    h = np.concatenate([np.full(len(w_soffit), -0.5), 0.02 * w_top])
+    w2, h2, width = complete_top(w, h, top)
+    added_w, added_h = w2[len(w):], h2[len(w):]
+    assert width == pytest.approx(4.5, abs=0.25)
+    assert np.all((added_w > -2.6) & (added_w < 2.1))
+    np.testing.assert_allclose(added_h, 0.02 * added_w, atol=1e-12)
+    full_w = np.concatenate([w_soffit, rng.uniform(-4.0, 4.0, 4000)])
+    full_h = np.concatenate([np.full(4000, -0.5), 0.02 * full_w[4000:]])
+    w3, h3, width3 = complete_top(full_w, full_h, top)
+    assert width3 == 0.0 and len(w3) == len(full_w)
