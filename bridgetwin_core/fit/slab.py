@@ -40,7 +40,7 @@ Per-slice properties (the paper's Pset_SlabSliceProperties) are in ``Element.sli
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -82,6 +82,9 @@ class SlabAlignment:
     profile: np.ndarray             # z(s) polynomial in normalised station
     s_mid: float
     s_half: float
+    #: the top surface's height above z(s) at offset w (m): a polynomial in w (numpy.polyval
+    #: order), 0 at w = 0 (the crossfall or superelevation of the upper-envelope fit)
+    top: np.ndarray = field(default_factory=lambda: np.zeros(1))
 
     @property
     def normal(self) -> np.ndarray:
@@ -169,6 +172,49 @@ def _pca_axis(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return pa.centre, pa.major
 
 
+#: The plan outline of the deck for its side edges' direction: grid cell and hull edge length (m),
+#: the half window (degrees) of the edge-direction histogram, and how far (degrees) from the
+#: principal axis the side edges may run.
+OUTLINE_CELL = 0.1
+OUTLINE_EDGE = 1.0
+SIDE_WINDOW_DEG = 5.0
+SIDE_REACH_DEG = 35.0
+
+
+def _deck_axis(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The centre and the direction of travel of a deck from its plan points (N, 2).
+
+    The principal axis of a skewed deck runs towards the long diagonal of its parallelogram (19
+    degrees off on a short 38 degree skewed slab), and no later refinement recovers that: the
+    slices are then cut across the wrong direction.  The deck's sides are the straightest and
+    longest edges of its plan outline, parallel to the alignment: the direction is the
+    length-weighted mean direction of the outline edges within SIDE_WINDOW_DEG of the
+    strongest direction that lies within SIDE_REACH_DEG of the principal axis (the ends of a
+    deck much wider than long can be longer than its sides; they are never that near the
+    principal axis once the sides are).  Falls back to the principal axis when the outline has
+    no such direction."""
+    centre, major = _pca_axis(xy)
+    try:
+        ring = fit_hull(xy, max_edge=OUTLINE_EDGE, grid=OUTLINE_CELL, debias=False,
+                        simplify=0.5 * OUTLINE_CELL, what="slab plan outline").ring
+    except FitError:
+        return centre, major
+    e = np.roll(ring, -1, axis=0) - ring
+    length = np.hypot(e[:, 0], e[:, 1])
+    ang = np.degrees(np.arctan2(e[:, 1], e[:, 0])) % 180.0          # axial: a side runs both ways
+    ref = np.degrees(np.arctan2(major[1], major[0])) % 180.0
+    dev = (ang - ref + 90.0) % 180.0 - 90.0                          # from the principal axis
+    grid = np.arange(-SIDE_REACH_DEG, SIDE_REACH_DEG + 0.25, 0.5)
+    support = np.array([length[np.abs(dev - g) <= SIDE_WINDOW_DEG].sum() for g in grid])
+    if support.max() <= 0.25 * length.sum():
+        return centre, major
+    peak = float(grid[int(np.argmax(support))])
+    near = np.abs(dev - peak) <= SIDE_WINDOW_DEG
+    turn = np.radians(float(np.average(dev[near], weights=length[near])))
+    c, s = np.cos(turn), np.sin(turn)
+    return centre, np.array([c * major[0] - s * major[1], s * major[0] + c * major[1]])
+
+
 def _robust_lstsq(A: np.ndarray, y: np.ndarray, iterations: int = 4, floor: float = 0.02):
     keep = np.ones(len(y), dtype=bool)
     coef = None
@@ -219,7 +265,7 @@ def _upper_envelope_fit(A: np.ndarray, y: np.ndarray, coef: np.ndarray,
 
 def _fit_alignment(points: np.ndarray, sample: np.ndarray, where: str) -> SlabAlignment:
     xy = points[sample, :2]
-    origin, axis = _pca_axis(xy)
+    origin, axis = _deck_axis(xy)
     normal = np.array([-axis[1], axis[0]])
     rel = xy - origin
     u, v = rel @ axis, rel @ normal
@@ -234,40 +280,90 @@ def _fit_alignment(points: np.ndarray, sample: np.ndarray, where: str) -> SlabAl
     al = _alignment_from(origin, axis, np.array([a, b, c]), u_range)
     # The least-squares fit to the points is biased on a wide curved deck: near its ends the
     # (radial) end faces truncate the point band asymmetrically, with the largest leverage on the
-    # quadratic term (R = 200 m came out as ~260 m).  Refine: fit the parabola to the middle of
-    # the lateral extent of station bins (the deck centreline), ends excluded, twice.
-    sxy = points[sample]
-    for _ in range(2):
-        s, w = al.station_offset(sxy[:, :2])
-        length = float(s.max() - s.min())
-        n_bins = int(np.clip(length / 1.0, 5, 200))
-        i = np.clip(((s - s.min()) / (length / n_bins)).astype(np.int64), 0, n_bins - 1)
-        order = np.lexsort((w, i))
-        bounds = np.searchsorted(i[order], np.arange(n_bins + 1))
-        mids, stations, widths = [], [], []
-        for k in range(1, n_bins - 1):
-            ws = w[order[bounds[k]:bounds[k + 1]]]
-            if len(ws) < 10:
-                continue
-            lo_w, hi_w = ws[int(0.005 * (len(ws) - 1))], ws[int(np.ceil(0.995 * (len(ws) - 1)))]
-            mids.append(0.5 * (lo_w + hi_w))
-            widths.append(hi_w - lo_w)
-            stations.append(float(np.mean(s[order[bounds[k]:bounds[k + 1]]])))
-        # only bins across the full width: at a skewed end the deck's end face cuts the band at an
-        # angle, the lateral extent is truncated on one side and its middle pulls the centreline
-        # (a 30 degree skew rotated a straight deck's alignment by ~2 degrees)
-        widths = np.asarray(widths)
-        full = widths >= 0.95 * np.percentile(widths, 90) if len(widths) else widths.astype(bool)
-        if int(full.sum()) < 5:
+    # quadratic term (R = 200 m came out as ~260 m).  Refine: fit the parabola to the deck's two
+    # side edges, where no end face truncates them, a few times.
+    # every point: a bin's extreme offsets from a sample scatter by the sample's spacing
+    for _ in range(3):
+        s, w = al.station_offset(points[:, :2])
+        sides = _side_edges(s, w)
+        if sides is None:
             break
-        st = np.asarray(stations)[full]
-        centre = al.point_xy(st) + np.asarray(mids)[full][:, None] * _left_normals(al, st)
-        rel = centre - origin
-        cu, cv = rel @ axis, rel @ normal
-        coef = np.polyfit(cu / scale, cv, 2)
-        al = _alignment_from(origin, axis, np.array([coef[0] / scale ** 2, coef[1] / scale, coef[2]]),
+        st, ew, side = sides
+        edge = al.point_xy(st) + ew[:, None] * _left_normals(al, st)
+        rel = edge - origin
+        al = _alignment_from(origin, axis, _side_parabola(rel @ axis, rel @ normal, side, scale),
                              u_range)
     return al
+
+
+#: The curvature of the side-edge fit is kept only when it is this many standard errors from 0.
+CURVATURE_SIGNIFICANCE = 3.0
+
+
+def _side_parabola(cu: np.ndarray, cv: np.ndarray, side: np.ndarray, scale: float) -> np.ndarray:
+    """The centreline v = a u^2 + b u + c (a, b, c) through deck side edge points (u, v) in the
+    alignment frame (``side`` -0.5 right, +0.5 left): both sides share the curve's shape and
+    centreline, the side term is the width.  The curvature is dropped (a straight deck) unless
+    it is CURVATURE_SIGNIFICANCE standard errors from zero: occluded or sparse stretches of an
+    edge (a parapet on it, a shadow) scatter it by decimetres, and a free quadratic term gave
+    straight decks radii of 400 m."""
+    x = cu / scale
+    A = np.column_stack([x * x, x, np.ones_like(x), side])
+    coef = _robust_lstsq(A, cv, floor=0.02)
+    r = cv - A @ coef
+    sig = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+    try:
+        se = sig * float(np.sqrt(np.linalg.inv(A.T @ A)[0, 0]))
+    except np.linalg.LinAlgError:
+        se = np.inf
+    if not abs(coef[0]) > CURVATURE_SIGNIFICANCE * se:
+        line = _robust_lstsq(A[:, 1:], cv, floor=0.02)
+        coef = np.concatenate([[0.0], line])
+    return np.array([coef[0] / scale ** 2, coef[1] / scale, coef[2]])
+
+
+#: Station bins of the side-edge refinement (m), and the margin (m) kept from the end faces.
+SIDE_BIN = 1.0
+SIDE_END_MARGIN = 0.5
+
+
+def _side_edges(s: np.ndarray, w: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The deck's side edges in (station, offset): per SIDE_BIN station bin the right (lowest,
+    0.5 %) and the left (highest, 99.5 %) offset, kept where the bin lies inside both end faces
+    at that offset (the end faces as fitted lines s = s0 + w tan(skew), SIDE_END_MARGIN inside).
+    A skewed or radial end face truncates the bins it crosses on one side only: their middle
+    pulled the centreline (a 38 degree skewed slab got a radius of 400 m).  Returns (station,
+    offset, side +-0.5) of every kept edge point, or None when fewer than 6 are kept."""
+    length = float(s.max() - s.min())
+    n_bins = int(np.clip(length / SIDE_BIN, 5, 400))
+    i = np.clip(((s - s.min()) / (length / n_bins)).astype(np.int64), 0, n_bins - 1)
+    order = np.lexsort((w, i))
+    bounds = np.searchsorted(i[order], np.arange(n_bins + 1))
+    lines = _end_lines(s, w, envelope=False)
+    rows = []
+    for k in range(n_bins):
+        seg = order[bounds[k]:bounds[k + 1]]
+        if len(seg) < 10:
+            continue
+        ws = w[seg]
+        lo_w, hi_w = ws[int(0.005 * (len(ws) - 1))], ws[int(np.ceil(0.995 * (len(ws) - 1)))]
+        a = s.min() + k * length / n_bins
+        b = a + length / n_bins
+        st = float(np.mean(s[seg]))
+        for edge_w, side in ((lo_w, -0.5), (hi_w, 0.5)):
+            if lines is None:
+                inside = 0 < k < n_bins - 1
+            else:
+                (t0, s0, _), (t1, s1, _) = lines
+                inside = (a > s0 + t0 * edge_w + SIDE_END_MARGIN
+                          and b < s1 + t1 * edge_w - SIDE_END_MARGIN)
+            if inside:
+                rows.append((st, edge_w, side))
+    if len(rows) < 6 or len({r[2] for r in rows}) < 2:
+        return None
+    out = np.asarray(rows, dtype=np.float64)
+    return out[:, 0], out[:, 1], out[:, 2]
 
 
 def _left_normals(al: "SlabAlignment", s: np.ndarray) -> np.ndarray:
@@ -336,6 +432,8 @@ def _fit_profile(al: SlabAlignment, s: np.ndarray, w: np.ndarray, z: np.ndarray,
     if cross:  # put the crossfall's value at the centreline into the constant
         wn0 = (0.0 - cw.mean()) / w_sd
         al.profile[-1] += coef[deg + 1] * wn0 + coef[deg + 2] * wn0 * wn0
+        c1, c2, mu = float(coef[deg + 1]), float(coef[deg + 2]), float(cw.mean())
+        al.top = np.array([c2 / w_sd ** 2, c1 / w_sd - 2.0 * c2 * mu / w_sd ** 2, 0.0])
 
 
 #: End skews below this (degrees) are taken as square ends.
@@ -346,17 +444,20 @@ MIN_SKEW_DEG = 1.0
 SKEW_AGREEMENT_DEG = 1.5
 
 
-def _end_skew(s: np.ndarray, w: np.ndarray) -> tuple[float, list[float]]:
-    """tan of the deck ends' skew: the end faces as lines s = s0 + w tan(skew) in (w, s).
+def _end_lines(s: np.ndarray, w: np.ndarray, envelope: bool = True
+               ) -> tuple[tuple[float, float, float], tuple[float, float, float]] | None:
+    """The deck's two end faces as lines s = s0 + w tan(skew) in (w, s): ((tan, s0, standard
+    error of tan) of the start, the same of the end), or None when the deck is too narrow or too
+    sparse to tell.
 
     Per 0.25 m offset bin the lowest and highest station (the two ends), a robust line through
-    each; the bins at the deck edges are left out.  Returns (tan skew, [skew start, skew end] in
-    degrees); tan skew is 0 for square ends or ends that disagree.
-    """
+    each (``envelope``: their outer envelope, :func:`_outer_envelope_fit`, for a well fitted
+    alignment; a rough one's stations are too bent for it); the bins at the deck edges are left
+    out."""
     lo_w, hi_w = np.percentile(w, [1.0, 99.0])
     width = hi_w - lo_w
     if width <= 0.5:
-        return 0.0, [0.0, 0.0]
+        return None
     keep = (w > lo_w + 0.05 * width) & (w < hi_w - 0.05 * width)
     ww, ss = w[keep], s[keep]
     b = np.floor((ww - lo_w) / 0.25).astype(np.int64)
@@ -369,17 +470,71 @@ def _end_skew(s: np.ndarray, w: np.ndarray) -> tuple[float, list[float]]:
     s_hi = np.maximum.reduceat(so, first)
     big = count > 20
     if big.sum() < 4:
-        return 0.0, [0.0, 0.0]
+        return None
     wc = (bs[first[big]] + 0.5) * 0.25 + lo_w
     A = np.column_stack([wc, np.ones_like(wc)])
-    angles = []
-    for ends in (s_lo[big], s_hi[big]):
+    spread = float(np.sqrt(np.sum((wc - wc.mean()) ** 2)))
+    out = []
+    for ends, outward in ((s_lo[big], -1.0), (s_hi[big], 1.0)):
         coef = _robust_lstsq(A, ends, floor=0.1)
-        angles.append(float(np.degrees(np.arctan(coef[0]))))
-    if abs(angles[0] - angles[1]) > SKEW_AGREEMENT_DEG:
+        r = ends - A @ coef
+        # the scatter of the bins about the robust line: a sparsely scanned end's is decimetres
+        se = 1.4826 * float(np.median(np.abs(r - np.median(r)))) / max(spread, 1e-9)
+        if envelope:
+            coef = _outer_envelope_fit(A, ends, outward)
+        out.append((float(coef[0]), float(coef[1]), se))
+    return out[0], out[1]
+
+
+#: A deck edge point (an offset bin's end station, a station bin's extreme offset) this far (m)
+#: inside the fitted edge is taken for a sparse or occluded edge (its outermost point is not on
+#: the face) and left out of the fit.
+EDGE_ENVELOPE_TOLERANCE = 0.05
+
+
+def _outer_envelope_fit(A: np.ndarray, y: np.ndarray, outward) -> np.ndarray:
+    """A least-squares fit ``A @ coef ~ y`` to the *outer* envelope of deck edge points ``y``
+    (``outward``: +-1, scalar or per row, the sign of the direction out of the deck).  Where a
+    deck edge is sparsely scanned (far from every scanner) or occluded, its outermost points lie
+    inside the face, by more where the scan is sparser, which tilted a square end by 5 degrees
+    and bent a straight deck's sides.  After a robust fit, points more than
+    EDGE_ENVELOPE_TOLERANCE inside the fit are dropped and the fit repeated until the kept
+    points do not change; points more than three times the robust spread outside the first fit
+    (stray points) stay dropped."""
+    coef = _robust_lstsq(A, y, floor=0.1)
+    r = (y - A @ coef) * outward
+    sig = max(1.4826 * float(np.median(np.abs(r - np.median(r)))), 0.1)
+    face = r < 3.0 * sig
+    keep = None
+    for _ in range(12):
+        r = (y - A @ coef) * outward
+        new = face & (r > -EDGE_ENVELOPE_TOLERANCE)
+        if new.sum() < A.shape[1] + 2 or (keep is not None and np.array_equal(new, keep)):
+            break
+        keep = new
+        coef, *_ = np.linalg.lstsq(A[keep], y[keep], rcond=None)
+    return coef
+
+
+def _end_skew(s: np.ndarray, w: np.ndarray) -> tuple[float, list[float]]:
+    """tan of the deck ends' skew from their end lines (:func:`_end_lines`): (tan skew, [skew
+    start, skew end] in degrees); tan skew is 0 for square ends or ends that disagree.
+
+    The ends agree when their skews differ by at most SKEW_AGREEMENT_DEG or three standard
+    errors of the difference (a long deck's ends are scanned from far: sparse, a 22 degree skew
+    read as 19 and 22); the skew is then their mean weighted by the inverse variances.
+    """
+    lines = _end_lines(s, w)
+    if lines is None:
+        return 0.0, [0.0, 0.0]
+    angles = [float(np.degrees(np.arctan(t))) for t, _, _ in lines]
+    # standard errors in degrees (d atan / d tan = cos^2), at least a tenth of a degree
+    se = [max(float(np.degrees(e)) / (1.0 + t * t), 0.1) for t, _, e in lines]
+    if abs(angles[0] - angles[1]) > max(SKEW_AGREEMENT_DEG, 3.0 * float(np.hypot(*se))):
         return 0.0, angles
-    skew = 0.5 * (angles[0] + angles[1])
-    if abs(skew) < MIN_SKEW_DEG:
+    wts = 1.0 / np.square(se)
+    skew = float(np.sum(wts * np.asarray(angles)) / np.sum(wts))
+    if abs(skew) < max(MIN_SKEW_DEG, 3.0 / float(np.sqrt(np.sum(wts)))):
         return 0.0, angles
     return float(np.tan(np.radians(skew))), angles
 
@@ -571,28 +726,71 @@ def _alignment_and_cuts(cluster: Cluster, sample: np.ndarray, slices: int
     return al, cuts, w, h, j
 
 
-def _slice_sections(cuts: _Cuts, w: np.ndarray, h: np.ndarray, j: np.ndarray, slices: int
-                    ) -> tuple[list, np.ndarray, list[str]]:
-    """Each slice's section points (M, 2) (None when sparse), the point count per slice and the
-    notes ("sparse")."""
+def _slice_sections(cuts: _Cuts, w: np.ndarray, h: np.ndarray, j: np.ndarray, slices: int,
+                    top: np.ndarray) -> tuple[list, np.ndarray, list[str], np.ndarray]:
+    """Each slice's section points (M, 2) (None when sparse), completed where its top was not
+    scanned (:func:`complete_top`, the top surface ``top``: its height above the profile as a
+    polynomial in w), the point count per slice, the notes ("sparse") and the completed top
+    width per slice (m)."""
     order = np.argsort(j, kind="stable")
     bounds = np.searchsorted(j[order], np.arange(slices + 1))
     counts = np.diff(bounds)
     median_count = float(np.median(counts))
     notes: list[str] = [""] * slices
     sections: list = [None] * slices
+    completed = np.zeros(slices)
     tan_skew, cos_skew = cuts.tan_skew, cuts.cos_skew
     for k in range(slices):
         idx = order[bounds[k]:bounds[k + 1]]
         if len(idx) < max(MIN_SLICE_POINTS, 0.05 * median_count):
             notes[k] = "sparse"
-        else:
-            # section coordinates in the (skewed) cut plane: along the cut, and the height above
-            # the profile at the cut (the solid follows the chord's grade from there)
-            sections[k] = (np.column_stack([w[idx] / cos_skew,
-                                            h[idx] + cuts.grades[k] * w[idx] * tan_skew])
-                           if tan_skew else np.column_stack([w[idx], h[idx]]))
-    return sections, counts, notes
+            continue
+        wk, hk, completed[k] = complete_top(w[idx], h[idx], top)
+        # section coordinates in the (skewed) cut plane: along the cut, and the height above
+        # the profile at the cut (the solid follows the chord's grade from there)
+        sections[k] = (np.column_stack([wk / cos_skew, hk + cuts.grades[k] * wk * tan_skew])
+                       if tan_skew else np.column_stack([wk, hk]))
+    return sections, counts, notes, completed
+
+
+#: Offset columns (m) of the top completion, a column's top counts as unscanned when its highest
+#: point is this far (m) below the fitted top surface, and the spacing (m) of the points added.
+TOP_COLUMN = 0.1
+TOP_MISSING = 0.1
+TOP_STEP = 0.02
+
+
+def complete_top(w: np.ndarray, h: np.ndarray, top: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, float]:
+    """A slice's (offset, height) points with the deck's top added where it was not scanned.
+
+    Far from every deck scanner the top is seen at grazing angles beyond the scanner's reach
+    while the soffit below is seen from under the deck: a 4 m stretch of a skewed slab's end
+    sections had no top, and the hull ran down into the section.  The deck's top is known from
+    the whole deck (the vertical profile is its upper envelope, with the crossfall ``top``, a
+    polynomial in w): across the slice's offset extent, in every TOP_COLUMN column that is
+    empty or whose highest point is more than TOP_MISSING below that top, points of the top are
+    added every TOP_STEP.  A column showing its top is never changed.  Returns (w, h, the
+    completed width in m)."""
+    if len(w) < 10 or len(top) < 1:
+        return w, h, 0.0
+    w_lo, w_hi = float(w.min()), float(w.max())
+    n_col = int(np.ceil((w_hi - w_lo) / TOP_COLUMN))
+    if n_col < 2:
+        return w, h, 0.0
+    col = np.clip(((w - w_lo) / TOP_COLUMN).astype(np.int64), 0, n_col - 1)
+    hi = np.full(n_col, -np.inf)
+    np.maximum.at(hi, col, h)
+    centres = w_lo + (np.arange(n_col) + 0.5) * TOP_COLUMN
+    missing = hi < np.polyval(top, centres) - TOP_MISSING
+    if not missing.any():
+        return w, h, 0.0
+    per = int(round(TOP_COLUMN / TOP_STEP))
+    cols = np.repeat(np.flatnonzero(missing), per)
+    add_w = w_lo + (cols * per + np.tile(np.arange(per), int(missing.sum())) + 0.5) * TOP_STEP
+    add_w = add_w[add_w <= w_hi]
+    return (np.concatenate([w, add_w]), np.concatenate([h, np.polyval(top, add_w)]),
+            float(missing.sum() * TOP_COLUMN))
 
 
 def _slice_hulls(sections: list, notes: list[str], name: str, max_edge: float | None,
@@ -723,7 +921,7 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.sli
     al, cuts, w, h, j = _alignment_and_cuts(cluster, sample, slices)
     report(progress, "slab", 0.1)
 
-    sections, counts, notes = _slice_sections(cuts, w, h, j, slices)
+    sections, counts, notes, top_width = _slice_sections(cuts, w, h, j, slices, al.top)
     clipped = clip_soffit_spikes(sections)
     hulls, mirrored = _slice_hulls(sections, notes, cluster.name, max_edge, progress)
     if all(hh is None for hh in hulls):
@@ -747,6 +945,7 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.sli
             "Station": float(cuts.edges[k]), "StationEnd": float(cuts.edges[k + 1]),
             "Borrowed": bool(src != k), "ProfileSource": src, "HullLength": float(hull.length),
             "MirroredWidth": float(mirrored[src]), "ClippedPoints": int(clipped[src]),
+            "TopCompletedWidth": float(top_width[src]),
         })
         volumes.append(area * float(cuts.chord_len[k]) * cuts.cos_skew)
     psets = {KINDS["slab"].element_pset: _slab_pset(al, cuts, props, float(sum(volumes)), n, source,
