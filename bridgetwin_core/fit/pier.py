@@ -14,9 +14,16 @@
    along the height: a *circular* pier must have consistent slice circles (radius spread <= 5 %,
    noise-level residuals); a *quadrilateral* pier must have slice widths and depths varying
    linearly with height (a prism or a tapered prism, within max(3 cm, 5 %)), and the points of a
-   slice that voted otherwise must lie inside that prism (a hammerhead's head does not).  Anything
-   else is *other*.  Voting on slices instead of the projection alone keeps an inclined cylinder
-   circular (its projection is smeared into a stadium) and makes a hammerhead "other".
+   slice that voted otherwise must lie inside that prism.  The class is the section's shape: a
+   quadrilateral pier whose section does not vary linearly (a flared column, a one-sided scan's
+   noisy faces) stays quadrilateral and is modelled slice by slice, unless its widest outline is
+   more than HEAD_GROWTH x its narrowest (a head on a column, a hammerhead: *other*).  A pier
+   whose slices read *other* but lean (their centroids move with height) is re-sliced sheared
+   upright; if its sections then read circular, the cylinder (or cone) is tried.  Anything else
+   is *other*.  Voting on slices instead of the projection alone keeps an inclined cylinder
+   circular (its projection is smeared into a stadium) and makes a hammerhead "other".  The
+   evidence is recorded as numbers: the projection's ratios, ``SliceVoteShare`` (the share of
+   the deciding outline slices that read the pier's class) and ``SectionGrowth``.
 3. Circular: a robust circle per horizontal slice (Kasa + Gauss-Newton, visible arc only) gives the
    centres, a line through them the axis A->B; the points are re-sliced perpendicular to the axis
    (twice, refining the axis) and the slice radii averaged.  One Extrusion with a circle profile at
@@ -665,6 +672,13 @@ def fit_pier(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.pier_slices,
                        f"({len(pts)} points in {out.n} slices)", where=cluster.where,
                        hint="use fewer slices")
     shape_class, voted, tried = _voted_class(out, proj_class)
+    voters = out
+    if shape_class == "other" and not tried:
+        upright = _upright_outlines(pts, out, max_edge, share_outline)
+        if upright is not None and _class_share(upright, "circular") >= CIRCULAR_EVIDENCE:
+            # a leaning column's thick horizontal slices are smeared along the lean (a round
+            # column's into stadiums); sheared upright, they show the section: try the cylinder
+            shape_class, tried, voters = "circular", True, upright
     cyl, cone = None, False
     if shape_class == "circular":
         shape_class, cyl, cone = _circular(pts, slices, voted, tried, flags)
@@ -677,18 +691,23 @@ def fit_pier(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.pier_slices,
                                  0, n_slices - 1), minlength=n_slices)
     z_mid = 0.5 * (edges[:-1] + edges[1:])
     quads = prismatic = None
+    growth = _section_growth(out)
     if shape_class == "quadrilateral":
         quads = _straight_quads(out.recs, z_mid)
-        if quads is None:
-            shape_class = "other"
-    if shape_class == "other":
+        if quads is None and growth > HEAD_GROWTH:
+            shape_class = "other"              # a head on a column (a hammerhead), not a flare
+    if cyl is None and quads is None:
+        # the section changes along the height other than linearly (a flare, a head, a
+        # one-sided scan's noisy faces): the outlines as they are, slice by slice
         prismatic = _outlines_prismatic(out.recs, out.valid)
         if n_full > out.n and not prismatic:
             # not one prism (a hammerhead): an outline of its own for every output slice
             out = _Outlines.sliced(pts, n_full, max_edge, share_outline)
             prismatic = False
 
-    pset_shape = _shape_pset(proj, proj_class, shape_class, out.share, n_strays, ceiling, top_gap)
+    share = _class_share(voters, shape_class)     # of the outline slices that decided the class
+    pset_shape = _shape_pset(proj, proj_class, shape_class, share, n_strays, ceiling, top_gap)
+    pset_shape["SectionGrowth"] = growth
     if top_gap:
         flags.append("pier_top_extended")
     n_open = sum(out.recs[i]["section"].open for i in out.valid)
@@ -697,10 +716,10 @@ def fit_pier(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.pier_slices,
     if cyl is not None:
         return _cylinder_element(cluster, cyl, cone, top_gap, slices, pset_shape, flags)
 
-    prism = _prism_model(out.recs, out.valid) if shape_class == "other" and prismatic else None
+    prism = _prism_model(out.recs, out.valid) if quads is None and prismatic else None
     solids, props, ring = _stacked_slices(cluster.name, out, out.owner(z_mid), quads, prism, edges,
                                           counts, z_mid, flags)
-    hammerhead_like = shape_class == "other" and prismatic is False and quads is None
+    hammerhead_like = prismatic is False and quads is None
     if hammerhead_like and plane is None and len(solids) >= 3:
         solids, props = _with_flare(cluster.name, pts, edges, solids, props, max_edge, flags)
     if plane is not None:
@@ -740,23 +759,53 @@ def _projection(cluster: Cluster, pts: np.ndarray, max_edge: float | None) -> tu
 @dataclass
 class _Outlines:
     """The outline slices of a pier: one record per slice (:func:`_slice_sections`), the ones
-    with a section (``valid``), the winning class's share of the slice vote and the count ``n``."""
+    with a section (``valid``) and the count ``n``."""
 
     recs: list[dict]
     valid: list[int]
-    share: float
     n: int
 
     @classmethod
     def sliced(cls, pts: np.ndarray, n: int, max_edge: float | None, share_outline: bool) -> "_Outlines":
         recs = _slice_sections(pts, n, max_edge, share_outline)
         valid = [i for i, r in enumerate(recs) if r["section"] is not None]
-        return cls(recs=recs, valid=valid, share=_vote(recs)[1], n=n)
+        return cls(recs=recs, valid=valid, n=n)
 
     def owner(self, z_mid: np.ndarray) -> np.ndarray:
         """The outline slice each output slice (mid heights ``z_mid``) lies in."""
         o_edges = np.array([self.recs[0]["z0"]] + [r["z1"] for r in self.recs])
         return np.clip(np.searchsorted(o_edges, z_mid, side="right") - 1, 0, self.n - 1)
+
+
+#: A pier leaning so that an outline slice's section moves more than this (m) over its height is
+#: re-sliced sheared upright to read its section's shape.
+LEAN_SMEAR = 0.01
+
+
+def _class_share(out: _Outlines, shape_class: str) -> float:
+    """The share of the outline slices whose section reads ``shape_class``."""
+    votes = [r["class"] for r in out.recs if r["class"] is not None]
+    return votes.count(shape_class) / len(votes) if votes else 0.0
+
+
+def _upright_outlines(pts: np.ndarray, out: _Outlines, max_edge: float | None,
+                      share_outline: bool) -> "_Outlines | None":
+    """The outline slices of the points sheared upright by the lean of the outline centroids
+    (a line in z), or None when the pier does not lean (or has too few outlines to tell)."""
+    if len(out.valid) < 3:
+        return None
+    zs = np.array([0.5 * (out.recs[i]["z0"] + out.recs[i]["z1"]) for i in out.valid])
+    cen = np.array([np.asarray(out.recs[i]["section"].polygon.centroid.coords[0]) for i in out.valid])
+    w = np.sqrt(np.array([out.recs[i]["n"] for i in out.valid], dtype=np.float64))
+    z_ref = float(np.average(zs, weights=w))
+    design = np.column_stack([np.ones_like(zs), zs - z_ref]) * w[:, None]
+    lean = np.linalg.lstsq(design, cen * w[:, None], rcond=None)[0][1]
+    height = float(np.ptp(pts[:, 2])) / out.n
+    if float(np.linalg.norm(lean)) * height < LEAN_SMEAR:
+        return None
+    upright = pts.copy()
+    upright[:, :2] -= (pts[:, 2] - z_ref)[:, None] * lean[None, :]
+    return _Outlines.sliced(upright, out.n, max_edge, share_outline)
 
 
 def _voted_class(out: _Outlines, proj_class: str) -> tuple[str, str, bool]:
@@ -765,8 +814,7 @@ def _voted_class(out: _Outlines, proj_class: str) -> tuple[str, str, bool]:
     shape_class = _vote(out.recs)[0]
     if out.n < 3:                              # too few slices to vote: the paper's projection rule
         shape_class = proj_class
-    votes = [r["class"] for r in out.recs if r["class"] is not None]
-    circular_share = votes.count("circular") / len(votes) if votes else 0.0
+    circular_share = _class_share(out, "circular")
     if shape_class != "circular" and (out.n < 3 or (
             shape_class == "other" and circular_share >= CIRCULAR_EVIDENCE)):
         # partly scanned or tilted round columns split the vote (an arc's outline, a smeared
@@ -814,6 +862,21 @@ def _top(pts: np.ndarray, cyl: dict | None, ceiling: float | None, max_top_gap: 
         if plane is not None:
             plane = plane + np.array([top_gap, 0.0, 0.0])
     return plane, z_lo, z_hi, top_gap
+
+
+#: A pier whose widest outline slice is longer than this many times its narrowest carries a head
+#: (a hammerhead: cantilevers that carry the bearings, class "other"); a column whose
+#: quadrilateral section widens less towards its top is a flared column (class "quadrilateral").
+HEAD_GROWTH = 2.0
+
+
+def _section_growth(out: _Outlines) -> float:
+    """The long side of the widest outline slice's enclosing rectangle over the narrowest's."""
+    sides = []
+    for i in out.valid:
+        rect = out.recs[i]["features"]["enclosing_rectangle"]
+        sides.append(float(np.linalg.norm(np.roll(rect, -1, axis=0) - rect, axis=1).max()))
+    return float(max(sides) / max(min(sides), 1e-9)) if sides else 1.0
 
 
 def _straight_quads(recs: list[dict], z_mid: np.ndarray) -> list[np.ndarray] | None:
