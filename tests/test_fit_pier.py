@@ -120,8 +120,8 @@ def test_default_twenty_slices_on_a_full_box():
 
 def test_too_few_or_degenerate_points_raise_fit_error():
     rng = np.random.default_rng(17)
-    with pytest.raises(FitError, match="only 40 points"):
-        fit_pier(Cluster("pier", "p", rng.normal(size=(40, 3))))
+    with pytest.raises(FitError, match="only 12 points"):
+        fit_pier(Cluster("pier", "p", rng.normal(size=(12, 3))))
     flat = np.column_stack([rng.uniform(0, 2, 500), rng.uniform(0, 1, 500), np.zeros(500)])
     with pytest.raises(FitError, match="flat"):
         fit_pier(Cluster("pier", "p", flat))
@@ -263,3 +263,76 @@ def test_hammerhead_flare_is_cut_thin_with_mid_height_sections():
     assert props[-1]["Area"] == pytest.approx(w1 * depth, rel=0.05)
     tops = [sp["Elevation"] + sp["Height"] for sp in props[:-1]]
     assert np.allclose(tops, [sp["Elevation"] for sp in props[1:]], atol=1e-6)
+
+
+@pytest.mark.parametrize("shape", ["box", "round"])
+def test_sparse_pier_is_one_prism_of_its_outline(shape):
+    """A short pier far from the scanner (60 points, two sides seen) is too sparse to slice: one
+    vertical solid of its plan outline and height, flagged, with its class from the outline."""
+    rng = np.random.default_rng(31)
+    poly = (shapely.affinity.rotate(box(3.0, 1.0, 3.8, 1.5), 20) if shape == "box"
+            else Point(3.0, 1.0).buffer(0.4, quad_segs=32))
+    pts = scan_prism(poly, 22.0, 22.7, 160, rng, views=(-70, 10))[:60]
+    el = fit_pier(Cluster("pier", "pier_s", pts), slices=20, ceiling=22.8)
+    ps = el.psets["Pset_PierShape"]
+    assert "pier_sparse_fit" in el.flags and "pier_top_extended" in el.flags
+    assert ps["ShapeClass"] == ("quadrilateral" if shape == "box" else "circular")
+    assert "SliceVoteShare" not in ps                     # no slices voted
+    assert len(el.solids) == 1
+    solid = el.solids[0]
+    assert solid.origin[2] == pytest.approx(22.0, abs=0.02)
+    assert solid.origin[2] + solid.depth == pytest.approx(22.8, abs=1e-6)
+    area = solid.profile.area if shape == "box" else np.pi * solid.profile.radius ** 2
+    assert area == pytest.approx(poly.area, rel=0.15)
+
+
+def _scan_leaning_cylinder(r, h, lean_deg, n, rng, views=None):
+    """Surface points of a round column leaning ``lean_deg`` (its section across the axis a
+    circle of radius ``r``)."""
+    th = rng.uniform(0, 2 * np.pi, n)
+    s = rng.uniform(0, h, n)
+    keep = visible(np.column_stack([np.cos(th), np.sin(th)]), views)
+    i = np.radians(lean_deg)
+    t = np.array([np.sin(i), 0.0, np.cos(i)])
+    e1 = np.array([np.cos(i), 0.0, -np.sin(i)])
+    e2 = np.array([0.0, 1.0, 0.0])
+    pts = (s[:, None] * t + r * (np.cos(th)[:, None] * e1 + np.sin(th)[:, None] * e2))[keep]
+    return pts + rng.normal(0, SIGMA, pts.shape), t
+
+
+def test_leaning_round_column_is_circular_though_its_thick_slices_smear():
+    """A round column leaning 5 degrees, scanned from two sides: a 2 m outline slice moves 17 cm
+    over its height, more than half its radius, so every horizontal slice's arc reads "other";
+    sheared upright they read circles, and the column is one tilted cylinder."""
+    rng = np.random.default_rng(32)
+    pts, axis = _scan_leaning_cylinder(0.3, 12.0, 5.0, 15000, rng, views=(-90, 0))
+    el = fit_pier(Cluster("pier", "pier_l", pts), slices=20)
+    ps = el.psets["Pset_PierShape"]
+    assert ps["ShapeClass"] == "circular"
+    assert ps["SliceVoteShare"] >= 0.6
+    assert len(el.solids) == 1 and el.solids[0].profile.radius == pytest.approx(0.3, abs=0.01)
+    angle = np.degrees(np.arccos(min(1.0, abs(float(el.solids[0].z_axis @ axis)))))
+    assert angle < 0.5
+
+
+def test_flared_column_is_quadrilateral_a_head_is_not():
+    """A rectangular column whose width grows by half over its top 1.5 m is a flared column of
+    quadrilateral section; grown to three times its width it carries a head (other)."""
+    def flared(grow, seed):
+        rng = np.random.default_rng(seed)
+        parts = [scan_prism(box(-0.5, -0.35, 0.5, 0.35), 0.0, 4.5, 8000, rng, views=(-90, -20, 160))]
+        bands = np.linspace(4.5, 6.0, 16)
+        for a, b in zip(bands[:-1], bands[1:]):
+            w = 1.0 + (grow - 1.0) * ((0.5 * (a + b) - 4.5) / 1.5) ** 2
+            parts.append(scan_prism(box(-w / 2, -0.35, w / 2, 0.35), a, b, 200, rng,
+                                    views=(-90, -20, 160)))
+        return fit_pier(Cluster("pier", "pier_f", np.vstack(parts)), slices=20)
+
+    el = flared(1.5, 33)
+    ps = el.psets["Pset_PierShape"]
+    assert ps["ShapeClass"] == "quadrilateral"
+    assert 1.3 < ps["SectionGrowth"] < 1.7
+    assert el.slice_properties[0]["Area"] == pytest.approx(0.7, rel=0.08)
+    assert el.slice_properties[-1]["Area"] > 0.85
+    head = flared(3.0, 34).psets["Pset_PierShape"]
+    assert head["ShapeClass"] == "other" and head["SectionGrowth"] > 2.5

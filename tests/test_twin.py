@@ -265,3 +265,15 @@ def test_short_girder_ends_are_extended_to_the_span_end_line():
     props = elements[1].psets["Pset_GirderProperties"]
     end = float(props["EndExtension"].split("end ")[1].split()[0])
     assert end == pytest.approx(0.2, abs=0.05)
+
+
+def test_a_pier_too_sparse_to_fit_is_left_out_with_a_warning(bridge):
+    """A pier cluster of a dozen points (a stray label, a pier all but hidden) does not fail the
+    bridge: the other elements are fitted and the warning names the pier left out."""
+    stray = Cluster("pier", "pier_9", np.random.default_rng(3).uniform(0, 1, (12, 3)) + [30.0, 0, 0],
+                    "bridge/pier_9.ply")
+    clusters = ClusterSet(list(bridge.clusters) + [stray], origin=bridge.origin, source="bridge")
+    model = twin(clusters, TwinParameters(slices=5))
+    assert sorted(e.name for e in model.by_kind("pier")) == ["pier_1", "pier_2"]
+    left_out = [w for w in model.warnings if "left out" in w]
+    assert len(left_out) == 1 and "pier_9" in left_out[0] and "12 points" in left_out[0]

@@ -62,8 +62,12 @@ from .shape_features import (
 )
 from .stable import stable_sample
 
-#: Fewest points a pier cluster may have.
+#: Fewest points a pier cluster is sliced from; a sparser one (a short pier far from the scanner)
+#: is one vertical prism of its plan outline (:func:`_sparse_pier`, flag ``pier_sparse_fit``).
 MIN_POINTS = 100
+#: Fewest points a pier cluster may have at all: under it no outline can be told (FitError; the
+#: twin leaves the pier out with a warning).
+MIN_SPARSE_POINTS = 20
 #: Fewest points a slice needs to get its own outline (sparser slices borrow a neighbour's).
 MIN_SLICE_POINTS = 30
 #: Fewest points a section outline is computed from: on a sparse scan several slices share one
@@ -95,9 +99,9 @@ def _check(cluster: Cluster, slices: int) -> np.ndarray:
     if not isinstance(slices, (int, np.integer)) or slices < 1:
         raise FitError(f"pier {cluster.name!r}: slices must be a positive integer, got {slices!r}",
                        where=cluster.where)
-    if len(pts) < MIN_POINTS:
-        raise FitError(f"pier {cluster.name!r} has only {len(pts)} points; at least {MIN_POINTS} are "
-                       "needed to fit a pier", where=cluster.where,
+    if len(pts) < MIN_SPARSE_POINTS:
+        raise FitError(f"pier {cluster.name!r} has only {len(pts)} points; at least "
+                       f"{MIN_SPARSE_POINTS} are needed to fit a pier", where=cluster.where,
                        hint="check the label, or merge it with the rest of the pier")
     ext = np.ptp(pts, axis=0)
     if ext[2] < 0.05:
@@ -660,9 +664,13 @@ def fit_pier(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.pier_slices,
     (:class:`SharedOutline`; off = the reference behaviour, a hull for every slice).  Returns an Element of kind ``"pier"`` with one circular
     Extrusion (circular piers) or one Extrusion per slice, ``Pset_PierShape`` (ShapeClass and the
     paper's features of the XY projection), ``Pset_CylinderProperties`` for cylinders and per-slice
-    Area / Height / PointCount / Elevation.  Raises FitError for too few or degenerate points.
+    Area / Height / PointCount / Elevation.  A cluster of fewer than MIN_POINTS points is one
+    vertical solid of its plan outline (:func:`_sparse_pier`).  Raises FitError for fewer than
+    MIN_SPARSE_POINTS or degenerate points.
     """
     pts, n_strays, flags = _pier_points(cluster, slices)
+    if len(pts) < MIN_POINTS:
+        return _sparse_pier(cluster, pts, n_strays, ceiling, max_top_gap, flags)
     proj, proj_class = _projection(cluster, pts, max_edge)
     n_slices = int(max(1, min(slices, len(pts) // MIN_SLICE_POINTS)))
     n_full = int(max(1, min(n_slices, len(pts) // MIN_OUTLINE_POINTS)))
@@ -728,6 +736,45 @@ def fit_pier(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.pier_slices,
         pset_shape["TopSlope"] = float(np.hypot(plane[1], plane[2]))
     return Element(kind="pier", name=cluster.name, cluster=cluster.name, solids=solids,
                    slice_properties=props, psets={KINDS["pier"].element_pset: pset_shape}, flags=flags)
+
+
+def _sparse_pier(cluster: Cluster, pts: np.ndarray, n_strays: int, ceiling: float | None,
+                 max_top_gap: float, flags: list[str]) -> Element:
+    """A pier of fewer than MIN_POINTS points: too few to slice (a few points per slice), enough
+    for its plan outline.  One vertical solid from the lowest to the highest point (raised to a
+    close ceiling): a circle, the quadrilateral fitted to the faces or the outline, by the class
+    of the outline of all the points (flag ``pier_sparse_fit``).  A missing pier would leave the
+    deck floating; a prism of the right footprint and height is what a modeller draws from a
+    sparse scan, flagged for checking."""
+    try:
+        sec = section_polygon(pts[:, :2], what=f"pier {cluster.name!r}")
+        feats = polygon_features(sec.polygon)
+    except FitError as exc:
+        raise FitError(f"pier {cluster.name!r}: {len(pts)} points give no usable outline "
+                       f"({exc.message})", where=cluster.where,
+                       hint="check the label, or merge it with the rest of the pier") from None
+    shape_class = classify_section(feats)
+    z0, z1 = float(pts[:, 2].min()), float(pts[:, 2].max())
+    top_gap = _top_gap(ceiling, z1, max_top_gap)
+    flags = flags + ["pier_sparse_fit"] + (["pier_top_extended"] if top_gap else [])
+    pset = _shape_pset(feats, shape_class, shape_class, None, n_strays, ceiling, top_gap)
+    if shape_class == "circular":
+        circle = sec.circle if sec.circle is not None else fit_circle(pts[:, :2])
+        cyl = {"bottom": np.array([*circle.center, z0]), "direction": np.array([0.0, 0.0, 1.0]),
+               "radius": float(circle.radius), "length": z1 - z0,
+               "radii": np.array([circle.radius]), "x_axis": np.array([1.0, 0.0, 0.0])}
+        return _cylinder_element(cluster, cyl, False, top_gap, 1, pset, flags)
+    ring = sec.ring
+    if shape_class == "quadrilateral":
+        ring = refine_quadrilateral(pts[:, :2], feats["largest_quadrilateral"])
+    if polygon_area(ring) < 0:
+        ring = ring[::-1]
+    solid = _level_slice(ring, z0, z1 + top_gap, f"{cluster.name} slice 0")
+    props = [{"Area": float(solid.profile.area), "Height": z1 + top_gap - z0,
+              "PointCount": int(len(pts)), "Elevation": z0, "ShapeClass": shape_class,
+              "Outline": "closed" if sec.completion is None else sec.completion}]
+    return Element(kind="pier", name=cluster.name, cluster=cluster.name, solids=[solid],
+                   slice_properties=props, psets={KINDS["pier"].element_pset: pset}, flags=flags)
 
 
 def _pier_points(cluster: Cluster, slices: int) -> tuple[np.ndarray, int, list[str]]:
@@ -889,8 +936,9 @@ def _straight_quads(recs: list[dict], z_mid: np.ndarray) -> list[np.ndarray] | N
     return quads
 
 
-def _shape_pset(proj: dict, proj_class: str, shape_class: str, share: float, n_strays: int,
+def _shape_pset(proj: dict, proj_class: str, shape_class: str, share: float | None, n_strays: int,
                 ceiling: float | None, top_gap: float) -> dict:
+    """The pier's one class and its evidence as numbers (``share`` None: not sliced, no vote)."""
     pset = {
         "ShapeClass": shape_class,
         "ThinnessRatio": float(proj["thinness"]),
@@ -899,9 +947,10 @@ def _shape_pset(proj: dict, proj_class: str, shape_class: str, share: float, n_s
         # one class per pier: the projection's class is evidence, recorded as its numbers above
         # and whether it agrees, not as a second class that may contradict ShapeClass
         "ProjectionAgrees": bool(proj_class == shape_class),
-        "SliceVoteShare": share,
         "StrayPointsDropped": n_strays,
     }
+    if share is not None:
+        pset["SliceVoteShare"] = share
     if ceiling is not None and np.isfinite(ceiling):
         pset["Ceiling"] = float(ceiling)
         pset["TopExtension"] = float(top_gap)

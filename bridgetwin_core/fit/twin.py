@@ -403,6 +403,7 @@ class _Runner:
         self.total = max(clusters.n_points, 1)
         self.done = 0
         self.timings = {label: 0.0 for label in LABELS}
+        self.skipped: list[str] = []
 
     def sub_progress(self, c: Cluster) -> ProgressCallback | None:
         """A fitter's own progress as a share of this cluster's points (None without progress)."""
@@ -423,6 +424,18 @@ class _Runner:
         self.done += c.n_points
         report(self.progress, "twin", self.done / self.total)
         return out
+
+    def optional(self, c: Cluster, fn: Callable[..., Any], *args, **kwargs) -> Any:
+        """As a call, but a cluster that cannot be fitted is left out (None) with a warning in
+        ``skipped`` instead of failing the bridge: for an element the others do not build on (a
+        pier: a few dozen points of a short pier far from the scanner must not lose the deck)."""
+        try:
+            return self(c, fn, *args, **kwargs)
+        except FitError as exc:
+            msg = exc.message if c.name in exc.message else f"{c.label} cluster {c.name!r}: {exc.message}"
+            self.skipped.append(f"{msg}: left out of the model")
+            self.done += c.n_points
+            return None
 
     def _fail(self, c: Cluster, exc: FitError) -> FitError:
         msg = exc.message
@@ -456,8 +469,10 @@ def _fit_supports(clusters: ClusterSet, run: _Runner, contexts: list[SlabContext
         out.append(run(c, fit_piercap, c, max_edge=params.max_edge, ceiling=ceiling))
     for c in clusters.by_label("pier"):
         ceiling = _ceiling(c, _nearest_context(c, contexts))
-        out.append(run(c, fit_pier, c, slices=params.pier_slices, max_edge=params.max_edge,
-                       ceiling=ceiling))
+        el = run.optional(c, fit_pier, c, slices=params.pier_slices, max_edge=params.max_edge,
+                          ceiling=ceiling)
+        if el is not None:
+            out.append(el)
     return out
 
 
@@ -535,7 +550,7 @@ def twin(clusters: ClusterSet, params: TwinParameters = TWIN_DEFAULTS, *,
     elements, contexts = _fit_slabs(clusters, run, params)
     elements += _fit_supports(clusters, run, contexts, params)
     _fit_girders(clusters, run, contexts, elements, params)
-    warnings = _model_warnings(clusters, elements, _record_filter(elements, filtered))
+    warnings = _model_warnings(clusters, elements, _record_filter(elements, filtered)) + run.skipped
     timings = {k: v for k, v in run.timings.items() if clusters.by_label(k)}
     if params.remove_outliers:
         timings["outliers"] = t_filter
