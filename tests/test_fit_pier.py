@@ -336,3 +336,29 @@ def test_flared_column_is_quadrilateral_a_head_is_not():
     assert el.slice_properties[-1]["Area"] > 0.85
     head = flared(3.0, 34).psets["Pset_PierShape"]
     assert head["ShapeClass"] == "other" and head["SectionGrowth"] > 2.5
+
+
+def test_slightly_tapered_round_column_is_a_cone():
+    """A round column whose radius falls 10 % over its height keeps the slice radii within a
+    cylinder's spread, but the taper is far beyond their scatter: it is modelled as a cone."""
+    rng = np.random.default_rng(35)
+    pts = scan_prism(Point(0.0, 0.0).buffer(0.55, quad_segs=32), 0.0, 6.0, 12000, rng,
+                     views=(-90, 30), taper=0.1)
+    el = fit_pier(Cluster("pier", "pier_c", pts), slices=20)
+    assert el.psets["Pset_PierShape"]["ShapeClass"] == "circular"
+    assert "pier_tapered" in el.flags and len(el.solids) == 20
+    cp = el.psets["Pset_CylinderProperties"]
+    assert cp["BottomDiameter"] == pytest.approx(1.1, abs=0.02)
+    assert cp["TopDiameter"] == pytest.approx(0.99, abs=0.02)
+
+
+def test_cylinder_end_ignores_a_few_junction_points_beyond_a_gap():
+    """A handful of mislabelled points 15-25 cm above the column's top, on its surface line (the
+    cap's), do not lengthen the column."""
+    rng = np.random.default_rng(36)
+    pts, _ = scan_cylinder(0.5, 8.0, 15000, rng, views=(-90, 0), base=(0.0, 0.0, 0.0))
+    th = rng.uniform(-np.pi / 2, 0.0, 6)
+    junction = np.column_stack([0.5 * np.cos(th), 0.5 * np.sin(th), rng.uniform(8.15, 8.25, 6)])
+    el = fit_pier(Cluster("pier", "pier_j", np.vstack([pts, junction])), slices=20)
+    assert len(el.solids) == 1
+    assert el.solids[0].depth == pytest.approx(8.0, abs=0.02)

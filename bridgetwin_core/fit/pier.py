@@ -28,7 +28,9 @@
    centres, a line through them the axis A->B; the points are re-sliced perpendicular to the axis
    (twice, refining the axis) and the slice radii averaged.  One Extrusion with a circle profile at
    the bottom centre along the axis; ``Pset_CylinderProperties`` (Position, Direction, Diameter,
-   Length).
+   Length).  The ends are those of the points on the surface, without a few beyond a gap (a
+   cap's mislabelled points at the junction).  Radii that fall along the axis beyond their
+   scatter (TAPER_T standard errors) make a cone even when their spread would pass a cylinder.
 4. Quadrilateral: the four sides of every outline slice are lines fitted through the points of
    each face (not the noisy hull's outer band); the corners are then fitted linearly in z, and
    every output slice (``slices`` of them) takes the quadrilateral at its height.  Other: when the
@@ -195,14 +197,33 @@ def fit_cylinder(points: np.ndarray, *, slices: int = TWIN_DEFAULTS.pier_slices)
     rms = np.array([c[3] for c in circles])
     keep = _robust_keep(rad)
     radius = float(rad[keep].mean())
-    s0, s1 = float(s.min()), float(s.max())
-    sm = np.array([c[0] for c in circles]) - s0
+    sm = np.array([c[0] for c in circles])
     w = np.array([c[4] for c in circles], dtype=np.float64)
     # the radius as a line along the axis (a tapered column: a cone), by weighted least squares
     taper = np.polyfit(sm, rad, 1, w=np.sqrt(w)) if len(circles) >= 3 else np.array([0.0, radius])
+    s0, s1 = _axial_extent(s, np.linalg.norm(uv, axis=1) - np.polyval(taper, s), float(np.median(rms)))
+    sm = sm - s0
+    taper = np.array([taper[0], taper[1] + taper[0] * s0])       # measured from the bottom
     return {"bottom": a + s0 * t, "direction": t, "radius": radius, "length": s1 - s0,
             "radii": rad, "rms": rms, "x_axis": e1, "n_slices": len(circles),
             "stations": sm, "taper": taper}
+
+
+def _axial_extent(s: np.ndarray, off: np.ndarray, noise: float) -> tuple[float, float]:
+    """The bottom and top of a column along its axis: the extent of the points on its surface
+    (radial offset ``off`` within max(1 cm, 4 x the circles' residual ``noise``)), without a
+    few points (at most max(5, 0.2 %)) beyond a gap along the axis wider than max(5 cm, 20 x
+    the mean spacing): mislabelled points of a cap or of the ground at the junction lie near
+    the surface too, and the end must not jump to them."""
+    on = np.sort(s[np.abs(off) <= max(0.01, 4.0 * noise)])
+    if len(on) < 10:
+        return float(s.min()), float(s.max())
+    gap = max(0.05, 20.0 * float(on[-1] - on[0]) / len(on))
+    few = max(5, int(0.002 * len(on)))
+    cuts = np.flatnonzero(np.diff(on) > gap)
+    lo = [k + 1 for k in cuts if k + 1 <= few]                   # a small tail below a gap
+    hi = [k for k in cuts if len(on) - 1 - k <= few]             # a small tail above a gap
+    return float(on[max(lo)] if lo else on[0]), float(on[min(hi)] if hi else on[-1])
 
 
 def _cylinder_ok(cyl: dict) -> bool:
@@ -229,6 +250,24 @@ def _cone_ok(cyl: dict) -> bool:
     change = abs(float(cyl["taper"][0])) * cyl["length"]
     return (float(np.percentile(res, 90)) <= max(0.005, CONE_RESIDUAL * r) and change >= TAPER_MIN * r
             and float(np.median(cyl["rms"])) <= 0.01 + 0.02 * r)
+
+
+#: A taper is told from a cylinder's noise when its change over the length is this many
+#: standard errors of the fitted change.
+TAPER_T = 4.0
+
+
+def _taper_significant(cyl: dict) -> bool:
+    """Whether the slice radii change along the axis beyond their scatter (a slope of at least
+    TAPER_T standard errors): a slight taper (10 % over the length) keeps the radius spread
+    within a cylinder's 5 %, yet a cylinder of the mean radius is off by 5 % at both ends."""
+    rad, st = cyl["radii"], cyl["stations"]
+    if len(rad) < 4:
+        return False
+    res = rad - np.polyval(cyl["taper"], st)
+    spread = float(np.sum((st - st.mean()) ** 2))
+    se = float(np.sqrt(np.sum(res ** 2) / (len(rad) - 2) / max(spread, 1e-12)))
+    return abs(float(cyl["taper"][0])) > TAPER_T * se
 
 
 def _cone_solids(cyl: dict, top_gap: float, slices: int) -> list[Extrusion]:
@@ -879,7 +918,7 @@ def _circular(pts: np.ndarray, slices: int, voted: str, tried: bool, flags: list
         cyl = fit_cylinder(pts, slices=slices)
     except FitError:
         cyl = None
-    if cyl is not None and not _cylinder_ok(cyl) and _cone_ok(cyl):
+    if cyl is not None and _cone_ok(cyl) and (not _cylinder_ok(cyl) or _taper_significant(cyl)):
         flags.append("pier_tapered")           # still circular: the class is the section's shape
         return "circular", cyl, True
     if cyl is None or not _cylinder_ok(cyl):
