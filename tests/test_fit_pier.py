@@ -362,3 +362,25 @@ def test_cylinder_end_ignores_a_few_junction_points_beyond_a_gap():
     el = fit_pier(Cluster("pier", "pier_j", np.vstack([pts, junction])), slices=20)
     assert len(el.solids) == 1
     assert el.solids[0].depth == pytest.approx(8.0, abs=0.02)
+
+
+def test_sparse_flare_is_still_cut_at_mid_height_sections():
+    """A flared column scanned sparsely (a few dozen points per output slice): the flare's slices
+    are as thin as their points allow, each at its mid-height section, not the wider end's hull."""
+    rng = np.random.default_rng(37)
+
+    def width(z):
+        return 1.0 + 0.7 * np.clip((z - 6.0) / 1.5, 0.0, 1.0) ** 2
+
+    parts = [scan_prism(box(-0.5, -0.3, 0.5, 0.3), 0.0, 6.0, 1100, rng, views=(-90, -20, 160))]
+    bands = np.linspace(6.0, 7.5, 16)
+    for a, b in zip(bands[:-1], bands[1:]):
+        w = width(0.5 * (a + b))
+        parts.append(scan_prism(box(-w / 2, -0.3, w / 2, 0.3), a, b, 40, rng, views=(-90, -20, 160)))
+    el = fit_pier(Cluster("pier", "pier_sf", np.vstack(parts)), slices=20)
+    assert el.psets["Pset_PierShape"]["ShapeClass"] == "quadrilateral"
+    assert "pier_flare_sliced" in el.flags
+    flare = [sp for sp in el.slice_properties if sp["Elevation"] > 6.2]
+    err = [abs(sp["Area"] - 0.6 * width(sp["Elevation"] + 0.5 * sp["Height"])) / (0.6 * width(
+        sp["Elevation"] + 0.5 * sp["Height"])) for sp in flare]
+    assert len(flare) >= 3 and np.mean(err) < 0.08

@@ -656,7 +656,9 @@ def _flare_slices(pts: np.ndarray, edges: np.ndarray, areas: np.ndarray, max_edg
     z = pts[:, 2]
     sub = []                                   # (z0, z1, section, n)
     for i in np.flatnonzero(change):
-        k = int(max(1, np.ceil((edges[i + 1] - edges[i]) / FLARE_STEP)))
+        # as thin as FLARE_STEP where the scan is dense enough, else as thin as its points allow
+        n_i = int(np.count_nonzero((z >= edges[i]) & (z <= edges[i + 1])))
+        k = int(max(1, min(np.ceil((edges[i + 1] - edges[i]) / FLARE_STEP), n_i // (2 * MIN_SLICE_POINTS))))
         for a, b in zip(np.linspace(edges[i], edges[i + 1], k + 1)[:-1],
                         np.linspace(edges[i], edges[i + 1], k + 1)[1:]):
             sel = (z >= a) & (z < b) if b < edges[-1] else (z >= a) & (z <= b)
