@@ -201,7 +201,8 @@ def fit_cylinder(points: np.ndarray, *, slices: int = TWIN_DEFAULTS.pier_slices)
     w = np.array([c[4] for c in circles], dtype=np.float64)
     # the radius as a line along the axis (a tapered column: a cone), by weighted least squares
     taper = np.polyfit(sm, rad, 1, w=np.sqrt(w)) if len(circles) >= 3 else np.array([0.0, radius])
-    s0, s1 = _axial_extent(s, np.linalg.norm(uv, axis=1) - np.polyval(taper, s), float(np.median(rms)))
+    off = np.linalg.norm(uv, axis=1) - np.polyval(taper, s)        # radial, off the surface
+    s0, s1 = _axial_extent(s, off, float(np.median(rms)))
     sm = sm - s0
     taper = np.array([taper[0], taper[1] + taper[0] * s0])       # measured from the bottom
     return {"bottom": a + s0 * t, "direction": t, "radius": radius, "length": s1 - s0,
@@ -658,7 +659,8 @@ def _flare_slices(pts: np.ndarray, edges: np.ndarray, areas: np.ndarray, max_edg
     for i in np.flatnonzero(change):
         # as thin as FLARE_STEP where the scan is dense enough, else as thin as its points allow
         n_i = int(np.count_nonzero((z >= edges[i]) & (z <= edges[i + 1])))
-        k = int(max(1, min(np.ceil((edges[i + 1] - edges[i]) / FLARE_STEP), n_i // (2 * MIN_SLICE_POINTS))))
+        k = int(max(1, min(np.ceil((edges[i + 1] - edges[i]) / FLARE_STEP),
+                           n_i // (2 * MIN_SLICE_POINTS))))
         for a, b in zip(np.linspace(edges[i], edges[i + 1], k + 1)[:-1],
                         np.linspace(edges[i], edges[i + 1], k + 1)[1:]):
             sel = (z >= a) & (z < b) if b < edges[-1] else (z >= a) & (z <= b)
