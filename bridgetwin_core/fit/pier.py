@@ -75,6 +75,8 @@ MIN_SLICE_POINTS = 30
 #: Fewest points a section outline is computed from: on a sparse scan several slices share one
 #: outline (an outline of 30-50 points of a two-sided scan is too noisy to classify).
 MIN_OUTLINE_POINTS = 120
+#: Fewest points of each of the three outline slices a sparse pier is still cut into.
+MIN_VOTE_POINTS = 60
 #: Most outline slices computed first; a pier classed "other" whose outlines are not a prism (a
 #: hammerhead) gets one outline per output slice.
 MAX_OUTLINES = 6
@@ -213,17 +215,17 @@ def fit_cylinder(points: np.ndarray, *, slices: int = TWIN_DEFAULTS.pier_slices)
 def _axial_extent(s: np.ndarray, off: np.ndarray, noise: float) -> tuple[float, float]:
     """The bottom and top of a column along its axis: the extent of the points on its surface
     (radial offset ``off`` within max(1 cm, 4 x the circles' residual ``noise``)), without a
-    few points (at most max(5, 0.2 %)) beyond a gap along the axis wider than max(5 cm, 20 x
-    the mean spacing): mislabelled points of a cap or of the ground at the junction lie near
-    the surface too, and the end must not jump to them."""
+    sparse tail beyond a gap of over 5 cm along the axis: one with under a tenth of the points
+    the column's density puts over the gap and the tail.  Mislabelled points of a cap or of the
+    ground at the junction lie near the surface too, and the end must not jump to them; a sparse
+    scan's last row at the end is as dense as the rest and stays."""
     on = np.sort(s[np.abs(off) <= max(0.01, 4.0 * noise)])
     if len(on) < 10:
         return float(s.min()), float(s.max())
-    gap = max(0.05, 20.0 * float(on[-1] - on[0]) / len(on))
-    few = max(5, int(0.002 * len(on)))
-    cuts = np.flatnonzero(np.diff(on) > gap)
-    lo = [k + 1 for k in cuts if k + 1 <= few]                   # a small tail below a gap
-    hi = [k for k in cuts if len(on) - 1 - k <= few]             # a small tail above a gap
+    density = len(on) / max(float(on[-1] - on[0]), 1e-9)          # points per metre of axis
+    cuts = np.flatnonzero(np.diff(on) > 0.05)
+    lo = [k + 1 for k in cuts if k + 1 < 0.1 * density * (on[k + 1] - on[0])]
+    hi = [k for k in cuts if len(on) - 1 - k < 0.1 * density * (on[-1] - on[k])]
     return float(on[max(lo)] if lo else on[0]), float(on[min(hi)] if hi else on[-1])
 
 
@@ -716,7 +718,10 @@ def fit_pier(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.pier_slices,
         return _sparse_pier(cluster, pts, n_strays, ceiling, max_top_gap, flags)
     proj, proj_class = _projection(cluster, pts, max_edge)
     n_slices = int(max(1, min(slices, len(pts) // MIN_SLICE_POINTS)))
-    n_full = int(max(1, min(n_slices, len(pts) // MIN_OUTLINE_POINTS)))
+    # three outlines at least where the points allow (MIN_VOTE_POINTS each): a sparse short pier
+    # with one outline of all its points is one prism of its widest part, and has no vote
+    n_full = int(max(1, min(n_slices, max(len(pts) // MIN_OUTLINE_POINTS,
+                                          min(3, len(pts) // MIN_VOTE_POINTS)))))
     out = _Outlines.sliced(pts, min(n_full, MAX_OUTLINES), max_edge, share_outline)
     if not out.valid:
         raise FitError(f"pier {cluster.name!r}: no slice has enough points for an outline "
