@@ -14,14 +14,23 @@
    along the height: a *circular* pier must have consistent slice circles (radius spread <= 5 %,
    noise-level residuals); a *quadrilateral* pier must have slice widths and depths varying
    linearly with height (a prism or a tapered prism, within max(3 cm, 5 %)), and the points of a
-   slice that voted otherwise must lie inside that prism (a hammerhead's head does not).  Anything
-   else is *other*.  Voting on slices instead of the projection alone keeps an inclined cylinder
-   circular (its projection is smeared into a stadium) and makes a hammerhead "other".
+   slice that voted otherwise must lie inside that prism.  The class is the section's shape: a
+   quadrilateral pier whose section does not vary linearly (a flared column, a one-sided scan's
+   noisy faces) stays quadrilateral and is modelled slice by slice, unless its widest outline is
+   more than HEAD_GROWTH x its narrowest (a head on a column, a hammerhead: *other*).  A pier
+   whose slices read *other* but lean (their centroids move with height) is re-sliced sheared
+   upright; if its sections then read circular, the cylinder (or cone) is tried.  Anything else
+   is *other*.  Voting on slices instead of the projection alone keeps an inclined cylinder
+   circular (its projection is smeared into a stadium) and makes a hammerhead "other".  The
+   evidence is recorded as numbers: the projection's ratios, ``SliceVoteShare`` (the share of
+   the deciding outline slices that read the pier's class) and ``SectionGrowth``.
 3. Circular: a robust circle per horizontal slice (Kasa + Gauss-Newton, visible arc only) gives the
    centres, a line through them the axis A->B; the points are re-sliced perpendicular to the axis
    (twice, refining the axis) and the slice radii averaged.  One Extrusion with a circle profile at
    the bottom centre along the axis; ``Pset_CylinderProperties`` (Position, Direction, Diameter,
-   Length).
+   Length).  The ends are those of the points on the surface, without a few beyond a gap (a
+   cap's mislabelled points at the junction).  Radii that fall along the axis beyond their
+   scatter (TAPER_T standard errors) make a cone even when their spread would pass a cylinder.
 4. Quadrilateral: the four sides of every outline slice are lines fitted through the points of
    each face (not the noisy hull's outer band); the corners are then fitted linearly in z, and
    every output slice (``slices`` of them) takes the quadrilateral at its height.  Other: when the
@@ -55,13 +64,19 @@ from .shape_features import (
 )
 from .stable import stable_sample
 
-#: Fewest points a pier cluster may have.
+#: Fewest points a pier cluster is sliced from; a sparser one (a short pier far from the scanner)
+#: is one vertical prism of its plan outline (:func:`_sparse_pier`, flag ``pier_sparse_fit``).
 MIN_POINTS = 100
+#: Fewest points a pier cluster may have at all: under it no outline can be told (FitError; the
+#: twin leaves the pier out with a warning).
+MIN_SPARSE_POINTS = 20
 #: Fewest points a slice needs to get its own outline (sparser slices borrow a neighbour's).
 MIN_SLICE_POINTS = 30
 #: Fewest points a section outline is computed from: on a sparse scan several slices share one
 #: outline (an outline of 30-50 points of a two-sided scan is too noisy to classify).
 MIN_OUTLINE_POINTS = 120
+#: Fewest points of each of the three outline slices a sparse pier is still cut into.
+MIN_VOTE_POINTS = 60
 #: Most outline slices computed first; a pier classed "other" whose outlines are not a prism (a
 #: hammerhead) gets one outline per output slice.
 MAX_OUTLINES = 6
@@ -88,9 +103,9 @@ def _check(cluster: Cluster, slices: int) -> np.ndarray:
     if not isinstance(slices, (int, np.integer)) or slices < 1:
         raise FitError(f"pier {cluster.name!r}: slices must be a positive integer, got {slices!r}",
                        where=cluster.where)
-    if len(pts) < MIN_POINTS:
-        raise FitError(f"pier {cluster.name!r} has only {len(pts)} points; at least {MIN_POINTS} are "
-                       "needed to fit a pier", where=cluster.where,
+    if len(pts) < MIN_SPARSE_POINTS:
+        raise FitError(f"pier {cluster.name!r} has only {len(pts)} points; at least "
+                       f"{MIN_SPARSE_POINTS} are needed to fit a pier", where=cluster.where,
                        hint="check the label, or merge it with the rest of the pier")
     ext = np.ptp(pts, axis=0)
     if ext[2] < 0.05:
@@ -184,14 +199,34 @@ def fit_cylinder(points: np.ndarray, *, slices: int = TWIN_DEFAULTS.pier_slices)
     rms = np.array([c[3] for c in circles])
     keep = _robust_keep(rad)
     radius = float(rad[keep].mean())
-    s0, s1 = float(s.min()), float(s.max())
-    sm = np.array([c[0] for c in circles]) - s0
+    sm = np.array([c[0] for c in circles])
     w = np.array([c[4] for c in circles], dtype=np.float64)
     # the radius as a line along the axis (a tapered column: a cone), by weighted least squares
     taper = np.polyfit(sm, rad, 1, w=np.sqrt(w)) if len(circles) >= 3 else np.array([0.0, radius])
+    off = np.linalg.norm(uv, axis=1) - np.polyval(taper, s)        # radial, off the surface
+    s0, s1 = _axial_extent(s, off, float(np.median(rms)))
+    sm = sm - s0
+    taper = np.array([taper[0], taper[1] + taper[0] * s0])       # measured from the bottom
     return {"bottom": a + s0 * t, "direction": t, "radius": radius, "length": s1 - s0,
             "radii": rad, "rms": rms, "x_axis": e1, "n_slices": len(circles),
             "stations": sm, "taper": taper}
+
+
+def _axial_extent(s: np.ndarray, off: np.ndarray, noise: float) -> tuple[float, float]:
+    """The bottom and top of a column along its axis: the extent of the points on its surface
+    (radial offset ``off`` within max(1 cm, 4 x the circles' residual ``noise``)), without a
+    sparse tail beyond a gap of over 5 cm along the axis: one with under a tenth of the points
+    the column's density puts over the gap and the tail.  Mislabelled points of a cap or of the
+    ground at the junction lie near the surface too, and the end must not jump to them; a sparse
+    scan's last row at the end is as dense as the rest and stays."""
+    on = np.sort(s[np.abs(off) <= max(0.01, 4.0 * noise)])
+    if len(on) < 10:
+        return float(s.min()), float(s.max())
+    density = len(on) / max(float(on[-1] - on[0]), 1e-9)          # points per metre of axis
+    cuts = np.flatnonzero(np.diff(on) > 0.05)
+    lo = [k + 1 for k in cuts if k + 1 < 0.1 * density * (on[k + 1] - on[0])]
+    hi = [k for k in cuts if len(on) - 1 - k < 0.1 * density * (on[-1] - on[k])]
+    return float(on[max(lo)] if lo else on[0]), float(on[min(hi)] if hi else on[-1])
 
 
 def _cylinder_ok(cyl: dict) -> bool:
@@ -218,6 +253,24 @@ def _cone_ok(cyl: dict) -> bool:
     change = abs(float(cyl["taper"][0])) * cyl["length"]
     return (float(np.percentile(res, 90)) <= max(0.005, CONE_RESIDUAL * r) and change >= TAPER_MIN * r
             and float(np.median(cyl["rms"])) <= 0.01 + 0.02 * r)
+
+
+#: A taper is told from a cylinder's noise when its change over the length is this many
+#: standard errors of the fitted change.
+TAPER_T = 4.0
+
+
+def _taper_significant(cyl: dict) -> bool:
+    """Whether the slice radii change along the axis beyond their scatter (a slope of at least
+    TAPER_T standard errors): a slight taper (10 % over the length) keeps the radius spread
+    within a cylinder's 5 %, yet a cylinder of the mean radius is off by 5 % at both ends."""
+    rad, st = cyl["radii"], cyl["stations"]
+    if len(rad) < 4:
+        return False
+    res = rad - np.polyval(cyl["taper"], st)
+    spread = float(np.sum((st - st.mean()) ** 2))
+    se = float(np.sqrt(np.sum(res ** 2) / (len(rad) - 2) / max(spread, 1e-12)))
+    return abs(float(cyl["taper"][0])) > TAPER_T * se
 
 
 def _cone_solids(cyl: dict, top_gap: float, slices: int) -> list[Extrusion]:
@@ -606,7 +659,10 @@ def _flare_slices(pts: np.ndarray, edges: np.ndarray, areas: np.ndarray, max_edg
     z = pts[:, 2]
     sub = []                                   # (z0, z1, section, n)
     for i in np.flatnonzero(change):
-        k = int(max(1, np.ceil((edges[i + 1] - edges[i]) / FLARE_STEP)))
+        # as thin as FLARE_STEP where the scan is dense enough, else as thin as its points allow
+        n_i = int(np.count_nonzero((z >= edges[i]) & (z <= edges[i + 1])))
+        k = int(max(1, min(np.ceil((edges[i + 1] - edges[i]) / FLARE_STEP),
+                           n_i // (2 * MIN_SLICE_POINTS))))
         for a, b in zip(np.linspace(edges[i], edges[i + 1], k + 1)[:-1],
                         np.linspace(edges[i], edges[i + 1], k + 1)[1:]):
             sel = (z >= a) & (z < b) if b < edges[-1] else (z >= a) & (z <= b)
@@ -653,18 +709,32 @@ def fit_pier(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.pier_slices,
     (:class:`SharedOutline`; off = the reference behaviour, a hull for every slice).  Returns an Element of kind ``"pier"`` with one circular
     Extrusion (circular piers) or one Extrusion per slice, ``Pset_PierShape`` (ShapeClass and the
     paper's features of the XY projection), ``Pset_CylinderProperties`` for cylinders and per-slice
-    Area / Height / PointCount / Elevation.  Raises FitError for too few or degenerate points.
+    Area / Height / PointCount / Elevation.  A cluster of fewer than MIN_POINTS points is one
+    vertical solid of its plan outline (:func:`_sparse_pier`).  Raises FitError for fewer than
+    MIN_SPARSE_POINTS or degenerate points.
     """
     pts, n_strays, flags = _pier_points(cluster, slices)
+    if len(pts) < MIN_POINTS:
+        return _sparse_pier(cluster, pts, n_strays, ceiling, max_top_gap, flags)
     proj, proj_class = _projection(cluster, pts, max_edge)
     n_slices = int(max(1, min(slices, len(pts) // MIN_SLICE_POINTS)))
-    n_full = int(max(1, min(n_slices, len(pts) // MIN_OUTLINE_POINTS)))
+    # three outlines at least where the points allow (MIN_VOTE_POINTS each): a sparse short pier
+    # with one outline of all its points is one prism of its widest part, and has no vote
+    n_full = int(max(1, min(n_slices, max(len(pts) // MIN_OUTLINE_POINTS,
+                                          min(3, len(pts) // MIN_VOTE_POINTS)))))
     out = _Outlines.sliced(pts, min(n_full, MAX_OUTLINES), max_edge, share_outline)
     if not out.valid:
         raise FitError(f"pier {cluster.name!r}: no slice has enough points for an outline "
                        f"({len(pts)} points in {out.n} slices)", where=cluster.where,
                        hint="use fewer slices")
     shape_class, voted, tried = _voted_class(out, proj_class)
+    voters = out
+    if shape_class == "other" and not tried:
+        upright = _upright_outlines(pts, out, max_edge, share_outline)
+        if upright is not None and _class_share(upright, "circular") >= CIRCULAR_EVIDENCE:
+            # a leaning column's thick horizontal slices are smeared along the lean (a round
+            # column's into stadiums); sheared upright, they show the section: try the cylinder
+            shape_class, tried, voters = "circular", True, upright
     cyl, cone = None, False
     if shape_class == "circular":
         shape_class, cyl, cone = _circular(pts, slices, voted, tried, flags)
@@ -677,18 +747,23 @@ def fit_pier(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.pier_slices,
                                  0, n_slices - 1), minlength=n_slices)
     z_mid = 0.5 * (edges[:-1] + edges[1:])
     quads = prismatic = None
+    growth = _section_growth(out)
     if shape_class == "quadrilateral":
         quads = _straight_quads(out.recs, z_mid)
-        if quads is None:
-            shape_class = "other"
-    if shape_class == "other":
+        if quads is None and growth > HEAD_GROWTH:
+            shape_class = "other"              # a head on a column (a hammerhead), not a flare
+    if cyl is None and quads is None:
+        # the section changes along the height other than linearly (a flare, a head, a
+        # one-sided scan's noisy faces): the outlines as they are, slice by slice
         prismatic = _outlines_prismatic(out.recs, out.valid)
         if n_full > out.n and not prismatic:
             # not one prism (a hammerhead): an outline of its own for every output slice
             out = _Outlines.sliced(pts, n_full, max_edge, share_outline)
             prismatic = False
 
-    pset_shape = _shape_pset(proj, proj_class, shape_class, out.share, n_strays, ceiling, top_gap)
+    share = _class_share(voters, shape_class)     # of the outline slices that decided the class
+    pset_shape = _shape_pset(proj, proj_class, shape_class, share, n_strays, ceiling, top_gap)
+    pset_shape["SectionGrowth"] = growth
     if top_gap:
         flags.append("pier_top_extended")
     n_open = sum(out.recs[i]["section"].open for i in out.valid)
@@ -697,10 +772,10 @@ def fit_pier(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.pier_slices,
     if cyl is not None:
         return _cylinder_element(cluster, cyl, cone, top_gap, slices, pset_shape, flags)
 
-    prism = _prism_model(out.recs, out.valid) if shape_class == "other" and prismatic else None
+    prism = _prism_model(out.recs, out.valid) if quads is None and prismatic else None
     solids, props, ring = _stacked_slices(cluster.name, out, out.owner(z_mid), quads, prism, edges,
                                           counts, z_mid, flags)
-    hammerhead_like = shape_class == "other" and prismatic is False and quads is None
+    hammerhead_like = prismatic is False and quads is None
     if hammerhead_like and plane is None and len(solids) >= 3:
         solids, props = _with_flare(cluster.name, pts, edges, solids, props, max_edge, flags)
     if plane is not None:
@@ -709,6 +784,45 @@ def fit_pier(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.pier_slices,
         pset_shape["TopSlope"] = float(np.hypot(plane[1], plane[2]))
     return Element(kind="pier", name=cluster.name, cluster=cluster.name, solids=solids,
                    slice_properties=props, psets={KINDS["pier"].element_pset: pset_shape}, flags=flags)
+
+
+def _sparse_pier(cluster: Cluster, pts: np.ndarray, n_strays: int, ceiling: float | None,
+                 max_top_gap: float, flags: list[str]) -> Element:
+    """A pier of fewer than MIN_POINTS points: too few to slice (a few points per slice), enough
+    for its plan outline.  One vertical solid from the lowest to the highest point (raised to a
+    close ceiling): a circle, the quadrilateral fitted to the faces or the outline, by the class
+    of the outline of all the points (flag ``pier_sparse_fit``).  A missing pier would leave the
+    deck floating; a prism of the right footprint and height is what a modeller draws from a
+    sparse scan, flagged for checking."""
+    try:
+        sec = section_polygon(pts[:, :2], what=f"pier {cluster.name!r}")
+        feats = polygon_features(sec.polygon)
+    except FitError as exc:
+        raise FitError(f"pier {cluster.name!r}: {len(pts)} points give no usable outline "
+                       f"({exc.message})", where=cluster.where,
+                       hint="check the label, or merge it with the rest of the pier") from None
+    shape_class = classify_section(feats)
+    z0, z1 = float(pts[:, 2].min()), float(pts[:, 2].max())
+    top_gap = _top_gap(ceiling, z1, max_top_gap)
+    flags = flags + ["pier_sparse_fit"] + (["pier_top_extended"] if top_gap else [])
+    pset = _shape_pset(feats, shape_class, shape_class, None, n_strays, ceiling, top_gap)
+    if shape_class == "circular":
+        circle = sec.circle if sec.circle is not None else fit_circle(pts[:, :2])
+        cyl = {"bottom": np.array([*circle.center, z0]), "direction": np.array([0.0, 0.0, 1.0]),
+               "radius": float(circle.radius), "length": z1 - z0,
+               "radii": np.array([circle.radius]), "x_axis": np.array([1.0, 0.0, 0.0])}
+        return _cylinder_element(cluster, cyl, False, top_gap, 1, pset, flags)
+    ring = sec.ring
+    if shape_class == "quadrilateral":
+        ring = refine_quadrilateral(pts[:, :2], feats["largest_quadrilateral"])
+    if polygon_area(ring) < 0:
+        ring = ring[::-1]
+    solid = _level_slice(ring, z0, z1 + top_gap, f"{cluster.name} slice 0")
+    props = [{"Area": float(solid.profile.area), "Height": z1 + top_gap - z0,
+              "PointCount": int(len(pts)), "Elevation": z0, "ShapeClass": shape_class,
+              "Outline": "closed" if sec.completion is None else sec.completion}]
+    return Element(kind="pier", name=cluster.name, cluster=cluster.name, solids=[solid],
+                   slice_properties=props, psets={KINDS["pier"].element_pset: pset}, flags=flags)
 
 
 def _pier_points(cluster: Cluster, slices: int) -> tuple[np.ndarray, int, list[str]]:
@@ -740,23 +854,53 @@ def _projection(cluster: Cluster, pts: np.ndarray, max_edge: float | None) -> tu
 @dataclass
 class _Outlines:
     """The outline slices of a pier: one record per slice (:func:`_slice_sections`), the ones
-    with a section (``valid``), the winning class's share of the slice vote and the count ``n``."""
+    with a section (``valid``) and the count ``n``."""
 
     recs: list[dict]
     valid: list[int]
-    share: float
     n: int
 
     @classmethod
     def sliced(cls, pts: np.ndarray, n: int, max_edge: float | None, share_outline: bool) -> "_Outlines":
         recs = _slice_sections(pts, n, max_edge, share_outline)
         valid = [i for i, r in enumerate(recs) if r["section"] is not None]
-        return cls(recs=recs, valid=valid, share=_vote(recs)[1], n=n)
+        return cls(recs=recs, valid=valid, n=n)
 
     def owner(self, z_mid: np.ndarray) -> np.ndarray:
         """The outline slice each output slice (mid heights ``z_mid``) lies in."""
         o_edges = np.array([self.recs[0]["z0"]] + [r["z1"] for r in self.recs])
         return np.clip(np.searchsorted(o_edges, z_mid, side="right") - 1, 0, self.n - 1)
+
+
+#: A pier leaning so that an outline slice's section moves more than this (m) over its height is
+#: re-sliced sheared upright to read its section's shape.
+LEAN_SMEAR = 0.01
+
+
+def _class_share(out: _Outlines, shape_class: str) -> float:
+    """The share of the outline slices whose section reads ``shape_class``."""
+    votes = [r["class"] for r in out.recs if r["class"] is not None]
+    return votes.count(shape_class) / len(votes) if votes else 0.0
+
+
+def _upright_outlines(pts: np.ndarray, out: _Outlines, max_edge: float | None,
+                      share_outline: bool) -> "_Outlines | None":
+    """The outline slices of the points sheared upright by the lean of the outline centroids
+    (a line in z), or None when the pier does not lean (or has too few outlines to tell)."""
+    if len(out.valid) < 3:
+        return None
+    zs = np.array([0.5 * (out.recs[i]["z0"] + out.recs[i]["z1"]) for i in out.valid])
+    cen = np.array([np.asarray(out.recs[i]["section"].polygon.centroid.coords[0]) for i in out.valid])
+    w = np.sqrt(np.array([out.recs[i]["n"] for i in out.valid], dtype=np.float64))
+    z_ref = float(np.average(zs, weights=w))
+    design = np.column_stack([np.ones_like(zs), zs - z_ref]) * w[:, None]
+    lean = np.linalg.lstsq(design, cen * w[:, None], rcond=None)[0][1]
+    height = float(np.ptp(pts[:, 2])) / out.n
+    if float(np.linalg.norm(lean)) * height < LEAN_SMEAR:
+        return None
+    upright = pts.copy()
+    upright[:, :2] -= (pts[:, 2] - z_ref)[:, None] * lean[None, :]
+    return _Outlines.sliced(upright, out.n, max_edge, share_outline)
 
 
 def _voted_class(out: _Outlines, proj_class: str) -> tuple[str, str, bool]:
@@ -765,8 +909,7 @@ def _voted_class(out: _Outlines, proj_class: str) -> tuple[str, str, bool]:
     shape_class = _vote(out.recs)[0]
     if out.n < 3:                              # too few slices to vote: the paper's projection rule
         shape_class = proj_class
-    votes = [r["class"] for r in out.recs if r["class"] is not None]
-    circular_share = votes.count("circular") / len(votes) if votes else 0.0
+    circular_share = _class_share(out, "circular")
     if shape_class != "circular" and (out.n < 3 or (
             shape_class == "other" and circular_share >= CIRCULAR_EVIDENCE)):
         # partly scanned or tilted round columns split the vote (an arc's outline, a smeared
@@ -784,7 +927,7 @@ def _circular(pts: np.ndarray, slices: int, voted: str, tried: bool, flags: list
         cyl = fit_cylinder(pts, slices=slices)
     except FitError:
         cyl = None
-    if cyl is not None and not _cylinder_ok(cyl) and _cone_ok(cyl):
+    if cyl is not None and _cone_ok(cyl) and (not _cylinder_ok(cyl) or _taper_significant(cyl)):
         flags.append("pier_tapered")           # still circular: the class is the section's shape
         return "circular", cyl, True
     if cyl is None or not _cylinder_ok(cyl):
@@ -816,6 +959,21 @@ def _top(pts: np.ndarray, cyl: dict | None, ceiling: float | None, max_top_gap: 
     return plane, z_lo, z_hi, top_gap
 
 
+#: A pier whose widest outline slice is longer than this many times its narrowest carries a head
+#: (a hammerhead: cantilevers that carry the bearings, class "other"); a column whose
+#: quadrilateral section widens less towards its top is a flared column (class "quadrilateral").
+HEAD_GROWTH = 2.0
+
+
+def _section_growth(out: _Outlines) -> float:
+    """The long side of the widest outline slice's enclosing rectangle over the narrowest's."""
+    sides = []
+    for i in out.valid:
+        rect = out.recs[i]["features"]["enclosing_rectangle"]
+        sides.append(float(np.linalg.norm(np.roll(rect, -1, axis=0) - rect, axis=1).max()))
+    return float(max(sides) / max(min(sides), 1e-9)) if sides else 1.0
+
+
 def _straight_quads(recs: list[dict], z_mid: np.ndarray) -> list[np.ndarray] | None:
     """The output slices' quadrilaterals, linear in height, when the slices' quadrilaterals agree
     and no dissenting slice sticks out (a hammerhead); else None."""
@@ -826,8 +984,9 @@ def _straight_quads(recs: list[dict], z_mid: np.ndarray) -> list[np.ndarray] | N
     return quads
 
 
-def _shape_pset(proj: dict, proj_class: str, shape_class: str, share: float, n_strays: int,
+def _shape_pset(proj: dict, proj_class: str, shape_class: str, share: float | None, n_strays: int,
                 ceiling: float | None, top_gap: float) -> dict:
+    """The pier's one class and its evidence as numbers (``share`` None: not sliced, no vote)."""
     pset = {
         "ShapeClass": shape_class,
         "ThinnessRatio": float(proj["thinness"]),
@@ -836,9 +995,10 @@ def _shape_pset(proj: dict, proj_class: str, shape_class: str, share: float, n_s
         # one class per pier: the projection's class is evidence, recorded as its numbers above
         # and whether it agrees, not as a second class that may contradict ShapeClass
         "ProjectionAgrees": bool(proj_class == shape_class),
-        "SliceVoteShare": share,
         "StrayPointsDropped": n_strays,
     }
+    if share is not None:
+        pset["SliceVoteShare"] = share
     if ceiling is not None and np.isfinite(ceiling):
         pset["Ceiling"] = float(ceiling)
         pset["TopExtension"] = float(top_gap)
