@@ -23,6 +23,7 @@ Accuracy measures beyond the paper's literal recipe (plan mode):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 import shapely
@@ -37,6 +38,18 @@ from .hull import Hull, fit_hull
 from .stable import plateau_argmin, stable_sample
 
 __all__ = ["fit_piercap", "face_level"]
+
+#: The least height (m) of a bearing between a cap's top and the bottom of a girder on it.
+MIN_BEARING = 0.02
+#: Plan inset (m) of the cap's footprint over which girder points count as on the cap: a girder
+#: ending at a diaphragm's face lies beside it, within the noise of its outline.
+SEAT_INSET = 0.05
+#: Girder points over the footprint (at least) that make girders bearing on the cap.
+SEAT_MIN_POINTS = 20
+#: An integral crosshead's side faces are scanned up to the soffit where the girders do not shadow
+#: them: the number of envelope bins (at least) within this height (m) under the soffit that
+#: makes the soffit the top of a cap without girders on it.
+INTEGRAL_REACH, INTEGRAL_BINS = 0.06, 2
 
 #: Candidate axes / shears whose spread of the points is within this (m) of the least are equally
 #: good: the middle of them is taken (see :func:`.stable.plateau_argmin`).
@@ -139,6 +152,7 @@ class _Candidate:
     skew: float = 0.0
     rectangular: bool = False
     frame: tuple | None = None
+    bearing_gap: float = float("nan")
 
 
 def _plan_candidate(cluster: Cluster, hull: Hull, bottom: float, top: float) -> _Candidate:
@@ -154,21 +168,28 @@ def _plan_candidate(cluster: Cluster, hull: Hull, bottom: float, top: float) -> 
                       bottom=bottom, top=top, frame=(centre, ax, nrm, local))
 
 
-def _line_fit(x: np.ndarray, y: np.ndarray, keep_above: float, iters: int = 6) -> np.ndarray:
-    """Line y = c0 + c1 x through the *upper* samples: samples more than ``keep_above`` below the
-    line (shadowed, thinned out) are dropped and the fit repeated."""
+def _line_fit(x: np.ndarray, y: np.ndarray, keep_below: float, keep_above: float = 0.02,
+              iters: int = 8) -> np.ndarray:
+    """Line y = c0 + c1 x through the *upper* samples (an envelope): started from the Theil-Sen
+    slope through the upper quartile of the samples (robust to a few strays above and to many
+    shadowed samples below, which a least-squares start is not), then refitted by least squares
+    to the samples less than ``keep_below`` below it (shadowed, thinned-out bins) and less than
+    ``keep_above`` above it (mixed pixels, mislabelled points)."""
+    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    i, j = np.triu_indices(len(x), 1)
+    dx = x[j] - x[i]
+    ok = np.abs(dx) > 1e-9
+    slope = float(np.median((y[j] - y[i])[ok] / dx[ok])) if ok.any() else 0.0
+    coef = np.array([float(np.percentile(y - slope * x, 75)), slope])
     sel = np.ones(len(x), dtype=bool)
-    coef = np.array([float(np.median(y)), 0.0])
     for _ in range(iters):
-        if sel.sum() < 2 or np.ptp(x[sel]) <= 0:
-            break
-        A = np.column_stack([np.ones(sel.sum()), x[sel]])
-        coef = np.linalg.lstsq(A, y[sel], rcond=None)[0]
         r = y - (coef[0] + coef[1] * x)
-        new = r > -keep_above
-        if np.array_equal(new, sel):
+        new = (r > -keep_below) & (r < keep_above)
+        if new.sum() < 2 or np.ptp(x[new]) <= 0 or (np.array_equal(new, sel) and _ > 0):
             break
         sel = new
+        A = np.column_stack([np.ones(sel.sum()), x[sel]])
+        coef = np.linalg.lstsq(A, y[sel], rcond=None)[0]
     return coef
 
 
@@ -253,8 +274,125 @@ def _outside_fraction(poly, x: np.ndarray, y: np.ndarray, tol: float, n: int = 4
     return float(far.sum()) / len(xs)
 
 
+@dataclass
+class _Above:
+    """What lies over a cap whose top face was not scanned (m, local frame): the deck soffit's
+    low level over the footprint (``ceiling``), the soffit as a function of plan points (N, 2)
+    (``soffit``, NaN off the deck) and the points of the girders bearing on the cap (``seat``,
+    (N, 3); None when no girder sits on it: its top may then be the soffit)."""
+
+    ceiling: float | None = None
+    soffit: Callable[[np.ndarray], np.ndarray] | None = None
+    seat: np.ndarray | None = None
+
+
+@dataclass
+class _ElevationFrame:
+    """The elevation candidate's frame: plan ``centre``, along-cap ``ax``, across ``nrm``, the low
+    side face at ``w0``, the ends' shear ``su`` (du/dw) and the sweep's grade ``sz`` (dz/dw)."""
+
+    centre: np.ndarray
+    ax: np.ndarray
+    nrm: np.ndarray
+    w0: float
+    su: float
+    sz: float
+
+    def coords(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Points (N, 3) -> their (sheared along-cap, height above the sweep) coordinates."""
+        rel = pts[:, :2] - self.centre
+        w = rel @ self.nrm
+        return rel @ self.ax - self.su * (w - self.w0), pts[:, 2] - self.sz * (w - self.w0)
+
+    def plan(self, up: np.ndarray, w: float) -> np.ndarray:
+        """The plan points (N, 2) at sheared along-cap positions ``up`` on the across line ``w``."""
+        return self.centre + np.outer(up + self.su * (w - self.w0), self.ax) + w * self.nrm
+
+
+def _seat(girders: np.ndarray | None, pts: np.ndarray) -> np.ndarray | None:
+    """The girder points (N, 3) lying on the cap (points ``pts``): over its footprint (inset by
+    SEAT_INSET) and above the cap's own points in their 0.5 m plan cell (5 cm tolerance); None
+    with fewer than SEAT_MIN_POINTS or when a tenth of those in cells with cap points are lower
+    (girders beside the cap, not on it)."""
+    if girders is None or len(girders) < SEAT_MIN_POINTS:
+        return None
+    foot = shapely.multipoints(pts[:, :2]).convex_hull.buffer(-SEAT_INSET)
+    if foot.is_empty:
+        return None
+    over = girders[shapely.contains_xy(foot, girders[:, 0], girders[:, 1])]
+    if len(over) < SEAT_MIN_POINTS:
+        return None
+    lo = pts[:, :2].min(axis=0)
+    ij = np.floor((pts[:, :2] - lo) / 0.5).astype(np.int64)
+    gij = np.maximum(np.floor((over[:, :2] - lo) / 0.5).astype(np.int64), 0)
+    ny = int(max(ij[:, 1].max(), gij[:, 1].max())) + 1
+    cells, inv = np.unique(ij[:, 0] * ny + ij[:, 1], return_inverse=True)
+    cell_top = np.full(len(cells), -np.inf)
+    np.maximum.at(cell_top, inv.ravel(), pts[:, 2])
+    gkey = gij[:, 0] * ny + gij[:, 1]
+    pos = np.minimum(np.searchsorted(cells, gkey), len(cells) - 1)
+    known = cells[pos] == gkey
+    on = known & (over[:, 2] > cell_top[pos] - 0.05)
+    # a girder bearing on the cap is above it wherever both were scanned; one ending against a
+    # diaphragm's face reaches below its top there
+    if on.sum() < SEAT_MIN_POINTS or on.sum() < 0.9 * known.sum():
+        return None
+    return over[on]
+
+
+def _soffit_line(above: _Above, frame: _ElevationFrame, u_range: tuple[float, float],
+                 w_range: tuple[float, float]) -> np.ndarray | None:
+    """The deck soffit over the cap as a line in the elevation frame (its lower side across the
+    cap's width), or None off the deck."""
+    if above.soffit is None:
+        return None
+    uu = np.linspace(u_range[0], u_range[1], 41)
+    zs = []
+    for w in w_range:
+        zs.append(above.soffit(frame.plan(uu, w)) - frame.sz * (w - frame.w0))
+    z = np.min(zs, axis=0)
+    ok = np.isfinite(z)
+    if ok.sum() < 4:
+        return None
+    return np.polyfit(uu[ok], z[ok], 1)[::-1]
+
+
+def _hidden_top(env: tuple[np.ndarray, np.ndarray], above: _Above, frame: _ElevationFrame,
+                u_range: tuple[float, float], w_range: tuple[float, float], top_face: bool
+                ) -> tuple[np.ndarray, str, float]:
+    """The top line (c0, c1) of the elevation, where it comes from and the bearing gap (m, the
+    least height between it and the girders on the cap; NaN without).
+
+    A scanned top face is the envelope.  Under girders on bearings the top is where the side
+    faces end, at least MIN_BEARING under the girders' bottoms (the soffit is not the top there).
+    Without girders on it, a cap whose side faces reach the soffit (an integral crosshead, a
+    diaphragm between girder ends) has the soffit for its top."""
+    coef = _line_fit(*env, keep_below=0.03)
+    if top_face:
+        return coef, "top_face", float("nan")
+    if above.seat is not None:
+        su, sz = frame.coords(above.seat)
+        gap = float(np.percentile(sz - (coef[0] + coef[1] * su), 2))
+        if gap < MIN_BEARING:
+            coef = coef - np.array([MIN_BEARING - gap, 0.0])
+            return coef, "girder_seat", MIN_BEARING
+        return coef, "side_envelope", gap
+    soffit = _soffit_line(above, frame, u_range, w_range)
+    if soffit is not None:
+        eu, ez = env
+        reach = np.sort(ez - (soffit[0] + soffit[1] * eu))
+        if reach[-min(INTEGRAL_BINS, len(reach))] > -INTEGRAL_REACH:
+            return soffit, "deck_soffit", float("nan")
+    elif above.ceiling is not None and np.isfinite(above.ceiling):
+        # the deck soffit over the footprint (its low end) when the cap meets the deck
+        lo = min(coef[0] + coef[1] * u_range[0], coef[0] + coef[1] * u_range[1])
+        if lo - 0.05 <= above.ceiling <= lo + 0.15:
+            return coef + np.array([above.ceiling - lo, 0.0]), "deck_soffit", float("nan")
+    return coef, "side_envelope", float("nan")
+
+
 def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: _Candidate, max_edge: float | None,
-                         ceiling: float | None, top_face: bool) -> _Candidate | None:
+                         above: "_Above", top_face: bool) -> _Candidate | None:
     """The cap as its side elevation (outline in the (along-cap, z) plane) swept across its width.
 
     Returns None when the points do not give an elevation outline."""
@@ -279,17 +417,12 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: _Candidate, ma
     sz = _bottom_grade(u, w, z, length, w0, w1)
     up = u - su * (w - w0)
     zp = z - sz * (w - w0)
-    coef = _top_line(up, zp, length)
-    if coef is None:
+    env = _envelope(up, zp, length)
+    if env is None:
         return None
+    frame = _ElevationFrame(centre, ax, nrm, w0, su, sz)
+    coef, top_source, gap = _hidden_top(env, above, frame, (umin, umax), (w0, w1), top_face)
     t_mid = coef[0] + coef[1] * 0.5 * (umin + umax)
-    top_source = "top_face" if top_face else "side_envelope"
-    if (not top_face and ceiling is not None and np.isfinite(ceiling)):
-        # the deck soffit over the footprint (its low end) when the cap meets the deck
-        lo = min(coef[0] + coef[1] * umin, coef[0] + coef[1] * umax)
-        if lo - 0.05 <= ceiling <= lo + 0.15:
-            coef = coef + np.array([ceiling - lo, 0.0])
-            top_source = "deck_soffit"
     margin = max(0.03, 0.08 * width)
     inner = (w > w0 + margin) & (w < w1 - margin)       # soffit, ends, chamfers (and top if seen)
     poly = _elevation_hull(up, zp, inner, coef, (umin, umax), top_face, max_edge,
@@ -312,7 +445,7 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: _Candidate, ma
                       profile_area=float(profile.area), length=float(np.ptp(ring[:, 0])), width=width,
                       bottom=float(zs[0] + min(0.0, sz * width)),
                       top=float(zs[1] + max(0.0, sz * width)),
-                      top_slope=float(coef[1]), grade=sz, skew=su, top_source=top_source,
+                      top_slope=float(coef[1]), grade=sz, skew=su, top_source=top_source, bearing_gap=gap,
                       rectangular=bool(profile.area >= 0.995 * shapely.oriented_envelope(poly).area
                                        and abs(coef[1]) < 0.003 and abs(sz) < 0.003))
 
@@ -346,10 +479,9 @@ def _end_shear(us: np.ndarray, ws: np.ndarray, w0: float, width: float) -> float
     return su
 
 
-def _top_line(up: np.ndarray, zp: np.ndarray, length: float) -> np.ndarray | None:
-    """The top as a line z = c0 + c1 u through the upper envelope of the elevation points (the
-    top face is usually hidden by the deck / girders; where it was scanned the envelope is the
-    face), or None with too few envelope bins."""
+def _envelope(up: np.ndarray, zp: np.ndarray, length: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """The upper envelope of the elevation points: per bin along the cap (about length / 40) with
+    at least 5 points, its middle and its highest point; None with fewer than 4 such bins."""
     bin_w = max(0.1, length / 40)
     ib = np.floor((up - up.min()) / bin_w).astype(np.int64)
     order = np.lexsort((-zp, ib))
@@ -357,12 +489,13 @@ def _top_line(up: np.ndarray, zp: np.ndarray, length: float) -> np.ndarray | Non
     starts = np.flatnonzero(np.r_[True, sb[1:] != sb[:-1]])
     counts = np.diff(np.r_[starts, len(sb)])
     ok = counts >= 5
-    k = np.minimum(np.where(counts >= 60, 2, 0), counts - 1)   # 3rd highest where dense: a stray less
-    env_z = sz_sorted[starts + k][ok]
+    # the highest point of a bin: a lower rank sits centimetres under the edge where the faces
+    # are sparsely sampled near the top, and the strays above are left out by the line fit
+    env_z = sz_sorted[starts][ok]
     env_u = up.min() + (sb[starts][ok] + 0.5) * bin_w
     if len(env_u) < 4:
         return None
-    return _line_fit(env_u, env_z, keep_above=0.03)
+    return env_u, env_z
 
 
 def _elevation_hull(up: np.ndarray, zp: np.ndarray, inner: np.ndarray, coef: np.ndarray,
@@ -453,8 +586,9 @@ def _prism_score(polygon: shapely.Polygon, bottom: float, top: float, pts: np.nd
     return float(np.mean(np.minimum(d, 1.0)))
 
 
-def fit_piercap(cluster: Cluster, *, max_edge: float | None = None,
-                ceiling: float | None = None) -> Element:
+def fit_piercap(cluster: Cluster, *, max_edge: float | None = None, ceiling: float | None = None,
+                soffit: Callable[[np.ndarray], np.ndarray] | None = None,
+                girders: np.ndarray | None = None) -> Element:
     """Fit a pier cap cluster as one extrusion (kind "piercap").
 
     Two candidates are built:
@@ -471,29 +605,38 @@ def fit_piercap(cluster: Cluster, *, max_edge: float | None = None,
     ``max_edge`` is the concave hull's maximum boundary edge length in metres (``None`` = adaptive,
     a few cm on dense scans; see :mod:`.hull`).  When the top face was not scanned the top is where
     the side faces end (:func:`side_top`, or in elevation mode a line through the upper envelope
-    of the points); ``ceiling`` (the deck soffit above the cap, m, from twin()) replaces it when it
-    lies within 0.15 m above: the cap meets the deck there.
+    of the points), and the deck soffit is the top only where no girder sits on the cap:
+
+    * ``girders`` (points of the girder clusters near the cap, (N, 3), from twin()): girders
+      whose points lie over the cap's footprint, above its own points, bear on it; its top is
+      then where its side faces end, at least MIN_BEARING under their bottoms (the gap is recorded);
+    * otherwise the cap may be an integral crosshead: in elevation mode its top is the deck
+      ``soffit`` (a function of plan points, from twin()) when its side faces reach it; in plan
+      mode, or without ``soffit``, ``ceiling`` (the soffit's low level over the cap) replaces the
+      top when it lies within 0.15 m above.
 
     Pset_PierCapProperties: ExtrusionMode ("plan" | "elevation"), Area (plan area, m2),
     ProfileArea (the extruded profile's area, m2), Volume (m3), Height (m, top - bottom),
     BottomElevation, TopElevation (m, local frame, extremes), Length and Width (m, along and across
     the cap), TopSlope (dz per m along the cap), SweepGrade (dz per m across), PointCount,
     OutlineSource, TopSource, BottomFaceScanned, TopFaceScanned, HullLength, PlanScore and
-    ElevationScore (mean point-to-surface distances, m; NaN when not computed).
+    ElevationScore (mean point-to-surface distances, m; NaN when not computed), GirdersOnCap,
+    BearingGap (m, the least height from the top to the girders on it; NaN without).
     Raises FitError for too few or degenerate points.
     """
     where = cluster.where
     pts = cluster.points
-    bottom, bottom_face, top, top_face, top_source = _levels(cluster, ceiling)
+    above = _Above(ceiling=ceiling, soffit=soffit, seat=_seat(girders, pts))
+    bottom, bottom_face, top, top_face, top_source, gap = _levels(cluster, above)
     try:
         hull, source = _outline(pts, bottom, top, max_edge, f"pier cap {cluster.name}")
     except FitError as exc:
         raise FitError(f"pier cap {cluster.name}: {exc.message}", where=where, hint=exc.hint) from None
     plan = _plan_candidate(cluster, hull, bottom, top)
-    plan.top_source = top_source
+    plan.top_source, plan.bearing_gap = top_source, gap
     elev = None
     if len(pts) >= 200:
-        elev = _elevation_candidate(cluster, pts, plan, max_edge, ceiling, top_face)
+        elev = _elevation_candidate(cluster, pts, plan, max_edge, above, top_face)
     plan_score = elev_score = float("nan")
     chosen, mode = plan, "plan"
     if elev is not None and not elev.rectangular:
@@ -517,14 +660,16 @@ def fit_piercap(cluster: Cluster, *, max_edge: float | None = None,
         "TopSource": chosen.top_source, "BottomFaceScanned": bool(bottom_face),
         "TopFaceScanned": bool(top_face), "HullLength": float(hull.length),
         "PlanScore": plan_score, "ElevationScore": elev_score,
+        "GirdersOnCap": above.seat is not None, "BearingGap": float(chosen.bearing_gap),
     }
     return Element(kind="piercap", name=cluster.name, cluster=cluster.name, solids=[solid],
                    psets={KINDS["piercap"].element_pset: pset}, flags=flags)
 
 
-def _levels(cluster: Cluster, ceiling: float | None) -> tuple[float, bool, float, bool, str]:
+def _levels(cluster: Cluster, above: _Above) -> tuple[float, bool, float, bool, str, float]:
     """The checked cap's bottom level, whether its bottom face was scanned, its top level,
-    whether its top face was scanned and where the top comes from (m, local frame)."""
+    whether its top face was scanned, where the top comes from and the bearing gap under the
+    girders on it (m, local frame; NaN without girders)."""
     where, pts = cluster.where, cluster.points
     if len(pts) < 10:
         raise FitError(f"pier cap {cluster.name}: only {len(pts)} points, too few to fit",
@@ -534,15 +679,21 @@ def _levels(cluster: Cluster, ceiling: float | None) -> tuple[float, bool, float
                        where=where)
     bottom, bottom_face = face_level(pts[:, 2], "bottom")
     top, top_face = face_level(pts[:, 2], "top")
-    top_source = "top_face" if top_face else "percentile"
+    top_source, gap = "top_face" if top_face else "percentile", float("nan")
     if not top_face:
         edge = side_top(pts[:, 2])
         if edge > bottom:
             top, top_source = edge, "side_faces"
-        if ceiling is not None and np.isfinite(ceiling) and top - 0.05 <= ceiling <= top + 0.15:
+        ceiling = above.ceiling
+        if above.seat is not None:
+            # on bearings: the soffit is no bound, the girders' bottoms are
+            gap = float(np.percentile(above.seat[:, 2], 2)) - top
+            if gap < MIN_BEARING:
+                top, top_source, gap = top - (MIN_BEARING - gap), "girder_seat", MIN_BEARING
+        elif ceiling is not None and np.isfinite(ceiling) and top - 0.05 <= ceiling <= top + 0.15:
             top, top_source = float(ceiling), "deck_soffit"
     height = top - bottom
     if height <= 0.01:
         raise FitError(f"pier cap {cluster.name}: the points have no height ({height:.3f} m)",
                        where=where, hint="a pier cap needs points on its sides")
-    return bottom, bottom_face, top, top_face, top_source
+    return bottom, bottom_face, top, top_face, top_source, gap

@@ -147,6 +147,16 @@ def _ceiling(cluster: Cluster, ctx: SlabContext | None) -> float | None:
     return float(np.percentile(z, 5))
 
 
+def _girders_over(cap: Cluster, clusters: ClusterSet) -> np.ndarray | None:
+    """The girder points over the plan box of a pier cap (N, 3), None without any: the bottoms
+    of girders bearing on the cap bound its hidden top (fit_piercap)."""
+    lo, hi = cap.points[:, :2].min(axis=0) - 0.2, cap.points[:, :2].max(axis=0) + 0.2
+    near = [g.points[np.all((g.points[:, :2] >= lo) & (g.points[:, :2] <= hi), axis=1)]
+            for g in clusters.by_label("girder")]
+    near = [p for p in near if len(p)]
+    return np.concatenate(near) if near else None
+
+
 def girder_context(cluster: Cluster, ctx: SlabContext | None) -> GirderContext | None:
     """The :class:`GirderContext` of a girder under the deck slab of ``ctx``: its span (index
     and length between the supports around the girder's middle station) and ``depth`` (slab
@@ -452,8 +462,10 @@ def _fit_supports(clusters: ClusterSet, run: _Runner, contexts: list[SlabContext
     unscanned strip at a pier's top is filled up to it)."""
     out = []
     for c in clusters.by_label("piercap"):
-        ceiling = _ceiling(c, _nearest_context(c, contexts))
-        out.append(run(c, fit_piercap, c, max_edge=params.max_edge, ceiling=ceiling))
+        ctx = _nearest_context(c, contexts)
+        out.append(run(c, fit_piercap, c, max_edge=params.max_edge, ceiling=_ceiling(c, ctx),
+                       soffit=ctx.soffit if ctx is not None else None,
+                       girders=_girders_over(c, clusters)))
     for c in clusters.by_label("pier"):
         ceiling = _ceiling(c, _nearest_context(c, contexts))
         out.append(run(c, fit_pier, c, slices=params.pier_slices, max_edge=params.max_edge,
