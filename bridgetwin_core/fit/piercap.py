@@ -51,6 +51,13 @@ SEAT_MIN_POINTS = 20
 #: makes the soffit the top of a cap without girders on it.
 INTEGRAL_REACH, INTEGRAL_BINS = 0.06, 2
 
+#: Half-width (m) of the bands at a cap's sheared ends that count its end faces' points, and the
+#: relative tolerance of that count between equally good shears.
+END_BAND, END_COUNT_TOL = 0.015, 0.05
+#: Sheared lengths within this (m) of the least are equally short (less than one coarse shear
+#: step changes a cap of 1 m width or more by).
+END_RANGE_TOL = 0.01
+
 #: Candidate axes / shears whose spread of the points is within this (m) of the least are equally
 #: good: the middle of them is taken (see :func:`.stable.plateau_argmin`).
 PLATEAU_TOL = 0.002
@@ -417,6 +424,9 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: _Candidate, ma
     sz = _bottom_grade(u, w, z, length, w0, w1)
     up = u - su * (w - w0)
     zp = z - sz * (w - w0)
+    # the ends in the sheared coordinate: with a skew, the unsheared extremes are the acute
+    # corners, and a top line closed out to them would grow a spur past the obtuse ones
+    umin, umax = float(np.percentile(up, 0.5)), float(np.percentile(up, 99.5))
     env = _envelope(up, zp, length)
     if env is None:
         return None
@@ -464,13 +474,22 @@ def _thinnest_direction(rel: np.ndarray, th0: float) -> float:
 
 def _end_shear(us: np.ndarray, ws: np.ndarray, w0: float, width: float) -> float:
     """The skew of the ends: the shear du/dw that makes them thinnest (the end faces are planes),
-    0 when it is not a real skew.  ``us``, ``ws``: along / across coordinates (m) of the points."""
+    0 when it is not a real skew.  ``us``, ``ws``: along / across coordinates (m) of the points.
+
+    With one end face scanned, the sheared length is flat beyond the true shear (both extremes
+    are then the ends of one side face): among the shears of (nearly) the least length, the one
+    that gathers the most points into the end bands (where the scanned end face collapses onto
+    its plane) is taken."""
     su, best = 0.0, np.inf
     for span, n_steps in ((0.7, 57), (0.025, 21)):
         cand = su + np.linspace(-span, span, n_steps)
         uv = us[None, :] - cand[:, None] * (ws[None, :] - w0)            # (candidate, point)
         lo, hi = _row_percentiles(uv, (0.5, 99.5))
-        su, best = plateau_argmin(cand, hi - lo, PLATEAU_TOL), float(np.min(hi - lo))
+        near = (hi - lo) <= np.min(hi - lo) + END_RANGE_TOL
+        band = ((uv < lo[:, None] + END_BAND) | (uv > hi[:, None] - END_BAND)).sum(axis=1)
+        su = plateau_argmin(cand[near], -band[near].astype(np.float64),
+                            END_COUNT_TOL * float(band[near].max()))
+        best = float(np.min(hi - lo))
     lo, hi = np.percentile(us, [0.5, 99.5])
     # a real skew shortens the sheared ends by |su| * width; sparse or partly hidden ends give
     # a spurious small shear
