@@ -58,6 +58,9 @@ END_BAND, END_COUNT_TOL = 0.015, 0.05
 #: step changes a cap of 1 m width or more by).
 END_RANGE_TOL = 0.01
 
+#: Lower-envelope bins within this height (m) of the soffit line are on the flat soffit.
+SOFFIT_REACH = 0.04
+
 #: Candidate axes / shears whose spread of the points is within this (m) of the least are equally
 #: good: the middle of them is taken (see :func:`.stable.plateau_argmin`).
 PLATEAU_TOL = 0.002
@@ -436,7 +439,7 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: _Candidate, ma
     margin = max(0.03, 0.08 * width)
     inner = (w > w0 + margin) & (w < w1 - margin)       # soffit, ends, chamfers (and top if seen)
     poly = _elevation_hull(up, zp, inner, coef, (umin, umax), top_face, max_edge,
-                           f"pier cap {cluster.name} elevation")
+                           f"pier cap {cluster.name} elevation", _soffit_fill(up, zp, inner, (umin, umax)))
     poly = _under_top_line(poly, coef, t_mid) if poly is not None else None
     if poly is None:
         return None
@@ -517,12 +520,56 @@ def _envelope(up: np.ndarray, zp: np.ndarray, length: float) -> tuple[np.ndarray
     return env_u, env_z
 
 
+def _soffit_fill(up: np.ndarray, zp: np.ndarray, inner: np.ndarray,
+                 u_range: tuple[float, float]) -> np.ndarray | None:
+    """Samples (N, 2) of the cap's flat soffit in the elevation (up, zp) where the soffit itself
+    was not scanned (fewer than 3 ``inner`` points near it in an envelope bin), along the stretch
+    through the middle where the lower envelope keeps within SOFFIT_REACH of its line (ends,
+    chamfers, drops and tapers rise away from it); None without any.
+
+    Without soffit points its edge is only the sparse lower edge of the side faces, into whose
+    gaps the concave hull cuts notches centimetres deep."""
+    length = u_range[1] - u_range[0]
+    env = _envelope(up, -zp, length)
+    if env is None:
+        return None
+    eu, ez = env[0], -env[1]                                  # per-bin lowest points
+    mid = 0.5 * (u_range[0] + u_range[1])
+    central = np.abs(eu - mid) < 0.25 * length
+    if central.sum() < 4:
+        return None
+    c = _line_fit(eu[central], -ez[central], keep_below=0.03)  # the lower envelope's line
+    line = lambda uu: -(c[0] + c[1] * uu)                      # noqa: E731
+    on = ez - line(eu) < SOFFIT_REACH
+    k = int(np.argmin(np.abs(eu - mid)))
+    if not on[k]:
+        return None
+    lo = hi = k
+    while lo > 0 and on[lo - 1]:
+        lo -= 1
+    while hi < len(eu) - 1 and on[hi + 1]:
+        hi += 1
+    half = 0.5 * max(0.1, length / 40)
+    near = inner & (zp < line(up) + 0.03)
+    seen = np.histogram(up[near], bins=np.r_[eu - half, eu[-1] + half])[0] if len(eu) > 1 else np.zeros(1)
+    parts = []
+    for i in range(lo, hi + 1):
+        if seen[i] < 3:
+            uu = np.linspace(max(eu[i] - half, u_range[0]), min(eu[i] + half, u_range[1]), 6)
+            parts.append(np.column_stack([uu, line(uu)]))
+    return np.vstack(parts) if parts else None
+
+
 def _elevation_hull(up: np.ndarray, zp: np.ndarray, inner: np.ndarray, coef: np.ndarray,
-                    u_range: tuple[float, float], top_face: bool, max_edge: float | None, what: str):
-    """The outline (shapely polygon) of the elevation points (up, zp), or None."""
+                    u_range: tuple[float, float], top_face: bool, max_edge: float | None, what: str,
+                    fill: np.ndarray | None = None):
+    """The outline (shapely polygon) of the elevation points (up, zp), or None; ``fill``
+    (samples of the soffit line, :func:`_soffit_fill`) closes a sparsely scanned soffit."""
     umin, umax = u_range
     length = umax - umin
     closed = np.column_stack([up, zp])
+    if fill is not None:
+        closed = np.vstack([closed, fill])
     if not top_face:
         # the hidden top closed by samples of the top line: the hull of the open band (soffit
         # and ends) would otherwise collapse into it until its length is of the cap's order,
