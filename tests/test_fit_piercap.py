@@ -189,3 +189,101 @@ def test_prism_score_matches_the_mesh_distance():
     want = float(np.mean(point_to_mesh_distance(pts, V, F, max_distance=1.0)))
     got = _prism_score(shapely.Polygon(ring), 1.0, 3.0, pts, n=len(pts))
     assert abs(got - want) < 1e-9
+
+
+# ---- the hidden top: girders on bearings over the cap, or an integral crosshead -------------------
+
+
+def girders_across(rng, centre, angle, offsets, bottom, *, depth=1.0, flange=0.6, reach=3.0,
+                   sigma=0.003, n=3000):
+    """Points on the webs (vertical side faces) of girders crossing a cap at right angles: one
+    girder per along-cap offset in ``offsets``, its bottom at ``bottom`` (m), running ``reach``
+    either side of the cap's axis (their bottoms over the cap are hidden by it)."""
+    ax = np.array([np.cos(angle), np.sin(angle)])
+    nrm = np.array([-ax[1], ax[0]])
+    parts = []
+    for off in offsets:
+        for side in (-0.5, 0.5):
+            w = rng.uniform(-reach, reach, n)
+            z = rng.uniform(bottom, bottom + depth, n)
+            xy = np.asarray(centre) + (off + side * flange) * ax + w[:, None] * nrm
+            parts.append(np.column_stack([xy, z]))
+    pts = np.vstack(parts)
+    return pts + rng.normal(0, sigma, pts.shape)
+
+
+def test_girders_on_bearings_keep_the_cap_top_under_them():
+    """A deck soffit just above the scanned sides is the top of an integral crosshead only: with
+    girders bearing on the cap, its top stays where its sides end, under the girders' bottoms."""
+    rng = np.random.default_rng(21)
+    pts, _ = box_cap(60000, rng)                       # bottom 8.0, top 9.5 (hidden)
+    girders = girders_across(rng, (20.0, -3.0), np.radians(30.0), [-3.0, -1.0, 1.0, 3.0], 9.58)
+    cap = Cluster("piercap", "cap", pts)
+    on = fit_piercap(cap, ceiling=9.62, girders=girders).psets["Pset_PierCapProperties"]
+    assert on["GirdersOnCap"] is True and on["TopSource"] != "deck_soffit"
+    assert on["TopElevation"] == pytest.approx(9.5, abs=0.015)
+    assert on["BearingGap"] == pytest.approx(0.08, abs=0.02)
+    # the same cap without girders on it (an integral crosshead): the soffit is its top
+    alone = fit_piercap(cap, ceiling=9.62).psets["Pset_PierCapProperties"]
+    assert alone["GirdersOnCap"] is False and alone["TopSource"] == "deck_soffit"
+    assert alone["TopElevation"] == pytest.approx(9.62, abs=1e-9)
+    assert np.isnan(alone["BearingGap"])
+
+
+def test_girder_ends_against_a_diaphragm_are_not_on_it():
+    """Girders ending against a diaphragm's faces reach below its top beside it: no seat."""
+    from bridgetwin_core.fit.piercap import _seat
+    rng = np.random.default_rng(22)
+    pts, _ = box_cap(40000, rng, faces=("bottom", "x-", "x+", "y-", "y+"))
+    # girder end faces 1 cm off the cap's long faces, over the cap's full height
+    ax = np.array([np.cos(np.radians(30.0)), np.sin(np.radians(30.0))])
+    nrm = np.array([-ax[1], ax[0]])
+    ends = []
+    for off in (-3.0, -1.0, 1.0, 3.0):
+        for s in (-1.01, 1.01):
+            m = 400
+            xy = np.array([20.0, -3.0]) + rng.uniform(off - 0.3, off + 0.3, m)[:, None] * ax + s * nrm
+            ends.append(np.column_stack([xy, rng.uniform(8.0, 9.5, m)]))
+    assert _seat(np.vstack(ends), pts) is None
+    assert _seat(girders_across(rng, (20.0, -3.0), np.radians(30.0), [-3.0, 3.0], 9.58), pts) is not None
+
+
+def test_integral_crosshead_follows_the_soffit():
+    """A sloped cap whose sides are scanned up to the deck between girder ends: no girder on
+    it, so its top is the deck soffit (given as a function of plan position)."""
+    rng = np.random.default_rng(23)
+    L, zb = 10.0, 7.0
+    top = lambda u: zb + 1.2 + 0.03 * u           # noqa: E731  the soffit's cross-fall
+    elev = [(-L / 2 + 0.4, zb), (L / 2 - 0.4, zb), (L / 2, zb + 0.4), (L / 2, top(L / 2)),
+            (-L / 2, top(-L / 2)), (-L / 2, zb + 0.4)]
+    bands = [(-L / 2, -4.4), (-3.6, -2.4), (-1.6, -0.4), (0.4, 1.6), (2.4, 3.6), (4.4, L / 2)]
+    angle, centre, grade = np.radians(25.0), np.array([12.0, 4.0]), 0.02
+    pts, truth = prism_cap(40000, rng, elev, grade=grade, front_bands=bands, angle=angle,
+                           centre=tuple(centre))
+    # the shadow of the girder ends: the top 25 cm of the sides only between them
+    ax = np.array([np.cos(angle), np.sin(angle)])
+    nrm = np.array([ax[1], -ax[0]])
+    u = (pts[:, :2] - centre) @ ax
+    w = (pts[:, :2] - centre) @ nrm
+    high = pts[:, 2] - grade * w > top(u) - 0.25
+    keep = ~high | np.any([(u > a) & (u < b) for a, b in bands], axis=0)
+    pts = pts[keep]
+
+    def soffit(xy):
+        rel = np.asarray(xy)[:, :2] - centre
+        return top(rel @ ax) + grade * (rel @ nrm)
+
+    el = fit_piercap(Cluster("piercap", "crosshead", pts), soffit=soffit)
+    pset = el.psets["Pset_PierCapProperties"]
+    assert pset["ExtrusionMode"] == "elevation" and pset["TopSource"] == "deck_soffit"
+    assert mean_surface_distance(el.solids[0], truth) < 0.006
+
+
+def test_envelope_line_ignores_strays_and_shadowed_bins():
+    from bridgetwin_core.fit.piercap import _line_fit
+    x = np.linspace(-5, 5, 40)
+    y = 9.0 + 0.04 * x
+    y[[3, 17]] += 1.4                              # mixed pixels far above
+    y[[8, 9, 10, 25, 26, 30]] -= np.array([0.02, 0.5, 0.8, 0.3, 0.01, 0.6])   # shadowed bins
+    c = _line_fit(x, y, keep_below=0.03)
+    assert c[0] == pytest.approx(9.0, abs=0.003) and c[1] == pytest.approx(0.04, abs=0.001)
