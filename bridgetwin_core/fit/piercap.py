@@ -17,7 +17,14 @@ Accuracy measures beyond the paper's literal recipe (plan mode):
 * the bottom and top elevations are the robust levels of the horizontal faces (the median of the
   lowest / highest few cm) when such a face was scanned, not the extreme noisy point; otherwise the
   0.1 / 99.9 percentile.  In real scans the top of a cap is hidden by the deck, so the top is where
-  the scan of the sides ends (the cap's contact with the bearings/deck).
+  the scan of the sides ends (the upper envelope of the side faces);
+* the deck soffit is the top only of a cap that no girder sits on (an integral crosshead, a
+  diaphragm between girder ends) and whose sides reach it.  Girders bearing on the cap (their
+  points over its footprint, above its own) bound the top at least MIN_BEARING under their
+  bottoms, and the gap is recorded (BearingGap);
+* a skewed cap with one end face scanned takes the shear that collapses that face (the sheared
+  length alone is flat beyond it); a soffit that was not scanned is closed by the line of its
+  lower envelope instead of the sparse lower edge of the side faces.
 """
 
 from __future__ import annotations
