@@ -447,7 +447,10 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: _Candidate, ma
     inner = (w > w0 + margin) & (w < w1 - margin)       # soffit, ends, chamfers (and top if seen)
     poly = _elevation_hull(up, zp, inner, coef, (umin, umax), top_face, max_edge,
                            f"pier cap {cluster.name} elevation", _soffit_fill(up, zp, inner, (umin, umax)))
-    poly = _under_top_line(poly, coef, t_mid) if poly is not None else None
+    if poly is not None:
+        lo, hi = _supported_ends(up, zp)
+        poly = _under_top_line(poly.intersection(shapely.box(lo, poly.bounds[1] - 1.0, hi,
+                                                             poly.bounds[3] + 1.0)), coef, t_mid)
     if poly is None:
         return None
     ring = np.asarray(poly.exterior.coords)[:-1]
@@ -525,6 +528,21 @@ def _envelope(up: np.ndarray, zp: np.ndarray, length: float) -> tuple[np.ndarray
     if len(env_u) < 4:
         return None
     return env_u, env_z
+
+
+def _supported_ends(up: np.ndarray, zp: np.ndarray) -> tuple[float, float]:
+    """The least and greatest along-cap positions of the elevation points (up, zp) that have at
+    least 2 neighbours within 5 median neighbour spacings: a few stray points beyond an end
+    (mixed pixels behind its edge, a mislabelled neighbour) would otherwise stretch the hull."""
+    from scipy.spatial import cKDTree
+    xy = np.column_stack([up, zp])
+    tree = cKDTree(xy)
+    d = tree.query(xy, k=2)[0][:, 1]
+    r = 5.0 * max(float(np.median(d)), 1e-3)
+    ok = tree.query_ball_point(xy, r, return_length=True) >= 3
+    if ok.sum() < 2:
+        return float(up.min()), float(up.max())
+    return float(up[ok].min()) - 0.005, float(up[ok].max()) + 0.005
 
 
 def _soffit_fill(up: np.ndarray, zp: np.ndarray, inner: np.ndarray,
