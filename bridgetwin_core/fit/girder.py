@@ -37,6 +37,7 @@ depth).  Here the measured cross-section itself is matched:
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Iterable, Mapping
@@ -504,6 +505,145 @@ def rank_sections(points2d: np.ndarray, *, depth: float, bottom_flange_width: fl
     return out
 
 
+#: A manufacturer's variant of a catalogue section: its outline scaled about the soffit centre,
+#: across and up, by at most this much (the family's next size is usually 10-20 % deeper).
+VARIANT_SCALE_RANGE = (0.85, 1.15)
+#: A scaled outline is a variant (not the catalogue section itself) when a scale is off 1 by more
+#: than this and it explains the points clearly better: residual below VARIANT_GAIN x the
+#: catalogue section's.  Exact sections scanned with noise scale by well under 1 %.
+VARIANT_MIN_SCALE = 0.015
+VARIANT_GAIN = 0.8
+#: Ridge (per point, per unit scale) that keeps an unobserved scale at 1: a soffit-only scan
+#: cannot see the depth.
+VARIANT_RIDGE = 1e-3
+#: The context depth (slab soffit above the girder soffit) bounds a section's depth: it may be
+#: deeper by VARIANT_DEPTH_SLACK (the soffit estimate, crossfall over the flange) and shallower
+#: by a haunch of VARIANT_HAUNCH at most; a catalogue section outside that does not fit the room.
+VARIANT_DEPTH_SLACK = 0.02
+VARIANT_HAUNCH = 0.05
+
+
+@dataclass(frozen=True)
+class VariantFit:
+    """A catalogue outline scaled to the points: ``base`` scaled by ``width_scale`` across and
+    ``depth_scale`` up about its soffit centre; ``section`` is that scaled outline as a section
+    named after the family's section nearest its depth (``nearest``)."""
+
+    base: GirderSection
+    nearest: GirderSection
+    section: GirderSection
+    width_scale: float
+    depth_scale: float
+    residual: float
+    inliers: float
+    shift: np.ndarray
+
+
+def scaled_section(base: GirderSection, width_scale: float, depth_scale: float,
+                   name: str | None = None) -> GirderSection:
+    """``base`` with its outline scaled about the soffit centre (and its dimensions with it)."""
+    def sc(v: float | None, k: float) -> float | None:
+        return None if v is None else float(v) * k
+    prof = np.asarray(base.profile, dtype=np.float64) * np.array([width_scale, depth_scale])
+    return dataclasses.replace(
+        base, name=name or base.name, depth=base.depth * depth_scale, profile=prof,
+        bottom_flange_width=sc(base.bottom_flange_width, width_scale),
+        top_flange_width=sc(base.top_flange_width, width_scale), web_width=sc(base.web_width, width_scale))
+
+
+def fit_scale(points2d: np.ndarray, base: GirderSection, shift: np.ndarray, *, start_depth_scale: float = 1.0,
+              max_depth: float | None = None, iterations: int = 12) -> tuple[float, float, np.ndarray]:
+    """Width and depth scale of ``base``'s outline (and the translation) that put the points on
+    it: Gauss-Newton on point-to-line residuals (the nearest edge's normal), trimmed like
+    :func:`refine_placement`, a ridge keeping an unobserved scale at its start (width 1, depth
+    ``start_depth_scale``: a soffit-only scan cannot see the depth).  ``max_depth``: the scaled
+    section may not be deeper (the slab soffit above).  Returns ``(width_scale, depth_scale, shift)``."""
+    ring = np.asarray(base.profile, dtype=np.float64)
+    lo, hi = VARIANT_SCALE_RANGE
+    hi_d = hi if not max_depth else float(np.clip(max_depth / base.depth, lo, hi))
+    prior = np.array([0.0, 0.0, 1.0, float(np.clip(start_depth_scale, lo, hi_d))])
+    params = np.array([float(shift[0]), float(shift[1]), prior[2], prior[3]])    # tx, ty, sw, sd
+    for _ in range(iterations):
+        key = np.ascontiguousarray(ring * params[2:]).tobytes()
+        normals = _outline_segments(key)[5]
+        p = points2d + params[:2]
+        d, q, i = outline_distance(p, key)
+        inl = d <= max(0.02, 3.0 * float(np.median(d)))
+        if inl.sum() < 20:
+            break
+        n = normals[i[inl]]
+        q0 = q[inl] / params[2:]                          # the nearest points on the unscaled outline
+        r = ((p[inl] - q[inl]) * n).sum(axis=1)
+        jac = np.column_stack([n[:, 0], n[:, 1], -n[:, 0] * q0[:, 0], -n[:, 1] * q0[:, 1]])
+        ridge = VARIANT_RIDGE * len(jac) * np.diag([0.0, 0.0, 1.0, 1.0])
+        rhs = -(jac.T @ r) - ridge @ (params - prior)
+        step = np.linalg.solve(jac.T @ jac + ridge + 1e-9 * np.eye(4), rhs)
+        new = params + np.clip(step, -0.05, 0.05)
+        new[2] = np.clip(new[2], lo, hi)
+        new[3] = np.clip(new[3], lo, hi_d)
+        step, params = new - params, new
+        if np.abs(step).max() < 1e-5:
+            break
+    return float(params[2]), float(params[3]), params[:2].copy()
+
+
+def _variant_candidates(points2d: np.ndarray, bases: list[tuple[GirderSection, np.ndarray]],
+                        known_depth: float | None) -> list[dict]:
+    """Scaled fits of every base section (with its catalogue shift): one started at scale 1 and,
+    when the context gives the depth, one started at that depth (the points often do not see the
+    top); each scored like :func:`match_section`, a fit deeper than the context allows dropped."""
+    out = []
+    for base, shift0 in bases:
+        starts = [1.0] if known_depth is None else sorted({1.0, known_depth / base.depth})
+        for sd0 in starts:
+            sw, sd, shift = fit_scale(points2d, base, shift0, start_depth_scale=sd0,
+                                      max_depth=None if known_depth is None else known_depth + VARIANT_DEPTH_SLACK)
+            scaled = scaled_section(base, sw, sd)
+            residual, shift, inliers = match_section(points2d, scaled, iterations=2, shift=shift)
+            out.append(dict(base=base, sw=sw, sd=sd, shift=shift, residual=residual, inliers=inliers,
+                            depth=scaled.depth))
+    return out
+
+
+def fit_variant(points2d: np.ndarray, ranked: list[dict], catalogue: Iterable[GirderSection], *,
+                known_depth: float | None = None, preferred: Iterable[str] = (),
+                candidates: int = FINE_CANDIDATES) -> VariantFit | None:
+    """The best scaled outline of the ``candidates`` best-ranked sections (and the preferred
+    ones), or None when the best catalogue section ``ranked[0]`` is as good: a variant must be
+    scaled by more than :data:`VARIANT_MIN_SCALE` and explain the points clearly better
+    (:data:`VARIANT_GAIN`), or about as well when the catalogue section does not fit the depth
+    the context gives (deeper than it, or shallower by more than a haunch).  Family-aware: the
+    variant is named after its family's section nearest its depth; a preferred section's family
+    wins when it explains the points about as well."""
+    if not ranked:
+        return None
+    cat = tuple(catalogue)
+    preferred = set(preferred)
+    best = ranked[0]
+    bases = [(r["section"], r["shift"]) for r in ranked[:candidates]]
+    bases += [(s, best["shift"]) for s in cat if s.name in preferred and s.has_profile
+              and s.name not in {b.name for b, _ in bases}]
+    fits = [f for f in _variant_candidates(points2d, bases, known_depth)
+            if max(abs(f["sw"] - 1.0), abs(f["sd"] - 1.0)) > VARIANT_MIN_SCALE]
+    if not fits:
+        return None
+    top = min(fits, key=lambda f: f["residual"])
+    liked = [f for f in fits if f["base"].family in {s.family for s in cat if s.name in preferred}
+             and f["residual"] <= EQUIVALENT_RATIO * top["residual"] + EQUIVALENT_ABS]
+    f = min(liked, key=lambda f: f["residual"]) if liked else top
+    misfit = known_depth is not None and not (
+        known_depth - VARIANT_HAUNCH <= best["section"].depth <= known_depth + VARIANT_DEPTH_SLACK)
+    equivalent = f["residual"] <= EQUIVALENT_RATIO * best["residual"] + EQUIVALENT_ABS
+    if not (f["residual"] < VARIANT_GAIN * best["residual"] or (misfit and equivalent)):
+        return None
+    family = [s for s in cat if s.family == f["base"].family]
+    nearest = min(family, key=lambda s: abs(s.depth - f["depth"]))
+    return VariantFit(base=f["base"], nearest=nearest,
+                      section=scaled_section(f["base"], f["sw"], f["sd"], f"{nearest.name} (variant)"),
+                      width_scale=f["sw"], depth_scale=f["sd"], residual=f["residual"],
+                      inliers=f["inliers"], shift=f["shift"])
+
+
 @dataclass(frozen=True)
 class GirderContext:
     """Facts other fitters know about one girder, all optional.
@@ -581,6 +721,13 @@ def fit_girder(cluster: Cluster, *, max_edge: float | None = None,
     best = ranked[0] if ranked else None
     pset = {"Length": length, "Slope": fr.slope, "BottomFlangeWidth": m.bottom_flange_width,
             "Depth": m.depth, "SpanLength": span}
+    variant = fit_variant(match_pts, ranked, cat, known_depth=known_depth, preferred=preferred)
+    if variant is not None and variant.residual <= tolerance and variant.inliers >= min_inliers:
+        solid = _placed_section(variant.section, fr, m, variant.shift, s, sx, sy, pset)
+        pset.update(_variant_properties(variant, best))
+        flags.append("girder_approximate_section")
+        return Element(kind="girder", name=cluster.name, cluster=cluster.name, solids=[solid],
+                       psets={KINDS["girder"].element_pset: pset}, flags=flags)
     if best is not None and best["residual"] <= tolerance and best["inliers"] >= min_inliers:
         solid = _placed_section(best["section"], fr, m, best["shift"], s, sx, sy, pset)
         pset.update(_match_properties(best, ranked))
@@ -669,11 +816,22 @@ def _placed_section(sec: GirderSection, fr: GirderFrame, m: _Measures, shift: np
 
 def _match_properties(best: dict, ranked: list[dict]) -> dict:
     sec: GirderSection = best["section"]
-    return dict(GirderType=sec.name, Family=sec.family, MatchResidual=best["residual"],
+    return dict(GirderType=sec.name, Family=sec.family, SectionMatch="exact", MatchResidual=best["residual"],
                 MatchInlierFraction=best["inliers"],
                 Source=sec.source, CatalogueDepth=sec.depth,
                 RunnerUp=ranked[1]["section"].name if len(ranked) > 1 else "",
                 RunnerUpResidual=ranked[1]["residual"] if len(ranked) > 1 else float("nan"))
+
+
+def _variant_properties(v: VariantFit, best: dict) -> dict:
+    """The properties of a girder placed as a variant: named after the family's nearest section,
+    flagged approximate, with the scales and the residuals as numbers."""
+    return dict(GirderType=v.nearest.name, Family=v.nearest.family, SectionMatch="approximate",
+                MatchResidual=v.residual, MatchInlierFraction=v.inliers, Source=v.base.source,
+                CatalogueDepth=v.nearest.depth, VariantOf=v.base.name, WidthScale=v.width_scale,
+                DepthScale=v.depth_scale, VariantDepth=v.section.depth,
+                DepthResidual=v.section.depth - v.nearest.depth,
+                CatalogueResidual=best["residual"], CatalogueSection=best["section"].name)
 
 
 def _fallback_slices(cluster: Cluster, fr: GirderFrame, m: _Measures, s: np.ndarray, sec_pts: np.ndarray,

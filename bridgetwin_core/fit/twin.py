@@ -176,7 +176,9 @@ def _girder_depth(pts: np.ndarray, centre: np.ndarray, soffit: SlabSoffit) -> fl
     mid = np.abs(along) <= max(1.5, 0.05 * np.ptp(along))
     if mid.sum() < 20:
         return None
-    bottom, _ = face_level(pts[mid, 2], "bottom")
+    # the girder's bottom at its centre: the heights less the slope along it (a 4 % grade over
+    # the middle 3 m would put the face's level 6 cm low at one end)
+    bottom, _ = face_level(pts[mid, 2] - frame.slope * along[mid], "bottom")
     z = float(soffit(centre[None, :2])[0])
     return z - bottom if np.isfinite(z) and z > bottom else None
 
