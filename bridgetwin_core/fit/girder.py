@@ -517,10 +517,9 @@ VARIANT_GAIN = 0.8
 #: cannot see the depth.
 VARIANT_RIDGE = 1e-3
 #: The context depth (slab soffit above the girder soffit) bounds a section's depth: it may be
-#: deeper by VARIANT_DEPTH_SLACK (the soffit estimate, crossfall over the flange) and shallower
-#: by a haunch of VARIANT_HAUNCH at most; a catalogue section outside that does not fit the room.
+#: deeper by VARIANT_DEPTH_SLACK (the soffit estimate, crossfall over the flange)
+#: (a catalogue section deeper than that does not fit the room; a shallower one may sit on a haunch).
 VARIANT_DEPTH_SLACK = 0.02
-VARIANT_HAUNCH = 0.05
 
 
 @dataclass(frozen=True)
@@ -611,8 +610,8 @@ def fit_variant(points2d: np.ndarray, ranked: list[dict], catalogue: Iterable[Gi
     """The best scaled outline of the ``candidates`` best-ranked sections (and the preferred
     ones), or None when the best catalogue section ``ranked[0]`` is as good: a variant must be
     scaled by more than :data:`VARIANT_MIN_SCALE` and explain the points clearly better
-    (:data:`VARIANT_GAIN`), or about as well when the catalogue section does not fit the depth
-    the context gives (deeper than it, or shallower by more than a haunch).  Family-aware: the
+    (:data:`VARIANT_GAIN`), or no worse when the catalogue section is deeper than the room the
+    context gives (slab soffit above the girder soffit + :data:`VARIANT_DEPTH_SLACK`).  Family-aware: the
     variant is named after its family's section nearest its depth; a preferred section's family
     wins when it explains the points about as well."""
     if not ranked:
@@ -631,10 +630,10 @@ def fit_variant(points2d: np.ndarray, ranked: list[dict], catalogue: Iterable[Gi
     liked = [f for f in fits if f["base"].family in {s.family for s in cat if s.name in preferred}
              and f["residual"] <= EQUIVALENT_RATIO * top["residual"] + EQUIVALENT_ABS]
     f = min(liked, key=lambda f: f["residual"]) if liked else top
-    misfit = known_depth is not None and not (
-        known_depth - VARIANT_HAUNCH <= best["section"].depth <= known_depth + VARIANT_DEPTH_SLACK)
-    equivalent = f["residual"] <= EQUIVALENT_RATIO * best["residual"] + EQUIVALENT_ABS
-    if not (f["residual"] < VARIANT_GAIN * best["residual"] or (misfit and equivalent)):
+    # the points seldom see a girder's top: a catalogue section deeper than the room under the
+    # slab is no match, and a variant that explains the points no worse (and fits) is taken
+    misfit = known_depth is not None and best["section"].depth > known_depth + VARIANT_DEPTH_SLACK
+    if not (f["residual"] < VARIANT_GAIN * best["residual"] or (misfit and f["residual"] <= best["residual"])):
         return None
     family = [s for s in cat if s.family == f["base"].family]
     nearest = min(family, key=lambda s: abs(s.depth - f["depth"]))
