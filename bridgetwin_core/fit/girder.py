@@ -586,21 +586,36 @@ def fit_scale(points2d: np.ndarray, base: GirderSection, shift: np.ndarray, *, s
     return float(params[2]), float(params[3]), params[:2].copy()
 
 
+#: Depth scales the best catalogue section's scale fit also starts from: the points near a hidden
+#: top flange are more than the trimming distance off the catalogue outline, so a fit started at
+#: 1 stops short of a 6 % deeper variant.
+VARIANT_DEPTH_STARTS = (0.92, 0.96, 1.04, 1.08)
+
+
 def _variant_candidates(points2d: np.ndarray, bases: list[tuple[GirderSection, np.ndarray]],
                         known_depth: float | None) -> list[dict]:
-    """Scaled fits of every base section (with its catalogue shift): one started at scale 1 and,
-    when the context gives the depth, one started at that depth (the points often do not see the
-    top); each scored like :func:`match_section`, a fit deeper than the context allows dropped."""
+    """The scaled fit of every base section (with its catalogue shift), started at scale 1, at the
+    depth the context gives (the points often do not see the top) and, for the first base, at
+    :data:`VARIANT_DEPTH_STARTS`: every start on COARSE_POINTS points, the best one continued on
+    all and scored like :func:`match_section`."""
+    max_depth = None if known_depth is None else known_depth + VARIANT_DEPTH_SLACK
+    coarse = points2d[:COARSE_POINTS]
     out = []
-    for base, shift0 in bases:
-        starts = [1.0] if known_depth is None else sorted({1.0, known_depth / base.depth})
-        for sd0 in starts:
-            sw, sd, shift = fit_scale(points2d, base, shift0, start_depth_scale=sd0,
-                                      max_depth=None if known_depth is None else known_depth + VARIANT_DEPTH_SLACK)
-            scaled = scaled_section(base, sw, sd)
-            residual, shift, inliers = match_section(points2d, scaled, iterations=2, shift=shift)
-            out.append(dict(base=base, sw=sw, sd=sd, shift=shift, residual=residual, inliers=inliers,
-                            depth=scaled.depth))
+    for k, (base, shift0) in enumerate(bases):
+        starts = {1.0} | ({known_depth / base.depth} if known_depth else set())
+        starts |= set(VARIANT_DEPTH_STARTS) if k == 0 else set()
+        tries = []
+        for sd0 in sorted(starts):
+            sw, sd, shift = fit_scale(coarse, base, shift0, start_depth_scale=sd0, max_depth=max_depth,
+                                      iterations=COARSE_ITERATIONS + 2)
+            res, _, _ = match_section(coarse, scaled_section(base, sw, sd), iterations=0, shift=shift)
+            tries.append((res, sd0))
+        sd0 = min(tries)[1]
+        sw, sd, shift = fit_scale(points2d, base, shift0, start_depth_scale=sd0, max_depth=max_depth)
+        scaled = scaled_section(base, sw, sd)
+        residual, shift, inliers = match_section(points2d, scaled, iterations=2, shift=shift)
+        out.append(dict(base=base, sw=sw, sd=sd, shift=shift, residual=residual, inliers=inliers,
+                        depth=scaled.depth))
     return out
 
 
