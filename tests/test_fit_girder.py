@@ -170,3 +170,59 @@ def test_preferred_section_settles_a_girder_whose_top_is_hidden():
     el = fit_girder(Cluster("girder", "g", pts), context=GirderContext(preferred_sections=("AASHTO Type IV",)))
     assert el.psets["Pset_GirderProperties"]["GirderType"].startswith("Y")
     assert "girder_preferred_section" not in el.flags
+
+
+def _variant_ring(name, width_scale, depth_scale):
+    """A manufacturer's variant of catalogue section ``name``: its outline scaled about the
+    soffit centre (as the random family draws them)."""
+    return np.asarray(get_section(name).profile, dtype=np.float64) * np.array([width_scale, depth_scale])
+
+
+@pytest.mark.parametrize("name,scales,expect", [
+    ("WF83G", (0.995, 1.065), "WF83G"),          # 2.235 m: nearer WF83G (2.099) than WF95G (2.400)
+    ("BT-54", (1.058, 1.078), "BT-54"),          # 1.479 m: nearer BT-54 (1.372) than BT-63 (1.600)
+    ("WF50G", (1.0, 1.12), "WF58G"),             # 1.422 m: nearer WF58G (1.473): named after it
+])
+def test_variant_is_named_after_the_nearest_section_and_flagged_approximate(name, scales, expect):
+    rng = np.random.default_rng(61)
+    ring = _variant_ring(name, *scales)
+    pts, t = scan_girder(ring, 24.0, 10000, rng, mode="full")
+    el = fit_girder(Cluster("girder", "g", pts))
+    p = el.psets["Pset_GirderProperties"]
+    assert p["GirderType"] == expect
+    assert "girder_approximate_section" in el.flags and p["SectionMatch"] == "approximate"
+    assert p["VariantOf"] == name
+    assert p["DepthScale"] == pytest.approx(scales[1], abs=0.01)
+    assert p["WidthScale"] == pytest.approx(scales[0], abs=0.01)
+    depth = float(ring[:, 1].max())
+    assert p["VariantDepth"] == pytest.approx(depth, abs=0.015)
+    assert p["DepthResidual"] == pytest.approx(depth - get_section(expect).depth, abs=0.015)
+    assert p["MatchResidual"] < 0.006 < p["CatalogueResidual"]       # the scaled outline explains it
+    solid, = el.solids
+    assert np.ptp(solid.profile.points[:, 1]) == pytest.approx(depth, abs=0.015)
+    assert "(variant)" in solid.profile.name
+    assert np.linalg.norm(solid.origin - START) < 0.02
+
+
+def test_exact_section_is_not_a_variant():
+    rng = np.random.default_rng(62)
+    pts, _ = scan_girder(get_section("WF58G").profile, 24.0, 10000, rng, mode="one_side")
+    el = fit_girder(Cluster("girder", "g", pts), context=GirderContext(depth=1.49))
+    p = el.psets["Pset_GirderProperties"]
+    assert p["GirderType"] == "WF58G" and p["SectionMatch"] == "exact"
+    assert "girder_approximate_section" not in el.flags and "DepthScale" not in p
+
+
+def test_shallow_variant_with_a_hidden_top_takes_the_depth_from_the_slab_above():
+    """An 8 % shallower Y1 seen from below: its visible part fits Y1 as well, but Y1 does not fit
+    under the slab (the context depth); the variant takes the room's depth."""
+    rng = np.random.default_rng(63)
+    ring = _variant_ring("Y1", 1.0, 0.92)
+    pts, t = scan_girder(ring, 18.0, 8000, rng, mode="full")
+    h = np.cross([0.0, 0.0, 1.0], t)
+    v = np.cross(t, h / np.linalg.norm(h))
+    pts = pts[(pts - START) @ v < 0.3]                    # the bottom bulb only: the web is hidden
+    el = fit_girder(Cluster("girder", "g", pts), context=GirderContext(depth=0.65))
+    p = el.psets["Pset_GirderProperties"]
+    assert p["GirderType"] == "Y1" and "girder_approximate_section" in el.flags
+    assert p["VariantDepth"] == pytest.approx(0.644, abs=0.02)
