@@ -27,7 +27,13 @@ depth).  Here the measured cross-section itself is matched:
    is visibly deeper than is ignored - and a weak span-to-depth plausibility term (outside 10-30:
    2 mm per unit).  ``context.preferred_sections`` (e.g. what the neighbours matched) wins when
    it explains the points nearly as well.
-4. **Placement**: the best section within ``tolerance`` is placed exactly by
+4. **Variants** (:func:`fit_variant`): a manufacturer's variant of a section is its outline
+   scaled across and up about the soffit centre.  The best candidates' scales are fitted too; a
+   scaled outline that explains the points clearly better than the catalogue one (or no worse,
+   when the catalogue section is deeper than the room under the slab) is placed instead, named
+   after its family's section nearest its depth, flagged ``girder_approximate_section`` with
+   ``SectionMatch`` "approximate" (else "exact"), its scales, depth and residuals as numbers.
+5. **Placement**: the best section (or variant) within ``tolerance`` is placed exactly by
    :func:`refine_placement` (a point-to-outline ICP whose offset varies linearly along the girder:
    soffit centre, plan direction and slope); its ends are the first and last points on the placed
    outline (strays beyond the ends are ignored).  It is extruded from the start bottom-middle point
