@@ -226,3 +226,23 @@ def test_shallow_variant_with_a_hidden_top_takes_the_depth_from_the_slab_above()
     p = el.psets["Pset_GirderProperties"]
     assert p["GirderType"] == "Y1" and "girder_approximate_section" in el.flags
     assert p["VariantDepth"] == pytest.approx(0.644, abs=0.02)
+
+
+def test_a_cluttered_girder_takes_the_spans_section_rather_than_slices():
+    """A third of the points are clutter (mislabelled neighbours): too few on any outline for a
+    match of its own, but the span's section explains the rest."""
+    rng = np.random.default_rng(64)
+    sec = get_section("Y6")
+    pts, t = scan_girder(sec.profile, 18.0, 6000, rng, mode="full")
+    h = np.cross([0.0, 0.0, 1.0], t)
+    h /= np.linalg.norm(h)
+    v = np.cross(t, h)
+    n = 3200
+    clutter = (START + rng.uniform(0, 18.0, n)[:, None] * t + rng.uniform(-0.7, 0.7, n)[:, None] * h
+               + rng.uniform(0.1, 1.15, n)[:, None] * v)
+    pts = np.vstack([pts, clutter])
+    alone = fit_girder(Cluster("girder", "g", pts))
+    assert "girder_catalogue_fallback" in alone.flags
+    el = fit_girder(Cluster("girder", "g", pts), context=GirderContext(preferred_sections=("Y6",)))
+    assert el.psets["Pset_GirderProperties"]["GirderType"] == "Y6"
+    assert "girder_catalogue_fallback" not in el.flags

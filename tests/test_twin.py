@@ -265,3 +265,12 @@ def test_short_girder_ends_are_extended_to_the_span_end_line():
     props = elements[1].psets["Pset_GirderProperties"]
     end = float(props["EndExtension"].split("end ")[1].split()[0])
     assert end == pytest.approx(0.2, abs=0.05)
+
+
+def test_span_section_vote_weighs_the_girders_seen_whole():
+    from bridgetwin_core.fit.twin import span_section_vote
+    # two girders seen whole say WF42G; three seen by their bottom flange only scatter
+    types = ["WF42G", "WF42G", "Y4", "Y5", "WF36G"]
+    assert span_section_vote(types) is None
+    assert span_section_vote(types, [1.0, 1.0, 0.3, 0.25, 0.3]) == "WF42G"
+    assert span_section_vote(["Y4", "WF42G"], [0.3, 1.0]) is None            # one girder is no vote

@@ -91,6 +91,8 @@ CONTEXT_SHALLOWER_WEIGHT = 0.05
 EQUIVALENT_RATIO = 1.5
 EQUIVALENT_ABS = 0.002
 EQUIVALENT_INLIERS = 0.03
+#: Smallest share of the points on the outline when the section is the preferred one (the span's).
+PREFERRED_MIN_INLIERS = 0.6
 #: A girder seen deeper than the context's depth by more than this (m) contradicts the context:
 #: the context depth is ignored (flag ``girder_context_depth_ignored``).
 CONTEXT_DEPTH_SLACK = 0.03
@@ -742,6 +744,10 @@ def fit_girder(cluster: Cluster, *, max_edge: float | None = None,
     pset = {"Length": length, "Slope": fr.slope, "BottomFlangeWidth": m.bottom_flange_width,
             "Depth": m.depth, "SpanLength": span}
     variant = fit_variant(match_pts, ranked, cat, known_depth=known_depth, preferred=preferred)
+    if best is not None and best["section"].name in preferred:
+        # the span's section explains the points: a girder seen poorly (clutter, a strip of its
+        # bottom flange) takes it rather than falling back to slices of what little was seen
+        min_inliers = min(min_inliers, PREFERRED_MIN_INLIERS)
     if variant is not None and variant.residual <= tolerance and variant.inliers >= min_inliers:
         solid = _placed_section(variant.section, fr, m, variant.shift, s, sx, sy, pset)
         pset.update(_variant_properties(variant, best))

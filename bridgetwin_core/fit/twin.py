@@ -183,17 +183,34 @@ def _girder_depth(pts: np.ndarray, centre: np.ndarray, soffit: SlabSoffit) -> fl
     return z - bottom if np.isfinite(z) and z > bottom else None
 
 
-def span_section_vote(types: list[str], *, min_share: float = 0.5, min_count: int = 2) -> str | None:
+def span_section_vote(types: list[str], weights: list[float] | None = None, *, min_share: float = 0.5,
+                      min_count: int = 2) -> str | None:
     """The section most girders of one span matched, when more than ``min_share`` of the matched
-    girders (not ``"unmatched"``) and at least ``min_count`` of them agree; else None."""
-    matched = [t for t in types if t and t != "unmatched"]
-    if not matched:
+    girders' weight (not ``"unmatched"``; ``weights`` default 1 each) and at least ``min_count``
+    of them agree; else None."""
+    w = np.ones(len(types)) if weights is None else np.asarray(weights, dtype=np.float64)
+    keep = [i for i, t in enumerate(types) if t and t != "unmatched"]
+    if not keep:
         return None
-    names, counts = np.unique(matched, return_counts=True)
-    k = int(np.argmax(counts))
-    if counts[k] >= min_count and counts[k] > min_share * len(matched):
+    matched = [types[i] for i in keep]
+    names, inv, counts = np.unique(matched, return_inverse=True, return_counts=True)
+    votes = np.bincount(inv, weights=w[keep], minlength=len(names))
+    k = int(np.argmax(votes))
+    if counts[k] >= min_count and votes[k] > min_share * votes.sum():
         return str(names[k])
     return None
+
+
+def _visible_share(el: Element) -> float:
+    """How much of its section's depth a matched girder's points show (visible depth over the
+    section's depth, at most 1): a girder seen whole tells its type, one seen only by its bottom
+    flange (closely spaced girders scanned from one side) hardly does."""
+    props = el.psets.get(KINDS["girder"].element_pset, {})
+    depth = props.get("VariantDepth", props.get("CatalogueDepth"))
+    seen = props.get("Depth")
+    if not depth or seen is None:
+        return 1.0
+    return float(np.clip(seen / depth, 0.05, 1.0))
 
 
 def _girder_type(el: Element) -> str:
@@ -236,7 +253,7 @@ def _girder_spans(girders: list[tuple[Cluster, GirderContext | None, int]]
 def _vote_girder_sections(girders: list[tuple[Cluster, GirderContext | None, int]],
                           elements: list[Element], *, max_edge: float | None, slices: int) -> None:
     """Girders of one span are normally one type: the section most of a span's girders matched
-    (:func:`span_section_vote`) is offered to the others as ``preferred_sections``;
+    (:func:`span_section_vote`, each weighted by how much of its depth is seen) is offered to the others as ``preferred_sections``;
     :func:`fit_girder` takes it only when it explains their points nearly as well as their own
     best match, so a girder that really differs keeps its section.  Every girder of a voted span
     records ``SpanSectionVote`` ("<section> <agreeing before the refits>/<girders>"); a refitted
@@ -244,7 +261,8 @@ def _vote_girder_sections(girders: list[tuple[Cluster, GirderContext | None, int
     type)."""
     for members in _girder_spans(girders).values():
         types = [_girder_type(elements[k]) for _, _, k in members]
-        major = span_section_vote(types)
+        # the girders seen whole weigh most: the hidden ones take the type the visible ones support
+        major = span_section_vote(types, [_visible_share(elements[k]) for _, _, k in members])
         if major is None:
             continue
         agree = sum(t == major for t in types)
