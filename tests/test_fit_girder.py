@@ -246,3 +246,24 @@ def test_a_cluttered_girder_takes_the_spans_section_rather_than_slices():
     el = fit_girder(Cluster("girder", "g", pts), context=GirderContext(preferred_sections=("Y6",)))
     assert el.psets["Pset_GirderProperties"]["GirderType"] == "Y6"
     assert "girder_catalogue_fallback" not in el.flags
+
+
+def test_variant_match_is_carried_by_the_ifc(tmp_path):
+    """The approximate match, its scales and residuals and the flag reach the IFC file."""
+    import ifcopenshell
+    import ifcopenshell.util.element
+    from bridgetwin_core.ifc import write_ifc
+    from bridgetwin_core.model import BridgeModel
+
+    rng = np.random.default_rng(65)
+    pts, _ = scan_girder(_variant_ring("WF50G", 1.0, 1.07), 20.0, 8000, rng, mode="full")
+    el = fit_girder(Cluster("girder", "girder_1", pts))
+    path = write_ifc(BridgeModel([el], origin=[0.0, 0.0, 0.0], name="variant"), tmp_path / "v.ifc")
+    f = ifcopenshell.open(str(path))                      # kept: its entities live in it
+    beam, = f.by_type("IfcBeam")
+    psets = ifcopenshell.util.element.get_psets(beam)
+    p = psets["BridgeTwin_Girder"]
+    assert p["GirderType"] == "WF50G" and p["SectionMatch"] == "approximate"
+    assert p["DepthScale"] == pytest.approx(1.07, abs=0.01)
+    assert isinstance(p["MatchResidual"], float) and isinstance(p["CatalogueResidual"], float)
+    assert "girder_approximate_section" in str(psets["BridgeTwin_Element"]["Flags"])
