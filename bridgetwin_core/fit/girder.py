@@ -594,28 +594,44 @@ def fit_scale(points2d: np.ndarray, base: GirderSection, shift: np.ndarray, *, s
     return float(params[2]), float(params[3]), params[:2].copy()
 
 
-#: Depth scales the best catalogue section's scale fit also starts from: the points near a hidden
-#: top flange are more than the trimming distance off the catalogue outline, so a fit started at
-#: 1 stops short of a 6 % deeper variant.
-VARIANT_DEPTH_STARTS = (0.92, 0.96, 1.04, 1.08)
+#: Step of the depth scales the best catalogue section is scored at before its scale fit (the
+#: fit starts at the best): the points under a hidden top flange are beyond the fit's trimming
+#: distance of the catalogue outline, so a fit started at 1 stops short of a 6 % deeper variant,
+#: and the basin of the right scale is about 1 cm of depth wide.
+VARIANT_DEPTH_STEP = 0.005
+
+
+def _depth_scale_start(points2d: np.ndarray, base: GirderSection, shift: np.ndarray,
+                       max_depth: float | None) -> float:
+    """The depth scale (grid of :data:`VARIANT_DEPTH_STEP`, width scale 1) whose outline is
+    nearest the points (trimmed mean distance)."""
+    lo, hi = VARIANT_SCALE_RANGE
+    hi_d = hi if not max_depth else float(np.clip(max_depth / base.depth, lo, hi))
+    ring = np.asarray(base.profile, dtype=np.float64)
+    grid = np.arange(lo, hi_d + 1e-9, VARIANT_DEPTH_STEP)
+    p = points2d + shift
+    res = [_trimmed_mean(outline_distance(p, np.ascontiguousarray(ring * [1.0, sd]).tobytes(),
+                                          closest=False)[0]) for sd in grid]
+    return float(grid[int(np.argmin(res))]) if len(grid) else 1.0
 
 
 def _variant_candidates(points2d: np.ndarray, bases: list[tuple[GirderSection, np.ndarray]],
                         known_depth: float | None) -> list[dict]:
     """The scaled fit of every base section (with its catalogue shift), started at scale 1, at the
     depth the context gives (the points often do not see the top) and, for the first base, at
-    :data:`VARIANT_DEPTH_STARTS`: every start on COARSE_POINTS points, the best one continued on
+    the best of a grid of depth scales (:func:`_depth_scale_start`): every start on COARSE_POINTS points, the best one continued on
     all and scored like :func:`match_section`."""
     max_depth = None if known_depth is None else known_depth + VARIANT_DEPTH_SLACK
     coarse = points2d[:COARSE_POINTS]
     out = []
     for k, (base, shift0) in enumerate(bases):
         starts = {1.0} | ({known_depth / base.depth} if known_depth else set())
-        starts |= set(VARIANT_DEPTH_STARTS) if k == 0 else set()
+        if k == 0:
+            starts.add(_depth_scale_start(coarse, base, shift0, max_depth))
         tries = []
         for sd0 in sorted(starts):
             sw, sd, shift = fit_scale(coarse, base, shift0, start_depth_scale=sd0, max_depth=max_depth,
-                                      iterations=COARSE_ITERATIONS + 2)
+                                      iterations=12)
             res, _, _ = match_section(coarse, scaled_section(base, sw, sd), iterations=0, shift=shift)
             tries.append((res, sd0))
         sd0 = min(tries)[1]
