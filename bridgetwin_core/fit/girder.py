@@ -521,6 +521,9 @@ VARIANT_SCALE_RANGE = (0.85, 1.15)
 #: catalogue section's.  Exact sections scanned with noise scale by well under 1 %.
 VARIANT_MIN_SCALE = 0.015
 VARIANT_GAIN = 0.8
+#: Besides the best, the sections whose catalogue residual is within VARIANT_BALLPARK x the best's
+#: + EQUIVALENT_ABS get a scale fit (a variant's catalogue residual is 2-5 x an exact match's).
+VARIANT_BALLPARK = 2.0
 #: Ridge (per point, per unit scale) that keeps an unobserved scale at 1: a soffit-only scan
 #: cannot see the depth.
 VARIANT_RIDGE = 1e-3
@@ -627,7 +630,7 @@ def _variant_candidates(points2d: np.ndarray, bases: list[tuple[GirderSection, n
     for k, (base, shift0) in enumerate(bases):
         starts = {1.0} | ({known_depth / base.depth} if known_depth else set())
         if k == 0:
-            starts.add(_depth_scale_start(coarse, base, shift0, max_depth))
+            starts.add(_depth_scale_start(coarse[:COARSE_POINTS // 2], base, shift0, max_depth))
         tries = []
         for sd0 in sorted(starts):
             sw, sd, shift = fit_scale(coarse, base, shift0, start_depth_scale=sd0, max_depth=max_depth,
@@ -658,7 +661,9 @@ def fit_variant(points2d: np.ndarray, ranked: list[dict], catalogue: Iterable[Gi
     cat = tuple(catalogue)
     preferred = set(preferred)
     best = ranked[0]
-    bases = [(r["section"], r["shift"]) for r in ranked[:candidates]]
+    # a scale changes a residual by a few mm: sections far worse than the best are not its variant
+    bases = [(r["section"], r["shift"]) for r in ranked[:candidates]
+             if r is best or r["residual"] <= VARIANT_BALLPARK * best["residual"] + EQUIVALENT_ABS]
     bases += [(s, best["shift"]) for s in cat if s.name in preferred and s.has_profile
               and s.name not in {b.name for b, _ in bases}]
     fits = [f for f in _variant_candidates(points2d, bases, known_depth)
