@@ -277,3 +277,12 @@ def test_a_pier_too_sparse_to_fit_is_left_out_with_a_warning(bridge):
     assert sorted(e.name for e in model.by_kind("pier")) == ["pier_1", "pier_2"]
     left_out = [w for w in model.warnings if "left out" in w]
     assert len(left_out) == 1 and "pier_9" in left_out[0] and "12 points" in left_out[0]
+
+
+def test_span_section_vote_weighs_the_girders_seen_whole():
+    from bridgetwin_core.fit.twin import span_section_vote
+    # two girders seen whole say WF42G; three seen by their bottom flange only scatter
+    types = ["WF42G", "WF42G", "Y4", "Y5", "WF36G"]
+    assert span_section_vote(types) is None
+    assert span_section_vote(types, [1.0, 1.0, 0.3, 0.25, 0.3]) == "WF42G"
+    assert span_section_vote(["Y4", "WF42G"], [0.3, 1.0]) is None            # one girder is no vote

@@ -27,7 +27,13 @@ depth).  Here the measured cross-section itself is matched:
    is visibly deeper than is ignored - and a weak span-to-depth plausibility term (outside 10-30:
    2 mm per unit).  ``context.preferred_sections`` (e.g. what the neighbours matched) wins when
    it explains the points nearly as well.
-4. **Placement**: the best section within ``tolerance`` is placed exactly by
+4. **Variants** (:func:`fit_variant`): a manufacturer's variant of a section is its outline
+   scaled across and up about the soffit centre.  The best candidates' scales are fitted too; a
+   scaled outline that explains the points clearly better than the catalogue one (or no worse,
+   when the catalogue section is deeper than the room under the slab) is placed instead, named
+   after its family's section nearest its depth, flagged ``girder_approximate_section`` with
+   ``SectionMatch`` "approximate" (else "exact"), its scales, depth and residuals as numbers.
+5. **Placement**: the best section (or variant) within ``tolerance`` is placed exactly by
    :func:`refine_placement` (a point-to-outline ICP whose offset varies linearly along the girder:
    soffit centre, plan direction and slope); its ends are the first and last points on the placed
    outline (strays beyond the ends are ignored).  It is extruded from the start bottom-middle point
@@ -37,6 +43,7 @@ depth).  Here the measured cross-section itself is matched:
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Iterable, Mapping
@@ -84,6 +91,8 @@ CONTEXT_SHALLOWER_WEIGHT = 0.05
 EQUIVALENT_RATIO = 1.5
 EQUIVALENT_ABS = 0.002
 EQUIVALENT_INLIERS = 0.03
+#: Smallest share of the points on the outline when the section is the preferred one (the span's).
+PREFERRED_MIN_INLIERS = 0.6
 #: A girder seen deeper than the context's depth by more than this (m) contradicts the context:
 #: the context depth is ignored (flag ``girder_context_depth_ignored``).
 CONTEXT_DEPTH_SLACK = 0.03
@@ -504,6 +513,180 @@ def rank_sections(points2d: np.ndarray, *, depth: float, bottom_flange_width: fl
     return out
 
 
+#: A manufacturer's variant of a catalogue section: its outline scaled about the soffit centre,
+#: across and up, by at most this much (the family's next size is usually 10-20 % deeper).
+VARIANT_SCALE_RANGE = (0.85, 1.15)
+#: A scaled outline is a variant (not the catalogue section itself) when a scale is off 1 by more
+#: than this and it explains the points clearly better: residual below VARIANT_GAIN x the
+#: catalogue section's.  Exact sections scanned with noise scale by well under 1 %.
+VARIANT_MIN_SCALE = 0.015
+VARIANT_GAIN = 0.8
+#: Besides the best, the sections whose catalogue residual is within VARIANT_BALLPARK x the best's
+#: + EQUIVALENT_ABS get a scale fit (a variant's catalogue residual is 2-5 x an exact match's).
+VARIANT_BALLPARK = 2.0
+#: Ridge (per point, per unit scale) that keeps an unobserved scale at 1: a soffit-only scan
+#: cannot see the depth.
+VARIANT_RIDGE = 1e-3
+#: The context depth (slab soffit above the girder soffit) bounds a section's depth: it may be
+#: deeper by VARIANT_DEPTH_SLACK (the soffit estimate, crossfall over the flange)
+#: (a catalogue section deeper than that does not fit the room; a shallower one may sit on a haunch).
+VARIANT_DEPTH_SLACK = 0.02
+
+
+@dataclass(frozen=True)
+class VariantFit:
+    """A catalogue outline scaled to the points: ``base`` scaled by ``width_scale`` across and
+    ``depth_scale`` up about its soffit centre; ``section`` is that scaled outline as a section
+    named after the family's section nearest its depth (``nearest``)."""
+
+    base: GirderSection
+    nearest: GirderSection
+    section: GirderSection
+    width_scale: float
+    depth_scale: float
+    residual: float
+    inliers: float
+    shift: np.ndarray
+
+
+def scaled_section(base: GirderSection, width_scale: float, depth_scale: float,
+                   name: str | None = None) -> GirderSection:
+    """``base`` with its outline scaled about the soffit centre (and its dimensions with it)."""
+    def sc(v: float | None, k: float) -> float | None:
+        return None if v is None else float(v) * k
+    prof = np.asarray(base.profile, dtype=np.float64) * np.array([width_scale, depth_scale])
+    return dataclasses.replace(
+        base, name=name or base.name, depth=base.depth * depth_scale, profile=prof,
+        bottom_flange_width=sc(base.bottom_flange_width, width_scale),
+        top_flange_width=sc(base.top_flange_width, width_scale), web_width=sc(base.web_width, width_scale))
+
+
+def fit_scale(points2d: np.ndarray, base: GirderSection, shift: np.ndarray, *, start_depth_scale: float = 1.0,
+              max_depth: float | None = None, iterations: int = 12) -> tuple[float, float, np.ndarray]:
+    """Width and depth scale of ``base``'s outline (and the translation) that put the points on
+    it: Gauss-Newton on point-to-line residuals (the nearest edge's normal), trimmed like
+    :func:`refine_placement`, a ridge keeping an unobserved scale at its start (width 1, depth
+    ``start_depth_scale``: a soffit-only scan cannot see the depth).  ``max_depth``: the scaled
+    section may not be deeper (the slab soffit above).  Returns ``(width_scale, depth_scale, shift)``."""
+    ring = np.asarray(base.profile, dtype=np.float64)
+    lo, hi = VARIANT_SCALE_RANGE
+    hi_d = hi if not max_depth else float(np.clip(max_depth / base.depth, lo, hi))
+    prior = np.array([0.0, 0.0, 1.0, float(np.clip(start_depth_scale, lo, hi_d))])
+    params = np.array([float(shift[0]), float(shift[1]), prior[2], prior[3]])    # tx, ty, sw, sd
+    for _ in range(iterations):
+        key = np.ascontiguousarray(ring * params[2:]).tobytes()
+        normals = _outline_segments(key)[5]
+        p = points2d + params[:2]
+        d, q, i = outline_distance(p, key)
+        inl = d <= max(0.02, 3.0 * float(np.median(d)))
+        if inl.sum() < 20:
+            break
+        n = normals[i[inl]]
+        q0 = q[inl] / params[2:]                          # the nearest points on the unscaled outline
+        r = ((p[inl] - q[inl]) * n).sum(axis=1)
+        jac = np.column_stack([n[:, 0], n[:, 1], -n[:, 0] * q0[:, 0], -n[:, 1] * q0[:, 1]])
+        ridge = VARIANT_RIDGE * len(jac) * np.diag([0.0, 0.0, 1.0, 1.0])
+        rhs = -(jac.T @ r) - ridge @ (params - prior)
+        step = np.linalg.solve(jac.T @ jac + ridge + 1e-9 * np.eye(4), rhs)
+        new = params + np.clip(step, -0.05, 0.05)
+        new[2] = np.clip(new[2], lo, hi)
+        new[3] = np.clip(new[3], lo, hi_d)
+        step, params = new - params, new
+        if np.abs(step).max() < 1e-5:
+            break
+    return float(params[2]), float(params[3]), params[:2].copy()
+
+
+#: Step of the depth scales the best catalogue section is scored at before its scale fit (the
+#: fit starts at the best): the points under a hidden top flange are beyond the fit's trimming
+#: distance of the catalogue outline, so a fit started at 1 stops short of a 6 % deeper variant,
+#: and the basin of the right scale is about 1 cm of depth wide.
+VARIANT_DEPTH_STEP = 0.005
+
+
+def _depth_scale_start(points2d: np.ndarray, base: GirderSection, shift: np.ndarray,
+                       max_depth: float | None) -> float:
+    """The depth scale (grid of :data:`VARIANT_DEPTH_STEP`, width scale 1) whose outline is
+    nearest the points (trimmed mean distance)."""
+    lo, hi = VARIANT_SCALE_RANGE
+    hi_d = hi if not max_depth else float(np.clip(max_depth / base.depth, lo, hi))
+    ring = np.asarray(base.profile, dtype=np.float64)
+    grid = np.arange(lo, hi_d + 1e-9, VARIANT_DEPTH_STEP)
+    p = points2d + shift
+    res = [_trimmed_mean(outline_distance(p, np.ascontiguousarray(ring * [1.0, sd]).tobytes(),
+                                          closest=False)[0]) for sd in grid]
+    return float(grid[int(np.argmin(res))]) if len(grid) else 1.0
+
+
+def _variant_candidates(points2d: np.ndarray, bases: list[tuple[GirderSection, np.ndarray]],
+                        known_depth: float | None) -> list[dict]:
+    """The scaled fit of every base section (with its catalogue shift), started at scale 1, at the
+    depth the context gives (the points often do not see the top) and, for the first base, at
+    the best of a grid of depth scales (:func:`_depth_scale_start`): every start on COARSE_POINTS points, the best one continued on
+    all and scored like :func:`match_section`."""
+    max_depth = None if known_depth is None else known_depth + VARIANT_DEPTH_SLACK
+    coarse = points2d[:COARSE_POINTS]
+    out = []
+    for k, (base, shift0) in enumerate(bases):
+        starts = {1.0} | ({known_depth / base.depth} if known_depth else set())
+        if k == 0:
+            starts.add(_depth_scale_start(coarse[:COARSE_POINTS // 2], base, shift0, max_depth))
+        tries = []
+        for sd0 in sorted(starts):
+            sw, sd, shift = fit_scale(coarse, base, shift0, start_depth_scale=sd0, max_depth=max_depth,
+                                      iterations=12)
+            res, _, _ = match_section(coarse, scaled_section(base, sw, sd), iterations=0, shift=shift)
+            tries.append((res, sd0))
+        sd0 = min(tries)[1]
+        sw, sd, shift = fit_scale(points2d, base, shift0, start_depth_scale=sd0, max_depth=max_depth)
+        scaled = scaled_section(base, sw, sd)
+        residual, shift, inliers = match_section(points2d, scaled, iterations=2, shift=shift)
+        out.append(dict(base=base, sw=sw, sd=sd, shift=shift, residual=residual, inliers=inliers,
+                        depth=scaled.depth))
+    return out
+
+
+def fit_variant(points2d: np.ndarray, ranked: list[dict], catalogue: Iterable[GirderSection], *,
+                known_depth: float | None = None, preferred: Iterable[str] = (),
+                candidates: int = FINE_CANDIDATES) -> VariantFit | None:
+    """The best scaled outline of the ``candidates`` best-ranked sections (and the preferred
+    ones), or None when the best catalogue section ``ranked[0]`` is as good: a variant must be
+    scaled by more than :data:`VARIANT_MIN_SCALE` and explain the points clearly better
+    (:data:`VARIANT_GAIN`), or no worse when the catalogue section is deeper than the room the
+    context gives (slab soffit above the girder soffit + :data:`VARIANT_DEPTH_SLACK`).  Family-aware: the
+    variant is named after its family's section nearest its depth; a preferred section's family
+    wins when it explains the points about as well."""
+    if not ranked:
+        return None
+    cat = tuple(catalogue)
+    preferred = set(preferred)
+    best = ranked[0]
+    # a scale changes a residual by a few mm: sections far worse than the best are not its variant
+    bases = [(r["section"], r["shift"]) for r in ranked[:candidates]
+             if r is best or r["residual"] <= VARIANT_BALLPARK * best["residual"] + EQUIVALENT_ABS]
+    bases += [(s, best["shift"]) for s in cat if s.name in preferred and s.has_profile
+              and s.name not in {b.name for b, _ in bases}]
+    fits = [f for f in _variant_candidates(points2d, bases, known_depth)
+            if max(abs(f["sw"] - 1.0), abs(f["sd"] - 1.0)) > VARIANT_MIN_SCALE]
+    if not fits:
+        return None
+    top = min(fits, key=lambda f: f["residual"])
+    liked = [f for f in fits if f["base"].family in {s.family for s in cat if s.name in preferred}
+             and f["residual"] <= EQUIVALENT_RATIO * top["residual"] + EQUIVALENT_ABS]
+    f = min(liked, key=lambda f: f["residual"]) if liked else top
+    # the points seldom see a girder's top: a catalogue section deeper than the room under the
+    # slab is no match, and a variant that explains the points no worse (and fits) is taken
+    misfit = known_depth is not None and best["section"].depth > known_depth + VARIANT_DEPTH_SLACK
+    if not (f["residual"] < VARIANT_GAIN * best["residual"] or (misfit and f["residual"] <= best["residual"])):
+        return None
+    family = [s for s in cat if s.family == f["base"].family]
+    nearest = min(family, key=lambda s: abs(s.depth - f["depth"]))
+    return VariantFit(base=f["base"], nearest=nearest,
+                      section=scaled_section(f["base"], f["sw"], f["sd"], f"{nearest.name} (variant)"),
+                      width_scale=f["sw"], depth_scale=f["sd"], residual=f["residual"],
+                      inliers=f["inliers"], shift=f["shift"])
+
+
 @dataclass(frozen=True)
 class GirderContext:
     """Facts other fitters know about one girder, all optional.
@@ -581,6 +764,17 @@ def fit_girder(cluster: Cluster, *, max_edge: float | None = None,
     best = ranked[0] if ranked else None
     pset = {"Length": length, "Slope": fr.slope, "BottomFlangeWidth": m.bottom_flange_width,
             "Depth": m.depth, "SpanLength": span}
+    variant = fit_variant(match_pts, ranked, cat, known_depth=known_depth, preferred=preferred)
+    if best is not None and best["section"].name in preferred:
+        # the span's section explains the points: a girder seen poorly (clutter, a strip of its
+        # bottom flange) takes it rather than falling back to slices of what little was seen
+        min_inliers = min(min_inliers, PREFERRED_MIN_INLIERS)
+    if variant is not None and variant.residual <= tolerance and variant.inliers >= min_inliers:
+        solid = _placed_section(variant.section, fr, m, variant.shift, s, sx, sy, pset)
+        pset.update(_variant_properties(variant, best))
+        flags.append("girder_approximate_section")
+        return Element(kind="girder", name=cluster.name, cluster=cluster.name, solids=[solid],
+                       psets={KINDS["girder"].element_pset: pset}, flags=flags)
     if best is not None and best["residual"] <= tolerance and best["inliers"] >= min_inliers:
         solid = _placed_section(best["section"], fr, m, best["shift"], s, sx, sy, pset)
         pset.update(_match_properties(best, ranked))
@@ -669,11 +863,22 @@ def _placed_section(sec: GirderSection, fr: GirderFrame, m: _Measures, shift: np
 
 def _match_properties(best: dict, ranked: list[dict]) -> dict:
     sec: GirderSection = best["section"]
-    return dict(GirderType=sec.name, Family=sec.family, MatchResidual=best["residual"],
+    return dict(GirderType=sec.name, Family=sec.family, SectionMatch="exact", MatchResidual=best["residual"],
                 MatchInlierFraction=best["inliers"],
                 Source=sec.source, CatalogueDepth=sec.depth,
                 RunnerUp=ranked[1]["section"].name if len(ranked) > 1 else "",
                 RunnerUpResidual=ranked[1]["residual"] if len(ranked) > 1 else float("nan"))
+
+
+def _variant_properties(v: VariantFit, best: dict) -> dict:
+    """The properties of a girder placed as a variant: named after the family's nearest section,
+    flagged approximate, with the scales and the residuals as numbers."""
+    return dict(GirderType=v.nearest.name, Family=v.nearest.family, SectionMatch="approximate",
+                MatchResidual=v.residual, MatchInlierFraction=v.inliers, Source=v.base.source,
+                CatalogueDepth=v.nearest.depth, VariantOf=v.base.name, WidthScale=v.width_scale,
+                DepthScale=v.depth_scale, VariantDepth=v.section.depth,
+                DepthResidual=v.section.depth - v.nearest.depth,
+                CatalogueResidual=best["residual"], CatalogueSection=best["section"].name)
 
 
 def _fallback_slices(cluster: Cluster, fr: GirderFrame, m: _Measures, s: np.ndarray, sec_pts: np.ndarray,
