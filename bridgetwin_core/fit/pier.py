@@ -87,6 +87,10 @@ TOP_SLOPE_MIN = 0.05
 #: Cell size (m) of the top plane fit, and the height of the thin slices under a sloped top.
 TOP_CELL = 0.2
 TOP_STEP = 0.02
+#: Fewest top cells (of 3 points or more) a sloped top plane is fitted to: four per parameter of
+#: the plane, so that trimming the hidden cells leaves evidence (a sparse short pier's 8 cells
+#: gave a false 5 cm slope, and its cut top slices a 14 mm model).
+TOP_MIN_CELLS = 12
 #: Share of the slices that must agree on a class.
 VOTE_SHARE = 0.6
 #: A pier whose slices vote circular at least this often (or that has too few slices to vote) is
@@ -523,7 +527,7 @@ def _top_plane(pts: np.ndarray, cell: float = TOP_CELL) -> np.ndarray | None:
     ok = counts >= 3
     best = top[order[first[ok] + 1]]              # the second highest point of every cell (a
     highest = top[order[first[ok]]][:, 2]         # stray above the top is not the top)
-    if len(best) < 6:
+    if len(best) < TOP_MIN_CELLS:
         return None
     a = np.column_stack([np.ones(len(best)), best[:, :2] - best[:, :2].mean(axis=0)])
     keep = np.ones(len(best), dtype=bool)
