@@ -384,3 +384,15 @@ def test_sparse_flare_is_still_cut_at_mid_height_sections():
     err = [abs(sp["Area"] - 0.6 * width(sp["Elevation"] + 0.5 * sp["Height"])) / (0.6 * width(
         sp["Elevation"] + 0.5 * sp["Height"])) for sp in flare]
     assert len(flare) >= 3 and np.mean(err) < 0.08
+
+
+@pytest.mark.parametrize("seed", [15, 16, 17])
+def test_sparse_short_pier_with_a_level_top_is_not_cut_by_a_slope(seed):
+    """112 points of a 0.7 m pier seen from two sides: its top has too few cells (of 20 cm) to
+    fit a plane to, and the level top stays level (no thin slices cut by a false slope)."""
+    rng = np.random.default_rng(seed)
+    pts = scan_prism(box(0, 0, 0.65, 0.45), 0.0, 0.7, 230, rng, views=(-90, -20))[:112]
+    el = fit_pier(Cluster("pier", "pier_t", pts), slices=20)
+    assert "pier_sloped_top" not in el.flags
+    top = max(s.origin[2] + s.depth for s in el.solids)
+    assert top == pytest.approx(pts[:, 2].max(), abs=1e-9)
