@@ -1,8 +1,10 @@
 """Deck slab: J straight slices along the fitted horizontal and vertical alignment (paper 3.4.1).
 
-1. Horizontal alignment: the principal direction of the deck (PCA of the XY projection), then a
+1. Horizontal alignment: the direction of the deck's side edges in its plan outline (the
+   principal direction of the XY projection runs along a skewed deck's diagonal), then a
    2nd-degree polynomial v = a u^2 + b u + c fitted by least squares on a random ``sample_fraction``
-   of the points in that (u, v) frame (the paper's Eq. 1-3).
+   of the points in that (u, v) frame (the paper's Eq. 1-3), refined on the two side edges where
+   no end face truncates them (outer envelopes; the curvature kept only where significant).
 2. Every point is projected onto the parabola (vectorised Newton steps on the foot point): its
    *station* s (arc length) and its signed *offset* w (left of the direction of travel).
 3. Vertical alignment: the deck's height profile z(s), a cubic in station fitted robustly to the
@@ -31,7 +33,9 @@
    points mirrored into spikes: typically the end slices) borrows a neighbour's section (7.).
 7. Slices with too few points (or a section much smaller than the others: an occluded slice)
    borrow the nearest good slice's profile and are flagged, never dropped.
-8. Before the hulls, points of a slice that hang far below its neighbours' soffit (another
+8. Where a slice's top was not scanned (beyond the deck scanner's grazing reach) it is completed
+   from the deck's fitted top surface (:func:`complete_top`, ``TopCompletedWidth`` per slice).
+9. Before the hulls, points of a slice that hang far below its neighbours' soffit (another
    component's surface labelled slab where it meets the deck: dense, so the stray filter keeps
    them) are clipped (:func:`clip_soffit_spikes`, flag ``slab_slice_clipped:<k>``).
 
