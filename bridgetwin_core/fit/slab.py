@@ -58,7 +58,7 @@ from ..progress import ProgressCallback, report
 from .hull import fit_hull
 from .stable import stable_sample
 
-__all__ = ["fit_slab", "SlabAlignment", "fit_slab_with_alignment", "mirror_complete_section",
+__all__ = ["fit_slab", "SlabAlignment", "fit_slab_with_alignment", "mirror_complete_section", "complete_top",
            "clip_soffit_spikes"]
 
 UP = np.array([0.0, 0.0, 1.0])
