@@ -779,9 +779,9 @@ def _finish(poly: Polygon, length: float, spacing: float, n_in: int, n_used: int
             flags: list[str], simplify: float, what: str, refine_points: np.ndarray | None = None,
             band: float = 0.0) -> Hull:
     if simplify and simplify > 0:
-        simp = _largest_polygon(poly.simplify(simplify, preserve_topology=True))
+        simp = _largest_polygon(poly.simplify(SOFT_LOW * simplify, preserve_topology=True))
         if simp is not None and len(simp.exterior.coords) >= 4 and simp.area > 0.5 * poly.area:
-            poly = simp
+            poly = _soft_prune(simp, simplify)
             if refine_points is not None:
                 poly = _refine_edges(poly, refine_points, band)
     poly = orient(Polygon(poly.exterior), 1.0)
@@ -792,6 +792,54 @@ def _finish(poly: Polygon, length: float, spacing: float, n_in: int, n_used: int
         poly = orient(fixed, 1.0)
     return Hull(polygon=poly, length=float(length), spacing=spacing, n_points=n_in,
                 n_used=n_used, flags=flags)
+
+
+#: Soft simplification: a vertex deviating less than SOFT_LOW x the tolerance from the chord of its
+#: neighbours is dropped, one above the tolerance kept as it is, one in between flattened towards
+#: the chord in proportion.
+SOFT_LOW = 0.5
+
+
+def _chord_deviation(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For every vertex of the ring V (M, 2): its distance from the line through its two
+    neighbours and its foot on that line (the neighbours' midpoint where they coincide)."""
+    P = np.roll(V, 1, axis=0)
+    N = np.roll(V, -1, axis=0)
+    E = N - P
+    L2 = np.einsum("ij,ij->i", E, E)
+    t = np.einsum("ij,ij->i", V - P, E) / np.where(L2 > 0, L2, 1.0)
+    foot = np.where((L2 > 0)[:, None], P + t[:, None] * E, 0.5 * (P + N))
+    return np.hypot(*(V - foot).T), foot
+
+
+def _soft_prune(poly: Polygon, tol: float) -> Polygon:
+    """Douglas-Peucker's keep-or-drop made continuous: the outline moves little when a tiny change
+    of the points moves a vertex across the tolerance.
+
+    Plain Douglas-Peucker at ``tol`` keeps a vertex 1.01 ``tol`` off its chord and drops one at
+    0.99 ``tol``: moving every point by 1e-9 m changed a deck slice outline from 15 to 14 vertices
+    and moved it by 7 mm.  Here the outline (simplified at ``SOFT_LOW * tol``) loses its flattest
+    vertex while it is within ``SOFT_LOW * tol`` of its neighbours' chord (one at a time, the
+    deviations re-measured: deterministic, independent of where the ring starts); then every vertex
+    between ``SOFT_LOW * tol`` and ``tol`` is pulled towards its chord by the share it lacks, so a
+    vertex at the dropping threshold lies on the chord, as if dropped.  Falls back to the input
+    when the result is not a plausible valid polygon."""
+    V = polygon_ring(poly)
+    low = SOFT_LOW * tol
+    while len(V) > 3:
+        dev, _ = _chord_deviation(V)
+        j = int(np.argmin(dev))
+        if dev[j] >= low:
+            break
+        V = np.delete(V, j, axis=0)
+    dev, foot = _chord_deviation(V)
+    w = np.clip((dev - low) / max(tol - low, 1e-12), 0.0, 1.0)
+    V = foot + w[:, None] * (V - foot)
+    cand = Polygon(V)
+    if (len(V) < 3 or not cand.is_valid or cand.area <= 0
+            or abs(cand.area / poly.area - 1.0) > 0.05):
+        return poly
+    return orient(cand, 1.0)
 
 
 def hull_polygon(points2d, *, max_edge: float | None = None, simplify: float = 0.01) -> Polygon:
