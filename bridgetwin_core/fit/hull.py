@@ -20,9 +20,12 @@ pipeline (see /work/shared/reference/algorithm-notes.md for the measurements beh
    and a margin above it kept (a length that moves continuously with the points, not in steps);
    the gap is bridged by a straight edge (flag ``hull_length_increased``).  Too few points or no solid region at any length fall back to the
    convex hull (flag ``hull_convex_fallback``);
-5. **simplify** (Douglas-Peucker, 1 cm): ~1,000-vertex outlines become 5-30 vertices with < 1 mm
-   change; the result is always a valid simple polygon (the largest part if anything split),
-   counter-clockwise.
+5. **simplify** (soft Douglas-Peucker, 1 cm; :func:`_soft_prune`): ~1,000-vertex outlines become
+   5-30 vertices with < 1 mm change.  A vertex is not kept or dropped at the tolerance (a 1e-9 m
+   move of the points then moved a deck slice's outline by 7 mm): vertices under half the
+   tolerance go, those between half and the whole tolerance are flattened towards their chord in
+   proportion.  The edges are then re-fitted to the points.  The result is always a valid simple
+   polygon (the largest part if anything split), counter-clockwise.
 
 The paper's ``alpha = 0.98`` (a kNN concave hull parameter) read as an alpha-shape radius fills the
 inside corners of a deck section; here the hull parameter is a **maximum boundary edge length in
