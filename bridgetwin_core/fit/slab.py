@@ -1,8 +1,10 @@
 """Deck slab: J straight slices along the fitted horizontal and vertical alignment (paper 3.4.1).
 
-1. Horizontal alignment: the principal direction of the deck (PCA of the XY projection), then a
+1. Horizontal alignment: the direction of the deck's side edges in its plan outline (the
+   principal direction of the XY projection runs along a skewed deck's diagonal), then a
    2nd-degree polynomial v = a u^2 + b u + c fitted by least squares on a random ``sample_fraction``
-   of the points in that (u, v) frame (the paper's Eq. 1-3).
+   of the points in that (u, v) frame (the paper's Eq. 1-3), refined on the two side edges where
+   no end face truncates them (outer envelopes; the curvature kept only where significant).
 2. Every point is projected onto the parabola (vectorised Newton steps on the foot point): its
    *station* s (arc length) and its signed *offset* w (left of the direction of travel).
 3. Vertical alignment: the deck's height profile z(s), a cubic in station fitted robustly to the
@@ -31,7 +33,9 @@
    points mirrored into spikes: typically the end slices) borrows a neighbour's section (7.).
 7. Slices with too few points (or a section much smaller than the others: an occluded slice)
    borrow the nearest good slice's profile and are flagged, never dropped.
-8. Before the hulls, points of a slice that hang far below its neighbours' soffit (another
+8. Where a slice's top was not scanned (beyond the deck scanner's grazing reach) it is completed
+   from the deck's fitted top surface (:func:`complete_top`, ``TopCompletedWidth`` per slice).
+9. Before the hulls, points of a slice that hang far below its neighbours' soffit (another
    component's surface labelled slab where it meets the deck: dense, so the stray filter keeps
    them) are clipped (:func:`clip_soffit_spikes`, flag ``slab_slice_clipped:<k>``).
 
@@ -54,7 +58,7 @@ from ..progress import ProgressCallback, report
 from .hull import fit_hull
 from .stable import stable_sample
 
-__all__ = ["fit_slab", "SlabAlignment", "fit_slab_with_alignment", "mirror_complete_section",
+__all__ = ["fit_slab", "SlabAlignment", "fit_slab_with_alignment", "mirror_complete_section", "complete_top",
            "clip_soffit_spikes"]
 
 UP = np.array([0.0, 0.0, 1.0])
@@ -204,15 +208,39 @@ def _deck_axis(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ang = np.degrees(np.arctan2(e[:, 1], e[:, 0])) % 180.0          # axial: a side runs both ways
     ref = np.degrees(np.arctan2(major[1], major[0])) % 180.0
     dev = (ang - ref + 90.0) % 180.0 - 90.0                          # from the principal axis
-    grid = np.arange(-SIDE_REACH_DEG, SIDE_REACH_DEG + 0.25, 0.5)
-    support = np.array([length[np.abs(dev - g) <= SIDE_WINDOW_DEG].sum() for g in grid])
-    if support.max() <= 0.25 * length.sum():
+    peak = _side_direction(dev, length)
+    if peak is None:
         return centre, major
-    peak = float(grid[int(np.argmax(support))])
-    near = np.abs(dev - peak) <= SIDE_WINDOW_DEG
-    turn = np.radians(float(np.average(dev[near], weights=length[near])))
+    turn = np.radians(peak)
     c, s = np.cos(turn), np.sin(turn)
     return centre, np.array([c * major[0] - s * major[1], s * major[0] + c * major[1]])
+
+
+def _side_kernel(x: np.ndarray) -> np.ndarray:
+    """Triangular weights of edge directions ``x`` degrees off a candidate direction: an edge's
+    vote fades out over SIDE_WINDOW_DEG instead of ending there (a box window made the direction
+    jump when a tiny change of the points moved one outline edge across its border)."""
+    return np.clip(1.0 - np.abs(x) / SIDE_WINDOW_DEG, 0.0, None)
+
+
+def _side_direction(dev: np.ndarray, length: np.ndarray, steps: int = 8) -> float | None:
+    """The side edges' direction (degrees from the principal axis) from the outline edges'
+    directions ``dev`` and lengths: the strongest direction within SIDE_REACH_DEG (a kernel vote
+    on a 0.5 degree grid), refined by mean-shift steps to the length-and-kernel weighted mean
+    direction around it (continuous in the edges, not snapped to the grid).  None when no
+    direction gathers a quarter of the outline's length."""
+    grid = np.arange(-SIDE_REACH_DEG, SIDE_REACH_DEG + 0.25, 0.5)
+    support = (length[None, :] * _side_kernel(dev[None, :] - grid[:, None])).sum(axis=1)
+    box = np.array([length[np.abs(dev - g) <= SIDE_WINDOW_DEG].sum() for g in grid])
+    if box.max() <= 0.25 * length.sum():
+        return None
+    peak = float(grid[int(np.argmax(support))])
+    for _ in range(steps):
+        w = length * _side_kernel(dev - peak)
+        if w.sum() <= 0:
+            break
+        peak = float(np.average(dev, weights=w))
+    return peak
 
 
 def _robust_lstsq(A: np.ndarray, y: np.ndarray, iterations: int = 4, floor: float = 0.02):
