@@ -1,5 +1,6 @@
 // Meshes web-ifc (That Open engine) makes of an IFC file: one JSON line per element with geometry,
-// {"id": STEP id, "triangles": n, "volume": signed volume of its triangles (m3)}.
+// {"id": STEP id, "triangles": n, "volume": signed volume of its triangles (m3), "parts": [{"item": STEP
+// id of the representation item web-ifc meshed, "triangles", "volume"}, ...]}.
 // Usage: node tests/webifc_meshes.js FILE.ifc
 "use strict";
 const fs = require("fs");
@@ -17,7 +18,9 @@ async function main() {
   const out = new Map();
   api.StreamAllMeshes(model, (mesh) => {
     let triangles = 0, volume = 0;
+    const parts = [];
     for (let g = 0; g < mesh.geometries.size(); g++) {
+      let t0 = triangles, v0 = volume;
       const pg = mesh.geometries.get(g);
       const geom = api.GetGeometry(model, pg.geometryExpressID);
       const v = api.GetVertexArray(geom.GetVertexData(), geom.GetVertexDataSize());
@@ -31,9 +34,11 @@ async function main() {
         triangles++;
       }
       geom.delete();
+      parts.push({item: pg.geometryExpressID, triangles: triangles - t0, volume: volume - v0});
     }
-    const prev = out.get(mesh.expressID) || {triangles: 0, volume: 0};
-    out.set(mesh.expressID, {triangles: prev.triangles + triangles, volume: prev.volume + volume});
+    const prev = out.get(mesh.expressID) || {triangles: 0, volume: 0, parts: []};
+    out.set(mesh.expressID, {triangles: prev.triangles + triangles, volume: prev.volume + volume,
+                             parts: prev.parts.concat(parts)});
   });
   for (const [id, r] of out) console.log(JSON.stringify({id, ...r}));
   api.CloseModel(model);

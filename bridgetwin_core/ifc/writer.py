@@ -70,6 +70,7 @@ from ..model import Alignment, BridgeModel, Element, Extrusion
 from ..params import DECK, SCHEMA
 from ..progress import ProgressCallback, report
 from .guids import GuidMaker
+from .skewed import square_deck
 
 __all__ = ["SCHEMAS", "write_ifc", "build_ifc"]
 
@@ -300,7 +301,7 @@ class _Builder:
         return f.create_entity("IfcTriangulatedFaceSet", Coordinates=pts, Closed=True,
                                CoordIndex=[tuple(t) for t in (faces + 1).tolist()])
 
-    def representation(self, identifier: str, kind: str, item):
+    def representation(self, identifier: str, kind: str, *items):
         context = self.body
         if identifier == "Body-FallBack":
             # its own subcontext, so a consumer that builds the Body (context "Body") gets one shape
@@ -311,29 +312,51 @@ class _Builder:
             context = self.fallback
         return self.f.create_entity("IfcShapeRepresentation", ContextOfItems=context,
                                     RepresentationIdentifier=identifier, RepresentationType=kind,
-                                    Items=[item])
+                                    Items=list(items))
 
-    def sectioned_solid(self, el: Element, curve):
-        """The deck loft's fitted sections as an IfcSectionedSolidHorizontal along ``curve``."""
-        f, body = self.f, el.body
+    def sectioned_solid(self, el: Element, curve, stations: np.ndarray, sections: np.ndarray):
+        """An IfcSectionedSolidHorizontal along ``curve`` through ``sections`` (n, M, 2: offset left,
+        height above the alignment) standing square to it at distances ``stations`` (n,)."""
+        f = self.f
         profiles, positions = [], []
-        for j, k in enumerate(body.key_indices):
-            ring = body.sections[k]
+        for j, (station, ring) in enumerate(zip(stations, sections)):
             pts = f.create_entity("IfcCartesianPointList2D", CoordList=[tuple(r) for r in ring.tolist()])
             seg = f.create_entity("IfcLineIndex", tuple(range(1, len(ring) + 1)) + (1,))
             outline = f.create_entity("IfcIndexedPolyCurve", Points=pts, Segments=[seg], SelfIntersect=False)
             profiles.append(f.create_entity("IfcArbitraryClosedProfileDef", ProfileType="AREA",
                                             ProfileName=f"{el.name} section {j}", OuterCurve=outline))
             where = f.create_entity("IfcPointByDistanceExpression", BasisCurve=curve,
-                                    DistanceAlong=f.create_entity("IfcLengthMeasure", float(body.stations[k])))
+                                    DistanceAlong=f.create_entity("IfcLengthMeasure", float(station)))
             positions.append(f.create_entity("IfcAxis2PlacementLinear", Location=where))
         return f.create_entity("IfcSectionedSolidHorizontal", Directrix=curve, CrossSections=profiles,
                                CrossSectionPositions=positions)
 
+    def deck_body(self, el: Element, curve) -> tuple[str, list] | None:
+        """(RepresentationType, items) of the deck loft along ``curve``: its fitted sections as one
+        IfcSectionedSolidHorizontal; a skewed deck's fitted sections lie in its skewed cut planes,
+        which that solid cannot place (its sections stand square to the directrix), so it is the
+        loft re-cut square to the alignment inside the deck plus the two end wedges as closed
+        IfcTriangulatedFaceSets (:mod:`.skewed`), or None when those sections would not keep the
+        clearance (the deck is then tessellated).  The mixed items make the representation
+        'SurfaceOrSolidModel', the one type whose rule (IfcShapeRepresentationTypes) admits a solid
+        model beside tessellated items; the wedges are face sets, not IfcFacetedBreps, because the
+        Alignment-based View lists tessellated items but no breps (rule IFC431)."""
+        body = el.body
+        if not body.tan_skew:
+            keys = body.key_indices
+            return "AdvancedSweptSolid", [self.sectioned_solid(el, curve, body.stations[keys],
+                                                               body.sections[keys])]
+        al = next(a for a in self.model.alignments if a.name == body.alignment)
+        square = square_deck(body, al)
+        if square is None:
+            return None
+        return "SurfaceOrSolidModel", [self.sectioned_solid(el, curve, square.stations, square.sections),
+                                       *(self.tessellation(*w) for w in square.wedges)]
+
     def body_shape(self, el: Element, ring) -> Any:
         """The one solid of ``el`` for the Alignment-based View: the deck along its alignment as an
-        IfcSectionedSolidHorizontal with a tessellated Body-FallBack, everything else tessellated
-        (the view admits no extruded solids or circle profiles)."""
+        IfcSectionedSolidHorizontal (:meth:`deck_body`) with a tessellated Body-FallBack, everything
+        else tessellated (the view admits no extruded solids or circle profiles)."""
         body = el.body
         if body is None:
             if not el.solids:
@@ -341,15 +364,13 @@ class _Builder:
             mesh = element_mesh(el)        # a hand-made model's slices, without a loft
         else:
             mesh = loft_mesh(body)
-        reps = []
         curve = self.curves.get(body.alignment) if body is not None and body.stations is not None else None
-        if curve is not None and not body.tan_skew:
-            # a skewed deck's sections lie in the skewed cut planes, which IfcSectionedSolidHorizontal
-            # cannot place (its sections stand square to the directrix): tessellated only
-            reps.append(self.representation("Body", "AdvancedSweptSolid", self.sectioned_solid(el, curve)))
-            reps.append(self.representation("Body-FallBack", "Tessellation", self.tessellation(*mesh)))
+        solid = self.deck_body(el, curve) if curve is not None else None
+        if solid is not None:
+            reps = [self.representation("Body", solid[0], *solid[1]),
+                    self.representation("Body-FallBack", "Tessellation", self.tessellation(*mesh))]
         else:
-            reps.append(self.representation("Body", "Tessellation", self.tessellation(*mesh)))
+            reps = [self.representation("Body", "Tessellation", self.tessellation(*mesh))]
         return self.f.create_entity("IfcProductDefinitionShape", Representations=reps)
 
     def alignment(self, index: int, al: Alignment) -> None:
