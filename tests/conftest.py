@@ -104,3 +104,9 @@ def mini_seed3_model(mini_seed3_clusters):
     before = pickle.dumps(model)
     yield model
     assert pickle.dumps(model) == before, "a test changed the shared mini_seed3_model"
+
+
+@pytest.fixture(scope="session")
+def skewed_synth(tmp_path_factory):
+    """The "skewed" preset with seed 0, what ``bridgetwin synth skewed`` writes (read-only)."""
+    yield from _read_only(_generate(tmp_path_factory, "skewed", 0))

@@ -147,3 +147,62 @@ def test_web_ifc_builds_the_skewed_body_with_the_lofts_volume(synthetic):
     assert all(p["triangles"] > 0 for p in body)          # the solid and both wedges
     lv, lf = loft_mesh(model.elements[0].body)
     assert sum(p["volume"] for p in body) == pytest.approx(mesh_volume(lv, lf), rel=0.01)
+
+
+# --------------------------------------------------------------------------------------------------
+# the twinned 'skewed' preset
+
+@pytest.fixture(scope="module")
+def twinned(skewed_synth, tmp_path_factory):
+    from bridgetwin_core.fit import twin
+    from bridgetwin_core.loading import load_clusters
+    model = twin(load_clusters(skewed_synth.folder))
+    return model, write_ifc(model, tmp_path_factory.mktemp("skewed-twin") / "skewed.ifc")
+
+
+def _interpolations_cross(loft: Loft) -> bool:
+    """Whether the loft between two consecutive fitted sections passes a section that is not a
+    simple polygon (the loft folds through itself)."""
+    keys = loft.sections[loft.key_indices]
+    return any(not shapely.is_valid(shapely.Polygon((1 - f) * a + f * b))
+               for a, b in zip(keys[:-1], keys[1:]) for f in np.linspace(0.0, 1.0, 9))
+
+
+def test_twinned_skewed_deck_is_cut_on_its_loft_and_written_valid(twinned):
+    model, path = twinned
+    deck = next(e for e in model.elements if e.kind == "slab")
+    loft = deck.body
+    al = next(a for a in model.alignments if a.name == loft.alignment)
+    assert loft.tan_skew > 0.3
+    # the square cut itself, on real fitted sections: inside the deck, the loft's points in order,
+    # every one on the loft's surface
+    from bridgetwin_core.ifc.skewed import square_sections
+    stations, sections = square_sections(loft)
+    assert sections.shape[1] == loft.sections.shape[1] and np.all(np.diff(stations) > 0)
+    lv, lf = loft_mesh(loft)
+    world = np.stack([_frame(al, np.full(len(s), st), s[:, 0], s[:, 1], 0.0)
+                      for st, s in zip(stations, sections)]).reshape(-1, 3)
+    assert np.quantile(point_to_mesh_distance(world, lv, lf), 0.99) < 0.001
+    r = subprocess.run([sys.executable, "-m", "ifcopenshell.validate", "--rules", str(path)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+    _, slab, reps = _reps(path)
+    square = square_deck(loft, al)
+    if square is not None:
+        assert [i.is_a() for i in reps["Body"].Items][0] == "IfcSectionedSolidHorizontal"
+    else:
+        # measured: this fitted loft folds through itself between its fitted sections, so its
+        # square sections cannot all be simple polygons; the deck stays the tessellated loft
+        assert _interpolations_cross(loft)
+        assert reps["Body"].RepresentationType == "Tessellation" and "Body-FallBack" not in reps
+    assert mesh_volume(*_body_mesh(slab, reps.get("Body-FallBack", reps["Body"]))) == \
+        pytest.approx(mesh_volume(lv, lf), rel=0.01)
+
+
+@pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed")
+def test_web_ifc_meshes_the_twinned_skewed_deck(twinned):
+    _, path = twinned
+    assert (ROOT / "node_modules" / "web-ifc").is_dir(), "run 'make install' (npm ci) first"
+    _, slab, reps = _reps(path)
+    parts = {p["item"]: p for p in _webifc(path)[slab.id()]["parts"]}
+    assert all(parts.get(i.id(), {}).get("triangles", 0) > 0 for i in reps["Body"].Items)

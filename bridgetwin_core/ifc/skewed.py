@@ -36,8 +36,6 @@ SQUARE_TOLERANCE = 0.0005
 #: Distance (m) of the first / last square section inside the deck from the end section's nearest
 #: point along the alignment: no wedge face degenerates to a point.
 WEDGE_MARGIN = 0.05
-#: Least distance (m) between consecutive points of a square section (the fitted sections keep 5 mm).
-MIN_GAP = 0.002
 
 
 @dataclass
@@ -109,10 +107,10 @@ def square_sections(loft: Loft, tol: float = SQUARE_TOLERANCE) -> tuple[np.ndarr
 
 
 def _clean(sections: np.ndarray) -> bool:
-    """Whether every section is a simple polygon with the fitted sections' clearance and no two
-    consecutive points closer than :data:`MIN_GAP` (rule GEM111)."""
+    """Whether every section is a simple polygon that keeps the fitted sections' clearance, also
+    between consecutive points (rule GEM111)."""
     gaps = np.linalg.norm(np.roll(sections, -1, axis=1) - sections, axis=2)
-    return bool(gaps.min() > MIN_GAP) and all(
+    return bool(gaps.min() > CLEARANCE) and all(
         shapely.is_valid(shapely.Polygon(s)) and min_clearance(s) >= CLEARANCE for s in sections)
 
 
