@@ -25,11 +25,14 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
+# _frame is how fit.alignment places a section point along the alignment (the loft's rings are
+# made with it): the square sections and wedges use the same one, not a second copy
 from ..fit.alignment import CLEARANCE, _frame, min_clearance
 from ..geometry import mesh_volume, triangulate_ring
 from ..model import Alignment, Loft
 
-__all__ = ["SquareDeck", "square_deck", "square_sections", "wedge_mesh", "SQUARE_TOLERANCE"]
+__all__ = ["SquareDeck", "square_deck", "square_sections", "loft_coordinates", "wedge_mesh",
+           "SQUARE_TOLERANCE"]
 
 #: Largest distance (m) between a loft polyline and its linear interpolation between square sections.
 SQUARE_TOLERANCE = 0.0005
