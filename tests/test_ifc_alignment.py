@@ -22,8 +22,9 @@ import ifcopenshell.util.pset
 from bridgetwin_core.cli import main as cli_main
 from bridgetwin_core.geometry.distance import point_to_mesh_distance
 from bridgetwin_core.evaluation.ifc_geometry import quiet_stdout
-from bridgetwin_core.fit.alignment import (CLEARANCE, TOLERANCE, corresponding_rings, fit_horizontal,
-                                           fit_vertical, min_clearance, open_narrow)
+from bridgetwin_core.fit.alignment import (CLEARANCE, TOLERANCE, corresponding_rings,
+                                           curvature_significant, fit_horizontal, fit_vertical,
+                                           min_clearance, open_narrow)
 from bridgetwin_core.ifc import write_ifc
 from bridgetwin_core.ifc.writer import pset_name
 from bridgetwin_core.geometry import mesh_volume
@@ -82,6 +83,37 @@ def test_straight_curve_is_one_line_and_a_vertical_curve_parabolic():
 def _has_vertex(sampled: np.ndarray, ring: np.ndarray, tol: float) -> bool:
     d = np.linalg.norm(ring[:, None, :] - sampled[None, :, :], axis=2).min(axis=1)
     return bool(d.max() <= tol)
+
+
+class _Arc:
+    """A plan arc of radius ``radius`` (left turn) from the origin along +x: the slab fitter's
+    alignment interface (``point_xy``, ``tangent_xy``) at stations s."""
+
+    def __init__(self, radius: float):
+        self.r = radius
+
+    def point_xy(self, s):
+        a = np.asarray(s, dtype=float) / self.r
+        return np.column_stack([self.r * np.sin(a), self.r * (1 - np.cos(a))])
+
+    def tangent_xy(self, s):
+        a = np.asarray(s, dtype=float) / self.r
+        return np.column_stack([np.cos(a), np.sin(a)])
+
+
+def test_curvature_is_significant_only_against_the_decks_measured_centres():
+    rng = np.random.default_rng(7)
+    st = np.linspace(1.0, 56.0, 20)
+    # a straight deck (centres on y = 0, 3 mm noise) with a 10 km arc fitted to it: its sagitta
+    # (4 cm) shows in the centres' offsets from the arc, a line explains them: a line
+    arc = _Arc(10_000.0)
+    offsets = -arc.point_xy(st)[:, 1] + rng.normal(0, 0.003, len(st))
+    assert not curvature_significant(arc, st, offsets)
+    # a real R = 800 m curve over a 20 m deck (6 cm sagitta) measured within 2 mm: an arc
+    short = np.linspace(0.5, 19.5, 12)
+    assert curvature_significant(_Arc(800.0), short, rng.normal(0, 0.002, len(short)))
+    # and R = 150 m, the family's tightest
+    assert curvature_significant(_Arc(150.0), st, rng.normal(0, 0.003, len(st)))
 
 
 def test_corresponding_rings_keep_every_outline_with_one_point_count():

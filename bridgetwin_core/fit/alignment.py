@@ -56,6 +56,13 @@ SNAP_LINE = 0.01
 #: A fitted plan curve whose radius is everywhere above this (m) is a straight line: the paper's
 #: parabola gives a straight deck a radius of tens of km from the scan noise alone.
 STRAIGHT_RADIUS = 20_000.0
+#: A fitted plan curve is one LINE when a straight line through the deck's measured centre points
+#: (:func:`deck_centres`) departs from them by at most this much (m) more than the fitted curve does:
+#: its curvature is then not significant against the fit's own residual.  Measured on the 'skewed'
+#: preset: the fitter's R = 9.85 km (a 4 cm sagitta, pulled by the skewed ends) leaves the centres
+#: 34 mm off, a line 7 mm, so it is a line; on 'curved' (R = 236 m) a line is 1.28 m off, the
+#: curve 5 mm.  The deck stays where it was fitted: its sections carry the layout's residual.
+LINE_SIGNIFICANCE = 0.003
 #: Spacing (m) of the interpolated sections of a deck loft along the alignment.
 LOFT_STEP = 1.0
 #: Least distance (m) between an outline vertex and the outline's other edges.
@@ -114,16 +121,17 @@ def _residual(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     return float(e.max()), float(np.sqrt(np.mean(e * e)))
 
 
-def fit_horizontal(point_xy, tangent_xy, s0: float, s1: float):
+def fit_horizontal(point_xy, tangent_xy, s0: float, s1: float, straight: bool = False):
     """Plan layout of the curve ``point_xy(s) -> (N, 2)`` (unit tangents ``tangent_xy``) over
-    stations [s0, s1]: (segments, max residual m, rms residual m)."""
+    stations [s0, s1]: (segments, max residual m, rms residual m); ``straight``: the curve's
+    curvature is known not to be significant (one LINE along the chord)."""
     s = np.linspace(s0, s1, _SAMPLES)
     d = s - s0
     p = point_xy(s)
     t = tangent_xy(s)
     theta = np.unwrap(np.arctan2(t[:, 1], t[:, 0]))
     kappa = np.gradient(theta, d)
-    if np.max(np.abs(kappa)) < 1.0 / STRAIGHT_RADIUS:   # a straight deck: one LINE along the chord
+    if straight or np.max(np.abs(kappa)) < 1.0 / STRAIGHT_RADIUS:   # a straight deck: one LINE along the chord
         segs = _horizontal_segments(p[0], theta[0], np.array([0.0, d[-1]]), np.zeros(2), p[[0, -1]])
         worst, rms = _residual(Alignment("", segs, []).point_xy(d), p)
         return segs, worst, rms
@@ -193,10 +201,39 @@ def _double(d: np.ndarray, knots: np.ndarray, j: int) -> np.ndarray:
     return 0.5 * inside * inside + (b - a) * np.maximum(d - b, 0.0)
 
 
-def fit_deck_alignment(name: str, al, s_lo: float, s_hi: float, station0: float) -> Alignment:
+def curvature_significant(al, stations: np.ndarray, offsets: np.ndarray) -> bool:
+    """Whether the plan curvature of the slab fitter's alignment ``al`` is significant: the deck's
+    measured centre points (``offsets`` left of ``al`` at ``stations``) are farther from their best
+    straight line than from the fitted curve by more than :data:`LINE_SIGNIFICANCE`."""
+    if len(stations) < 3:
+        return True
+    t = al.tangent_xy(stations)
+    p = al.point_xy(stations) + offsets[:, None] * np.column_stack([-t[:, 1], t[:, 0]])
+    c = p - p.mean(axis=0)
+    direction = np.linalg.svd(c, full_matrices=False)[2][0]
+    off_line = c[:, 0] * direction[1] - c[:, 1] * direction[0]
+    line = float(np.abs(off_line).max())
+    curve = float(np.abs(offsets - offsets.mean()).max())
+    return line > curve + LINE_SIGNIFICANCE
+
+
+def deck_centres(fitted, el: Element, profiles: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(mid stations, offsets): the middle of each slice section's lateral extent, left of the
+    fitted curve ``fitted``, the slab fitter's chord shift removed (as :func:`deck_loft` does)."""
+    props = el.slice_properties
+    mid = np.array([0.5 * (p["Station"] + p["StationEnd"]) for p in props])
+    length = np.array([p["StationEnd"] - p["Station"] for p in props])
+    shift = -fitted.curvature(mid) * length * length / 16
+    centre = np.array([0.5 * (p[:, 0].max() + p[:, 0].min()) for p in profiles])
+    return mid, centre - shift
+
+
+def fit_deck_alignment(name: str, al, s_lo: float, s_hi: float, station0: float,
+                       straight: bool = False) -> Alignment:
     """The IFC layouts of the slab fitter's alignment ``al`` (``point_xy``, ``tangent_xy``, ``z``)
-    from station ``s_lo`` to ``s_hi``; ``station0`` is the station written at its start."""
-    h, h_max, h_rms = fit_horizontal(al.point_xy, al.tangent_xy, s_lo, s_hi)
+    from station ``s_lo`` to ``s_hi``; ``station0`` is the station written at its start;
+    ``straight``: its plan curvature is not significant (:func:`curvature_significant`)."""
+    h, h_max, h_rms = fit_horizontal(al.point_xy, al.tangent_xy, s_lo, s_hi, straight)
     v, v_max, v_rms = fit_vertical(al.z, s_lo, s_hi)
     return Alignment(name, h, v, start_station=float(station0), residuals={
         "HorizontalMax": h_max, "HorizontalRms": h_rms, "VerticalMax": v_max, "VerticalRms": v_rms,
@@ -556,7 +593,8 @@ def add_bodies(elements: list[Element], contexts: list[SlabContext]) -> list[Ali
             half = max(float(np.abs(p[:, 0]).max()) for p in profiles)
             ext = half * abs(tan_skew) + (0.5 if tan_skew else 0.0)
             s0, s1 = fitted.s_start, fitted.s_end
-            al = fit_deck_alignment(f"{el.name} alignment", fitted, s0 - ext, s1 + ext, -ext)
+            straight = not curvature_significant(fitted, *deck_centres(fitted, el, profiles))
+            al = fit_deck_alignment(f"{el.name} alignment", fitted, s0 - ext, s1 + ext, -ext, straight)
             _set_body(el, deck_loft(el, al, fitted, profiles, ext, s0, tan_skew))
             alignments.append(al)
         elif len(el.solids) >= 2:
