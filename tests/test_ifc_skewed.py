@@ -174,6 +174,9 @@ def test_twinned_skewed_deck_is_cut_on_its_loft_and_written_valid(twinned):
     loft = deck.body
     al = next(a for a in model.alignments if a.name == loft.alignment)
     assert loft.tan_skew > 0.3
+    # the deck is straight: the fitter's ~10 km radius is not significant against the measured
+    # section centres, so the layout is one LINE (web-ifc stalled on sections along that arc)
+    assert [s.kind for s in al.horizontal] == ["LINE"]
     # the square cut itself, on real fitted sections: inside the deck, the loft's points in order,
     # every one on the loft's surface
     from bridgetwin_core.ifc.skewed import square_sections
