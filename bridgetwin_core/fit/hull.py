@@ -22,8 +22,8 @@ pipeline (see /work/shared/reference/algorithm-notes.md for the measurements beh
    convex hull (flag ``hull_convex_fallback``);
 5. **simplify** (soft Douglas-Peucker, 1 cm; :func:`_soft_prune`): ~1,000-vertex outlines become
    5-30 vertices with < 1 mm change.  A vertex is not kept or dropped at the tolerance (a 1e-9 m
-   move of the points then moved a deck slice's outline by 7 mm): vertices under half the
-   tolerance go, those between half and the whole tolerance are flattened towards their chord in
+   move of the points then moved a deck slice's outline by 7 mm): vertices under the
+   tolerance go, those between one and two tolerances are flattened towards their chord in
    proportion.  The edges are then re-fitted to the points.  The result is always a valid simple
    polygon (the largest part if anything split), counter-clockwise.
 
@@ -782,7 +782,7 @@ def _finish(poly: Polygon, length: float, spacing: float, n_in: int, n_used: int
             flags: list[str], simplify: float, what: str, refine_points: np.ndarray | None = None,
             band: float = 0.0) -> Hull:
     if simplify and simplify > 0:
-        simp = _largest_polygon(poly.simplify(SOFT_LOW * simplify, preserve_topology=True))
+        simp = _largest_polygon(poly.simplify(SOFT_DP * simplify, preserve_topology=True))
         if simp is not None and len(simp.exterior.coords) >= 4 and simp.area > 0.5 * poly.area:
             poly = _soft_prune(simp, simplify)
             if refine_points is not None:
@@ -798,9 +798,14 @@ def _finish(poly: Polygon, length: float, spacing: float, n_in: int, n_used: int
 
 
 #: Soft simplification: a vertex deviating less than SOFT_LOW x the tolerance from the chord of its
-#: neighbours is dropped, one above the tolerance kept as it is, one in between flattened towards
-#: the chord in proportion.
-SOFT_LOW = 0.5
+#: neighbours is dropped, one above SOFT_HIGH x the tolerance kept as it is, one in between
+#: flattened towards the chord in proportion (the edge re-fit then puts the corners back where the
+#: points say: the flattening matters only where a vertex is about to be dropped).
+SOFT_LOW = 1.0
+SOFT_HIGH = 2.0
+#: The Douglas-Peucker pre-simplification (x the tolerance), below SOFT_LOW: its own keep-or-drop
+#: must not decide about vertices near the tolerance.
+SOFT_DP = 0.5
 
 
 def _chord_deviation(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -821,14 +826,14 @@ def _soft_prune(poly: Polygon, tol: float) -> Polygon:
 
     Plain Douglas-Peucker at ``tol`` keeps a vertex 1.01 ``tol`` off its chord and drops one at
     0.99 ``tol``: moving every point by 1e-9 m changed a deck slice outline from 15 to 14 vertices
-    and moved it by 7 mm.  Here the outline (simplified at ``SOFT_LOW * tol``) loses its flattest
+    and moved it by 7 mm.  Here the outline (simplified at ``SOFT_DP * tol``) loses its flattest
     vertex while it is within ``SOFT_LOW * tol`` of its neighbours' chord (one at a time, the
     deviations re-measured: deterministic, independent of where the ring starts); then every vertex
-    between ``SOFT_LOW * tol`` and ``tol`` is pulled towards its chord by the share it lacks, so a
-    vertex at the dropping threshold lies on the chord, as if dropped.  Falls back to the input
-    when the result is not a plausible valid polygon."""
+    between ``SOFT_LOW * tol`` and ``SOFT_HIGH * tol`` is pulled towards its chord by the
+    share it lacks, so a vertex at the dropping threshold lies on the chord, as if dropped.
+    Falls back to the input when the result is not a plausible valid polygon."""
     V = polygon_ring(poly)
-    low = SOFT_LOW * tol
+    low, high = SOFT_LOW * tol, SOFT_HIGH * tol
     while len(V) > 3:
         dev, _ = _chord_deviation(V)
         j = int(np.argmin(dev))
@@ -836,7 +841,7 @@ def _soft_prune(poly: Polygon, tol: float) -> Polygon:
             break
         V = np.delete(V, j, axis=0)
     dev, foot = _chord_deviation(V)
-    w = np.clip((dev - low) / max(tol - low, 1e-12), 0.0, 1.0)
+    w = np.clip((dev - low) / max(high - low, 1e-12), 0.0, 1.0)
     V = foot + w[:, None] * (V - foot)
     cand = Polygon(V)
     if (len(V) < 3 or not cand.is_valid or cand.area <= 0
