@@ -22,9 +22,9 @@ pipeline (see /work/shared/reference/algorithm-notes.md for the measurements beh
    convex hull (flag ``hull_convex_fallback``);
 5. **simplify** (soft Douglas-Peucker, 1 cm; :func:`_soft_prune`): ~1,000-vertex outlines become
    5-30 vertices with < 1 mm change.  A vertex is not kept or dropped at the tolerance (a 1e-9 m
-   move of the points then moved a deck slice's outline by 7 mm): vertices under the
-   tolerance go, those between one and two tolerances are flattened towards their chord in
-   proportion.  The edges are then re-fitted to the points.  The result is always a valid simple
+   move of the points then moved a deck slice's outline by 7 mm): vertices under half the
+   tolerance go, those between half and the whole tolerance are flattened towards their chord
+   in proportion.  The edges are then re-fitted to the points.  The result is always a valid simple
    polygon (the largest part if anything split), counter-clockwise.
 
 The paper's ``alpha = 0.98`` (a kNN concave hull parameter) read as an alpha-shape radius fills the
@@ -799,12 +799,13 @@ def _finish(poly: Polygon, length: float, spacing: float, n_in: int, n_used: int
 
 #: Soft simplification: a vertex deviating less than SOFT_LOW x the tolerance from the chord of its
 #: neighbours is dropped, one above SOFT_HIGH x the tolerance kept as it is, one in between
-#: flattened towards the chord in proportion (the edge re-fit then puts the corners back where the
-#: points say: the flattening matters only where a vertex is about to be dropped).
-SOFT_LOW = 1.0
-SOFT_HIGH = 2.0
-#: The Douglas-Peucker pre-simplification (x the tolerance), below SOFT_LOW: its own keep-or-drop
-#: must not decide about vertices near the tolerance.
+#: flattened towards the chord in proportion.
+SOFT_LOW = 0.5
+SOFT_HIGH = 1.0
+#: The Douglas-Peucker pre-simplification (x the tolerance), at most SOFT_LOW: its own
+#: keep-or-drop must not decide about vertices near the tolerance.  (A band of one to two
+#: tolerances, over a pre-simplification at a half, was less stable and less accurate on random
+#: seeds 0-11 and 1, 2, 5.)
 SOFT_DP = 0.5
 
 
