@@ -393,18 +393,3 @@ def test_unscanned_top_is_completed_from_the_fitted_top_surface():
     full_h = np.concatenate([np.full(4000, -0.5), 0.02 * full_w[4000:]])
     w3, h3, width3 = complete_top(full_w, full_h, top)
     assert width3 == 0.0 and len(w3) == len(full_w)
-
-
-def test_side_direction_is_continuous_in_the_outline_edges():
-    # an outline edge crossing the edge of the direction window must not make the deck's
-    # direction jump (a box window did, by a share of the edge's length, on 1e-9 m moves)
-    from bridgetwin_core.fit.slab import SIDE_WINDOW_DEG, _side_direction
-
-    length = np.array([10.0, 10.0, 3.0, 1.0])
-    got = []
-    for eps in (-1e-7, 1e-7):
-        dev = np.array([0.4, -0.2, 0.1 + SIDE_WINDOW_DEG + eps, 80.0])
-        got.append(_side_direction(dev, length))
-    assert abs(got[0] - got[1]) < 1e-4
-    assert abs(got[0] - 0.1) < 0.3        # the two long sides rule
-    assert _side_direction(np.array([0.0, 60.0]), np.array([1.0, 9.0])) is None

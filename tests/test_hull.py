@@ -185,35 +185,3 @@ def test_thin_section_with_soffit_gaps_keeps_its_soffit():
     assert "hull_gaps_sealed" in hull.flags
     assert area_error(hull.ring, slab) < 0.01
     assert boundary_error(hull.ring, slab) < 0.004
-
-
-def roof(rise):
-    """A 2 m x 0.5 m box whose top is a flat roof rising ``rise`` m at its middle."""
-    return Polygon([(0, 0), (2, 0), (2, 0.5), (1, 0.5 + rise), (0, 0.5)])
-
-
-def test_simplification_is_continuous_at_its_tolerance():
-    # Douglas-Peucker keeps a vertex 1.02 cm off its chord and drops one at 0.98 cm (a 1 cm
-    # outline change from a 0.4 mm change of the points); the soft simplification moves the
-    # outline about as much as the points moved
-    rng = np.random.default_rng(3)
-    base = rng.uniform(0, 1, 20000)
-    fits = {}
-    for rise in (0.0098, 0.0102):
-        ring = roof(rise).exterior
-        p = shapely.get_coordinates(shapely.line_interpolate_point(ring, base * ring.length))
-        fits[rise] = Polygon(concave_hull(p, simplify=0.01))
-        check_ring(np.asarray(fits[rise].exterior.coords)[:-1])
-    assert fits[0.0098].hausdorff_distance(fits[0.0102]) < 0.003
-
-
-@pytest.mark.parametrize("rise,kept", [(0.003, False), (0.03, True)])
-def test_simplification_keeps_clear_vertices_and_drops_flat_ones(rise, kept):
-    rng = np.random.default_rng(4)
-    p = ring_samples(roof(rise), 20000, 0.001, rng)
-    ring = concave_hull(p, simplify=0.01)
-    middle = ring[(ring[:, 0] > 0.3) & (ring[:, 0] < 1.7) & (ring[:, 1] > 0.25)]
-    assert len(middle) == int(kept)
-    if kept:
-        assert abs(middle[0, 1] - (0.5 + rise)) < 0.004 and abs(middle[0, 0] - 1.0) < 0.05
-    assert boundary_error(ring, roof(rise)) < 0.003

@@ -20,12 +20,9 @@ pipeline (see /work/shared/reference/algorithm-notes.md for the measurements beh
    and a margin above it kept (a length that moves continuously with the points, not in steps);
    the gap is bridged by a straight edge (flag ``hull_length_increased``).  Too few points or no solid region at any length fall back to the
    convex hull (flag ``hull_convex_fallback``);
-5. **simplify** (soft Douglas-Peucker, 1 cm; :func:`_soft_prune`): ~1,000-vertex outlines become
-   5-30 vertices with < 1 mm change.  A vertex is not kept or dropped at the tolerance (a 1e-9 m
-   move of the points then moved a deck slice's outline by 7 mm): vertices under half the
-   tolerance go, those between half and the whole tolerance are flattened towards their chord
-   in proportion.  The edges are then re-fitted to the points.  The result is always a valid simple
-   polygon (the largest part if anything split), counter-clockwise.
+5. **simplify** (Douglas-Peucker, 1 cm): ~1,000-vertex outlines become 5-30 vertices with < 1 mm
+   change; the result is always a valid simple polygon (the largest part if anything split),
+   counter-clockwise.
 
 The paper's ``alpha = 0.98`` (a kNN concave hull parameter) read as an alpha-shape radius fills the
 inside corners of a deck section; here the hull parameter is a **maximum boundary edge length in
@@ -782,9 +779,9 @@ def _finish(poly: Polygon, length: float, spacing: float, n_in: int, n_used: int
             flags: list[str], simplify: float, what: str, refine_points: np.ndarray | None = None,
             band: float = 0.0) -> Hull:
     if simplify and simplify > 0:
-        simp = _largest_polygon(poly.simplify(SOFT_DP * simplify, preserve_topology=True))
+        simp = _largest_polygon(poly.simplify(simplify, preserve_topology=True))
         if simp is not None and len(simp.exterior.coords) >= 4 and simp.area > 0.5 * poly.area:
-            poly = _soft_prune(simp, simplify)
+            poly = simp
             if refine_points is not None:
                 poly = _refine_edges(poly, refine_points, band)
     poly = orient(Polygon(poly.exterior), 1.0)
@@ -795,60 +792,6 @@ def _finish(poly: Polygon, length: float, spacing: float, n_in: int, n_used: int
         poly = orient(fixed, 1.0)
     return Hull(polygon=poly, length=float(length), spacing=spacing, n_points=n_in,
                 n_used=n_used, flags=flags)
-
-
-#: Soft simplification: a vertex deviating less than SOFT_LOW x the tolerance from the chord of its
-#: neighbours is dropped, one above SOFT_HIGH x the tolerance kept as it is, one in between
-#: flattened towards the chord in proportion.
-SOFT_LOW = 0.5
-SOFT_HIGH = 1.0
-#: The Douglas-Peucker pre-simplification (x the tolerance), at most SOFT_LOW: its own
-#: keep-or-drop must not decide about vertices near the tolerance.  (A band of one to two
-#: tolerances, over a pre-simplification at a half, was less stable and less accurate on random
-#: seeds 0-11 and 1, 2, 5.)
-SOFT_DP = 0.5
-
-
-def _chord_deviation(V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For every vertex of the ring V (M, 2): its distance from the line through its two
-    neighbours and its foot on that line (the neighbours' midpoint where they coincide)."""
-    P = np.roll(V, 1, axis=0)
-    N = np.roll(V, -1, axis=0)
-    E = N - P
-    L2 = np.einsum("ij,ij->i", E, E)
-    t = np.einsum("ij,ij->i", V - P, E) / np.where(L2 > 0, L2, 1.0)
-    foot = np.where((L2 > 0)[:, None], P + t[:, None] * E, 0.5 * (P + N))
-    return np.hypot(*(V - foot).T), foot
-
-
-def _soft_prune(poly: Polygon, tol: float) -> Polygon:
-    """Douglas-Peucker's keep-or-drop made continuous: the outline moves little when a tiny change
-    of the points moves a vertex across the tolerance.
-
-    Plain Douglas-Peucker at ``tol`` keeps a vertex 1.01 ``tol`` off its chord and drops one at
-    0.99 ``tol``: moving every point by 1e-9 m changed a deck slice outline from 15 to 14 vertices
-    and moved it by 7 mm.  Here the outline (simplified at ``SOFT_DP * tol``) loses its flattest
-    vertex while it is within ``SOFT_LOW * tol`` of its neighbours' chord (one at a time, the
-    deviations re-measured: deterministic, independent of where the ring starts); then every vertex
-    between ``SOFT_LOW * tol`` and ``SOFT_HIGH * tol`` is pulled towards its chord by the
-    share it lacks, so a vertex at the dropping threshold lies on the chord, as if dropped.
-    Falls back to the input when the result is not a plausible valid polygon."""
-    V = polygon_ring(poly)
-    low, high = SOFT_LOW * tol, SOFT_HIGH * tol
-    while len(V) > 3:
-        dev, _ = _chord_deviation(V)
-        j = int(np.argmin(dev))
-        if dev[j] >= low:
-            break
-        V = np.delete(V, j, axis=0)
-    dev, foot = _chord_deviation(V)
-    w = np.clip((dev - low) / max(high - low, 1e-12), 0.0, 1.0)
-    V = foot + w[:, None] * (V - foot)
-    cand = Polygon(V)
-    if (len(V) < 3 or not cand.is_valid or cand.area <= 0
-            or abs(cand.area / poly.area - 1.0) > 0.05):
-        return poly
-    return orient(cand, 1.0)
 
 
 def hull_polygon(points2d, *, max_edge: float | None = None, simplify: float = 0.01) -> Polygon:

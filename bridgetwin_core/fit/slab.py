@@ -208,39 +208,15 @@ def _deck_axis(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ang = np.degrees(np.arctan2(e[:, 1], e[:, 0])) % 180.0          # axial: a side runs both ways
     ref = np.degrees(np.arctan2(major[1], major[0])) % 180.0
     dev = (ang - ref + 90.0) % 180.0 - 90.0                          # from the principal axis
-    peak = _side_direction(dev, length)
-    if peak is None:
+    grid = np.arange(-SIDE_REACH_DEG, SIDE_REACH_DEG + 0.25, 0.5)
+    support = np.array([length[np.abs(dev - g) <= SIDE_WINDOW_DEG].sum() for g in grid])
+    if support.max() <= 0.25 * length.sum():
         return centre, major
-    turn = np.radians(peak)
+    peak = float(grid[int(np.argmax(support))])
+    near = np.abs(dev - peak) <= SIDE_WINDOW_DEG
+    turn = np.radians(float(np.average(dev[near], weights=length[near])))
     c, s = np.cos(turn), np.sin(turn)
     return centre, np.array([c * major[0] - s * major[1], s * major[0] + c * major[1]])
-
-
-def _side_kernel(x: np.ndarray) -> np.ndarray:
-    """Triangular weights of edge directions ``x`` degrees off a candidate direction: an edge's
-    vote fades out over SIDE_WINDOW_DEG instead of ending there (a box window made the direction
-    jump when a tiny change of the points moved one outline edge across its border)."""
-    return np.clip(1.0 - np.abs(x) / SIDE_WINDOW_DEG, 0.0, None)
-
-
-def _side_direction(dev: np.ndarray, length: np.ndarray, steps: int = 8) -> float | None:
-    """The side edges' direction (degrees from the principal axis) from the outline edges'
-    directions ``dev`` and lengths: the strongest direction within SIDE_REACH_DEG (a kernel vote
-    on a 0.5 degree grid), refined by mean-shift steps to the length-and-kernel weighted mean
-    direction around it (continuous in the edges, not snapped to the grid).  None when no
-    direction gathers a quarter of the outline's length."""
-    grid = np.arange(-SIDE_REACH_DEG, SIDE_REACH_DEG + 0.25, 0.5)
-    support = (length[None, :] * _side_kernel(dev[None, :] - grid[:, None])).sum(axis=1)
-    box = np.array([length[np.abs(dev - g) <= SIDE_WINDOW_DEG].sum() for g in grid])
-    if box.max() <= 0.25 * length.sum():
-        return None
-    peak = float(grid[int(np.argmax(support))])
-    for _ in range(steps):
-        w = length * _side_kernel(dev - peak)
-        if w.sum() <= 0:
-            break
-        peak = float(np.average(dev, weights=w))
-    return peak
 
 
 def _robust_lstsq(A: np.ndarray, y: np.ndarray, iterations: int = 4, floor: float = 0.02):
