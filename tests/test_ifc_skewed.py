@@ -160,14 +160,6 @@ def twinned(skewed_synth, tmp_path_factory):
     return model, write_ifc(model, tmp_path_factory.mktemp("skewed-twin") / "skewed.ifc")
 
 
-def _interpolations_cross(loft: Loft) -> bool:
-    """Whether the loft between two consecutive fitted sections passes a section that is not a
-    simple polygon (the loft folds through itself)."""
-    keys = loft.sections[loft.key_indices]
-    return any(not shapely.is_valid(shapely.Polygon((1 - f) * a + f * b))
-               for a, b in zip(keys[:-1], keys[1:]) for f in np.linspace(0.0, 1.0, 9))
-
-
 def test_twinned_skewed_deck_is_cut_on_its_loft_and_written_valid(twinned):
     model, path = twinned
     deck = next(e for e in model.elements if e.kind == "slab")
@@ -194,9 +186,12 @@ def test_twinned_skewed_deck_is_cut_on_its_loft_and_written_valid(twinned):
     if square is not None:
         assert [i.is_a() for i in reps["Body"].Items][0] == "IfcSectionedSolidHorizontal"
     else:
-        # measured: this fitted loft folds through itself between its fitted sections, so its
-        # square sections cannot all be simple polygons; the deck stays the tessellated loft
-        assert _interpolations_cross(loft)
+        # declined only for a reason: some square section is not a simple polygon or comes closer
+        # than the clearance to itself (which one depends on the fitted outlines' last bits, so the
+        # test asks for either); the deck then stays the tessellated loft
+        closest = min(min_clearance(s) if shapely.is_valid(shapely.Polygon(s)) else 0.0 for s in sections)
+        step = np.linalg.norm(np.roll(sections, -1, axis=1) - sections, axis=2).min()
+        assert min(closest, step) < CLEARANCE
         assert reps["Body"].RepresentationType == "Tessellation" and "Body-FallBack" not in reps
     assert mesh_volume(*_body_mesh(slab, reps.get("Body-FallBack", reps["Body"]))) == \
         pytest.approx(mesh_volume(lv, lf), rel=0.01)
