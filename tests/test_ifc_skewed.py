@@ -19,7 +19,7 @@ import ifcopenshell
 import ifcopenshell.geom
 
 from bridgetwin_core.evaluation.ifc_geometry import quiet_stdout
-from bridgetwin_core.fit.alignment import CLEARANCE, _frame, min_clearance
+from bridgetwin_core.fit.alignment import CLEARANCE, min_clearance, section_points
 from bridgetwin_core.geometry import mesh_volume, point_to_mesh_distance
 from bridgetwin_core.ifc import write_ifc
 from bridgetwin_core.ifc.skewed import loft_coordinates, square_deck
@@ -59,7 +59,7 @@ def _skewed_model() -> BridgeModel:
     stations.append(keys_st[-1])
     sections.append(key_sec[-1])
     sections = np.stack(sections)
-    rings = np.stack([_frame(al, np.full(len(s), st), s[:, 0], s[:, 1], TAN) for st, s in zip(stations, sections)])
+    rings = np.stack([section_points(al, np.full(len(s), st), s[:, 0], s[:, 1], TAN) for st, s in zip(stations, sections)])
     loft = Loft(rings=rings, sections=sections, stations=np.asarray(stations), alignment=al.name,
                 keys=np.asarray(keys), tan_skew=TAN)
     deck = Element("slab", "slab_deck", "slab_deck", [], body=loft)
@@ -103,7 +103,7 @@ def test_square_sections_and_wedges_lie_on_the_loft():
     for s in square.sections:
         assert shapely.is_valid(shapely.Polygon(s)) and min_clearance(s) >= CLEARANCE
     lv, lf = loft_mesh(loft)
-    world = np.stack([_frame(al, np.full(len(s), st), s[:, 0], s[:, 1], 0.0)
+    world = np.stack([section_points(al, np.full(len(s), st), s[:, 0], s[:, 1], 0.0)
                       for st, s in zip(square.stations, square.sections)])
     pieces = [world.reshape(-1, 3)] + [w[0] for w in square.wedges]
     for (v, f), cut in zip(square.wedges, (world[0], world[-1])):
@@ -136,14 +136,19 @@ def test_skewed_deck_is_a_sectioned_solid_with_wedges(synthetic):
     assert mesh_volume(*_body_mesh(slab, reps["Body-FallBack"])) == pytest.approx(mesh_volume(lv, lf), rel=0.01)
 
 
+def _webifc_body(path: Path) -> list[dict]:
+    """web-ifc's mesh of each item of the deck's Body (it meshes every representation of the element,
+    each item a part); an item it made nothing of has no triangles and no volume."""
+    assert (ROOT / "node_modules" / "web-ifc").is_dir(), "run 'make install' (npm ci) first"
+    _, slab, reps = _reps(path)
+    parts = {p["item"]: p for p in _webifc(path)[slab.id()]["parts"]}
+    return [parts.get(i.id(), {"triangles": 0, "volume": 0.0}) for i in reps["Body"].Items]
+
+
 @pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed")
 def test_web_ifc_builds_the_skewed_body_with_the_lofts_volume(synthetic):
     model, path = synthetic
-    assert (ROOT / "node_modules" / "web-ifc").is_dir(), "run 'make install' (npm ci) first"
-    _, slab, reps = _reps(path)
-    # web-ifc meshes every representation of the element: the Body is its items' parts
-    parts = {p["item"]: p for p in _webifc(path)[slab.id()]["parts"]}
-    body = [parts.get(i.id(), {"triangles": 0, "volume": 0.0}) for i in reps["Body"].Items]
+    body = _webifc_body(path)
     assert all(p["triangles"] > 0 for p in body)          # the solid and both wedges
     lv, lf = loft_mesh(model.elements[0].body)
     assert sum(p["volume"] for p in body) == pytest.approx(mesh_volume(lv, lf), rel=0.01)
@@ -175,7 +180,7 @@ def test_twinned_skewed_deck_is_cut_on_its_loft_and_written_valid(twinned):
     stations, sections = square_sections(loft)
     assert sections.shape[1] == loft.sections.shape[1] and np.all(np.diff(stations) > 0)
     lv, lf = loft_mesh(loft)
-    world = np.stack([_frame(al, np.full(len(s), st), s[:, 0], s[:, 1], 0.0)
+    world = np.stack([section_points(al, np.full(len(s), st), s[:, 0], s[:, 1], 0.0)
                       for st, s in zip(stations, sections)]).reshape(-1, 3)
     assert np.quantile(point_to_mesh_distance(world, lv, lf), 0.99) < 0.001
     r = subprocess.run([sys.executable, "-m", "ifcopenshell.validate", "--rules", str(path)],
@@ -200,7 +205,4 @@ def test_twinned_skewed_deck_is_cut_on_its_loft_and_written_valid(twinned):
 @pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed")
 def test_web_ifc_meshes_the_twinned_skewed_deck(twinned):
     _, path = twinned
-    assert (ROOT / "node_modules" / "web-ifc").is_dir(), "run 'make install' (npm ci) first"
-    _, slab, reps = _reps(path)
-    parts = {p["item"]: p for p in _webifc(path)[slab.id()]["parts"]}
-    assert all(parts.get(i.id(), {}).get("triangles", 0) > 0 for i in reps["Body"].Items)
+    assert all(p["triangles"] > 0 for p in _webifc_body(path))

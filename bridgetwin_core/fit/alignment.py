@@ -522,7 +522,7 @@ def slices_loft(el: Element) -> Loft:
     return Loft(rings=rings, sections=sec)
 
 
-def _frame(al: Alignment, d: np.ndarray, x: np.ndarray, y: np.ndarray, tan_skew: float) -> np.ndarray:
+def section_points(al: Alignment, d: np.ndarray, x: np.ndarray, y: np.ndarray, tan_skew: float) -> np.ndarray:
     """Bridge-frame points of section coordinates (x offset left, y height) at distances ``d``."""
     cos = 1.0 / np.sqrt(1.0 + tan_skew * tan_skew)
     w = x * cos                                          # x runs along the (skewed) cut line
@@ -573,7 +573,7 @@ def deck_loft(el: Element, al: Alignment, fitted, profiles: list[np.ndarray], d0
     stations.append(key_st[-1])
     sections.append(sec[-1])
     sections = np.stack(sections)
-    rings3 = np.stack([_frame(al, np.full(sections.shape[1], st), s[:, 0], s[:, 1], tan_skew)
+    rings3 = np.stack([section_points(al, np.full(sections.shape[1], st), s[:, 0], s[:, 1], tan_skew)
                        for st, s in zip(stations, sections)])
     return Loft(rings=rings3, sections=sections, stations=np.asarray(stations), alignment=al.name,
                 keys=np.asarray(keys), tan_skew=float(tan_skew))

@@ -25,9 +25,9 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-# _frame is how fit.alignment places a section point along the alignment (the loft's rings are
-# made with it): the square sections and wedges use the same one, not a second copy
-from ..fit.alignment import CLEARANCE, _frame, min_clearance
+# section_points is how fit.alignment places a section point along the alignment (the loft's rings
+# are made with it): the square sections and wedges use the same one, not a second copy
+from ..fit.alignment import CLEARANCE, min_clearance, section_points
 from ..geometry import mesh_volume, triangulate_ring
 from ..model import Alignment, Loft
 
@@ -119,7 +119,7 @@ def _clean(sections: np.ndarray) -> bool:
 
 def _world(al: Alignment, d: float, section: np.ndarray) -> np.ndarray:
     """Bridge-frame points of ``section`` (M, 2: offset left, height) square to ``al`` at ``d``."""
-    return _frame(al, np.full(len(section), d), section[:, 0], section[:, 1], 0.0)
+    return section_points(al, np.full(len(section), d), section[:, 0], section[:, 1], 0.0)
 
 
 def _strip(a: list[int], b: list[int], ka: list[float], kb: list[float]) -> list[tuple[int, int, int]]:
