@@ -77,6 +77,9 @@ FLAT = 0.002
 UNTWIST_CUT = 0.002
 #: A section vertex this close (m, along the outline) to a reference vertex is matched to it.
 SNAP_ALONG = 0.15
+#: :func:`min_clearance` looks for its least distance within this (m) first (an R-tree query), and
+#: computes every vertex-edge distance only when nothing is that close.
+_CLEARANCE_PROBE = 0.01
 _SAMPLES = 801
 
 
@@ -261,10 +264,10 @@ def open_narrow(ring: np.ndarray, clearance: float = CLEARANCE) -> np.ndarray:
     poly = shapely.simplify(poly, 2 * clearance)
     out = np.asarray(shapely.orient_polygons(poly).exterior.coords)[:-1]
     for _ in range(len(out)):            # last resort: drop the offending vertices (spikes)
-        dist = _vertex_edge_distances(out)[0].min(axis=1) if len(out) >= 4 else np.full(len(out), np.inf)
-        if dist.min() >= clearance or len(out) <= 4:
+        at = _closest_vertex(out, clearance) if len(out) >= 4 else None
+        if at is None or len(out) <= 4:
             break
-        out = _push_apart(np.delete(out, int(np.argmin(dist)), axis=0), clearance)
+        out = _push_apart(np.delete(out, at, axis=0), clearance)
     return out
 
 
@@ -273,15 +276,13 @@ def _push_apart(ring: np.ndarray, clearance: float, target: float = 1.5) -> np.n
     from that edge (same vertex count)."""
     out = np.array(ring, dtype=np.float64)
     for _ in range(20):                  # a move can bring another vertex near: repeat
-        dist, near = _vertex_edge_distances(out)
-        i = np.flatnonzero(dist.min(axis=1) < 1.01 * clearance)    # a margin over rounding
+        i, _, dist, near = _nearest_close_edges(out, 1.01 * clearance)    # a margin over rounding
         if not len(i):
             break
-        j = np.argmin(dist[i], axis=1)
-        away = out[i] - near[i, j]
+        away = out[i] - near
         norm = np.linalg.norm(away, axis=1, keepdims=True)
         away = np.where(norm > 1e-12, away / np.maximum(norm, 1e-300), 0.0)
-        out[i] += away * (target * clearance - dist[i, j])[:, None]
+        out[i] += away * (target * clearance - dist)[:, None]
     return out
 
 
@@ -300,10 +301,63 @@ def _vertex_edge_distances(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return dist, q
 
 
+def _close_pairs(p: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(i, j, dist, q): every vertex i of ring ``p`` (M, 2) closer than ``radius`` to an edge j
+    (p[j], p[j+1]) not at it, their distance and the nearest point on the edge: the entries of
+    :func:`_vertex_edge_distances` below ``radius``, with the same arithmetic, without its O(M^2)
+    arrays.  Candidates are the vertices inside an edge's bounding box grown by twice the radius
+    (a sweep over the vertices sorted by x, then a test on y)."""
+    m = len(p)
+    a, b = p, np.roll(p, -1, axis=0)
+    ab = b - a
+    pad = 2.0 * radius
+    order = np.argsort(p[:, 0], kind="stable")
+    xs = p[order, 0]
+    lo = np.searchsorted(xs, np.minimum(a[:, 0], b[:, 0]) - pad, side="left")
+    hi = np.searchsorted(xs, np.maximum(a[:, 0], b[:, 0]) + pad, side="right")
+    count = hi - lo
+    j = np.repeat(np.arange(m), count)
+    start = np.repeat(lo - np.concatenate([[0], np.cumsum(count)[:-1]]), count)
+    i = order[start + np.arange(len(j))]
+    y = p[i, 1]
+    keep = (y >= np.minimum(a[j, 1], b[j, 1]) - pad) & (y <= np.maximum(a[j, 1], b[j, 1]) + pad) & \
+        (j != i) & (j != (i - 1) % m)
+    i, j = i[keep], j[keep]
+    t = np.einsum("ik,ik->i", p[i] - a[j], ab[j]) / np.maximum((ab * ab).sum(1), 1e-30)[j]
+    q = a[j] + np.clip(t, 0, 1)[:, None] * ab[j]
+    dist = np.linalg.norm(p[i] - q, axis=1)
+    close = dist < radius
+    return i[close], j[close], dist[close], q[close]
+
+
+def _nearest_close_edges(p: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(i, j, dist, q) for each vertex i (increasing) of ``p`` closer than ``radius`` to an edge not
+    at it: its nearest such edge j (the first of equals, as argmin over a row of
+    :func:`_vertex_edge_distances`), the distance and the nearest point."""
+    i, j, dist, q = _close_pairs(p, radius)
+    order = np.lexsort((j, dist, i))
+    i, j, dist, q = i[order], j[order], dist[order], q[order]
+    first = np.concatenate([[True], i[1:] != i[:-1]]) if len(i) else np.zeros(0, dtype=bool)
+    return i[first], j[first], dist[first], q[first]
+
+
+def _closest_vertex(p: np.ndarray, radius: float) -> int | None:
+    """The vertex of ``p`` nearest to an edge not at it when that is closer than ``radius`` (the
+    first of equals, as argmin over :func:`_vertex_edge_distances`), else None."""
+    i, _, dist, _ = _close_pairs(p, radius)
+    if not len(i):
+        return None
+    best = dist == dist.min()
+    return int(i[best].min())
+
+
 def min_clearance(ring: np.ndarray) -> float:
     """Least distance between a vertex of ``ring`` (M, 2) and an edge not ending at that vertex."""
     p = np.asarray(ring, dtype=np.float64)
-    return np.inf if len(p) < 4 else float(_vertex_edge_distances(p)[0].min())
+    if len(p) < 4:
+        return np.inf
+    near = _close_pairs(p, _CLEARANCE_PROBE)[2]     # the usual case: the least is small
+    return float(near.min()) if len(near) else float(_vertex_edge_distances(p)[0].min())
 
 
 def _project_params(points: np.ndarray, ref: np.ndarray) -> np.ndarray:
@@ -403,12 +457,7 @@ def _drop_pinches(sec: np.ndarray, clearance: float, max_share: float = 0.15) ->
     for _ in range(int(max_share * sec.shape[1])):
         if sec.shape[1] <= 8:
             break
-        pinch = None
-        for ring in sec:
-            dist = _vertex_edge_distances(ring)[0].min(axis=1)
-            if dist.min() < clearance:
-                pinch = int(np.argmin(dist))
-                break
+        pinch = next((at for ring in sec if (at := _closest_vertex(ring, clearance)) is not None), None)
         if pinch is None:
             break
         sec = np.stack([_kept_apart(r, clearance) for r in np.delete(sec, pinch, axis=1)])
@@ -432,9 +481,9 @@ def _crossing(a: np.ndarray, b: np.ndarray) -> int | None:
     touches itself (checked at every eighth of the way), or None."""
     for f in (0.5, 0.25, 0.75, 0.125, 0.375, 0.625, 0.875):
         ring = (1 - f) * a + f * b
-        dist = _vertex_edge_distances(ring)[0].min(axis=1)
-        if dist.min() < CLEARANCE:                    # (nearly) touching itself
-            return int(np.argmin(dist))
+        at = _closest_vertex(ring, CLEARANCE)
+        if at is not None:                            # (nearly) touching itself
+            return at
         reason = shapely.is_valid_reason(shapely.Polygon(ring))
         if reason != "Valid Geometry":
             try:
