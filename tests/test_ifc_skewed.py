@@ -165,7 +165,7 @@ def twinned(skewed_synth, tmp_path_factory):
     return model, write_ifc(model, tmp_path_factory.mktemp("skewed-twin") / "skewed.ifc")
 
 
-def test_twinned_skewed_deck_is_cut_on_its_loft_and_written_valid(twinned):
+def test_twinned_skewed_deck_is_a_sectioned_solid_on_its_loft_written_valid(twinned):
     model, path = twinned
     deck = next(e for e in model.elements if e.kind == "slab")
     loft = deck.body
@@ -174,11 +174,14 @@ def test_twinned_skewed_deck_is_cut_on_its_loft_and_written_valid(twinned):
     # the deck is straight: the fitter's ~10 km radius is not significant against the measured
     # section centres, so the layout is one LINE (web-ifc stalled on sections along that arc)
     assert [s.kind for s in al.horizontal] == ["LINE"]
-    # the square cut itself, on real fitted sections: inside the deck, the loft's points in order,
-    # every one on the loft's surface
+    # the fitter dropped the points at which the square cut folded (fit.alignment._untwist_square):
+    # every square section is a clean outline, so the deck is written as the sectioned solid
     from bridgetwin_core.ifc.skewed import square_sections
     stations, sections = square_sections(loft)
     assert sections.shape[1] == loft.sections.shape[1] and np.all(np.diff(stations) > 0)
+    for s in sections:
+        assert shapely.is_valid(shapely.Polygon(s)) and min_clearance(s) >= CLEARANCE
+        assert np.linalg.norm(np.roll(s, -1, axis=0) - s, axis=1).min() > CLEARANCE      # GEM111
     lv, lf = loft_mesh(loft)
     world = np.stack([section_points(al, np.full(len(s), st), s[:, 0], s[:, 1], 0.0)
                       for st, s in zip(stations, sections)]).reshape(-1, 3)
@@ -187,22 +190,67 @@ def test_twinned_skewed_deck_is_cut_on_its_loft_and_written_valid(twinned):
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
     _, slab, reps = _reps(path)
-    square = square_deck(loft, al)
-    if square is not None:
-        assert [i.is_a() for i in reps["Body"].Items][0] == "IfcSectionedSolidHorizontal"
-    else:
-        # declined only for a reason: some square section is not a simple polygon or comes closer
-        # than the clearance to itself (which one depends on the fitted outlines' last bits, so the
-        # test asks for either); the deck then stays the tessellated loft
-        closest = min(min_clearance(s) if shapely.is_valid(shapely.Polygon(s)) else 0.0 for s in sections)
-        step = np.linalg.norm(np.roll(sections, -1, axis=1) - sections, axis=2).min()
-        assert min(closest, step) < CLEARANCE
-        assert reps["Body"].RepresentationType == "Tessellation" and "Body-FallBack" not in reps
-    assert mesh_volume(*_body_mesh(slab, reps.get("Body-FallBack", reps["Body"]))) == \
-        pytest.approx(mesh_volume(lv, lf), rel=0.01)
+    assert reps["Body"].RepresentationType == "SurfaceOrSolidModel"
+    assert [i.is_a() for i in reps["Body"].Items] == ["IfcSectionedSolidHorizontal", "IfcTriangulatedFaceSet",
+                                                      "IfcTriangulatedFaceSet"]
+    assert mesh_volume(*_body_mesh(slab, reps["Body-FallBack"])) == pytest.approx(mesh_volume(lv, lf), rel=0.01)
 
 
 @pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed")
-def test_web_ifc_meshes_the_twinned_skewed_deck(twinned):
-    _, path = twinned
-    assert all(p["triangles"] > 0 for p in _webifc_body(path))
+def test_web_ifc_builds_the_twinned_skewed_deck_with_the_lofts_volume(twinned):
+    model, path = twinned
+    body = _webifc_body(path)
+    assert all(p["triangles"] > 0 for p in body)          # the sectioned solid and both wedges
+    loft = next(e for e in model.elements if e.kind == "slab").body
+    assert sum(p["volume"] for p in body) == pytest.approx(mesh_volume(*loft_mesh(loft)), rel=0.01)
+
+
+def _item_volume(item, lib: str) -> float | None:
+    """Volume of one representation item as an ifcopenshell kernel builds it, None if it fails."""
+    try:
+        with quiet_stdout():
+            shape = ifcopenshell.geom.create_shape(ifcopenshell.geom.settings(), item, geometry_library=lib)
+    except RuntimeError:
+        return None
+    v = np.asarray(shape.verts, dtype=float).reshape(-1, 3)
+    return mesh_volume(v, np.asarray(shape.faces).reshape(-1, 3))
+
+
+def test_kernels_on_the_twinned_skewed_deck(twinned):
+    """What the pinned ifcopenshell (0.9.0.post1, the only release on PyPI) makes of the skewed
+    deck's Body, item by item (measured on this deck, loft 346.3 m3: the sectioned solid 304.4 m3
+    and the wedges 20.9 m3 each as web-ifc builds them).  Both kernels build the two wedges (closed
+    face sets) with their volume.  CGAL has no conversion for a loft (IfcOpenShell's
+    abstract_kernel convert_impl(taxonomy::loft) throws not_implemented; the CGAL kernel overrides
+    only shell, extrusion, boolean and solid), so the sectioned solid fails.  OpenCASCADE builds its
+    side faces on the loft but wrong end caps (IfcOpenShell#7674: 205 m3 for 304).  So the two
+    kernels are compared on the Body-FallBack, which both build alike; if a later wheel builds the
+    sectioned solid, it must come out with the loft's volume."""
+    model, path = twinned
+    _, slab, reps = _reps(path)
+    solid, *wedges = reps["Body"].Items
+    loft = next(e for e in model.elements if e.kind == "slab").body
+    lv, lf = loft_mesh(loft)
+    parts = {p["item"]: p["volume"] for p in _webifc(path)[slab.id()]["parts"]} if shutil.which("node") else {}
+    for w in wedges:
+        occ, cgal = _item_volume(w, "opencascade"), _item_volume(w, "cgal")
+        assert occ > 1.0 and cgal == pytest.approx(occ, rel=0.01)
+        if parts:
+            assert parts[w.id()] == pytest.approx(occ, rel=0.01)
+    expect = mesh_volume(lv, lf) - sum(_item_volume(w, "opencascade") for w in wedges)
+    cgal = _item_volume(solid, "cgal")
+    assert cgal is None or cgal == pytest.approx(expect, rel=0.01)
+    with quiet_stdout():
+        occ = ifcopenshell.geom.create_shape(ifcopenshell.geom.settings(), solid, geometry_library="opencascade")
+    v = np.asarray(occ.verts, dtype=float).reshape(-1, 3)
+    assert point_to_mesh_distance(v, lv, lf).max() < 0.02            # every vertex on the deck's surface
+    fallback = [mesh_volume(*_body_mesh_with(slab, reps["Body-FallBack"], lib)) for lib in ("opencascade", "cgal")]
+    assert fallback[1] == pytest.approx(fallback[0], rel=0.01)
+    assert fallback[0] == pytest.approx(mesh_volume(lv, lf), rel=0.01)
+
+
+def _body_mesh_with(slab, rep, lib: str):
+    with quiet_stdout():
+        shape = ifcopenshell.geom.create_shape(ifcopenshell.geom.settings(), slab, rep, geometry_library=lib)
+    return (np.asarray(shape.geometry.verts, dtype=float).reshape(-1, 3),
+            np.asarray(shape.geometry.faces).reshape(-1, 3))

@@ -40,7 +40,8 @@ if TYPE_CHECKING:                    # twin builds the contexts and imports this
     from .twin import SlabContext
 
 __all__ = ["fit_horizontal", "fit_vertical", "fit_deck_alignment", "deck_loft", "slices_loft",
-           "corresponding_rings", "open_narrow", "min_clearance", "add_bodies"]
+           "corresponding_rings", "open_narrow", "min_clearance", "add_bodies", "skew_coordinates",
+           "square_cut", "square_flaw", "SQUARE_TOLERANCE", "WEDGE_MARGIN"]
 
 #: Largest distance (m) of a fitted layout from the curve it approximates before it gets more pieces.
 #: The deck sections are placed relative to the layout with its local residual added back
@@ -81,6 +82,12 @@ SNAP_ALONG = 0.15
 #: computes every vertex-edge distance only when nothing is that close.
 _CLEARANCE_PROBE = 0.01
 _SAMPLES = 801
+#: Largest distance (m) between a skewed loft's polyline and its linear interpolation between the
+#: sections square to the alignment that replace its skewed ones (:func:`square_cut`).
+SQUARE_TOLERANCE = 0.0005
+#: Distance (m) of the first / last square section inside the deck from the end section's nearest
+#: point along the alignment: no end wedge face degenerates to a point.
+WEDGE_MARGIN = 0.05
 
 
 # --------------------------------------------------------------------------------------------------
@@ -476,45 +483,60 @@ def _kept_apart(ring: np.ndarray, clearance: float) -> np.ndarray:
     return ring
 
 
+def _flaw_point(ring: np.ndarray) -> int | None:
+    """The point of ``ring`` (M, 2) nearest to where it comes within :data:`CLEARANCE` of itself
+    (a vertex near another edge) or else crosses itself, or None when it is a clean outline."""
+    at = _closest_vertex(ring, CLEARANCE)
+    if at is not None:                                # (nearly) touching itself
+        return at
+    reason = shapely.is_valid_reason(shapely.Polygon(ring))
+    if reason == "Valid Geometry":
+        return None
+    try:
+        at = np.array([float(x) for x in reason[reason.index("[") + 1:reason.index("]")].split()])
+    except ValueError:
+        return 0
+    return int(np.argmin(np.linalg.norm(ring - at[:2], axis=1)))
+
+
 def _crossing(a: np.ndarray, b: np.ndarray) -> int | None:
     """The point nearest to where a section between rings ``a`` and ``b`` (M, 2) crosses or nearly
     touches itself (checked at every eighth of the way), or None."""
     for f in (0.5, 0.25, 0.75, 0.125, 0.375, 0.625, 0.875):
-        ring = (1 - f) * a + f * b
-        at = _closest_vertex(ring, CLEARANCE)
-        if at is not None:                            # (nearly) touching itself
+        at = _flaw_point((1 - f) * a + f * b)
+        if at is not None:
             return at
-        reason = shapely.is_valid_reason(shapely.Polygon(ring))
-        if reason != "Valid Geometry":
-            try:
-                at = np.array([float(x) for x in reason[reason.index("[") + 1:reason.index("]")].split()])
-            except ValueError:
-                return 0
-            return int(np.argmin(np.linalg.norm(ring - at[:2], axis=1)))
+    return None
+
+
+def _drop_near(sec: np.ndarray, at: int) -> np.ndarray | None:
+    """``sec`` (K, M, 2) without point ``at`` of every section, or else a neighbour (up to two
+    away), unless that cuts a real feature (changes an outline's area by more than
+    :data:`UNTWIST_CUT`); None when each would."""
+    m = sec.shape[1]
+    areas = np.abs(polygon_area(sec))
+    for i in (at + np.array([0, -1, 1, -2, 2])) % m:
+        if np.max(np.abs(np.abs(polygon_area(np.delete(sec, i, axis=1))) - areas) / areas) <= UNTWIST_CUT:
+            return np.delete(sec, i, axis=1)
     return None
 
 
 def _untwist(sec: np.ndarray, max_share: float = 0.15) -> np.ndarray:
     """``sec`` (K, M, 2) without the points that slide past a corner between consecutive sections
     (their interpolation crosses itself, and OpenCASCADE then builds faces across the solid): a
-    point next to each crossing is dropped from every section, at most ``max_share`` of them and
-    none that carries a feature (:data:`UNTWIST_CUT`)."""
+    point next to each crossing is dropped from every section (:func:`_drop_near`), at most
+    ``max_share`` of them."""
     skip: set[int] = set()
     for _ in range(int(max_share * sec.shape[1])):
         hit = next(((k, i) for k in range(len(sec) - 1) if k not in skip
                     and (i := _crossing(sec[k], sec[k + 1])) is not None), None)
         if hit is None or sec.shape[1] <= 8:
             break
-        # the point at the crossing, or else a neighbour, unless that cuts a real feature (changes
-        # an outline's area by more than UNTWIST_CUT)
-        m = sec.shape[1]
-        areas = np.abs(polygon_area(sec))
-        for i in (hit[1] + np.array([0, -1, 1, -2, 2])) % m:
-            if np.max(np.abs(np.abs(polygon_area(np.delete(sec, i, axis=1))) - areas) / areas) <= UNTWIST_CUT:
-                sec = np.delete(sec, i, axis=1)
-                break
-        else:
+        dropped = _drop_near(sec, hit[1])
+        if dropped is None:
             skip.add(hit[0])
+        else:
+            sec = dropped
     return sec
 
 
@@ -582,11 +604,12 @@ def section_points(al: Alignment, d: np.ndarray, x: np.ndarray, y: np.ndarray, t
     return np.column_stack([p + w[:, None] * normal, al.z(dd) + y])
 
 
-def deck_loft(el: Element, al: Alignment, fitted, profiles: list[np.ndarray], d0: float,
-              s_start: float, tan_skew: float) -> Loft:
-    """The deck ``el`` as one loft along ``al``: slice k's section (``profiles[k]``: offset, height
-    above the fitted profile, with the slab fitter's chord shift removed) at its mid station, the
-    end slices' at the deck ends; ``d0`` is the distance along ``al`` of station ``s_start``."""
+def _key_sections(el: Element, al: Alignment, fitted, profiles: list[np.ndarray], d0: float,
+                  s_start: float, tan_skew: float) -> tuple[np.ndarray, np.ndarray]:
+    """(distances along ``al`` (J,), corresponding sections (J, M, 2)) of the deck's fitted
+    sections: slice k's (``profiles[k]``: offset, height above the fitted profile, with the slab
+    fitter's chord shift removed) at its mid station, the end slices' at the deck ends; ``d0`` is
+    the distance along ``al`` of station ``s_start``."""
     props = el.slice_properties
     rings = []
     for k, (p, pr) in enumerate(zip(profiles, props)):
@@ -610,7 +633,13 @@ def deck_loft(el: Element, al: Alignment, fitted, profiles: list[np.ndarray], d0
     dw = np.einsum("ij,ij->i", fitted.point_xy(key_s) - al.point_xy(key_st), normal)
     dz = fitted.z(key_s) - al.z(key_st)
     scale = np.sqrt(1.0 + tan_skew * tan_skew)
-    sec = sec + np.stack([dw * scale, dz], axis=1)[:, None, :]
+    return key_st, sec + np.stack([dw * scale, dz], axis=1)[:, None, :]
+
+
+def _interpolated(key_st: np.ndarray, sec: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(stations, sections, keys) of a loft through ``sec`` (J, M, 2) at ``key_st`` (J,) with
+    linearly interpolated sections every :data:`LOFT_STEP` between them (``keys``: the indices of
+    the given ones)."""
     n_sub = np.maximum(1, np.ceil(np.diff(key_st) / LOFT_STEP).astype(int))
     stations, sections, keys = [], [], []
     for j in range(len(key_st) - 1):
@@ -621,11 +650,143 @@ def deck_loft(el: Element, al: Alignment, fitted, profiles: list[np.ndarray], d0
     keys.append(len(stations))
     stations.append(key_st[-1])
     sections.append(sec[-1])
-    sections = np.stack(sections)
+    return np.asarray(stations), np.stack(sections), np.asarray(keys)
+
+
+def deck_loft(el: Element, al: Alignment, fitted, profiles: list[np.ndarray], d0: float,
+              s_start: float, tan_skew: float) -> Loft:
+    """The deck ``el`` as one loft along ``al`` through its fitted sections (:func:`_key_sections`),
+    plus interpolated sections every :data:`LOFT_STEP`; a skewed deck's without the points at which
+    its cut square to the alignment would not be a clean outline (:func:`_untwist_square`)."""
+    key_st, sec = _key_sections(el, al, fitted, profiles, d0, s_start, tan_skew)
+    if tan_skew:
+        sec = _untwist_square(key_st, sec, tan_skew)
+    stations, sections, keys = _interpolated(key_st, sec)
     rings3 = np.stack([section_points(al, np.full(sections.shape[1], st), s[:, 0], s[:, 1], tan_skew)
                        for st, s in zip(stations, sections)])
-    return Loft(rings=rings3, sections=sections, stations=np.asarray(stations), alignment=al.name,
-                keys=np.asarray(keys), tan_skew=float(tan_skew))
+    return Loft(rings=rings3, sections=sections, stations=stations, alignment=al.name,
+                keys=keys, tan_skew=float(tan_skew))
+
+
+# --------------------------------------------------------------------------------------------------
+# a skewed deck cut square to its alignment
+
+def skew_coordinates(stations: np.ndarray, sections: np.ndarray, tan_skew: float) -> np.ndarray:
+    """(K, M, 3) alignment coordinates (d, w, y) of the points of skewed ``sections`` (K, M, 2) at
+    ``stations`` (K,): section x runs along the skewed cut line, so point (x, y) of the section at
+    station s sits at w = x cos, d = s + w tan (the skew), as :func:`section_points` places it."""
+    t = float(tan_skew)
+    w = sections[..., 0] / np.sqrt(1.0 + t * t)
+    d = np.asarray(stations, dtype=np.float64)[:, None] + w * t
+    return np.stack([d, w, sections[..., 1]], axis=-1)
+
+
+def _at(dwy: np.ndarray, stations: np.ndarray) -> np.ndarray:
+    """(n, M, 2): (w, y) of every polyline i of ``dwy`` (K, M, 3) at distances ``stations`` (n,)."""
+    out = np.empty((len(stations), dwy.shape[1], 2))
+    for i in range(dwy.shape[1]):
+        for c in (0, 1):
+            out[:, i, c] = np.interp(stations, dwy[:, i, 0], dwy[:, i, c + 1])
+    return out
+
+
+def _simplified(candidates: np.ndarray, values: np.ndarray, tol: float) -> np.ndarray:
+    """Indices of the fewest ``candidates`` (C,) (both ends kept) between which every polyline's
+    ``values`` (C, M, 2) are linear within ``tol`` (Douglas-Peucker on all polylines at once)."""
+    keep = {0, len(candidates) - 1}
+    stack = [(0, len(candidates) - 1)]
+    while stack:
+        a, b = stack.pop()
+        if b - a < 2:
+            continue
+        f = (candidates[a + 1:b] - candidates[a]) / (candidates[b] - candidates[a])
+        off = values[a + 1:b] - (values[a] + f[:, None, None] * (values[b] - values[a]))
+        err = np.einsum("cmk,cmk->cm", off, off).max(axis=1)        # squared distances
+        k = int(np.argmax(err))
+        if err[k] > tol * tol:
+            m = a + 1 + k
+            keep.add(m)
+            stack += [(a, m), (m, b)]
+    return np.array(sorted(keep))
+
+
+def square_cut(stations: np.ndarray, sections: np.ndarray, tan_skew: float,
+               keys: np.ndarray | None = None, tol: float = SQUARE_TOLERANCE
+               ) -> tuple[np.ndarray, np.ndarray] | None:
+    """(stations (n,), sections (n, M, 2)) square to the alignment inside a skewed loft (its
+    ``sections`` at ``stations``, fitted ones at ``keys``), or None when a polyline runs backwards
+    (a plane would cut it twice) or the deck has no interior.
+
+    In alignment coordinates point i of the loft's sections runs along a polyline whose d
+    increases, so a plane square to the alignment at d = D crosses it once: the square section at
+    D is point i of every polyline there, the loft's M points in the same order.  The polylines
+    are straight except where they pass a fitted section, so the square sections stand at those
+    passes, as few as keep every polyline within ``tol`` (Douglas-Peucker over all at once)."""
+    dwy = skew_coordinates(stations, sections, tan_skew)
+    d = dwy[..., 0]
+    if not np.all(np.diff(d, axis=0) > 0):
+        return None
+    lo, hi = float(d[0].max()) + WEDGE_MARGIN, float(d[-1].min()) - WEDGE_MARGIN
+    if hi - lo < 2 * WEDGE_MARGIN:
+        return None
+    passes = d[np.arange(len(d)) if keys is None else keys].ravel()
+    candidates = np.unique(np.concatenate([[lo, hi], passes[(passes > lo) & (passes < hi)]]))
+    values = _at(dwy, candidates)
+    keep = _simplified(candidates, values, tol)
+    return candidates[keep], values[keep]
+
+
+def square_flaw(sections: np.ndarray) -> int | None:
+    """A point of the first of ``sections`` (n, M, 2) that is not a clean outline: two consecutive
+    points closer than :data:`CLEARANCE` (rule GEM111), a vertex that close to another edge, or a
+    crossing (:func:`_flaw_point`); None when every section is clean."""
+    gaps = np.linalg.norm(np.roll(sections, -1, axis=1) - sections, axis=2)
+    valid = shapely.is_valid(shapely.polygons(sections))
+    for ring, gap, ok in zip(sections, gaps, valid):
+        if gap.min() <= CLEARANCE:
+            return int(np.argmin(gap))
+        at = _closest_vertex(ring, CLEARANCE) if ok else _flaw_point(ring)
+        if at is not None:
+            return at
+    return None
+
+
+def _backwards(stations: np.ndarray, sections: np.ndarray, tan_skew: float) -> int | None:
+    """The point whose polyline along a skewed loft runs backwards the most (a point sliding along
+    its outline between sections by more than their spacing over tan skew: a square plane would
+    cut it twice), or None when every one runs forwards."""
+    step = np.diff(skew_coordinates(stations, sections, tan_skew)[..., 0], axis=0)
+    return None if np.all(step > 0) else int(np.argmin(step.min(axis=0)))
+
+
+def _untwist_square(stations: np.ndarray, sec: np.ndarray, tan_skew: float,
+                    max_share: float = 0.15) -> np.ndarray:
+    """The skewed deck's fitted sections ``sec`` (J, M, 2) at ``stations`` without the points at
+    which its cut square to the alignment (:func:`square_cut`, what an IfcSectionedSolidHorizontal
+    carries) is not a clean outline (:func:`square_flaw`) or a point's polyline runs backwards
+    (:func:`_backwards`).  A square section mixes points of fitted sections metres apart
+    (d = s + w tan), so outlines whose small notches differ from section to section can fold there
+    although each fitted section and their blends are clean: as in :func:`_untwist`, a point there
+    is dropped from every section (:func:`_drop_near`), at most ``max_share`` of them, each
+    leaving the fitted sections clean.  ``sec`` itself when that does not make the cut clean
+    (the deck is then written as its tessellated loft, with all its points)."""
+    out = sec
+    for _ in range(int(max_share * sec.shape[1]) + 1):
+        along, sections, keys = _interpolated(stations, out)     # the loft's, as the IFC writer cuts it
+        at = _backwards(along, sections, tan_skew)
+        if at is None:
+            cut = square_cut(along, sections, tan_skew, keys)
+            if cut is None:
+                return sec
+            at = square_flaw(cut[1])
+            if at is None:
+                return out
+        dropped = _drop_near(out, at) if out.shape[1] > 8 and out.shape[1] > (1 - max_share) * sec.shape[1] else None
+        # a dropped point's neighbours are joined by a chord: keep the fitted sections clean
+        if dropped is None or any(_flaw_point(s) is not None for s in dropped):
+            return sec
+        out = dropped
+    return sec
 
 
 def add_bodies(elements: list[Element], contexts: list[SlabContext]) -> list[Alignment]:

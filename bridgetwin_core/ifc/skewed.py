@@ -6,7 +6,9 @@ fitted sections lie in its skewed cut planes (``Loft.tan_skew``).  So the loft i
 * In alignment coordinates (d distance along, w offset left, y height above the alignment) point i
   of the loft's sections runs along a polyline (one vertex per section) whose d increases, so a
   plane square to the alignment at d = D crosses it once: the square section at D is point i of
-  every polyline there, the loft's M points in the same order (:func:`square_sections`).
+  every polyline there, the loft's M points in the same order (:func:`square_sections`, on
+  ``fit.alignment.square_cut``: the deck fitter drops the points at which this cut would not be a
+  clean outline, so the cut it writes is the one it checked).
 * Between two square sections a consumer interpolates each point linearly in (w, y) along d; the
   loft's polylines are straight in those coordinates except where they pass a fitted (key) section.
   So the square sections stand at those passes, as few as keep every polyline within
@@ -23,22 +25,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import shapely
 
 # section_points is how fit.alignment places a section point along the alignment (the loft's rings
-# are made with it): the square sections and wedges use the same one, not a second copy
-from ..fit.alignment import CLEARANCE, min_clearance, section_points
+# are made with it), and square_cut how it checks a skewed deck's cut when it fits the loft (the
+# points at which that cut would fold are dropped there): the square sections and wedges use the
+# same ones, not second copies
+from ..fit.alignment import SQUARE_TOLERANCE, section_points, skew_coordinates, square_cut, square_flaw
 from ..geometry import mesh_volume, triangulate_ring
 from ..model import Alignment, Loft
 
 __all__ = ["SquareDeck", "square_deck", "square_sections", "loft_coordinates", "wedge_mesh",
            "SQUARE_TOLERANCE"]
-
-#: Largest distance (m) between a loft polyline and its linear interpolation between square sections.
-SQUARE_TOLERANCE = 0.0005
-#: Distance (m) of the first / last square section inside the deck from the end section's nearest
-#: point along the alignment: no wedge face degenerates to a point.
-WEDGE_MARGIN = 0.05
 
 
 @dataclass
@@ -53,68 +50,14 @@ class SquareDeck:
 
 
 def loft_coordinates(loft: Loft) -> np.ndarray:
-    """(K, M, 3) alignment coordinates (d, w, y) of the loft's points: section x runs along the skewed
-    cut line, so point (x, y) of the section at station s sits at w = x cos, d = s + w tan (the
-    skew)."""
-    t = float(loft.tan_skew)
-    w = loft.sections[..., 0] / np.sqrt(1.0 + t * t)
-    d = np.asarray(loft.stations, dtype=np.float64)[:, None] + w * t
-    return np.stack([d, w, loft.sections[..., 1]], axis=-1)
-
-
-def _at(dwy: np.ndarray, stations: np.ndarray) -> np.ndarray:
-    """(n, M, 2): (w, y) of every polyline i of ``dwy`` (K, M, 3) at distances ``stations`` (n,)."""
-    out = np.empty((len(stations), dwy.shape[1], 2))
-    for i in range(dwy.shape[1]):
-        for c in (0, 1):
-            out[:, i, c] = np.interp(stations, dwy[:, i, 0], dwy[:, i, c + 1])
-    return out
-
-
-def _simplified(candidates: np.ndarray, values: np.ndarray, tol: float) -> np.ndarray:
-    """Indices of the fewest ``candidates`` (C,) (both ends kept) between which every polyline's
-    ``values`` (C, M, 2) are linear within ``tol`` (Douglas-Peucker on all polylines at once)."""
-    keep = {0, len(candidates) - 1}
-    stack = [(0, len(candidates) - 1)]
-    while stack:
-        a, b = stack.pop()
-        if b - a < 2:
-            continue
-        f = (candidates[a + 1:b] - candidates[a]) / (candidates[b] - candidates[a])
-        approx = values[a] + f[:, None, None] * (values[b] - values[a])
-        err = np.linalg.norm(values[a + 1:b] - approx, axis=2).max(axis=1)
-        k = int(np.argmax(err))
-        if err[k] > tol:
-            m = a + 1 + k
-            keep.add(m)
-            stack += [(a, m), (m, b)]
-    return np.array(sorted(keep))
+    """(K, M, 3) alignment coordinates (d, w, y) of the loft's points (:func:`skew_coordinates`)."""
+    return skew_coordinates(loft.stations, loft.sections, loft.tan_skew)
 
 
 def square_sections(loft: Loft, tol: float = SQUARE_TOLERANCE) -> tuple[np.ndarray, np.ndarray] | None:
-    """(stations (n,), sections (n, M, 2)) square to the alignment inside the deck, or None when a
-    polyline runs backwards (a plane would cut it twice) or the deck has no interior."""
-    dwy = loft_coordinates(loft)
-    d = dwy[..., 0]
-    if not np.all(np.diff(d, axis=0) > 0):
-        return None
-    lo, hi = float(d[0].max()) + WEDGE_MARGIN, float(d[-1].min()) - WEDGE_MARGIN
-    if hi - lo < 2 * WEDGE_MARGIN:
-        return None
-    # the polylines bend only where they pass a fitted section: there are the candidate sections
-    passes = d[loft.key_indices].ravel()
-    candidates = np.unique(np.concatenate([[lo, hi], passes[(passes > lo) & (passes < hi)]]))
-    values = _at(dwy, candidates)
-    keep = _simplified(candidates, values, tol)
-    return candidates[keep], values[keep]
-
-
-def _clean(sections: np.ndarray) -> bool:
-    """Whether every section is a simple polygon that keeps the fitted sections' clearance, also
-    between consecutive points (rule GEM111)."""
-    gaps = np.linalg.norm(np.roll(sections, -1, axis=1) - sections, axis=2)
-    return bool(gaps.min() > CLEARANCE) and all(
-        shapely.is_valid(shapely.Polygon(s)) and min_clearance(s) >= CLEARANCE for s in sections)
+    """(stations (n,), sections (n, M, 2)) square to the alignment inside the deck
+    (:func:`square_cut`), or None."""
+    return square_cut(loft.stations, loft.sections, loft.tan_skew, loft.key_indices, tol)
 
 
 def _world(al: Alignment, d: float, section: np.ndarray) -> np.ndarray:
@@ -173,7 +116,7 @@ def square_deck(loft: Loft, al: Alignment) -> SquareDeck | None:
     """``loft`` (a skewed deck along ``al``) as square sections and end wedges, or None when its
     square sections cannot keep the fitted sections' clearance (it is then written tessellated)."""
     cut = square_sections(loft)
-    if cut is None or not _clean(cut[1]):
+    if cut is None or square_flaw(cut[1]) is not None:
         return None
     stations, sections = cut
     d = loft_coordinates(loft)[..., 0]
