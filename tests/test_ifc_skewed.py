@@ -191,9 +191,10 @@ def test_twinned_skewed_deck_is_a_sectioned_solid_on_its_loft_written_valid(twin
     assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
     _, slab, reps = _reps(path)
     assert reps["Body"].RepresentationType == "SurfaceOrSolidModel"
-    assert [i.is_a() for i in reps["Body"].Items] == ["IfcSectionedSolidHorizontal", "IfcTriangulatedFaceSet",
-                                                      "IfcTriangulatedFaceSet"]
-    assert mesh_volume(*_body_mesh(slab, reps["Body-FallBack"])) == pytest.approx(mesh_volume(lv, lf), rel=0.01)
+    assert [i.is_a() for i in reps["Body"].Items] == ["IfcSectionedSolidHorizontal",
+                                                      "IfcTriangulatedFaceSet", "IfcTriangulatedFaceSet"]
+    fallback = mesh_volume(*_body_mesh(slab, reps["Body-FallBack"]))
+    assert fallback == pytest.approx(mesh_volume(lv, lf), rel=0.01)
 
 
 @pytest.mark.skipif(shutil.which("node") is None, reason="node is not installed")
@@ -209,7 +210,8 @@ def _item_volume(item, lib: str) -> float | None:
     """Volume of one representation item as an ifcopenshell kernel builds it, None if it fails."""
     try:
         with quiet_stdout():
-            shape = ifcopenshell.geom.create_shape(ifcopenshell.geom.settings(), item, geometry_library=lib)
+            shape = ifcopenshell.geom.create_shape(ifcopenshell.geom.settings(), item,
+                                                   geometry_library=lib)
     except RuntimeError:
         return None
     v = np.asarray(shape.verts, dtype=float).reshape(-1, 3)
@@ -223,7 +225,7 @@ def test_kernels_on_the_twinned_skewed_deck(twinned):
     face sets) with their volume.  CGAL has no conversion for a loft (IfcOpenShell's
     abstract_kernel convert_impl(taxonomy::loft) throws not_implemented; the CGAL kernel overrides
     only shell, extrusion, boolean and solid), so the sectioned solid fails.  OpenCASCADE builds its
-    side faces on the loft but wrong end caps (IfcOpenShell#7674: 205 m3 for 304).  So the two
+    side faces on the loft but wrong end caps (IfcOpenShell#7674: 205.2 m3 for 304.4).  So the two
     kernels are compared on the Body-FallBack, which both build alike; if a later wheel builds the
     sectioned solid, it must come out with the loft's volume."""
     model, path = twinned
@@ -231,7 +233,9 @@ def test_kernels_on_the_twinned_skewed_deck(twinned):
     solid, *wedges = reps["Body"].Items
     loft = next(e for e in model.elements if e.kind == "slab").body
     lv, lf = loft_mesh(loft)
-    parts = {p["item"]: p["volume"] for p in _webifc(path)[slab.id()]["parts"]} if shutil.which("node") else {}
+    parts = {}
+    if shutil.which("node"):
+        parts = {p["item"]: p["volume"] for p in _webifc(path)[slab.id()]["parts"]}
     for w in wedges:
         occ, cgal = _item_volume(w, "opencascade"), _item_volume(w, "cgal")
         assert occ > 1.0 and cgal == pytest.approx(occ, rel=0.01)
@@ -241,16 +245,19 @@ def test_kernels_on_the_twinned_skewed_deck(twinned):
     cgal = _item_volume(solid, "cgal")
     assert cgal is None or cgal == pytest.approx(expect, rel=0.01)
     with quiet_stdout():
-        occ = ifcopenshell.geom.create_shape(ifcopenshell.geom.settings(), solid, geometry_library="opencascade")
+        occ = ifcopenshell.geom.create_shape(ifcopenshell.geom.settings(), solid,
+                                             geometry_library="opencascade")
     v = np.asarray(occ.verts, dtype=float).reshape(-1, 3)
     assert point_to_mesh_distance(v, lv, lf).max() < 0.02            # every vertex on the deck's surface
-    fallback = [mesh_volume(*_body_mesh_with(slab, reps["Body-FallBack"], lib)) for lib in ("opencascade", "cgal")]
+    fallback = [mesh_volume(*_body_mesh_with(slab, reps["Body-FallBack"], lib))
+                for lib in ("opencascade", "cgal")]
     assert fallback[1] == pytest.approx(fallback[0], rel=0.01)
     assert fallback[0] == pytest.approx(mesh_volume(lv, lf), rel=0.01)
 
 
 def _body_mesh_with(slab, rep, lib: str):
     with quiet_stdout():
-        shape = ifcopenshell.geom.create_shape(ifcopenshell.geom.settings(), slab, rep, geometry_library=lib)
+        shape = ifcopenshell.geom.create_shape(ifcopenshell.geom.settings(), slab, rep,
+                                               geometry_library=lib)
     return (np.asarray(shape.geometry.verts, dtype=float).reshape(-1, 3),
             np.asarray(shape.geometry.faces).reshape(-1, 3))

@@ -308,7 +308,8 @@ def _vertex_edge_distances(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return dist, q
 
 
-def _close_pairs(p: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _close_pairs(p: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                         np.ndarray]:
     """(i, j, dist, q): every vertex i of ring ``p`` (M, 2) closer than ``radius`` to an edge j
     (p[j], p[j+1]) not at it, their distance and the nearest point on the edge: the entries of
     :func:`_vertex_edge_distances` below ``radius``, with the same arithmetic, without its O(M^2)
@@ -337,7 +338,8 @@ def _close_pairs(p: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, 
     return i[close], j[close], dist[close], q[close]
 
 
-def _nearest_close_edges(p: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _nearest_close_edges(p: np.ndarray, radius: float
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(i, j, dist, q) for each vertex i (increasing) of ``p`` closer than ``radius`` to an edge not
     at it: its nearest such edge j (the first of equals, as argmin over a row of
     :func:`_vertex_edge_distances`), the distance and the nearest point."""
@@ -781,7 +783,8 @@ def _untwist_square(stations: np.ndarray, sec: np.ndarray, tan_skew: float,
             at = square_flaw(cut[1])
             if at is None:
                 return out
-        dropped = _drop_near(out, at) if out.shape[1] > 8 and out.shape[1] > (1 - max_share) * sec.shape[1] else None
+        room = out.shape[1] > 8 and out.shape[1] > (1 - max_share) * sec.shape[1]
+        dropped = _drop_near(out, at) if room else None
         # a dropped point's neighbours are joined by a chord: keep the fitted sections clean
         if dropped is None or any(_flaw_point(s) is not None for s in dropped):
             return sec
