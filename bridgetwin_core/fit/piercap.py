@@ -67,6 +67,8 @@ END_RANGE_TOL = 0.01
 
 #: Lower-envelope bins within this height (m) of the soffit line are on the flat soffit.
 SOFFIT_REACH = 0.04
+#: Envelope bins off the soffit line that a flat soffit's stretch runs on over.
+SOFFIT_GAP = 3
 
 #: Candidate axes / shears whose spread of the points is within this (m) of the least are equally
 #: good: the middle of them is taken (see :func:`.stable.plateau_argmin`).
@@ -301,6 +303,7 @@ class _Above:
     ceiling: float | None = None
     soffit: Callable[[np.ndarray], np.ndarray] | None = None
     seat: np.ndarray | None = None
+    deck: np.ndarray | None = None
 
 
 @dataclass
@@ -374,7 +377,21 @@ def _soffit_line(above: _Above, frame: _ElevationFrame, u_range: tuple[float, fl
     return np.polyfit(uu[ok], z[ok], 1)[::-1]
 
 
-def _hidden_top(env: tuple[np.ndarray, np.ndarray], above: _Above, frame: _ElevationFrame,
+def _edge_gap(env: tuple[np.ndarray, np.ndarray, np.ndarray], coef: np.ndarray) -> float:
+    """How far (m) the true edge lies above the envelope line ``coef`` of a hidden top: where the
+    side faces are sampled sparsely near the top (shadowed by the girders and the deck), a bin's
+    highest point lies under the edge by, on average, the gap between its two highest points
+    (for locally even sampling, the gap to the edge and the last gap between points have one
+    distribution).  The mean over the bins on the line, each clipped at 5 cm (strays)."""
+    eu, ez, gap = env
+    r = ez - (coef[0] + coef[1] * eu)
+    on = (r > -0.03) & (r < 0.02)
+    if on.sum() < 4:
+        return 0.0
+    return float(np.mean(np.minimum(gap[on], 0.05)))
+
+
+def _hidden_top(env: tuple[np.ndarray, np.ndarray, np.ndarray], above: _Above, frame: _ElevationFrame,
                 u_range: tuple[float, float], w_range: tuple[float, float], top_face: bool
                 ) -> tuple[np.ndarray, str, float]:
     """The top line (c0, c1) of the elevation, where it comes from and the bearing gap (m, the
@@ -384,9 +401,10 @@ def _hidden_top(env: tuple[np.ndarray, np.ndarray], above: _Above, frame: _Eleva
     faces end, at least MIN_BEARING under the girders' bottoms (the soffit is not the top there).
     Without girders on it, a cap whose side faces reach the soffit (an integral crosshead, a
     diaphragm between girder ends) has the soffit for its top."""
-    coef = _line_fit(*env, keep_below=0.03)
+    coef = _line_fit(env[0], env[1], keep_below=0.03)
     if top_face:
         return coef, "top_face", float("nan")
+    coef = coef + np.array([_edge_gap(env, coef), 0.0])
     if above.seat is not None:
         su, sz = frame.coords(above.seat)
         gap = float(np.percentile(sz - (coef[0] + coef[1] * su), 2))
@@ -396,7 +414,7 @@ def _hidden_top(env: tuple[np.ndarray, np.ndarray], above: _Above, frame: _Eleva
         return coef, "side_envelope", gap
     soffit = _soffit_line(above, frame, u_range, w_range)
     if soffit is not None:
-        eu, ez = env
+        eu, ez = env[0], env[1]
         reach = np.sort(ez - (soffit[0] + soffit[1] * eu))
         if reach[-min(INTEGRAL_BINS, len(reach))] > -INTEGRAL_REACH:
             return soffit, "deck_soffit", float("nan")
@@ -428,10 +446,9 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: _Candidate, ma
     width = w1 - w0
     if width <= 0.05:
         return None
-    su = _end_shear(rel_s @ ax, rel_s @ nrm, w0, width)
     umin, umax = float(np.percentile(u, 0.5)), float(np.percentile(u, 99.5))
     length = umax - umin
-    sz = _bottom_grade(u, w, z, length, w0, w1)
+    su, sz = _sweep(above.deck, ax, nrm, rel_s, sub[:, 2], w0, width, length)
     up = u - su * (w - w0)
     zp = z - sz * (w - w0)
     # the ends in the sheared coordinate: with a skew, the unsheared extremes are the acute
@@ -473,6 +490,19 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: _Candidate, ma
                                        and abs(coef[1]) < 0.003 and abs(sz) < 0.003))
 
 
+def _sweep(deck: np.ndarray | None, ax: np.ndarray, nrm: np.ndarray, rel: np.ndarray, z: np.ndarray,
+           w0: float, width: float, length: float) -> tuple[float, float]:
+    """The sweep across the cap: the ends' shear du/dw and the soffit's grade dz/dw.
+
+    EXPERIMENT: the deck's direction when given."""
+    u, w = rel @ ax, rel @ nrm
+    if deck is not None:
+        t = deck[0] * nrm[0] + deck[1] * nrm[1]
+        if abs(t) > 0.3:
+            return float((deck[0] * ax[0] + deck[1] * ax[1]) / t), float(deck[2] / t)
+    return _end_shear(u, w, w0, width), _bottom_grade(u, w, z, length, w0, w0 + width)
+
+
 def _thinnest_direction(rel: np.ndarray, th0: float) -> float:
     """The cap's long axis (radians): the direction across which the plan points ``rel`` (N, 2)
     are thinnest (the side faces are planes), searched around ``th0`` (the plan outline's axis)."""
@@ -511,9 +541,11 @@ def _end_shear(us: np.ndarray, ws: np.ndarray, w0: float, width: float) -> float
     return su
 
 
-def _envelope(up: np.ndarray, zp: np.ndarray, length: float) -> tuple[np.ndarray, np.ndarray] | None:
+def _envelope(up: np.ndarray, zp: np.ndarray, length: float
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """The upper envelope of the elevation points: per bin along the cap (about length / 40) with
-    at least 5 points, its middle and its highest point; None with fewer than 4 such bins."""
+    at least 5 points, its middle, its highest point and the height from its second highest point
+    to its highest (the local sampling gap at the edge); None with fewer than 4 such bins."""
     bin_w = max(0.1, length / 40)
     ib = np.floor((up - up.min()) / bin_w).astype(np.int64)
     order = np.lexsort((-zp, ib))
@@ -527,7 +559,7 @@ def _envelope(up: np.ndarray, zp: np.ndarray, length: float) -> tuple[np.ndarray
     env_u = up.min() + (sb[starts][ok] + 0.5) * bin_w
     if len(env_u) < 4:
         return None
-    return env_u, env_z
+    return env_u, env_z, env_z - sz_sorted[starts[ok] + 1]
 
 
 def _supported_ends(up: np.ndarray, zp: np.ndarray) -> tuple[float, float]:
@@ -569,10 +601,12 @@ def _soffit_fill(up: np.ndarray, zp: np.ndarray, inner: np.ndarray,
     k = int(np.argmin(np.abs(eu - mid)))
     if not on[k]:
         return None
+    # the stretch runs on over notches of up to SOFFIT_GAP bins (a sparsely sampled lower edge
+    # of the side faces), not into an end's chamfer or drop, which rises for good
     lo = hi = k
-    while lo > 0 and on[lo - 1]:
+    while lo > 0 and on[max(0, lo - SOFFIT_GAP):lo].any():
         lo -= 1
-    while hi < len(eu) - 1 and on[hi + 1]:
+    while hi < len(eu) - 1 and on[hi + 1:hi + 1 + SOFFIT_GAP].any():
         hi += 1
     half = 0.5 * max(0.1, length / 40)
     near = inner & (zp < line(up) + 0.03)
@@ -679,7 +713,7 @@ def _prism_score(polygon: shapely.Polygon, bottom: float, top: float, pts: np.nd
 
 def fit_piercap(cluster: Cluster, *, max_edge: float | None = None, ceiling: float | None = None,
                 soffit: Callable[[np.ndarray], np.ndarray] | None = None,
-                girders: np.ndarray | None = None) -> Element:
+                girders: np.ndarray | None = None, deck_direction: np.ndarray | None = None) -> Element:
     """Fit a pier cap cluster as one extrusion (kind "piercap").
 
     Two candidates are built:
@@ -717,7 +751,8 @@ def fit_piercap(cluster: Cluster, *, max_edge: float | None = None, ceiling: flo
     """
     where = cluster.where
     pts = cluster.points
-    above = _Above(ceiling=ceiling, soffit=soffit, seat=_seat(girders, pts))
+    above = _Above(ceiling=ceiling, soffit=soffit, seat=_seat(girders, pts),
+                   deck=None if deck_direction is None else np.asarray(deck_direction, dtype=np.float64))
     bottom, bottom_face, top, top_face, top_source, gap = _levels(cluster, above)
     try:
         hull, source = _outline(pts, bottom, top, max_edge, f"pier cap {cluster.name}")

@@ -147,6 +147,19 @@ def _ceiling(cluster: Cluster, ctx: SlabContext | None) -> float | None:
     return float(np.percentile(z, 5))
 
 
+def _deck_direction(cluster: Cluster, ctx: SlabContext | None) -> np.ndarray | None:
+    """The deck's 3D direction (unit, along the alignment, with its grade) at the plan centre of
+    ``cluster``, None off a deck: a cap's sides and soffit are swept along it (fit_piercap)."""
+    if ctx is None or cluster.n_points < 10:
+        return None
+    al = ctx.alignment
+    s = np.atleast_1d(al.station_offset(cluster.centroid[None, :2])[0])
+    t = np.asarray(al.tangent_xy(s), dtype=np.float64).reshape(-1)[:2]
+    g = float(np.ravel(al.grade(s))[0])
+    d = np.array([t[0], t[1], g])
+    return d / np.linalg.norm(d) if np.all(np.isfinite(d)) else None
+
+
 def _girders_over(cap: Cluster, clusters: ClusterSet) -> np.ndarray | None:
     """The girder points over the plan box of a pier cap (N, 3), None without any: the bottoms
     of girders bearing on the cap bound its hidden top (fit_piercap)."""
@@ -498,7 +511,7 @@ def _fit_supports(clusters: ClusterSet, run: _Runner, contexts: list[SlabContext
         ctx = _nearest_context(c, contexts)
         out.append(run(c, fit_piercap, c, max_edge=params.max_edge, ceiling=_ceiling(c, ctx),
                        soffit=ctx.soffit if ctx is not None else None,
-                       girders=_girders_over(c, clusters)))
+                       girders=_girders_over(c, clusters), deck_direction=_deck_direction(c, ctx)))
     for c in clusters.by_label("pier"):
         ceiling = _ceiling(c, _nearest_context(c, contexts))
         el = run.optional(c, fit_pier, c, slices=params.pier_slices, max_edge=params.max_edge,
