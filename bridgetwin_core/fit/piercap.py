@@ -67,6 +67,9 @@ END_RANGE_TOL = 0.01
 
 #: Lower-envelope bins within this height (m) of the soffit line are on the flat soffit.
 SOFFIT_REACH = 0.04
+#: A soffit plane along the deck's grade fits the soffit's points as well as their own plane
+#: when its median residual is at most this (m) larger.
+SOFFIT_TOL = 0.003
 #: Envelope bins off the soffit line that a flat soffit's stretch runs on over.
 SOFFIT_GAP = 3
 
@@ -225,18 +228,22 @@ def _face_position(w: np.ndarray, side: str) -> float:
     return q
 
 
-def _bottom_grade(u: np.ndarray, w: np.ndarray, z: np.ndarray, length: float, w0: float,
-                  w1: float) -> float:
-    """dz/dw of the cap's soffit across its width (the sweep's grade), 0 without evidence.
-
-    The lowest point of every 0.2 m cell of the central half of the cap (the soffit; the chamfers
-    and drops are at the ends) gives a plane z = c0 + c1 u + c2 w, fitted with the cells far above
-    it (where a pier hides the soffit) removed."""
-    width = w1 - w0
+def _soffit_picks(u: np.ndarray, w: np.ndarray, z: np.ndarray, length: float, w0: float,
+                  width: float) -> np.ndarray | None:
+    """Indices of the lowest point of every 0.2 m cell of the flat soffit's stretch
+    (:func:`_flat_stretch`; the central half of the cap without one: the chamfers, drops and
+    tapers are at the ends), None with too few.  A hammerhead's tapers reach into the central
+    half, and their points would tilt the soffit's plane."""
     cell = max(0.05, min(0.2, width / 6))
-    c = np.abs(u - np.median(u)) < 0.25 * length
+    mid = float(np.median(u))
+    flat = _flat_stretch(u, z, (mid - 0.5 * length, mid + 0.5 * length))
+    if flat is not None:
+        eu, _, _, half, lo, hi = flat
+        c = (u >= eu[lo] - half) & (u <= eu[hi] + half)
+    else:
+        c = np.abs(u - mid) < 0.25 * length
     if c.sum() < 50:
-        return 0.0
+        return None
     iu = np.floor(u[c] / cell).astype(np.int64)
     iw = np.floor((w[c] - w0) / cell).astype(np.int64)
     key = (iu - iu.min()) * (int(iw.max() - iw.min()) + 1) + (iw - iw.min())
@@ -244,15 +251,21 @@ def _bottom_grade(u: np.ndarray, w: np.ndarray, z: np.ndarray, length: float, w0
     first = np.ones(len(order), dtype=bool)
     first[1:] = key[order][1:] != key[order][:-1]
     pick = np.flatnonzero(c)[order[first]]
-    if len(pick) < 8:
-        return 0.0
-    A = np.column_stack([np.ones(len(pick)), u[pick], w[pick]])
-    zz = z[pick]
-    sel = np.ones(len(pick), dtype=bool)
-    coef = np.zeros(3)
+    return pick if len(pick) >= 8 else None
+
+
+def _soffit_plane(u: np.ndarray, w: np.ndarray, z: np.ndarray, grade: float | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """The plane z = c0 + c1 u + c2 w through the soffit picks (u, w, z), fitted with the picks
+    far above it (where a pier hides the soffit) removed; with ``grade`` c2 is that.  Returns
+    (c0, c1, c2), the inliers and the median absolute residual of all picks; None with too few."""
+    A = np.column_stack([np.ones(len(u)), u] + ([w] if grade is None else []))
+    zz = z - (0.0 if grade is None else grade * w)
+    sel = np.ones(len(u), dtype=bool)
+    coef = np.zeros(A.shape[1])
     for _ in range(6):
         if sel.sum() < 6:
-            return 0.0
+            return None
         coef = np.linalg.lstsq(A[sel], zz[sel], rcond=None)[0]
         r = zz - A @ coef
         mad = 1.4826 * float(np.median(np.abs(r[sel] - np.median(r[sel]))))
@@ -260,9 +273,22 @@ def _bottom_grade(u: np.ndarray, w: np.ndarray, z: np.ndarray, length: float, w0
         if np.array_equal(new, sel):
             break
         sel = new
+    if grade is not None:
+        coef = np.r_[coef, grade]
+    return coef, sel, float(np.median(np.abs(r)))
+
+
+def _bottom_grade(u: np.ndarray, w: np.ndarray, z: np.ndarray, pick: np.ndarray | None,
+                  width: float) -> tuple[float, float]:
+    """dz/dw of the cap's soffit across its width (the sweep's grade) from the soffit ``pick``
+    (:func:`_soffit_picks`) and the plane's median residual (m); (0, inf) without evidence."""
+    fit = None if pick is None else _soffit_plane(u[pick], w[pick], z[pick])
+    if fit is None:
+        return 0.0, float("inf")
+    coef, sel, res = fit
     if np.ptp(w[pick][sel]) < 0.5 * width or abs(coef[2]) > 0.15:
-        return 0.0
-    return float(coef[2])
+        return 0.0, float("inf")
+    return float(coef[2]), res
 
 
 def _row_percentiles(a: np.ndarray, q: tuple[float, ...]) -> list[np.ndarray]:
@@ -448,7 +474,7 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: _Candidate, ma
         return None
     umin, umax = float(np.percentile(u, 0.5)), float(np.percentile(u, 99.5))
     length = umax - umin
-    su, sz = _sweep(above.deck, ax, nrm, rel_s, sub[:, 2], w0, width, length)
+    su, sz = _sweep(above.deck, ax, nrm, rel_s, pts, centre, w0, width, length)
     up = u - su * (w - w0)
     zp = z - sz * (w - w0)
     # the ends in the sheared coordinate: with a skew, the unsheared extremes are the acute
@@ -490,17 +516,33 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: _Candidate, ma
                                        and abs(coef[1]) < 0.003 and abs(sz) < 0.003))
 
 
-def _sweep(deck: np.ndarray | None, ax: np.ndarray, nrm: np.ndarray, rel: np.ndarray, z: np.ndarray,
-           w0: float, width: float, length: float) -> tuple[float, float]:
+def _sweep(deck: np.ndarray | None, ax: np.ndarray, nrm: np.ndarray, rel_s: np.ndarray, pts: np.ndarray,
+           centre: np.ndarray, w0: float, width: float, length: float) -> tuple[float, float]:
     """The sweep across the cap: the ends' shear du/dw and the soffit's grade dz/dw.
 
-    EXPERIMENT: the deck's direction when given."""
-    u, w = rel @ ax, rel @ nrm
-    if deck is not None:
-        t = deck[0] * nrm[0] + deck[1] * nrm[1]
-        if abs(t) > 0.3:
-            return float((deck[0] * ax[0] + deck[1] * ax[1]) / t), float(deck[2] / t)
-    return _end_shear(u, w, w0, width), _bottom_grade(u, w, z, length, w0, w0 + width)
+    A cap's ends commonly run with the girders and its soffit with the deck's grade: with the
+    deck's direction ``deck`` (3D), each is taken from it unless the points contradict it (the
+    sheared ends lengthen by more than END_RANGE_TOL over the points' own shear, the soffit
+    plane's median residual grows by more than SOFFIT_TOL); sparse or hidden end faces and
+    soffits do not contradict it, where the points' own estimate is noise.  ``rel_s``: a
+    subsample of the plan points less ``centre`` (for the shear), ``pts``: all points (N, 3)."""
+    us, ws = rel_s @ ax, rel_s @ nrm
+    su = _end_shear(us, ws, w0, width)
+    rel = pts[:, :2] - centre
+    u, w, z = rel @ ax, rel @ nrm, pts[:, 2]
+    pick = _soffit_picks(u, w, z, length, w0, width)
+    sz, res = _bottom_grade(u, w, z, pick, width)
+    t = 0.0 if deck is None else float(deck[0] * nrm[0] + deck[1] * nrm[1])
+    if abs(t) < 0.3:                      # no deck, or one running along the cap
+        return su, sz
+    su_d, sz_d = float((deck[0] * ax[0] + deck[1] * ax[1]) / t), float(deck[2] / t)
+    spans = [np.ptp(np.percentile(us - c * (ws - w0), [0.5, 99.5])) for c in (su, su_d)]
+    if spans[1] <= spans[0] + END_RANGE_TOL:
+        su = su_d
+    fixed = None if pick is None else _soffit_plane(u[pick], w[pick], z[pick], grade=sz_d)
+    if fixed is not None and fixed[2] <= res + SOFFIT_TOL:
+        sz = sz_d
+    return su, sz
 
 
 def _thinnest_direction(rel: np.ndarray, th0: float) -> float:
@@ -577,15 +619,12 @@ def _supported_ends(up: np.ndarray, zp: np.ndarray) -> tuple[float, float]:
     return float(up[ok].min()) - 0.005, float(up[ok].max()) + 0.005
 
 
-def _soffit_fill(up: np.ndarray, zp: np.ndarray, inner: np.ndarray,
-                 u_range: tuple[float, float]) -> np.ndarray | None:
-    """Samples (N, 2) of the cap's flat soffit in the elevation (up, zp) where the soffit itself
-    was not scanned (fewer than 3 ``inner`` points near it in an envelope bin), along the stretch
-    through the middle where the lower envelope keeps within SOFFIT_REACH of its line (ends,
-    chamfers, drops and tapers rise away from it); None without any.
-
-    Without soffit points its edge is only the sparse lower edge of the side faces, into whose
-    gaps the concave hull cuts notches centimetres deep."""
+def _flat_stretch(up: np.ndarray, zp: np.ndarray, u_range: tuple[float, float]):
+    """The flat soffit's stretch in the elevation (up, zp): the lower envelope's bins (middles
+    ``eu``, lowest points ``ez``), its line (c0, c1: -z = c0 + c1 u), the bin half-width and the
+    first and last bins of the stretch through the middle where the envelope keeps within
+    SOFFIT_REACH of the line (ends, chamfers, drops and hammerhead tapers rise away from it);
+    None without one."""
     length = u_range[1] - u_range[0]
     env = _envelope(up, -zp, length)
     if env is None:
@@ -596,8 +635,7 @@ def _soffit_fill(up: np.ndarray, zp: np.ndarray, inner: np.ndarray,
     if central.sum() < 4:
         return None
     c = _line_fit(eu[central], -ez[central], keep_below=0.03)  # the lower envelope's line
-    line = lambda uu: -(c[0] + c[1] * uu)                      # noqa: E731
-    on = ez - line(eu) < SOFFIT_REACH
+    on = ez + (c[0] + c[1] * eu) < SOFFIT_REACH
     k = int(np.argmin(np.abs(eu - mid)))
     if not on[k]:
         return None
@@ -608,7 +646,22 @@ def _soffit_fill(up: np.ndarray, zp: np.ndarray, inner: np.ndarray,
         lo -= 1
     while hi < len(eu) - 1 and on[hi + 1:hi + 1 + SOFFIT_GAP].any():
         hi += 1
-    half = 0.5 * max(0.1, length / 40)
+    return eu, ez, c, 0.5 * max(0.1, length / 40), lo, hi
+
+
+def _soffit_fill(up: np.ndarray, zp: np.ndarray, inner: np.ndarray,
+                 u_range: tuple[float, float]) -> np.ndarray | None:
+    """Samples (N, 2) of the cap's flat soffit in the elevation (up, zp) where the soffit itself
+    was not scanned (fewer than 3 ``inner`` points near it in an envelope bin), along its flat
+    stretch (:func:`_flat_stretch`); None without any.
+
+    Without soffit points its edge is only the sparse lower edge of the side faces, into whose
+    gaps the concave hull cuts notches centimetres deep."""
+    flat = _flat_stretch(up, zp, u_range)
+    if flat is None:
+        return None
+    eu, ez, c, half, lo, hi = flat
+    line = lambda uu: -(c[0] + c[1] * uu)                      # noqa: E731
     near = inner & (zp < line(up) + 0.03)
     seen = np.histogram(up[near], bins=np.r_[eu - half, eu[-1] + half])[0] if len(eu) > 1 else np.zeros(1)
     parts = []
