@@ -488,8 +488,9 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: _Candidate, ma
     t_mid = coef[0] + coef[1] * 0.5 * (umin + umax)
     margin = max(0.03, 0.08 * width)
     inner = (w > w0 + margin) & (w < w1 - margin)       # soffit, ends, chamfers (and top if seen)
-    poly = _elevation_hull(up, zp, inner, coef, (umin, umax), top_face, max_edge,
-                           f"pier cap {cluster.name} elevation", _soffit_fill(up, zp, inner, (umin, umax)))
+    fill, stretch = _soffit_fill(up, zp, inner, (umin, umax))
+    poly = _cut_under_soffit(_elevation_hull(up, zp, inner, coef, (umin, umax), top_face, max_edge,
+                                             f"pier cap {cluster.name} elevation", fill), stretch)
     if poly is not None:
         lo, hi = _supported_ends(up, zp)
         poly = _under_top_line(poly.intersection(shapely.box(lo, poly.bounds[1] - 1.0, hi,
@@ -649,27 +650,44 @@ def _flat_stretch(up: np.ndarray, zp: np.ndarray, u_range: tuple[float, float]):
     return eu, ez, c, 0.5 * max(0.1, length / 40), lo, hi
 
 
-def _soffit_fill(up: np.ndarray, zp: np.ndarray, inner: np.ndarray,
-                 u_range: tuple[float, float]) -> np.ndarray | None:
+def _soffit_fill(up: np.ndarray, zp: np.ndarray, inner: np.ndarray, u_range: tuple[float, float]
+                 ) -> tuple[np.ndarray | None, tuple[float, float, float, float] | None]:
     """Samples (N, 2) of the cap's flat soffit in the elevation (up, zp) where the soffit itself
     was not scanned (fewer than 3 ``inner`` points near it in an envelope bin), along its flat
-    stretch (:func:`_flat_stretch`); None without any.
+    stretch (:func:`_flat_stretch`; None without any), and that stretch (u0, u1) with its line
+    (z = a0 + a1 u) for :func:`_cut_under_soffit` (None without one).
 
     Without soffit points its edge is only the sparse lower edge of the side faces, into whose
     gaps the concave hull cuts notches centimetres deep."""
     flat = _flat_stretch(up, zp, u_range)
     if flat is None:
-        return None
+        return None, None
     eu, ez, c, half, lo, hi = flat
-    line = lambda uu: -(c[0] + c[1] * uu)                      # noqa: E731
-    near = inner & (zp < line(up) + 0.03)
+    near = inner & (np.abs(zp + (c[0] + c[1] * up) - 0.01) < 0.02)
+    # the bins' lowest points lie under a scanned soffit by the noise (and a few strays): the
+    # fill is at the median of the soffit's own points over the line where they were scanned
+    lift = float(np.median(zp[near] + (c[0] + c[1] * up[near]))) if near.sum() >= 20 else 0.0
+    line = lambda uu: lift - (c[0] + c[1] * uu)                # noqa: E731
     seen = np.histogram(up[near], bins=np.r_[eu - half, eu[-1] + half])[0] if len(eu) > 1 else np.zeros(1)
     parts = []
     for i in range(lo, hi + 1):
         if seen[i] < 3:
             uu = np.linspace(max(eu[i] - half, u_range[0]), min(eu[i] + half, u_range[1]), 6)
             parts.append(np.column_stack([uu, line(uu)]))
-    return np.vstack(parts) if parts else None
+    stretch = (float(eu[lo] - half), float(eu[hi] + half), lift - float(c[0]), -float(c[1]))
+    return (np.vstack(parts) if parts else None), stretch
+
+
+def _cut_under_soffit(poly, stretch: tuple[float, float, float, float] | None):
+    """The outline less what lies under the flat soffit's line (z = a0 + a1 u over [u0, u1]):
+    a few stray points under a soffit (mixed pixels, mislabelled points) would otherwise hang
+    a shallow V of hull edges under it."""
+    if stretch is None or poly is None:
+        return poly
+    u0, u1, a0, a1 = stretch
+    y0 = poly.bounds[1] - 1.0
+    below = shapely.Polygon([(u0, a0 + a1 * u0), (u1, a0 + a1 * u1), (u1, y0), (u0, y0)])
+    return shapely.make_valid(poly.difference(below))
 
 
 def _elevation_hull(up: np.ndarray, zp: np.ndarray, inner: np.ndarray, coef: np.ndarray,
