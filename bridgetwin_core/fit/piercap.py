@@ -238,7 +238,7 @@ def _soffit_picks(u: np.ndarray, w: np.ndarray, z: np.ndarray, length: float, w0
     mid = float(np.median(u))
     flat = _flat_stretch(u, z, (mid - 0.5 * length, mid + 0.5 * length))
     if flat is not None:
-        eu, _, _, half, lo, hi = flat
+        eu, _, _, half, lo, hi, _ = flat
         c = (u >= eu[lo] - half) & (u <= eu[hi] + half)
     else:
         c = np.abs(u - mid) < 0.25 * length
@@ -622,10 +622,10 @@ def _supported_ends(up: np.ndarray, zp: np.ndarray) -> tuple[float, float]:
 
 def _flat_stretch(up: np.ndarray, zp: np.ndarray, u_range: tuple[float, float]):
     """The flat soffit's stretch in the elevation (up, zp): the lower envelope's bins (middles
-    ``eu``, lowest points ``ez``), its line (c0, c1: -z = c0 + c1 u), the bin half-width and the
+    ``eu``, lowest points ``ez``), its line (c0, c1: -z = c0 + c1 u), the bin half-width, the
     first and last bins of the stretch through the middle where the envelope keeps within
-    SOFFIT_REACH of the line (ends, chamfers, drops and hammerhead tapers rise away from it);
-    None without one."""
+    SOFFIT_REACH of the line (ends, chamfers, drops and hammerhead tapers rise away from it) and
+    the line's sampling gap (:func:`_edge_gap`); None without one."""
     length = u_range[1] - u_range[0]
     env = _envelope(up, -zp, length)
     if env is None:
@@ -637,6 +637,7 @@ def _flat_stretch(up: np.ndarray, zp: np.ndarray, u_range: tuple[float, float]):
         return None
     c = _line_fit(eu[central], -ez[central], keep_below=0.03)  # the lower envelope's line
     on = ez + (c[0] + c[1] * eu) < SOFFIT_REACH
+    gap = _edge_gap(env, c)
     k = int(np.argmin(np.abs(eu - mid)))
     if not on[k]:
         return None
@@ -647,7 +648,7 @@ def _flat_stretch(up: np.ndarray, zp: np.ndarray, u_range: tuple[float, float]):
         lo -= 1
     while hi < len(eu) - 1 and on[hi + 1:hi + 1 + SOFFIT_GAP].any():
         hi += 1
-    return eu, ez, c, 0.5 * max(0.1, length / 40), lo, hi
+    return eu, ez, c, 0.5 * max(0.1, length / 40), lo, hi, gap
 
 
 def _soffit_fill(up: np.ndarray, zp: np.ndarray, inner: np.ndarray, u_range: tuple[float, float]
@@ -662,11 +663,13 @@ def _soffit_fill(up: np.ndarray, zp: np.ndarray, inner: np.ndarray, u_range: tup
     flat = _flat_stretch(up, zp, u_range)
     if flat is None:
         return None, None
-    eu, ez, c, half, lo, hi = flat
+    eu, ez, c, half, lo, hi, gap = flat
     near = inner & (np.abs(zp + (c[0] + c[1] * up) - 0.01) < 0.02)
     # the bins' lowest points lie under a scanned soffit by the noise (and a few strays): the
-    # fill is at the median of the soffit's own points over the line where they were scanned
-    lift = float(np.median(zp[near] + (c[0] + c[1] * up[near]))) if near.sum() >= 20 else 0.0
+    # fill is at the median of the soffit's own points over the line where they were scanned;
+    # over the sparse lower edges of the side faces of an unscanned one, they lie above it by
+    # the sampling gap
+    lift = float(np.median(zp[near] + (c[0] + c[1] * up[near]))) if near.sum() >= 20 else -gap
     line = lambda uu: lift - (c[0] + c[1] * uu)                # noqa: E731
     seen = np.histogram(up[near], bins=np.r_[eu - half, eu[-1] + half])[0] if len(eu) > 1 else np.zeros(1)
     parts = []
