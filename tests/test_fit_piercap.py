@@ -70,11 +70,14 @@ def test_piercap_errors():
 
 
 def prism_cap(n, rng, elevation, *, width=1.6, grade=0.02, angle=np.radians(25.0),
-              centre=(12.0, 4.0), sigma=0.0025, hidden_top=True, front_bands=None):
+              centre=(12.0, 4.0), sigma=0.0025, hidden_top=True, front_bands=None, shear=0.0,
+              hidden_soffit=False, hidden_ends=False):
     """Points on a prism: the (along, z) ``elevation`` polygon swept across ``width`` (rising by
-    ``grade`` per m across).  The top faces (outward normal pointing up) are hidden when
-    ``hidden_top``; ``front_bands`` = [(u0, u1), ...]
-    keeps the front/back faces only there (girders hide the rest).  Returns (points, truth solid)."""
+    ``grade`` and moving along by ``shear`` per m across: skewed ends).  The top faces (outward
+    normal pointing up) are hidden when ``hidden_top``, the flat soffit (pointing down) when
+    ``hidden_soffit``, the vertical end faces when ``hidden_ends``; ``front_bands`` =
+    [(u0, u1), ...] keeps the front/back faces only there (girders hide the rest).  Returns
+    (points, truth solid)."""
     ax = np.array([np.cos(angle), np.sin(angle)])
     nrm = np.array([ax[1], -ax[0]])
     poly = Polygon(elevation).buffer(0)
@@ -83,12 +86,13 @@ def prism_cap(n, rng, elevation, *, width=1.6, grade=0.02, angle=np.radians(25.0
         ring = ring[::-1]
     truth = Extrusion(profile=Profile("polygon", points=ring), origin=np.array([*centre, 0.0]),
                       x_axis=np.array([*ax, 0.0]), z_axis=np.array([*nrm, 0.0]),
-                      depth=width * np.sqrt(1 + grade ** 2),
-                      direction=np.array([0.0, grade, 1.0]) / np.sqrt(1 + grade ** 2))
+                      depth=width * np.sqrt(1 + grade ** 2 + shear ** 2),
+                      direction=np.array([shear, grade, 1.0]) / np.sqrt(1 + grade ** 2 + shear ** 2))
     edges = np.roll(ring, -1, axis=0) - ring
     lengths = np.hypot(edges[:, 0], edges[:, 1])
     outward = np.column_stack([edges[:, 1], -edges[:, 0]]) / lengths[:, None]
-    keep = ~(hidden_top & (outward[:, 1] > 0.5))
+    keep = ~((hidden_top & (outward[:, 1] > 0.5)) | (hidden_soffit & (outward[:, 1] < -0.95))
+             | (hidden_ends & (np.abs(outward[:, 0]) > 0.95)))
     face_area = poly.area
     areas = np.r_[lengths * width * keep, face_area, face_area]
     counts = np.round(n * areas / areas.sum()).astype(int)
@@ -105,7 +109,7 @@ def prism_cap(n, rng, elevation, *, width=1.6, grade=0.02, angle=np.radians(25.0
             q = q[np.any([(q[:, 0] > a) & (q[:, 0] < b) for a, b in front_bands], axis=0)]
         parts.append(np.column_stack([q, np.full(len(q), side)]))
     uzw = np.vstack(parts)
-    u, z, w = uzw[:, 0], uzw[:, 1] + grade * uzw[:, 2], uzw[:, 2]
+    u, z, w = uzw[:, 0] + shear * uzw[:, 2], uzw[:, 1] + grade * uzw[:, 2], uzw[:, 2]
     xy = np.asarray(centre) + u[:, None] * ax + w[:, None] * nrm
     pts = np.column_stack([xy, z]) + rng.normal(0, sigma, (len(u), 3))
     return pts, truth
@@ -287,3 +291,70 @@ def test_envelope_line_ignores_strays_and_shadowed_bins():
     y[[8, 9, 10, 25, 26, 30]] -= np.array([0.02, 0.5, 0.8, 0.3, 0.01, 0.6])   # shadowed bins
     c = _line_fit(x, y, keep_below=0.03)
     assert c[0] == pytest.approx(9.0, abs=0.003) and c[1] == pytest.approx(0.04, abs=0.001)
+
+
+# ---- the sweep along the deck, sparse lower and upper edges, strays under the soffit -------------
+
+
+def deck_direction(angle, shear, grade):
+    """The 3D direction of a deck whose plan tangent makes ends sheared by ``shear`` (du/dw) on
+    a cap along ``angle`` and whose grade rises ``grade`` per m across the cap."""
+    ax = np.array([np.cos(angle), np.sin(angle)])
+    nrm = np.array([ax[1], -ax[0]])
+    d = np.r_[shear * ax + nrm, grade]
+    return d / np.linalg.norm(d)
+
+
+def test_skewed_cap_with_hidden_ends_and_soffit_sweeps_along_the_deck():
+    """A skewed dropped-end cap scanned sparsely on its long faces and drops only (its top hidden
+    by the girders, its flat soffit and end faces not scanned): its ends run with the deck and
+    its soffit with the deck's grade, which the points do not contradict."""
+    rng = np.random.default_rng(31)
+    angle, shear, grade = np.radians(25.0), 0.45, 0.035
+    elev = [(-4.0, 7.0), (4.0, 7.0), (5.0, 7.6), (5.0, 8.4), (-5.0, 8.4), (-5.0, 7.6)]
+    pts, truth = prism_cap(4000, rng, elev, width=1.8, grade=grade, angle=angle, shear=shear,
+                           hidden_soffit=True, hidden_ends=True, sigma=0.003)
+    cap = Cluster("piercap", "skewed", pts)
+    el = fit_piercap(cap, deck_direction=deck_direction(angle, shear, grade))
+    pset = el.psets["Pset_PierCapProperties"]
+    assert pset["ExtrusionMode"] == "elevation"
+    assert pset["SweepGrade"] == pytest.approx(grade, abs=0.003)
+    d = el.solids[0].rotation @ el.solids[0].direction
+    want = truth.rotation @ truth.direction
+    assert abs(float(d @ want)) > np.cos(np.radians(0.5))
+    # (its own estimates of the shear and grade from these points: ~8 mm)
+    assert mean_surface_distance(el.solids[0], truth) < 0.006
+    assert mean_surface_distance(truth, el.solids[0], seed=1) < 0.006
+
+
+def test_a_square_cap_keeps_its_own_sweep_under_a_skewed_deck():
+    """The deck's direction is a default, not a rule: a cap with square ends and a level soffit
+    (both scanned) under a skewed, graded deck keeps them."""
+    rng = np.random.default_rng(32)
+    angle = np.radians(25.0)
+    elev = [(-5.0, 7.0), (4.6, 7.0), (5.0, 7.4), (5.0, 8.4), (-5.0, 8.4)]
+    pts, truth = prism_cap(20000, rng, elev, width=1.8, grade=0.0, angle=angle)
+    el = fit_piercap(Cluster("piercap", "square", pts), deck_direction=deck_direction(angle, 0.5, 0.04))
+    pset = el.psets["Pset_PierCapProperties"]
+    assert pset["ExtrusionMode"] == "elevation"
+    assert abs(pset["SweepGrade"]) < 0.004
+    d = el.solids[0].rotation @ el.solids[0].direction
+    assert abs(float(d @ (truth.rotation @ truth.direction))) > np.cos(np.radians(1.0))
+    assert mean_surface_distance(el.solids[0], truth) < 0.006
+
+
+def test_strays_under_the_soffit_do_not_hang_the_outline():
+    """A few mixed pixels centimetres under a scanned soffit: the outline keeps to the soffit."""
+    rng = np.random.default_rng(33)
+    elev = [(-5.0, 7.0), (4.4, 7.0), (5.0, 7.5), (5.0, 8.4), (-5.0, 8.4)]
+    pts, truth = prism_cap(30000, rng, elev, width=1.6, grade=0.0)
+    ax = np.array([np.cos(np.radians(25.0)), np.sin(np.radians(25.0))])
+    nrm = np.array([ax[1], -ax[0]])
+    m = 6
+    strays = np.column_stack([np.array([12.0, 4.0]) + rng.uniform(-3, 3, m)[:, None] * ax
+                              + rng.uniform(0.2, 1.4, m)[:, None] * nrm, 7.0 - rng.uniform(0.03, 0.05, m)])
+    el = fit_piercap(Cluster("piercap", "strays", np.vstack([pts, strays])))
+    pset = el.psets["Pset_PierCapProperties"]
+    assert pset["ExtrusionMode"] == "elevation"
+    assert pset["BottomElevation"] == pytest.approx(7.0, abs=0.006)
+    assert mean_surface_distance(el.solids[0], truth) < 0.004
