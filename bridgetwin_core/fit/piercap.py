@@ -65,6 +65,10 @@ END_BAND, END_COUNT_TOL = 0.015, 0.05
 #: step changes a cap of 1 m width or more by).
 END_RANGE_TOL = 0.01
 
+#: How far (m, at most a tenth of the length) from its ends a cap's outline is filled out to
+#: the end faces under a hidden top (:func:`_square_upper_ends`).
+END_REACH = 0.5
+
 #: Lower-envelope bins within this height (m) of the soffit line are on the flat soffit.
 SOFFIT_REACH = 0.04
 #: A soffit plane along the deck's grade fits the soffit's points as well as their own plane
@@ -493,8 +497,10 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: _Candidate, ma
                                              f"pier cap {cluster.name} elevation", fill), stretch)
     if poly is not None:
         lo, hi = _supported_ends(up, zp)
-        poly = _under_top_line(poly.intersection(shapely.box(lo, poly.bounds[1] - 1.0, hi,
-                                                             poly.bounds[3] + 1.0)), coef, t_mid)
+        poly = poly.intersection(shapely.box(lo, poly.bounds[1] - 1.0, hi, poly.bounds[3] + 1.0))
+        if not top_face:
+            poly = _square_upper_ends(poly, coef)
+        poly = _under_top_line(poly, coef, t_mid)
     if poly is None:
         return None
     ring = np.asarray(poly.exterior.coords)[:-1]
@@ -724,6 +730,28 @@ def _elevation_hull(up: np.ndarray, zp: np.ndarray, inner: np.ndarray, coef: np.
                 pass
     except FitError:
         return None
+    return poly
+
+
+def _square_upper_ends(poly, coef: np.ndarray):
+    """The outline with its upper end corners filled out to the end faces' planes: over each
+    end's last END_REACH the outline is filled from the lowest point of its end (the top of a
+    drop or chamfer, or the soffit) up to the top line.  Under a hidden top the end faces thin
+    out towards it, and the hull tapers the corners there (centimetres, and differently with
+    every small change of the points)."""
+    poly = shapely.make_valid(poly)
+    if poly.is_empty:
+        return poly
+    x0, y0, x1, y1 = poly.bounds
+    reach = min(END_REACH, 0.1 * (x1 - x0))
+    big = y1 + 1.0 + abs(coef[1]) * (x1 - x0)
+    for a, b in ((x0, x0 + 0.02), (x1 - 0.02, x1)):
+        strip = poly.intersection(shapely.box(a, y0 - 1.0, b, big))
+        if strip.is_empty:
+            continue
+        z_lo = strip.bounds[1]
+        u0, u1 = (x0, x0 + reach) if a == x0 else (x1 - reach, x1)
+        poly = poly.union(shapely.box(u0, z_lo, u1, big))
     return poly
 
 
