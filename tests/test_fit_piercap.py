@@ -358,3 +358,35 @@ def test_strays_under_the_soffit_do_not_hang_the_outline():
     assert pset["ExtrusionMode"] == "elevation"
     assert pset["BottomElevation"] == pytest.approx(7.0, abs=0.006)
     assert mean_surface_distance(el.solids[0], truth) < 0.004
+
+
+def test_girders_framing_into_a_diaphragm_make_the_soffit_its_top():
+    """A diaphragm between girder ends, its sides scanned only up to 30 cm under the deck: the
+    girders reach down beside it (they frame into it, not onto it), so its top is the deck
+    soffit; without them the scan's end of its sides is all there is."""
+    rng = np.random.default_rng(34)
+    angle, centre, L, zb, depth = np.radians(25.0), np.array([12.0, 4.0]), 10.0, 7.0, 1.4
+    elev = [(-L / 2, zb), (L / 2, zb), (L / 2, zb + depth), (-L / 2, zb + depth)]
+    pts, truth = prism_cap(20000, rng, elev, width=1.4, grade=0.0, angle=angle, centre=tuple(centre))
+    pts = pts[pts[:, 2] < zb + depth - 0.3]
+    ax = np.array([np.cos(angle), np.sin(angle)])
+    nrm = np.array([ax[1], -ax[0]])
+    ends = []
+    for off in (-3.0, -1.0, 1.0, 3.0):
+        for w in (-0.02, 1.42):                   # girder end faces against both long faces
+            m = 300
+            xy = centre + rng.uniform(off - 0.3, off + 0.3, m)[:, None] * ax + w * nrm
+            ends.append(np.column_stack([xy, rng.uniform(zb, zb + depth, m)]))
+    girders = np.vstack(ends)
+
+    def soffit(xy):
+        return np.full(len(xy), zb + depth)
+
+    cap = Cluster("piercap", "diaphragm", pts)
+    alone = fit_piercap(cap, soffit=soffit, ceiling=zb + depth).psets["Pset_PierCapProperties"]
+    assert alone["TopSource"] != "deck_soffit" and alone["TopElevation"] < zb + depth - 0.2
+    el = fit_piercap(cap, soffit=soffit, ceiling=zb + depth, girders=girders)
+    pset = el.psets["Pset_PierCapProperties"]
+    assert pset["GirdersOnCap"] is False and pset["TopSource"] == "deck_soffit"
+    assert pset["TopElevation"] == pytest.approx(zb + depth, abs=0.01)
+    assert mean_surface_distance(el.solids[0], truth) < 0.006

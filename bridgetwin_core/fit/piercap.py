@@ -334,6 +334,7 @@ class _Above:
     soffit: Callable[[np.ndarray], np.ndarray] | None = None
     seat: np.ndarray | None = None
     deck: np.ndarray | None = None
+    framed: bool = False
 
 
 @dataclass
@@ -388,6 +389,18 @@ def _seat(girders: np.ndarray | None, pts: np.ndarray) -> np.ndarray | None:
     if on.sum() < SEAT_MIN_POINTS or on.sum() < 0.9 * known.sum():
         return None
     return over[on]
+
+
+def _framed(girders: np.ndarray | None, pts: np.ndarray) -> bool:
+    """Whether girders frame into the cap (points ``pts``) rather than bear on it: at least
+    SEAT_MIN_POINTS and a tenth of the girder points near it (``girders``, from twin()) lie
+    under its mid-height.  A girder on bearings is above the cap's top; one ending against the
+    faces of a diaphragm reaches down beside it, and the diaphragm, cast with the deck, has the
+    deck soffit for its top even where its sides were not scanned up to it."""
+    if girders is None or len(girders) < SEAT_MIN_POINTS:
+        return False
+    low = int(np.sum(girders[:, 2] < float(np.median(pts[:, 2]))))
+    return low >= SEAT_MIN_POINTS and low >= 0.1 * len(girders)
 
 
 def _soffit_line(above: _Above, frame: _ElevationFrame, u_range: tuple[float, float],
@@ -446,7 +459,7 @@ def _hidden_top(env: tuple[np.ndarray, np.ndarray, np.ndarray], above: _Above, f
     if soffit is not None:
         eu, ez = env[0], env[1]
         reach = np.sort(ez - (soffit[0] + soffit[1] * eu))
-        if reach[-min(INTEGRAL_BINS, len(reach))] > -INTEGRAL_REACH:
+        if above.framed or reach[-min(INTEGRAL_BINS, len(reach))] > -INTEGRAL_REACH:
             return soffit, "deck_soffit", float("nan")
     elif above.ceiling is not None and np.isfinite(above.ceiling):
         # the deck soffit over the footprint (its low end) when the cap meets the deck
@@ -853,7 +866,8 @@ def fit_piercap(cluster: Cluster, *, max_edge: float | None = None, ceiling: flo
     """
     where = cluster.where
     pts = cluster.points
-    above = _Above(ceiling=ceiling, soffit=soffit, seat=_seat(girders, pts),
+    seat = _seat(girders, pts)
+    above = _Above(ceiling=ceiling, soffit=soffit, seat=seat, framed=seat is None and _framed(girders, pts),
                    deck=None if deck_direction is None else np.asarray(deck_direction, dtype=np.float64))
     bottom, bottom_face, top, top_face, top_source, gap = _levels(cluster, above)
     try:
@@ -918,7 +932,8 @@ def _levels(cluster: Cluster, above: _Above) -> tuple[float, bool, float, bool, 
             gap = float(np.percentile(above.seat[:, 2], 2)) - top
             if gap < MIN_BEARING:
                 top, top_source, gap = top - (MIN_BEARING - gap), "girder_seat", MIN_BEARING
-        elif ceiling is not None and np.isfinite(ceiling) and top - 0.05 <= ceiling <= top + 0.15:
+        elif ceiling is not None and np.isfinite(ceiling) and (
+                top - 0.05 <= ceiling <= top + 0.15 or (above.framed and ceiling > top)):
             top, top_source = float(ceiling), "deck_soffit"
     height = top - bottom
     if height <= 0.01:
