@@ -853,7 +853,11 @@ def fit_piercap(cluster: Cluster, *, max_edge: float | None = None, ceiling: flo
     * otherwise the cap may be an integral crosshead: in elevation mode its top is the deck
       ``soffit`` (a function of plan points, from twin()) when its side faces reach it; in plan
       mode, or without ``soffit``, ``ceiling`` (the soffit's low level over the cap) replaces the
-      top when it lies within 0.15 m above.
+      top when it lies within 0.15 m above; girders framing into the cap (reaching down beside
+      it) make the soffit its top (a diaphragm cast with the deck).
+
+    ``deck_direction`` (the deck's 3D direction at the cap, from twin()): the elevation's sweep
+    (the ends' shear, the soffit's grade) follows it unless the points contradict it.
 
     Pset_PierCapProperties: ExtrusionMode ("plan" | "elevation"), Area (plan area, m2),
     ProfileArea (the extruded profile's area, m2), Volume (m3), Height (m, top - bottom),
