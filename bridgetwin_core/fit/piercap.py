@@ -65,8 +65,17 @@ END_BAND, END_COUNT_TOL = 0.015, 0.05
 #: step changes a cap of 1 m width or more by).
 END_RANGE_TOL = 0.01
 
+#: How far (m, at most a tenth of the length) from its ends a cap's outline is filled out to
+#: the end faces under a hidden top (:func:`_square_upper_ends`).
+END_REACH = 0.5
+
 #: Lower-envelope bins within this height (m) of the soffit line are on the flat soffit.
 SOFFIT_REACH = 0.04
+#: A soffit plane along the deck's grade fits the soffit's points as well as their own plane
+#: when its median residual is at most this (m) larger.
+SOFFIT_TOL = 0.003
+#: Envelope bins off the soffit line that a flat soffit's stretch runs on over.
+SOFFIT_GAP = 3
 
 #: Candidate axes / shears whose spread of the points is within this (m) of the least are equally
 #: good: the middle of them is taken (see :func:`.stable.plateau_argmin`).
@@ -223,18 +232,22 @@ def _face_position(w: np.ndarray, side: str) -> float:
     return q
 
 
-def _bottom_grade(u: np.ndarray, w: np.ndarray, z: np.ndarray, length: float, w0: float,
-                  w1: float) -> float:
-    """dz/dw of the cap's soffit across its width (the sweep's grade), 0 without evidence.
-
-    The lowest point of every 0.2 m cell of the central half of the cap (the soffit; the chamfers
-    and drops are at the ends) gives a plane z = c0 + c1 u + c2 w, fitted with the cells far above
-    it (where a pier hides the soffit) removed."""
-    width = w1 - w0
+def _soffit_picks(u: np.ndarray, w: np.ndarray, z: np.ndarray, length: float, w0: float,
+                  width: float) -> np.ndarray | None:
+    """Indices of the lowest point of every 0.2 m cell of the flat soffit's stretch
+    (:func:`_flat_stretch`; the central half of the cap without one: the chamfers, drops and
+    tapers are at the ends), None with too few.  A hammerhead's tapers reach into the central
+    half, and their points would tilt the soffit's plane."""
     cell = max(0.05, min(0.2, width / 6))
-    c = np.abs(u - np.median(u)) < 0.25 * length
+    mid = float(np.median(u))
+    flat = _flat_stretch(u, z, (mid - 0.5 * length, mid + 0.5 * length))
+    if flat is not None:
+        eu, _, _, half, lo, hi, _ = flat
+        c = (u >= eu[lo] - half) & (u <= eu[hi] + half)
+    else:
+        c = np.abs(u - mid) < 0.25 * length
     if c.sum() < 50:
-        return 0.0
+        return None
     iu = np.floor(u[c] / cell).astype(np.int64)
     iw = np.floor((w[c] - w0) / cell).astype(np.int64)
     key = (iu - iu.min()) * (int(iw.max() - iw.min()) + 1) + (iw - iw.min())
@@ -242,15 +255,21 @@ def _bottom_grade(u: np.ndarray, w: np.ndarray, z: np.ndarray, length: float, w0
     first = np.ones(len(order), dtype=bool)
     first[1:] = key[order][1:] != key[order][:-1]
     pick = np.flatnonzero(c)[order[first]]
-    if len(pick) < 8:
-        return 0.0
-    A = np.column_stack([np.ones(len(pick)), u[pick], w[pick]])
-    zz = z[pick]
-    sel = np.ones(len(pick), dtype=bool)
-    coef = np.zeros(3)
+    return pick if len(pick) >= 8 else None
+
+
+def _soffit_plane(u: np.ndarray, w: np.ndarray, z: np.ndarray, grade: float | None = None
+                  ) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """The plane z = c0 + c1 u + c2 w through the soffit picks (u, w, z), fitted with the picks
+    far above it (where a pier hides the soffit) removed; with ``grade`` c2 is that.  Returns
+    (c0, c1, c2), the inliers and the median absolute residual of all picks; None with too few."""
+    A = np.column_stack([np.ones(len(u)), u] + ([w] if grade is None else []))
+    zz = z - (0.0 if grade is None else grade * w)
+    sel = np.ones(len(u), dtype=bool)
+    coef = np.zeros(A.shape[1])
     for _ in range(6):
         if sel.sum() < 6:
-            return 0.0
+            return None
         coef = np.linalg.lstsq(A[sel], zz[sel], rcond=None)[0]
         r = zz - A @ coef
         mad = 1.4826 * float(np.median(np.abs(r[sel] - np.median(r[sel]))))
@@ -258,9 +277,22 @@ def _bottom_grade(u: np.ndarray, w: np.ndarray, z: np.ndarray, length: float, w0
         if np.array_equal(new, sel):
             break
         sel = new
+    if grade is not None:
+        coef = np.r_[coef, grade]
+    return coef, sel, float(np.median(np.abs(r)))
+
+
+def _bottom_grade(u: np.ndarray, w: np.ndarray, z: np.ndarray, pick: np.ndarray | None,
+                  width: float) -> tuple[float, float]:
+    """dz/dw of the cap's soffit across its width (the sweep's grade) from the soffit ``pick``
+    (:func:`_soffit_picks`) and the plane's median residual (m); (0, inf) without evidence."""
+    fit = None if pick is None else _soffit_plane(u[pick], w[pick], z[pick])
+    if fit is None:
+        return 0.0, float("inf")
+    coef, sel, res = fit
     if np.ptp(w[pick][sel]) < 0.5 * width or abs(coef[2]) > 0.15:
-        return 0.0
-    return float(coef[2])
+        return 0.0, float("inf")
+    return float(coef[2]), res
 
 
 def _row_percentiles(a: np.ndarray, q: tuple[float, ...]) -> list[np.ndarray]:
@@ -301,6 +333,8 @@ class _Above:
     ceiling: float | None = None
     soffit: Callable[[np.ndarray], np.ndarray] | None = None
     seat: np.ndarray | None = None
+    deck: np.ndarray | None = None
+    framed: bool = False
 
 
 @dataclass
@@ -357,6 +391,18 @@ def _seat(girders: np.ndarray | None, pts: np.ndarray) -> np.ndarray | None:
     return over[on]
 
 
+def _framed(girders: np.ndarray | None, pts: np.ndarray) -> bool:
+    """Whether girders frame into the cap (points ``pts``) rather than bear on it: at least
+    SEAT_MIN_POINTS and a tenth of the girder points near it (``girders``, from twin()) lie
+    under its mid-height.  A girder on bearings is above the cap's top; one ending against the
+    faces of a diaphragm reaches down beside it, and the diaphragm, cast with the deck, has the
+    deck soffit for its top even where its sides were not scanned up to it."""
+    if girders is None or len(girders) < SEAT_MIN_POINTS:
+        return False
+    low = int(np.sum(girders[:, 2] < float(np.median(pts[:, 2]))))
+    return low >= SEAT_MIN_POINTS and low >= 0.1 * len(girders)
+
+
 def _soffit_line(above: _Above, frame: _ElevationFrame, u_range: tuple[float, float],
                  w_range: tuple[float, float]) -> np.ndarray | None:
     """The deck soffit over the cap as a line in the elevation frame (its lower side across the
@@ -374,7 +420,21 @@ def _soffit_line(above: _Above, frame: _ElevationFrame, u_range: tuple[float, fl
     return np.polyfit(uu[ok], z[ok], 1)[::-1]
 
 
-def _hidden_top(env: tuple[np.ndarray, np.ndarray], above: _Above, frame: _ElevationFrame,
+def _edge_gap(env: tuple[np.ndarray, np.ndarray, np.ndarray], coef: np.ndarray) -> float:
+    """How far (m) the true edge lies above the envelope line ``coef`` of a hidden top: where the
+    side faces are sampled sparsely near the top (shadowed by the girders and the deck), a bin's
+    highest point lies under the edge by, on average, the gap between its two highest points
+    (for locally even sampling, the gap to the edge and the last gap between points have one
+    distribution).  The mean over the bins on the line, each clipped at 5 cm (strays)."""
+    eu, ez, gap = env
+    r = ez - (coef[0] + coef[1] * eu)
+    on = (r > -0.03) & (r < 0.02)
+    if on.sum() < 4:
+        return 0.0
+    return float(np.mean(np.minimum(gap[on], 0.05)))
+
+
+def _hidden_top(env: tuple[np.ndarray, np.ndarray, np.ndarray], above: _Above, frame: _ElevationFrame,
                 u_range: tuple[float, float], w_range: tuple[float, float], top_face: bool
                 ) -> tuple[np.ndarray, str, float]:
     """The top line (c0, c1) of the elevation, where it comes from and the bearing gap (m, the
@@ -384,9 +444,10 @@ def _hidden_top(env: tuple[np.ndarray, np.ndarray], above: _Above, frame: _Eleva
     faces end, at least MIN_BEARING under the girders' bottoms (the soffit is not the top there).
     Without girders on it, a cap whose side faces reach the soffit (an integral crosshead, a
     diaphragm between girder ends) has the soffit for its top."""
-    coef = _line_fit(*env, keep_below=0.03)
+    coef = _line_fit(env[0], env[1], keep_below=0.03)
     if top_face:
         return coef, "top_face", float("nan")
+    coef = coef + np.array([_edge_gap(env, coef), 0.0])
     if above.seat is not None:
         su, sz = frame.coords(above.seat)
         gap = float(np.percentile(sz - (coef[0] + coef[1] * su), 2))
@@ -396,9 +457,9 @@ def _hidden_top(env: tuple[np.ndarray, np.ndarray], above: _Above, frame: _Eleva
         return coef, "side_envelope", gap
     soffit = _soffit_line(above, frame, u_range, w_range)
     if soffit is not None:
-        eu, ez = env
+        eu, ez = env[0], env[1]
         reach = np.sort(ez - (soffit[0] + soffit[1] * eu))
-        if reach[-min(INTEGRAL_BINS, len(reach))] > -INTEGRAL_REACH:
+        if above.framed or reach[-min(INTEGRAL_BINS, len(reach))] > -INTEGRAL_REACH:
             return soffit, "deck_soffit", float("nan")
     elif above.ceiling is not None and np.isfinite(above.ceiling):
         # the deck soffit over the footprint (its low end) when the cap meets the deck
@@ -428,10 +489,9 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: _Candidate, ma
     width = w1 - w0
     if width <= 0.05:
         return None
-    su = _end_shear(rel_s @ ax, rel_s @ nrm, w0, width)
     umin, umax = float(np.percentile(u, 0.5)), float(np.percentile(u, 99.5))
     length = umax - umin
-    sz = _bottom_grade(u, w, z, length, w0, w1)
+    su, sz = _sweep(above.deck, ax, nrm, rel_s, pts, centre, w0, width, length)
     up = u - su * (w - w0)
     zp = z - sz * (w - w0)
     # the ends in the sheared coordinate: with a skew, the unsheared extremes are the acute
@@ -445,12 +505,15 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: _Candidate, ma
     t_mid = coef[0] + coef[1] * 0.5 * (umin + umax)
     margin = max(0.03, 0.08 * width)
     inner = (w > w0 + margin) & (w < w1 - margin)       # soffit, ends, chamfers (and top if seen)
-    poly = _elevation_hull(up, zp, inner, coef, (umin, umax), top_face, max_edge,
-                           f"pier cap {cluster.name} elevation", _soffit_fill(up, zp, inner, (umin, umax)))
+    fill, stretch = _soffit_fill(up, zp, inner, (umin, umax))
+    poly = _cut_under_soffit(_elevation_hull(up, zp, inner, coef, (umin, umax), top_face, max_edge,
+                                             f"pier cap {cluster.name} elevation", fill), stretch)
     if poly is not None:
         lo, hi = _supported_ends(up, zp)
-        poly = _under_top_line(poly.intersection(shapely.box(lo, poly.bounds[1] - 1.0, hi,
-                                                             poly.bounds[3] + 1.0)), coef, t_mid)
+        poly = poly.intersection(shapely.box(lo, poly.bounds[1] - 1.0, hi, poly.bounds[3] + 1.0))
+        if not top_face:
+            poly = _square_upper_ends(poly, coef)
+        poly = _under_top_line(poly, coef, t_mid)
     if poly is None:
         return None
     ring = np.asarray(poly.exterior.coords)[:-1]
@@ -471,6 +534,35 @@ def _elevation_candidate(cluster: Cluster, pts: np.ndarray, plan: _Candidate, ma
                       top_slope=float(coef[1]), grade=sz, skew=su, top_source=top_source, bearing_gap=gap,
                       rectangular=bool(profile.area >= 0.995 * shapely.oriented_envelope(poly).area
                                        and abs(coef[1]) < 0.003 and abs(sz) < 0.003))
+
+
+def _sweep(deck: np.ndarray | None, ax: np.ndarray, nrm: np.ndarray, rel_s: np.ndarray, pts: np.ndarray,
+           centre: np.ndarray, w0: float, width: float, length: float) -> tuple[float, float]:
+    """The sweep across the cap: the ends' shear du/dw and the soffit's grade dz/dw.
+
+    A cap's ends commonly run with the girders and its soffit with the deck's grade: with the
+    deck's direction ``deck`` (3D), each is taken from it unless the points contradict it (the
+    sheared ends lengthen by more than END_RANGE_TOL over the points' own shear, the soffit
+    plane's median residual grows by more than SOFFIT_TOL); sparse or hidden end faces and
+    soffits do not contradict it, where the points' own estimate is noise.  ``rel_s``: a
+    subsample of the plan points less ``centre`` (for the shear), ``pts``: all points (N, 3)."""
+    us, ws = rel_s @ ax, rel_s @ nrm
+    su = _end_shear(us, ws, w0, width)
+    rel = pts[:, :2] - centre
+    u, w, z = rel @ ax, rel @ nrm, pts[:, 2]
+    pick = _soffit_picks(u, w, z, length, w0, width)
+    sz, res = _bottom_grade(u, w, z, pick, width)
+    t = 0.0 if deck is None else float(deck[0] * nrm[0] + deck[1] * nrm[1])
+    if abs(t) < 0.3:                      # no deck, or one running along the cap
+        return su, sz
+    su_d, sz_d = float((deck[0] * ax[0] + deck[1] * ax[1]) / t), float(deck[2] / t)
+    spans = [np.ptp(np.percentile(us - c * (ws - w0), [0.5, 99.5])) for c in (su, su_d)]
+    if spans[1] <= spans[0] + END_RANGE_TOL:
+        su = su_d
+    fixed = None if pick is None else _soffit_plane(u[pick], w[pick], z[pick], grade=sz_d)
+    if fixed is not None and fixed[2] <= res + SOFFIT_TOL:
+        sz = sz_d
+    return su, sz
 
 
 def _thinnest_direction(rel: np.ndarray, th0: float) -> float:
@@ -511,9 +603,11 @@ def _end_shear(us: np.ndarray, ws: np.ndarray, w0: float, width: float) -> float
     return su
 
 
-def _envelope(up: np.ndarray, zp: np.ndarray, length: float) -> tuple[np.ndarray, np.ndarray] | None:
+def _envelope(up: np.ndarray, zp: np.ndarray, length: float
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """The upper envelope of the elevation points: per bin along the cap (about length / 40) with
-    at least 5 points, its middle and its highest point; None with fewer than 4 such bins."""
+    at least 5 points, its middle, its highest point and the height from its second highest point
+    to its highest (the local sampling gap at the edge); None with fewer than 4 such bins."""
     bin_w = max(0.1, length / 40)
     ib = np.floor((up - up.min()) / bin_w).astype(np.int64)
     order = np.lexsort((-zp, ib))
@@ -527,7 +621,7 @@ def _envelope(up: np.ndarray, zp: np.ndarray, length: float) -> tuple[np.ndarray
     env_u = up.min() + (sb[starts][ok] + 0.5) * bin_w
     if len(env_u) < 4:
         return None
-    return env_u, env_z
+    return env_u, env_z, env_z - sz_sorted[starts[ok] + 1]
 
 
 def _supported_ends(up: np.ndarray, zp: np.ndarray) -> tuple[float, float]:
@@ -545,15 +639,12 @@ def _supported_ends(up: np.ndarray, zp: np.ndarray) -> tuple[float, float]:
     return float(up[ok].min()) - 0.005, float(up[ok].max()) + 0.005
 
 
-def _soffit_fill(up: np.ndarray, zp: np.ndarray, inner: np.ndarray,
-                 u_range: tuple[float, float]) -> np.ndarray | None:
-    """Samples (N, 2) of the cap's flat soffit in the elevation (up, zp) where the soffit itself
-    was not scanned (fewer than 3 ``inner`` points near it in an envelope bin), along the stretch
-    through the middle where the lower envelope keeps within SOFFIT_REACH of its line (ends,
-    chamfers, drops and tapers rise away from it); None without any.
-
-    Without soffit points its edge is only the sparse lower edge of the side faces, into whose
-    gaps the concave hull cuts notches centimetres deep."""
+def _flat_stretch(up: np.ndarray, zp: np.ndarray, u_range: tuple[float, float]):
+    """The flat soffit's stretch in the elevation (up, zp): the lower envelope's bins (middles
+    ``eu``, lowest points ``ez``), its line (c0, c1: -z = c0 + c1 u), the bin half-width, the
+    first and last bins of the stretch through the middle where the envelope keeps within
+    SOFFIT_REACH of the line (ends, chamfers, drops and hammerhead tapers rise away from it) and
+    the line's sampling gap (:func:`_edge_gap`); None without one."""
     length = u_range[1] - u_range[0]
     env = _envelope(up, -zp, length)
     if env is None:
@@ -564,25 +655,61 @@ def _soffit_fill(up: np.ndarray, zp: np.ndarray, inner: np.ndarray,
     if central.sum() < 4:
         return None
     c = _line_fit(eu[central], -ez[central], keep_below=0.03)  # the lower envelope's line
-    line = lambda uu: -(c[0] + c[1] * uu)                      # noqa: E731
-    on = ez - line(eu) < SOFFIT_REACH
+    on = ez + (c[0] + c[1] * eu) < SOFFIT_REACH
+    gap = _edge_gap(env, c)
     k = int(np.argmin(np.abs(eu - mid)))
     if not on[k]:
         return None
+    # the stretch runs on over notches of up to SOFFIT_GAP bins (a sparsely sampled lower edge
+    # of the side faces), not into an end's chamfer or drop, which rises for good
     lo = hi = k
-    while lo > 0 and on[lo - 1]:
+    while lo > 0 and on[max(0, lo - SOFFIT_GAP):lo].any():
         lo -= 1
-    while hi < len(eu) - 1 and on[hi + 1]:
+    while hi < len(eu) - 1 and on[hi + 1:hi + 1 + SOFFIT_GAP].any():
         hi += 1
-    half = 0.5 * max(0.1, length / 40)
-    near = inner & (zp < line(up) + 0.03)
+    return eu, ez, c, 0.5 * max(0.1, length / 40), lo, hi, gap
+
+
+def _soffit_fill(up: np.ndarray, zp: np.ndarray, inner: np.ndarray, u_range: tuple[float, float]
+                 ) -> tuple[np.ndarray | None, tuple[float, float, float, float] | None]:
+    """Samples (N, 2) of the cap's flat soffit in the elevation (up, zp) where the soffit itself
+    was not scanned (fewer than 3 ``inner`` points near it in an envelope bin), along its flat
+    stretch (:func:`_flat_stretch`; None without any), and that stretch (u0, u1) with its line
+    (z = a0 + a1 u) for :func:`_cut_under_soffit` (None without one).
+
+    Without soffit points its edge is only the sparse lower edge of the side faces, into whose
+    gaps the concave hull cuts notches centimetres deep."""
+    flat = _flat_stretch(up, zp, u_range)
+    if flat is None:
+        return None, None
+    eu, ez, c, half, lo, hi, gap = flat
+    near = inner & (np.abs(zp + (c[0] + c[1] * up) - 0.01) < 0.02)
+    # the bins' lowest points lie under a scanned soffit by the noise (and a few strays): the
+    # fill is at the median of the soffit's own points over the line where they were scanned;
+    # over the sparse lower edges of the side faces of an unscanned one, they lie above it by
+    # the sampling gap
+    lift = float(np.median(zp[near] + (c[0] + c[1] * up[near]))) if near.sum() >= 20 else -gap
+    line = lambda uu: lift - (c[0] + c[1] * uu)                # noqa: E731
     seen = np.histogram(up[near], bins=np.r_[eu - half, eu[-1] + half])[0] if len(eu) > 1 else np.zeros(1)
     parts = []
     for i in range(lo, hi + 1):
         if seen[i] < 3:
             uu = np.linspace(max(eu[i] - half, u_range[0]), min(eu[i] + half, u_range[1]), 6)
             parts.append(np.column_stack([uu, line(uu)]))
-    return np.vstack(parts) if parts else None
+    stretch = (float(eu[lo] - half), float(eu[hi] + half), lift - float(c[0]), -float(c[1]))
+    return (np.vstack(parts) if parts else None), stretch
+
+
+def _cut_under_soffit(poly, stretch: tuple[float, float, float, float] | None):
+    """The outline less what lies under the flat soffit's line (z = a0 + a1 u over [u0, u1]):
+    a few stray points under a soffit (mixed pixels, mislabelled points) would otherwise hang
+    a shallow V of hull edges under it."""
+    if stretch is None or poly is None:
+        return poly
+    u0, u1, a0, a1 = stretch
+    y0 = poly.bounds[1] - 1.0
+    below = shapely.Polygon([(u0, a0 + a1 * u0), (u1, a0 + a1 * u1), (u1, y0), (u0, y0)])
+    return shapely.make_valid(poly.difference(below))
 
 
 def _elevation_hull(up: np.ndarray, zp: np.ndarray, inner: np.ndarray, coef: np.ndarray,
@@ -616,6 +743,28 @@ def _elevation_hull(up: np.ndarray, zp: np.ndarray, inner: np.ndarray, coef: np.
                 pass
     except FitError:
         return None
+    return poly
+
+
+def _square_upper_ends(poly, coef: np.ndarray):
+    """The outline with its upper end corners filled out to the end faces' planes: over each
+    end's last END_REACH the outline is filled from the lowest point of its end (the top of a
+    drop or chamfer, or the soffit) up to the top line.  Under a hidden top the end faces thin
+    out towards it, and the hull tapers the corners there (centimetres, and differently with
+    every small change of the points)."""
+    poly = shapely.make_valid(poly)
+    if poly.is_empty:
+        return poly
+    x0, y0, x1, y1 = poly.bounds
+    reach = min(END_REACH, 0.1 * (x1 - x0))
+    big = y1 + 1.0 + abs(coef[1]) * (x1 - x0)
+    for a, b in ((x0, x0 + 0.02), (x1 - 0.02, x1)):
+        strip = poly.intersection(shapely.box(a, y0 - 1.0, b, big))
+        if strip.is_empty:
+            continue
+        z_lo = strip.bounds[1]
+        u0, u1 = (x0, x0 + reach) if a == x0 else (x1 - reach, x1)
+        poly = poly.union(shapely.box(u0, z_lo, u1, big))
     return poly
 
 
@@ -679,7 +828,7 @@ def _prism_score(polygon: shapely.Polygon, bottom: float, top: float, pts: np.nd
 
 def fit_piercap(cluster: Cluster, *, max_edge: float | None = None, ceiling: float | None = None,
                 soffit: Callable[[np.ndarray], np.ndarray] | None = None,
-                girders: np.ndarray | None = None) -> Element:
+                girders: np.ndarray | None = None, deck_direction: np.ndarray | None = None) -> Element:
     """Fit a pier cap cluster as one extrusion (kind "piercap").
 
     Two candidates are built:
@@ -704,7 +853,11 @@ def fit_piercap(cluster: Cluster, *, max_edge: float | None = None, ceiling: flo
     * otherwise the cap may be an integral crosshead: in elevation mode its top is the deck
       ``soffit`` (a function of plan points, from twin()) when its side faces reach it; in plan
       mode, or without ``soffit``, ``ceiling`` (the soffit's low level over the cap) replaces the
-      top when it lies within 0.15 m above.
+      top when it lies within 0.15 m above; girders framing into the cap (reaching down beside
+      it) make the soffit its top (a diaphragm cast with the deck).
+
+    ``deck_direction`` (the deck's 3D direction at the cap, from twin()): the elevation's sweep
+    (the ends' shear, the soffit's grade) follows it unless the points contradict it.
 
     Pset_PierCapProperties: ExtrusionMode ("plan" | "elevation"), Area (plan area, m2),
     ProfileArea (the extruded profile's area, m2), Volume (m3), Height (m, top - bottom),
@@ -717,7 +870,9 @@ def fit_piercap(cluster: Cluster, *, max_edge: float | None = None, ceiling: flo
     """
     where = cluster.where
     pts = cluster.points
-    above = _Above(ceiling=ceiling, soffit=soffit, seat=_seat(girders, pts))
+    seat = _seat(girders, pts)
+    above = _Above(ceiling=ceiling, soffit=soffit, seat=seat, framed=seat is None and _framed(girders, pts),
+                   deck=None if deck_direction is None else np.asarray(deck_direction, dtype=np.float64))
     bottom, bottom_face, top, top_face, top_source, gap = _levels(cluster, above)
     try:
         hull, source = _outline(pts, bottom, top, max_edge, f"pier cap {cluster.name}")
@@ -781,7 +936,8 @@ def _levels(cluster: Cluster, above: _Above) -> tuple[float, bool, float, bool, 
             gap = float(np.percentile(above.seat[:, 2], 2)) - top
             if gap < MIN_BEARING:
                 top, top_source, gap = top - (MIN_BEARING - gap), "girder_seat", MIN_BEARING
-        elif ceiling is not None and np.isfinite(ceiling) and top - 0.05 <= ceiling <= top + 0.15:
+        elif ceiling is not None and np.isfinite(ceiling) and (
+                top - 0.05 <= ceiling <= top + 0.15 or (above.framed and ceiling > top)):
             top, top_source = float(ceiling), "deck_soffit"
     height = top - bottom
     if height <= 0.01:
