@@ -37,6 +37,7 @@ from typing import Callable
 
 import numpy as np
 import shapely
+from scipy import ndimage
 from scipy.spatial import cKDTree
 from shapely.geometry import MultiPoint, Polygon
 from shapely.geometry.polygon import orient
@@ -63,6 +64,12 @@ INLINE_SLOPE = 0.03
 INLINE_SLOPE_OTHER = 0.35
 #: A hull is collapsed when more of its boundary than this is a thin band.
 THIN_FRACTION = 0.03
+#: The hull at a length L is built from cell means of the (de-biased) points on a grid of at most
+#: this share of L and at most HULL_CELL_MAX (m): a hull of a dense band does not need every point
+#: (the edges are re-fitted to all of them afterwards), and a cell mean of many points barely moves
+#: when some are dropped.  The cap keeps the two faces of a thin section in separate cells.
+HULL_CELL_SHARE = 0.25
+HULL_CELL_MAX = 0.04
 
 
 @dataclass
@@ -93,17 +100,17 @@ def polygon_ring(polygon: Polygon) -> np.ndarray:
     return np.ascontiguousarray(ring)
 
 
-def grid_reduce(points: np.ndarray, cell: float) -> np.ndarray:
+def grid_reduce(points: np.ndarray, cell: float, offset=(0.0, 0.0)) -> np.ndarray:
     """Cell means of ``points`` (N, 2) on a square grid of ``cell`` metres (one point per cell).
 
-    The grid is anchored at the coordinate origin, not at the points' minimum: dropping a point
-    changes only its own cell's mean."""
+    The grid is anchored at the coordinate origin less ``offset`` (cell corners at ``k cell -
+    offset``), not at the points' minimum: dropping a point changes only its own cell's mean."""
     pts = np.asarray(points, dtype=np.float64)
     if cell <= 0 or len(pts) == 0:
         return pts
     x, y = pts[:, 0], pts[:, 1]
-    i = np.floor(x / cell).astype(np.int64)
-    j = np.floor(y / cell).astype(np.int64)
+    i = np.floor((x + offset[0]) / cell).astype(np.int64)
+    j = np.floor((y + offset[1]) / cell).astype(np.int64)
     i -= i.min()
     j -= j.min()
     key = i * (int(j.max()) + 1) + j
@@ -439,9 +446,37 @@ def _thin_fraction(poly: Polygon, delta: float) -> float:
     if inner.is_empty:
         return 1.0
     samples = _boundary_samples(poly, delta)
-    dense = shapely.get_coordinates(shapely.segmentize(inner.boundary, 0.5 * delta))
-    d, _ = cKDTree(dense).query(samples)
-    return float(np.mean(d > 2.5 * delta))
+    return float(np.mean(_line_distances(samples, inner.boundary) > 2.5 * delta))
+
+
+#: Above this many vertices the line distances go through a KD-tree of the densified lines.
+LINE_DIRECT_MAX = 150
+
+
+def _sample_step(samples: np.ndarray) -> float:
+    """The spacing of boundary samples (consecutive points)."""
+    return float(np.median(np.hypot(*np.diff(samples[:50], axis=0).T))) if len(samples) > 1 else 1.0
+
+
+def _line_distances(samples: np.ndarray, lines) -> np.ndarray:
+    """Distance (N,) of every sample point to the nearest segment of the linear geometry
+    ``lines``: exact, and on the few-vertex outlines the collapse tests see much cheaper than a
+    KD-tree over the densified lines."""
+    if shapely.get_num_coordinates(lines) > LINE_DIRECT_MAX:
+        dense = shapely.get_coordinates(shapely.segmentize(lines, 0.5 * _sample_step(samples)))
+        return cKDTree(dense).query(samples)[0]     # within a quarter sample step of exact
+    parts = shapely.get_parts(lines)
+    segs = []
+    for part in parts:
+        c = shapely.get_coordinates(part)
+        if len(c) >= 2:
+            segs.append(np.column_stack([c[:-1], c[1:]]))
+    if not segs:
+        return np.full(len(samples), np.inf)
+    seg = np.concatenate(segs)
+    A, E = seg[:, :2], seg[:, 2:] - seg[:, :2]
+    L2 = np.maximum(np.einsum("ij,ij->i", E, E), 1e-300)
+    return _nearest_edges(samples, A, E, L2)[0]
 
 
 def _channel_fraction(poly: Polygon, width: float, step: float) -> float:
@@ -455,8 +490,7 @@ def _channel_fraction(poly: Polygon, width: float, step: float) -> float:
     if closed.is_empty:
         return 0.0
     samples = _boundary_samples(poly, step)
-    dense = shapely.get_coordinates(shapely.segmentize(closed.boundary, 0.5 * step))
-    d, _ = cKDTree(dense).query(samples)
+    d = _line_distances(samples, closed.boundary)
     inside = shapely.contains_xy(closed, samples[:, 0], samples[:, 1])
     return float(np.mean(inside & (d > 0.6 * width)))
 
@@ -589,7 +623,7 @@ def fit_hull(points2d, *, max_edge: float | None = None, simplify: float = 0.01,
     cell = grid if grid and grid > 0 else 1e-3
     shift = np.round(_col_mean(pts) / cell) * cell
     pts = pts - shift
-    hull = _fit_centred(pts, n_in, max_edge, simplify, grid, debias, what)
+    hull = _fit_centred(pts, n_in, max_edge, simplify, grid, debias, what, shift)
     if np.any(shift != 0):
         hull.polygon = shapely.transform(hull.polygon, lambda c: c + shift)
         if not hull.polygon.is_valid:     # a near-touching ring can cross after the rounding
@@ -600,7 +634,28 @@ def fit_hull(points2d, *, max_edge: float | None = None, simplify: float = 0.01,
     return hull
 
 
-def _fit_centred(pts: np.ndarray, n_in: int, max_edge, simplify, grid, debias, what) -> Hull:
+def _drop_interior(pts: np.ndarray, cell: float, offset: np.ndarray) -> np.ndarray:
+    """``pts`` without the points deep inside a filled area: those whose grid cell (``cell``
+    metres, anchored like :func:`grid_reduce`) has all 24 cells around it occupied.  With cells of
+    at most a quarter of the hull length, points of neighbouring cells are closer than the length,
+    so the hull never erodes into such a block: its inner points cannot be on the outline, and a
+    filled face (a plan, a visible top) triangulates as its boundary band only."""
+    if len(pts) < 200:
+        return pts
+    ij = np.floor((pts + offset) / cell).astype(np.int64)
+    ij -= ij.min(axis=0) - 2
+    shape = ij.max(axis=0) + 3
+    if shape[0] * shape[1] > 4_000_000:
+        return pts
+    occ = np.zeros(tuple(shape), dtype=bool)
+    occ[ij[:, 0], ij[:, 1]] = True
+    deep = ndimage.binary_erosion(occ, structure=np.ones((5, 5), dtype=bool))
+    keep = ~deep[ij[:, 0], ij[:, 1]]
+    return pts[keep] if keep.sum() >= 8 else pts
+
+
+def _fit_centred(pts: np.ndarray, n_in: int, max_edge, simplify, grid, debias, what,
+                 shift=(0.0, 0.0)) -> Hull:
     flags: list[str] = []
     diag = float(np.hypot(*_col_ptp(pts)))
     work = pts
@@ -627,7 +682,9 @@ def _fit_centred(pts: np.ndarray, n_in: int, max_edge, simplify, grid, debias, w
             flags.append("hull_gaps_sealed")
 
     delta = min(float(np.clip(1.5 * spacing, 0.01, 0.05)), 0.02 * diag)
-    search = _HullSearch(hull_pts, spacing, delta)
+    # thinned hulls only of de-biased points: their cell means stay on the faces
+    search = _HullSearch(hull_pts, spacing, delta, cell=grid if debias and grid and grid > 0 else 0.0,
+                         anchor=shift)
     poly, cur = search.grow(length0, diag, what)
     if poly is not None and cur > length0 * 1.0001:
         poly, cur = _continuous_length(search.attempt, cur / LENGTH_GROWTH, cur, length0, poly)
@@ -676,24 +733,60 @@ class _HullSearch:
     try), else :func:`_geos_hull` over the Delaunay edge range.  A triangulation that fails is
     retried on the points without duplicates, then slightly jittered (fixed seed)."""
 
-    def __init__(self, hull_pts: np.ndarray, spacing: float, delta: float):
+    def __init__(self, hull_pts: np.ndarray, spacing: float, delta: float, cell: float = 0.0,
+                 anchor=(0.0, 0.0)):
         self.by_length = _by_length()
         self.spacing = spacing
         self.delta = delta
+        self.cell = cell
+        self.anchor = np.asarray(anchor, dtype=np.float64)
         self._triangulate(hull_pts)
 
     def _triangulate(self, hull_pts: np.ndarray) -> None:
         self.hull_pts = hull_pts
+        self._thinned: dict[int, tuple] = {}
         if self.by_length is not None:
             self.mp, self.emin, self.emax = shapely.multipoints(hull_pts), 0.0, np.inf
             self.convex_area = float(self.mp.convex_hull.area)
         else:
             self.mp, self.emin, self.emax = _triangulable(hull_pts, self.spacing)
 
+    def levels(self, length: float) -> tuple[int, int]:
+        """The grid levels for a hull of ``length``: cells of ``base * 2**level`` metres.  The
+        thinning level (cells of at most HULL_CELL_SHARE of the length and HULL_CELL_MAX; 0 = the
+        points as they are) and the level of the interior filter (cells of at most a quarter of
+        the length; -1 = none).  Powers of two of one world-anchored cell: a small change of the
+        points or of the length does not move the grid, it only rarely switches a level."""
+        base = self.cell if self.cell > 0 else DEFAULT_GRID
+        top = min(HULL_CELL_SHARE * length, HULL_CELL_MAX) / base
+        thin = int(np.floor(np.log2(top))) if self.cell > 0 and top >= 2.0 else 0
+        inner = 0.25 * length / base
+        return thin, (int(np.floor(np.log2(inner))) if inner >= 1.0 else -1)
+
+    def points_at(self, levels: tuple[int, int]) -> tuple:
+        """(MultiPoint, emin, emax) of the hull points thinned and filtered at ``levels``."""
+        if levels == (0, -1):
+            return self.mp, self.emin, self.emax
+        if levels not in self._thinned:
+            base = self.cell if self.cell > 0 else DEFAULT_GRID
+            pts = self.hull_pts
+            if levels[0] > 0:
+                c = base * 2.0 ** levels[0]
+                pts = grid_reduce(pts, c, offset=np.mod(self.anchor, c))
+            if levels[1] >= 0:
+                c = base * 2.0 ** levels[1]
+                pts = _drop_interior(pts, c, np.mod(self.anchor, c))
+            if self.by_length is not None:
+                self._thinned[levels] = (shapely.multipoints(pts), 0.0, np.inf)
+            else:
+                self._thinned[levels] = _triangulable(pts, self.spacing)
+        return self._thinned[levels]
+
     def hull_at(self, length: float) -> Polygon | None:
+        mp, emin, emax = self.points_at(self.levels(length))
         if self.by_length is not None:
-            return _largest_polygon(self.by_length(self.mp, length))
-        return _geos_hull(self.mp, length, self.emin, self.emax)
+            return _largest_polygon(self.by_length(mp, length))
+        return _geos_hull(mp, length, emin, emax)
 
     def solid(self, cand: Polygon | None, length: float) -> bool:
         """Whether the hull is a solid region (not collapsed into a band through a gap)."""
