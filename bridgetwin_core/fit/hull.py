@@ -54,8 +54,11 @@ DEFAULT_GRID = 0.01
 GRID_MIN_POINTS = 1500
 #: Neighbours of the moving-least-squares projection.
 MLS_NEIGHBOURS = 8
-#: A neighbourhood counts as line-like (and is projected) below this eigenvalue ratio.
+#: A neighbourhood counts as line-like (and is projected) below this eigenvalue ratio; fully
+#: up to MLS_FULL, less and less up to MLS_NONE.
 MLS_LINEARITY = 1.0
+MLS_FULL = 0.7
+MLS_NONE = 0.95
 #: Growth factor of the length when the outline collapsed into a band.
 LENGTH_GROWTH = 1.6
 #: Gap seals: the two ends of a gap in one face: one lies on the other's face within this slope,
@@ -145,10 +148,14 @@ def _mls(pts: np.ndarray, idx: np.ndarray, linearity: float) -> tuple[np.ndarray
     rel = pts - c
     t = np.einsum("ij,ij->i", rel, u)
     proj = c + t[:, None] * u
-    linear = lmin < linearity * np.maximum(lmax, 1e-300)
-    out = pts.copy()
-    out[linear] = proj[linear]
-    return out, u
+    # the share of the projection: all of it where the neighbourhood is a line (lmin/lmax up to
+    # MLS_FULL), none where it is round (MLS_NONE), in between linearly.  A yes/no test put the
+    # points of round neighbourhoods onto a line whose direction any dropped or re-ordered
+    # neighbour turns: 5 mm moves for a 1e-9 m change.
+    ratio = lmin / np.maximum(lmax, 1e-300)
+    w = np.clip((MLS_NONE - ratio) / (MLS_NONE - MLS_FULL), 0.0, 1.0)
+    w[ratio >= linearity] = 0.0
+    return pts + w[:, None] * (proj - pts), u
 
 
 def _gap_seals(pts: np.ndarray, idx: np.ndarray, u: np.ndarray, gap: float, max_gap: float,
@@ -634,6 +641,19 @@ def fit_hull(points2d, *, max_edge: float | None = None, simplify: float = 0.01,
     return hull
 
 
+#: Hull points are rounded to this (m) and sorted before the triangulation.
+CANONICAL_ROUND = 1e-7
+
+
+def _canonical(pts: np.ndarray) -> np.ndarray:
+    """``pts`` rounded to CANONICAL_ROUND and in lexicographic order.  GEOS' triangulation and
+    the erosion's order among equally long edges depend on the input order and on the last bits
+    of the coordinates (sums in another order): permuting the points or moving them by 1e-9 m
+    moved hulls by up to 45 mm.  Rounded and sorted, the input is the same set either way."""
+    q = np.round(pts / CANONICAL_ROUND) * CANONICAL_ROUND
+    return q[np.lexsort((q[:, 1], q[:, 0]))]
+
+
 def _drop_interior(pts: np.ndarray, cell: float, offset: np.ndarray) -> np.ndarray:
     """``pts`` without the points deep inside a filled area: those whose grid cell (``cell``
     metres, anchored like :func:`grid_reduce`) has all 24 cells around it occupied.  With cells of
@@ -672,6 +692,8 @@ def _fit_centred(pts: np.ndarray, n_in: int, max_edge, simplify, grid, debias, w
     dist, idx = cKDTree(work).query(work, k=k + 1)
     spacing = float(np.median(dist[:, 2]))  # 2nd neighbour: ~ the spacing along a scanned curve
     length0 = _start_length(max_edge, spacing, what)
+    if debias:
+        work, dist, idx = _drop_isolated(work, dist, idx, length0, k)
     hull_pts = work
     if debias:
         work, u = _mls(work, idx, MLS_LINEARITY)
@@ -705,6 +727,22 @@ def _fit_centred(pts: np.ndarray, n_in: int, max_edge, simplify, grid, debias, w
     return _finish(poly, cur, spacing, n_in, len(work), flags, simplify, what,
                    refine_points=work if refine else None,
                    band=max(1.5 * simplify, 2.0 * spacing) if refine else 0.0)
+
+
+def _drop_isolated(work: np.ndarray, dist: np.ndarray, idx: np.ndarray, length: float, k: int
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The points without the isolated ones (stray points, mixed pixels): those with fewer than
+    two other points within the hull ``length``, with their neighbours (distances, indices)
+    re-found.  Such a point is on no outline the hull can follow with edges of that length; kept,
+    it is a vertex the erosion may not pass (GEOS keeps the hull simple), so that whether the
+    hull stops at it or cuts in beside it changed with any dropped point nearby."""
+    keep = dist[:, 2] <= length
+    if keep.all() or keep.sum() < max(8, 0.5 * len(work)):
+        return work, dist, idx
+    work = work[keep]
+    k = min(k, len(work) - 1)
+    dist, idx = cKDTree(work).query(work, k=k + 1)
+    return work, dist, idx
 
 
 def _start_length(max_edge, spacing: float, what: str) -> float:
@@ -743,6 +781,7 @@ class _HullSearch:
         self._triangulate(hull_pts)
 
     def _triangulate(self, hull_pts: np.ndarray) -> None:
+        hull_pts = _canonical(hull_pts)
         self.hull_pts = hull_pts
         self._thinned: dict[int, tuple] = {}
         if self.by_length is not None:
@@ -776,6 +815,7 @@ class _HullSearch:
             if levels[1] >= 0:
                 c = base * 2.0 ** levels[1]
                 pts = _drop_interior(pts, c, np.mod(self.anchor, c))
+            pts = _canonical(pts)
             if self.by_length is not None:
                 self._thinned[levels] = (shapely.multipoints(pts), 0.0, np.inf)
             else:
