@@ -185,3 +185,66 @@ def test_thin_section_with_soffit_gaps_keeps_its_soffit():
     assert "hull_gaps_sealed" in hull.flags
     assert area_error(hull.ring, slab) < 0.01
     assert boundary_error(hull.ring, slab) < 0.004
+
+
+def _gapped_deck(seed=21):
+    """A noisy deck section with an occlusion gap in its soffit and a few stray points (mixed
+    pixels) 5-15 cm below it."""
+    rng = np.random.default_rng(seed)
+    pts = ring_samples(DECK, 8000, 0.003, rng, drop=(20.0, 20.8))
+    strays = np.column_stack([rng.uniform(-2.2, 2.2, 6), rng.uniform(-0.4, -0.3, 6)])
+    return np.vstack([pts, strays])          # the strays last
+
+
+def test_same_hull_for_permuted_or_nanometre_moved_points():
+    """The hull depends on the set of points, not on their order or last bits: GEOS triangulates
+    rounded, sorted points."""
+    pts = _gapped_deck()
+    rng = np.random.default_rng(0)
+    d = rng.normal(size=pts.shape)
+    base = fit_hull(pts)
+    for other in (pts[rng.permutation(len(pts))], pts + 1e-9 * d / np.linalg.norm(d, axis=1)[:, None]):
+        h = fit_hull(other)
+        assert h.flags == base.flags
+        assert h.polygon.hausdorff_distance(base.polygon) < 1e-5
+
+
+def test_stray_points_are_not_hull_vertices():
+    """Isolated points below the soffit are not followed by the outline (the hull used to zigzag
+    down to them), and dropping 1 % of the points moves the outline by little."""
+    pts = _gapped_deck()
+    hull = fit_hull(pts)
+    assert boundary_error(hull.ring, DECK) < 0.01
+    strays = shapely.points(pts[-6:])                # between the beams, 5-15 cm below the soffit
+    assert shapely.distance(hull.polygon, strays).min() > 0.03
+    rng = np.random.default_rng(3)
+    moved = [fit_hull(pts[rng.random(len(pts)) >= 0.01]).polygon.hausdorff_distance(hull.polygon)
+             for _ in range(3)]
+    assert max(moved) < 0.02
+
+
+def test_filled_area_interior_filter_keeps_the_hull(monkeypatch):
+    """Dropping the deep interior of a filled face before the triangulation does not change the
+    outline (it only makes the triangulation smaller)."""
+    from bridgetwin_core.fit import hull as hull_mod
+
+    rng = np.random.default_rng(8)
+    inner = rng.uniform([0, 0], [2, 1.2], (30000, 2))
+    pts = np.vstack([inner, ring_samples(BOX, 4000, 0.002, rng)])
+    filtered = fit_hull(pts, max_edge=0.3, debias=False)
+    kept = hull_mod._drop_interior(hull_mod.grid_reduce(pts, 0.01), 0.04, np.zeros(2))
+    assert len(kept) < 0.5 * len(hull_mod.grid_reduce(pts, 0.01))
+    monkeypatch.setattr(hull_mod, "_drop_interior", lambda p, c, o: p)
+    full = fit_hull(pts, max_edge=0.3, debias=False)
+    assert filtered.polygon.symmetric_difference(full.polygon).area <= 1e-6 * full.polygon.area
+
+
+def test_grid_reduce_is_anchored_in_the_world():
+    """Cell means with an offset equal cell means of shifted points, shifted back."""
+    from bridgetwin_core.fit.hull import grid_reduce
+
+    rng = np.random.default_rng(9)
+    pts = rng.uniform(0, 1, (5000, 2))
+    a = grid_reduce(pts, 0.04, offset=(0.03, 0.01))
+    b = grid_reduce(pts + [0.03, 0.01], 0.04) - [0.03, 0.01]
+    assert np.allclose(np.sort(a, axis=0), np.sort(b, axis=0), atol=1e-12)
