@@ -641,6 +641,8 @@ def fit_hull(points2d, *, max_edge: float | None = None, simplify: float = 0.01,
     return hull
 
 
+#: A point is isolated when its second neighbour is this many times farther than its neighbours'.
+ISOLATED_RATIO = 3.0
 #: Hull points are rounded to this (m) and sorted before the triangulation.
 CANONICAL_ROUND = 1e-7
 
@@ -732,11 +734,15 @@ def _fit_centred(pts: np.ndarray, n_in: int, max_edge, simplify, grid, debias, w
 def _drop_isolated(work: np.ndarray, dist: np.ndarray, idx: np.ndarray, length: float, k: int
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The points without the isolated ones (stray points, mixed pixels): those with fewer than
-    two other points within the hull ``length``, with their neighbours (distances, indices)
+    two other points within the hull ``length`` and within ISOLATED_RATIO times their
+    neighbours' own such distance, with their neighbours (distances, indices)
     re-found.  Such a point is on no outline the hull can follow with edges of that length; kept,
     it is a vertex the erosion may not pass (GEOS keeps the hull simple), so that whether the
     hull stops at it or cuts in beside it changed with any dropped point nearby."""
-    keep = dist[:, 2] <= length
+    # isolated from its own neighbours too: a sparse face (wider spacing than the hull length,
+    # e.g. at a grazing angle under an explicit length) is points whose neighbours are as sparse
+    near = np.median(dist[idx[:, 1:], 2], axis=1)
+    keep = (dist[:, 2] <= length) | (dist[:, 2] <= ISOLATED_RATIO * near)
     if keep.all() or keep.sum() < max(8, 0.5 * len(work)):
         return work, dist, idx
     work = work[keep]
