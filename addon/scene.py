@@ -18,7 +18,8 @@ import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 from bridgetwin_core.files import plain
 from bridgetwin_core.params import (
-    LOAD_DEFAULTS, SCHEMA, TWIN_DEFAULTS, TwinParameters, max_edge_from_ui, max_edge_to_ui, spec)
+    LOAD_DEFAULTS, SCHEMA, TWIN_DEFAULTS, TwinParameters, count_from_ui, count_to_ui, max_edge_from_ui,
+    max_edge_to_ui, spec)
 from bridgetwin_core.kinds import display_colour, srgb, srgb_to_linear
 
 from .colour_scale import MANUAL_RANGE
@@ -75,10 +76,12 @@ def _description(help_text: str) -> str:
 
 def count_property(name: str):
     """The Blender property of the whole-number twinning parameter ``name`` (slices, ...), with
-    the default, limits and description of :class:`TwinParameters`."""
+    the default, limits and description of :class:`TwinParameters` (a parameter whose default is
+    "from the data", None, is 0 here: :func:`count_from_ui`)."""
     s = spec(TwinParameters, name)
-    return IntProperty(name=s.label, default=getattr(TWIN_DEFAULTS, name), min=int(s.ui_min),
-                       soft_max=int(s.ui_soft_max), description=_description(s.help))
+    text = _description(s.help) + (f"; 0: {s.unset}" if s.unset else "")
+    return IntProperty(name=s.label, default=count_to_ui(getattr(TWIN_DEFAULTS, name)),
+                       min=int(s.ui_min), soft_max=int(s.ui_soft_max), description=text)
 
 
 def max_edge_properties(update=None) -> tuple:
@@ -165,13 +168,13 @@ class BridgeTwinSettings(bpy.types.PropertyGroup):
 
     def twin_parameters(self) -> TwinParameters:
         """The scene's twinning parameters (those it does not hold at their defaults)."""
-        return TwinParameters(slices=int(self.slices), pier_slices=int(self.pier_slices),
+        return TwinParameters(slices=count_from_ui(int(self.slices)), pier_slices=int(self.pier_slices),
                               girder_slices=int(self.girder_slices),
                               max_edge=max_edge_from_ui(self.alpha_auto, self.alpha))
 
     def set_twin_parameters(self, params: TwinParameters) -> None:
         """Show ``params`` in the scene (the fields it holds; see :meth:`twin_parameters`)."""
-        self.slices, self.pier_slices = params.slices, params.pier_slices
+        self.slices, self.pier_slices = count_to_ui(params.slices), params.pier_slices
         self.girder_slices = params.girder_slices
         adaptive, self.alpha = max_edge_to_ui(params.max_edge)
         self.alpha_auto = adaptive          # after the length, whose update turns it off

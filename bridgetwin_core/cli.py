@@ -7,6 +7,7 @@ stderr, results to stdout.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import signal
 import sys
@@ -250,6 +251,8 @@ def twin_report(model, ifc_path, skipped=()) -> dict:
     return plain({
         "ifc": str(ifc_path), "source": model.source, "origin": model.origin,
         "parameters": model.parameters, "timings_s": model.timings, "warnings": model.warnings,
+        # what the data chose where a parameter was left unset (or the user's value), and why
+        "chosen": [dataclasses.asdict(c) for c in model.chosen],
         "skipped": [{"name": s.name, "label": s.label, "points": s.n_points, "source": s.source}
                     for s in skipped],
         "alignments": [{"name": a.name, "residuals_m": a.residuals,          # fit residual per layout

@@ -133,6 +133,18 @@ class Element:
         return self.ifc_type.object_type
 
 
+@dataclass(frozen=True)
+class ChosenParameter:
+    """What one element's fit took for a run parameter: the user's value (``source`` "user") or
+    the one its data called for ("data", the parameter was None), and why (``reason``)."""
+
+    element: str
+    parameter: str                              # a TwinParameters field name
+    value: Any
+    source: str                                 # "user" or "data"
+    reason: str
+
+
 @dataclass
 class BridgeModel:
     """A fitted bridge: elements in the local frame, the origin shift, and how it was made."""
@@ -146,6 +158,7 @@ class BridgeModel:
     timings: dict[str, float] = field(default_factory=dict)           # seconds per stage
     warnings: list[str] = field(default_factory=list)
     alignments: list["Alignment"] = field(default_factory=list)       # one per deck slab
+    chosen: list[ChosenParameter] = field(default_factory=list)       # what the fits took, and why
 
     def __post_init__(self) -> None:
         self.origin = np.asarray(self.origin, dtype=np.float64).reshape(3)

@@ -6,9 +6,13 @@ record), :class:`LoadParameters` the reading of a labelled cloud.  The command l
 ``BridgeParams`` and the add-on's preferences and scene properties are all built from the
 :class:`Spec` in each field's metadata, so a default or a limit is changed here and nowhere else.
 
-"Adaptive hull" is ``max_edge=None`` everywhere in the core.  Blender cannot store None, so the
-add-on keeps a switch and a length; :func:`max_edge_from_ui` / :func:`max_edge_to_ui` are the one
-conversion between the two.
+A default of None means "from the data": ``max_edge=None`` is the adaptive hull (a few times the
+section's measured point spacing, :mod:`.fit.hull`), ``slices=None`` the deck's slice count from its
+length, plan and vertical curvature and point count (:func:`.fit.slab.data_slices`); a value the
+user gives overrides it, and the fitted model records what was chosen and why.  Blender cannot
+store None, so the add-on keeps a switch and a length for ``max_edge`` (:func:`max_edge_from_ui` /
+:func:`max_edge_to_ui`) and a count of 0 for "from the data" (:func:`count_from_ui` /
+:func:`count_to_ui`): the one conversion between the two.
 """
 
 from __future__ import annotations
@@ -124,14 +128,17 @@ def _check(f: dataclasses.Field, value) -> None:
 
 #: No hard maximum: the scene holds any count the command line takes (the batch script sets it).
 _SLICE_LIMITS = dict(ui=True, check=options.count, metavar="N", ui_min=1, ui_soft_max=500)
+#: A count that may come from the data: the add-on's 0 stands for None.
+_DATA_SLICE_LIMITS = dict(_SLICE_LIMITS, ui_min=0)
 
 
 @dataclass(frozen=True)
 class TwinParameters(_Parameters):
     """Everything that shapes the fitted model.  Lengths in metres."""
 
-    slices: int = _param(20, Spec("deck slab slices, as in the paper", ("--slices",), "Slices",
-                                  **_SLICE_LIMITS))
+    slices: Optional[int] = _param(None, Spec(
+        "deck slab slices (the paper's 20)", ("--slices",), "Slices",
+        unset="from the deck's length, curvature and point count", **_DATA_SLICE_LIMITS))
     pier_slices: int = _param(20, Spec("slices of stacked (non-prismatic) piers",
                                        ("--pier-slices",), "Pier slices", **_SLICE_LIMITS))
     girder_slices: int = _param(20, Spec("slices of a girder that matches no catalogue section",
@@ -184,6 +191,16 @@ def max_edge_from_ui(adaptive: bool, length: float) -> Optional[float]:
     if adaptive or not length > 0:
         return None
     return float(np.format_float_positional(np.float32(length), unique=True, trim="0"))
+
+
+def count_from_ui(count: int) -> Optional[int]:
+    """An add-on count (``slices``) as the parameter: 0 (or less) is "from the data" (None)."""
+    return int(count) if count > 0 else None
+
+
+def count_to_ui(count: Optional[int]) -> int:
+    """A count parameter as the add-on's integer: the inverse of :func:`count_from_ui`."""
+    return 0 if count is None else int(count)
 
 
 def max_edge_to_ui(max_edge: Optional[float]) -> tuple[bool, float]:

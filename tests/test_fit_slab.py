@@ -393,3 +393,39 @@ def test_unscanned_top_is_completed_from_the_fitted_top_surface():
     full_h = np.concatenate([np.full(4000, -0.5), 0.02 * full_w[4000:]])
     w3, h3, width3 = complete_top(full_w, full_h, top)
     assert width3 == 0.0 and len(w3) == len(full_w)
+
+
+def test_slice_count_from_the_data_follows_length_curvature_and_points():
+    from bridgetwin_core.fit.slab import (CHORD_TOLERANCE, MAX_SLICE_LENGTH, MIN_SLICES, SECTION_POINTS,
+                                          SLICE_LADDER, data_slices)
+    # a long straight dense deck: slices of at most MAX_SLICE_LENGTH
+    c = data_slices(100.0, 0.0, 2_000_000)
+    assert c.source == "data" and c.count in SLICE_LADDER
+    assert 100.0 / c.count <= MAX_SLICE_LENGTH and 100.0 / c.count > 0.7 * MAX_SLICE_LENGTH
+    assert "at most" in c.reason and f"{c.count} slices" in c.reason
+    # curved on R = 150 m: a straight slice strays by L^2 / (16 R) <= the chord tolerance
+    c = data_slices(100.0, 1.0 / 150.0, 2_000_000)
+    L = 100.0 / c.count
+    assert L * L / (16 * 150.0) <= CHORD_TOLERANCE and "chord" in c.reason and "R 150 m" in c.reason
+    # a sparse deck keeps SECTION_POINTS points a slice, but never fewer than MIN_SLICES slices
+    c = data_slices(100.0, 1.0 / 150.0, 20 * SECTION_POINTS)
+    assert c.count <= 20 and "points a slice" in c.reason
+    assert data_slices(100.0, 0.0, 1000).count == MIN_SLICES
+    assert data_slices(10.0, 0.0, 2_000_000).count == MIN_SLICES
+    # the count moves in ladder steps: a hair's change of the length, radius or points keeps it
+    base = data_slices(63.0, 1.0 / 420.0, 150_000).count
+    assert all(data_slices(63.0 * (1 + e), 1.0 / (420.0 * (1 - e)), int(150_000 * (1 - e))).count == base
+               for e in (1e-9, 1e-6, 1e-3))
+
+
+def test_slab_records_whether_its_slice_count_was_chosen_or_given():
+    deck = Deck(BOX_SECTION, radius=None, length=30.0)
+    pts = deck.scan(80000, np.random.default_rng(4), sigma=0.002)
+    own = fit_slab(Cluster("slab", "deck", pts))
+    pset = own.psets["Pset_SlabProperties"]
+    assert pset["SliceCountSource"] == "data" and pset["Slices"] == len(own.solids) >= 12
+    assert "from the data" in pset["SliceCountReason"] and "30.0 m" in pset["SliceCountReason"]
+    assert pset["SliceLength"] == pytest.approx(30.0 / len(own.solids), rel=0.01)
+    assert all(p["HullSpacing"] > 0 for p in own.slice_properties)
+    given = fit_slab(Cluster("slab", "deck", pts), slices=7)
+    assert len(given.solids) == 7 and given.psets["Pset_SlabProperties"]["SliceCountSource"] == "user"

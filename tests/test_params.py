@@ -73,6 +73,30 @@ def test_cli_options_to_model_parameters_and_back_from_the_ifc(mini, tmp_path):
     assert TwinParameters.from_dict(_run_pset(ifc_path)) == want
     deck = next(e for e in report["elements"] if e["kind"] == "slab")
     assert deck["solids"] == 6
+    given = next(c for c in report["chosen"] if c["parameter"] == "slices")
+    assert (given["value"], given["source"]) == (6, "user")
+    assert next(c for c in report["chosen"] if c["parameter"] == "max_edge")["source"] == "user"
+
+
+def test_slice_count_and_hull_length_from_the_data_are_reported_with_why(mini, tmp_path):
+    ifc_path, rep = tmp_path / "m.ifc", tmp_path / "r.json"
+    assert main(["-q", "twin", str(mini), "-o", str(ifc_path), "--report", str(rep)]) == 0
+    report = json.loads(rep.read_text())
+    assert report["parameters"]["slices"] is None and report["parameters"]["max_edge"] is None
+    chosen = {(c["element"], c["parameter"]): c for c in report["chosen"]}
+    deck = next(e for e in report["elements"] if e["kind"] == "slab")
+    slices = chosen[(deck["name"], "slices")]
+    assert slices["source"] == "data" and slices["value"] == len(deck["slices"]) >= 12
+    assert "from the data" in slices["reason"] and "points" in slices["reason"]
+    hull = chosen[(deck["name"], "max_edge")]
+    assert hull["source"] == "data" and 0.005 < hull["value"] < 1.0 and "spacing" in hull["reason"]
+    import ifcopenshell
+    import ifcopenshell.util.element
+    f = ifcopenshell.open(str(ifc_path))
+    props = ifcopenshell.util.element.get_psets(next(e for e in f.by_type("IfcSlab") if e.Name == deck["name"]))
+    assert props["BridgeTwin_Slab"]["SliceCountReason"] == slices["reason"]
+    assert props["BridgeTwin_Slab"]["SliceCountSource"] == "data"
+    assert "slices" not in _run_pset(ifc_path)            # None: from the data, as max_edge
 
 
 def test_adaptive_hull_is_none_in_the_model_and_absent_from_the_run_pset(tmp_path):

@@ -58,7 +58,7 @@ from ..progress import ProgressCallback, report
 from .hull import fit_hull
 from .stable import stable_sample
 
-__all__ = ["fit_slab", "SlabAlignment", "fit_slab_with_alignment", "mirror_complete_section", "complete_top",
+__all__ = ["fit_slab", "SlabAlignment", "fit_slab_with_alignment", "data_slices", "SliceChoice", "mirror_complete_section", "complete_top",
            "clip_soffit_spikes"]
 
 UP = np.array([0.0, 0.0, 1.0])
@@ -684,7 +684,9 @@ class _Cuts:
 
 def _check_slab(cluster: Cluster, slices, sample_fraction: float) -> None:
     where, n = cluster.where, len(cluster.points)
-    if not isinstance(slices, (int, np.integer)) or slices < 1:
+    if slices is None:                    # from the data: at least MIN_SLICES
+        slices = MIN_SLICES
+    elif not isinstance(slices, (int, np.integer)) or slices < 1:
         raise FitError(f"slab {cluster.name}: the number of slices must be a positive integer, "
                        f"got {slices!r}", where=where)
     if n < max(50, 3 * slices):
@@ -697,10 +699,98 @@ def _check_slab(cluster: Cluster, slices, sample_fraction: float) -> None:
         raise FitError(f"slab: sample_fraction must be in (0, 1], got {sample_fraction!r}")
 
 
-def _alignment_and_cuts(cluster: Cluster, sample: np.ndarray, slices: int
-                        ) -> tuple[SlabAlignment, _Cuts, np.ndarray, np.ndarray, np.ndarray]:
-    """The fitted alignment, the slice cuts, and per point (N,): its offset w (m), height h above
-    the profile (m) and slice index j."""
+#: The deck's slice count from its data (``slices=None``, :func:`data_slices`): a straight slice
+#: stays within CHORD_TOLERANCE (m) of the curved deck (plan and vertical curvature; the solid is
+#: shifted by half the chord's mid-ordinate, so a chord L on radius R strays by L^2 / (16 R)); no
+#: slice is longer than MAX_SLICE_LENGTH (m; the section's changes along a span are followed from
+#: section to section) nor shorter than MIN_SLICE_LENGTH; every slice keeps SECTION_POINTS points
+#: for its section where the deck has them; and a deck has at least MIN_SLICES (the neighbours a
+#: slice with an incomplete section borrows from).
+CHORD_TOLERANCE = 0.002
+MAX_SLICE_LENGTH = 4.0
+MIN_SLICE_LENGTH = 1.0
+SECTION_POINTS = 5000
+MIN_SLICES = 12
+#: The counts a data-driven choice takes (about 19 % apart): a small change of the points (a 1 %
+#: drop, a length or radius a hair different) almost never changes the count, and so the cuts.
+SLICE_LADDER = np.unique(np.round(2.0 ** (np.arange(0, 48) / 4.0)).astype(np.int64))
+
+
+@dataclass(frozen=True)
+class SliceChoice:
+    """The deck's slice count and why: ``source`` "user" (the ``slices`` given) or "data";
+    ``reason``: which bound decided, with the deck's length (m), its smallest radius (m, plan or
+    vertical; inf when straight), the slice length that radius allows (m) and its point count."""
+
+    count: int
+    source: str
+    reason: str
+    length: float
+    radius: float
+    chord_length: float
+    points: int
+
+
+def data_slices(length: float, curvature: float, points: int) -> SliceChoice:
+    """The slice count of a deck ``length`` m long whose largest curvature (plan or vertical) is
+    ``curvature`` (1/m) and which has ``points`` points (see CHORD_TOLERANCE and the bounds after it).
+
+    The wanted slice length is the chord that keeps a straight slice within CHORD_TOLERANCE of the
+    curve, within MIN_SLICE_LENGTH..MAX_SLICE_LENGTH; the count that needs is capped so that every
+    slice keeps SECTION_POINTS points (a sparse deck's short slices give holed, flagged sections),
+    then raised to MIN_SLICES and taken onto SLICE_LADDER (up for the length, down for the points)."""
+    radius = 1.0 / curvature if curvature > 0 else float("inf")
+    chord = float(np.sqrt(16.0 * radius * CHORD_TOLERANCE)) if np.isfinite(radius) else float("inf")
+    target = float(np.clip(chord, MIN_SLICE_LENGTH, MAX_SLICE_LENGTH))
+    want = _ladder(length / target, up=True)
+    reason = (f"chord {CHORD_TOLERANCE * 1e3:.0f} mm on R {radius:.0f} m" if chord < MAX_SLICE_LENGTH
+              else f"at most {MAX_SLICE_LENGTH:g} m slices")
+    cap = _ladder(points / SECTION_POINTS, up=False)
+    if cap < want:
+        want, reason = cap, f"{SECTION_POINTS} points a slice"
+    if want < MIN_SLICES:
+        want, reason = MIN_SLICES, f"at least {MIN_SLICES} slices"
+    text = (f"{want} slices of {length / want:.2f} m from the data ({reason}; deck {length:.1f} m, "
+            f"radius {radius:.0f} m, {points} points)")
+    return SliceChoice(count=int(want), source="data", reason=text, length=float(length),
+                       radius=float(radius), chord_length=chord, points=int(points))
+
+
+def _ladder(x: float, *, up: bool) -> int:
+    """The SLICE_LADDER count at or above (``up``) or at or below ``x`` (at least 1)."""
+    if up:
+        i = int(np.searchsorted(SLICE_LADDER, x - 1e-9, side="left"))
+        return int(SLICE_LADDER[min(i, len(SLICE_LADDER) - 1)])
+    i = int(np.searchsorted(SLICE_LADDER, x + 1e-9, side="right")) - 1
+    return int(SLICE_LADDER[max(i, 0)])
+
+
+def _deck_curvature(al: SlabAlignment, vertical: bool) -> float:
+    """The largest plan curvature (1/m) of the fitted alignment over the deck, and with
+    ``vertical`` the largest of it and the vertical profile's (the 5th-95th percentile of the
+    profile's, whose polynomial can whip at its ends)."""
+    st = np.linspace(al.s_start, al.s_end, 65)
+    k = float(np.max(np.abs(al.curvature(st))))
+    if vertical:
+        k = max(k, float(np.percentile(np.abs(al.z_curvature(st)), 95)))
+    return k
+
+
+def _slice_choice(slices: int | None, length: float, al: SlabAlignment, n: int, vertical: bool
+                  ) -> SliceChoice:
+    """The user's ``slices``, or the count from the data (:func:`data_slices`)."""
+    if slices is not None:
+        return SliceChoice(count=int(slices), source="user", reason=f"{slices} slices as given",
+                           length=float(length), radius=float("nan"), chord_length=float("nan"),
+                           points=int(n))
+    return data_slices(length, _deck_curvature(al, vertical), n)
+
+
+def _alignment_and_cuts(cluster: Cluster, sample: np.ndarray, slices: int | None
+                        ) -> tuple[SlabAlignment, _Cuts, np.ndarray, np.ndarray, np.ndarray, SliceChoice]:
+    """The fitted alignment, the slice cuts, per point (N,): its offset w (m), height h above
+    the profile (m) and slice index j, and the slice count chosen (``slices`` None: from the
+    data)."""
     pts = cluster.points
     al = _fit_alignment(pts, sample, cluster.where)
     s, w = al.station_offset(pts[:, :2])
@@ -709,7 +799,11 @@ def _alignment_and_cuts(cluster: Cluster, sample: np.ndarray, slices: int
     if length <= 0.01:
         raise FitError(f"slab {cluster.name}: the deck has no length along its alignment",
                        where=cluster.where)
-    _fit_profile(al, s[sample], w[sample], pts[sample, 2], slices)
+    # the profile's station bins follow the plan's choice; the vertical curvature then counts too
+    plan = _slice_choice(slices, length, al, len(pts), vertical=False)
+    _fit_profile(al, s[sample], w[sample], pts[sample, 2], plan.count)
+    choice = _slice_choice(slices, length, al, len(pts), vertical=True)
+    slices = choice.count
     h = pts[:, 2] - al.z(s)
     # Skewed ends: cut every slice parallel to them.  sigma is the station where the point's cut
     # line meets the alignment; the slices are equal intervals of sigma.
@@ -727,7 +821,7 @@ def _alignment_and_cuts(cluster: Cluster, sample: np.ndarray, slices: int
     j = np.clip(((sigma - al.s_start) / (length / slices)).astype(np.int64), 0, slices - 1)
     cuts = _Cuts(edges=edges, A=A, Z=Z, chords=chords, chord_len=chord_len, grades=grades,
                  tan_skew=tan_skew, end_skews=end_skews)
-    return al, cuts, w, h, j
+    return al, cuts, w, h, j, choice
 
 
 def _slice_sections(cuts: _Cuts, w: np.ndarray, h: np.ndarray, j: np.ndarray, slices: int,
@@ -886,7 +980,7 @@ def _slice_flags(k: int, src: int, notes: list[str], mirrored: np.ndarray, clipp
 
 
 def _slab_pset(al: SlabAlignment, cuts: _Cuts, props: list[dict], volume: float, n: int,
-               source: np.ndarray, sample_fraction: float, seed: int) -> dict:
+               source: np.ndarray, sample_fraction: float, seed: int, choice: SliceChoice) -> dict:
     slices = len(props)
     grades = np.array([p["Slope"] for p in props])
     curv = np.abs(al.curvature(cuts.edges))
@@ -905,10 +999,13 @@ def _slab_pset(al: SlabAlignment, cuts: _Cuts, props: list[dict], volume: float,
         "Skew": float(np.degrees(np.arctan(cuts.tan_skew))),
         "EndSkews": _fmt(cuts.end_skews),
         "SampleFraction": float(sample_fraction), "Seed": int(seed),
+        # what chose the slice count (the user, or the deck's length, curvature and points)
+        "SliceCountSource": choice.source, "SliceCountReason": choice.reason,
+        "SliceLength": float(choice.length / slices),
     }
 
 
-def fit_slab_with_alignment(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.slices,
+def fit_slab_with_alignment(cluster: Cluster, *, slices: int | None = TWIN_DEFAULTS.slices,
                             max_edge: float | None = None,
                             sample_fraction: float = TWIN_DEFAULTS.sample_fraction,
                             seed: int = TWIN_DEFAULTS.seed,
@@ -922,7 +1019,8 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.sli
     m = int(min(n, max(2000, round(n * sample_fraction))))
     # an order-free subset (fixed by ``seed``): permuting or dropping points does not redraw it
     sample = np.sort(stable_sample(pts, m, salt=seed)) if m < n else np.arange(n)
-    al, cuts, w, h, j = _alignment_and_cuts(cluster, sample, slices)
+    al, cuts, w, h, j, choice = _alignment_and_cuts(cluster, sample, slices)
+    slices = choice.count
     report(progress, "slab", 0.1)
 
     sections, counts, notes, top_width = _slice_sections(cuts, w, h, j, slices, al.top)
@@ -949,21 +1047,23 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.sli
             "Station": float(cuts.edges[k]), "StationEnd": float(cuts.edges[k + 1]),
             "Borrowed": bool(src != k), "ProfileSource": src, "HullLength": float(hull.length),
             "MirroredWidth": float(mirrored[src]), "ClippedPoints": int(clipped[src]),
-            "TopCompletedWidth": float(top_width[src]),
+            "TopCompletedWidth": float(top_width[src]), "HullSpacing": float(hull.spacing),
         })
         volumes.append(area * float(cuts.chord_len[k]) * cuts.cos_skew)
     psets = {KINDS["slab"].element_pset: _slab_pset(al, cuts, props, float(sum(volumes)), n, source,
-                                               sample_fraction, seed)}
+                                               sample_fraction, seed, choice)}
     element = Element(kind="slab", name=cluster.name, cluster=cluster.name, solids=solids,
                       slice_properties=props, psets=psets, flags=flags)
     report(progress, "slab", 1.0)
     return element, al, profiles
 
 
-def fit_slab(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.slices, max_edge: float | None = None,
+def fit_slab(cluster: Cluster, *, slices: int | None = TWIN_DEFAULTS.slices, max_edge: float | None = None,
              sample_fraction: float = TWIN_DEFAULTS.sample_fraction, seed: int = TWIN_DEFAULTS.seed,
              progress: ProgressCallback | None = None) -> Element:
-    """Fit a deck slab cluster as ``slices`` straight extrusions along its alignment (kind "slab").
+    """Fit a deck slab cluster as ``slices`` straight extrusions along its alignment (kind "slab");
+    ``slices=None``: as many as its length, curvature and point count call for (:func:`data_slices`;
+    the pset's ``SliceCountSource`` / ``SliceCountReason`` say which).
 
     ``max_edge`` is the concave hull's maximum boundary edge length in metres (``None`` = adaptive, a
     few cm on dense scans; see :mod:`.hull`).  ``sample_fraction`` of the points (at least 2,000),

@@ -18,7 +18,7 @@ from ..clusters import LABELS, Cluster, ClusterSet
 from ..errors import Cancelled, FitError
 from ..geometry.axes import principal_axis
 from ..kinds import KINDS
-from ..model import BridgeModel, Element, Extrusion
+from ..model import BridgeModel, ChosenParameter, Element, Extrusion
 from ..params import TWIN_DEFAULTS, TwinParameters
 from ..progress import ProgressCallback, report
 from .alignment import add_bodies
@@ -29,7 +29,7 @@ from .piercap import face_level, fit_piercap
 from .slab import SlabAlignment, fit_slab_with_alignment
 from .stable import stable_sample
 
-__all__ = ["twin", "SlabContext", "slab_context", "girder_context", "SlabSoffit", "filter_clusters", "span_section_vote",
+__all__ = ["twin", "chosen_parameters", "SlabContext", "slab_context", "girder_context", "SlabSoffit", "filter_clusters", "span_section_vote",
            "extend_girder_ends"]
 
 #: Supports (pier caps / piers) closer than this along the alignment are one support (m).
@@ -558,6 +558,33 @@ def _model_warnings(clusters: ClusterSet, elements: list[Element], filter_note: 
     return warnings
 
 
+def chosen_parameters(elements: list[Element], params: TwinParameters) -> list[ChosenParameter]:
+    """What every deck slab took for ``slices`` and the hull's edge length, and why: the slab's
+    own record of its slice count (``SliceCountSource`` / ``SliceCountReason``), and its sections'
+    hull lengths (``max_edge`` None: a few times each section's measured point spacing)."""
+    out = []
+    for el in elements:
+        props = el.psets.get(KINDS["slab"].element_pset, {}) if el.kind == "slab" else {}
+        if "SliceCountSource" not in props:
+            continue
+        out.append(ChosenParameter(el.name, "slices", int(props["Slices"]), props["SliceCountSource"],
+                                   props["SliceCountReason"]))
+        lengths = np.array([p["HullLength"] for p in el.slice_properties], dtype=np.float64)
+        spacing = np.array([p.get("HullSpacing", np.nan) for p in el.slice_properties], dtype=np.float64)
+        ok = np.isfinite(lengths)
+        if params.max_edge is not None:
+            out.append(ChosenParameter(el.name, "max_edge", float(params.max_edge), "user",
+                                       f"{params.max_edge:g} m as given"))
+        elif ok.any():
+            med = float(np.median(lengths[ok]))
+            out.append(ChosenParameter(el.name, "max_edge", med, "data", (
+                f"section hulls of median edge length {med * 100:.1f} cm (range "
+                f"{lengths[ok].min() * 100:.1f}-{lengths[ok].max() * 100:.1f} cm) from the sections' "
+                f"measured point spacing (median {np.nanmedian(spacing) * 100:.1f} cm), "
+                f"lengthened over occlusion gaps")))
+    return out
+
+
 def twin(clusters: ClusterSet, params: TwinParameters = TWIN_DEFAULTS, *,
          progress: ProgressCallback | None = None, name: str | None = None) -> BridgeModel:
     """Fit every cluster of ``clusters`` with ``params`` and return the bridge model (paper 3.3-3.4).
@@ -595,4 +622,5 @@ def twin(clusters: ClusterSet, params: TwinParameters = TWIN_DEFAULTS, *,
         elements=elements, origin=clusters.origin.copy(), name=model_name, source=src,
         identity=clusters.identity,
         parameters=params.to_dict(),
-        timings=timings, warnings=warnings, alignments=alignments)
+        timings=timings, warnings=warnings, alignments=alignments,
+        chosen=chosen_parameters(elements, params))
