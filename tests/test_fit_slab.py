@@ -396,8 +396,8 @@ def test_unscanned_top_is_completed_from_the_fitted_top_surface():
 
 
 def test_slice_count_from_the_data_follows_length_curvature_and_points():
-    from bridgetwin_core.fit.slab import (CHORD_TOLERANCE, MAX_SLICE_LENGTH, MIN_SLICES, SECTION_POINTS,
-                                          SLICE_LADDER, data_slices)
+    from bridgetwin_core.fit.slab import (CHORD_TOLERANCE, FEWEST_SLICES, MAX_SLICE_LENGTH, MIN_SLICES,
+                                          SECTION_POINTS, SLICE_LADDER, data_slices)
     # a long straight dense deck: slices of at most MAX_SLICE_LENGTH
     c = data_slices(100.0, 0.0, 2_000_000)
     assert c.source == "data" and c.count in SLICE_LADDER
@@ -407,10 +407,11 @@ def test_slice_count_from_the_data_follows_length_curvature_and_points():
     c = data_slices(100.0, 1.0 / 150.0, 2_000_000)
     L = 100.0 / c.count
     assert L * L / (16 * 150.0) <= CHORD_TOLERANCE and "chord" in c.reason and "R 150 m" in c.reason
-    # a sparse deck keeps SECTION_POINTS points a slice, but never fewer than MIN_SLICES slices
-    c = data_slices(100.0, 1.0 / 150.0, 20 * SECTION_POINTS)
-    assert c.count <= 20 and "points a slice" in c.reason
-    assert data_slices(100.0, 0.0, 1000).count == MIN_SLICES
+    # a sparse deck keeps SECTION_POINTS points a slice, but never has fewer than FEWEST_SLICES;
+    # a short dense one has the paper's MIN_SLICES
+    c = data_slices(100.0, 1.0 / 150.0, 15 * SECTION_POINTS)
+    assert c.count <= 15 and "points a slice" in c.reason
+    assert data_slices(100.0, 0.0, 1000).count == FEWEST_SLICES
     assert data_slices(10.0, 0.0, 2_000_000).count == MIN_SLICES
     # the count moves in ladder steps: a hair's change of the length, radius or points keeps it
     base = data_slices(63.0, 1.0 / 420.0, 150_000).count
@@ -423,9 +424,28 @@ def test_slab_records_whether_its_slice_count_was_chosen_or_given():
     pts = deck.scan(80000, np.random.default_rng(4), sigma=0.002)
     own = fit_slab(Cluster("slab", "deck", pts))
     pset = own.psets["Pset_SlabProperties"]
-    assert pset["SliceCountSource"] == "data" and pset["Slices"] == len(own.solids) >= 12
+    assert pset["SliceCountSource"] == "data" and pset["Slices"] == len(own.solids) >= 8
     assert "from the data" in pset["SliceCountReason"] and "30.0 m" in pset["SliceCountReason"]
     assert pset["SliceLength"] == pytest.approx(30.0 / len(own.solids), rel=0.01)
     assert all(p["HullSpacing"] > 0 for p in own.slice_properties)
     given = fit_slab(Cluster("slab", "deck", pts), slices=7)
     assert len(given.solids) == 7 and given.psets["Pset_SlabProperties"]["SliceCountSource"] == "user"
+
+
+def test_ends_skewed_alike_but_read_apart_are_cut_at_their_mean_skew():
+    from bridgetwin_core.fit.slab import _end_skew
+    rng = np.random.default_rng(5)
+    w = rng.uniform(-5.0, 5.0, 200000)
+    t = rng.uniform(0.0, 1.0, len(w))
+
+    def ends(a, b):          # a deck 60 m long whose start end is skewed a, its far end b degrees
+        s0, s1 = w * np.tan(np.radians(a)), 60.0 + w * np.tan(np.radians(b))
+        return _end_skew(s0 + t * (s1 - s0), w)
+
+    tan, angles = ends(38.0, 30.0)          # a far sparse end read 8 degrees off: both skewed alike
+    assert angles == pytest.approx([38.0, 30.0], abs=0.5)
+    assert 30.0 < np.degrees(np.arctan(tan)) < 38.0
+    tan, _ = ends(30.0, 2.0)                # one end square, the other skewed: no common skew
+    assert tan == 0.0
+    tan, _ = ends(20.0, -20.0)              # skewed opposite ways (a trapezoid): square cuts
+    assert tan == 0.0

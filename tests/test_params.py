@@ -86,7 +86,7 @@ def test_slice_count_and_hull_length_from_the_data_are_reported_with_why(mini, t
     chosen = {(c["element"], c["parameter"]): c for c in report["chosen"]}
     deck = next(e for e in report["elements"] if e["kind"] == "slab")
     slices = chosen[(deck["name"], "slices")]
-    assert slices["source"] == "data" and slices["value"] == len(deck["slices"]) >= 12
+    assert slices["source"] == "data" and slices["value"] == len(deck["slices"]) >= 8
     assert "from the data" in slices["reason"] and "points" in slices["reason"]
     hull = chosen[(deck["name"], "max_edge")]
     assert hull["source"] == "data" and 0.005 < hull["value"] < 1.0 and "spacing" in hull["reason"]

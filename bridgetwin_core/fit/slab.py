@@ -446,6 +446,12 @@ MIN_SKEW_DEG = 1.0
 #: scanned skewed ends agree within 0.3 degrees; square ends whose corners were partly hidden
 #: gave 2.3 and 5.2 (large, loaded from one classified cloud, which keeps a few more end points).
 SKEW_AGREEMENT_DEG = 1.5
+#: Ends that disagree but are both clearly skewed the same way (each at least SKEW_ALIKE_MIN_DEG,
+#: the smaller at least SKEW_ALIKE_RATIO of the larger) are cut at their weighted mean skew: a far,
+#: sparse end of a 38 degree skewed curved deck read 29 degrees, and square cuts then left 4 m
+#: triangles at both ends (a 15 cm mean error), where the mean errs by 4.5 degrees at each.
+SKEW_ALIKE_MIN_DEG = 5.0
+SKEW_ALIKE_RATIO = 2.0 / 3.0
 
 
 def _end_lines(s: np.ndarray, w: np.ndarray, envelope: bool = True
@@ -520,13 +526,20 @@ def _outer_envelope_fit(A: np.ndarray, y: np.ndarray, outward) -> np.ndarray:
     return coef
 
 
+def _skews_alike(a: float, b: float) -> bool:
+    """Whether two end skews (degrees) are both clearly skewed the same way (SKEW_ALIKE_*)."""
+    small, large = sorted((abs(a), abs(b)))
+    return a * b > 0 and small >= SKEW_ALIKE_MIN_DEG and small >= SKEW_ALIKE_RATIO * large
+
+
 def _end_skew(s: np.ndarray, w: np.ndarray) -> tuple[float, list[float]]:
     """tan of the deck ends' skew from their end lines (:func:`_end_lines`): (tan skew, [skew
     start, skew end] in degrees); tan skew is 0 for square ends or ends that disagree.
 
     The ends agree when their skews differ by at most SKEW_AGREEMENT_DEG or three standard
     errors of the difference (a long deck's ends are scanned from far: sparse, a 22 degree skew
-    read as 19 and 22); the skew is then their mean weighted by the inverse variances.
+    read as 19 and 22); the skew is then their mean weighted by the inverse variances.  Ends
+    that disagree but are alike (:data:`SKEW_ALIKE_RATIO`) take that mean too.
     """
     lines = _end_lines(s, w)
     if lines is None:
@@ -534,7 +547,8 @@ def _end_skew(s: np.ndarray, w: np.ndarray) -> tuple[float, list[float]]:
     angles = [float(np.degrees(np.arctan(t))) for t, _, _ in lines]
     # standard errors in degrees (d atan / d tan = cos^2), at least a tenth of a degree
     se = [max(float(np.degrees(e)) / (1.0 + t * t), 0.1) for t, _, e in lines]
-    if abs(angles[0] - angles[1]) > max(SKEW_AGREEMENT_DEG, 3.0 * float(np.hypot(*se))):
+    if abs(angles[0] - angles[1]) > max(SKEW_AGREEMENT_DEG, 3.0 * float(np.hypot(*se))) \
+            and not _skews_alike(*angles):
         return 0.0, angles
     wts = 1.0 / np.square(se)
     skew = float(np.sum(wts * np.asarray(angles)) / np.sum(wts))
@@ -684,8 +698,8 @@ class _Cuts:
 
 def _check_slab(cluster: Cluster, slices, sample_fraction: float) -> None:
     where, n = cluster.where, len(cluster.points)
-    if slices is None:                    # from the data: at least MIN_SLICES
-        slices = MIN_SLICES
+    if slices is None:                    # from the data: at least FEWEST_SLICES
+        slices = FEWEST_SLICES
     elif not isinstance(slices, (int, np.integer)) or slices < 1:
         raise FitError(f"slab {cluster.name}: the number of slices must be a positive integer, "
                        f"got {slices!r}", where=where)
@@ -703,14 +717,16 @@ def _check_slab(cluster: Cluster, slices, sample_fraction: float) -> None:
 #: stays within CHORD_TOLERANCE (m) of the curved deck (plan and vertical curvature; the solid is
 #: shifted by half the chord's mid-ordinate, so a chord L on radius R strays by L^2 / (16 R)); no
 #: slice is longer than MAX_SLICE_LENGTH (m; the section's changes along a span are followed from
-#: section to section) nor shorter than MIN_SLICE_LENGTH; every slice keeps SECTION_POINTS points
-#: for its section where the deck has them; and a deck has at least MIN_SLICES (the neighbours a
-#: slice with an incomplete section borrows from).
+#: section to section) nor shorter than MIN_SLICE_LENGTH; a deck has at least MIN_SLICES (the
+#: paper's count) unless that leaves a slice fewer than SECTION_POINTS points for its section (a
+#: sparse deck), and never fewer than FEWEST_SLICES (the neighbours a slice with an incomplete
+#: section borrows from).
 CHORD_TOLERANCE = 0.002
 MAX_SLICE_LENGTH = 4.0
 MIN_SLICE_LENGTH = 1.0
 SECTION_POINTS = 5000
-MIN_SLICES = 12
+MIN_SLICES = 20
+FEWEST_SLICES = 8
 #: The counts a data-driven choice takes (about 19 % apart): a small change of the points (a 1 %
 #: drop, a length or radius a hair different) almost never changes the count, and so the cuts.
 SLICE_LADDER = np.unique(np.round(2.0 ** (np.arange(0, 48) / 4.0)).astype(np.int64))
@@ -736,20 +752,21 @@ def data_slices(length: float, curvature: float, points: int) -> SliceChoice:
     ``curvature`` (1/m) and which has ``points`` points (see CHORD_TOLERANCE and the bounds after it).
 
     The wanted slice length is the chord that keeps a straight slice within CHORD_TOLERANCE of the
-    curve, within MIN_SLICE_LENGTH..MAX_SLICE_LENGTH; the count that needs is capped so that every
-    slice keeps SECTION_POINTS points (a sparse deck's short slices give holed, flagged sections),
-    then raised to MIN_SLICES and taken onto SLICE_LADDER (up for the length, down for the points)."""
+    curve, within MIN_SLICE_LENGTH..MAX_SLICE_LENGTH; the count that needs, at least MIN_SLICES, is
+    capped so that every slice keeps SECTION_POINTS points (a sparse deck's short slices give holed,
+    flagged sections), at least FEWEST_SLICES; counts are taken onto SLICE_LADDER (up for the
+    length, down for the points)."""
     radius = 1.0 / curvature if curvature > 0 else float("inf")
     chord = float(np.sqrt(16.0 * radius * CHORD_TOLERANCE)) if np.isfinite(radius) else float("inf")
     target = float(np.clip(chord, MIN_SLICE_LENGTH, MAX_SLICE_LENGTH))
     want = _ladder(length / target, up=True)
     reason = (f"chord {CHORD_TOLERANCE * 1e3:.0f} mm on R {radius:.0f} m" if chord < MAX_SLICE_LENGTH
               else f"at most {MAX_SLICE_LENGTH:g} m slices")
-    cap = _ladder(points / SECTION_POINTS, up=False)
-    if cap < want:
-        want, reason = cap, f"{SECTION_POINTS} points a slice"
     if want < MIN_SLICES:
         want, reason = MIN_SLICES, f"at least {MIN_SLICES} slices"
+    cap = max(_ladder(points / SECTION_POINTS, up=False), FEWEST_SLICES)
+    if cap < want:
+        want, reason = cap, f"{SECTION_POINTS} points a slice"
     text = (f"{want} slices of {length / want:.2f} m from the data ({reason}; deck {length:.1f} m, "
             f"radius {radius:.0f} m, {points} points)")
     return SliceChoice(count=int(want), source="data", reason=text, length=float(length),
