@@ -22,6 +22,7 @@ import blender_env  # noqa: E402  (must come before bpy)
 bpy = pytest.importorskip("bpy")
 
 from bridgetwin_core.loading import load_clusters  # noqa: E402
+from bridgetwin_core.params import TwinParameters, count_to_ui  # noqa: E402
 
 REPO = blender_env.REPO
 
@@ -110,7 +111,7 @@ def _imported(scene, mini):
 def test_parameter_properties_carry_the_core_defaults(addon, fresh):
     """The preferences and the scene settings are built from TwinParameters: same defaults,
     limits and help; a fresh scene twins with exactly the core's defaults."""
-    from bridgetwin_core.params import TwinParameters, spec
+    from bridgetwin_core.params import spec
     prefs = bpy.context.preferences.addons[blender_env.ADDON_MODULE].preferences
     s = fresh.bridgetwin
     defaults = TwinParameters()
@@ -118,14 +119,15 @@ def test_parameter_properties_carry_the_core_defaults(addon, fresh):
         props = owner.bl_rna.properties
         for name in ("slices", "pier_slices", "girder_slices"):
             want = spec(TwinParameters, name)
-            assert props[name].default == getattr(defaults, name)
+            assert props[name].default == count_to_ui(getattr(defaults, name))   # None: 0
             assert (props[name].hard_min, props[name].soft_max) == (want.ui_min, want.ui_soft_max)
             assert want.help[1:] in props[name].description
         assert props["alpha_auto"].default is (defaults.max_edge is None)
         assert props["alpha"].name == spec(TwinParameters, "max_edge").label
     assert s.twin_parameters() == defaults
-    s.slices = 0                                  # Blender clamps to the spec's minimum
-    assert s.slices == spec(TwinParameters, "slices").ui_min
+    s.slices = -3                                 # Blender clamps to the spec's minimum
+    assert s.slices == spec(TwinParameters, "slices").ui_min == 0      # 0: from the data
+    assert s.twin_parameters().slices is None
     chosen = TwinParameters(slices=700, pier_slices=9, girder_slices=11, max_edge=0.4)
     s.set_twin_parameters(chosen)
     assert s.twin_parameters() == chosen and not s.alpha_auto
@@ -163,7 +165,7 @@ def test_scene_settings_start_from_preferences(fresh, mini):
         bpy.ops.bridgetwin.import_clusters(directory=str(mini))
         assert fresh.bridgetwin.slices == 7
     finally:
-        prefs.slices = 20
+        prefs.slices = count_to_ui(TwinParameters().slices)
 
 
 def test_import_makes_one_coloured_object_per_cluster(fresh, mini, mini_clusters):

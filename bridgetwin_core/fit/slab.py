@@ -937,9 +937,12 @@ def _profile_sources(hulls: list, notes: list[str], mirrored: np.ndarray) -> np.
         if hulls[k] is not None and areas[k] < 0.5 * med_area:
             hulls[k] = None
             notes[k] = "incomplete"
-        elif hulls[k] is not None and mirrored[k] > 0 and not 0.8 < areas[k] / med_area < 1.25:
+        elif hulls[k] is not None and (mirrored[k] > 0 or "hull_filled_area" in hulls[k].flags) \
+                and not 0.8 < areas[k] / med_area < 1.25:
             # a one-side section completed by symmetry that still differs much from the others
-            # (stray points mirrored into spikes, a top hidden too): a neighbour's section is safer
+            # (stray points mirrored into spikes, a top hidden too), or one whose points fill an
+            # area instead of outlining it (an end face seen head-on: a skewed deck's end slices
+            # came out 40 % small): a neighbour's section is safer
             hulls[k] = None
             notes[k] = "incomplete"
     good = np.array([hh is not None for hh in hulls])
