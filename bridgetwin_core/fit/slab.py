@@ -754,12 +754,12 @@ def data_slices(length: float, curvature: float, points: int) -> SliceChoice:
     The wanted slice length is the chord that keeps a straight slice within CHORD_TOLERANCE of the
     curve, within MIN_SLICE_LENGTH..MAX_SLICE_LENGTH; the count that needs, at least MIN_SLICES, is
     capped so that every slice keeps SECTION_POINTS points (a sparse deck's short slices give holed,
-    flagged sections), at least FEWEST_SLICES; counts are taken onto SLICE_LADDER (up for the
-    length, down for the points)."""
+    flagged sections), at least FEWEST_SLICES; counts are taken onto SLICE_LADDER (the nearest for
+    the length, down for the points)."""
     radius = 1.0 / curvature if curvature > 0 else float("inf")
     chord = float(np.sqrt(16.0 * radius * CHORD_TOLERANCE)) if np.isfinite(radius) else float("inf")
     target = float(np.clip(chord, MIN_SLICE_LENGTH, MAX_SLICE_LENGTH))
-    want = _ladder(length / target, up=True)
+    want = _nearest_ladder(length / target)
     reason = (f"chord {CHORD_TOLERANCE * 1e3:.0f} mm on R {radius:.0f} m" if chord < MAX_SLICE_LENGTH
               else f"at most {MAX_SLICE_LENGTH:g} m slices")
     if want < MIN_SLICES:
@@ -771,6 +771,13 @@ def data_slices(length: float, curvature: float, points: int) -> SliceChoice:
             f"radius {radius:.0f} m, {points} points)")
     return SliceChoice(count=int(want), source="data", reason=text, length=float(length),
                        radius=float(radius), chord_length=chord, points=int(points))
+
+
+def _nearest_ladder(x: float) -> int:
+    """The SLICE_LADDER count nearest ``x`` (by ratio): the chord tolerance is met within about
+    10 % of the slice length (20 % of the tolerance)."""
+    up, down = _ladder(x, up=True), _ladder(x, up=False)
+    return up if up * down < x * x else down
 
 
 def _ladder(x: float, *, up: bool) -> int:
@@ -816,11 +823,12 @@ def _alignment_and_cuts(cluster: Cluster, sample: np.ndarray, slices: int | None
     if length <= 0.01:
         raise FitError(f"slab {cluster.name}: the deck has no length along its alignment",
                        where=cluster.where)
-    # the profile's station bins follow the plan's choice; the vertical curvature then counts too
-    plan = _slice_choice(slices, length, al, len(pts), vertical=False)
-    _fit_profile(al, s[sample], w[sample], pts[sample, 2], plan.count)
-    choice = _slice_choice(slices, length, al, len(pts), vertical=True)
+    # the plan's curvature only: the second derivative of the fitted vertical profile (a
+    # polynomial up to degree 8) whips far beyond a real vertical curve's (random-s16: a 3.6 km
+    # crest read as ~250 m, 23 slices instead of 20)
+    choice = _slice_choice(slices, length, al, len(pts), vertical=False)
     slices = choice.count
+    _fit_profile(al, s[sample], w[sample], pts[sample, 2], slices)
     h = pts[:, 2] - al.z(s)
     # Skewed ends: cut every slice parallel to them.  sigma is the station where the point's cut
     # line meets the alignment; the slices are equal intervals of sigma.
