@@ -222,7 +222,9 @@ def bench_preset(preset: str, seed: int, cache: Path, c2c: bool, labelled: bool 
         if e.kind == "pier":
             expect, got = truth.get("pier_class"), pset_value(e, "ShapeClass")
         elif e.kind == "girder":
-            expect, got = truth.get("section"), pset_value(e, "GirderType")
+            # a variant is named after the section it is a variant of (caches written before
+            # the truth said so name it after the family's section nearest its depth)
+            expect, got = truth.get("variant_of") or truth.get("section"), pset_value(e, "GirderType")
         if expect is not None and str(expect).lower() != str(got).lower():
             wrong.append(f"{e.name}: {got} (truth {expect})")
         rows.append(dict(name=e.name, kind=e.kind, m2t=m2t, t2m=t2m, expect=expect, got=got))

@@ -178,30 +178,59 @@ def _variant_ring(name, width_scale, depth_scale):
     return np.asarray(get_section(name).profile, dtype=np.float64) * np.array([width_scale, depth_scale])
 
 
-@pytest.mark.parametrize("name,scales,expect", [
-    ("WF83G", (0.995, 1.065), "WF83G"),          # 2.235 m: nearer WF83G (2.099) than WF95G (2.400)
-    ("BT-54", (1.058, 1.078), "BT-54"),          # 1.479 m: nearer BT-54 (1.372) than BT-63 (1.600)
-    ("WF50G", (1.0, 1.12), "WF58G"),             # 1.422 m: nearer WF58G (1.473): named after it
+@pytest.mark.parametrize("name,scales", [
+    ("WF83G", (0.995, 1.065)),            # 2.235 m: nearer WF83G (2.099) than WF95G (2.400)
+    ("BT-54", (1.058, 1.078)),            # 1.479 m: nearer BT-54 (1.372) than BT-63 (1.600)
+    ("WF50G", (1.0, 1.12)),               # 1.422 m: nearer WF58G (1.473)
+    ("AASHTO Type V", (1.02, 1.08)),      # 1.728 m: nearer Type VI (1.829)
+    ("SY5", (0.97, 0.93)),                # 1.767 m: nearer SY4 (1.800)
+    ("WF66G", (0.97, 1.09)),              # 1.827 m: nearer WF74G (1.880), as deep as WF74G x 0.97
 ])
-def test_variant_is_named_after_the_nearest_section_and_flagged_approximate(name, scales, expect):
+def test_variant_is_named_after_its_base_section_and_flagged_approximate(name, scales):
+    """A manufacturer's variant keeps its section's shape (the flange heights scale with the
+    depth): it is named after that section, not after the family's section nearest its depth."""
     rng = np.random.default_rng(61)
     ring = _variant_ring(name, *scales)
     pts, t = scan_girder(ring, 24.0, 10000, rng, mode="full")
     el = fit_girder(Cluster("girder", "g", pts))
     p = el.psets["Pset_GirderProperties"]
-    assert p["GirderType"] == expect
+    assert p["GirderType"] == name and p["VariantOf"] == name
     assert "girder_approximate_section" in el.flags and p["SectionMatch"] == "approximate"
-    assert p["VariantOf"] == name
     assert p["DepthScale"] == pytest.approx(scales[1], abs=0.01)
     assert p["WidthScale"] == pytest.approx(scales[0], abs=0.01)
     depth = float(ring[:, 1].max())
     assert p["VariantDepth"] == pytest.approx(depth, abs=0.015)
-    assert p["DepthResidual"] == pytest.approx(depth - get_section(expect).depth, abs=0.015)
-    assert p["MatchResidual"] < 0.006 < p["CatalogueResidual"]       # the scaled outline explains it
+    assert p["DepthResidual"] == pytest.approx(depth - get_section(name).depth, abs=0.015)
+    # the scaled outline explains it clearly better than any catalogue section
+    assert p["MatchResidual"] < min(0.006, 0.8 * p["CatalogueResidual"])
+    if "VariantRunnerUp" in p:                   # the evidence of the choice, as numbers
+        assert p["VariantRunnerUp"] != name and p["VariantRunnerUpShapeResidual"] > p["VariantShapeResidual"]
     solid, = el.solids
     assert np.ptp(solid.profile.points[:, 1]) == pytest.approx(depth, abs=0.015)
-    assert "(variant)" in solid.profile.name
+    assert solid.profile.name == f"{name} (variant)"
     assert np.linalg.norm(solid.origin - START) < 0.02
+
+
+@pytest.mark.parametrize("name,scales,neighbour", [
+    ("WF83G", (1.045, 0.933), "WF74G"),      # 1.958 m: as deep as WF74G x 1.04
+    ("WF66G", (0.97, 1.09), "WF74G"),        # 1.827 m: as deep as WF74G x 0.97
+])
+def test_variant_seen_from_one_side_under_a_slab_is_named_after_its_base(name, scales, neighbour):
+    """Closely spaced girders scanned from one side: the top is hidden, the slab above gives the
+    depth, and the depth-nearest family section scaled to it explains the points almost as well:
+    the flange heights still tell the base (the least-scaling rule alone would pick the other)."""
+    rng = np.random.default_rng(66)
+    ring = _variant_ring(name, *scales)
+    depth = float(ring[:, 1].max())
+    pts, _ = scan_girder(ring, 24.0, 10000, rng, mode="one_side")
+    el = fit_girder(Cluster("girder", "g", pts), context=GirderContext(depth=depth + 0.01))
+    p = el.psets["Pset_GirderProperties"]
+    assert p["GirderType"] == name and "girder_approximate_section" in el.flags
+    assert p["VariantDepth"] == pytest.approx(depth, abs=0.015)
+    # the span's vote for its base (what the girders seen whole matched) keeps it
+    voted = fit_girder(Cluster("girder", "g", pts),
+                       context=GirderContext(depth=depth + 0.01, preferred_sections=(name,)))
+    assert voted.psets["Pset_GirderProperties"]["GirderType"] == name
 
 
 def test_exact_section_is_not_a_variant():

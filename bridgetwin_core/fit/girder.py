@@ -28,11 +28,15 @@ depth).  Here the measured cross-section itself is matched:
    2 mm per unit).  ``context.preferred_sections`` (e.g. what the neighbours matched) wins when
    it explains the points nearly as well.
 4. **Variants** (:func:`fit_variant`): a manufacturer's variant of a section is its outline
-   scaled across and up about the soffit centre.  The best candidates' scales are fitted too; a
-   scaled outline that explains the points clearly better than the catalogue one (or no worse,
-   when the catalogue section is deeper than the room under the slab) is placed instead, named
-   after its family's section nearest its depth, flagged ``girder_approximate_section`` with
-   ``SectionMatch`` "approximate" (else "exact"), its scales, depth and residuals as numbers.
+   scaled across and up about the soffit centre.  The scales of the best candidates, and of the
+   best's family neighbours a scale takes to the girder's depth, are fitted too; a scaled outline
+   that explains the points clearly better than the catalogue one (or no worse, when the
+   catalogue section is deeper than the room under the slab) is placed instead.  It is named
+   after the section it is a variant OF - the base whose scaled outline has the points' shape
+   (capped RMS distance: the flange heights scale with the depth), the least scaled among alike
+   ones - not after the section nearest its depth (a 9 % deeper WF66G is as deep as a 4 %
+   shallower WF74G); flagged ``girder_approximate_section`` with ``SectionMatch``
+   "approximate" (else "exact"), its scales, depth, residuals and runner-up base as numbers.
 5. **Placement**: the best section (or variant) within ``tolerance`` is placed exactly by
    :func:`refine_placement` (a point-to-outline ICP whose offset varies linearly along the girder:
    soffit centre, plan direction and slope); its ends are the first and last points on the placed
@@ -537,16 +541,18 @@ VARIANT_DEPTH_SLACK = 0.02
 class VariantFit:
     """A catalogue outline scaled to the points: ``base`` scaled by ``width_scale`` across and
     ``depth_scale`` up about its soffit centre; ``section`` is that scaled outline as a section
-    named after the family's section nearest its depth (``nearest``)."""
+    named after its base ("<base> (variant)").  ``shape``: its :func:`_shape_score`;
+    ``runner_up``: the other base fitted best by shape and its score (or None)."""
 
     base: GirderSection
-    nearest: GirderSection
     section: GirderSection
     width_scale: float
     depth_scale: float
     residual: float
     inliers: float
     shift: np.ndarray
+    shape: float = float("nan")
+    runner_up: tuple[str, float] | None = None
 
 
 def scaled_section(base: GirderSection, width_scale: float, depth_scale: float,
@@ -618,18 +624,60 @@ def _depth_scale_start(points2d: np.ndarray, base: GirderSection, shift: np.ndar
     return float(grid[int(np.argmin(res))]) if len(grid) else 1.0
 
 
+#: A variant is named after the section it is a variant OF (a manufacturer keeps a section's
+#: shape and changes its depth or width a little), not after the family's section nearest its
+#: depth: a 9 % deeper WF66G is about as deep as a 4 % shallower WF74G, but its flanges are 9 %
+#: thicker.  The bases compared are chosen by the shape of their scaled fits: the RMS of the point
+#: distances capped at VARIANT_SHAPE_CAP (m) - unlike the trimmed mean it keeps the points on the
+#: flange tapers, where the two differ by 1-3 cm, and a stray point costs every base alike.
+VARIANT_SHAPE_CAP = 0.03
+#: Bases whose shape scores are within this ratio of the best are alike: the least scaled wins.
+VARIANT_SHAPE_TIE = 1.05
+#: A variant may sit on a haunch: shallower than the context depth by up to this (m) costs nothing.
+VARIANT_HAUNCH = 0.03
+
+
+def _shape_score(points2d: np.ndarray, section: GirderSection, shift: np.ndarray) -> float:
+    """RMS point-to-outline distance, each capped at :data:`VARIANT_SHAPE_CAP` (m)."""
+    d, _, _ = outline_distance(points2d + shift, _section_key(section), closest=False)
+    return float(np.sqrt(np.mean(np.minimum(d, VARIANT_SHAPE_CAP) ** 2)))
+
+
+def _variant_bases(ranked: list[dict], cat: tuple[GirderSection, ...], preferred: set[str],
+                   candidates: int, depths: tuple[float, ...]) -> list[tuple[GirderSection, np.ndarray]]:
+    """The sections whose variants are fitted: the ``candidates`` best-ranked (within
+    :data:`VARIANT_BALLPARK` of the best), the preferred ones, and the sections of the best's family
+    that a scale within :data:`VARIANT_SCALE_RANGE` takes to one of ``depths`` (the neighbours in
+    depth a variant of the best match may really be a variant of), each with a start shift."""
+    best = ranked[0]
+    # a scale changes a residual by a few mm: sections far worse than the best are not its variant
+    bases = [(r["section"], r["shift"]) for r in ranked[:candidates]
+             if r is best or r["residual"] <= VARIANT_BALLPARK * best["residual"] + EQUIVALENT_ABS]
+    lo, hi = VARIANT_SCALE_RANGE
+    family = best["section"].family
+    for s in cat:
+        reach = s.family == family and any(lo <= t / s.depth <= hi for t in depths)
+        if s.has_profile and (s.name in preferred or reach) and s.name not in {b.name for b, _ in bases}:
+            bases.append((s, best["shift"]))
+    return bases
+
+
 def _variant_candidates(points2d: np.ndarray, bases: list[tuple[GirderSection, np.ndarray]],
-                        known_depth: float | None) -> list[dict]:
+                        known_depth: float | None, depths: tuple[float, ...] = (), *,
+                        grid_first: bool = True) -> list[dict]:
     """The scaled fit of every base section (with its catalogue shift), started at scale 1, at the
-    depth the context gives (the points often do not see the top) and, for the first base, at
-    the best of a grid of depth scales (:func:`_depth_scale_start`): every start on COARSE_POINTS points, the best one continued on
-    all and scored like :func:`match_section`."""
+    depth the context gives (the points often do not see the top), at ``depths`` and, for the
+    first base (``grid_first``), at the best of a grid of depth scales
+    (:func:`_depth_scale_start`): every start on COARSE_POINTS points, the best one continued on
+    all and scored like :func:`match_section` (``residual``) and by :func:`_shape_score`
+    (``shape``)."""
     max_depth = None if known_depth is None else known_depth + VARIANT_DEPTH_SLACK
     coarse = points2d[:COARSE_POINTS]
+    targets = tuple(depths) + ((known_depth,) if known_depth else ())
     out = []
     for k, (base, shift0) in enumerate(bases):
-        starts = {1.0} | ({known_depth / base.depth} if known_depth else set())
-        if k == 0:
+        starts = {1.0} | {t / base.depth for t in targets}
+        if k == 0 and grid_first:
             starts.add(_depth_scale_start(coarse[:COARSE_POINTS // 2], base, shift0, max_depth))
         tries = []
         for sd0 in sorted(starts):
@@ -642,49 +690,74 @@ def _variant_candidates(points2d: np.ndarray, bases: list[tuple[GirderSection, n
         scaled = scaled_section(base, sw, sd)
         residual, shift, inliers = match_section(points2d, scaled, iterations=2, shift=shift)
         out.append(dict(base=base, sw=sw, sd=sd, shift=shift, residual=residual, inliers=inliers,
-                        depth=scaled.depth))
+                        depth=scaled.depth, shape=_shape_score(points2d, scaled, shift)))
     return out
+
+
+def _variant_choice(fits: list[dict], known_depth: float | None) -> dict:
+    """The fit whose base the points are a variant of: the best shape score plus the room it
+    leaves under the slab (shallower than the context depth less a haunch costs
+    CONTEXT_SHALLOWER_WEIGHT per m, as in :func:`rank_sections`); among fits scored alike
+    (:data:`VARIANT_SHAPE_TIE`) the least scaled (a variant changes its section a little)."""
+    def score(f: dict) -> float:
+        room = 0.0 if known_depth is None else max(0.0, known_depth - VARIANT_HAUNCH - f["depth"])
+        return f["shape"] + CONTEXT_SHALLOWER_WEIGHT * room
+
+    top = min(score(f) for f in fits)
+    alike = [f for f in fits if score(f) <= VARIANT_SHAPE_TIE * top]
+    return min(alike, key=lambda f: (max(abs(np.log(f["sw"])), abs(np.log(f["sd"]))), score(f)))
 
 
 def fit_variant(points2d: np.ndarray, ranked: list[dict], catalogue: Iterable[GirderSection], *,
                 known_depth: float | None = None, preferred: Iterable[str] = (),
                 candidates: int = FINE_CANDIDATES) -> VariantFit | None:
-    """The best scaled outline of the ``candidates`` best-ranked sections (and the preferred
-    ones), or None when the best catalogue section ``ranked[0]`` is as good: a variant must be
-    scaled by more than :data:`VARIANT_MIN_SCALE` and explain the points clearly better
-    (:data:`VARIANT_GAIN`), or no worse when the catalogue section is deeper than the room the
-    context gives (slab soffit above the girder soffit + :data:`VARIANT_DEPTH_SLACK`).  Family-aware: the
-    variant is named after its family's section nearest its depth; a preferred section's family
-    wins when it explains the points about as well."""
+    """The best scaled outline of the ``candidates`` best-ranked sections (the preferred ones and
+    the best's family neighbours that reach its depth, :func:`_variant_bases`), or None when the
+    best catalogue section ``ranked[0]`` is as good: a variant must be scaled by more than
+    :data:`VARIANT_MIN_SCALE` and explain the points clearly better (:data:`VARIANT_GAIN`), or no
+    worse when the catalogue section is deeper than the room the context gives (slab soffit above
+    the girder soffit + :data:`VARIANT_DEPTH_SLACK`).  Family-aware: the base is chosen by shape
+    (:func:`_variant_choice`), a preferred section's family wins when it explains the points about
+    as well, and the variant is named after its base."""
     if not ranked:
         return None
     cat = tuple(catalogue)
     preferred = set(preferred)
     best = ranked[0]
-    # a scale changes a residual by a few mm: sections far worse than the best are not its variant
-    bases = [(r["section"], r["shift"]) for r in ranked[:candidates]
-             if r is best or r["residual"] <= VARIANT_BALLPARK * best["residual"] + EQUIVALENT_ABS]
-    bases += [(s, best["shift"]) for s in cat if s.name in preferred and s.has_profile
-              and s.name not in {b.name for b, _ in bases}]
-    fits = [f for f in _variant_candidates(points2d, bases, known_depth)
-            if max(abs(f["sw"] - 1.0), abs(f["sd"] - 1.0)) > VARIANT_MIN_SCALE]
+    # the best section's scaled fit gives the girder's depth; the other bases start there (the
+    # context depth may include a haunch, and a fit started far off stops in a local minimum)
+    first = _variant_candidates(points2d, [(best["section"], best["shift"])], known_depth)
+    depths = (first[0]["depth"],) + ((known_depth,) if known_depth else ())
+    bases = _variant_bases(ranked, cat, preferred, candidates, depths)[1:]
+    fits = first + _variant_candidates(points2d, bases, known_depth, (first[0]["depth"],), grid_first=False)
+    fits = [f for f in fits if max(abs(f["sw"] - 1.0), abs(f["sd"] - 1.0)) > VARIANT_MIN_SCALE]
     if not fits:
         return None
-    top = min(fits, key=lambda f: f["residual"])
-    liked = [f for f in fits if f["base"].family in {s.family for s in cat if s.name in preferred}
-             and f["residual"] <= EQUIVALENT_RATIO * top["residual"] + EQUIVALENT_ABS]
-    f = min(liked, key=lambda f: f["residual"]) if liked else top
+    top = _variant_choice(fits, known_depth)
+    # the span's section (or else its family) wins when it explains the points about as well
+    alike = [f for f in fits if f["residual"] <= EQUIVALENT_RATIO * top["residual"] + EQUIVALENT_ABS]
+    liked = ([f for f in alike if f["base"].name in preferred]
+             or [f for f in alike if f["base"].family in {s.family for s in cat if s.name in preferred}])
+    f = _variant_choice(liked, known_depth) if liked else top
     # the points seldom see a girder's top: a catalogue section deeper than the room under the
     # slab is no match, and a variant that explains the points no worse (and fits) is taken
     misfit = known_depth is not None and best["section"].depth > known_depth + VARIANT_DEPTH_SLACK
     if not (f["residual"] < VARIANT_GAIN * best["residual"] or (misfit and f["residual"] <= best["residual"])):
         return None
-    family = [s for s in cat if s.family == f["base"].family]
-    nearest = min(family, key=lambda s: abs(s.depth - f["depth"]))
-    return VariantFit(base=f["base"], nearest=nearest,
-                      section=scaled_section(f["base"], f["sw"], f["sd"], f"{nearest.name} (variant)"),
+    return VariantFit(base=f["base"],
+                      section=scaled_section(f["base"], f["sw"], f["sd"], f"{f['base'].name} (variant)"),
                       width_scale=f["sw"], depth_scale=f["sd"], residual=f["residual"],
-                      inliers=f["inliers"], shift=f["shift"])
+                      inliers=f["inliers"], shift=f["shift"], shape=f["shape"],
+                      runner_up=_runner_up(fits, f))
+
+
+def _runner_up(fits: list[dict], chosen: dict) -> tuple[str, float] | None:
+    """The other base with the best shape score and that score (the evidence of the choice)."""
+    others = [f for f in fits if f["base"].name != chosen["base"].name]
+    if not others:
+        return None
+    r = min(others, key=lambda f: f["shape"])
+    return r["base"].name, r["shape"]
 
 
 @dataclass(frozen=True)
@@ -871,14 +944,17 @@ def _match_properties(best: dict, ranked: list[dict]) -> dict:
 
 
 def _variant_properties(v: VariantFit, best: dict) -> dict:
-    """The properties of a girder placed as a variant: named after the family's nearest section,
-    flagged approximate, with the scales and the residuals as numbers."""
-    return dict(GirderType=v.nearest.name, Family=v.nearest.family, SectionMatch="approximate",
-                MatchResidual=v.residual, MatchInlierFraction=v.inliers, Source=v.base.source,
-                CatalogueDepth=v.nearest.depth, VariantOf=v.base.name, WidthScale=v.width_scale,
-                DepthScale=v.depth_scale, VariantDepth=v.section.depth,
-                DepthResidual=v.section.depth - v.nearest.depth,
-                CatalogueResidual=best["residual"], CatalogueSection=best["section"].name)
+    """The properties of a girder placed as a variant: named after its base section, flagged
+    approximate, with the scales, the residuals and the runner-up base as numbers."""
+    props = dict(GirderType=v.base.name, Family=v.base.family, SectionMatch="approximate",
+                 MatchResidual=v.residual, MatchInlierFraction=v.inliers, Source=v.base.source,
+                 CatalogueDepth=v.base.depth, VariantOf=v.base.name, WidthScale=v.width_scale,
+                 DepthScale=v.depth_scale, VariantDepth=v.section.depth,
+                 DepthResidual=v.section.depth - v.base.depth, VariantShapeResidual=v.shape,
+                 CatalogueResidual=best["residual"], CatalogueSection=best["section"].name)
+    if v.runner_up is not None:
+        props.update(VariantRunnerUp=v.runner_up[0], VariantRunnerUpShapeResidual=v.runner_up[1])
+    return props
 
 
 def _fallback_slices(cluster: Cluster, fr: GirderFrame, m: _Measures, s: np.ndarray, sec_pts: np.ndarray,

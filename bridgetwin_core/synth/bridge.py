@@ -17,7 +17,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..catalogue import get_section, load_catalogue
+from ..catalogue import get_section
 from .alignment import Alignment
 from ..geometry.polygon import polygon_area
 from .geometry import (MESH_TOLERANCE, Mesh, circle_polygon, octagon_polygon, prism,
@@ -134,7 +134,7 @@ class BridgeSpec:
 class GirderShape:
     """The section of one span's girders: a catalogue profile, or a variant of one."""
 
-    name: str                 # the catalogue section (the nearest one for a variant)
+    name: str                 # the catalogue section (the base of a variant)
     family: str
     profile: np.ndarray       # (M, 2) CCW, soffit centre at y = 0
     depth: float
@@ -142,13 +142,6 @@ class GirderShape:
     bottom_half: float        # half the bottom flange width
     exact: bool               # False: a variant, not equal to any catalogue section
     variant: dict | None = None
-
-
-def nearest_in_family(family: str, depth: float) -> str:
-    """The catalogue section of ``family`` whose depth is nearest ``depth`` (what a variant is
-    named after: a deep variant of one section may be nearer the next one up)."""
-    secs = [s for s in load_catalogue() if s.family == family]
-    return min(secs, key=lambda s: abs(s.depth - depth)).name
 
 
 def girder_shape(name: str, variant: dict | None = None) -> GirderShape:
@@ -370,7 +363,8 @@ class _Builder:
         mesh = prism(g.profile - np.array([0.0, g.profile[:, 1].min()]), a3, lat3, Z, b3 - a3)
         length = float(np.linalg.norm(b3 - a3))
         extra = {} if g.exact else dict(exact=False, variant=g.variant, variant_of=g.name)
-        self.add(name, "girder", mesh, section=g.name if g.exact else nearest_in_family(g.family, g.depth),
+        # a variant's section is the one it is a variant of (its shape), not the nearest in depth
+        self.add(name, "girder", mesh, section=g.name,
                  family=g.family,
                  depth=g.depth, span=span + 1, index=j + 1, offset=n, **extra,
                  start_bottom_centre=a3.tolist(), end_bottom_centre=b3.tolist(), length=length,
