@@ -105,10 +105,17 @@ CONTEXT_DEPTH_SLACK = 0.03
 
 @lru_cache(maxsize=256)
 def _outline_segments(key: bytes) -> tuple[np.ndarray, ...]:
-    """Start points, edge vectors, 1 / squared lengths and outward unit normals of the edges of a
-    profile outline, counter-clockwise (the exact outline the matcher measures distances to)."""
+    """:func:`_ring_segments` of a profile given as ``_section_key`` bytes (cached per section;
+    the scale fits' outlines, each used once, are not cached: they would evict the catalogue's)."""
     ring = np.frombuffer(key, dtype=np.float64).reshape(-1, 2)
-    if polygon_area(ring) < 0:
+    return _ring_segments(ring, ccw=polygon_area(ring) >= 0)
+
+
+def _ring_segments(ring: np.ndarray, *, ccw: bool) -> tuple[np.ndarray, ...]:
+    """Start points, edge vectors, 1 / squared lengths and outward unit normals of the edges of a
+    profile outline, counter-clockwise (the exact outline the matcher measures distances to);
+    ``ccw``: whether ``ring`` already is."""
+    if not ccw:
         ring = ring[::-1]
     seg = np.roll(ring, -1, axis=0) - ring
     lens = np.linalg.norm(seg, axis=1)
@@ -119,13 +126,13 @@ def _outline_segments(key: bytes) -> tuple[np.ndarray, ...]:
             np.ascontiguousarray(seg[:, 0]), np.ascontiguousarray(seg[:, 1]), 1.0 / lens ** 2, normals)
 
 
-def outline_distance(points2d: np.ndarray, key: bytes, *, closest: bool = True
+def outline_distance(points2d: np.ndarray, key: bytes | tuple[np.ndarray, ...], *, closest: bool = True
                      ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
-    """Exact distance of every point to a profile outline (``_section_key`` bytes): ``(distance,
-    closest point on the outline (N, 2) or None, index of the nearest edge)``.  Vectorised over
-    points x edges (catalogue outlines have 8-20 edges, so this beats a tree of outline samples
-    and has no sampling error)."""
-    ax, ay, sx, sy, inv2, _ = _outline_segments(key)
+    """Exact distance of every point to a profile outline (``_section_key`` bytes, or its
+    :func:`_ring_segments`): ``(distance, closest point on the outline (N, 2) or None, index of
+    the nearest edge)``.  Vectorised over points x edges (catalogue outlines have 8-20 edges, so
+    this beats a tree of outline samples and has no sampling error)."""
+    ax, ay, sx, sy, inv2, _ = _outline_segments(key) if isinstance(key, bytes) else key
     n = len(points2d)
     # in place on (n, edges) arrays: a third of the temporaries (same operations, same bits)
     rx = points2d[:, 0:1] - ax
@@ -579,11 +586,12 @@ def fit_scale(points2d: np.ndarray, base: GirderSection, shift: np.ndarray, *, s
     hi_d = hi if not max_depth else float(np.clip(max_depth / base.depth, lo, hi))
     prior = np.array([0.0, 0.0, 1.0, float(np.clip(start_depth_scale, lo, hi_d))])
     params = np.array([float(shift[0]), float(shift[1]), prior[2], prior[3]])    # tx, ty, sw, sd
+    ccw = polygon_area(ring) >= 0                         # positive scales keep the orientation
     for _ in range(iterations):
-        key = np.ascontiguousarray(ring * params[2:]).tobytes()
-        normals = _outline_segments(key)[5]
+        segments = _ring_segments(ring * params[2:], ccw=ccw)
+        normals = segments[5]
         p = points2d + params[:2]
-        d, q, i = outline_distance(p, key)
+        d, q, i = outline_distance(p, segments)
         inl = d <= max(0.02, 3.0 * float(np.median(d)))
         if inl.sum() < 20:
             break
@@ -619,8 +627,9 @@ def _depth_scale_start(points2d: np.ndarray, base: GirderSection, shift: np.ndar
     ring = np.asarray(base.profile, dtype=np.float64)
     grid = np.arange(lo, hi_d + 1e-9, VARIANT_DEPTH_STEP)
     p = points2d + shift
-    res = [_trimmed_mean(outline_distance(p, np.ascontiguousarray(ring * [1.0, sd]).tobytes(),
-                                          closest=False)[0]) for sd in grid]
+    ccw = polygon_area(ring) >= 0
+    res = [_trimmed_mean(outline_distance(p, _ring_segments(ring * [1.0, sd], ccw=ccw), closest=False)[0])
+           for sd in grid]
     return float(grid[int(np.argmin(res))]) if len(grid) else 1.0
 
 
@@ -662,36 +671,58 @@ def _variant_bases(ranked: list[dict], cat: tuple[GirderSection, ...], preferred
     return bases
 
 
+#: Bases whose best coarse start explains the points worse than VARIANT_PRUNE_RATIO x the best
+#: base's + VARIANT_PRUNE_ABS (m) get no fine fit: a scale fit on four times the points moves a
+#: residual by a fraction of a mm, and the bases the choice is between are within 10-30 %.
+VARIANT_PRUNE_RATIO = 1.5
+VARIANT_PRUNE_ABS = 0.0005
+
+
+def _coarse_start(coarse: np.ndarray, base: GirderSection, shift0: np.ndarray, starts: set[float],
+                  max_depth: float | None) -> tuple[float, float]:
+    """``(residual, depth scale)`` of the best of the scale fits of ``base`` on the ``coarse``
+    points started at each depth scale of ``starts``."""
+    tries = []
+    for sd0 in sorted(starts):
+        sw, sd, shift = fit_scale(coarse, base, shift0, start_depth_scale=sd0, max_depth=max_depth,
+                                  iterations=12)
+        res, _, _ = match_section(coarse, scaled_section(base, sw, sd), iterations=0, shift=shift)
+        tries.append((res, sd0))
+    return min(tries)
+
+
+def _fine_fit(points2d: np.ndarray, base: GirderSection, shift0: np.ndarray, sd0: float,
+              max_depth: float | None) -> dict:
+    """The scale fit of ``base`` on all the points from depth scale ``sd0``, scored like
+    :func:`match_section` (``residual``, ``inliers``) and by :func:`_shape_score` (``shape``)."""
+    sw, sd, shift = fit_scale(points2d, base, shift0, start_depth_scale=sd0, max_depth=max_depth)
+    scaled = scaled_section(base, sw, sd)
+    residual, shift, inliers = match_section(points2d, scaled, iterations=2, shift=shift)
+    return dict(base=base, sw=sw, sd=sd, shift=shift, residual=residual, inliers=inliers,
+                depth=scaled.depth, shape=_shape_score(points2d, scaled, shift))
+
+
 def _variant_candidates(points2d: np.ndarray, bases: list[tuple[GirderSection, np.ndarray]],
                         known_depth: float | None, depths: tuple[float, ...] = (), *,
-                        grid_first: bool = True) -> list[dict]:
+                        grid_first: bool = True, floor: float = np.inf) -> list[dict]:
     """The scaled fit of every base section (with its catalogue shift), started at scale 1, at the
     depth the context gives (the points often do not see the top), at ``depths`` and, for the
     first base (``grid_first``), at the best of a grid of depth scales
-    (:func:`_depth_scale_start`): every start on COARSE_POINTS points, the best one continued on
-    all and scored like :func:`match_section` (``residual``) and by :func:`_shape_score`
-    (``shape``)."""
+    (:func:`_depth_scale_start`): every start on COARSE_POINTS points (:func:`_coarse_start`),
+    the best one continued on all (:func:`_fine_fit`) for the bases whose coarse residual is
+    within :data:`VARIANT_PRUNE_RATIO` of the best (and of ``floor``, another base's)."""
     max_depth = None if known_depth is None else known_depth + VARIANT_DEPTH_SLACK
     coarse = points2d[:COARSE_POINTS]
     targets = tuple(depths) + ((known_depth,) if known_depth else ())
-    out = []
+    starts = []
     for k, (base, shift0) in enumerate(bases):
-        starts = {1.0} | {t / base.depth for t in targets}
+        tried = {1.0} | {t / base.depth for t in targets}
         if k == 0 and grid_first:
-            starts.add(_depth_scale_start(coarse[:COARSE_POINTS // 2], base, shift0, max_depth))
-        tries = []
-        for sd0 in sorted(starts):
-            sw, sd, shift = fit_scale(coarse, base, shift0, start_depth_scale=sd0, max_depth=max_depth,
-                                      iterations=12)
-            res, _, _ = match_section(coarse, scaled_section(base, sw, sd), iterations=0, shift=shift)
-            tries.append((res, sd0))
-        sd0 = min(tries)[1]
-        sw, sd, shift = fit_scale(points2d, base, shift0, start_depth_scale=sd0, max_depth=max_depth)
-        scaled = scaled_section(base, sw, sd)
-        residual, shift, inliers = match_section(points2d, scaled, iterations=2, shift=shift)
-        out.append(dict(base=base, sw=sw, sd=sd, shift=shift, residual=residual, inliers=inliers,
-                        depth=scaled.depth, shape=_shape_score(points2d, scaled, shift)))
-    return out
+            tried.add(_depth_scale_start(coarse[:COARSE_POINTS // 2], base, shift0, max_depth))
+        starts.append(_coarse_start(coarse, base, shift0, tried, max_depth))
+    cut = VARIANT_PRUNE_RATIO * min([floor] + [r for r, _ in starts]) + VARIANT_PRUNE_ABS
+    return [dict(_fine_fit(points2d, base, shift0, sd0, max_depth), coarse=res)
+            for (base, shift0), (res, sd0) in zip(bases, starts) if res <= cut]
 
 
 def _variant_choice(fits: list[dict], known_depth: float | None) -> dict:
@@ -727,9 +758,15 @@ def fit_variant(points2d: np.ndarray, ranked: list[dict], catalogue: Iterable[Gi
     # the best section's scaled fit gives the girder's depth; the other bases start there (the
     # context depth may include a haunch, and a fit started far off stops in a local minimum)
     first = _variant_candidates(points2d, [(best["section"], best["shift"])], known_depth)
+    # the points seldom see a girder's top: a catalogue section deeper than the room under the
+    # slab is no match, and a variant that explains the points no worse (and fits) is taken
+    misfit = known_depth is not None and best["section"].depth > known_depth + VARIANT_DEPTH_SLACK
+    if not misfit and max(abs(first[0]["sw"] - 1.0), abs(first[0]["sd"] - 1.0)) <= VARIANT_MIN_SCALE:
+        return None        # the best section, free to scale, keeps its size: the points are it
     depths = (first[0]["depth"],) + ((known_depth,) if known_depth else ())
     bases = _variant_bases(ranked, cat, preferred, candidates, depths)[1:]
-    fits = first + _variant_candidates(points2d, bases, known_depth, (first[0]["depth"],), grid_first=False)
+    fits = first + _variant_candidates(points2d, bases, known_depth, (first[0]["depth"],), grid_first=False,
+                                       floor=first[0]["coarse"])
     fits = [f for f in fits if max(abs(f["sw"] - 1.0), abs(f["sd"] - 1.0)) > VARIANT_MIN_SCALE]
     if not fits:
         return None
@@ -739,9 +776,6 @@ def fit_variant(points2d: np.ndarray, ranked: list[dict], catalogue: Iterable[Gi
     liked = ([f for f in alike if f["base"].name in preferred]
              or [f for f in alike if f["base"].family in {s.family for s in cat if s.name in preferred}])
     f = _variant_choice(liked, known_depth) if liked else top
-    # the points seldom see a girder's top: a catalogue section deeper than the room under the
-    # slab is no match, and a variant that explains the points no worse (and fits) is taken
-    misfit = known_depth is not None and best["section"].depth > known_depth + VARIANT_DEPTH_SLACK
     if not (f["residual"] < VARIANT_GAIN * best["residual"] or (misfit and f["residual"] <= best["residual"])):
         return None
     return VariantFit(base=f["base"],
