@@ -41,6 +41,8 @@ def test_meshes_closed_and_truths_complete(bridges):
                 exact = c.truth.get("exact", True)
                 # an exact section has the catalogue depth; a variant differs from it
                 assert (abs(c.truth["depth"] - sec.depth) < 1e-3) == exact, (seed, c.name)
+                # a variant is named after the section it is a variant of, not the nearest in depth
+                assert exact or c.truth["section"] == c.truth["variant_of"], (seed, c.name)
 
 
 def test_family_is_varied(bridges):
