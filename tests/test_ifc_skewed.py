@@ -261,3 +261,16 @@ def _body_mesh_with(slab, rep, lib: str):
                                                geometry_library=lib)
     return (np.asarray(shape.geometry.verts, dtype=float).reshape(-1, 3),
             np.asarray(shape.geometry.faces).reshape(-1, 3))
+
+
+def test_evaluation_measures_the_skewed_deck_on_its_fallback(twinned):
+    """The evaluation triangulates the IFC with ifcopenshell, whose OpenCASCADE kernel builds the
+    sectioned solid's end caps wrong (#7674: about a third of the deck's volume): an element that
+    carries a Body-FallBack is measured on it, so the C2C sees the deck that was fitted."""
+    from bridgetwin_core.evaluation.ifc_geometry import triangulate_ifc
+    model, path = twinned
+    loft = next(e for e in model.elements if e.kind == "slab").body
+    decks = [e for e in triangulate_ifc(path).elements if e.ifc_class == "IfcSlab"]
+    assert len(decks) == 1
+    assert mesh_volume(decks[0].vertices, decks[0].faces) == pytest.approx(
+        mesh_volume(*loft_mesh(loft)), rel=0.01)

@@ -239,9 +239,11 @@ def triangulate_ifc(path, *, progress=None) -> IfcGeometry:
                 report(progress, "triangulating the IFC", done / len(products))
                 if not it.next():
                     break
-    # an element whose Body was built is not counted again from its Body-FallBack
-    built = {e.guid for e, fb in zip(elements, fallback) if not fb}
-    elements = [e for e, fb in zip(elements, fallback) if not (fb and e.guid in built)]
+    # an element with a Body-FallBack is measured on it: the writer adds one where the Body is an
+    # IfcSectionedSolidHorizontal, which ifcopenshell's kernels build wrongly (OpenCASCADE's end
+    # caps, IfcOpenShell#7674: a skewed deck came out at 130 of 345 m3; CGAL builds none of it)
+    fell_back = {e.guid for e, fb in zip(elements, fallback) if fb}
+    elements = [e for e, fb in zip(elements, fallback) if fb or e.guid not in fell_back]
     if not elements:
         raise InputError("the IFC file has no element with triangulable geometry", where=str(path),
                          hint="export the model with body representations (IfcShapeRepresentation)")
