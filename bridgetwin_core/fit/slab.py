@@ -767,8 +767,9 @@ def data_slices(length: float, curvature: float, points: int) -> SliceChoice:
     cap = max(_ladder(points / SECTION_POINTS, up=False), FEWEST_SLICES)
     if cap < want:
         want, reason = cap, f"{SECTION_POINTS} points a slice"
+    bend = f"radius {radius:.0f} m" if np.isfinite(radius) else "straight"     # not "radius inf m"
     text = (f"{want} slices of {length / want:.2f} m from the data ({reason}; deck {length:.1f} m, "
-            f"radius {radius:.0f} m, {points} points)")
+            f"{bend}, {points} points)")
     return SliceChoice(count=int(want), source="data", reason=text, length=float(length),
                        radius=float(radius), chord_length=chord, points=int(points))
 
