@@ -424,6 +424,20 @@ def _by_length() -> "_ConcaveHullByLength | None":
     return _BY_LENGTH[0]
 
 
+def _multipoint(pts: np.ndarray) -> MultiPoint:
+    """``shapely.multipoints(pts)`` for (N, 2) float points, built from WKB: GEOS parses one
+    multipoint instead of shapely creating N points and cloning them (half the time)."""
+    n = len(pts)
+    if n == 0:
+        return shapely.multipoints(pts)
+    body = np.empty(n, dtype=[("order", "u1"), ("type", "<u4"), ("xy", "<f8", (2,))])
+    body["order"] = 1                                     # little endian
+    body["type"] = 1                                      # Point
+    body["xy"] = pts
+    head = np.array([1], dtype="u1").tobytes() + np.array([4, n], dtype="<u4").tobytes()
+    return shapely.from_wkb(head + body.tobytes())
+
+
 def _geos_hull(mp: MultiPoint, length: float, emin: float, emax: float) -> Polygon | None:
     if emax <= emin:
         ratio = 1.0
@@ -535,6 +549,10 @@ def _refine_edges(poly: Polygon, pts: np.ndarray, band: float) -> Polygon:
     return orient(cand, 1.0)
 
 
+#: Elements (points x edges) per chunk of :func:`_nearest_edges`.
+NEAREST_CHUNK = 65536
+
+
 def _nearest_edges(pts: np.ndarray, A: np.ndarray, E: np.ndarray, L2: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For every point (N, 2): its distance to the nearest edge A + t E (edges (M, 2), squared
@@ -543,7 +561,8 @@ def _nearest_edges(pts: np.ndarray, A: np.ndarray, E: np.ndarray, L2: np.ndarray
     best_d = np.full(len(pts), np.inf)
     best_i = np.zeros(len(pts), dtype=np.int64)
     best_t = np.zeros(len(pts))
-    chunk = max(1, 2_000_000 // m)
+    # chunks of (n, m) temporaries that stay in the CPU cache: 4x faster than 2M-element ones
+    chunk = max(1, NEAREST_CHUNK // m)
     ex, ey = E[:, 0], E[:, 1]
     for s in range(0, len(pts), chunk):
         P = pts[s:s + chunk]
@@ -790,11 +809,18 @@ class _HullSearch:
         hull_pts = _canonical(hull_pts)
         self.hull_pts = hull_pts
         self._thinned: dict[int, tuple] = {}
+        self._convex_area = None
         if self.by_length is not None:
-            self.mp, self.emin, self.emax = shapely.multipoints(hull_pts), 0.0, np.inf
-            self.convex_area = float(self.mp.convex_hull.area)
+            self.mp, self.emin, self.emax = _multipoint(hull_pts), 0.0, np.inf
         else:
             self.mp, self.emin, self.emax = _triangulable(hull_pts, self.spacing)
+
+    @property
+    def convex_area(self) -> float:
+        """The area of the points' convex hull (only a hull that did not turn solid needs it)."""
+        if self._convex_area is None:
+            self._convex_area = float(self.mp.convex_hull.area)
+        return self._convex_area
 
     def levels(self, length: float) -> tuple[int, int]:
         """The grid levels for a hull of ``length``: cells of ``base * 2**level`` metres.  The
@@ -823,7 +849,7 @@ class _HullSearch:
                 pts = _drop_interior(pts, c, np.mod(self.anchor, c))
             pts = _canonical(pts)
             if self.by_length is not None:
-                self._thinned[levels] = (shapely.multipoints(pts), 0.0, np.inf)
+                self._thinned[levels] = (_multipoint(pts), 0.0, np.inf)
             else:
                 self._thinned[levels] = _triangulable(pts, self.spacing)
         return self._thinned[levels]
