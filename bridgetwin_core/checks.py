@@ -17,6 +17,7 @@ from .clusters import Cluster
 from .errors import FitError, InputError
 from .formats import POINT_EXTENSIONS
 from .geometry.axes import principal_axes
+from .geometry.points import col_max, col_mean, col_min, col_ptp
 from .kinds import KINDS, example_mapping
 from .units import UNITS
 
@@ -123,7 +124,7 @@ def check_extremes(xyz: np.ndarray, where: str) -> None:
     if len(xyz) < 10:
         return
     with np.errstate(over="ignore", invalid="ignore"):   # points near +-1.7e308 are what we seek
-        if float(np.ptp(xyz, axis=0).max()) <= PLAUSIBLE_SPAN[1]:
+        if float(col_ptp(xyz).max()) <= PLAUSIBLE_SPAN[1]:
             return
         d = np.abs(xyz - np.median(xyz, axis=0)).max(axis=1)
         reach = max(PLAUSIBLE_SPAN[1], 10.0 * float(np.nanpercentile(d, 90)))
@@ -142,8 +143,8 @@ def check_extremes(xyz: np.ndarray, where: str) -> None:
 
 
 def check_span(clusters: list[Cluster], units: str, source: str) -> None:
-    lo = np.min([c.points.min(axis=0) for c in clusters], axis=0)
-    hi = np.max([c.points.max(axis=0) for c in clusters], axis=0)
+    lo = np.min([col_min(c.points) for c in clusters], axis=0)
+    hi = np.max([col_max(c.points) for c in clusters], axis=0)
     with np.errstate(over="ignore"):             # +-1.7e308 apart: an infinite span, said as such
         span = float(np.max(hi - lo))
     if PLAUSIBLE_SPAN[0] <= span <= PLAUSIBLE_SPAN[1]:
@@ -169,16 +170,16 @@ def _too_large_files(clusters: list[Cluster]) -> str | None:
     """The files of the (at most three) clusters that alone span more than a bridge can, so the
     message names them rather than the folder; else None (the folder is named)."""
     with np.errstate(over="ignore"):
-        big = [c for c in clusters if float(np.ptp(c.points, axis=0).max()) > PLAUSIBLE_SPAN[1]]
+        big = [c for c in clusters if float(col_ptp(c.points).max()) > PLAUSIBLE_SPAN[1]]
     return "; ".join(dict.fromkeys(c.where for c in big)) if 0 < len(big) <= 3 else None
 
 
 def _principal_extents(points: np.ndarray) -> np.ndarray:
     step = max(1, len(points) // 200_000)
     p = points[::step]
-    c = p - p.mean(axis=0)
+    c = p - col_mean(p)
     proj = c @ principal_axes(c).axes.T
-    return proj.max(axis=0) - proj.min(axis=0)
+    return col_ptp(proj)
 
 
 def validate_cluster(cluster: Cluster, min_points: int = 30) -> None:

@@ -35,6 +35,7 @@ from .clusters import LABEL_ALIASES, LABELS, Cluster, ClusterSet, SkippedCluster
 from .errors import InputError
 from .units import UNITS, parse_units
 from .formats import POINT_EXTENSIONS, cheap_point_count, read_points
+from .geometry.points import col_max, col_min
 from .params import LOAD_DEFAULTS
 from .labelled import (LABEL_FIELDS, LabelledCloud, connected_components, join_clouds,
                        parse_label_mapping, principal_horizontal_direction, shared_labels_warning,
@@ -274,8 +275,8 @@ def _checked_origin(clusters: list[Cluster], units: str, source: str, min_points
 def _local_origin(clusters: list[Cluster]) -> np.ndarray:
     """The local origin (3,) of the clusters: their box centre rounded to whole metres, on the
     axes (x and y together, z) where they lie beyond :data:`ORIGIN_SHIFT_THRESHOLD`; else 0."""
-    lo = np.min([c.points.min(axis=0) for c in clusters], axis=0)
-    hi = np.max([c.points.max(axis=0) for c in clusters], axis=0)
+    lo = np.min([col_min(c.points) for c in clusters], axis=0)
+    hi = np.max([col_max(c.points) for c in clusters], axis=0)
     big = np.maximum(np.abs(lo), np.abs(hi)) > ORIGIN_SHIFT_THRESHOLD
     origin = np.zeros(3)
     centre = np.round(0.5 * lo + 0.5 * hi)      # lo + hi may overflow near 1.7e308

@@ -43,6 +43,7 @@ from shapely.geometry import MultiPoint, Polygon
 from shapely.geometry.polygon import orient
 
 from ..errors import FitError
+from ..geometry.points import col_mean, col_ptp
 from .stable import stable_sample
 
 __all__ = ["Hull", "fit_hull", "concave_hull", "hull_polygon", "polygon_ring",
@@ -274,16 +275,6 @@ def _largest_polygon(geom) -> Polygon | None:
     return Polygon(best.exterior)
 
 
-def _col_mean(pts: np.ndarray) -> np.ndarray:
-    """``pts.mean(axis=0)`` column by column (several times faster on (N, 2) arrays)."""
-    return np.array([pts[:, i].mean() for i in range(pts.shape[1])])
-
-
-def _col_ptp(pts: np.ndarray) -> np.ndarray:
-    """``np.ptp(pts, axis=0)`` column by column."""
-    return np.array([np.ptp(pts[:, i]) for i in range(pts.shape[1])])
-
-
 def _validate(points2d) -> np.ndarray:
     try:
         pts = np.asarray(points2d, dtype=np.float64)
@@ -301,9 +292,9 @@ def _check_not_degenerate(pts: np.ndarray, what: str) -> None:
         raise FitError(f"{what}: only {len(pts)} point(s); an outline needs at least 3 distinct points",
                        hint="the cluster is too sparse or too small to fit")
     sub = pts[stable_sample(pts, 20000)] if len(pts) > 20000 else pts
-    c = sub - _col_mean(sub)
+    c = sub - col_mean(sub)
     s = np.linalg.svd(c, compute_uv=False)
-    extent = float(_col_ptp(pts).max())
+    extent = float(col_ptp(pts).max())
     if extent <= 0 or s[0] <= 0:
         raise FitError(f"{what}: all {len(pts)} points coincide", hint="the cluster is degenerate")
     if s[1] <= 1e-9 * s[0] or s[1] / np.sqrt(len(sub)) < 1e-9 * max(extent, 1.0):
@@ -647,7 +638,7 @@ def fit_hull(points2d, *, max_edge: float | None = None, simplify: float = 0.01,
     # work near the origin (GEOS robustness), shifted by whole grid cells so that the reduction
     # grid stays where it is in world coordinates when points are dropped or moved
     cell = grid if grid and grid > 0 else 1e-3
-    shift = np.round(_col_mean(pts) / cell) * cell
+    shift = np.round(col_mean(pts) / cell) * cell
     pts = pts - shift
     hull = _fit_centred(pts, n_in, max_edge, simplify, grid, debias, what, shift)
     if np.any(shift != 0):
@@ -698,7 +689,7 @@ def _drop_interior(pts: np.ndarray, cell: float, offset: np.ndarray) -> np.ndarr
 def _fit_centred(pts: np.ndarray, n_in: int, max_edge, simplify, grid, debias, what,
                  shift=(0.0, 0.0)) -> Hull:
     flags: list[str] = []
-    diag = float(np.hypot(*_col_ptp(pts)))
+    diag = float(np.hypot(*col_ptp(pts)))
     work = pts
     if grid and grid > 0 and len(pts) > GRID_MIN_POINTS:
         work = grid_reduce(pts, min(grid, 0.02 * diag))

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..geometry.points import col_max, col_min
 from ..voxels import occupied_components
 
 __all__ = ["OutlierResult", "find_outliers", "remove_outliers", "outlier_summary"]
@@ -71,16 +72,6 @@ class OutlierResult:
 
 def _keys(ijk: np.ndarray, dims: np.ndarray) -> np.ndarray:
     return (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
-
-
-def _col_min(a: np.ndarray) -> np.ndarray:
-    """``a.min(axis=0)`` of an (N, 3) array, column by column (several times faster)."""
-    return np.array([a[:, i].min() for i in range(a.shape[1])])
-
-
-def _col_max(a: np.ndarray) -> np.ndarray:
-    """``a.max(axis=0)`` of an (N, 3) array, column by column (several times faster)."""
-    return np.array([a[:, i].max() for i in range(a.shape[1])])
 
 
 def _group(key: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -161,11 +152,11 @@ class _Pyramid:
     def of(cls, pts: np.ndarray, min_cell: float, levels: int) -> "_Pyramid":
         # Everything runs on occupied voxels, not points: the points are sorted once (level 0,
         # min_cell voxels) and every coarser level is built from the level below's voxels.
-        scaled = pts - _col_min(pts)
+        scaled = pts - col_min(pts)
         scaled *= 1.0 / min_cell                         # in place: one temporary (same bits)
         ijk = scaled.astype(np.int64)
         del scaled
-        top0 = _col_max(ijk)                             # the largest index per axis at level 0
+        top0 = col_max(ijk)                             # the largest index per axis at level 0
         point_vox, first, counts0 = _group(_keys(ijk, top0 + 1))   # point -> level-0 voxel
         uijk = [ijk[first]]
         counts = [counts0]
