@@ -44,6 +44,7 @@ from shapely.geometry.polygon import orient
 
 from ..errors import FitError
 from ..geometry.points import col_mean, col_ptp
+from ..geometry.segments import nearest_on_segments
 from .stable import stable_sample
 
 __all__ = ["Hull", "fit_hull", "concave_hull", "hull_polygon", "polygon_ring",
@@ -540,39 +541,12 @@ def _refine_edges(poly: Polygon, pts: np.ndarray, band: float) -> Polygon:
     return orient(cand, 1.0)
 
 
-#: Elements (points x edges) per chunk of :func:`_nearest_edges`.
-NEAREST_CHUNK = 65536
-
-
 def _nearest_edges(pts: np.ndarray, A: np.ndarray, E: np.ndarray, L2: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For every point (N, 2): its distance to the nearest edge A + t E (edges (M, 2), squared
-    lengths L2), that edge's index and the parameter t in [0, 1]; chunked to bound memory."""
-    m = len(A)
-    best_d = np.full(len(pts), np.inf)
-    best_i = np.zeros(len(pts), dtype=np.int64)
-    best_t = np.zeros(len(pts))
-    # chunks of (n, m) temporaries that stay in the CPU cache: 4x faster than 2M-element ones
-    chunk = max(1, NEAREST_CHUNK // m)
-    ex, ey = E[:, 0], E[:, 1]
-    for s in range(0, len(pts), chunk):
-        P = pts[s:s + chunk]
-        rx = P[:, 0:1] - A[None, :, 0]                 # (n, m) per coordinate: no 3D temporaries
-        ry = P[:, 1:2] - A[None, :, 1]
-        t = rx * ex
-        t += ry * ey
-        t /= L2
-        np.clip(t, 0.0, 1.0, out=t)
-        rx -= t * ex
-        ry -= t * ey
-        d = rx * rx
-        d += ry * ry
-        i = np.argmin(d, axis=1)
-        r = np.arange(len(P))
-        best_d[s:s + chunk] = np.sqrt(d[r, i])
-        best_i[s:s + chunk] = i
-        best_t[s:s + chunk] = t[r, i]
-    return best_d, best_i, best_t
+    lengths L2), that edge's index and the parameter t in [0, 1]."""
+    d2, i, t = nearest_on_segments(pts, A[:, 0], A[:, 1], E[:, 0], E[:, 1], L2, divide=True)
+    return np.sqrt(d2), i, t
 
 
 def _edge_lines(pts: np.ndarray, edge: np.ndarray, centres: np.ndarray, dirs: np.ndarray
