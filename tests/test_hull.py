@@ -248,3 +248,13 @@ def test_grid_reduce_is_anchored_in_the_world():
     a = grid_reduce(pts, 0.04, offset=(0.03, 0.01))
     b = grid_reduce(pts + [0.03, 0.01], 0.04) - [0.03, 0.01]
     assert np.allclose(np.sort(a, axis=0), np.sort(b, axis=0), atol=1e-12)
+
+
+def test_multipoint_from_wkb_is_shapelys_multipoint():
+    """The hull's WKB-built MultiPoint holds the same points in the same order as shapely's."""
+    from bridgetwin_core.fit.hull import _multipoint
+    pts = np.random.default_rng(3).normal(size=(777, 2)) * 10.0
+    got = _multipoint(pts)
+    assert got.geom_type == "MultiPoint"
+    assert np.array_equal(shapely.get_coordinates(got), pts)
+    assert got.equals_exact(shapely.multipoints(pts), 0.0)
