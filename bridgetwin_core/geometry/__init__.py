@@ -5,7 +5,9 @@
 * :mod:`.mesh` -- closed triangle meshes: polygon caps, prisms, lofts, volume, concatenation;
 * :mod:`.sampling` -- triangle areas and area-weighted surface samples;
 * :mod:`.distance` -- exact point-to-mesh distance (:class:`MeshDistance`);
-* :mod:`.points` -- the checked (N, 3) point array.
+* :mod:`.points` -- the checked (N, 3) point array, column-wise reductions;
+* :mod:`.segments` -- points against line segments (nearest segment, ring clearance), compiled
+  with numba where it is installed.
 
 Nothing here knows the fitted model (:mod:`bridgetwin_core.model` imports this package for its
 areas; :mod:`bridgetwin_core.mesh` turns the model's solids into these meshes).
