@@ -100,6 +100,15 @@ PREFERRED_MIN_INLIERS = 0.6
 #: A girder seen deeper than the context's depth by more than this (m) contradicts the context:
 #: the context depth is ignored (flag ``girder_context_depth_ignored``).
 CONTEXT_DEPTH_SLACK = 0.03
+#: The room under the slab (the context depth) bounds a hidden girder's depth from below too: a
+#: girder fills it but for a haunch of at most ROOM_HAUNCH (m; 25-50 mm by design, plus the
+#: soffit estimate).  A section whose top the points do not reach (visible depth more than
+#: ROOM_UNSEEN below it) and that is shallower than that costs ROOM_WEIGHT per m: only the bottom
+#: flange and a strip of web of closely spaced girders scanned from one side are seen, and a Y
+#: beam's bottom bulb explains them as well as an AASHTO section's bottom flange.
+ROOM_HAUNCH = 0.07
+ROOM_UNSEEN = 0.10
+ROOM_WEIGHT = 0.2
 
 
 
@@ -475,6 +484,15 @@ def _measure(sx: np.ndarray, sy: np.ndarray, s: np.ndarray | None = None) -> _Me
                      depth=(_visible_top(s, sy) if s is not None else float(np.quantile(sy, 0.998))) - y0)
 
 
+def room_cost(section_depth: float, visible_depth: float, known_depth: float | None) -> float:
+    """The :data:`ROOM_WEIGHT` cost of a section ``section_depth`` deep that leaves more than a
+    haunch of the room ``known_depth`` under the slab empty although the points do not reach
+    its top (``visible_depth``): 0 without a context depth or when its top is seen."""
+    if not known_depth or visible_depth >= section_depth - ROOM_UNSEEN:
+        return 0.0
+    return ROOM_WEIGHT * max(0.0, known_depth - ROOM_HAUNCH - section_depth)
+
+
 def rank_sections(points2d: np.ndarray, *, depth: float, bottom_flange_width: float,
                   span_length: float | None, catalogue: Iterable[GirderSection],
                   known_depth: float | None = None, shifts: Mapping[str, np.ndarray] | None = None,
@@ -489,8 +507,11 @@ def rank_sections(points2d: np.ndarray, *, depth: float, bottom_flange_width: fl
     ``iterations``: ICP steps at most.
     """
     cands = [s for s in catalogue if s.has_profile]
+    # the visible depth bounds the section from below; from above the visible depth + 0.6 m,
+    # or the room under the slab when the context gives it (a strip of web says little)
+    deepest = depth + 0.6 if not known_depth else max(depth + 0.6, known_depth + VARIANT_DEPTH_SLACK)
     near = [s for s in cands
-            if s.depth >= depth - 0.15 and s.depth <= depth + 0.6
+            if s.depth >= depth - 0.15 and s.depth <= deepest
             and (s.bottom_flange_width is None or abs(s.bottom_flange_width - bottom_flange_width) <= 0.25)]
     out = []
     for s in (near or cands):
@@ -504,6 +525,7 @@ def rank_sections(points2d: np.ndarray, *, depth: float, bottom_flange_width: fl
             # the girder cannot reach into the slab; it may sit on a haunch a few cm below it
             score += CONTEXT_DEEPER_WEIGHT * max(0.0, s.depth - known_depth - 0.02)
             score += CONTEXT_SHALLOWER_WEIGHT * max(0.0, known_depth - s.depth)
+            score += room_cost(s.depth, depth, known_depth)
         if span_length:
             ratio = span_length / s.depth
             lo, hi = SPAN_DEPTH_RANGE
@@ -653,7 +675,8 @@ def _shape_score(points2d: np.ndarray, section: GirderSection, shift: np.ndarray
 
 
 def _variant_bases(ranked: list[dict], cat: tuple[GirderSection, ...], preferred: set[str],
-                   candidates: int, depths: tuple[float, ...]) -> list[tuple[GirderSection, np.ndarray]]:
+                   candidates: int, depths: tuple[float, ...], points2d: np.ndarray
+                   ) -> list[tuple[GirderSection, np.ndarray]]:
     """The sections whose variants are fitted: the ``candidates`` best-ranked (within
     :data:`VARIANT_BALLPARK` of the best), the preferred ones, and the sections of the best's family
     that a scale within :data:`VARIANT_SCALE_RANGE` takes to one of ``depths`` (the neighbours in
@@ -668,6 +691,24 @@ def _variant_bases(ranked: list[dict], cat: tuple[GirderSection, ...], preferred
         reach = s.family == family and any(lo <= t / s.depth <= hi for t in depths)
         if s.has_profile and (s.name in preferred or reach) and s.name not in {b.name for b, _ in bases}:
             bases.append((s, best["shift"]))
+    # of any family, the sections whose bottom part explains the points' (whatever their depth:
+    # a variant of a section deeper than the room under the slab ranks low as itself, and the
+    # further up, the more a depth scale moves the outline) when a scale takes them to ``depths``
+    reach = [r for r in ranked[candidates:] if any(lo <= t / r["section"].depth <= hi for t in depths)]
+    low = points2d[:COARSE_POINTS]
+    low = low[low[:, 1] <= 0.5 * float(np.quantile(low[:, 1], 0.98))]
+    if len(low) < 20 or not reach:
+        return bases
+
+    def bottom_fit(r: dict) -> float:
+        return _trimmed_mean(outline_distance(low + r["shift"], _section_key(r["section"]), closest=False)[0])
+
+    cut = VARIANT_BALLPARK * bottom_fit(best) + EQUIVALENT_ABS
+    near = sorted((bottom_fit(r), k) for k, r in enumerate(reach))
+    for _, k in [x for x in near if x[0] <= cut][:candidates]:
+        r = reach[k]
+        if r["section"].name not in {b.name for b, _ in bases}:
+            bases.append((r["section"], r["shift"]))
     return bases
 
 
@@ -725,14 +766,15 @@ def _variant_candidates(points2d: np.ndarray, bases: list[tuple[GirderSection, n
             for (base, shift0), (res, sd0) in zip(bases, starts) if res <= cut]
 
 
-def _variant_choice(fits: list[dict], known_depth: float | None) -> dict:
+def _variant_choice(fits: list[dict], known_depth: float | None, visible_depth: float = np.inf) -> dict:
     """The fit whose base the points are a variant of: the best shape score plus the room it
     leaves under the slab (shallower than the context depth less a haunch costs
-    CONTEXT_SHALLOWER_WEIGHT per m, as in :func:`rank_sections`); among fits scored alike
-    (:data:`VARIANT_SHAPE_TIE`) the least scaled (a variant changes its section a little)."""
+    CONTEXT_SHALLOWER_WEIGHT per m, and :func:`room_cost` when its top is not seen, as in
+    :func:`rank_sections`); among fits scored alike (:data:`VARIANT_SHAPE_TIE`) the least scaled
+    (a variant changes its section a little)."""
     def score(f: dict) -> float:
         room = 0.0 if known_depth is None else max(0.0, known_depth - VARIANT_HAUNCH - f["depth"])
-        return f["shape"] + CONTEXT_SHALLOWER_WEIGHT * room
+        return f["shape"] + CONTEXT_SHALLOWER_WEIGHT * room + room_cost(f["depth"], visible_depth, known_depth)
 
     top = min(score(f) for f in fits)
     alike = [f for f in fits if score(f) <= VARIANT_SHAPE_TIE * top]
@@ -741,7 +783,7 @@ def _variant_choice(fits: list[dict], known_depth: float | None) -> dict:
 
 def fit_variant(points2d: np.ndarray, ranked: list[dict], catalogue: Iterable[GirderSection], *,
                 known_depth: float | None = None, preferred: Iterable[str] = (),
-                candidates: int = FINE_CANDIDATES) -> VariantFit | None:
+                candidates: int = FINE_CANDIDATES, visible_depth: float = np.inf) -> VariantFit | None:
     """The best scaled outline of the ``candidates`` best-ranked sections (the preferred ones and
     the best's family neighbours that reach its depth, :func:`_variant_bases`), or None when the
     best catalogue section ``ranked[0]`` is as good: a variant must be scaled by more than
@@ -764,18 +806,18 @@ def fit_variant(points2d: np.ndarray, ranked: list[dict], catalogue: Iterable[Gi
     if not misfit and max(abs(first[0]["sw"] - 1.0), abs(first[0]["sd"] - 1.0)) <= VARIANT_MIN_SCALE:
         return None        # the best section, free to scale, keeps its size: the points are it
     depths = (first[0]["depth"],) + ((known_depth,) if known_depth else ())
-    bases = _variant_bases(ranked, cat, preferred, candidates, depths)[1:]
+    bases = _variant_bases(ranked, cat, preferred, candidates, depths, points2d)[1:]
     fits = first + _variant_candidates(points2d, bases, known_depth, (first[0]["depth"],), grid_first=False,
                                        floor=first[0]["coarse"])
     fits = [f for f in fits if max(abs(f["sw"] - 1.0), abs(f["sd"] - 1.0)) > VARIANT_MIN_SCALE]
     if not fits:
         return None
-    top = _variant_choice(fits, known_depth)
+    top = _variant_choice(fits, known_depth, visible_depth)
     # the span's section (or else its family) wins when it explains the points about as well
     alike = [f for f in fits if f["residual"] <= EQUIVALENT_RATIO * top["residual"] + EQUIVALENT_ABS]
     liked = ([f for f in alike if f["base"].name in preferred]
              or [f for f in alike if f["base"].family in {s.family for s in cat if s.name in preferred}])
-    f = _variant_choice(liked, known_depth) if liked else top
+    f = _variant_choice(liked, known_depth, visible_depth) if liked else top
     if not (f["residual"] < VARIANT_GAIN * best["residual"] or (misfit and f["residual"] <= best["residual"])):
         return None
     return VariantFit(base=f["base"],
@@ -871,7 +913,8 @@ def fit_girder(cluster: Cluster, *, max_edge: float | None = None,
     best = ranked[0] if ranked else None
     pset = {"Length": length, "Slope": fr.slope, "BottomFlangeWidth": m.bottom_flange_width,
             "Depth": m.depth, "SpanLength": span}
-    variant = fit_variant(match_pts, ranked, cat, known_depth=known_depth, preferred=preferred)
+    variant = fit_variant(match_pts, ranked, cat, known_depth=known_depth, preferred=preferred,
+                          visible_depth=m.depth)
     if best is not None and best["section"].name in preferred:
         # the span's section explains the points: a girder seen poorly (clutter, a strip of its
         # bottom flange) takes it rather than falling back to slices of what little was seen
@@ -922,9 +965,12 @@ def _rank_coarse_to_fine(match_pts: np.ndarray, cat: tuple[GirderSection, ...], 
                            **common)
     if len(match_pts) > COARSE_POINTS and len(ranked) > 1:
         # the best few again on more points, their ICP started where the coarse one ended
-        ranked = rank_sections(match_pts, catalogue=[r["section"] for r in ranked[:FINE_CANDIDATES]],
-                               shifts={r["section"].name: r["shift"] for r in ranked},
-                               iterations=FINE_ITERATIONS, **common)
+        fine = rank_sections(match_pts, catalogue=[r["section"] for r in ranked[:FINE_CANDIDATES]],
+                             shifts={r["section"].name: r["shift"] for r in ranked},
+                             iterations=FINE_ITERATIONS, **common)
+        # the rest keep their coarse scores, after the fine ones: the variant fit looks among
+        # them for sections the depth terms ranked low but a scale takes to the girder's depth
+        ranked = fine + ranked[FINE_CANDIDATES:]
     return ranked
 
 
