@@ -296,3 +296,55 @@ def test_variant_match_is_carried_by_the_ifc(tmp_path):
     assert p["DepthScale"] == pytest.approx(1.07, abs=0.01)
     assert isinstance(p["MatchResidual"], float) and isinstance(p["CatalogueResidual"], float)
     assert "girder_approximate_section" in str(psets["BridgeTwin_Element"]["Flags"])
+
+
+@pytest.mark.parametrize("name,scales", [("WF66G", (0.97, 1.09)), ("AASHTO Type IV", (1.03, 1.07)),
+                                         ("BT-63", (1.0, 0.93)), ("SY4", (0.98, 0.94))])
+def test_partly_seen_girders_take_their_spans_type_and_geometry(name, scales):
+    """Closely spaced girders of one span scanned from one side: two are seen whole, three only by
+    their bottom flange and a strip of web (30-50 cm).  Alone, the hidden ones fit many sections
+    alike; the span's vote gives them the type and the scales of the girders seen whole, and the
+    slab above bounds their depth."""
+    from bridgetwin_core.fit.twin import _vote_girder_sections
+
+    ring = _variant_ring(name, *scales)
+    depth = float(ring[:, 1].max())
+    rng = np.random.default_rng(67)
+    girders, elements = [], []
+    for i, cut in enumerate([None, None, 0.3, 0.4, 0.5]):
+        pts, t = scan_girder(ring, 24.0, 8000, rng, mode="one_side")
+        if cut:
+            h = np.cross([0.0, 0.0, 1.0], t)
+            v = np.cross(t, h / np.linalg.norm(h))
+            pts = pts[(pts - START) @ v < cut]
+        c = Cluster("girder", f"g{i}", pts)
+        ctx = GirderContext(slab="deck", span_index=0, span_length=24.0, depth=depth + 0.03)
+        elements.append(fit_girder(c, context=ctx))
+        girders.append((c, ctx, i))
+    _vote_girder_sections(girders, elements, max_edge=None, slices=20)
+    for el in elements:
+        p = el.psets["Pset_GirderProperties"]
+        assert p["GirderType"] == name and "girder_approximate_section" in el.flags
+        assert p["VariantDepth"] == pytest.approx(depth, abs=0.015)
+        assert p["WidthScale"] == pytest.approx(scales[0], abs=0.015)
+    for el in elements[2:]:
+        if "girder_span_section" in el.flags:         # placed with the span's geometry
+            assert el.psets["Pset_GirderProperties"]["DepthScale"] == pytest.approx(
+                elements[0].psets["Pset_GirderProperties"]["DepthScale"], abs=0.011)
+
+
+def test_a_girder_seen_whole_that_differs_keeps_its_own_section():
+    """A span's section is not forced on a girder it does not explain: a whole AASHTO Type IV
+    among WF50G variants keeps its type; a hidden one whose room under the slab is too shallow for
+    the span's section keeps its own fit."""
+    from bridgetwin_core.fit.girder import SpanSection, fit_girder_to_span
+
+    rng = np.random.default_rng(68)
+    pts, _ = scan_girder(get_section("AASHTO Type IV").profile, 24.0, 8000, rng, mode="one_side")
+    c = Cluster("girder", "g", pts)
+    own = fit_girder(c, context=GirderContext(depth=1.4))
+    assert fit_girder_to_span(c, SpanSection("WF50G", 1.0, 1.07), own, context=GirderContext(depth=1.4)) is None
+    h_pts = pts[pts[:, 2] < START[2] + 0.35]
+    c = Cluster("girder", "h", h_pts)
+    own = fit_girder(c, context=GirderContext(depth=1.4))
+    assert fit_girder_to_span(c, SpanSection("AASHTO Type VI"), own, context=GirderContext(depth=1.4)) is None

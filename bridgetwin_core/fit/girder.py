@@ -877,30 +877,10 @@ def fit_girder(cluster: Cluster, *, max_edge: float | None = None,
     Returns an Element of kind ``"girder"``: one Extrusion of the matched section, or per-slice
     Extrusions with flag ``girder_catalogue_fallback``.  Raises FitError for too few or degenerate points.
     """
-    pts = _girder_points(cluster, slices, tolerance)
-    try:
-        fr = girder_frame(pts)
-    except FitError as exc:
-        raise FitError(f"girder {cluster.name!r}: {exc.message}", where=cluster.where,
-                       hint="is this cluster really one girder of one span?") from None
-    rel = pts - fr.c
-    s = rel @ fr.t
-    sx, sy = rel @ fr.h, rel @ fr.v
-    if np.ptp(sy) < 0.05:
-        raise FitError(f"girder {cluster.name!r} has no depth ({np.ptp(sy):.3f} m): only a flat "
-                       "surface was scanned", where=cluster.where, hint="the cluster is degenerate")
-    m = _measure(sx, sy, s)
-    length = float(s.max()) - float(s.min())
+    g = _prepare(cluster, slices, tolerance, context)
+    fr, m, s, sx, sy, sec_pts, match_pts = g.frame, g.m, g.s, g.sx, g.sy, g.sec_pts, g.match_pts
+    span, known_depth, flags, length = g.span, g.known_depth, g.flags, g.length
     context = context or GirderContext()
-    span = _positive(context.span_length) or length
-    known_depth = _positive(context.depth)
-    flags: list[str] = []
-    if known_depth is not None and m.depth > known_depth + CONTEXT_DEPTH_SLACK:
-        # the girder is seen deeper than the context allows: the slab soffit estimate is off
-        known_depth = None
-        flags.append("girder_context_depth_ignored")
-    sec_pts = np.column_stack([sx - m.x0, sy - m.y0])
-    match_pts = sec_pts[stable_sample(sec_pts, MATCH_POINTS, salt=12345)]   # order-free subset
     cat = tuple(load_catalogue() if catalogue is None else catalogue)
     common = dict(depth=m.depth, bottom_flange_width=m.bottom_flange_width,
                   span_length=span, known_depth=known_depth)
@@ -938,6 +918,180 @@ def fit_girder(cluster: Cluster, *, max_edge: float | None = None,
                 NearestSection=best["section"].name if best else "")
     return Element(kind="girder", name=cluster.name, cluster=cluster.name, solids=solids,
                    slice_properties=props, psets={KINDS["girder"].element_pset: pset}, flags=flags)
+
+
+@dataclass
+class _Prepared:
+    """A girder cluster's points in its frame and what is measured before any matching."""
+
+    frame: GirderFrame
+    m: _Measures
+    s: np.ndarray
+    sx: np.ndarray
+    sy: np.ndarray
+    sec_pts: np.ndarray            # (N, 2) relative to the soffit centre
+    match_pts: np.ndarray          # the order-free subset matched
+    length: float
+    span: float
+    known_depth: float | None      # None when the girder is seen deeper than the context allows
+    flags: list[str]
+
+
+def _prepare(cluster: Cluster, slices, tolerance: float, context: GirderContext | None) -> _Prepared:
+    """The frame, the measures and the matched points of a girder cluster (FitError when it is
+    too small, not elongated or flat)."""
+    pts = _girder_points(cluster, slices, tolerance)
+    try:
+        fr = girder_frame(pts)
+    except FitError as exc:
+        raise FitError(f"girder {cluster.name!r}: {exc.message}", where=cluster.where,
+                       hint="is this cluster really one girder of one span?") from None
+    rel = pts - fr.c
+    s = rel @ fr.t
+    sx, sy = rel @ fr.h, rel @ fr.v
+    if np.ptp(sy) < 0.05:
+        raise FitError(f"girder {cluster.name!r} has no depth ({np.ptp(sy):.3f} m): only a flat "
+                       "surface was scanned", where=cluster.where, hint="the cluster is degenerate")
+    m = _measure(sx, sy, s)
+    length = float(s.max()) - float(s.min())
+    context = context or GirderContext()
+    known_depth = _positive(context.depth)
+    flags: list[str] = []
+    if known_depth is not None and m.depth > known_depth + CONTEXT_DEPTH_SLACK:
+        # the girder is seen deeper than the context allows: the slab soffit estimate is off
+        known_depth = None
+        flags.append("girder_context_depth_ignored")
+    sec_pts = np.column_stack([sx - m.x0, sy - m.y0])
+    match_pts = sec_pts[stable_sample(sec_pts, MATCH_POINTS, salt=12345)]   # order-free subset
+    return _Prepared(frame=fr, m=m, s=s, sx=sx, sy=sy, sec_pts=sec_pts, match_pts=match_pts,
+                     length=length, span=_positive(context.span_length) or length,
+                     known_depth=known_depth, flags=flags)
+
+
+#: A girder seen over at least this share of its section's depth is seen whole: its own fit
+#: (type and scales) stands; a girder seen less takes its span's section when that explains it.
+WHOLE_SHARE = 0.9
+#: A partly seen girder whose scales are off its span's by more than this takes the span's
+#: (half a percent: 1 cm of a 2 m section's depth, the goal's size).
+SPAN_SCALE_TOLERANCE = 0.005
+
+
+@dataclass(frozen=True)
+class SpanSection:
+    """The section the girders of one span share (girders of a span are normally one type): the
+    catalogue section ``name``, scaled by ``width_scale`` across and ``depth_scale`` up about its
+    soffit centre when they are a manufacturer's variant of it."""
+
+    name: str
+    width_scale: float = 1.0
+    depth_scale: float = 1.0
+
+    @property
+    def exact(self) -> bool:
+        return self.width_scale == 1.0 and self.depth_scale == 1.0
+
+    def base(self, catalogue: Iterable[GirderSection] | None = None) -> GirderSection:
+        """The catalogue section ``name``."""
+        return next(s for s in (load_catalogue() if catalogue is None else catalogue) if s.name == self.name)
+
+    def section(self, catalogue: Iterable[GirderSection] | None = None) -> GirderSection:
+        """The section placed: the catalogue one, or its outline scaled ("<name> (variant)")."""
+        base = self.base(catalogue)
+        if self.exact:
+            return base
+        return scaled_section(base, self.width_scale, self.depth_scale, f"{base.name} (variant)")
+
+    def differs(self, other: "SpanSection") -> bool:
+        """Another type, or scales off by more than :data:`SPAN_SCALE_TOLERANCE`."""
+        return (self.name != other.name or abs(self.width_scale - other.width_scale) > SPAN_SCALE_TOLERANCE
+                or abs(self.depth_scale - other.depth_scale) > SPAN_SCALE_TOLERANCE)
+
+
+def girder_section_of(el: Element) -> SpanSection | None:
+    """The :class:`SpanSection` a fitted girder element was placed with (None when unmatched)."""
+    p = el.psets.get(KINDS["girder"].element_pset, {})
+    name = p.get("GirderType")
+    if not name or name == "unmatched":
+        return None
+    return SpanSection(str(name), float(p.get("WidthScale", 1.0)), float(p.get("DepthScale", 1.0)))
+
+
+def visible_share(el: Element) -> float:
+    """How much of its section's depth a matched girder's points show (visible depth over the
+    section's depth, 0.05-1): a girder seen whole tells its type, one seen only by its bottom
+    flange (closely spaced girders scanned from one side) hardly does."""
+    props = el.psets.get(KINDS["girder"].element_pset, {})
+    depth = props.get("VariantDepth", props.get("CatalogueDepth"))
+    seen = props.get("Depth")
+    if not depth or seen is None:
+        return 1.0
+    return float(np.clip(seen / depth, 0.05, 1.0))
+
+
+def span_geometry(name: str, elements: list[Element]) -> SpanSection:
+    """The geometry of the span's section ``name``: the scales of the girders placed as ``name``
+    (``elements``), each weighted by its :func:`visible_share`, the ones seen whole alone when
+    there are such (a strip of web scales freely), as weighted medians."""
+    secs = [(girder_section_of(e), visible_share(e)) for e in elements]
+    secs = [(sec, w) for sec, w in secs if sec is not None and sec.name == name]
+    whole = [(sec, w) for sec, w in secs if w >= WHOLE_SHARE]
+    secs = whole or secs
+    if not secs:
+        return SpanSection(name)
+    w = np.array([x for _, x in secs])
+
+    def wmedian(v: np.ndarray) -> float:
+        o = np.argsort(v, kind="stable")
+        c = np.cumsum(w[o])
+        return float(v[o][int(np.searchsorted(c, 0.5 * c[-1]))])
+
+    sw = wmedian(np.array([sec.width_scale for sec, _ in secs]))
+    sd = wmedian(np.array([sec.depth_scale for sec, _ in secs]))
+    return SpanSection(name, sw, sd)
+
+
+def fit_girder_to_span(cluster: Cluster, span: SpanSection, own: Element, *,
+                       context: GirderContext | None = None, max_edge: float | None = None,
+                       slices: int = TWIN_DEFAULTS.girder_slices, tolerance: float = 0.08,
+                       catalogue: Iterable[GirderSection] | None = None) -> Element | None:
+    """``cluster`` placed with its span's section ``span`` (type and scales), or None when that
+    does not explain its points nearly as well as its own fit ``own`` (residual within
+    EQUIVALENT_RATIO x own + EQUIVALENT_ABS, inliers within EQUIVALENT_INLIERS; for an unmatched
+    girder within ``tolerance`` and PREFERRED_MIN_INLIERS) or is deeper than the room under the
+    slab allows (the context depth + CONTEXT_DEPTH_SLACK).  A girder seen by its bottom flange and
+    a strip of web fits many sections alike: the span's, which the girders seen whole support,
+    gives it their type and geometry.  Flag ``girder_span_section``."""
+    g = _prepare(cluster, slices, tolerance, context)
+    sec = span.section(catalogue)
+    if g.known_depth is not None and sec.depth > g.known_depth + CONTEXT_DEPTH_SLACK:
+        return None
+    residual, shift, inliers = match_section(g.match_pts, sec)
+    p = own.psets.get(KINDS["girder"].element_pset, {})
+    if girder_section_of(own) is None:
+        ok = residual <= tolerance and inliers >= PREFERRED_MIN_INLIERS
+    else:
+        own_res, own_inl = float(p.get("MatchResidual", 0.0)), float(p.get("MatchInlierFraction", 1.0))
+        ok = (residual <= min(tolerance, EQUIVALENT_RATIO * own_res + EQUIVALENT_ABS)
+              and inliers >= min(own_inl - EQUIVALENT_INLIERS, 0.95))
+    if not ok:
+        return None
+    pset = {"Length": g.length, "Slope": g.frame.slope, "BottomFlangeWidth": g.m.bottom_flange_width,
+            "Depth": g.m.depth, "SpanLength": g.span}
+    solid = _placed_section(sec, g.frame, g.m, shift, g.s, g.sx, g.sy, pset)
+    match = {"section": sec, "residual": residual, "inliers": inliers, "shift": shift}
+    flags = g.flags + ["girder_span_section"]
+    if span.exact:
+        pset.update(_match_properties(match, [match]))
+    else:
+        base = span.base(catalogue)
+        v = VariantFit(base=base, section=sec, width_scale=span.width_scale, depth_scale=span.depth_scale,
+                       residual=residual, inliers=inliers, shift=shift)
+        base_residual = match_section(g.match_pts, base, iterations=3, shift=shift)[0]
+        pset.update(_variant_properties(v, {"section": base, "residual": base_residual}))
+        flags.append("girder_approximate_section")
+    pset.update(FormerGirderType=str(p.get("GirderType", "")), FormerMatchResidual=float(p.get("MatchResidual", np.nan)))
+    return Element(kind="girder", name=cluster.name, cluster=cluster.name, solids=[solid],
+                   psets={KINDS["girder"].element_pset: pset}, flags=flags)
 
 
 def _girder_points(cluster: Cluster, slices, tolerance: float) -> np.ndarray:

@@ -23,7 +23,8 @@ from ..params import TWIN_DEFAULTS, TwinParameters
 from ..progress import ProgressCallback, report
 from .alignment import add_bodies
 from .outliers import OutlierResult, find_outliers
-from .girder import GirderContext, fit_girder, girder_frame
+from .girder import (WHOLE_SHARE, GirderContext, SpanSection, fit_girder, fit_girder_to_span, girder_frame,
+                     girder_section_of, span_geometry, visible_share)
 from .pier import fit_pier
 from .piercap import face_level, fit_piercap
 from .slab import SlabAlignment, fit_slab_with_alignment
@@ -224,18 +225,6 @@ def span_section_vote(types: list[str], weights: list[float] | None = None, *, m
     return None
 
 
-def _visible_share(el: Element) -> float:
-    """How much of its section's depth a matched girder's points show (visible depth over the
-    section's depth, at most 1): a girder seen whole tells its type, one seen only by its bottom
-    flange (closely spaced girders scanned from one side) hardly does."""
-    props = el.psets.get(KINDS["girder"].element_pset, {})
-    depth = props.get("VariantDepth", props.get("CatalogueDepth"))
-    seen = props.get("Depth")
-    if not depth or seen is None:
-        return 1.0
-    return float(np.clip(seen / depth, 0.05, 1.0))
-
-
 def _girder_type(el: Element) -> str:
     return str(el.psets.get(KINDS["girder"].element_pset, {}).get("GirderType", ""))
 
@@ -285,16 +274,39 @@ def _vote_girder_sections(girders: list[tuple[Cluster, GirderContext | None, int
     for members in _girder_spans(girders).values():
         types = [_girder_type(elements[k]) for _, _, k in members]
         # the girders seen whole weigh most: the hidden ones take the type the visible ones support
-        major = span_section_vote(types, [_visible_share(elements[k]) for _, _, k in members])
+        major = span_section_vote(types, [visible_share(elements[k]) for _, _, k in members])
         if major is None:
             continue
         agree = sum(t == major for t in types)
+        # the geometry (scales) the girders seen whole give the span's section
+        geom = span_geometry(major, [elements[k] for _, _, k in members])
         for (c, ctx, k), t in zip(members, types):
-            if t != major:
+            own = girder_section_of(elements[k])
+            # a girder seen partly takes the span's type and geometry when they explain it
+            taken = ((own is None or (visible_share(elements[k]) < WHOLE_SHARE and own.differs(geom)))
+                     and _take_span_section(c, ctx, k, t, geom, elements, max_edge=max_edge, slices=slices))
+            if not taken and t != major:
                 _refit_to_section(c, ctx, k, t, major, elements, max_edge=max_edge, slices=slices)
             props = elements[k].psets.get(KINDS["girder"].element_pset)
             if props is not None:
                 props["SpanSectionVote"] = f"{major} {agree}/{len(members)}"
+
+
+def _take_span_section(c: Cluster, ctx: GirderContext, k: int, former: str, geom: SpanSection,
+                       elements: list[Element], *, max_edge: float | None, slices: int) -> bool:
+    """Place the partly seen girder ``c`` with its span's section and geometry ``geom`` when that
+    explains its points (:func:`fit_girder_to_span`); whether ``elements[k]`` was replaced."""
+    try:
+        el = fit_girder_to_span(c, geom, elements[k], context=ctx, max_edge=max_edge, slices=slices)
+    except FitError:
+        el = None
+    if el is None:
+        return False
+    if former != geom.name:
+        el.flags.append("girder_span_vote")
+        el.psets[KINDS["girder"].element_pset]["SpanVoteReplaced"] = former
+    elements[k] = el
+    return True
 
 
 def _refit_to_section(c: Cluster, ctx: GirderContext, k: int, former: str, major: str,
