@@ -650,9 +650,37 @@ def _depth_scale_start(points2d: np.ndarray, base: GirderSection, shift: np.ndar
     grid = np.arange(lo, hi_d + 1e-9, VARIANT_DEPTH_STEP)
     p = points2d + shift
     ccw = polygon_area(ring) >= 0
-    res = [_trimmed_mean(outline_distance(p, _ring_segments(ring * [1.0, sd], ccw=ccw), closest=False)[0])
-           for sd in grid]
-    return float(grid[int(np.argmin(res))]) if len(grid) else 1.0
+    if not len(grid):
+        return 1.0
+    res = _grid_trimmed_means(p, [_ring_segments(ring * [1.0, sd], ccw=ccw) for sd in grid])
+    return float(grid[int(np.argmin(res))])
+
+
+def _grid_trimmed_means(points2d: np.ndarray, outlines: list[tuple[np.ndarray, ...]]) -> np.ndarray:
+    """``_trimmed_mean(outline_distance(points2d, o)[0])`` of every outline ``o`` (each a
+    :func:`_ring_segments` with the same number of edges), in one pass over points x all the
+    outlines' edges (the same operations per point and edge, so the same values)."""
+    k, e = len(outlines), len(outlines[0][0])
+    if any(len(o[0]) != e for o in outlines):
+        return np.array([_trimmed_mean(outline_distance(points2d, o, closest=False)[0]) for o in outlines])
+    ax, ay, sx, sy, inv2 = (np.concatenate([o[j] for o in outlines]) for j in range(5))
+    rx = points2d[:, 0:1] - ax
+    ry = points2d[:, 1:2] - ay
+    t = rx * sx
+    tmp = ry * sy
+    t += tmp
+    t *= inv2
+    np.maximum(t, 0.0, out=t)
+    np.minimum(t, 1.0, out=t)
+    np.multiply(t, sx, out=tmp)
+    rx -= tmp
+    np.multiply(t, sy, out=tmp)
+    ry -= tmp
+    rx *= rx
+    ry *= ry
+    rx += ry
+    d = np.sqrt(rx.reshape(len(points2d), k, e).min(axis=2).T)      # (outlines, points)
+    return np.array([_trimmed_mean(np.ascontiguousarray(row)) for row in d])
 
 
 #: A variant is named after the section it is a variant OF (a manufacturer keeps a section's
