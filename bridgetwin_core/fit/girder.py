@@ -179,6 +179,17 @@ def _trimmed_mean(d: np.ndarray, keep: float = 0.9) -> float:
     return float(np.partition(d, k - 1)[:k].mean())
 
 
+def _median(d: np.ndarray) -> float:
+    """``float(np.median(d))`` of a finite 1-D array (the same partition and mean of the middle
+    pair, without np.median's wrappers: it is called once per ICP step)."""
+    n = len(d)
+    h = n // 2
+    if n % 2:
+        return float(np.partition(d, h)[h])
+    part = np.partition(d, [h - 1, h])
+    return float((part[h - 1] + part[h]) / 2.0)
+
+
 def _section_key(section: GirderSection) -> bytes:
     return np.ascontiguousarray(section.profile, dtype=np.float64).tobytes()
 
@@ -228,7 +239,7 @@ def match_section(points2d: np.ndarray, section: GirderSection, *, iterations: i
     d = None
     for _ in range(iterations):
         d, q, _ = outline_distance(points2d + shift, key)
-        inl = d <= max(0.03, 3.0 * float(np.median(d)))
+        inl = d <= max(0.03, 3.0 * _median(d))
         if inl.sum() < 10:
             break
         step = (q[inl] - (points2d[inl] + shift)).mean(axis=0)
@@ -269,7 +280,7 @@ def refine_placement(section: GirderSection, s: np.ndarray, points2d: np.ndarray
         off = np.column_stack([params[0] + params[1] * u, params[2] + params[3] * u])
         p = points2d - off
         d, q, i = outline_distance(p, key)
-        inl = d <= max(0.02, 3.0 * float(np.median(d)))
+        inl = d <= max(0.02, 3.0 * _median(d))
         if inl.sum() < 20:
             break
         n = normals[i[inl]]
@@ -614,7 +625,7 @@ def fit_scale(points2d: np.ndarray, base: GirderSection, shift: np.ndarray, *, s
         normals = segments[5]
         p = points2d + params[:2]
         d, q, i = outline_distance(p, segments)
-        inl = d <= max(0.02, 3.0 * float(np.median(d)))
+        inl = d <= max(0.02, 3.0 * _median(d))
         if inl.sum() < 20:
             break
         n = normals[i[inl]]
