@@ -25,11 +25,17 @@ depth).  Here the measured cross-section itself is matched:
    when the context gives the depth (slab soffit above the girder soffit) that replaces it: deeper
    than it + 2 cm costs 0.5 m per m, shallower (a haunch) 0.05 m per m; a context depth the girder
    is visibly deeper than is ignored - and a weak span-to-depth plausibility term (outside 10-30:
-   2 mm per unit).  ``context.preferred_sections`` (e.g. what the neighbours matched) wins when
-   it explains the points nearly as well.
+   2 mm per unit).  With a context depth, a section whose top the points do not reach and that
+   leaves more than a haunch (7 cm) of that room empty costs 0.2 m per m (:func:`room_cost`): a
+   girder fills the room under the slab, and a strip of web fits a Y beam's bulb as well as an
+   AASHTO flange; the candidates reach the room, not only the visible depth + 0.6 m.
+   ``context.preferred_sections`` (e.g. what the neighbours matched) wins when it explains the
+   points nearly as well.
 4. **Variants** (:func:`fit_variant`): a manufacturer's variant of a section is its outline
    scaled across and up about the soffit centre.  The scales of the best candidates, and of the
-   best's family neighbours a scale takes to the girder's depth, are fitted too; a scaled outline
+   best's family neighbours a scale takes to the girder's depth, and of any family the sections
+   whose bottom part (the lower half of the visible depth, which a depth scale hardly moves)
+   explains the points' as well and that a scale takes to that depth, are fitted too; a scaled outline
    that explains the points clearly better than the catalogue one (or no worse, when the
    catalogue section is deeper than the room under the slab) is placed instead.  It is named
    after the section it is a variant OF - the base whose scaled outline has the points' shape
@@ -43,6 +49,11 @@ depth).  Here the measured cross-section itself is matched:
    outline (strays beyond the ends are ignored).  It is extruded from the start bottom-middle point
    to the end point.  Otherwise stacked slices of the measured section along the axis
    (``girder_catalogue_fallback``).
+6. **The span's section** (:func:`fit_girder_to_span`, called by the twin's span vote): girders
+   of one span are normally one type.  A girder seen over less than :data:`WHOLE_SHARE` of its
+   depth (or unmatched) takes the span's :class:`SpanSection` - the type and the scales of the
+   girders seen whole (:func:`span_geometry`) - when it explains its points nearly as well as
+   its own fit and fits the room under the slab (flag ``girder_span_section``).
 """
 
 from __future__ import annotations
