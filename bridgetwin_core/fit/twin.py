@@ -270,7 +270,8 @@ def _vote_girder_sections(girders: list[tuple[Cluster, GirderContext | None, int
     best match, so a girder that really differs keeps its section.  Every girder of a voted span
     records ``SpanSectionVote`` ("<section> <agreeing before the refits>/<girders>"); a refitted
     girder that changed type gets flag ``girder_span_vote`` and ``SpanVoteReplaced`` (its former
-    type)."""
+    type).  A girder seen partly (or unmatched) first takes the span's section with the scales of
+    the girders seen whole (:func:`.girder.fit_girder_to_span`, flag ``girder_span_section``)."""
     for members in _girder_spans(girders).values():
         types = [_girder_type(elements[k]) for _, _, k in members]
         # the girders seen whole weigh most: the hidden ones take the type the visible ones support
