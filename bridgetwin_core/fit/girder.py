@@ -25,11 +25,17 @@ depth).  Here the measured cross-section itself is matched:
    when the context gives the depth (slab soffit above the girder soffit) that replaces it: deeper
    than it + 2 cm costs 0.5 m per m, shallower (a haunch) 0.05 m per m; a context depth the girder
    is visibly deeper than is ignored - and a weak span-to-depth plausibility term (outside 10-30:
-   2 mm per unit).  ``context.preferred_sections`` (e.g. what the neighbours matched) wins when
-   it explains the points nearly as well.
+   2 mm per unit).  With a context depth, a section whose top the points do not reach and that
+   leaves more than a haunch (7 cm) of that room empty costs 0.2 m per m (:func:`room_cost`): a
+   girder fills the room under the slab, and a strip of web fits a Y beam's bulb as well as an
+   AASHTO flange; the candidates reach the room, not only the visible depth + 0.6 m.
+   ``context.preferred_sections`` (e.g. what the neighbours matched) wins when it explains the
+   points nearly as well.
 4. **Variants** (:func:`fit_variant`): a manufacturer's variant of a section is its outline
    scaled across and up about the soffit centre.  The scales of the best candidates, and of the
-   best's family neighbours a scale takes to the girder's depth, are fitted too; a scaled outline
+   best's family neighbours a scale takes to the girder's depth, and of any family the sections
+   whose bottom part (the lower half of the visible depth, which a depth scale hardly moves)
+   explains the points' as well and that a scale takes to that depth, are fitted too; a scaled outline
    that explains the points clearly better than the catalogue one (or no worse, when the
    catalogue section is deeper than the room under the slab) is placed instead.  It is named
    after the section it is a variant OF - the base whose scaled outline has the points' shape
@@ -43,6 +49,11 @@ depth).  Here the measured cross-section itself is matched:
    outline (strays beyond the ends are ignored).  It is extruded from the start bottom-middle point
    to the end point.  Otherwise stacked slices of the measured section along the axis
    (``girder_catalogue_fallback``).
+6. **The span's section** (:func:`fit_girder_to_span`, called by the twin's span vote): girders
+   of one span are normally one type.  A girder seen over less than :data:`WHOLE_SHARE` of its
+   depth (or unmatched) takes the span's :class:`SpanSection` - the type and the scales of the
+   girders seen whole (:func:`span_geometry`) - when it explains its points nearly as well as
+   its own fit and fits the room under the slab (flag ``girder_span_section``).
 """
 
 from __future__ import annotations
@@ -100,6 +111,15 @@ PREFERRED_MIN_INLIERS = 0.6
 #: A girder seen deeper than the context's depth by more than this (m) contradicts the context:
 #: the context depth is ignored (flag ``girder_context_depth_ignored``).
 CONTEXT_DEPTH_SLACK = 0.03
+#: The room under the slab (the context depth) bounds a hidden girder's depth from below too: a
+#: girder fills it but for a haunch of at most ROOM_HAUNCH (m; 25-50 mm by design, plus the
+#: soffit estimate).  A section whose top the points do not reach (visible depth more than
+#: ROOM_UNSEEN below it) and that is shallower than that costs ROOM_WEIGHT per m: only the bottom
+#: flange and a strip of web of closely spaced girders scanned from one side are seen, and a Y
+#: beam's bottom bulb explains them as well as an AASHTO section's bottom flange.
+ROOM_HAUNCH = 0.07
+ROOM_UNSEEN = 0.10
+ROOM_WEIGHT = 0.2
 
 
 
@@ -170,6 +190,17 @@ def _trimmed_mean(d: np.ndarray, keep: float = 0.9) -> float:
     return float(np.partition(d, k - 1)[:k].mean())
 
 
+def _median(d: np.ndarray) -> float:
+    """``float(np.median(d))`` of a finite 1-D array (the same partition and mean of the middle
+    pair, without np.median's wrappers: it is called once per ICP step)."""
+    n = len(d)
+    h = n // 2
+    if n % 2:
+        return float(np.partition(d, h)[h])
+    part = np.partition(d, [h - 1, h])
+    return float((part[h - 1] + part[h]) / 2.0)
+
+
 def _section_key(section: GirderSection) -> bytes:
     return np.ascontiguousarray(section.profile, dtype=np.float64).tobytes()
 
@@ -219,7 +250,7 @@ def match_section(points2d: np.ndarray, section: GirderSection, *, iterations: i
     d = None
     for _ in range(iterations):
         d, q, _ = outline_distance(points2d + shift, key)
-        inl = d <= max(0.03, 3.0 * float(np.median(d)))
+        inl = d <= max(0.03, 3.0 * _median(d))
         if inl.sum() < 10:
             break
         step = (q[inl] - (points2d[inl] + shift)).mean(axis=0)
@@ -260,7 +291,7 @@ def refine_placement(section: GirderSection, s: np.ndarray, points2d: np.ndarray
         off = np.column_stack([params[0] + params[1] * u, params[2] + params[3] * u])
         p = points2d - off
         d, q, i = outline_distance(p, key)
-        inl = d <= max(0.02, 3.0 * float(np.median(d)))
+        inl = d <= max(0.02, 3.0 * _median(d))
         if inl.sum() < 20:
             break
         n = normals[i[inl]]
@@ -475,6 +506,15 @@ def _measure(sx: np.ndarray, sy: np.ndarray, s: np.ndarray | None = None) -> _Me
                      depth=(_visible_top(s, sy) if s is not None else float(np.quantile(sy, 0.998))) - y0)
 
 
+def room_cost(section_depth: float, visible_depth: float, known_depth: float | None) -> float:
+    """The :data:`ROOM_WEIGHT` cost of a section ``section_depth`` deep that leaves more than a
+    haunch of the room ``known_depth`` under the slab empty although the points do not reach
+    its top (``visible_depth``): 0 without a context depth or when its top is seen."""
+    if not known_depth or visible_depth >= section_depth - ROOM_UNSEEN:
+        return 0.0
+    return ROOM_WEIGHT * max(0.0, known_depth - ROOM_HAUNCH - section_depth)
+
+
 def rank_sections(points2d: np.ndarray, *, depth: float, bottom_flange_width: float,
                   span_length: float | None, catalogue: Iterable[GirderSection],
                   known_depth: float | None = None, shifts: Mapping[str, np.ndarray] | None = None,
@@ -489,8 +529,11 @@ def rank_sections(points2d: np.ndarray, *, depth: float, bottom_flange_width: fl
     ``iterations``: ICP steps at most.
     """
     cands = [s for s in catalogue if s.has_profile]
+    # the visible depth bounds the section from below; from above the visible depth + 0.6 m,
+    # or the room under the slab when the context gives it (a strip of web says little)
+    deepest = depth + 0.6 if not known_depth else max(depth + 0.6, known_depth + VARIANT_DEPTH_SLACK)
     near = [s for s in cands
-            if s.depth >= depth - 0.15 and s.depth <= depth + 0.6
+            if s.depth >= depth - 0.15 and s.depth <= deepest
             and (s.bottom_flange_width is None or abs(s.bottom_flange_width - bottom_flange_width) <= 0.25)]
     out = []
     for s in (near or cands):
@@ -504,6 +547,7 @@ def rank_sections(points2d: np.ndarray, *, depth: float, bottom_flange_width: fl
             # the girder cannot reach into the slab; it may sit on a haunch a few cm below it
             score += CONTEXT_DEEPER_WEIGHT * max(0.0, s.depth - known_depth - 0.02)
             score += CONTEXT_SHALLOWER_WEIGHT * max(0.0, known_depth - s.depth)
+            score += room_cost(s.depth, depth, known_depth)
         if span_length:
             ratio = span_length / s.depth
             lo, hi = SPAN_DEPTH_RANGE
@@ -592,7 +636,7 @@ def fit_scale(points2d: np.ndarray, base: GirderSection, shift: np.ndarray, *, s
         normals = segments[5]
         p = points2d + params[:2]
         d, q, i = outline_distance(p, segments)
-        inl = d <= max(0.02, 3.0 * float(np.median(d)))
+        inl = d <= max(0.02, 3.0 * _median(d))
         if inl.sum() < 20:
             break
         n = normals[i[inl]]
@@ -628,9 +672,37 @@ def _depth_scale_start(points2d: np.ndarray, base: GirderSection, shift: np.ndar
     grid = np.arange(lo, hi_d + 1e-9, VARIANT_DEPTH_STEP)
     p = points2d + shift
     ccw = polygon_area(ring) >= 0
-    res = [_trimmed_mean(outline_distance(p, _ring_segments(ring * [1.0, sd], ccw=ccw), closest=False)[0])
-           for sd in grid]
-    return float(grid[int(np.argmin(res))]) if len(grid) else 1.0
+    if not len(grid):
+        return 1.0
+    res = _grid_trimmed_means(p, [_ring_segments(ring * [1.0, sd], ccw=ccw) for sd in grid])
+    return float(grid[int(np.argmin(res))])
+
+
+def _grid_trimmed_means(points2d: np.ndarray, outlines: list[tuple[np.ndarray, ...]]) -> np.ndarray:
+    """``_trimmed_mean(outline_distance(points2d, o)[0])`` of every outline ``o`` (each a
+    :func:`_ring_segments` with the same number of edges), in one pass over points x all the
+    outlines' edges (the same operations per point and edge, so the same values)."""
+    k, e = len(outlines), len(outlines[0][0])
+    if any(len(o[0]) != e for o in outlines):
+        return np.array([_trimmed_mean(outline_distance(points2d, o, closest=False)[0]) for o in outlines])
+    ax, ay, sx, sy, inv2 = (np.concatenate([o[j] for o in outlines]) for j in range(5))
+    rx = points2d[:, 0:1] - ax
+    ry = points2d[:, 1:2] - ay
+    t = rx * sx
+    tmp = ry * sy
+    t += tmp
+    t *= inv2
+    np.maximum(t, 0.0, out=t)
+    np.minimum(t, 1.0, out=t)
+    np.multiply(t, sx, out=tmp)
+    rx -= tmp
+    np.multiply(t, sy, out=tmp)
+    ry -= tmp
+    rx *= rx
+    ry *= ry
+    rx += ry
+    d = np.sqrt(rx.reshape(len(points2d), k, e).min(axis=2).T)      # (outlines, points)
+    return np.array([_trimmed_mean(np.ascontiguousarray(row)) for row in d])
 
 
 #: A variant is named after the section it is a variant OF (a manufacturer keeps a section's
@@ -653,7 +725,8 @@ def _shape_score(points2d: np.ndarray, section: GirderSection, shift: np.ndarray
 
 
 def _variant_bases(ranked: list[dict], cat: tuple[GirderSection, ...], preferred: set[str],
-                   candidates: int, depths: tuple[float, ...]) -> list[tuple[GirderSection, np.ndarray]]:
+                   candidates: int, depths: tuple[float, ...], points2d: np.ndarray
+                   ) -> list[tuple[GirderSection, np.ndarray]]:
     """The sections whose variants are fitted: the ``candidates`` best-ranked (within
     :data:`VARIANT_BALLPARK` of the best), the preferred ones, and the sections of the best's family
     that a scale within :data:`VARIANT_SCALE_RANGE` takes to one of ``depths`` (the neighbours in
@@ -668,6 +741,24 @@ def _variant_bases(ranked: list[dict], cat: tuple[GirderSection, ...], preferred
         reach = s.family == family and any(lo <= t / s.depth <= hi for t in depths)
         if s.has_profile and (s.name in preferred or reach) and s.name not in {b.name for b, _ in bases}:
             bases.append((s, best["shift"]))
+    # of any family, the sections whose bottom part explains the points' (whatever their depth:
+    # a variant of a section deeper than the room under the slab ranks low as itself, and the
+    # further up, the more a depth scale moves the outline) when a scale takes them to ``depths``
+    reach = [r for r in ranked[candidates:] if any(lo <= t / r["section"].depth <= hi for t in depths)]
+    low = points2d[:COARSE_POINTS]
+    low = low[low[:, 1] <= 0.5 * float(np.quantile(low[:, 1], 0.98))]
+    if len(low) < 20 or not reach:
+        return bases
+
+    def bottom_fit(r: dict) -> float:
+        return _trimmed_mean(outline_distance(low + r["shift"], _section_key(r["section"]), closest=False)[0])
+
+    cut = VARIANT_BALLPARK * bottom_fit(best) + EQUIVALENT_ABS
+    near = sorted((bottom_fit(r), k) for k, r in enumerate(reach))
+    for _, k in [x for x in near if x[0] <= cut][:candidates]:
+        r = reach[k]
+        if r["section"].name not in {b.name for b, _ in bases}:
+            bases.append((r["section"], r["shift"]))
     return bases
 
 
@@ -725,14 +816,15 @@ def _variant_candidates(points2d: np.ndarray, bases: list[tuple[GirderSection, n
             for (base, shift0), (res, sd0) in zip(bases, starts) if res <= cut]
 
 
-def _variant_choice(fits: list[dict], known_depth: float | None) -> dict:
+def _variant_choice(fits: list[dict], known_depth: float | None, visible_depth: float = np.inf) -> dict:
     """The fit whose base the points are a variant of: the best shape score plus the room it
     leaves under the slab (shallower than the context depth less a haunch costs
-    CONTEXT_SHALLOWER_WEIGHT per m, as in :func:`rank_sections`); among fits scored alike
-    (:data:`VARIANT_SHAPE_TIE`) the least scaled (a variant changes its section a little)."""
+    CONTEXT_SHALLOWER_WEIGHT per m, and :func:`room_cost` when its top is not seen, as in
+    :func:`rank_sections`); among fits scored alike (:data:`VARIANT_SHAPE_TIE`) the least scaled
+    (a variant changes its section a little)."""
     def score(f: dict) -> float:
         room = 0.0 if known_depth is None else max(0.0, known_depth - VARIANT_HAUNCH - f["depth"])
-        return f["shape"] + CONTEXT_SHALLOWER_WEIGHT * room
+        return f["shape"] + CONTEXT_SHALLOWER_WEIGHT * room + room_cost(f["depth"], visible_depth, known_depth)
 
     top = min(score(f) for f in fits)
     alike = [f for f in fits if score(f) <= VARIANT_SHAPE_TIE * top]
@@ -741,7 +833,7 @@ def _variant_choice(fits: list[dict], known_depth: float | None) -> dict:
 
 def fit_variant(points2d: np.ndarray, ranked: list[dict], catalogue: Iterable[GirderSection], *,
                 known_depth: float | None = None, preferred: Iterable[str] = (),
-                candidates: int = FINE_CANDIDATES) -> VariantFit | None:
+                candidates: int = FINE_CANDIDATES, visible_depth: float = np.inf) -> VariantFit | None:
     """The best scaled outline of the ``candidates`` best-ranked sections (the preferred ones and
     the best's family neighbours that reach its depth, :func:`_variant_bases`), or None when the
     best catalogue section ``ranked[0]`` is as good: a variant must be scaled by more than
@@ -764,18 +856,18 @@ def fit_variant(points2d: np.ndarray, ranked: list[dict], catalogue: Iterable[Gi
     if not misfit and max(abs(first[0]["sw"] - 1.0), abs(first[0]["sd"] - 1.0)) <= VARIANT_MIN_SCALE:
         return None        # the best section, free to scale, keeps its size: the points are it
     depths = (first[0]["depth"],) + ((known_depth,) if known_depth else ())
-    bases = _variant_bases(ranked, cat, preferred, candidates, depths)[1:]
+    bases = _variant_bases(ranked, cat, preferred, candidates, depths, points2d)[1:]
     fits = first + _variant_candidates(points2d, bases, known_depth, (first[0]["depth"],), grid_first=False,
                                        floor=first[0]["coarse"])
     fits = [f for f in fits if max(abs(f["sw"] - 1.0), abs(f["sd"] - 1.0)) > VARIANT_MIN_SCALE]
     if not fits:
         return None
-    top = _variant_choice(fits, known_depth)
+    top = _variant_choice(fits, known_depth, visible_depth)
     # the span's section (or else its family) wins when it explains the points about as well
     alike = [f for f in fits if f["residual"] <= EQUIVALENT_RATIO * top["residual"] + EQUIVALENT_ABS]
     liked = ([f for f in alike if f["base"].name in preferred]
              or [f for f in alike if f["base"].family in {s.family for s in cat if s.name in preferred}])
-    f = _variant_choice(liked, known_depth) if liked else top
+    f = _variant_choice(liked, known_depth, visible_depth) if liked else top
     if not (f["residual"] < VARIANT_GAIN * best["residual"] or (misfit and f["residual"] <= best["residual"])):
         return None
     return VariantFit(base=f["base"],
@@ -835,30 +927,10 @@ def fit_girder(cluster: Cluster, *, max_edge: float | None = None,
     Returns an Element of kind ``"girder"``: one Extrusion of the matched section, or per-slice
     Extrusions with flag ``girder_catalogue_fallback``.  Raises FitError for too few or degenerate points.
     """
-    pts = _girder_points(cluster, slices, tolerance)
-    try:
-        fr = girder_frame(pts)
-    except FitError as exc:
-        raise FitError(f"girder {cluster.name!r}: {exc.message}", where=cluster.where,
-                       hint="is this cluster really one girder of one span?") from None
-    rel = pts - fr.c
-    s = rel @ fr.t
-    sx, sy = rel @ fr.h, rel @ fr.v
-    if np.ptp(sy) < 0.05:
-        raise FitError(f"girder {cluster.name!r} has no depth ({np.ptp(sy):.3f} m): only a flat "
-                       "surface was scanned", where=cluster.where, hint="the cluster is degenerate")
-    m = _measure(sx, sy, s)
-    length = float(s.max()) - float(s.min())
+    g = _prepare(cluster, slices, tolerance, context)
+    fr, m, s, sx, sy, sec_pts, match_pts = g.frame, g.m, g.s, g.sx, g.sy, g.sec_pts, g.match_pts
+    span, known_depth, flags, length = g.span, g.known_depth, g.flags, g.length
     context = context or GirderContext()
-    span = _positive(context.span_length) or length
-    known_depth = _positive(context.depth)
-    flags: list[str] = []
-    if known_depth is not None and m.depth > known_depth + CONTEXT_DEPTH_SLACK:
-        # the girder is seen deeper than the context allows: the slab soffit estimate is off
-        known_depth = None
-        flags.append("girder_context_depth_ignored")
-    sec_pts = np.column_stack([sx - m.x0, sy - m.y0])
-    match_pts = sec_pts[stable_sample(sec_pts, MATCH_POINTS, salt=12345)]   # order-free subset
     cat = tuple(load_catalogue() if catalogue is None else catalogue)
     common = dict(depth=m.depth, bottom_flange_width=m.bottom_flange_width,
                   span_length=span, known_depth=known_depth)
@@ -871,7 +943,8 @@ def fit_girder(cluster: Cluster, *, max_edge: float | None = None,
     best = ranked[0] if ranked else None
     pset = {"Length": length, "Slope": fr.slope, "BottomFlangeWidth": m.bottom_flange_width,
             "Depth": m.depth, "SpanLength": span}
-    variant = fit_variant(match_pts, ranked, cat, known_depth=known_depth, preferred=preferred)
+    variant = fit_variant(match_pts, ranked, cat, known_depth=known_depth, preferred=preferred,
+                          visible_depth=m.depth)
     if best is not None and best["section"].name in preferred:
         # the span's section explains the points: a girder seen poorly (clutter, a strip of its
         # bottom flange) takes it rather than falling back to slices of what little was seen
@@ -895,6 +968,180 @@ def fit_girder(cluster: Cluster, *, max_edge: float | None = None,
                 NearestSection=best["section"].name if best else "")
     return Element(kind="girder", name=cluster.name, cluster=cluster.name, solids=solids,
                    slice_properties=props, psets={KINDS["girder"].element_pset: pset}, flags=flags)
+
+
+@dataclass
+class _Prepared:
+    """A girder cluster's points in its frame and what is measured before any matching."""
+
+    frame: GirderFrame
+    m: _Measures
+    s: np.ndarray
+    sx: np.ndarray
+    sy: np.ndarray
+    sec_pts: np.ndarray            # (N, 2) relative to the soffit centre
+    match_pts: np.ndarray          # the order-free subset matched
+    length: float
+    span: float
+    known_depth: float | None      # None when the girder is seen deeper than the context allows
+    flags: list[str]
+
+
+def _prepare(cluster: Cluster, slices, tolerance: float, context: GirderContext | None) -> _Prepared:
+    """The frame, the measures and the matched points of a girder cluster (FitError when it is
+    too small, not elongated or flat)."""
+    pts = _girder_points(cluster, slices, tolerance)
+    try:
+        fr = girder_frame(pts)
+    except FitError as exc:
+        raise FitError(f"girder {cluster.name!r}: {exc.message}", where=cluster.where,
+                       hint="is this cluster really one girder of one span?") from None
+    rel = pts - fr.c
+    s = rel @ fr.t
+    sx, sy = rel @ fr.h, rel @ fr.v
+    if np.ptp(sy) < 0.05:
+        raise FitError(f"girder {cluster.name!r} has no depth ({np.ptp(sy):.3f} m): only a flat "
+                       "surface was scanned", where=cluster.where, hint="the cluster is degenerate")
+    m = _measure(sx, sy, s)
+    length = float(s.max()) - float(s.min())
+    context = context or GirderContext()
+    known_depth = _positive(context.depth)
+    flags: list[str] = []
+    if known_depth is not None and m.depth > known_depth + CONTEXT_DEPTH_SLACK:
+        # the girder is seen deeper than the context allows: the slab soffit estimate is off
+        known_depth = None
+        flags.append("girder_context_depth_ignored")
+    sec_pts = np.column_stack([sx - m.x0, sy - m.y0])
+    match_pts = sec_pts[stable_sample(sec_pts, MATCH_POINTS, salt=12345)]   # order-free subset
+    return _Prepared(frame=fr, m=m, s=s, sx=sx, sy=sy, sec_pts=sec_pts, match_pts=match_pts,
+                     length=length, span=_positive(context.span_length) or length,
+                     known_depth=known_depth, flags=flags)
+
+
+#: A girder seen over at least this share of its section's depth is seen whole: its own fit
+#: (type and scales) stands; a girder seen less takes its span's section when that explains it.
+WHOLE_SHARE = 0.9
+#: A partly seen girder whose scales are off its span's by more than this takes the span's
+#: (half a percent: 1 cm of a 2 m section's depth, the goal's size).
+SPAN_SCALE_TOLERANCE = 0.005
+
+
+@dataclass(frozen=True)
+class SpanSection:
+    """The section the girders of one span share (girders of a span are normally one type): the
+    catalogue section ``name``, scaled by ``width_scale`` across and ``depth_scale`` up about its
+    soffit centre when they are a manufacturer's variant of it."""
+
+    name: str
+    width_scale: float = 1.0
+    depth_scale: float = 1.0
+
+    @property
+    def exact(self) -> bool:
+        return self.width_scale == 1.0 and self.depth_scale == 1.0
+
+    def base(self, catalogue: Iterable[GirderSection] | None = None) -> GirderSection:
+        """The catalogue section ``name``."""
+        return next(s for s in (load_catalogue() if catalogue is None else catalogue) if s.name == self.name)
+
+    def section(self, catalogue: Iterable[GirderSection] | None = None) -> GirderSection:
+        """The section placed: the catalogue one, or its outline scaled ("<name> (variant)")."""
+        base = self.base(catalogue)
+        if self.exact:
+            return base
+        return scaled_section(base, self.width_scale, self.depth_scale, f"{base.name} (variant)")
+
+    def differs(self, other: "SpanSection") -> bool:
+        """Another type, or scales off by more than :data:`SPAN_SCALE_TOLERANCE`."""
+        return (self.name != other.name or abs(self.width_scale - other.width_scale) > SPAN_SCALE_TOLERANCE
+                or abs(self.depth_scale - other.depth_scale) > SPAN_SCALE_TOLERANCE)
+
+
+def girder_section_of(el: Element) -> SpanSection | None:
+    """The :class:`SpanSection` a fitted girder element was placed with (None when unmatched)."""
+    p = el.psets.get(KINDS["girder"].element_pset, {})
+    name = p.get("GirderType")
+    if not name or name == "unmatched":
+        return None
+    return SpanSection(str(name), float(p.get("WidthScale", 1.0)), float(p.get("DepthScale", 1.0)))
+
+
+def visible_share(el: Element) -> float:
+    """How much of its section's depth a matched girder's points show (visible depth over the
+    section's depth, 0.05-1): a girder seen whole tells its type, one seen only by its bottom
+    flange (closely spaced girders scanned from one side) hardly does."""
+    props = el.psets.get(KINDS["girder"].element_pset, {})
+    depth = props.get("VariantDepth", props.get("CatalogueDepth"))
+    seen = props.get("Depth")
+    if not depth or seen is None:
+        return 1.0
+    return float(np.clip(seen / depth, 0.05, 1.0))
+
+
+def span_geometry(name: str, elements: list[Element]) -> SpanSection:
+    """The geometry of the span's section ``name``: the scales of the girders placed as ``name``
+    (``elements``), each weighted by its :func:`visible_share`, the ones seen whole alone when
+    there are such (a strip of web scales freely), as weighted medians."""
+    secs = [(girder_section_of(e), visible_share(e)) for e in elements]
+    secs = [(sec, w) for sec, w in secs if sec is not None and sec.name == name]
+    whole = [(sec, w) for sec, w in secs if w >= WHOLE_SHARE]
+    secs = whole or secs
+    if not secs:
+        return SpanSection(name)
+    w = np.array([x for _, x in secs])
+
+    def wmedian(v: np.ndarray) -> float:
+        o = np.argsort(v, kind="stable")
+        c = np.cumsum(w[o])
+        return float(v[o][int(np.searchsorted(c, 0.5 * c[-1]))])
+
+    sw = wmedian(np.array([sec.width_scale for sec, _ in secs]))
+    sd = wmedian(np.array([sec.depth_scale for sec, _ in secs]))
+    return SpanSection(name, sw, sd)
+
+
+def fit_girder_to_span(cluster: Cluster, span: SpanSection, own: Element, *,
+                       context: GirderContext | None = None, max_edge: float | None = None,
+                       slices: int = TWIN_DEFAULTS.girder_slices, tolerance: float = 0.08,
+                       catalogue: Iterable[GirderSection] | None = None) -> Element | None:
+    """``cluster`` placed with its span's section ``span`` (type and scales), or None when that
+    does not explain its points nearly as well as its own fit ``own`` (residual within
+    EQUIVALENT_RATIO x own + EQUIVALENT_ABS, inliers within EQUIVALENT_INLIERS; for an unmatched
+    girder within ``tolerance`` and PREFERRED_MIN_INLIERS) or is deeper than the room under the
+    slab allows (the context depth + CONTEXT_DEPTH_SLACK).  A girder seen by its bottom flange and
+    a strip of web fits many sections alike: the span's, which the girders seen whole support,
+    gives it their type and geometry.  Flag ``girder_span_section``."""
+    g = _prepare(cluster, slices, tolerance, context)
+    sec = span.section(catalogue)
+    if g.known_depth is not None and sec.depth > g.known_depth + CONTEXT_DEPTH_SLACK:
+        return None
+    residual, shift, inliers = match_section(g.match_pts, sec)
+    p = own.psets.get(KINDS["girder"].element_pset, {})
+    if girder_section_of(own) is None:
+        ok = residual <= tolerance and inliers >= PREFERRED_MIN_INLIERS
+    else:
+        own_res, own_inl = float(p.get("MatchResidual", 0.0)), float(p.get("MatchInlierFraction", 1.0))
+        ok = (residual <= min(tolerance, EQUIVALENT_RATIO * own_res + EQUIVALENT_ABS)
+              and inliers >= min(own_inl - EQUIVALENT_INLIERS, 0.95))
+    if not ok:
+        return None
+    pset = {"Length": g.length, "Slope": g.frame.slope, "BottomFlangeWidth": g.m.bottom_flange_width,
+            "Depth": g.m.depth, "SpanLength": g.span}
+    solid = _placed_section(sec, g.frame, g.m, shift, g.s, g.sx, g.sy, pset)
+    match = {"section": sec, "residual": residual, "inliers": inliers, "shift": shift}
+    flags = g.flags + ["girder_span_section"]
+    if span.exact:
+        pset.update(_match_properties(match, [match]))
+    else:
+        base = span.base(catalogue)
+        v = VariantFit(base=base, section=sec, width_scale=span.width_scale, depth_scale=span.depth_scale,
+                       residual=residual, inliers=inliers, shift=shift)
+        base_residual = match_section(g.match_pts, base, iterations=3, shift=shift)[0]
+        pset.update(_variant_properties(v, {"section": base, "residual": base_residual}))
+        flags.append("girder_approximate_section")
+    pset.update(FormerGirderType=str(p.get("GirderType", "")), FormerMatchResidual=float(p.get("MatchResidual", np.nan)))
+    return Element(kind="girder", name=cluster.name, cluster=cluster.name, solids=[solid],
+                   psets={KINDS["girder"].element_pset: pset}, flags=flags)
 
 
 def _girder_points(cluster: Cluster, slices, tolerance: float) -> np.ndarray:
@@ -922,9 +1169,12 @@ def _rank_coarse_to_fine(match_pts: np.ndarray, cat: tuple[GirderSection, ...], 
                            **common)
     if len(match_pts) > COARSE_POINTS and len(ranked) > 1:
         # the best few again on more points, their ICP started where the coarse one ended
-        ranked = rank_sections(match_pts, catalogue=[r["section"] for r in ranked[:FINE_CANDIDATES]],
-                               shifts={r["section"].name: r["shift"] for r in ranked},
-                               iterations=FINE_ITERATIONS, **common)
+        fine = rank_sections(match_pts, catalogue=[r["section"] for r in ranked[:FINE_CANDIDATES]],
+                             shifts={r["section"].name: r["shift"] for r in ranked},
+                             iterations=FINE_ITERATIONS, **common)
+        # the rest keep their coarse scores, after the fine ones: the variant fit looks among
+        # them for sections the depth terms ranked low but a scale takes to the girder's depth
+        ranked = fine + ranked[FINE_CANDIDATES:]
     return ranked
 
 
