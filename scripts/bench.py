@@ -43,16 +43,62 @@ from bridgetwin_core.params import DECK, TwinParameters  # noqa: E402
 
 SAMPLES = 20_000          # surface samples per component and direction
 DECK_MODE = DECK          # --deck: how write_ifc writes sliced components
+JOINT_GAP = 0.005         # how near one Body item's face is to another's to count as a joint face
 VALIDATE = False          # --validate: run ifcopenshell's validator with EXPRESS rules on every IFC
 
 
+def _item_joint_area(element) -> float:
+    """Area of the triangles of one item of ``element``'s Body lying on another item of it (the
+    internal faces where, say, a wedge mesh meets a sectioned solid), each item triangulated on its
+    own by ifcopenshell, in the representation's frame (every item of a Body shares it)."""
+    import ifcopenshell.geom
+    from bridgetwin_core.evaluation.ifc_geometry import GEOMETRY_LIBRARY, quiet_stdout
+    from bridgetwin_core.geometry import triangle_areas
+    bodies = [r for r in (element.Representation.Representations if element.Representation else ())
+              if r.RepresentationIdentifier == "Body"]
+    items = [i for r in bodies for i in r.Items]
+    if len(items) < 2:
+        return 0.0
+    meshes = []
+    for item in items:
+        try:
+            with quiet_stdout():
+                shape = ifcopenshell.geom.create_shape(ifcopenshell.geom.settings(), item,
+                                                       geometry_library=GEOMETRY_LIBRARY)
+        except RuntimeError:           # an item no kernel builds has no faces to count
+            continue
+        meshes.append((np.asarray(shape.verts, dtype=np.float64).reshape(-1, 3),
+                       np.asarray(shape.faces, dtype=np.int64).reshape(-1, 3)))
+    joint = 0.0
+    for i, (v, f) in enumerate(meshes):
+        others = [m for j, m in enumerate(meshes) if j != i and len(m[1])]
+        if len(f) and others:
+            ov, of, _ = concat_meshes(others)
+            d, t = point_to_mesh_distance(v[f].mean(axis=1), ov, of, return_triangle=True)
+            # a kernel approximates a swept item's faces to about a millimetre, so touching items
+            # are told by a face against the other's, facing it (a side face that only continues
+            # the other item's surface faces the same way)
+            facing = np.einsum("ij,ij->i", _unit_normals(v, f), _unit_normals(ov, of[t])) < -0.99
+            joint += float(triangle_areas(v, f)[(d < JOINT_GAP) & facing].sum())
+    return joint
+
+
+def _unit_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    return n / (np.linalg.norm(n, axis=1, keepdims=True) + 1e-300)
+
+
 def joint_share(ifc_path) -> float:
-    """Share (%) of the written model's surface that is joint faces: triangles of one IFC element
-    lying on another element of the same component (a slice's cut face on its neighbour's),
-    measured on the file as ifcopenshell triangulates it."""
+    """Share (%) of the written model's surface that is joint faces, measured on the file as
+    ifcopenshell triangulates it: triangles of one IFC element lying on another element of the same
+    component (a slice's cut face on its neighbour's), and triangles of one item of an element's
+    Body lying on another item of it (:func:`_item_joint_area`; an element the evaluation measures
+    on its Body-FallBack gets those faces added to its surface, since the Body it shows has them)."""
+    import ifcopenshell
     from bridgetwin_core.evaluation.ifc_geometry import triangulate_ifc
     from bridgetwin_core.geometry import triangle_areas
     geom = triangulate_ifc(ifc_path)
+    ifc = ifcopenshell.open(str(ifc_path))
     total = joint = 0.0
     for e in geom.elements:
         areas = triangle_areas(e.vertices, e.faces)
@@ -63,6 +109,11 @@ def joint_share(ifc_path) -> float:
             ov, of, _ = concat_meshes(others)
             d = point_to_mesh_distance(e.vertices[e.faces].mean(axis=1), ov, of)
             joint += float(areas[d < 1e-4].sum())
+        el = ifc.by_guid(e.guid)
+        inner = _item_joint_area(el)
+        joint += inner
+        if any(r.RepresentationIdentifier == "Body-FallBack" for r in el.Representation.Representations):
+            total += inner
     return 100.0 * joint / max(total, 1e-12)
 
 
