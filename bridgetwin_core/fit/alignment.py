@@ -41,7 +41,7 @@ if TYPE_CHECKING:                    # twin builds the contexts and imports this
 
 __all__ = ["fit_horizontal", "fit_vertical", "fit_deck_alignment", "deck_loft", "slices_loft",
            "corresponding_rings", "open_narrow", "min_clearance", "add_bodies", "skew_coordinates",
-           "square_cut", "square_flaw", "SQUARE_TOLERANCE", "WEDGE_MARGIN"]
+           "square_cut", "skewed_cut", "square_flaw", "SQUARE_TOLERANCE", "WEDGE_MARGIN"]
 
 #: Largest distance (m) of a fitted layout from the curve it approximates before it gets more pieces.
 #: The deck sections are placed relative to the layout with its local residual added back
@@ -88,6 +88,9 @@ SQUARE_TOLERANCE = 0.0005
 #: Distance (m) of the first / last square section inside the deck from the end section's nearest
 #: point along the alignment: no end wedge face degenerates to a point.
 WEDGE_MARGIN = 0.05
+#: A skewed deck's one sectioned solid (:func:`skewed_cut`) starts and ends this far (m, along the
+#: alignment) inside its acute corners: its first and last sections need an area.
+CORNER = 0.01
 
 
 # --------------------------------------------------------------------------------------------------
@@ -734,6 +737,73 @@ def square_cut(stations: np.ndarray, sections: np.ndarray, tan_skew: float,
     passes = d[np.arange(len(d)) if keys is None else keys].ravel()
     candidates = np.unique(np.concatenate([[lo, hi], passes[(passes > lo) & (passes < hi)]]))
     values = _at(dwy, candidates)
+    keep = _simplified(candidates, values, tol)
+    return candidates[keep], values[keep]
+
+
+def _run_bounds(later: np.ndarray) -> list[tuple[int, int]]:
+    """(first, last) indices of every cyclic run of True in ``later`` (M,), not all True."""
+    m = len(later)
+    starts = np.flatnonzero(later & ~np.roll(later, 1))
+    ends = np.flatnonzero(later & ~np.roll(later, -1))
+    # pair each run's start with the first end at or after it, cyclically
+    ends_sorted = np.sort(ends)
+    out = []
+    for a in starts:
+        k = np.searchsorted(ends_sorted, a)
+        out.append((int(a), int(ends_sorted[k % len(ends_sorted)]) if m else 0))
+    return out
+
+
+def _on_end_face(at: np.ndarray, D: float, end: np.ndarray, later: np.ndarray) -> np.ndarray:
+    """``at`` (M, 2: the loft's polylines at distance ``D``) with the points the deck does not
+    reach yet there (``later``: their end-section point ``end`` (M, 3: d, w, y) is beyond D) moved
+    onto the end face: each run of them spread over the
+    segment where the plane square to the alignment at D cuts the end face (between the end
+    outline's edges into and out of the run), evenly by count inside it.  The end face is the plane d = s + w tan in
+    alignment coordinates, so points on it interpolate on it: the solid's end is that face, and at
+    D = its d a point reaches its end-section point, where its polyline starts."""
+    m, out = len(end), at.copy()
+    for a, b in _run_bounds(later):
+        j, k = (a - 1) % m, (b + 1) % m
+        c1 = end[j, 1:] + (D - end[j, 0]) / (end[a, 0] - end[j, 0]) * (end[a, 1:] - end[j, 1:])
+        c2 = end[k, 1:] + (D - end[k, 0]) / (end[b, 0] - end[k, 0]) * (end[b, 1:] - end[k, 1:])
+        run = np.arange(a, a + (b - a) % m + 1) % m
+        # evenly by count, not by length along the outline: the segment is short (a cantilever
+        # tip's depth near the acute corner) and must keep every point apart (rule GEM111); not
+        # on its ends, which are at the run's neighbours when one has just been reached, but
+        # MIN_SPACING from them: the edge to a neighbour cuts that much off the deck's end edge
+        seg = float(np.linalg.norm(c2 - c1))
+        gap = min(MIN_SPACING / seg, 1.0 / (len(run) + 1)) if seg > 0 else 0.5
+        t = np.linspace(gap, 1.0 - gap, len(run)) if len(run) > 1 else np.array([0.5])
+        out[run] = c1 + t[:, None] * (c2 - c1)
+    return out
+
+
+def skewed_cut(stations: np.ndarray, sections: np.ndarray, tan_skew: float,
+               keys: np.ndarray | None = None, tol: float = SQUARE_TOLERANCE
+               ) -> tuple[np.ndarray, np.ndarray] | None:
+    """(stations (n,), sections (n, M, 2)) square to the alignment through the whole skewed loft,
+    its skewed ends included, or None (a polyline runs backwards, or the two end faces overlap
+    along the alignment).  Inside the deck they are :func:`square_cut`'s; between an end's
+    nearest and farthest point along the alignment a square plane cuts the deck and its end face,
+    so the points not reached yet lie on that face (:func:`_on_end_face`): one
+    IfcSectionedSolidHorizontal is then the whole deck, its skewed ends swept as its own faces,
+    with no end wedges and no faces inside it.  It starts :data:`CORNER` past the acute corner
+    (a section needs an area).  Every path is piecewise linear between the end points' and fitted
+    sections' distances, so the same Douglas-Peucker keeps the fewest within ``tol``."""
+    dwy = skew_coordinates(stations, sections, tan_skew)
+    d = dwy[..., 0]
+    if not np.all(np.diff(d, axis=0) > 0) or d[0].max() >= d[-1].min():
+        return None
+    lo, hi = float(d[0].min()) + CORNER, float(d[-1].max()) - CORNER
+    passes = np.concatenate([d[np.arange(len(d)) if keys is None else keys].ravel(), d[0], d[-1]])
+    candidates = np.unique(np.concatenate([[lo, hi], passes[(passes > lo) & (passes < hi)]]))
+    values = _at(dwy, candidates)
+    for c, D in enumerate(candidates):
+        for ring, later in ((dwy[0], d[0] > D), (dwy[-1], d[-1] < D)):
+            if later.any():
+                values[c] = _on_end_face(values[c], D, ring, later)
     keep = _simplified(candidates, values, tol)
     return candidates[keep], values[keep]
 

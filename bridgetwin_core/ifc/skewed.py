@@ -30,11 +30,12 @@ import numpy as np
 # are made with it), and square_cut how it checks a skewed deck's cut when it fits the loft (the
 # points at which that cut would fold are dropped there): the square sections and wedges use the
 # same ones, not second copies
-from ..fit.alignment import SQUARE_TOLERANCE, section_points, skew_coordinates, square_cut, square_flaw
+from ..fit.alignment import (SQUARE_TOLERANCE, section_points, skew_coordinates, skewed_cut, square_cut,
+                             square_flaw)
 from ..geometry import mesh_volume, triangulate_ring
 from ..model import Alignment, Loft
 
-__all__ = ["SquareDeck", "square_deck", "square_sections", "loft_coordinates", "wedge_mesh",
+__all__ = ["SquareDeck", "square_deck", "square_sections", "whole_sections", "loft_coordinates", "wedge_mesh",
            "SQUARE_TOLERANCE"]
 
 
@@ -58,6 +59,20 @@ def square_sections(loft: Loft, tol: float = SQUARE_TOLERANCE) -> tuple[np.ndarr
     """(stations (n,), sections (n, M, 2)) square to the alignment inside the deck
     (:func:`square_cut`), or None."""
     return square_cut(loft.stations, loft.sections, loft.tan_skew, loft.key_indices, tol)
+
+
+def whole_sections(loft: Loft, al: Alignment, tol: float = SQUARE_TOLERANCE
+                   ) -> tuple[np.ndarray, np.ndarray] | None:
+    """(stations (n,), sections (n, M, 2)) of the whole skewed deck ``loft`` along ``al`` as one
+    IfcSectionedSolidHorizontal, its skewed ends swept as its own faces (:func:`skewed_cut`), or
+    None when a section would not be a clean outline or a station lies off the alignment's curve
+    (the directrix must carry every section)."""
+    cut = skewed_cut(loft.stations, loft.sections, loft.tan_skew, loft.key_indices, tol)
+    if cut is None or square_flaw(cut[1]) is not None:
+        return None
+    if cut[0][0] < 0.0 or cut[0][-1] > al.length:
+        return None
+    return cut
 
 
 def _world(al: Alignment, d: float, section: np.ndarray) -> np.ndarray:

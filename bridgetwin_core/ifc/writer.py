@@ -70,7 +70,7 @@ from ..model import Alignment, BridgeModel, Element, Extrusion
 from ..params import DECK, SCHEMA
 from ..progress import ProgressCallback, report
 from .guids import GuidMaker
-from .skewed import square_deck
+from .skewed import square_deck, whole_sections
 
 __all__ = ["SCHEMAS", "write_ifc", "build_ifc"]
 
@@ -347,6 +347,9 @@ class _Builder:
             return "AdvancedSweptSolid", [self.sectioned_solid(el, curve, body.stations[keys],
                                                                body.sections[keys])]
         al = next(a for a in self.model.alignments if a.name == body.alignment)
+        whole = whole_sections(body, al)
+        if whole is not None:
+            return "AdvancedSweptSolid", [self.sectioned_solid(el, curve, *whole)]
         square = square_deck(body, al)
         if square is None:
             return None
