@@ -797,7 +797,12 @@ def skewed_cut(stations: np.ndarray, sections: np.ndarray, tan_skew: float,
     if not np.all(np.diff(d, axis=0) > 0) or d[0].max() >= d[-1].min():
         return None
     lo, hi = float(d[0].min()) + CORNER, float(d[-1].max()) - CORNER
-    passes = np.concatenate([d[np.arange(len(d)) if keys is None else keys].ravel(), d[0], d[-1]])
+    # an end point's section just after it is reached, not at it: points reached together (an
+    # outline edge parallel to the cut line) would lie on the end-face segment there
+    past = 3 * CLEARANCE * abs(float(tan_skew))
+    inner = np.arange(len(d)) if keys is None else np.asarray(keys)
+    inner = inner[(inner > 0) & (inner < len(d) - 1)]
+    passes = np.concatenate([d[inner].ravel(), d[0] + past, d[-1] - past])
     candidates = np.unique(np.concatenate([[lo, hi], passes[(passes > lo) & (passes < hi)]]))
     values = _at(dwy, candidates)
     for c, D in enumerate(candidates):
