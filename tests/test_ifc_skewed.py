@@ -1,7 +1,9 @@
 """A skewed deck in the IFC 4.3 file: its loft re-cut square to the alignment as one
-IfcSectionedSolidHorizontal plus two end wedges (bridgetwin_core.ifc.skewed), checked on a skewed
-loft built directly (validated with EXPRESS rules, built by web-ifc and OpenCASCADE) and on the
-twinned 'skewed' preset."""
+IfcSectionedSolidHorizontal through its whole length, the skewed ends swept as its own faces
+(bridgetwin_core.fit.alignment.skewed_cut; the square sections plus two end wedges of
+bridgetwin_core.ifc.skewed.square_deck stay the second choice), checked on a skewed loft built
+directly (validated with EXPRESS rules, built by web-ifc and OpenCASCADE) and on the twinned
+'skewed' preset."""
 
 from __future__ import annotations
 
@@ -22,7 +24,7 @@ from bridgetwin_core.evaluation.ifc_geometry import quiet_stdout
 from bridgetwin_core.fit.alignment import CLEARANCE, min_clearance, section_points
 from bridgetwin_core.geometry import mesh_volume, point_to_mesh_distance
 from bridgetwin_core.ifc import write_ifc
-from bridgetwin_core.ifc.skewed import loft_coordinates, square_deck
+from bridgetwin_core.ifc.skewed import loft_coordinates, square_deck, whole_sections
 from bridgetwin_core.mesh import loft_mesh
 from bridgetwin_core.model import (Alignment, BridgeModel, Element, HorizontalSegment, Loft,
                                    VerticalSegment)
@@ -118,17 +120,45 @@ def test_square_sections_and_wedges_lie_on_the_loft():
         assert np.all(n == 2) and mesh_volume(v, f) > 0
 
 
-def test_skewed_deck_is_a_sectioned_solid_with_wedges(synthetic):
+def _end_face_distance(loft, al, stations, sections) -> float:
+    """Largest distance of the whole-deck sections' points from the loft's surface."""
+    lv, lf = loft_mesh(loft)
+    world = np.stack([section_points(al, np.full(len(s), st), s[:, 0], s[:, 1], 0.0)
+                      for st, s in zip(stations, sections)]).reshape(-1, 3)
+    return float(point_to_mesh_distance(world, lv, lf).max())
+
+
+def test_whole_deck_sections_sweep_the_skewed_ends_on_the_loft():
+    """Past an end's nearest point along the alignment, the points the deck does not reach yet lie
+    on its end face: every section is a clean outline with the loft's point count, covers the deck
+    from acute corner to acute corner, and every point lies on the loft (side faces or end face)."""
+    model = _skewed_model()
+    loft, al = model.elements[0].body, model.alignments[0]
+    whole = whole_sections(loft, al)
+    assert whole is not None
+    stations, sections = whole
+    d = loft_coordinates(loft)[..., 0]
+    assert stations[0] == pytest.approx(d[0].min(), abs=0.02) and stations[-1] == pytest.approx(d[-1].max(), abs=0.02)
+    assert np.all(np.diff(stations) > 0) and sections.shape[1] == loft.sections.shape[1]
+    for s in sections:
+        assert shapely.is_valid(shapely.Polygon(s)) and min_clearance(s) >= CLEARANCE
+        assert np.linalg.norm(np.roll(s, -1, axis=0) - s, axis=1).min() > CLEARANCE      # GEM111
+    assert _end_face_distance(loft, al, stations, sections) < 0.001
+    # the sections' solid has the loft's volume: the area of each, integrated along the alignment
+    area = shapely.area(shapely.polygons(sections))
+    lv, lf = loft_mesh(loft)
+    assert np.trapz(area, stations) == pytest.approx(mesh_volume(lv, lf), rel=0.01)
+
+
+def test_skewed_deck_is_one_sectioned_solid(synthetic):
     model, path = synthetic
     r = subprocess.run([sys.executable, "-m", "ifcopenshell.validate", "--rules", str(path)],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
     _, slab, reps = _reps(path)
     body = reps["Body"]
-    assert body.RepresentationType == "SurfaceOrSolidModel"
-    assert [i.is_a() for i in body.Items] == ["IfcSectionedSolidHorizontal", "IfcTriangulatedFaceSet",
-                                              "IfcTriangulatedFaceSet"]
-    assert all(i.Closed for i in body.Items[1:])
+    assert body.RepresentationType == "AdvancedSweptSolid"
+    assert [i.is_a() for i in body.Items] == ["IfcSectionedSolidHorizontal"]
     assert reps["Body-FallBack"].Items[0].is_a("IfcTriangulatedFaceSet")
     # OpenCASCADE builds the fallback, the whole loft
     loft = model.elements[0].body
@@ -149,7 +179,7 @@ def _webifc_body(path: Path) -> list[dict]:
 def test_web_ifc_builds_the_skewed_body_with_the_lofts_volume(synthetic):
     model, path = synthetic
     body = _webifc_body(path)
-    assert all(p["triangles"] > 0 for p in body)          # the solid and both wedges
+    assert len(body) == 1 and body[0]["triangles"] > 0     # the one solid, its ends included
     lv, lf = loft_mesh(model.elements[0].body)
     assert sum(p["volume"] for p in body) == pytest.approx(mesh_volume(lv, lf), rel=0.01)
 
@@ -190,9 +220,10 @@ def test_twinned_skewed_deck_is_a_sectioned_solid_on_its_loft_written_valid(twin
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
     _, slab, reps = _reps(path)
-    assert reps["Body"].RepresentationType == "SurfaceOrSolidModel"
-    assert [i.is_a() for i in reps["Body"].Items] == ["IfcSectionedSolidHorizontal",
-                                                      "IfcTriangulatedFaceSet", "IfcTriangulatedFaceSet"]
+    assert reps["Body"].RepresentationType == "AdvancedSweptSolid"
+    assert [i.is_a() for i in reps["Body"].Items] == ["IfcSectionedSolidHorizontal"]
+    whole = whole_sections(loft, al)
+    assert _end_face_distance(loft, al, *whole) < 0.001
     fallback = mesh_volume(*_body_mesh(slab, reps["Body-FallBack"]))
     assert fallback == pytest.approx(mesh_volume(lv, lf), rel=0.01)
 
@@ -201,7 +232,7 @@ def test_twinned_skewed_deck_is_a_sectioned_solid_on_its_loft_written_valid(twin
 def test_web_ifc_builds_the_twinned_skewed_deck_with_the_lofts_volume(twinned):
     model, path = twinned
     body = _webifc_body(path)
-    assert all(p["triangles"] > 0 for p in body)          # the sectioned solid and both wedges
+    assert len(body) == 1 and body[0]["triangles"] > 0     # the one sectioned solid
     loft = next(e for e in model.elements if e.kind == "slab").body
     assert sum(p["volume"] for p in body) == pytest.approx(mesh_volume(*loft_mesh(loft)), rel=0.01)
 
@@ -220,34 +251,22 @@ def _item_volume(item, lib: str) -> float | None:
 
 def test_kernels_on_the_twinned_skewed_deck(twinned):
     """What the pinned ifcopenshell (0.9.0.post1, the only release on PyPI) makes of the skewed
-    deck's Body, item by item (measured on this deck, loft 346.3 m3: the sectioned solid 304.4 m3
-    and the wedges 20.9 m3 each as web-ifc builds them).  Both kernels build the two wedges (closed
-    face sets) with their volume.  CGAL has no conversion for a loft (IfcOpenShell's
-    abstract_kernel convert_impl(taxonomy::loft) throws not_implemented; the CGAL kernel overrides
-    only shell, extrusion, boolean and solid), so the sectioned solid fails.  OpenCASCADE builds its
-    side faces on the loft but wrong end caps (IfcOpenShell#7674: 205.2 m3 for 304.4).  So the two
-    kernels are compared on the Body-FallBack, which both build alike; if a later wheel builds the
-    sectioned solid, it must come out with the loft's volume."""
+    deck's one sectioned solid (measured on this deck: loft 344.98 m3, web-ifc 344.80).  CGAL has no
+    conversion for a loft (IfcOpenShell's abstract_kernel convert_impl(taxonomy::loft) throws
+    not_implemented; the CGAL kernel overrides only shell, extrusion, boolean and solid), so it
+    fails.  OpenCASCADE builds it within 1 % (342.67 m3: its wrong end caps, IfcOpenShell#7674, cost
+    little now that the first and last sections are the small ones at the acute corners) with every
+    vertex on the deck's surface.  The two kernels are compared on the Body-FallBack, which both
+    build alike; if a later wheel's CGAL builds the solid, it must come out with the loft's volume."""
     model, path = twinned
     _, slab, reps = _reps(path)
-    solid, *wedges = reps["Body"].Items
+    (solid,) = reps["Body"].Items
     loft = next(e for e in model.elements if e.kind == "slab").body
     lv, lf = loft_mesh(loft)
-    parts = {}
-    if shutil.which("node"):
-        parts = {p["item"]: p["volume"] for p in _webifc(path)[slab.id()]["parts"]}
-    for w in wedges:
-        occ, cgal = _item_volume(w, "opencascade"), _item_volume(w, "cgal")
-        assert occ > 1.0 and cgal == pytest.approx(occ, rel=0.01)
-        if parts:
-            assert parts[w.id()] == pytest.approx(occ, rel=0.01)
-    expect = mesh_volume(lv, lf) - sum(_item_volume(w, "opencascade") for w in wedges)
     cgal = _item_volume(solid, "cgal")
-    assert cgal is None or cgal == pytest.approx(expect, rel=0.01)
-    with quiet_stdout():
-        occ = ifcopenshell.geom.create_shape(ifcopenshell.geom.settings(), solid,
-                                             geometry_library="opencascade")
-    v = np.asarray(occ.verts, dtype=float).reshape(-1, 3)
+    assert cgal is None or cgal == pytest.approx(mesh_volume(lv, lf), rel=0.01)
+    v, f = _body_mesh_with(slab, reps["Body"], "opencascade")
+    assert mesh_volume(v, f) == pytest.approx(mesh_volume(lv, lf), rel=0.015)
     assert point_to_mesh_distance(v, lv, lf).max() < 0.02            # every vertex on the deck's surface
     fallback = [mesh_volume(*_body_mesh_with(slab, reps["Body-FallBack"], lib))
                 for lib in ("opencascade", "cgal")]
@@ -274,3 +293,36 @@ def test_evaluation_measures_the_skewed_deck_on_its_fallback(twinned):
     assert len(decks) == 1
     assert mesh_volume(decks[0].vertices, decks[0].faces) == pytest.approx(
         mesh_volume(*loft_mesh(loft)), rel=0.01)
+
+
+# --------------------------------------------------------------------------------------------------
+# joint faces inside one element (scripts/bench.py joint_share)
+
+def _bench():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("bench_for_joints", ROOT / "scripts" / "bench.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    return bench
+
+
+def test_joint_share_counts_faces_between_items_of_one_body(tmp_path, monkeypatch):
+    """bench.joint_share counts the faces where items of one element's Body meet, measured on the
+    file: the square sections plus end wedges (the second choice) have them, about twice the
+    deck's section area (each wedge's cap and the solid's end cap at two ends), the one solid none."""
+    import bridgetwin_core.ifc.writer as writer
+    bench = _bench()
+    model = _skewed_model()
+    one = write_ifc(model, tmp_path / "one.ifc")
+    assert bench.joint_share(one) == 0.0
+    monkeypatch.setattr(writer, "whole_sections", lambda loft, al: None)
+    wedged = write_ifc(model, tmp_path / "wedged.ifc")
+    _, _, reps = _reps(wedged)
+    assert len(reps["Body"].Items) == 3
+    share = bench.joint_share(wedged)
+    lv, lf = loft_mesh(model.elements[0].body)
+    surface = float(0.5 * np.linalg.norm(np.cross(lv[lf[:, 1]] - lv[lf[:, 0]], lv[lf[:, 2]] - lv[lf[:, 0]]),
+                                         axis=1).sum())
+    cap = float(shapely.area(shapely.Polygon(square_deck(model.elements[0].body, model.alignments[0]).sections[0])))
+    # 4 caps of about one section's area each, OpenCASCADE's solid caps possibly less (#7674)
+    assert 100 * 2 * cap / (surface + 4 * cap) < share < 100 * 4.5 * cap / surface
