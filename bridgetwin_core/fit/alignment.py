@@ -76,8 +76,13 @@ FLAT = 0.002
 #: A point sliding past a corner between sections is dropped only if that changes no outline's
 #: area by more than this share.
 UNTWIST_CUT = 0.002
-#: A section vertex this close (m, along the outline) to a reference vertex is matched to it.
-SNAP_ALONG = 0.15
+#: Where an outline turns by more than this (degrees) between the points :data:`FEATURE_SCALE` (m)
+#: before and after a vertex along it, the vertex is a corner, a feature the corresponding points
+#: of other outlines are matched by (:func:`corresponding_rings`).
+FEATURE_TURN = 45.0
+FEATURE_SCALE = 0.05
+#: A corner is matched to a reference corner at most this share of the reference's size away.
+FEATURE_REACH = 0.1
 #: :func:`min_clearance` looks for its least distance within this (m) first (an R-tree query), and
 #: computes every vertex-edge distance only when nothing is that close.
 _CLEARANCE_PROBE = 0.01
@@ -91,6 +96,8 @@ WEDGE_MARGIN = 0.05
 #: A skewed deck's one sectioned solid (:func:`skewed_cut`) starts and ends this far (m, along the
 #: alignment) inside its acute corners: its first and last sections need an area.
 CORNER = 0.01
+#: ... and starts at most this much (m) farther in where a section nearer the corner is not clean.
+CORNER_REACH = 0.1
 
 
 # --------------------------------------------------------------------------------------------------
@@ -395,21 +402,98 @@ def _sample(ring: np.ndarray, params: np.ndarray, at: np.ndarray) -> np.ndarray:
     return np.column_stack([np.interp(u, tp, closed[:, 0]), np.interp(u, tp, closed[:, 1])])
 
 
-def _ring_params(r: np.ndarray, ref: np.ndarray, ref_t: np.ndarray, snap: float):
-    """``r`` rolled to start at its first anchor, and an increasing parameter on ``ref`` for each
-    of its vertices: vertices near a reference vertex (along ``ref``, within ``snap``) are anchors
-    at that vertex's parameter, the others spread between anchors by their arc length on ``r``."""
-    t = _project_params(r, ref)
-    gap = np.abs((t[:, None] - ref_t[None, :] + 0.5) % 1.0 - 0.5)
-    j = np.argmin(gap, axis=1)
-    near = gap[np.arange(len(t)), j] < snap
+def _arc_points(ring: np.ndarray, s: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """Points of closed ``ring`` at arc lengths ``at`` (any, taken round the ring; ``s``: the
+    arc length at each vertex and once round, (n + 1,))."""
+    closed = np.vstack([ring, ring[:1]])
+    u = np.mod(at, s[-1])
+    return np.column_stack([np.interp(u, s, closed[:, 0]), np.interp(u, s, closed[:, 1])])
+
+
+def _features(ring: np.ndarray, scale: float = FEATURE_SCALE) -> tuple[np.ndarray, np.ndarray]:
+    """(indices, turn (radians, + left)) of the corners of counter-clockwise ``ring``: vertices
+    where the outline turns by more than :data:`FEATURE_TURN` between the points ``scale`` before
+    and after them along it (so a hull's small steps are no corners, a rounded corner is one),
+    each the sharpest within ``scale`` of it.  O(n log n)."""
+    seg = np.linalg.norm(np.roll(ring, -1, axis=0) - ring, axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    h = min(scale, 0.1 * s[-1])
+    before = ring - _arc_points(ring, s, s[:-1] - h)
+    after = _arc_points(ring, s, s[:-1] + h) - ring
+    turn = np.arctan2(before[:, 0] * after[:, 1] - before[:, 1] * after[:, 0],
+                      np.einsum("ij,ij->i", before, after))
+    sharp = np.abs(turn) > np.radians(FEATURE_TURN)
+    order = np.argsort(-np.abs(turn))
+    taken = np.zeros(len(ring), dtype=bool)
+    keep = []
+    for i in order[sharp[order]]:            # sharpest first; none within h of a kept one
+        if not taken[i]:
+            keep.append(i)
+            near = np.abs((s[:-1] - s[i] + 0.5 * s[-1]) % s[-1] - 0.5 * s[-1]) < h
+            taken |= near
+    idx = np.sort(np.array(keep, dtype=int))
+    return idx, turn[idx]
+
+
+def _longest_increasing(u: np.ndarray) -> np.ndarray:
+    """Indices of a longest strictly increasing subsequence of ``u`` (patience sorting, O(c log c))."""
+    tails, tail_at, prev = [], [], np.full(len(u), -1)
+    for i, x in enumerate(u):
+        k = int(np.searchsorted(tails, x))
+        if k == len(tails):
+            tails.append(x)
+            tail_at.append(i)
+        else:
+            tails[k], tail_at[k] = x, i
+        prev[i] = tail_at[k - 1] if k else -1
+    out, i = [], tail_at[-1] if tail_at else -1
+    while i >= 0:
+        out.append(i)
+        i = prev[i]
+    return np.array(out[::-1], dtype=int)
+
+
+def _matched_features(r: np.ndarray, ref_feats, ref_t: np.ndarray) -> np.ndarray:
+    """(n,) reference parameter of each corner of ``r`` matched to a reference corner (-1 for the
+    other vertices): the nearest reference corner turning the same way, keeping the largest set
+    that goes round both outlines in the same order (a longest increasing subsequence from each
+    start)."""
     anchor = np.full(len(r), -1.0)
-    for jj in np.unique(j[near]):                 # each reference vertex once, its nearest
-        idx = np.flatnonzero(near & (j == jj))
-        anchor[idx[np.argmin(gap[idx, jj])]] = ref_t[jj]
+    idx, turn = _features(r)
+    ref_idx, ref_turn = ref_feats[0], ref_feats[1]
+    if len(idx) == 0 or len(ref_idx) == 0:
+        return anchor
+    from scipy.spatial import cKDTree
+    k = min(4, len(ref_idx))
+    # a corner moves little between sections of one component: farther than a tenth of the
+    # reference's size it is another feature (a notch on the far side of a deck)
+    radius = FEATURE_REACH * float(np.linalg.norm(np.ptp(ref_feats[3], axis=0)))
+    dist, near = cKDTree(ref_feats[2]).query(r[idx], k=k)
+    near, dist = near.reshape(len(idx), k), dist.reshape(len(idx), k)
+    same = (np.sign(ref_turn[near]) == np.sign(turn)[:, None]) & (dist < radius)
+    has = same.any(axis=1)
+    pick = near[np.arange(len(idx)), np.argmax(same, axis=1)]
+    idx, u = idx[has], ref_t[ref_idx[pick[has]]]
+    best = np.array([], dtype=int)
+    for start in range(len(idx)):            # a handful of corners: each as the start of the turn
+        order = np.roll(np.arange(len(idx)), -start)
+        kept = order[_longest_increasing((u[order] - u[start]) % 1.0)]
+        if len(kept) > len(best):
+            best = kept
+    anchor[idx[best]] = u[best]
+    return anchor
+
+
+def _ring_params(r: np.ndarray, ref: np.ndarray, ref_t: np.ndarray, ref_feats):
+    """``r`` rolled to start at its first anchor, and an increasing parameter on ``ref`` for each
+    of its vertices: its corners matched to the reference's corners (:func:`_matched_features`)
+    are anchors at their parameters, the other vertices spread between anchors by their arc length
+    on ``r``, so points follow the outline's features, not the nearest point of another outline
+    (on a thin deck plate that can be the other face).  O(n log n)."""
+    anchor = _matched_features(r, ref_feats, ref_t)
     if (anchor >= 0).sum() < 2:                   # nothing to match: start where vertex 0 projects
         anchor[:] = -1.0
-        anchor[0] = t[0]
+        anchor[0] = _project_params(r[:1], ref)[0]
     first = int(np.flatnonzero(anchor >= 0)[0])
     r, anchor = np.roll(r, -first, axis=0), np.roll(anchor, -first)
     base = anchor[0]
@@ -442,8 +526,11 @@ def corresponding_rings(rings: list[np.ndarray], clearance: float = CLEARANCE) -
     rings = [np.asarray(r, dtype=np.float64) for r in rings]
     ref = rings[int(np.argsort([len(r) for r in rings])[len(rings) // 2])]
     perimeter = float(np.linalg.norm(np.roll(ref, -1, axis=0) - ref, axis=1).sum())
-    ref_t = _project_params(ref, ref)
-    own = [_ring_params(r, ref, ref_t, SNAP_ALONG / perimeter) for r in rings]
+    seg = np.linalg.norm(np.roll(ref, -1, axis=0) - ref, axis=1)
+    ref_t = np.concatenate([[0.0], np.cumsum(seg)[:-1]]) / perimeter     # each vertex's parameter
+    ref_idx, ref_turn = _features(ref)
+    ref_feats = (ref_idx, ref_turn, ref[ref_idx], ref)
+    own = [_ring_params(r, ref, ref_t, ref_feats) for r in rings]
     union = np.unique(np.concatenate([t % 1.0 for _, t in own] + [ref_t]))
     for _ in range(8):
         out = np.stack([_sample(r, t, union) for r, t in own])
@@ -809,8 +896,24 @@ def skewed_cut(stations: np.ndarray, sections: np.ndarray, tan_skew: float,
         for ring, later in ((dwy[0], d[0] > D), (dwy[-1], d[-1] < D)):
             if later.any():
                 values[c] = _on_end_face(values[c], D, ring, later)
-    keep = _simplified(candidates, values, tol)
+    a, b = _clean_ends(candidates, values)
+    if b - a < 2:
+        return None
+    keep = a + _simplified(candidates[a:b], values[a:b], tol)
     return candidates[keep], values[keep]
+
+
+def _clean_ends(candidates: np.ndarray, values: np.ndarray) -> tuple[int, int]:
+    """[a, b): the candidate sections without those within :data:`CORNER_REACH` of the deck's
+    ends up to the last one there that is not a clean outline: near an acute corner the end-face
+    segment is a thin edge's depth and may not hold every point apart; so much of the corner is
+    left to the Body-FallBack."""
+    def trimmed(order: np.ndarray) -> int:
+        near = order[np.abs(candidates[order] - candidates[order[0]]) <= CORNER_REACH]
+        flawed = [k for k, c in enumerate(near) if square_flaw(values[c:c + 1]) is not None]
+        return flawed[-1] + 1 if flawed else 0
+    n = len(candidates)
+    return trimmed(np.arange(n)), n - trimmed(np.arange(n)[::-1])
 
 
 def square_flaw(sections: np.ndarray) -> int | None:
