@@ -1,6 +1,7 @@
 """corresponding_rings matches outline points by the outlines' corners and arc length between them
-(bridgetwin_core.fit.alignment._matched_features), not by the nearest point of the reference
-outline: on a thin deck plate that can be the other face, metres along the outline away."""
+(bridgetwin_core.fit.alignment._matched_features) where the nearest point of the reference outline
+leaves a ring that is not clean: on a thin deck plate that point can be on the other face, metres
+along the outline away."""
 
 from __future__ import annotations
 
@@ -19,7 +20,8 @@ def _plate(width: float, notches: list[tuple[float, float]], thick: float = 0.25
     h = width / 2
     pts = [[-h, -thick]]
     for c, depth in sorted(notches):
-        pts += [[c - 0.15, -thick], [c - 0.15, -thick + depth], [c + 0.15, -thick + depth], [c + 0.15, -thick]]
+        pts += [[c - 0.15, -thick], [c - 0.15, -thick + depth], [c + 0.15, -thick + depth],
+                [c + 0.15, -thick]]
     pts += [[h, -thick], [h, -0.02 * h], [0.0, 0.0], [-h, -0.02 * h]]
     return np.array(pts, dtype=float)
 
@@ -37,7 +39,7 @@ def test_thin_plates_with_different_notches_keep_their_faces():
              _plate(12.04, [(-3.6, 0.15)]),
              _plate(11.98, [(-4.2, 0.1), (1.3, 0.12), (4.0, 0.14)]),
              _plate(12.02, [])]
-    out = corresponding_rings(rings)
+    out = corresponding_rings(rings, features=True)
     for r, o in zip(rings, out):
         assert shapely.Polygon(o).is_valid
         assert shapely.Polygon(o).area == shapely.Polygon(r).area or \
@@ -70,6 +72,28 @@ def test_matching_is_not_quadratic_in_ring_size():
             t0 = time.process_time()
             idx, turn = _features(ref)
             _ring_params(ring, ref, ref_t, (idx, turn, ref[idx], ref))
+            best = min(best, time.process_time() - t0)
+        return best
+
+    small, large = cpu(2000), cpu(20000)
+    assert large < 30 * max(small, 0.002)
+
+
+def test_projection_matching_is_not_quadratic_in_ring_size():
+    """The first matching, each vertex where it projects onto the reference, finds the nearest edge
+    in an R-tree: ten times the vertices far less than a hundred times the time."""
+    from bridgetwin_core.fit.alignment import _projected_params
+
+    def cpu(n: int) -> float:
+        t = np.linspace(0, 2 * np.pi, n, endpoint=False)
+        ref = np.column_stack([6 * np.cos(t), 0.5 * np.sin(t)])
+        ring = np.column_stack([6.05 * np.cos(t + 0.3 / n), 0.51 * np.sin(t + 0.3 / n)])
+        seg = np.linalg.norm(np.roll(ref, -1, axis=0) - ref, axis=1)
+        ref_t = np.concatenate([[0.0], np.cumsum(seg)[:-1]]) / seg.sum()
+        best = np.inf
+        for _ in range(3):
+            t0 = time.process_time()
+            _projected_params(ring, ref, ref_t, 0.01)
             best = min(best, time.process_time() - t0)
         return best
 

@@ -138,7 +138,8 @@ def test_whole_deck_sections_sweep_the_skewed_ends_on_the_loft():
     assert whole is not None
     stations, sections = whole
     d = loft_coordinates(loft)[..., 0]
-    assert stations[0] == pytest.approx(d[0].min(), abs=0.02) and stations[-1] == pytest.approx(d[-1].max(), abs=0.02)
+    assert stations[0] == pytest.approx(d[0].min(), abs=0.02)
+    assert stations[-1] == pytest.approx(d[-1].max(), abs=0.02)
     assert np.all(np.diff(stations) > 0) and sections.shape[1] == loft.sections.shape[1]
     for s in sections:
         assert shapely.is_valid(shapely.Polygon(s)) and min_clearance(s) >= CLEARANCE
@@ -323,6 +324,7 @@ def test_joint_share_counts_faces_between_items_of_one_body(tmp_path, monkeypatc
     lv, lf = loft_mesh(model.elements[0].body)
     surface = float(0.5 * np.linalg.norm(np.cross(lv[lf[:, 1]] - lv[lf[:, 0]], lv[lf[:, 2]] - lv[lf[:, 0]]),
                                          axis=1).sum())
-    cap = float(shapely.area(shapely.Polygon(square_deck(model.elements[0].body, model.alignments[0]).sections[0])))
+    square = square_deck(model.elements[0].body, model.alignments[0])
+    cap = float(shapely.area(shapely.Polygon(square.sections[0])))
     # 4 caps of about one section's area each, OpenCASCADE's solid caps possibly less (#7674)
     assert 100 * 2 * cap / (surface + 4 * cap) < share < 100 * 4.5 * cap / surface

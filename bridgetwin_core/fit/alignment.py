@@ -81,6 +81,9 @@ UNTWIST_CUT = 0.002
 #: of other outlines are matched by (:func:`corresponding_rings`).
 FEATURE_TURN = 45.0
 FEATURE_SCALE = 0.05
+#: A section vertex this close (m, along the outline, once its corners are matched) to a reference
+#: vertex is matched to it.
+SNAP_ALONG = 0.15
 #: A corner is matched to a reference corner at most this share of the reference's size away.
 FEATURE_REACH = 0.1
 #: :func:`min_clearance` looks for its least distance within this (m) first (an R-tree query), and
@@ -380,16 +383,18 @@ def min_clearance(ring: np.ndarray) -> float:
 
 
 def _project_params(points: np.ndarray, ref: np.ndarray) -> np.ndarray:
-    """Arc-length parameter in [0, 1) of the nearest point of closed ring ``ref`` to each point."""
+    """Arc-length parameter in [0, 1) of the nearest point of closed ring ``ref`` to each point
+    (each point's nearest edge from an R-tree of the edges: O(n log m))."""
     a, b = ref, np.roll(ref, -1, axis=0)
     ab = b - a
     seg = np.linalg.norm(ab, axis=1)
     cum = np.concatenate([[0.0], np.cumsum(seg)])
-    t = np.einsum("ijk,jk->ij", points[:, None, :] - a[None], ab) / np.maximum(seg * seg, 1e-30)
+    tree = shapely.STRtree(shapely.linestrings(np.stack([a, b], axis=1)))
+    src, j = tree.query_nearest(shapely.points(points), all_matches=False)
+    j = j[np.argsort(src)]
+    t = np.einsum("ij,ij->i", points - a[j], ab[j]) / np.maximum(seg[j] * seg[j], 1e-30)
     t = np.clip(t, 0.0, 1.0)
-    q = a[None] + t[..., None] * ab[None]
-    j = np.argmin(np.linalg.norm(points[:, None, :] - q, axis=2), axis=1)
-    return ((cum[j] + t[np.arange(len(points)), j] * seg[j]) / cum[-1]) % 1.0
+    return ((cum[j] + t * seg[j]) / cum[-1]) % 1.0
 
 
 def _sample(ring: np.ndarray, params: np.ndarray, at: np.ndarray) -> np.ndarray:
@@ -400,6 +405,24 @@ def _sample(ring: np.ndarray, params: np.ndarray, at: np.ndarray) -> np.ndarray:
     u = np.where(at < tp[0], at + 1.0, at)
     u = np.where(u >= tp[-1], u - 1.0, u)
     return np.column_stack([np.interp(u, tp, closed[:, 0]), np.interp(u, tp, closed[:, 1])])
+
+
+def _projected_params(r: np.ndarray, ref: np.ndarray, ref_t: np.ndarray, snap: float):
+    """``r`` rolled to start at its first anchor, and an increasing parameter on ``ref`` for each
+    of its vertices: vertices near a reference vertex (along ``ref``, within ``snap``, each vertex
+    placed where it projects onto ``ref``) are anchors at that vertex's parameter, the others
+    spread between anchors by their arc length on ``r``.  O(n log m)."""
+    t = _project_params(r, ref)
+    j, gap = _nearest_param(t, ref_t)
+    near = gap < snap
+    anchor = np.full(len(r), -1.0)
+    for jj in np.unique(j[near]):                 # each reference vertex once, its nearest
+        idx = np.flatnonzero(near & (j == jj))
+        anchor[idx[np.argmin(gap[idx])]] = ref_t[jj]
+    if (anchor >= 0).sum() < 2:                   # nothing to match: start where vertex 0 projects
+        anchor[:] = -1.0
+        anchor[0] = t[0]
+    return _spread(r, anchor)
 
 
 def _arc_points(ring: np.ndarray, s: np.ndarray, at: np.ndarray) -> np.ndarray:
@@ -484,7 +507,7 @@ def _matched_features(r: np.ndarray, ref_feats, ref_t: np.ndarray) -> np.ndarray
     return anchor
 
 
-def _ring_params(r: np.ndarray, ref: np.ndarray, ref_t: np.ndarray, ref_feats):
+def _ring_params(r: np.ndarray, ref: np.ndarray, ref_t: np.ndarray, ref_feats, snap: float = 0.0):
     """``r`` rolled to start at its first anchor, and an increasing parameter on ``ref`` for each
     of its vertices: its corners matched to the reference's corners (:func:`_matched_features`)
     are anchors at their parameters, the other vertices spread between anchors by their arc length
@@ -494,7 +517,40 @@ def _ring_params(r: np.ndarray, ref: np.ndarray, ref_t: np.ndarray, ref_feats):
     if (anchor >= 0).sum() < 2:                   # nothing to match: start where vertex 0 projects
         anchor[:] = -1.0
         anchor[0] = _project_params(r[:1], ref)[0]
-    first = int(np.flatnonzero(anchor >= 0)[0])
+    r, u = _spread(r, anchor)
+    # then every vertex that lands within snap of a reference vertex (along the reference) is
+    # matched to it too: the outlines' gentler features (haunches, soffit curves) correspond
+    corners = np.roll(anchor, -_first_anchor(anchor))          # as r is rolled now
+    near, gap = _nearest_param(u % 1.0, ref_t)
+    snap_to = corners.copy()                      # the corners stay matched as they were
+    taken = np.zeros(len(ref_t), dtype=bool)
+    taken[_nearest_param(corners[corners >= 0] % 1.0, ref_t)[0]] = True
+    for i in np.argsort(gap):                     # each reference vertex once, its nearest
+        if gap[i] < snap and corners[i] < 0 and not taken[near[i]]:
+            taken[near[i]] = True
+            snap_to[i] = ref_t[near[i]]
+    return _spread(r, snap_to)
+
+
+def _first_anchor(anchor: np.ndarray) -> int:
+    return int(np.flatnonzero(anchor >= 0)[0])
+
+
+def _nearest_param(u: np.ndarray, ref_t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For parameters ``u`` in [0, 1): the index of the nearest of the increasing reference
+    parameters ``ref_t`` (cyclically) and the distance to it.  O(n log m)."""
+    k = np.searchsorted(ref_t, u) % len(ref_t)
+    cand = np.stack([k, (k - 1) % len(ref_t)])
+    gap = np.abs((u[None] - ref_t[cand] + 0.5) % 1.0 - 0.5)
+    j = np.argmin(gap, axis=0)
+    return cand[j, np.arange(len(u))], gap[j, np.arange(len(u))]
+
+
+def _spread(r: np.ndarray, anchor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``r`` rolled to start at its first anchor (``anchor`` >= 0: a reference parameter), and an
+    increasing parameter for each vertex: the anchors that go on around the ring at theirs, the
+    other vertices spread between them by their arc length on ``r``."""
+    first = _first_anchor(anchor)
     r, anchor = np.roll(r, -first, axis=0), np.roll(anchor, -first)
     base = anchor[0]
     a_idx = [0]
@@ -512,25 +568,48 @@ def _ring_params(r: np.ndarray, ref: np.ndarray, ref_t: np.ndarray, ref_feats):
     return r, (u + base)                          # increasing, may pass 1 (cyclic)
 
 
-def corresponding_rings(rings: list[np.ndarray], clearance: float = CLEARANCE) -> np.ndarray:
+def corresponding_rings(rings: list[np.ndarray], clearance: float = CLEARANCE,
+                        features: bool | None = None) -> np.ndarray:
     """(K, M, 2): the counter-clockwise ``rings`` resampled to one point count with corresponding
     points (point i of every ring on the same feature).
 
     A reference ring (the one with the median vertex count) gives every ring a parameter: each
-    vertex near a reference vertex takes its parameter (corners meet corners), the vertices in
-    between spread by arc length.  Each ring is then sampled at the union of all rings' vertex
+    vertex near a reference vertex (where it projects onto the reference) takes its parameter
+    (corners meet corners), the vertices in between spread by arc length; where that leaves a ring
+    that is not a clean outline, by the outlines' corners and arc length between them
+    (:func:`_ring_params`; ``features`` True: only so, False: never).  Each ring is then sampled at the union of all rings' vertex
     parameters, so it keeps all of its own vertices and gains points on its edges.  Parameters
     closer than :data:`MIN_SPACING` on any ring are merged (no nearly duplicate points), and
     points that are straight on every ring dropped (:func:`_drop_flat`).
     """
     rings = [np.asarray(r, dtype=np.float64) for r in rings]
     ref = rings[int(np.argsort([len(r) for r in rings])[len(rings) // 2])]
-    perimeter = float(np.linalg.norm(np.roll(ref, -1, axis=0) - ref, axis=1).sum())
     seg = np.linalg.norm(np.roll(ref, -1, axis=0) - ref, axis=1)
+    perimeter = float(seg.sum())
     ref_t = np.concatenate([[0.0], np.cumsum(seg)[:-1]]) / perimeter     # each vertex's parameter
+    snap = SNAP_ALONG / perimeter
+    sec = None
+    if not features:
+        sec = _resampled([_projected_params(r, ref, ref_t, snap) for r in rings], ref_t, clearance)
+        if features is False or _clean(sec, clearance):
+            return sec
+    # a vertex's nearest point on the reference can be on another face (a thin deck plate's
+    # soffit for a point of its top): match by the outlines' corners instead
     ref_idx, ref_turn = _features(ref)
-    ref_feats = (ref_idx, ref_turn, ref[ref_idx], ref)
-    own = [_ring_params(r, ref, ref_t, ref_feats) for r in rings]
+    feats = (ref_idx, ref_turn, ref[ref_idx], ref)
+    by_features = _resampled([_ring_params(r, ref, ref_t, feats, snap) for r in rings], ref_t, clearance)
+    return by_features if sec is None or _clean(by_features, clearance) else sec
+
+
+def _clean(sec: np.ndarray, clearance: float) -> bool:
+    """Every ring of ``sec`` a simple polygon keeping ``clearance`` (as a loft's body needs)."""
+    return bool(np.all(shapely.is_valid(shapely.polygons(sec)))) and \
+        min(min_clearance(s) for s in sec) >= clearance
+
+
+def _resampled(own: list[tuple[np.ndarray, np.ndarray]], ref_t: np.ndarray, clearance: float) -> np.ndarray:
+    """(K, M, 2): every ring of ``own`` (rolled ring, its vertices' reference parameters) sampled at
+    the union of all parameters, close ones merged, flat and pinching points dropped."""
     union = np.unique(np.concatenate([t % 1.0 for _, t in own] + [ref_t]))
     for _ in range(8):
         out = np.stack([_sample(r, t, union) for r, t in own])
@@ -845,11 +924,11 @@ def _run_bounds(later: np.ndarray) -> list[tuple[int, int]]:
 def _on_end_face(at: np.ndarray, D: float, end: np.ndarray, later: np.ndarray) -> np.ndarray:
     """``at`` (M, 2: the loft's polylines at distance ``D``) with the points the deck does not
     reach yet there (``later``: their end-section point ``end`` (M, 3: d, w, y) is beyond D) moved
-    onto the end face: each run of them spread over the
-    segment where the plane square to the alignment at D cuts the end face (between the end
-    outline's edges into and out of the run), evenly by count inside it.  The end face is the plane d = s + w tan in
-    alignment coordinates, so points on it interpolate on it: the solid's end is that face, and at
-    D = its d a point reaches its end-section point, where its polyline starts."""
+    onto the end face: each run of them spread over the segment where the plane square to the
+    alignment at D cuts the end face (between the end outline's edges into and out of the run),
+    evenly by count inside it.  The end face is the plane d = s + w tan in alignment coordinates,
+    so points on it interpolate on it: the solid's end is that face, and at D = its d a point
+    reaches its end-section point, where its polyline starts."""
     m, out = len(end), at.copy()
     for a, b in _run_bounds(later):
         j, k = (a - 1) % m, (b + 1) % m

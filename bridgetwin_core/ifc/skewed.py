@@ -1,7 +1,15 @@
-"""A skewed deck loft as sections square to its alignment plus two end wedges.
+"""A skewed deck loft as sections square to its alignment: one solid, or square sections plus two
+end wedges.
 
 IfcSectionedSolidHorizontal places every cross-section square to its directrix; a skewed deck's
-fitted sections lie in its skewed cut planes (``Loft.tan_skew``).  So the loft is re-cut:
+fitted sections lie in its skewed cut planes (``Loft.tan_skew``).  So the loft is re-cut.  First
+choice (:func:`whole_sections`, on ``fit.alignment.skewed_cut``): square sections through the whole
+deck, from acute corner to acute corner; where a square plane cuts an end face, the points the deck
+does not reach yet lie on that face, so the one solid sweeps the skewed ends as its own faces (no
+item meets another inside the deck).  Clipping square sections instead is not in the standard for
+this file: IfcBooleanClippingResult's FirstOperandType admits only swept area/disc solids and other
+clippings, and the Alignment-based View excludes IfcBooleanResult, IfcHalfSpaceSolid and IfcPlane
+(IFC431).  When an end's sections cannot all be clean outlines, the second choice:
 
 * In alignment coordinates (d distance along, w offset left, y height above the alignment) point i
   of the loft's sections runs along a polyline (one vertex per section) whose d increases, so a

@@ -335,11 +335,12 @@ class _Builder:
         """(RepresentationType, items) of the deck loft along ``curve``: its fitted sections as one
         IfcSectionedSolidHorizontal; a skewed deck's fitted sections lie in its skewed cut planes,
         which that solid cannot place (its sections stand square to the directrix), so it is the
-        loft re-cut square to the alignment inside the deck plus the two end wedges as closed
-        IfcTriangulatedFaceSets (:mod:`.skewed`), or None when those sections would not keep the
-        clearance (the deck is then tessellated).  The mixed items make the representation
-        'SurfaceOrSolidModel', the one type whose rule (IfcShapeRepresentationTypes) admits a solid
-        model beside tessellated items; the wedges are face sets, not IfcFacetedBreps, because the
+        loft re-cut square to the alignment through the whole deck, its skewed ends swept as its
+        faces (:func:`.skewed.whole_sections`), else re-cut inside the deck plus the two end
+        wedges as closed IfcTriangulatedFaceSets (:mod:`.skewed`), or None when those sections
+        would not keep the clearance (the deck is then tessellated).  The mixed items make the
+        representation 'SurfaceOrSolidModel', the one type whose rule
+        (IfcShapeRepresentationTypes) admits a solid model beside tessellated items; the wedges are face sets, not IfcFacetedBreps, because the
         Alignment-based View lists tessellated items but no breps (rule IFC431)."""
         body = el.body
         if not body.tan_skew:
