@@ -41,7 +41,7 @@ if TYPE_CHECKING:                    # twin builds the contexts and imports this
 
 __all__ = ["fit_horizontal", "fit_vertical", "fit_deck_alignment", "deck_loft", "slices_loft",
            "corresponding_rings", "open_narrow", "min_clearance", "add_bodies", "skew_coordinates",
-           "square_cut", "square_flaw", "SQUARE_TOLERANCE", "WEDGE_MARGIN"]
+           "square_cut", "skewed_cut", "square_flaw", "SQUARE_TOLERANCE", "WEDGE_MARGIN"]
 
 #: Largest distance (m) of a fitted layout from the curve it approximates before it gets more pieces.
 #: The deck sections are placed relative to the layout with its local residual added back
@@ -76,8 +76,16 @@ FLAT = 0.002
 #: A point sliding past a corner between sections is dropped only if that changes no outline's
 #: area by more than this share.
 UNTWIST_CUT = 0.002
-#: A section vertex this close (m, along the outline) to a reference vertex is matched to it.
+#: Where an outline turns by more than this (degrees) between the points :data:`FEATURE_SCALE` (m)
+#: before and after a vertex along it, the vertex is a corner, a feature the corresponding points
+#: of other outlines are matched by (:func:`corresponding_rings`).
+FEATURE_TURN = 45.0
+FEATURE_SCALE = 0.05
+#: A section vertex this close (m, along the outline, once its corners are matched) to a reference
+#: vertex is matched to it.
 SNAP_ALONG = 0.15
+#: A corner is matched to a reference corner at most this share of the reference's size away.
+FEATURE_REACH = 0.1
 #: :func:`min_clearance` looks for its least distance within this (m) first (an R-tree query), and
 #: computes every vertex-edge distance only when nothing is that close.
 _CLEARANCE_PROBE = 0.01
@@ -88,6 +96,11 @@ SQUARE_TOLERANCE = 0.0005
 #: Distance (m) of the first / last square section inside the deck from the end section's nearest
 #: point along the alignment: no end wedge face degenerates to a point.
 WEDGE_MARGIN = 0.05
+#: A skewed deck's one sectioned solid (:func:`skewed_cut`) starts and ends this far (m, along the
+#: alignment) inside its acute corners: its first and last sections need an area.
+CORNER = 0.01
+#: ... and starts at most this much (m) farther in where a section nearer the corner is not clean.
+CORNER_REACH = 0.1
 
 
 # --------------------------------------------------------------------------------------------------
@@ -370,16 +383,18 @@ def min_clearance(ring: np.ndarray) -> float:
 
 
 def _project_params(points: np.ndarray, ref: np.ndarray) -> np.ndarray:
-    """Arc-length parameter in [0, 1) of the nearest point of closed ring ``ref`` to each point."""
+    """Arc-length parameter in [0, 1) of the nearest point of closed ring ``ref`` to each point
+    (each point's nearest edge from an R-tree of the edges: O(n log m))."""
     a, b = ref, np.roll(ref, -1, axis=0)
     ab = b - a
     seg = np.linalg.norm(ab, axis=1)
     cum = np.concatenate([[0.0], np.cumsum(seg)])
-    t = np.einsum("ijk,jk->ij", points[:, None, :] - a[None], ab) / np.maximum(seg * seg, 1e-30)
+    tree = shapely.STRtree(shapely.linestrings(np.stack([a, b], axis=1)))
+    src, j = tree.query_nearest(shapely.points(points), all_matches=False)
+    j = j[np.argsort(src)]
+    t = np.einsum("ij,ij->i", points - a[j], ab[j]) / np.maximum(seg[j] * seg[j], 1e-30)
     t = np.clip(t, 0.0, 1.0)
-    q = a[None] + t[..., None] * ab[None]
-    j = np.argmin(np.linalg.norm(points[:, None, :] - q, axis=2), axis=1)
-    return ((cum[j] + t[np.arange(len(points)), j] * seg[j]) / cum[-1]) % 1.0
+    return ((cum[j] + t * seg[j]) / cum[-1]) % 1.0
 
 
 def _sample(ring: np.ndarray, params: np.ndarray, at: np.ndarray) -> np.ndarray:
@@ -392,22 +407,150 @@ def _sample(ring: np.ndarray, params: np.ndarray, at: np.ndarray) -> np.ndarray:
     return np.column_stack([np.interp(u, tp, closed[:, 0]), np.interp(u, tp, closed[:, 1])])
 
 
-def _ring_params(r: np.ndarray, ref: np.ndarray, ref_t: np.ndarray, snap: float):
+def _projected_params(r: np.ndarray, ref: np.ndarray, ref_t: np.ndarray, snap: float):
     """``r`` rolled to start at its first anchor, and an increasing parameter on ``ref`` for each
-    of its vertices: vertices near a reference vertex (along ``ref``, within ``snap``) are anchors
-    at that vertex's parameter, the others spread between anchors by their arc length on ``r``."""
+    of its vertices: vertices near a reference vertex (along ``ref``, within ``snap``, each vertex
+    placed where it projects onto ``ref``) are anchors at that vertex's parameter, the others
+    spread between anchors by their arc length on ``r``.  O(n log m)."""
     t = _project_params(r, ref)
-    gap = np.abs((t[:, None] - ref_t[None, :] + 0.5) % 1.0 - 0.5)
-    j = np.argmin(gap, axis=1)
-    near = gap[np.arange(len(t)), j] < snap
+    j, gap = _nearest_param(t, ref_t)
+    near = gap < snap
     anchor = np.full(len(r), -1.0)
     for jj in np.unique(j[near]):                 # each reference vertex once, its nearest
         idx = np.flatnonzero(near & (j == jj))
-        anchor[idx[np.argmin(gap[idx, jj])]] = ref_t[jj]
+        anchor[idx[np.argmin(gap[idx])]] = ref_t[jj]
     if (anchor >= 0).sum() < 2:                   # nothing to match: start where vertex 0 projects
         anchor[:] = -1.0
         anchor[0] = t[0]
-    first = int(np.flatnonzero(anchor >= 0)[0])
+    return _spread(r, anchor)
+
+
+def _arc_points(ring: np.ndarray, s: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """Points of closed ``ring`` at arc lengths ``at`` (any, taken round the ring; ``s``: the
+    arc length at each vertex and once round, (n + 1,))."""
+    closed = np.vstack([ring, ring[:1]])
+    u = np.mod(at, s[-1])
+    return np.column_stack([np.interp(u, s, closed[:, 0]), np.interp(u, s, closed[:, 1])])
+
+
+def _features(ring: np.ndarray, scale: float = FEATURE_SCALE) -> tuple[np.ndarray, np.ndarray]:
+    """(indices, turn (radians, + left)) of the corners of counter-clockwise ``ring``: vertices
+    where the outline turns by more than :data:`FEATURE_TURN` between the points ``scale`` before
+    and after them along it (so a hull's small steps are no corners, a rounded corner is one),
+    each the sharpest within ``scale`` of it.  O(n log n)."""
+    seg = np.linalg.norm(np.roll(ring, -1, axis=0) - ring, axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    h = min(scale, 0.1 * s[-1])
+    before = ring - _arc_points(ring, s, s[:-1] - h)
+    after = _arc_points(ring, s, s[:-1] + h) - ring
+    turn = np.arctan2(before[:, 0] * after[:, 1] - before[:, 1] * after[:, 0],
+                      np.einsum("ij,ij->i", before, after))
+    sharp = np.abs(turn) > np.radians(FEATURE_TURN)
+    order = np.argsort(-np.abs(turn))
+    taken = np.zeros(len(ring), dtype=bool)
+    keep = []
+    for i in order[sharp[order]]:            # sharpest first; none within h of a kept one
+        if not taken[i]:
+            keep.append(i)
+            near = np.abs((s[:-1] - s[i] + 0.5 * s[-1]) % s[-1] - 0.5 * s[-1]) < h
+            taken |= near
+    idx = np.sort(np.array(keep, dtype=int))
+    return idx, turn[idx]
+
+
+def _longest_increasing(u: np.ndarray) -> np.ndarray:
+    """Indices of a longest strictly increasing subsequence of ``u`` (patience sorting, O(c log c))."""
+    tails, tail_at, prev = [], [], np.full(len(u), -1)
+    for i, x in enumerate(u):
+        k = int(np.searchsorted(tails, x))
+        if k == len(tails):
+            tails.append(x)
+            tail_at.append(i)
+        else:
+            tails[k], tail_at[k] = x, i
+        prev[i] = tail_at[k - 1] if k else -1
+    out, i = [], tail_at[-1] if tail_at else -1
+    while i >= 0:
+        out.append(i)
+        i = prev[i]
+    return np.array(out[::-1], dtype=int)
+
+
+def _matched_features(r: np.ndarray, ref_feats, ref_t: np.ndarray) -> np.ndarray:
+    """(n,) reference parameter of each corner of ``r`` matched to a reference corner (-1 for the
+    other vertices): the nearest reference corner turning the same way, keeping the largest set
+    that goes round both outlines in the same order (a longest increasing subsequence from each
+    start)."""
+    anchor = np.full(len(r), -1.0)
+    idx, turn = _features(r)
+    ref_idx, ref_turn = ref_feats[0], ref_feats[1]
+    if len(idx) == 0 or len(ref_idx) == 0:
+        return anchor
+    from scipy.spatial import cKDTree
+    k = min(4, len(ref_idx))
+    # a corner moves little between sections of one component: farther than a tenth of the
+    # reference's size it is another feature (a notch on the far side of a deck)
+    radius = FEATURE_REACH * float(np.linalg.norm(np.ptp(ref_feats[3], axis=0)))
+    dist, near = cKDTree(ref_feats[2]).query(r[idx], k=k)
+    near, dist = near.reshape(len(idx), k), dist.reshape(len(idx), k)
+    same = (np.sign(ref_turn[near]) == np.sign(turn)[:, None]) & (dist < radius)
+    has = same.any(axis=1)
+    pick = near[np.arange(len(idx)), np.argmax(same, axis=1)]
+    idx, u = idx[has], ref_t[ref_idx[pick[has]]]
+    best = np.array([], dtype=int)
+    for start in range(len(idx)):            # a handful of corners: each as the start of the turn
+        order = np.roll(np.arange(len(idx)), -start)
+        kept = order[_longest_increasing((u[order] - u[start]) % 1.0)]
+        if len(kept) > len(best):
+            best = kept
+    anchor[idx[best]] = u[best]
+    return anchor
+
+
+def _ring_params(r: np.ndarray, ref: np.ndarray, ref_t: np.ndarray, ref_feats, snap: float = 0.0):
+    """``r`` rolled to start at its first anchor, and an increasing parameter on ``ref`` for each
+    of its vertices: its corners matched to the reference's corners (:func:`_matched_features`)
+    are anchors at their parameters, the other vertices spread between anchors by their arc length
+    on ``r``, so points follow the outline's features, not the nearest point of another outline
+    (on a thin deck plate that can be the other face).  O(n log n)."""
+    anchor = _matched_features(r, ref_feats, ref_t)
+    if (anchor >= 0).sum() < 2:                   # nothing to match: start where vertex 0 projects
+        anchor[:] = -1.0
+        anchor[0] = _project_params(r[:1], ref)[0]
+    r, u = _spread(r, anchor)
+    # then every vertex that lands within snap of a reference vertex (along the reference) is
+    # matched to it too: the outlines' gentler features (haunches, soffit curves) correspond
+    corners = np.roll(anchor, -_first_anchor(anchor))          # as r is rolled now
+    near, gap = _nearest_param(u % 1.0, ref_t)
+    snap_to = corners.copy()                      # the corners stay matched as they were
+    taken = np.zeros(len(ref_t), dtype=bool)
+    taken[_nearest_param(corners[corners >= 0] % 1.0, ref_t)[0]] = True
+    for i in np.argsort(gap):                     # each reference vertex once, its nearest
+        if gap[i] < snap and corners[i] < 0 and not taken[near[i]]:
+            taken[near[i]] = True
+            snap_to[i] = ref_t[near[i]]
+    return _spread(r, snap_to)
+
+
+def _first_anchor(anchor: np.ndarray) -> int:
+    return int(np.flatnonzero(anchor >= 0)[0])
+
+
+def _nearest_param(u: np.ndarray, ref_t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For parameters ``u`` in [0, 1): the index of the nearest of the increasing reference
+    parameters ``ref_t`` (cyclically) and the distance to it.  O(n log m)."""
+    k = np.searchsorted(ref_t, u) % len(ref_t)
+    cand = np.stack([k, (k - 1) % len(ref_t)])
+    gap = np.abs((u[None] - ref_t[cand] + 0.5) % 1.0 - 0.5)
+    j = np.argmin(gap, axis=0)
+    return cand[j, np.arange(len(u))], gap[j, np.arange(len(u))]
+
+
+def _spread(r: np.ndarray, anchor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``r`` rolled to start at its first anchor (``anchor`` >= 0: a reference parameter), and an
+    increasing parameter for each vertex: the anchors that go on around the ring at theirs, the
+    other vertices spread between them by their arc length on ``r``."""
+    first = _first_anchor(anchor)
     r, anchor = np.roll(r, -first, axis=0), np.roll(anchor, -first)
     base = anchor[0]
     a_idx = [0]
@@ -425,22 +568,48 @@ def _ring_params(r: np.ndarray, ref: np.ndarray, ref_t: np.ndarray, snap: float)
     return r, (u + base)                          # increasing, may pass 1 (cyclic)
 
 
-def corresponding_rings(rings: list[np.ndarray], clearance: float = CLEARANCE) -> np.ndarray:
+def corresponding_rings(rings: list[np.ndarray], clearance: float = CLEARANCE,
+                        features: bool | None = None) -> np.ndarray:
     """(K, M, 2): the counter-clockwise ``rings`` resampled to one point count with corresponding
     points (point i of every ring on the same feature).
 
     A reference ring (the one with the median vertex count) gives every ring a parameter: each
-    vertex near a reference vertex takes its parameter (corners meet corners), the vertices in
-    between spread by arc length.  Each ring is then sampled at the union of all rings' vertex
+    vertex near a reference vertex (where it projects onto the reference) takes its parameter
+    (corners meet corners), the vertices in between spread by arc length; where that leaves a ring
+    that is not a clean outline, by the outlines' corners and arc length between them
+    (:func:`_ring_params`; ``features`` True: only so, False: never).  Each ring is then sampled at the union of all rings' vertex
     parameters, so it keeps all of its own vertices and gains points on its edges.  Parameters
     closer than :data:`MIN_SPACING` on any ring are merged (no nearly duplicate points), and
     points that are straight on every ring dropped (:func:`_drop_flat`).
     """
     rings = [np.asarray(r, dtype=np.float64) for r in rings]
     ref = rings[int(np.argsort([len(r) for r in rings])[len(rings) // 2])]
-    perimeter = float(np.linalg.norm(np.roll(ref, -1, axis=0) - ref, axis=1).sum())
-    ref_t = _project_params(ref, ref)
-    own = [_ring_params(r, ref, ref_t, SNAP_ALONG / perimeter) for r in rings]
+    seg = np.linalg.norm(np.roll(ref, -1, axis=0) - ref, axis=1)
+    perimeter = float(seg.sum())
+    ref_t = np.concatenate([[0.0], np.cumsum(seg)[:-1]]) / perimeter     # each vertex's parameter
+    snap = SNAP_ALONG / perimeter
+    sec = None
+    if not features:
+        sec = _resampled([_projected_params(r, ref, ref_t, snap) for r in rings], ref_t, clearance)
+        if features is False or _clean(sec, clearance):
+            return sec
+    # a vertex's nearest point on the reference can be on another face (a thin deck plate's
+    # soffit for a point of its top): match by the outlines' corners instead
+    ref_idx, ref_turn = _features(ref)
+    feats = (ref_idx, ref_turn, ref[ref_idx], ref)
+    by_features = _resampled([_ring_params(r, ref, ref_t, feats, snap) for r in rings], ref_t, clearance)
+    return by_features if sec is None or _clean(by_features, clearance) else sec
+
+
+def _clean(sec: np.ndarray, clearance: float) -> bool:
+    """Every ring of ``sec`` a simple polygon keeping ``clearance`` (as a loft's body needs)."""
+    return bool(np.all(shapely.is_valid(shapely.polygons(sec)))) and \
+        min(min_clearance(s) for s in sec) >= clearance
+
+
+def _resampled(own: list[tuple[np.ndarray, np.ndarray]], ref_t: np.ndarray, clearance: float) -> np.ndarray:
+    """(K, M, 2): every ring of ``own`` (rolled ring, its vertices' reference parameters) sampled at
+    the union of all parameters, close ones merged, flat and pinching points dropped."""
     union = np.unique(np.concatenate([t % 1.0 for _, t in own] + [ref_t]))
     for _ in range(8):
         out = np.stack([_sample(r, t, union) for r, t in own])
@@ -736,6 +905,94 @@ def square_cut(stations: np.ndarray, sections: np.ndarray, tan_skew: float,
     values = _at(dwy, candidates)
     keep = _simplified(candidates, values, tol)
     return candidates[keep], values[keep]
+
+
+def _run_bounds(later: np.ndarray) -> list[tuple[int, int]]:
+    """(first, last) indices of every cyclic run of True in ``later`` (M,), not all True."""
+    m = len(later)
+    starts = np.flatnonzero(later & ~np.roll(later, 1))
+    ends = np.flatnonzero(later & ~np.roll(later, -1))
+    # pair each run's start with the first end at or after it, cyclically
+    ends_sorted = np.sort(ends)
+    out = []
+    for a in starts:
+        k = np.searchsorted(ends_sorted, a)
+        out.append((int(a), int(ends_sorted[k % len(ends_sorted)]) if m else 0))
+    return out
+
+
+def _on_end_face(at: np.ndarray, D: float, end: np.ndarray, later: np.ndarray) -> np.ndarray:
+    """``at`` (M, 2: the loft's polylines at distance ``D``) with the points the deck does not
+    reach yet there (``later``: their end-section point ``end`` (M, 3: d, w, y) is beyond D) moved
+    onto the end face: each run of them spread over the segment where the plane square to the
+    alignment at D cuts the end face (between the end outline's edges into and out of the run),
+    evenly by count inside it.  The end face is the plane d = s + w tan in alignment coordinates,
+    so points on it interpolate on it: the solid's end is that face, and at D = its d a point
+    reaches its end-section point, where its polyline starts."""
+    m, out = len(end), at.copy()
+    for a, b in _run_bounds(later):
+        j, k = (a - 1) % m, (b + 1) % m
+        c1 = end[j, 1:] + (D - end[j, 0]) / (end[a, 0] - end[j, 0]) * (end[a, 1:] - end[j, 1:])
+        c2 = end[k, 1:] + (D - end[k, 0]) / (end[b, 0] - end[k, 0]) * (end[b, 1:] - end[k, 1:])
+        run = np.arange(a, a + (b - a) % m + 1) % m
+        # evenly by count, not by length along the outline: the segment is short (a cantilever
+        # tip's depth near the acute corner) and must keep every point apart (rule GEM111); not
+        # on its ends, which are at the run's neighbours when one has just been reached, but
+        # MIN_SPACING from them: the edge to a neighbour cuts that much off the deck's end edge
+        seg = float(np.linalg.norm(c2 - c1))
+        gap = min(MIN_SPACING / seg, 1.0 / (len(run) + 1)) if seg > 0 else 0.5
+        t = np.linspace(gap, 1.0 - gap, len(run)) if len(run) > 1 else np.array([0.5])
+        out[run] = c1 + t[:, None] * (c2 - c1)
+    return out
+
+
+def skewed_cut(stations: np.ndarray, sections: np.ndarray, tan_skew: float,
+               keys: np.ndarray | None = None, tol: float = SQUARE_TOLERANCE
+               ) -> tuple[np.ndarray, np.ndarray] | None:
+    """(stations (n,), sections (n, M, 2)) square to the alignment through the whole skewed loft,
+    its skewed ends included, or None (a polyline runs backwards, or the two end faces overlap
+    along the alignment).  Inside the deck they are :func:`square_cut`'s; between an end's
+    nearest and farthest point along the alignment a square plane cuts the deck and its end face,
+    so the points not reached yet lie on that face (:func:`_on_end_face`): one
+    IfcSectionedSolidHorizontal is then the whole deck, its skewed ends swept as its own faces,
+    with no end wedges and no faces inside it.  It starts :data:`CORNER` past the acute corner
+    (a section needs an area).  Every path is piecewise linear between the end points' and fitted
+    sections' distances, so the same Douglas-Peucker keeps the fewest within ``tol``."""
+    dwy = skew_coordinates(stations, sections, tan_skew)
+    d = dwy[..., 0]
+    if not np.all(np.diff(d, axis=0) > 0) or d[0].max() >= d[-1].min():
+        return None
+    lo, hi = float(d[0].min()) + CORNER, float(d[-1].max()) - CORNER
+    # an end point's section just after it is reached, not at it: points reached together (an
+    # outline edge parallel to the cut line) would lie on the end-face segment there
+    past = 3 * CLEARANCE * abs(float(tan_skew))
+    inner = np.arange(len(d)) if keys is None else np.asarray(keys)
+    inner = inner[(inner > 0) & (inner < len(d) - 1)]
+    passes = np.concatenate([d[inner].ravel(), d[0] + past, d[-1] - past])
+    candidates = np.unique(np.concatenate([[lo, hi], passes[(passes > lo) & (passes < hi)]]))
+    values = _at(dwy, candidates)
+    for c, D in enumerate(candidates):
+        for ring, later in ((dwy[0], d[0] > D), (dwy[-1], d[-1] < D)):
+            if later.any():
+                values[c] = _on_end_face(values[c], D, ring, later)
+    a, b = _clean_ends(candidates, values)
+    if b - a < 2:
+        return None
+    keep = a + _simplified(candidates[a:b], values[a:b], tol)
+    return candidates[keep], values[keep]
+
+
+def _clean_ends(candidates: np.ndarray, values: np.ndarray) -> tuple[int, int]:
+    """[a, b): the candidate sections without those within :data:`CORNER_REACH` of the deck's
+    ends up to the last one there that is not a clean outline: near an acute corner the end-face
+    segment is a thin edge's depth and may not hold every point apart; so much of the corner is
+    left to the Body-FallBack."""
+    def trimmed(order: np.ndarray) -> int:
+        near = order[np.abs(candidates[order] - candidates[order[0]]) <= CORNER_REACH]
+        flawed = [k for k, c in enumerate(near) if square_flaw(values[c:c + 1]) is not None]
+        return flawed[-1] + 1 if flawed else 0
+    n = len(candidates)
+    return trimmed(np.arange(n)), n - trimmed(np.arange(n)[::-1])
 
 
 def square_flaw(sections: np.ndarray) -> int | None:

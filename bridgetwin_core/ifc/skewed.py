@@ -1,7 +1,15 @@
-"""A skewed deck loft as sections square to its alignment plus two end wedges.
+"""A skewed deck loft as sections square to its alignment: one solid, or square sections plus two
+end wedges.
 
 IfcSectionedSolidHorizontal places every cross-section square to its directrix; a skewed deck's
-fitted sections lie in its skewed cut planes (``Loft.tan_skew``).  So the loft is re-cut:
+fitted sections lie in its skewed cut planes (``Loft.tan_skew``).  So the loft is re-cut.  First
+choice (:func:`whole_sections`, on ``fit.alignment.skewed_cut``): square sections through the whole
+deck, from acute corner to acute corner; where a square plane cuts an end face, the points the deck
+does not reach yet lie on that face, so the one solid sweeps the skewed ends as its own faces (no
+item meets another inside the deck).  Clipping square sections instead is not in the standard for
+this file: IfcBooleanClippingResult's FirstOperandType admits only swept area/disc solids and other
+clippings, and the Alignment-based View excludes IfcBooleanResult, IfcHalfSpaceSolid and IfcPlane
+(IFC431).  When an end's sections cannot all be clean outlines, the second choice:
 
 * In alignment coordinates (d distance along, w offset left, y height above the alignment) point i
   of the loft's sections runs along a polyline (one vertex per section) whose d increases, so a
@@ -30,11 +38,12 @@ import numpy as np
 # are made with it), and square_cut how it checks a skewed deck's cut when it fits the loft (the
 # points at which that cut would fold are dropped there): the square sections and wedges use the
 # same ones, not second copies
-from ..fit.alignment import SQUARE_TOLERANCE, section_points, skew_coordinates, square_cut, square_flaw
+from ..fit.alignment import (SQUARE_TOLERANCE, section_points, skew_coordinates, skewed_cut, square_cut,
+                             square_flaw)
 from ..geometry import mesh_volume, triangulate_ring
 from ..model import Alignment, Loft
 
-__all__ = ["SquareDeck", "square_deck", "square_sections", "loft_coordinates", "wedge_mesh",
+__all__ = ["SquareDeck", "square_deck", "square_sections", "whole_sections", "loft_coordinates", "wedge_mesh",
            "SQUARE_TOLERANCE"]
 
 
@@ -58,6 +67,20 @@ def square_sections(loft: Loft, tol: float = SQUARE_TOLERANCE) -> tuple[np.ndarr
     """(stations (n,), sections (n, M, 2)) square to the alignment inside the deck
     (:func:`square_cut`), or None."""
     return square_cut(loft.stations, loft.sections, loft.tan_skew, loft.key_indices, tol)
+
+
+def whole_sections(loft: Loft, al: Alignment, tol: float = SQUARE_TOLERANCE
+                   ) -> tuple[np.ndarray, np.ndarray] | None:
+    """(stations (n,), sections (n, M, 2)) of the whole skewed deck ``loft`` along ``al`` as one
+    IfcSectionedSolidHorizontal, its skewed ends swept as its own faces (:func:`skewed_cut`), or
+    None when a section would not be a clean outline or a station lies off the alignment's curve
+    (the directrix must carry every section)."""
+    cut = skewed_cut(loft.stations, loft.sections, loft.tan_skew, loft.key_indices, tol)
+    if cut is None or square_flaw(cut[1]) is not None:
+        return None
+    if cut[0][0] < 0.0 or cut[0][-1] > al.length:
+        return None
+    return cut
 
 
 def _world(al: Alignment, d: float, section: np.ndarray) -> np.ndarray:
