@@ -1,13 +1,14 @@
-"""The pruned vertex-edge search of fit.alignment (_close_pairs and the functions on it) finds
-exactly what the full O(M^2) distance matrix finds below a radius, so the loft is unchanged."""
+"""The pruned vertex-edge search the loft uses (geometry.segments.close_vertex_edges, and
+fit.alignment's functions on it) finds exactly what the full O(M^2) distance matrix finds below a radius, so the loft is unchanged."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from bridgetwin_core.fit.alignment import (CLEARANCE, _close_pairs, _closest_vertex,
+from bridgetwin_core.fit.alignment import (CLEARANCE, _closest_vertex,
                                            _nearest_close_edges, _push_apart,
                                            _vertex_edge_distances, min_clearance)
+from bridgetwin_core.geometry.segments import close_vertex_edges
 
 
 def _rings():
@@ -32,7 +33,7 @@ def test_close_pairs_are_the_full_matrix_below_the_radius():
     for ring in _rings():
         full, near = _vertex_edge_distances(ring)
         for radius in (CLEARANCE, 0.01, 0.2):
-            i, j, dist, q = _close_pairs(ring, radius)
+            i, j, dist, q = close_vertex_edges(ring, radius)
             fi, fj = np.nonzero(full < radius)
             assert sorted(zip(i.tolist(), j.tolist())) == sorted(zip(fi.tolist(), fj.tolist()))
             assert np.array_equal(dist, full[i, j]) and np.array_equal(q, near[i, j])

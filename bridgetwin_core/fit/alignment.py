@@ -31,6 +31,8 @@ import numpy as np
 import shapely
 
 from ..geometry.polygon import polygon_area
+# every ring vertex near a non-adjacent edge, the O(M log M) sweep compiled where numba is present
+from ..geometry.segments import close_vertex_edges
 from ..kinds import KINDS
 from ..mesh import profile_ring
 from ..model import (Alignment, BridgeModel, Element, Extrusion, HorizontalSegment, Loft, Profile,
@@ -321,42 +323,12 @@ def _vertex_edge_distances(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return dist, q
 
 
-def _close_pairs(p: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray,
-                                                         np.ndarray]:
-    """(i, j, dist, q): every vertex i of ring ``p`` (M, 2) closer than ``radius`` to an edge j
-    (p[j], p[j+1]) not at it, their distance and the nearest point on the edge: the entries of
-    :func:`_vertex_edge_distances` below ``radius``, with the same arithmetic, without its O(M^2)
-    arrays.  Candidates are the vertices inside an edge's bounding box grown by twice the radius
-    (a sweep over the vertices sorted by x, then a test on y)."""
-    m = len(p)
-    a, b = p, np.roll(p, -1, axis=0)
-    ab = b - a
-    pad = 2.0 * radius
-    order = np.argsort(p[:, 0], kind="stable")
-    xs = p[order, 0]
-    lo = np.searchsorted(xs, np.minimum(a[:, 0], b[:, 0]) - pad, side="left")
-    hi = np.searchsorted(xs, np.maximum(a[:, 0], b[:, 0]) + pad, side="right")
-    count = hi - lo
-    j = np.repeat(np.arange(m), count)
-    start = np.repeat(lo - np.concatenate([[0], np.cumsum(count)[:-1]]), count)
-    i = order[start + np.arange(len(j))]
-    y = p[i, 1]
-    keep = (y >= np.minimum(a[j, 1], b[j, 1]) - pad) & (y <= np.maximum(a[j, 1], b[j, 1]) + pad) & \
-        (j != i) & (j != (i - 1) % m)
-    i, j = i[keep], j[keep]
-    t = np.einsum("ik,ik->i", p[i] - a[j], ab[j]) / np.maximum((ab * ab).sum(1), 1e-30)[j]
-    q = a[j] + np.clip(t, 0, 1)[:, None] * ab[j]
-    dist = np.linalg.norm(p[i] - q, axis=1)
-    close = dist < radius
-    return i[close], j[close], dist[close], q[close]
-
-
 def _nearest_close_edges(p: np.ndarray, radius: float
                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(i, j, dist, q) for each vertex i (increasing) of ``p`` closer than ``radius`` to an edge not
     at it: its nearest such edge j (the first of equals, as argmin over a row of
     :func:`_vertex_edge_distances`), the distance and the nearest point."""
-    i, j, dist, q = _close_pairs(p, radius)
+    i, j, dist, q = close_vertex_edges(p, radius)
     order = np.lexsort((j, dist, i))
     i, j, dist, q = i[order], j[order], dist[order], q[order]
     first = np.concatenate([[True], i[1:] != i[:-1]]) if len(i) else np.zeros(0, dtype=bool)
@@ -366,7 +338,7 @@ def _nearest_close_edges(p: np.ndarray, radius: float
 def _closest_vertex(p: np.ndarray, radius: float) -> int | None:
     """The vertex of ``p`` nearest to an edge not at it when that is closer than ``radius`` (the
     first of equals, as argmin over :func:`_vertex_edge_distances`), else None."""
-    i, _, dist, _ = _close_pairs(p, radius)
+    i, _, dist, _ = close_vertex_edges(p, radius)
     if not len(i):
         return None
     best = dist == dist.min()
@@ -378,7 +350,7 @@ def min_clearance(ring: np.ndarray) -> float:
     p = np.asarray(ring, dtype=np.float64)
     if len(p) < 4:
         return np.inf
-    near = _close_pairs(p, _CLEARANCE_PROBE)[2]     # the usual case: the least is small
+    near = close_vertex_edges(p, _CLEARANCE_PROBE)[2]     # the usual case: the least is small
     return float(near.min()) if len(near) else float(_vertex_edge_distances(p)[0].min())
 
 

@@ -71,6 +71,7 @@ from ..errors import FitError
 from ..kinds import KINDS
 from ..geometry.axes import principal_axis
 from ..geometry.polygon import polygon_area
+from ..geometry.segments import nearest_on_segments
 from ..model import Element, Extrusion, Profile
 from ..params import TWIN_DEFAULTS
 from .shape_features import section_polygon
@@ -150,33 +151,14 @@ def outline_distance(points2d: np.ndarray, key: bytes | tuple[np.ndarray, ...], 
                      ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
     """Exact distance of every point to a profile outline (``_section_key`` bytes, or its
     :func:`_ring_segments`): ``(distance, closest point on the outline (N, 2) or None, index of
-    the nearest edge)``.  Vectorised over points x edges (catalogue outlines have 8-20 edges, so
+    the nearest edge)``, by :func:`geometry.segments.nearest_on_segments` (catalogue outlines have 8-20 edges, so
     this beats a tree of outline samples and has no sampling error)."""
     ax, ay, sx, sy, inv2, _ = _outline_segments(key) if isinstance(key, bytes) else key
-    n = len(points2d)
-    # in place on (n, edges) arrays: a third of the temporaries (same operations, same bits)
-    rx = points2d[:, 0:1] - ax
-    ry = points2d[:, 1:2] - ay
-    t = rx * sx
-    tmp = ry * sy
-    t += tmp
-    t *= inv2
-    np.maximum(t, 0.0, out=t)                      # clip to the edge (np.clip is slower)
-    np.minimum(t, 1.0, out=t)
-    np.multiply(t, sx, out=tmp)
-    rx -= tmp                                      # rx, ry: point minus its foot on each edge
-    np.multiply(t, sy, out=tmp)
-    ry -= tmp
-    rx *= rx
-    ry *= ry
-    rx += ry                                       # squared distances
-    i = rx.argmin(axis=1)
-    flat = np.arange(n) * rx.shape[1] + i
-    dist = np.sqrt(rx.ravel()[flat])
+    d2, i, ti = nearest_on_segments(points2d, ax, ay, sx, sy, inv2, divide=False)
+    dist = np.sqrt(d2)
     if not closest:
         return dist, None, i
-    ti = t.ravel()[flat]
-    q = np.empty((n, 2))
+    q = np.empty((len(points2d), 2))
     q[:, 0] = ax[i] + ti * sx[i]
     q[:, 1] = ay[i] + ti * sy[i]
     return dist, q, i
