@@ -1,5 +1,6 @@
 """The pruned vertex-edge search the loft uses (geometry.segments.close_vertex_edges, and
-fit.alignment's functions on it) finds exactly what the full O(M^2) distance matrix finds below a radius, so the loft is unchanged."""
+fit.alignment's functions on it) finds exactly what the full O(M^2) distance matrix finds below a
+radius, so the loft is unchanged."""
 
 from __future__ import annotations
 
