@@ -855,6 +855,10 @@ def _projection(cluster: Cluster, pts: np.ndarray, max_edge: float | None) -> tu
     return proj, classify_section(proj)
 
 
+#: Share of a pier's height within which an output slice's middle counts as on an outline edge.
+TIE_SHARE = 1e-6
+
+
 @dataclass
 class _Outlines:
     """The outline slices of a pier: one record per slice (:func:`_slice_sections`), the ones
@@ -871,9 +875,15 @@ class _Outlines:
         return cls(recs=recs, valid=valid, n=n)
 
     def owner(self, z_mid: np.ndarray) -> np.ndarray:
-        """The outline slice each output slice (mid heights ``z_mid``) lies in."""
+        """The outline slice each output slice (mid heights ``z_mid``) lies in.
+
+        Both are equal divisions of (about) one height, so a middle can sit exactly on an
+        outline edge (20 output slices over 16 outlines: the 3rd, 8th, 13th and 18th), where
+        the rounding of a 1e-9 m move of the points would pick either side: a middle within
+        TIE_SHARE of the height of an edge takes the outline above it."""
         o_edges = np.array([self.recs[0]["z0"]] + [r["z1"] for r in self.recs])
-        return np.clip(np.searchsorted(o_edges, z_mid, side="right") - 1, 0, self.n - 1)
+        lift = TIE_SHARE * max(float(o_edges[-1] - o_edges[0]), 1e-9)
+        return np.clip(np.searchsorted(o_edges, np.asarray(z_mid) + lift, side="right") - 1, 0, self.n - 1)
 
 
 #: A pier leaning so that an outline slice's section moves more than this (m) over its height is
