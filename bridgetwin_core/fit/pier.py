@@ -739,6 +739,11 @@ def fit_pier(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.pier_slices,
             # a leaning column's thick horizontal slices are smeared along the lean (a round
             # column's into stadiums); sheared upright, they show the section: try the cylinder
             shape_class, tried, voters = "circular", True, upright
+    if shape_class == "other" and not tried and _class_share(out, "quadrilateral") > 0:
+        unflared = _unflared_outlines(pts, out, max_edge, share_outline)
+        if unflared is not None and _vote(unflared.recs)[0] == "quadrilateral":
+            # a flared column: every section is a quadrilateral (modelled slice by slice below)
+            shape_class, voters = "quadrilateral", unflared
     cyl, cone = None, False
     if shape_class == "circular":
         shape_class, cyl, cone = _circular(pts, slices, voted, tried, flags)
@@ -915,6 +920,45 @@ def _upright_outlines(pts: np.ndarray, out: _Outlines, max_edge: float | None,
     upright = pts.copy()
     upright[:, :2] -= (pts[:, 2] - z_ref)[:, None] * lean[None, :]
     return _Outlines.sliced(upright, out.n, max_edge, share_outline)
+
+
+#: A pier whose length along its long axis changes by more than this share over its height (a
+#: flare) is re-sliced with that length normalised to read its section's shape.
+FLARE_SPREAD = 0.05
+#: Fewest points of each height bin the length along the long axis is measured in.
+FLARE_BIN_POINTS = 30
+
+
+def _unflared_outlines(pts: np.ndarray, out: _Outlines, max_edge: float | None,
+                       share_outline: bool) -> "_Outlines | None":
+    """The outline slices of the points with their length along the plan's long axis
+    normalised to its median over the height, or None when that length does not change (by
+    FLARE_SPREAD).  A flared column's thick horizontal slices smear its sloped end faces into
+    bands along the axis, so their outlines read 'other' although every horizontal section is
+    a rectangle; normalised, a flare reads quadrilateral, a rounded-end wall still does not
+    (its ends are round at every height)."""
+    xy = pts[:, :2] - pts[:, :2].mean(axis=0)
+    ax = principal_axis(xy)
+    u = xy @ ax
+    n_bins = int(min(20, len(pts) // FLARE_BIN_POINTS))
+    if n_bins < 3:
+        return None
+    edges, order, bounds = _z_bins(pts[:, 2], n_bins)
+    lo, hi = np.empty(n_bins), np.empty(n_bins)
+    for i in range(n_bins):
+        ui = u[order[bounds[i]:bounds[i + 1]]]
+        if len(ui) < 10:
+            return None
+        lo[i], hi[i] = np.percentile(ui, [2.0, 98.0])
+    length = hi - lo
+    ref = float(np.median(length))
+    if ref <= 0 or float(np.ptp(length)) < FLARE_SPREAD * ref:
+        return None
+    zm = 0.5 * (edges[:-1] + edges[1:])
+    mid, ln = np.interp(pts[:, 2], zm, 0.5 * (lo + hi)), np.interp(pts[:, 2], zm, length)
+    flat = pts.copy()
+    flat[:, :2] += np.outer((u - mid) * (ref / np.maximum(ln, 1e-6) - 1.0), ax)
+    return _Outlines.sliced(flat, out.n, max_edge, share_outline)
 
 
 def _voted_class(out: _Outlines, proj_class: str) -> tuple[str, str, bool]:
