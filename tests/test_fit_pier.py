@@ -396,3 +396,47 @@ def test_sparse_short_pier_with_a_level_top_is_not_cut_by_a_slope(seed):
     assert "pier_sloped_top" not in el.flags
     top = max(s.origin[2] + s.depth for s in el.solids)
     assert top == pytest.approx(pts[:, 2].max(), abs=1e-9)
+
+
+def _flared_over_height(n, seed, grow=1.5, height=1.3):
+    """A sparse rectangular column 1.0 x 0.65 m whose long side grows by ``grow`` (quadratically)
+    over its whole height, scanned from one side: ~n points."""
+    rng = np.random.default_rng(seed)
+    bands = np.linspace(0.0, height, 14)
+    parts = []
+    for a, b in zip(bands[:-1], bands[1:]):
+        w = 1.0 + (grow - 1.0) * (0.5 * (a + b) / height) ** 2
+        parts.append(scan_prism(box(-w / 2, -0.325, w / 2, 0.325), a, b, int(n / 13 * 1.6), rng,
+                                views=(-90, -20, 200)))
+    return np.vstack(parts)
+
+
+def test_sparse_column_flared_over_its_height_is_quadrilateral():
+    """Thick slices of a sparse flared column smear its sloped end faces into bands (their
+    outlines read 'other'); with the length along the axis normalised, every section is a
+    rectangle: quadrilateral.  A sparse rounded-end wall of the same size stays 'other'."""
+    for seed in (40, 41, 42):
+        el = fit_pier(Cluster("pier", "pier_f", _flared_over_height(260, seed)), slices=20)
+        assert el.psets["Pset_PierShape"]["ShapeClass"] == "quadrilateral", seed
+        areas = [sp["Area"] for sp in el.slice_properties]
+        assert areas[0] < areas[-1]
+    rng = np.random.default_rng(43)
+    wall = LineString([(-0.3, 0), (0.3, 0)]).buffer(0.33, quad_segs=16)
+    pts = scan_prism(wall, 0.0, 1.3, 420, rng, views=(-90, -20, 200))
+    assert fit_pier(Cluster("pier", "pier_w", pts), slices=20).psets["Pset_PierShape"]["ShapeClass"] == "other"
+
+
+def test_output_slice_on_an_outline_edge_keeps_its_outline_under_a_tiny_move():
+    """20 output slices over 16 outline slices of one height put the middles of the 3rd, 8th,
+    13th and 18th output slices exactly on outline edges: moved by +-1e-12 m they keep their
+    outline (random-s0 pier_5 moved 22 mm under a 1e-9 m move of the points)."""
+    from bridgetwin_core.fit.pier import _Outlines
+    for z0, z1 in ((-4.578, 4.88), (0.0, 1.0), (6.8, 13.1)):
+        e = np.linspace(z0, z1, 17)
+        out = _Outlines(recs=[{"z0": a, "z1": b} for a, b in zip(e[:-1], e[1:])], valid=list(range(16)), n=16)
+        zo = np.linspace(z0, z1, 21)
+        z_mid = 0.5 * (zo[:-1] + zo[1:])
+        ref = out.owner(z_mid)
+        for d in (-1e-12, 1e-12, -1e-9, 1e-9):
+            assert np.array_equal(out.owner(z_mid + d), ref)
+        assert np.all(np.diff(ref) >= 0) and ref[0] == 0 and ref[-1] == 15
