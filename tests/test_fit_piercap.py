@@ -390,3 +390,33 @@ def test_girders_framing_into_a_diaphragm_make_the_soffit_its_top():
     assert pset["GirdersOnCap"] is False and pset["TopSource"] == "deck_soffit"
     assert pset["TopElevation"] == pytest.approx(zb + depth, abs=0.01)
     assert mean_surface_distance(el.solids[0], truth) < 0.006
+
+
+
+def test_unscanned_soffit_under_ragged_side_edges_takes_the_deck_grade():
+    """A long chamfered cap whose soffit and end faces were not scanned, and whose side faces thin
+    out raggedly towards their lower edges (shadowed by the columns and the ground): the soffit
+    picks scatter centimetres about any plane, so their own grade across the width is noise and
+    does not contradict the deck's grade, which the sweep takes (random-s25 piercap_4: its own
+    -0.025 against the deck's -0.008, 13 mm)."""
+    from bridgetwin_core.fit.piercap import _face_position, _sweep
+    angle, shear, grade = np.radians(30.0), 0.6, -0.008
+    elev = [(-9.2, 8.3), (-9.4, 8.1), (9.4, 8.1), (9.6, 8.3), (9.6, 10.2), (-9.4, 9.5)]
+    ax = np.array([np.cos(angle), np.sin(angle)])
+    nrm = np.array([ax[1], -ax[0]])
+    for seed in (51, 52):
+        rng = np.random.default_rng(seed)
+        pts, _ = prism_cap(6000, rng, elev, width=1.56, grade=grade, angle=angle, shear=shear,
+                           hidden_soffit=True, hidden_ends=True, sigma=0.003)
+        # the lower 6-60 cm of the side faces scanned ever more sparsely towards the edge, unevenly
+        # along the cap (in patches of 1 m)
+        u = (pts[:, :2] - np.array([12.0, 4.0])) @ ax
+        h = pts[:, 2] - 8.1
+        reach = 0.6 * rng.uniform(0.1, 1.0, 40)[np.clip(((u + 20) // 1).astype(int), 0, 39)]
+        pts = pts[(h > reach) | (rng.uniform(0, 1, len(pts)) < 0.05 * h / reach)]
+        centre = pts[:, :2].mean(axis=0)
+        rel = pts[:, :2] - centre
+        w0, w1 = _face_position(rel @ nrm, "low"), _face_position(rel @ nrm, "high")
+        su, sz = _sweep(deck_direction(angle, shear, grade), ax, nrm, rel, pts, centre, w0, w1 - w0,
+                        float(np.ptp(rel @ ax)))
+        assert sz == pytest.approx(grade, abs=0.002), seed

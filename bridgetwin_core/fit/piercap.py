@@ -72,8 +72,10 @@ END_REACH = 0.5
 #: Lower-envelope bins within this height (m) of the soffit line are on the flat soffit.
 SOFFIT_REACH = 0.04
 #: A soffit plane along the deck's grade fits the soffit's points as well as their own plane
-#: when its median residual is at most this (m) larger.
-SOFFIT_TOL = 0.003
+#: when its median residual is at most SOFFIT_TOL (m) + SOFFIT_REL x their own plane's larger:
+#: picks that scatter centimetres about their own plane (the sparse lower edges of the side
+#: faces of an unscanned soffit) give a grade of noise, which contradicts nothing.
+SOFFIT_TOL, SOFFIT_REL = 0.003, 0.25
 #: Envelope bins off the soffit line that a flat soffit's stretch runs on over.
 SOFFIT_GAP = 3
 
@@ -560,7 +562,7 @@ def _sweep(deck: np.ndarray | None, ax: np.ndarray, nrm: np.ndarray, rel_s: np.n
     if spans[1] <= spans[0] + END_RANGE_TOL:
         su = su_d
     fixed = None if pick is None else _soffit_plane(u[pick], w[pick], z[pick], grade=sz_d)
-    if fixed is not None and fixed[2] <= res + SOFFIT_TOL:
+    if fixed is not None and fixed[2] <= res + SOFFIT_TOL + SOFFIT_REL * res:
         sz = sz_d
     return su, sz
 
@@ -630,10 +632,11 @@ def _supported_ends(up: np.ndarray, zp: np.ndarray) -> tuple[float, float]:
     (mixed pixels behind its edge, a mislabelled neighbour) would otherwise stretch the hull."""
     from scipy.spatial import cKDTree
     xy = np.column_stack([up, zp])
-    tree = cKDTree(xy)
-    d = tree.query(xy, k=2)[0][:, 1]
-    r = 5.0 * max(float(np.median(d)), 1e-3)
-    ok = tree.query_ball_point(xy, r, return_length=True) >= 3
+    # one k=3 query: the nearest neighbour's distance sets the radius, and a point has 2
+    # neighbours within it when its second neighbour is (as a ball count of 3, ~10x faster)
+    d = cKDTree(xy).query(xy, k=3)[0]
+    r = 5.0 * max(float(np.median(d[:, 1])), 1e-3)
+    ok = d[:, 2] <= r
     if ok.sum() < 2:
         return float(up.min()), float(up.max())
     return float(up[ok].min()) - 0.005, float(up[ok].max()) + 0.005
