@@ -734,16 +734,7 @@ def fit_pier(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.pier_slices,
     shape_class, voted, tried = _voted_class(out, proj_class)
     voters = out
     if shape_class == "other" and not tried:
-        upright = _upright_outlines(pts, out, max_edge, share_outline)
-        if upright is not None and _class_share(upright, "circular") >= CIRCULAR_EVIDENCE:
-            # a leaning column's thick horizontal slices are smeared along the lean (a round
-            # column's into stadiums); sheared upright, they show the section: try the cylinder
-            shape_class, tried, voters = "circular", True, upright
-    if shape_class == "other" and not tried and _class_share(out, "quadrilateral") > 0:
-        unflared = _unflared_outlines(pts, out, max_edge, share_outline)
-        if unflared is not None and _vote(unflared.recs)[0] == "quadrilateral":
-            # a flared column: every section is a quadrilateral (modelled slice by slice below)
-            shape_class, voters = "quadrilateral", unflared
+        shape_class, tried, voters = _reread_other(pts, out, max_edge, share_outline)
     cyl, cone = None, False
     if shape_class == "circular":
         shape_class, cyl, cone = _circular(pts, slices, voted, tried, flags)
@@ -959,6 +950,23 @@ def _unflared_outlines(pts: np.ndarray, out: _Outlines, max_edge: float | None,
     flat = pts.copy()
     flat[:, :2] += np.outer((u - mid) * (ref / np.maximum(ln, 1e-6) - 1.0), ax)
     return _Outlines.sliced(flat, out.n, max_edge, share_outline)
+
+
+def _reread_other(pts: np.ndarray, out: _Outlines, max_edge: float | None, share_outline: bool
+                  ) -> tuple[str, bool, _Outlines]:
+    """The class of a pier whose outline slices voted 'other', re-read from its points with a
+    lean or a flare taken out: (class, whether 'circular' is only a try, the deciding slices)."""
+    upright = _upright_outlines(pts, out, max_edge, share_outline)
+    if upright is not None and _class_share(upright, "circular") >= CIRCULAR_EVIDENCE:
+        # a leaning column's thick horizontal slices are smeared along the lean (a round
+        # column's into stadiums); sheared upright, they show the section: try the cylinder
+        return "circular", True, upright
+    if _class_share(out, "quadrilateral") > 0:
+        unflared = _unflared_outlines(pts, out, max_edge, share_outline)
+        if unflared is not None and _vote(unflared.recs)[0] == "quadrilateral":
+            # a flared column: every section is a quadrilateral (modelled slice by slice)
+            return "quadrilateral", False, unflared
+    return "other", False, out
 
 
 def _voted_class(out: _Outlines, proj_class: str) -> tuple[str, str, bool]:
