@@ -734,11 +734,7 @@ def fit_pier(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.pier_slices,
     shape_class, voted, tried = _voted_class(out, proj_class)
     voters = out
     if shape_class == "other" and not tried:
-        upright = _upright_outlines(pts, out, max_edge, share_outline)
-        if upright is not None and _class_share(upright, "circular") >= CIRCULAR_EVIDENCE:
-            # a leaning column's thick horizontal slices are smeared along the lean (a round
-            # column's into stadiums); sheared upright, they show the section: try the cylinder
-            shape_class, tried, voters = "circular", True, upright
+        shape_class, tried, voters = _reread_other(pts, out, max_edge, share_outline)
     cyl, cone = None, False
     if shape_class == "circular":
         shape_class, cyl, cone = _circular(pts, slices, voted, tried, flags)
@@ -855,6 +851,10 @@ def _projection(cluster: Cluster, pts: np.ndarray, max_edge: float | None) -> tu
     return proj, classify_section(proj)
 
 
+#: Share of a pier's height within which an output slice's middle counts as on an outline edge.
+TIE_SHARE = 1e-6
+
+
 @dataclass
 class _Outlines:
     """The outline slices of a pier: one record per slice (:func:`_slice_sections`), the ones
@@ -871,9 +871,15 @@ class _Outlines:
         return cls(recs=recs, valid=valid, n=n)
 
     def owner(self, z_mid: np.ndarray) -> np.ndarray:
-        """The outline slice each output slice (mid heights ``z_mid``) lies in."""
+        """The outline slice each output slice (mid heights ``z_mid``) lies in.
+
+        Both are equal divisions of (about) one height, so a middle can sit exactly on an
+        outline edge (20 output slices over 16 outlines: the 3rd, 8th, 13th and 18th), where
+        the rounding of a 1e-9 m move of the points would pick either side: a middle within
+        TIE_SHARE of the height of an edge takes the outline above it."""
         o_edges = np.array([self.recs[0]["z0"]] + [r["z1"] for r in self.recs])
-        return np.clip(np.searchsorted(o_edges, z_mid, side="right") - 1, 0, self.n - 1)
+        lift = TIE_SHARE * max(float(o_edges[-1] - o_edges[0]), 1e-9)
+        return np.clip(np.searchsorted(o_edges, np.asarray(z_mid) + lift, side="right") - 1, 0, self.n - 1)
 
 
 #: A pier leaning so that an outline slice's section moves more than this (m) over its height is
@@ -905,6 +911,62 @@ def _upright_outlines(pts: np.ndarray, out: _Outlines, max_edge: float | None,
     upright = pts.copy()
     upright[:, :2] -= (pts[:, 2] - z_ref)[:, None] * lean[None, :]
     return _Outlines.sliced(upright, out.n, max_edge, share_outline)
+
+
+#: A pier whose length along its long axis changes by more than this share over its height (a
+#: flare) is re-sliced with that length normalised to read its section's shape.
+FLARE_SPREAD = 0.05
+#: Fewest points of each height bin the length along the long axis is measured in.
+FLARE_BIN_POINTS = 30
+
+
+def _unflared_outlines(pts: np.ndarray, out: _Outlines, max_edge: float | None,
+                       share_outline: bool) -> "_Outlines | None":
+    """The outline slices of the points with their length along the plan's long axis
+    normalised to its median over the height, or None when that length does not change (by
+    FLARE_SPREAD).  A flared column's thick horizontal slices smear its sloped end faces into
+    bands along the axis, so their outlines read 'other' although every horizontal section is
+    a rectangle; normalised, a flare reads quadrilateral, a rounded-end wall still does not
+    (its ends are round at every height)."""
+    xy = pts[:, :2] - pts[:, :2].mean(axis=0)
+    ax = principal_axis(xy)
+    u = xy @ ax
+    n_bins = int(min(20, len(pts) // FLARE_BIN_POINTS))
+    if n_bins < 3:
+        return None
+    edges, order, bounds = _z_bins(pts[:, 2], n_bins)
+    lo, hi = np.empty(n_bins), np.empty(n_bins)
+    for i in range(n_bins):
+        ui = u[order[bounds[i]:bounds[i + 1]]]
+        if len(ui) < 10:
+            return None
+        lo[i], hi[i] = np.percentile(ui, [2.0, 98.0])
+    length = hi - lo
+    ref = float(np.median(length))
+    if ref <= 0 or float(np.ptp(length)) < FLARE_SPREAD * ref:
+        return None
+    zm = 0.5 * (edges[:-1] + edges[1:])
+    mid, ln = np.interp(pts[:, 2], zm, 0.5 * (lo + hi)), np.interp(pts[:, 2], zm, length)
+    flat = pts.copy()
+    flat[:, :2] += np.outer((u - mid) * (ref / np.maximum(ln, 1e-6) - 1.0), ax)
+    return _Outlines.sliced(flat, out.n, max_edge, share_outline)
+
+
+def _reread_other(pts: np.ndarray, out: _Outlines, max_edge: float | None, share_outline: bool
+                  ) -> tuple[str, bool, _Outlines]:
+    """The class of a pier whose outline slices voted 'other', re-read from its points with a
+    lean or a flare taken out: (class, whether 'circular' is only a try, the deciding slices)."""
+    upright = _upright_outlines(pts, out, max_edge, share_outline)
+    if upright is not None and _class_share(upright, "circular") >= CIRCULAR_EVIDENCE:
+        # a leaning column's thick horizontal slices are smeared along the lean (a round
+        # column's into stadiums); sheared upright, they show the section: try the cylinder
+        return "circular", True, upright
+    if _class_share(out, "quadrilateral") > 0:
+        unflared = _unflared_outlines(pts, out, max_edge, share_outline)
+        if unflared is not None and _vote(unflared.recs)[0] == "quadrilateral":
+            # a flared column: every section is a quadrilateral (modelled slice by slice)
+            return "quadrilateral", False, unflared
+    return "other", False, out
 
 
 def _voted_class(out: _Outlines, proj_class: str) -> tuple[str, str, bool]:
