@@ -44,9 +44,11 @@ Per-slice properties (the paper's Pset_SlabSliceProperties) are in ``Element.sli
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
+from shapely.geometry import Polygon
+from shapely.geometry.polygon import orient
 
 from ..clusters import Cluster
 from ..errors import FitError
@@ -55,10 +57,10 @@ from ..kinds import KINDS
 from ..model import Element, Extrusion, Profile
 from ..params import TWIN_DEFAULTS
 from ..progress import ProgressCallback, report
-from .hull import fit_hull
+from .hull import Hull, fit_hull
 from .stable import stable_sample
 
-__all__ = ["fit_slab", "SlabAlignment", "fit_slab_with_alignment", "data_slices", "SliceChoice", "mirror_complete_section", "complete_top",
+__all__ = ["fit_slab", "SlabAlignment", "fit_slab_with_alignment", "DeckHints", "deck_hints", "data_slices", "SliceChoice", "mirror_complete_section", "complete_top",
            "clip_soffit_spikes"]
 
 UP = np.array([0.0, 0.0, 1.0])
@@ -89,6 +91,9 @@ class SlabAlignment:
     #: the top surface's height above z(s) at offset w (m): a polynomial in w (numpy.polyval
     #: order), 0 at w = 0 (the crossfall or superelevation of the upper-envelope fit)
     top: np.ndarray = field(default_factory=lambda: np.zeros(1))
+    #: which evidence decided the direction of travel (:class:`DeckDirection`), and how
+    direction_source: str = ""
+    direction_reason: str = ""
 
     @property
     def normal(self) -> np.ndarray:
@@ -183,57 +188,252 @@ OUTLINE_CELL = 0.1
 OUTLINE_EDGE = 1.0
 SIDE_WINDOW_DEG = 5.0
 SIDE_REACH_DEG = 35.0
+#: The other outline direction (the ends, or the sides of a deck wider than long) is looked for
+#: within this many degrees of the perpendicular to the first, with at least this share of the
+#: outline's length.
+OTHER_REACH_DEG = 55.0
+OTHER_SUPPORT = 0.1
 
 
-def _deck_axis(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The centre and the direction of travel of a deck from its plan points (N, 2).
+@dataclass(frozen=True)
+class DeckHints:
+    """What the other components say about a deck's direction: the plan directions (K, 2) of
+    the girders under it (``along``: a girder runs along the deck) and of its pier caps
+    (``across``: a cap runs along its support line, across the deck)."""
+
+    along: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    across: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+
+
+@dataclass(frozen=True)
+class DeckDirection:
+    """The deck's plan centre and direction of travel, and which evidence decided it:
+    ``source`` "girders", "cross-section", "pier caps" or "outline"; ``reason`` in words."""
+
+    centre: np.ndarray
+    axis: np.ndarray
+    source: str
+    reason: str
+
+
+def _turned(v: np.ndarray, deg: float) -> np.ndarray:
+    c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
+    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
+
+
+def _axial_deg(v: np.ndarray) -> np.ndarray:
+    """Direction(s) (..., 2) as axial angles in [0, 180) degrees (a line runs both ways)."""
+    v = np.asarray(v, dtype=np.float64)
+    return np.degrees(np.arctan2(v[..., 1], v[..., 0])) % 180.0
+
+
+def _axial_diff(a, b) -> np.ndarray:
+    """|a - b| of axial angles (degrees), in [0, 90]."""
+    return np.abs((np.asarray(a) - b + 90.0) % 180.0 - 90.0)
+
+
+def _outline_peak(ang: np.ndarray, length: np.ndarray, ref: float, reach: float,
+                  min_share: float) -> float | None:
+    """The turn (degrees) from the axial direction ``ref`` to the length-weighted mean direction
+    of the outline edges (axial angles ``ang``, lengths ``length``) within SIDE_WINDOW_DEG of the
+    strongest direction within ``reach`` of ``ref``; None when that direction holds no more than
+    ``min_share`` of the outline's length."""
+    dev = (ang - ref + 90.0) % 180.0 - 90.0
+    grid = np.arange(-reach, reach + 0.25, 0.5)
+    support = np.array([length[np.abs(dev - g) <= SIDE_WINDOW_DEG].sum() for g in grid])
+    if support.max() <= min_share * length.sum():
+        return None
+    peak = float(grid[int(np.argmax(support))])
+    near = np.abs(dev - peak) <= SIDE_WINDOW_DEG
+    return float(np.average(dev[near], weights=length[near]))
+
+
+def _outline_directions(xy: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The plan centre and the candidate directions of travel of a deck from its plan points
+    (N, 2): first its sides, then (if the outline has one) the other straight direction.
 
     The principal axis of a skewed deck runs towards the long diagonal of its parallelogram (19
     degrees off on a short 38 degree skewed slab), and no later refinement recovers that: the
     slices are then cut across the wrong direction.  The deck's sides are the straightest and
-    longest edges of its plan outline, parallel to the alignment: the direction is the
+    longest edges of its plan outline, parallel to the alignment: the first candidate is the
     length-weighted mean direction of the outline edges within SIDE_WINDOW_DEG of the
-    strongest direction that lies within SIDE_REACH_DEG of the principal axis (the ends of a
-    deck much wider than long can be longer than its sides; they are never that near the
-    principal axis once the sides are).  Falls back to the principal axis when the outline has
-    no such direction."""
+    strongest direction that lies within SIDE_REACH_DEG of the principal axis (the principal
+    axis itself when the outline has no such direction).  A deck wider than long has its *ends*
+    there: the second candidate is the strongest outline direction within OTHER_REACH_DEG of
+    the perpendicular (:func:`_choose_direction` decides between them)."""
     centre, major = _pca_axis(xy)
     try:
         ring = fit_hull(xy, max_edge=OUTLINE_EDGE, grid=OUTLINE_CELL, debias=False,
                         simplify=0.5 * OUTLINE_CELL, what="slab plan outline").ring
     except FitError:
-        return centre, major
+        return centre, [major]
     e = np.roll(ring, -1, axis=0) - ring
     length = np.hypot(e[:, 0], e[:, 1])
-    ang = np.degrees(np.arctan2(e[:, 1], e[:, 0])) % 180.0          # axial: a side runs both ways
-    ref = np.degrees(np.arctan2(major[1], major[0])) % 180.0
-    dev = (ang - ref + 90.0) % 180.0 - 90.0                          # from the principal axis
-    grid = np.arange(-SIDE_REACH_DEG, SIDE_REACH_DEG + 0.25, 0.5)
-    support = np.array([length[np.abs(dev - g) <= SIDE_WINDOW_DEG].sum() for g in grid])
-    if support.max() <= 0.25 * length.sum():
-        return centre, major
-    peak = float(grid[int(np.argmax(support))])
-    near = np.abs(dev - peak) <= SIDE_WINDOW_DEG
-    turn = np.radians(float(np.average(dev[near], weights=length[near])))
-    c, s = np.cos(turn), np.sin(turn)
-    return centre, np.array([c * major[0] - s * major[1], s * major[0] + c * major[1]])
+    ang = _axial_deg(e)
+    ref = float(_axial_deg(major))
+    turn = _outline_peak(ang, length, ref, SIDE_REACH_DEG, 0.25)
+    first = major if turn is None else _turned(major, turn)
+    other = _outline_peak(ang, length, (float(_axial_deg(first)) + 90.0) % 180.0, OTHER_REACH_DEG,
+                          OTHER_SUPPORT)
+    if other is None:
+        return centre, [first]
+    second = _turned(np.array([-first[1], first[0]]), other)
+    return centre, [first, second]
 
 
-def _robust_lstsq(A: np.ndarray, y: np.ndarray, iterations: int = 4, floor: float = 0.02):
-    keep = np.ones(len(y), dtype=bool)
-    coef = None
+#: Cross-section evidence (:func:`_section_scatter`): plan cells (m) whose points span more than
+#: SECTION_MIN_DEPTH (m: top and soffit both scanned) give the deck's depth there; offset bins
+#: (m) of at least SECTION_BIN_CELLS cells; the depth must vary by SECTION_MIN_SPREAD (m, mean
+#: absolute deviation) to tell anything, and the chosen direction leaves at most SECTION_RATIO of
+#: the other's scatter.  At most DEPTH_POINTS points (an order-free subset) are used.
+SECTION_CELL = 0.3
+SECTION_BIN = 0.25
+SECTION_BIN_CELLS = 5
+SECTION_MIN_DEPTH = 0.1
+SECTION_MIN_SPREAD = 0.02
+SECTION_RATIO = 0.5
+DEPTH_POINTS = 200_000
+#: Girders or caps decide when their mean direction is within HINT_NEAR_DEG of one candidate and
+#: more than HINT_FAR_DEG from the other, and they agree (mean resultant of the doubled angles
+#: at least HINT_AGREEMENT).
+HINT_NEAR_DEG = 15.0
+HINT_FAR_DEG = 25.0
+HINT_AGREEMENT = 0.9
+
+
+def _depth_cells(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Plan centres (K, 2) and depths (K,: highest minus lowest point) of the SECTION_CELL plan
+    cells (world-anchored) that hold at least 5 points spanning both the top and the soffit."""
+    ij = np.floor(points[:, :2] / SECTION_CELL).astype(np.int64)
+    lo = ij.min(axis=0)
+    rel = ij - lo
+    key = rel[:, 0] * (int(rel[:, 1].max()) + 1) + rel[:, 1]
+    order = np.argsort(key, kind="stable")
+    ks, z = key[order], points[order, 2]
+    first = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
+    count = np.diff(np.r_[first, len(ks)])
+    depth = np.maximum.reduceat(z, first) - np.minimum.reduceat(z, first)
+    centre = (ij[order[first]] + 0.5) * SECTION_CELL
+    ok = (count >= 5) & (depth > SECTION_MIN_DEPTH)
+    return centre[ok], depth[ok]
+
+
+def _section_scatter(xy: np.ndarray, depth: np.ndarray, direction: np.ndarray) -> float:
+    """How far the deck's depth strays from one cross-section were the deck to run along
+    ``direction``: the mean absolute difference of every cell's depth from the median depth
+    of its SECTION_BIN offset bin (bins of at least SECTION_BIN_CELLS cells).  Along the deck the
+    depth (the wings, the chamfers, the core) stays the same; across it, it does not.  (The mean:
+    the core is most of the cells and has one depth either way, so a median tells nothing.)"""
+    v = xy @ np.array([-direction[1], direction[0]])
+    b = np.floor((v - v.min()) / SECTION_BIN).astype(np.int64)
+    order = np.lexsort((depth, b))
+    bs, d = b[order], depth[order]
+    first = np.flatnonzero(np.r_[True, bs[1:] != bs[:-1]])
+    count = np.diff(np.r_[first, len(bs)])
+    resid = np.abs(d - np.repeat(d[first + count // 2], count))
+    big = np.repeat(count >= SECTION_BIN_CELLS, count)
+    return float(np.mean(resid[big])) if big.any() else float("inf")
+
+
+def _hint_pick(cands: list[np.ndarray], dirs: np.ndarray) -> tuple[int, float] | None:
+    """The candidate the directions ``dirs`` (K, 2) run along (index, degrees off), or None when
+    they do not agree or do not single one out (HINT_*)."""
+    if len(dirs) == 0:
+        return None
+    th = np.radians(2.0 * _axial_deg(dirs))
+    c, s = float(np.mean(np.cos(th))), float(np.mean(np.sin(th)))
+    if np.hypot(c, s) < HINT_AGREEMENT:
+        return None
+    mean = float(np.degrees(np.arctan2(s, c)) / 2.0) % 180.0
+    off = [float(_axial_diff(_axial_deg(d), mean)) for d in cands]
+    i = int(np.argmin(off))
+    if off[i] <= HINT_NEAR_DEG and off[1 - i] > HINT_FAR_DEG:
+        return i, off[i]
+    return None
+
+
+def _choose_direction(centre: np.ndarray, cands: list[np.ndarray], points: np.ndarray,
+                      hints: DeckHints) -> DeckDirection:
+    """The deck's direction among the outline's candidates (:func:`_outline_directions`), as an
+    expert reads it: along the girders; else along the direction in which the cross-section
+    stays the same (:func:`_section_scatter`); else across the pier caps; else the outline's
+    sides nearest the principal axis (the long way of a deck longer than wide)."""
+    if len(cands) == 1:
+        return DeckDirection(centre, cands[0], "outline", "the plan outline's sides (no other "
+                             "straight outline direction)")
+    other = float(_axial_diff(_axial_deg(cands[0]), _axial_deg(cands[1])))
+    pick = _hint_pick(cands, hints.along)
+    if pick is not None:
+        return DeckDirection(centre, cands[pick[0]], "girders", (
+            f"{len(hints.along)} girders run within {pick[1]:.1f} deg of it (the outline's other "
+            f"direction is {other:.0f} deg off)"))
+    sub = points if len(points) <= DEPTH_POINTS else points[stable_sample(points, DEPTH_POINTS)]
+    xy, depth = _depth_cells(sub)
+    if len(depth) >= 20:
+        spread = float(np.mean(np.abs(depth - np.median(depth))))
+        r = [_section_scatter(xy, depth, d) for d in cands]
+        i = int(np.argmin(r))
+        if spread >= SECTION_MIN_SPREAD and r[i] <= SECTION_RATIO * r[1 - i]:
+            return DeckDirection(centre, cands[i], "cross-section", (
+                f"the deck's depth keeps one cross-section along it (scatter {r[i] * 1e3:.0f} mm; "
+                f"{r[1 - i] * 1e3:.0f} mm along the outline's other direction, {other:.0f} deg off)"))
+    pick = _hint_pick(cands, hints.across)
+    if pick is not None:
+        return DeckDirection(centre, cands[1 - pick[0]], "pier caps", (
+            f"{len(hints.across)} pier caps run across it (within {pick[1]:.1f} deg of the "
+            f"outline's other direction, {other:.0f} deg off)"))
+    return DeckDirection(centre, cands[0], "outline", (
+        f"the plan outline's sides nearest its principal axis (no girders, pier caps or "
+        f"cross-section tell; the outline's other direction is {other:.0f} deg off)"))
+
+
+def deck_hints(slab: np.ndarray, girders: list[np.ndarray], caps: list[np.ndarray]) -> DeckHints:
+    """The :class:`DeckHints` of a deck with points ``slab`` (N, 3) from the point sets of the
+    girder and pier cap clusters: the plan principal axis of each that lies under the deck's plan
+    box and is clearly elongated (girders 3:1, caps 1.5:1 in plan spread)."""
+    lo, hi = slab[:, :2].min(axis=0) - 1.0, slab[:, :2].max(axis=0) + 1.0
+
+    def axes(sets, ratio):
+        out = []
+        for p in sets:
+            if len(p) < 20 or not np.all((p[:, :2].mean(axis=0) >= lo) & (p[:, :2].mean(axis=0) <= hi)):
+                continue
+            pa = principal_axes(p[:, :2])
+            if pa.variances[0] >= ratio * ratio * max(pa.variances[1], 1e-12):
+                out.append(pa.major)
+        return np.asarray(out, dtype=np.float64).reshape(-1, 2)
+
+    return DeckHints(along=axes(girders, 3.0), across=axes(caps, 1.5))
+
+
+#: The robust fits' weights: full up to max(3 sigma, floor), tapering linearly to none at
+#: ROBUST_TAPER times that; ROBUST_STEPS reweighting steps.
+ROBUST_TAPER = 2.0
+ROBUST_STEPS = 6
+
+
+def _robust_lstsq(A: np.ndarray, y: np.ndarray, iterations: int = ROBUST_STEPS, floor: float = 0.02):
+    """A least-squares fit ``A @ coef ~ y`` that ignores outliers, with weights that change
+    continuously with the residuals: full weight within max(3 sigma, ``floor``) of the fit
+    (sigma: the residuals' MAD), none beyond ROBUST_TAPER times that, linear between.  A hard
+    keep/drop cut-off let one dropped point flip others across it, which turned a deck's fitted
+    heading by 0.09 degrees (16 mm at its ends) when 1 % of its points were left out."""
+    coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+    wt = np.ones(len(y))
     for _ in range(iterations):
-        if keep.sum() < A.shape[1] + 1:
+        res = y - A @ coef
+        on = res[wt > 0]
+        sig = 1.4826 * float(np.median(np.abs(on - np.median(on))))
+        cut = max(3.0 * sig, floor)
+        wt = np.clip((ROBUST_TAPER * cut - np.abs(res)) / ((ROBUST_TAPER - 1.0) * cut), 0.0, 1.0)
+        if np.count_nonzero(wt) < A.shape[1] + 1:
             break
-        coef, *_ = np.linalg.lstsq(A[keep], y[keep], rcond=None)
-        r = y - A @ coef
-        sig = 1.4826 * np.median(np.abs(r[keep] - np.median(r[keep])))
-        new = np.abs(r) < max(3.0 * sig, floor)
-        if np.array_equal(new, keep):
+        sw = np.sqrt(wt)
+        new, *_ = np.linalg.lstsq(A * sw[:, None], y * sw, rcond=None)
+        done = bool(np.allclose(new, coef, rtol=0.0, atol=1e-12))
+        coef = new
+        if done:
             break
-        keep = new
-    if coef is None:
-        coef, *_ = np.linalg.lstsq(A, y, rcond=None)
     return coef
 
 
@@ -267,9 +467,12 @@ def _upper_envelope_fit(A: np.ndarray, y: np.ndarray, coef: np.ndarray,
     return coef
 
 
-def _fit_alignment(points: np.ndarray, sample: np.ndarray, where: str) -> SlabAlignment:
+def _fit_alignment(points: np.ndarray, sample: np.ndarray, where: str,
+                   hints: DeckHints | None = None) -> SlabAlignment:
     xy = points[sample, :2]
-    origin, axis = _deck_axis(xy)
+    centre, cands = _outline_directions(xy)
+    direction = _choose_direction(centre, cands, points, hints or DeckHints())
+    origin, axis = direction.centre, direction.axis
     normal = np.array([-axis[1], axis[0]])
     rel = xy - origin
     u, v = rel @ axis, rel @ normal
@@ -297,6 +500,7 @@ def _fit_alignment(points: np.ndarray, sample: np.ndarray, where: str) -> SlabAl
         rel = edge - origin
         al = _alignment_from(origin, axis, _side_parabola(rel @ axis, rel @ normal, side, scale),
                              u_range)
+    al.direction_source, al.direction_reason = direction.source, direction.reason
     return al
 
 
@@ -329,12 +533,17 @@ def _side_parabola(cu: np.ndarray, cv: np.ndarray, side: np.ndarray, scale: floa
 #: Station bins of the side-edge refinement (m), and the margin (m) kept from the end faces.
 SIDE_BIN = 1.0
 SIDE_END_MARGIN = 0.5
+#: A side edge is a bin's SIDE_EXTREME-th most extreme offset, not a percentile: the fascia is a
+#: thin face, often under 0.5 % of a bin's points near a scanner (the deck's top and soffit are
+#: most of them), and a percentile then lies inside the deck by decimetres, more where the scan
+#: is denser: a straight 15 m skewed slab read a 540 m radius.
+SIDE_EXTREME = 5
 
 
 def _side_edges(s: np.ndarray, w: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """The deck's side edges in (station, offset): per SIDE_BIN station bin the right (lowest,
-    0.5 %) and the left (highest, 99.5 %) offset, kept where the bin lies inside both end faces
+    """The deck's side edges in (station, offset): per SIDE_BIN station bin the right (lowest)
+    and the left (highest) offset but SIDE_EXTREME points (0.5 % of a small bin's), kept where the bin lies inside both end faces
     at that offset (the end faces as fitted lines s = s0 + w tan(skew), SIDE_END_MARGIN inside).
     A skewed or radial end face truncates the bins it crosses on one side only: their middle
     pulled the centreline (a 38 degree skewed slab got a radius of 400 m).  Returns (station,
@@ -351,7 +560,8 @@ def _side_edges(s: np.ndarray, w: np.ndarray
         if len(seg) < 10:
             continue
         ws = w[seg]
-        lo_w, hi_w = ws[int(0.005 * (len(ws) - 1))], ws[int(np.ceil(0.995 * (len(ws) - 1)))]
+        kth = min(SIDE_EXTREME, int(0.005 * (len(ws) - 1)))
+        lo_w, hi_w = ws[kth], ws[len(ws) - 1 - kth]
         a = s.min() + k * length / n_bins
         b = a + length / n_bins
         st = float(np.mean(s[seg]))
@@ -811,13 +1021,14 @@ def _slice_choice(slices: int | None, length: float, al: SlabAlignment, n: int, 
     return data_slices(length, _deck_curvature(al, vertical), n)
 
 
-def _alignment_and_cuts(cluster: Cluster, sample: np.ndarray, slices: int | None
+def _alignment_and_cuts(cluster: Cluster, sample: np.ndarray, slices: int | None,
+                        hints: DeckHints | None = None
                         ) -> tuple[SlabAlignment, _Cuts, np.ndarray, np.ndarray, np.ndarray, SliceChoice]:
     """The fitted alignment, the slice cuts, per point (N,): its offset w (m), height h above
     the profile (m) and slice index j, and the slice count chosen (``slices`` None: from the
     data)."""
     pts = cluster.points
-    al = _fit_alignment(pts, sample, cluster.where)
+    al = _fit_alignment(pts, sample, cluster.where, hints)
     s, w = al.station_offset(pts[:, :2])
     al.s_start, al.s_end = float(s.min()), float(s.max())
     length = al.s_end - al.s_start
@@ -928,11 +1139,42 @@ def _slice_hulls(sections: list, notes: list[str], name: str, max_edge: float | 
         if sections[k] is not None:
             sec, mirrored[k] = mirror_complete_section(sections[k])
             try:
-                hulls[k] = fit_hull(sec, max_edge=max_edge, what=f"slab {name} slice {k}")
+                hulls[k] = close_section(fit_hull(sec, max_edge=max_edge,
+                                                  what=f"slab {name} slice {k}"))
             except FitError:
                 notes[k] = "degenerate"
         report(progress, "slab", 0.1 + 0.85 * (k + 1) / slices)
     return hulls, mirrored
+
+
+#: A deck's cross-section has no concave notch narrower than twice this (m): the section hulls are
+#: closed (dilated, then eroded, with mitred corners) by it.
+SECTION_CLOSING = 0.15
+#: Mitre limit of the closing: corners sharper than about 60 degrees are bevelled.
+CLOSING_MITRE = 2.0
+
+
+def close_section(hull: Hull) -> Hull:
+    """``hull`` with the narrow notches of its outline filled (a morphological closing by
+    SECTION_CLOSING with mitred corners, which leaves every straight edge and every corner of
+    the section where it was).
+
+    A concave hull of a few cm erodes into every small gap of the scanned top or soffit (a
+    grazing stretch, a shadow): notches of 5-7 cm depth that came and went when 1 % of the
+    points were dropped, moving the deck by up to 7 cm at equal area.  No deck section has a
+    re-entrant notch a few cm wide; its real recesses (between downstands, under cantilevers)
+    are far wider and stay."""
+    poly = hull.polygon
+    grown = poly.buffer(SECTION_CLOSING, join_style="mitre", mitre_limit=CLOSING_MITRE)
+    closed = grown.buffer(-SECTION_CLOSING, join_style="mitre", mitre_limit=CLOSING_MITRE)
+    parts = [g for g in getattr(closed, "geoms", [closed]) if g.geom_type == "Polygon" and not g.is_empty]
+    if not parts:
+        return hull
+    best = max(parts, key=lambda g: g.area)
+    best = Polygon(best.exterior).simplify(1e-3, preserve_topology=True)
+    if not best.is_valid or best.area < poly.area * (1.0 - 1e-9):
+        return hull
+    return replace(hull, polygon=orient(best, 1.0))
 
 
 def _profile_sources(hulls: list, notes: list[str], mirrored: np.ndarray) -> np.ndarray:
@@ -1031,6 +1273,8 @@ def _slab_pset(al: SlabAlignment, cuts: _Cuts, props: list[dict], volume: float,
         # what chose the slice count (the user, or the deck's length, curvature and points)
         "SliceCountSource": choice.source, "SliceCountReason": choice.reason,
         "SliceLength": float(choice.length / slices),
+        # which evidence decided the direction of travel (girders, cross-section, caps, outline)
+        "DirectionSource": al.direction_source, "DirectionReason": al.direction_reason,
     }
 
 
@@ -1038,9 +1282,12 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int | None = TWIN_DEFAU
                             max_edge: float | None = None,
                             sample_fraction: float = TWIN_DEFAULTS.sample_fraction,
                             seed: int = TWIN_DEFAULTS.seed,
-                            progress: ProgressCallback | None = None
+                            progress: ProgressCallback | None = None,
+                            hints: DeckHints | None = None
                             ) -> tuple[Element, SlabAlignment, list]:
-    """:func:`fit_slab` plus the fitted :class:`SlabAlignment` and the slice profiles (for twin())."""
+    """:func:`fit_slab` plus the fitted :class:`SlabAlignment` and the slice profiles (for
+    twin()); ``hints``: the girders' and pier caps' directions (:func:`deck_hints`), evidence
+    of the deck's direction."""
     _check_slab(cluster, slices, sample_fraction)
     pts = cluster.points
     n = len(pts)
@@ -1048,7 +1295,7 @@ def fit_slab_with_alignment(cluster: Cluster, *, slices: int | None = TWIN_DEFAU
     m = int(min(n, max(2000, round(n * sample_fraction))))
     # an order-free subset (fixed by ``seed``): permuting or dropping points does not redraw it
     sample = np.sort(stable_sample(pts, m, salt=seed)) if m < n else np.arange(n)
-    al, cuts, w, h, j, choice = _alignment_and_cuts(cluster, sample, slices)
+    al, cuts, w, h, j, choice = _alignment_and_cuts(cluster, sample, slices, hints)
     slices = choice.count
     report(progress, "slab", 0.1)
 

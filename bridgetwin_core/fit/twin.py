@@ -26,7 +26,7 @@ from .outliers import OutlierResult, find_outliers
 from .girder import GirderContext, fit_girder, girder_frame
 from .pier import fit_pier
 from .piercap import face_level, fit_piercap
-from .slab import SlabAlignment, fit_slab_with_alignment
+from .slab import SlabAlignment, deck_hints, fit_slab_with_alignment
 from .stable import stable_sample
 
 __all__ = ["twin", "chosen_parameters", "SlabContext", "slab_context", "girder_context", "SlabSoffit", "filter_clusters", "span_section_vote",
@@ -492,11 +492,15 @@ def _fit_slabs(clusters: ClusterSet, run: _Runner, params: TwinParameters
                ) -> tuple[list[Element], list[SlabContext]]:
     """The deck slab elements and their contexts (the supports are the pier caps and piers)."""
     supports = clusters.by_label("piercap") + clusters.by_label("pier")
+    girders = [g.points for g in clusters.by_label("girder")]
+    caps = [p.points for p in clusters.by_label("piercap")]
     elements, contexts = [], []
     for c in clusters.by_label("slab"):
+        # the girders run along the deck, its caps across it: evidence of its direction
         el, al, profiles = run(c, fit_slab_with_alignment, c, slices=params.slices,
                                max_edge=params.max_edge, seed=params.seed,
-                               sample_fraction=params.sample_fraction, progress=run.sub_progress(c))
+                               sample_fraction=params.sample_fraction, progress=run.sub_progress(c),
+                               hints=deck_hints(c.points, girders, caps))
         elements.append(el)
         contexts.append(slab_context(el, al, profiles, supports))
     return elements, contexts
@@ -582,6 +586,9 @@ def chosen_parameters(elements: list[Element], params: TwinParameters) -> list[C
             continue
         out.append(ChosenParameter(el.name, "slices", int(props["Slices"]), props["SliceCountSource"],
                                    props["SliceCountReason"]))
+        if props.get("DirectionSource"):      # no parameter: which evidence set the deck's direction
+            out.append(ChosenParameter(el.name, "direction", props["DirectionSource"], "data",
+                                       props["DirectionReason"]))
         lengths = np.array([p["HullLength"] for p in el.slice_properties], dtype=np.float64)
         spacing = np.array([p.get("HullSpacing", np.nan) for p in el.slice_properties], dtype=np.float64)
         ok = np.isfinite(lengths)
