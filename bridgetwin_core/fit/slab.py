@@ -57,7 +57,7 @@ from ..kinds import KINDS
 from ..model import Element, Extrusion, Profile
 from ..params import TWIN_DEFAULTS
 from ..progress import ProgressCallback, report
-from .hull import Hull, fit_hull
+from .hull import DEFAULT_GRID, Hull, fit_hull, grid_reduce
 from .stable import stable_sample
 
 __all__ = ["fit_slab", "SlabAlignment", "fit_slab_with_alignment", "DeckHints", "deck_hints", "data_slices", "SliceChoice", "mirror_complete_section", "complete_top",
@@ -285,14 +285,13 @@ def _outline_directions(xy: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
 #: SECTION_MIN_DEPTH (m: top and soffit both scanned) give the deck's depth there; offset bins
 #: (m) of at least SECTION_BIN_CELLS cells; the depth must vary by SECTION_MIN_SPREAD (m, mean
 #: absolute deviation) to tell anything, and the chosen direction leaves at most SECTION_RATIO of
-#: the other's scatter.  At most DEPTH_POINTS points (an order-free subset) are used.
+#: the other's scatter.  Every point counts (a cell's extremes do not depend on the order).
 SECTION_CELL = 0.3
 SECTION_BIN = 0.25
 SECTION_BIN_CELLS = 5
 SECTION_MIN_DEPTH = 0.1
 SECTION_MIN_SPREAD = 0.02
 SECTION_RATIO = 0.5
-DEPTH_POINTS = 200_000
 #: Girders or caps decide when their mean direction is within HINT_NEAR_DEG of one candidate and
 #: more than HINT_FAR_DEG from the other, and they agree (mean resultant of the doubled angles
 #: at least HINT_AGREEMENT).
@@ -308,7 +307,7 @@ def _depth_cells(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     lo = ij.min(axis=0)
     rel = ij - lo
     key = rel[:, 0] * (int(rel[:, 1].max()) + 1) + rel[:, 1]
-    order = np.argsort(key, kind="stable")
+    order = np.argsort(key)          # any order within a cell: only its extremes count
     ks, z = key[order], points[order, 2]
     first = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
     count = np.diff(np.r_[first, len(ks)])
@@ -367,8 +366,7 @@ def _choose_direction(centre: np.ndarray, cands: list[np.ndarray], points: np.nd
         return DeckDirection(centre, cands[pick[0]], "girders", (
             f"{len(hints.along)} girders run within {pick[1]:.1f} deg of it (the outline's other "
             f"direction is {other:.0f} deg off)"))
-    sub = points if len(points) <= DEPTH_POINTS else points[stable_sample(points, DEPTH_POINTS)]
-    xy, depth = _depth_cells(sub)
+    xy, depth = _depth_cells(points)
     if len(depth) >= 20:
         spread = float(np.mean(np.abs(depth - np.median(depth))))
         r = [_section_scatter(xy, depth, d) for d in cands]
@@ -1138,6 +1136,11 @@ def _slice_hulls(sections: list, notes: list[str], name: str, max_edge: float | 
     for k in range(slices):
         if sections[k] is not None:
             sec, mirrored[k] = mirror_complete_section(sections[k])
+            # reduced here as fit_hull reduces sections above GRID_MIN_POINTS points: its point
+            # spacing, and so its hull length, then do not switch when a slice's count crosses
+            # that threshold (1503 points -> 5.5 cm, 1485 -> 2.5 cm and a hull collapsed into a
+            # band: one slice 10 % small after 1 % of the points were dropped)
+            sec = grid_reduce(sec, DEFAULT_GRID)
             try:
                 hulls[k] = close_section(fit_hull(sec, max_edge=max_edge,
                                                   what=f"slab {name} slice {k}"))
