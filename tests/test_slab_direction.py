@@ -12,7 +12,12 @@ from bridgetwin_core.mesh import extrusion_mesh, loft_mesh
 from bridgetwin_core.synth.bridge import BridgeSpec, ScanSpec, build
 from bridgetwin_core.synth.scanner import scan
 from clouds import BOX_SECTION, Deck
-from test_fit_slab import CANTILEVER
+from shapely.geometry import Polygon as _Polygon
+from shapely.geometry.polygon import orient as _orient
+
+# a cantilevered deck section (offset, height above the profile), m: the one test_fit_slab uses
+CANTILEVER = _orient(_Polygon([(-5.0, 0.0), (-5.0, -0.2), (-3.0, -0.3), (-2.2, -1.1), (2.2, -1.1),
+                               (3.0, -0.3), (5.0, -0.2), (5.0, 0.0), (0.0, 0.12)]), 1.0)
 
 
 def _axial_off(axis, heading) -> float:

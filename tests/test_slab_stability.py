@@ -10,7 +10,12 @@ from bridgetwin_core.fit.hull import fit_hull
 from bridgetwin_core.fit.slab import SECTION_CLOSING, close_section, fit_slab_with_alignment
 from bridgetwin_core.fit.slab import _robust_lstsq
 from clouds import Deck
-from test_fit_slab import CANTILEVER
+from shapely.geometry import Polygon as _Polygon
+from shapely.geometry.polygon import orient as _orient
+
+# a cantilevered deck section (offset, height above the profile), m: the one test_fit_slab uses
+CANTILEVER = _orient(_Polygon([(-5.0, 0.0), (-5.0, -0.2), (-3.0, -0.3), (-2.2, -1.1), (2.2, -1.1),
+                               (3.0, -0.3), (5.0, -0.2), (5.0, 0.0), (0.0, 0.12)]), 1.0)
 
 
 def test_robust_fit_changes_continuously_as_a_point_crosses_the_outlier_cut():
