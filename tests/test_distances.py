@@ -238,6 +238,27 @@ def test_point_to_mesh_matches_brute_force_on_random_meshes():
                                atol=1e-9)
 
 
+def test_crowded_cells_are_searched_in_bounded_batches(monkeypatch):
+    """A fan of 4000 slivers meeting in one small region puts thousands of pieces in the cells
+    near its centre; with the pair bound far below that, the search halves its batches and gives
+    the same distances and triangles as brute force."""
+    from bridgetwin_core.geometry import distance
+    k = 4000
+    a = np.linspace(0, 2 * np.pi, k + 1)
+    rim = np.c_[10 * np.cos(a), 10 * np.sin(a), np.zeros(k + 1)]
+    V = np.vstack([[0.0, 0.0, 0.0], rim])
+    F = np.c_[np.zeros(k, dtype=int), 1 + np.arange(k), 2 + np.arange(k)]
+    F[-1, 2] = 1
+    rng = np.random.default_rng(10)
+    p = np.c_[rng.normal(0, 0.05, (3000, 2)), rng.uniform(-0.2, 0.2, 3000)]
+    monkeypatch.setattr(distance, "PAIR_BATCH", 5000)
+    d, tri = point_to_mesh_distance(p, V, F, return_triangle=True)
+    np.testing.assert_allclose(d, np.abs(p[:, 2]), atol=1e-9)          # the fan is the plane z = 0
+    T = V[F[tri]]
+    np.testing.assert_allclose(np.sqrt(_closest_on_triangles(p, T[:, 0], T[:, 1], T[:, 2])), d,
+                               atol=1e-9)
+
+
 def test_point_to_mesh_max_distance_clips_and_closest_points_lie_on_mesh():
     V, F = box_mesh([0, 0, 0], [1, 1, 1])
     rng = np.random.default_rng(9)

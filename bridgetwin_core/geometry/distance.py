@@ -52,6 +52,11 @@ PAIR_CHUNK = 16384
 #: Points per batch of the grid search of :class:`MeshDistance`.
 POINT_BATCH = 4096
 
+#: Point-piece pairs compared at once at most (a batch whose points sit in cells listing many
+#: pieces is halved until it fits): the pairs' temporaries are ~200 bytes each, and a batch of
+#: points in a crowded cell (a face meshed into thousands of slivers) once asked for 11 GiB.
+PAIR_BATCH = 1_000_000
+
 #: Cells of the finest grid of :class:`MeshDistance` per mesh (at least one per triangle).
 GRID_CELLS = 60000
 
@@ -459,6 +464,11 @@ class _GridLevel(_Pieces):
         cnt = np.where(cell >= 0, self.cell_count[np.maximum(cell, 0)], 0)
         total = int(cnt.sum())
         if not total:
+            return
+        if total > PAIR_BATCH and len(p) > 1:        # each point's answer is its own: halve
+            mid = len(p) // 2
+            self.search(p[:mid], cell[:mid], best2[:mid], best_piece[:mid])
+            self.search(p[mid:], cell[mid:], best2[mid:], best_piece[mid:])
             return
         owner = np.repeat(np.arange(len(p)), cnt)
         first = np.cumsum(cnt) - cnt
