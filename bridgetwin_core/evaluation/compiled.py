@@ -16,16 +16,15 @@ their numpy versions, which the tests check give the same figures.
 
 from __future__ import annotations
 
-import importlib.util
-import os
 import warnings
 
 import numpy as np
 
+from ..geometry.segments import jit_requested
+
 #: Whether the compiled loops are used: numba is installed and ``BRIDGETWIN_NO_JIT`` is not set
 #: (tests switch it off to check the numpy versions).
-ENABLED = (os.environ.get("BRIDGETWIN_NO_JIT", "") in ("", "0")
-           and importlib.util.find_spec("numba") is not None)
+ENABLED = jit_requested()
 
 _loaded = None                 # the kernels module, once imported
 _used = False                  # whether this process has run the compiled fits yet

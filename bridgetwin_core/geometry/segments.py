@@ -17,11 +17,17 @@ import warnings
 
 import numpy as np
 
-__all__ = ["nearest_on_segments", "close_vertex_edges", "compiled"]
+__all__ = ["nearest_on_segments", "close_vertex_edges", "compiled", "jit_requested"]
 
-#: Whether the compiled loops are used: numba is installed and ``BRIDGETWIN_NO_JIT`` is not set.
-ENABLED = (os.environ.get("BRIDGETWIN_NO_JIT", "") in ("", "0")
-           and importlib.util.find_spec("numba") is not None)
+def jit_requested() -> bool:
+    """Whether compiled loops should be used: numba is installed and ``BRIDGETWIN_NO_JIT`` is not
+    set.  The one reading of that switch, for these loops and the evaluation's."""
+    return (os.environ.get("BRIDGETWIN_NO_JIT", "") in ("", "0")
+            and importlib.util.find_spec("numba") is not None)
+
+
+#: Whether the compiled loops are used (:func:`jit_requested`; off after numba fails to load).
+ENABLED = jit_requested()
 #: Elements (points x segments) per chunk of the numpy version: its (n, m) temporaries stay in
 #: the CPU cache (4x faster than chunks of 2 M elements).
 NUMPY_CHUNK = 65536
