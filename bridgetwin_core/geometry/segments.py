@@ -58,9 +58,12 @@ def nearest_on_segments(points: np.ndarray, ax: np.ndarray, ay: np.ndarray, ex: 
     passes the squared lengths or their inverses, whichever its figures were made with)."""
     pts = np.asarray(points, dtype=np.float64)
     args = [np.ascontiguousarray(v, dtype=np.float64) for v in (ax, ay, ex, ey, scale)]
-    if len(pts) and len(args[0]) and compiled():
-        return _kernels.nearest_on_segments(np.ascontiguousarray(pts[:, 0]),
-                                            np.ascontiguousarray(pts[:, 1]), *args, bool(divide))
+    n = len(pts)
+    if n and len(args[0]) and compiled():
+        best_d, best_i, best_t = np.empty(n), np.empty(n, dtype=np.int64), np.empty(n)
+        _kernels.nearest_on_segments(np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1]),
+                                     *args, bool(divide), best_d, best_i, best_t)
+        return best_d, best_i, best_t
     return _nearest_numpy(pts, *args, divide)
 
 
@@ -102,9 +105,14 @@ def close_vertex_edges(p: np.ndarray, radius: float
     sorted by i, then j."""
     p = np.ascontiguousarray(p, dtype=np.float64)
     if len(p) >= 3 and compiled():
-        i, j, dist, q = _kernels.close_vertex_edges(p, float(radius))
-        o = np.lexsort((j, i))
-        return i[o], j[o], dist[o], q[o]
+        radius = float(radius)
+        none = np.empty(0, dtype=np.int64)
+        k = _kernels.close_vertex_edges(p, radius, none, none, np.empty(0), np.empty((0, 2)))
+        i, j, dist, q = np.empty(k, dtype=np.int64), np.empty(k, dtype=np.int64), np.empty(k), \
+            np.empty((k, 2))
+        if k:
+            _kernels.close_vertex_edges(p, radius, i, j, dist, q)
+        return i, j, dist, q
     return _close_numpy(p, float(radius))
 
 
