@@ -13,18 +13,20 @@ from numba import njit
 
 
 @njit(cache=True, error_model="numpy")
-def nearest_on_segments(px, py, ax, ay, ex, ey, scale, divide, best_d, best_i, best_t):
-    """Per point (px, py): the squared distance to the nearest segment A + t E (first of equals),
+def nearest_on_segments(p, ax, ay, ex, ey, scale, divide, best_d, best_i, best_t):
+    """Per point of ``p`` (N, 2): the squared distance to the nearest segment A + t E (first of equals),
     its index and t in [0, 1], into ``best_d, best_i, best_t``; t = (r . E) / scale or
     (r . E) * scale (``divide``)."""
-    n, m = px.shape[0], ax.shape[0]
+    n, m = p.shape[0], ax.shape[0]
     for k in range(n):
+        px = p[k, 0]
+        py = p[k, 1]
         bd = np.inf
         bi = 0
         bt = 0.0
         for j in range(m):
-            rx = px[k] - ax[j]
-            ry = py[k] - ay[j]
+            rx = px - ax[j]
+            ry = py - ay[j]
             t = rx * ex[j] + ry * ey[j]
             if divide:
                 t = t / scale[j]
@@ -44,55 +46,54 @@ def nearest_on_segments(px, py, ax, ay, ex, ey, scale, divide, best_d, best_i, b
 
 
 @njit(cache=True, error_model="numpy")
-def close_vertex_edges(p, radius, oi, oj, od, oq):
+def close_vertex_edges(p, radius, box, ij, dq):
     """Every (vertex i, edge j) of ring ``p`` (M, 2) with j not at i and the distance below
     ``radius``, vertex by vertex and edge by edge (the (i, j) order the callers want: no sort),
-    written into ``oi, oj, od, oq`` (K, 2) when they have room; returns K.  A vertex outside the
-    edge's bounding box grown by ``radius`` is skipped unmeasured (it cannot be that close).  The
-    caller calls twice: to count (zero-length outputs), then to fill."""
+    written as far as there is room into ``ij`` (K, 2) and ``dq`` (K, 3: the distance and the
+    nearest point); returns K (the caller calls again with more room when K is larger).  ``box``
+    (4, M) is scratch for each edge's bounding box grown by the radius: a vertex outside it is
+    skipped unmeasured (it cannot be that close)."""
     m = p.shape[0]
-    room = oi.shape[0]
+    for j in range(m):
+        j1 = j + 1 if j + 1 < m else 0
+        a = p[j, 0]
+        b = p[j1, 0]
+        box[0, j] = (a if a < b else b) - radius
+        box[1, j] = (b if a < b else a) + radius
+        a = p[j, 1]
+        b = p[j1, 1]
+        box[2, j] = (a if a < b else b) - radius
+        box[3, j] = (b if a < b else a) + radius
+    room = ij.shape[0]
     cnt = 0
     for i in range(m):
         xi = p[i, 0]
         yi = p[i, 1]
         for j in range(m):
+            if xi < box[0, j] or xi > box[1, j] or yi < box[2, j] or yi > box[3, j]:
+                continue
             j1 = j + 1 if j + 1 < m else 0
             if i == j or i == j1:
                 continue
-            x0 = p[j, 0]
-            y0 = p[j, 1]
-            x1 = p[j1, 0]
-            y1 = p[j1, 1]
-            if x0 < x1:
-                if xi < x0 - radius or xi > x1 + radius:
-                    continue
-            elif xi < x1 - radius or xi > x0 + radius:
-                continue
-            if y0 < y1:
-                if yi < y0 - radius or yi > y1 + radius:
-                    continue
-            elif yi < y1 - radius or yi > y0 + radius:
-                continue
-            abx = x1 - x0
-            aby = y1 - y0
+            abx = p[j1, 0] - p[j, 0]
+            aby = p[j1, 1] - p[j, 1]
             l2 = abx * abx + aby * aby
             if l2 < 1e-30:                                   # max(l2, 1e-30)
                 l2 = 1e-30
-            t = ((xi - x0) * abx + (yi - y0) * aby) / l2
+            t = ((xi - p[j, 0]) * abx + (yi - p[j, 1]) * aby) / l2
             t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
-            qx = x0 + t * abx
-            qy = y0 + t * aby
+            qx = p[j, 0] + t * abx
+            qy = p[j, 1] + t * aby
             dx = xi - qx
             dy = yi - qy
             d = math.sqrt(dx * dx + dy * dy)
             if not d < radius:
                 continue
             if cnt < room:
-                oi[cnt] = i
-                oj[cnt] = j
-                od[cnt] = d
-                oq[cnt, 0] = qx
-                oq[cnt, 1] = qy
+                ij[cnt, 0] = i
+                ij[cnt, 1] = j
+                dq[cnt, 0] = d
+                dq[cnt, 1] = qx
+                dq[cnt, 2] = qy
             cnt += 1
     return cnt

@@ -61,8 +61,8 @@ def nearest_on_segments(points: np.ndarray, ax: np.ndarray, ay: np.ndarray, ex: 
     n = len(pts)
     if n and len(args[0]) and compiled():
         best_d, best_i, best_t = np.empty(n), np.empty(n, dtype=np.int64), np.empty(n)
-        _kernels.nearest_on_segments(np.ascontiguousarray(pts[:, 0]), np.ascontiguousarray(pts[:, 1]),
-                                     *args, bool(divide), best_d, best_i, best_t)
+        _kernels.nearest_on_segments(np.ascontiguousarray(pts[:, :2]), *args, bool(divide),
+                                     best_d, best_i, best_t)
         return best_d, best_i, best_t
     return _nearest_numpy(pts, *args, divide)
 
@@ -105,15 +105,21 @@ def close_vertex_edges(p: np.ndarray, radius: float
     sorted by i, then j."""
     p = np.ascontiguousarray(p, dtype=np.float64)
     if len(p) >= 3 and compiled():
-        radius = float(radius)
-        none = np.empty(0, dtype=np.int64)
-        k = _kernels.close_vertex_edges(p, radius, none, none, np.empty(0), np.empty((0, 2)))
-        i, j, dist, q = np.empty(k, dtype=np.int64), np.empty(k, dtype=np.int64), np.empty(k), \
-            np.empty((k, 2))
-        if k:
-            _kernels.close_vertex_edges(p, radius, i, j, dist, q)
-        return i, j, dist, q
+        return _close_compiled(p, float(radius))
     return _close_numpy(p, float(radius))
+
+
+def _close_compiled(p: np.ndarray, radius: float):
+    """:func:`close_vertex_edges` by the compiled loop, into arrays of a first guess of room (a
+    second call when more pairs are close)."""
+    box = np.empty((4, len(p)))
+    room = 4 * len(p)
+    while True:
+        ij, dq = np.empty((room, 2), dtype=np.int64), np.empty((room, 3))
+        k = _kernels.close_vertex_edges(p, radius, box, ij, dq)
+        if k <= room:
+            return ij[:k, 0], ij[:k, 1], dq[:k, 0], dq[:k, 1:]
+        room = k
 
 
 def _close_numpy(p: np.ndarray, radius: float):
