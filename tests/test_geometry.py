@@ -132,6 +132,45 @@ def test_close_vertex_edges_finds_every_pair_compiled_or_not(monkeypatch):
         assert np.allclose(d, d2, rtol=0, atol=1e-15) and np.allclose(q, q2, rtol=0, atol=1e-15)
 
 
+def test_close_vertex_edges_more_pairs_than_the_first_guess_of_room(monkeypatch):
+    """The compiled loop writes into room for 4 pairs per vertex and is called again with the
+    count when more are close (here every pair of a small ring): the same pairs, in (i, j) order,
+    and the same bits as the numpy loop."""
+    rng = np.random.default_rng(8)
+    ring = _wavy_ring(30, rng)
+    i, j, d, q = segments.close_vertex_edges(ring, 50.0)
+    assert len(i) == 30 * 28 > 4 * 30
+    assert [(a, b) for a, b, _ in _brute_close(ring, 50.0)] == list(zip(i.tolist(), j.tolist()))
+    monkeypatch.setattr(segments, "ENABLED", False)
+    i2, j2, d2, q2 = segments.close_vertex_edges(ring, 50.0)
+    assert np.array_equal(i, i2) and np.array_equal(j, j2)
+    assert np.allclose(d, d2, rtol=0, atol=1e-15) and np.allclose(q, q2, rtol=0, atol=1e-15)
+
+
+@pytest.mark.perf
+def test_compiled_segment_loops_compile_quickly_in_a_fresh_install(tmp_path):
+    """A fresh install (empty numba cache) compiles geometry/_jit.py's loops on the first twin:
+    that took 11.5 s CPU when a loop grew its outputs by slice assignment; scalar loops into
+    caller-allocated arrays take ~1.5 s.  Measured in a child process with an empty cache."""
+    pytest.importorskip("numba")
+    import os
+    import subprocess
+    import sys
+    code = (
+        "import time, numpy as np\n"
+        "from bridgetwin_core.geometry import segments as s\n"
+        "assert s.compiled()\n"
+        "c = time.process_time()\n"
+        "p = np.random.default_rng(0).random((50, 2))\n"
+        "s.close_vertex_edges(p, 0.3)\n"
+        "s.nearest_on_segments(p, *p.T, *p.T, np.ones(50), divide=True)\n"
+        "print(time.process_time() - c)\n")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path), BRIDGETWIN_NO_JIT="0")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True)
+    assert float(out.stdout.split()[-1]) < 6.0
+
+
 def test_column_reductions_equal_numpy_axis0():
     rng = np.random.default_rng(7)
     a = rng.normal(size=(10001, 3)) * [100.0, 1.0, 1e-3] + [5e5, -2.0, 0.0]
