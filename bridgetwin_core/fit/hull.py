@@ -448,7 +448,7 @@ def _boundary_samples(poly: Polygon, step: float, max_n: int = 4000) -> np.ndarr
     return np.column_stack([np.interp(s, cum, ring[:, 0]), np.interp(s, cum, ring[:, 1])])
 
 
-def _thin_fraction(poly: Polygon, delta: float) -> float:
+def _thin_fraction(poly: Polygon, delta: float, samples: np.ndarray | None = None) -> float:
     """Fraction of the boundary of ``poly`` along which the polygon is thinner than ~2 ``delta``.
 
     A concave hull that ran through an occlusion gap into the (empty) interior of a scanned ring
@@ -458,7 +458,8 @@ def _thin_fraction(poly: Polygon, delta: float) -> float:
     inner = poly.buffer(-delta, quad_segs=2)
     if inner.is_empty:
         return 1.0
-    samples = _boundary_samples(poly, delta)
+    if samples is None:
+        samples = _boundary_samples(poly, delta)
     return float(np.mean(_line_distances(samples, inner.boundary) > 2.5 * delta))
 
 
@@ -492,7 +493,8 @@ def _line_distances(samples: np.ndarray, lines) -> np.ndarray:
     return _nearest_edges(samples, A, E, L2)[0]
 
 
-def _channel_fraction(poly: Polygon, width: float, step: float) -> float:
+def _channel_fraction(poly: Polygon, width: float, step: float,
+                      samples: np.ndarray | None = None) -> float:
     """Fraction of the boundary of ``poly`` lying in narrow channels (slits) eroded into it.
 
     A closing (buffer out, buffer back) by ``width`` fills channels narrower than ~2 ``width``; the
@@ -502,7 +504,8 @@ def _channel_fraction(poly: Polygon, width: float, step: float) -> float:
     closed = poly.buffer(width, quad_segs=3).buffer(-width, quad_segs=3)
     if closed.is_empty:
         return 0.0
-    samples = _boundary_samples(poly, step)
+    if samples is None:
+        samples = _boundary_samples(poly, step)
     d = _line_distances(samples, closed.boundary)
     inside = shapely.contains_xy(closed, samples[:, 0], samples[:, 1])
     return float(np.mean(inside & (d > 0.6 * width)))
@@ -833,8 +836,10 @@ class _HullSearch:
         test = cand.simplify(0.25 * delta, preserve_topology=True)   # fewer vertices: faster
         if test.geom_type != "Polygon" or test.is_empty:
             test = cand
-        return (_thin_fraction(test, delta) <= THIN_FRACTION
-                and _channel_fraction(test, max(0.75 * length, delta), delta) <= THIN_FRACTION)
+        samples = _boundary_samples(test, delta)         # the same samples serve both tests
+        return (_thin_fraction(test, delta, samples) <= THIN_FRACTION
+                and _channel_fraction(test, max(0.75 * length, delta), delta, samples)
+                <= THIN_FRACTION)
 
     def attempt(self, length: float) -> Polygon | None:
         try:
