@@ -479,16 +479,12 @@ def _line_distances(samples: np.ndarray, lines) -> np.ndarray:
     if shapely.get_num_coordinates(lines) > LINE_DIRECT_MAX:
         dense = shapely.get_coordinates(shapely.segmentize(lines, 0.5 * _sample_step(samples)))
         return cKDTree(dense).query(samples)[0]     # within a quarter sample step of exact
-    parts = shapely.get_parts(lines)
-    segs = []
-    for part in parts:
-        c = shapely.get_coordinates(part)
-        if len(c) >= 2:
-            segs.append(np.column_stack([c[:-1], c[1:]]))
-    if not segs:
+    # every part's consecutive coordinates, in one call (no loop over the parts)
+    c, part = shapely.get_coordinates(shapely.get_parts(lines), return_index=True)
+    same = part[1:] == part[:-1]
+    if not same.any():
         return np.full(len(samples), np.inf)
-    seg = np.concatenate(segs)
-    A, E = seg[:, :2], seg[:, 2:] - seg[:, :2]
+    A, E = c[:-1][same], c[1:][same] - c[:-1][same]
     L2 = np.maximum(np.einsum("ij,ij->i", E, E), 1e-300)
     return _nearest_edges(samples, A, E, L2)[0]
 
