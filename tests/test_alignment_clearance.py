@@ -60,3 +60,24 @@ def test_nearest_edge_closest_vertex_and_clearance_match_the_full_matrix():
 def test_min_clearance_of_a_ring_with_nothing_close():
     square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.0, 0.5]])
     assert min_clearance(square) == float(_vertex_edge_distances(square)[0].min()) == 0.5
+
+
+def test_keeps_clearance_and_the_nearest_close_edges_agree_with_the_full_answers():
+    """keeps_clearance is min_clearance >= clearance without the O(M^2) pass, and the linear
+    per-vertex pick of _nearest_close_edges is the lexsort's (least distance, first edge of
+    equals), on random rings with ties (rounded coordinates) and without."""
+    from bridgetwin_core.fit.alignment import _nearest_close_edges, keeps_clearance
+    from bridgetwin_core.geometry.segments import close_vertex_edges
+    rng = np.random.default_rng(7)
+    for t in range(200):
+        p = rng.normal(size=(int(rng.integers(4, 200)), 2)) * rng.choice([0.001, 0.01, 0.1])
+        if t % 3 == 0:
+            p = np.round(p, 3)
+        for c in (0.0005, 0.001, 0.002):
+            assert keeps_clearance(p, c) == (min_clearance(p) >= c)
+        i, j, d, q = close_vertex_edges(p, 0.002)
+        o = np.lexsort((j, d, i))
+        i, j, d, q = i[o], j[o], d[o], q[o]
+        first = np.concatenate([[True], i[1:] != i[:-1]]) if len(i) else np.zeros(0, dtype=bool)
+        for got, want in zip(_nearest_close_edges(p, 0.002), (i[first], j[first], d[first], q[first])):
+            assert np.array_equal(got, want)

@@ -8,7 +8,7 @@ import numpy as np
 import shapely
 
 from bridgetwin_core.fit.alignment import (CLEARANCE, _backwards, _untwist_square, min_clearance,
-                                           square_cut, square_flaw)
+                                           skewed_cut, square_cut, square_flaw)
 
 TAN = float(np.tan(np.radians(60.0)))
 
@@ -56,6 +56,8 @@ def test_a_notch_moving_across_the_deck_folds_the_cut_and_is_dropped():
     assert sec.shape[1] - 3 <= out.shape[1] < sec.shape[1]
     cut = square_cut(stations, out, TAN)
     assert cut is not None and square_flaw(cut[1]) is None
+    whole = skewed_cut(stations, out, TAN)           # the cut the IFC writer makes
+    assert whole is not None and square_flaw(whole[1]) is None
     for s in out:                                      # the fitted sections stay clean
         assert shapely.is_valid(shapely.Polygon(s)) and min_clearance(s) >= CLEARANCE
 

@@ -1,7 +1,7 @@
 """A skewed deck in the IFC 4.3 file: its loft re-cut square to the alignment as one
 IfcSectionedSolidHorizontal through its whole length, the skewed ends swept as its own faces
-(bridgetwin_core.fit.alignment.skewed_cut; the square sections plus two end wedges of
-bridgetwin_core.ifc.skewed.square_deck stay the second choice), checked on a skewed loft built
+(bridgetwin_core.fit.alignment.skewed_cut; else the tessellated loft, one closed face set),
+checked on a skewed loft built
 directly (validated with EXPRESS rules, built by web-ifc and OpenCASCADE) and on the twinned
 'skewed' preset."""
 
@@ -24,7 +24,7 @@ from bridgetwin_core.evaluation.ifc_geometry import quiet_stdout
 from bridgetwin_core.fit.alignment import CLEARANCE, min_clearance, section_points
 from bridgetwin_core.geometry import mesh_volume, point_to_mesh_distance
 from bridgetwin_core.ifc import write_ifc
-from bridgetwin_core.ifc.skewed import loft_coordinates, square_deck, whole_sections
+from bridgetwin_core.ifc.skewed import loft_coordinates, square_sections, whole_sections
 from bridgetwin_core.mesh import loft_mesh
 from bridgetwin_core.model import (Alignment, BridgeModel, Element, HorizontalSegment, Loft,
                                    VerticalSegment)
@@ -94,30 +94,19 @@ def _webifc(path) -> dict[int, dict]:
     return {d["id"]: d for d in map(json.loads, (ln for ln in r.stdout.splitlines() if ln.startswith("{")))}
 
 
-def test_square_sections_and_wedges_lie_on_the_loft():
+def test_square_sections_lie_inside_the_deck_with_the_lofts_points():
     model = _skewed_model()
     loft, al = model.elements[0].body, model.alignments[0]
-    square = square_deck(loft, al)
-    assert square is not None
+    stations, sections = square_sections(loft)
     d = loft_coordinates(loft)[..., 0]
-    assert d[0].max() < square.stations[0] and square.stations[-1] < d[-1].min()    # inside the deck
-    assert square.sections.shape[1] == loft.sections.shape[1]                       # the loft's M points
-    for s in square.sections:
+    assert d[0].max() < stations[0] and stations[-1] < d[-1].min()    # inside the deck
+    assert sections.shape[1] == loft.sections.shape[1]                 # the loft's M points
+    for s in sections:
         assert shapely.is_valid(shapely.Polygon(s)) and min_clearance(s) >= CLEARANCE
     lv, lf = loft_mesh(loft)
     world = np.stack([section_points(al, np.full(len(s), st), s[:, 0], s[:, 1], 0.0)
-                      for st, s in zip(square.stations, square.sections)])
-    pieces = [world.reshape(-1, 3)] + [w[0] for w in square.wedges]
-    for (v, f), cut in zip(square.wedges, (world[0], world[-1])):
-        # the faces on the loft, not the cap on the square section it shares with the solid
-        on_cut = np.isin(np.arange(len(v)), np.flatnonzero(np.linalg.norm(
-            v[:, None] - cut[None], axis=2).min(axis=1) < 1e-9))
-        pieces.append(v[f[~on_cut[f].all(axis=1)]].mean(axis=1))
-    assert point_to_mesh_distance(np.concatenate(pieces), lv, lf).max() < 0.001
-    for v, f in square.wedges:                      # closed: every edge in exactly two faces
-        e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-        _, n = np.unique(e, axis=0, return_counts=True)
-        assert np.all(n == 2) and mesh_volume(v, f) > 0
+                      for st, s in zip(stations, sections)])
+    assert point_to_mesh_distance(world.reshape(-1, 3), lv, lf).max() < 0.001
 
 
 def _end_face_distance(loft, al, stations, sections) -> float:
@@ -207,7 +196,6 @@ def test_twinned_skewed_deck_is_a_sectioned_solid_on_its_loft_written_valid(twin
     assert [s.kind for s in al.horizontal] == ["LINE"]
     # the fitter dropped the points at which the square cut folded (fit.alignment._untwist_square):
     # every square section is a clean outline, so the deck is written as the sectioned solid
-    from bridgetwin_core.ifc.skewed import square_sections
     stations, sections = square_sections(loft)
     assert sections.shape[1] == loft.sections.shape[1] and np.all(np.diff(stations) > 0)
     for s in sections:
@@ -307,24 +295,27 @@ def _bench():
     return bench
 
 
-def test_joint_share_counts_faces_between_items_of_one_body(tmp_path, monkeypatch):
-    """bench.joint_share counts the faces where items of one element's Body meet, measured on the
-    file: the square sections plus end wedges (the second choice) have them, about twice the
-    deck's section area (each wedge's cap and the solid's end cap at two ends), the one solid none."""
+def test_a_deck_with_no_clean_sectioned_solid_is_one_closed_tessellated_solid(tmp_path, monkeypatch):
+    """Where the whole-deck cut is not clean the deck's Body is its loft as ONE closed
+    IfcTriangulatedFaceSet (no square-cut solid plus end wedges meeting on joint faces):
+    bench.joint_share finds no joint faces, validated with EXPRESS rules, the loft's volume."""
     import bridgetwin_core.ifc.writer as writer
     bench = _bench()
     model = _skewed_model()
     one = write_ifc(model, tmp_path / "one.ifc")
     assert bench.joint_share(one) == 0.0
     monkeypatch.setattr(writer, "whole_sections", lambda loft, al: None)
-    wedged = write_ifc(model, tmp_path / "wedged.ifc")
-    _, _, reps = _reps(wedged)
-    assert len(reps["Body"].Items) == 3
-    share = bench.joint_share(wedged)
+    path = write_ifc(model, tmp_path / "tessellated.ifc")
+    _, slab, reps = _reps(path)
+    assert set(reps) == {"Body"} and reps["Body"].RepresentationType == "Tessellation"
+    (item,) = reps["Body"].Items
+    assert item.is_a("IfcTriangulatedFaceSet") and item.Closed
+    f = np.asarray(item.CoordIndex) - 1
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    assert np.all(np.unique(e, axis=0, return_counts=True)[1] == 2)      # closed, manifold
+    assert bench.joint_share(path) == 0.0
     lv, lf = loft_mesh(model.elements[0].body)
-    surface = float(0.5 * np.linalg.norm(np.cross(lv[lf[:, 1]] - lv[lf[:, 0]], lv[lf[:, 2]] - lv[lf[:, 0]]),
-                                         axis=1).sum())
-    square = square_deck(model.elements[0].body, model.alignments[0])
-    cap = float(shapely.area(shapely.Polygon(square.sections[0])))
-    # 4 caps of about one section's area each, OpenCASCADE's solid caps possibly less (#7674)
-    assert 100 * 2 * cap / (surface + 4 * cap) < share < 100 * 4.5 * cap / surface
+    assert mesh_volume(*_body_mesh(slab, reps["Body"])) == pytest.approx(mesh_volume(lv, lf), rel=0.01)
+    r = subprocess.run([sys.executable, "-m", "ifcopenshell.validate", "--rules", str(path)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]

@@ -42,7 +42,7 @@ if TYPE_CHECKING:                    # twin builds the contexts and imports this
     from .twin import SlabContext
 
 __all__ = ["fit_horizontal", "fit_vertical", "fit_deck_alignment", "deck_loft", "slices_loft",
-           "corresponding_rings", "open_narrow", "min_clearance", "add_bodies", "skew_coordinates",
+           "corresponding_rings", "open_narrow", "keeps_clearance", "min_clearance", "add_bodies", "skew_coordinates",
            "square_cut", "skewed_cut", "square_flaw", "SQUARE_TOLERANCE", "WEDGE_MARGIN"]
 
 #: Largest distance (m) of a fitted layout from the curve it approximates before it gets more pieces.
@@ -274,11 +274,11 @@ def open_narrow(ring: np.ndarray, clearance: float = CLEARANCE) -> np.ndarray:
     slit or a neck) is moved straight away from that edge's nearest point.  ``ring`` itself is
     returned when it already keeps the clearance."""
     ring = np.asarray(ring, dtype=np.float64)
-    if len(ring) < 4 or min_clearance(ring) >= clearance:
+    if keeps_clearance(ring, clearance):
         return ring
     keep = np.linalg.norm(ring - np.roll(ring, 1, axis=0), axis=1) > 1e-9     # repeated points
     out = _push_apart(ring[keep], clearance)
-    if shapely.Polygon(out).is_valid and min_clearance(out) >= clearance:
+    if shapely.Polygon(out).is_valid and keeps_clearance(out, clearance):
         return out
     # a pinch or a crossing: the outline simplified at a few millimetres, which opens it
     poly = shapely.make_valid(shapely.Polygon(ring))
@@ -328,11 +328,18 @@ def _nearest_close_edges(p: np.ndarray, radius: float
     """(i, j, dist, q) for each vertex i (increasing) of ``p`` closer than ``radius`` to an edge not
     at it: its nearest such edge j (the first of equals, as argmin over a row of
     :func:`_vertex_edge_distances`), the distance and the nearest point."""
-    i, j, dist, q = close_vertex_edges(p, radius)
-    order = np.lexsort((j, dist, i))
-    i, j, dist, q = i[order], j[order], dist[order], q[order]
-    first = np.concatenate([[True], i[1:] != i[:-1]]) if len(i) else np.zeros(0, dtype=bool)
-    return i[first], j[first], dist[first], q[first]
+    i, j, dist, q = close_vertex_edges(p, radius)           # sorted by i, then j
+    if not len(i):
+        return i, j, dist, q
+    # per vertex the least distance, the first j of equals: a segmented min and a first match
+    # (linear; a lexsort by (i, dist, j) picks the same pair, and costs most of a push on a ring
+    # with thousands of close pairs)
+    starts = np.flatnonzero(np.concatenate([[True], i[1:] != i[:-1]]))
+    group = np.repeat(np.arange(len(starts)), np.diff(np.append(starts, len(i))))
+    hit = dist == np.minimum.reduceat(dist, starts)[group]
+    pick = np.flatnonzero(hit)
+    pick = pick[np.concatenate([[True], group[pick][1:] != group[pick][:-1]])]
+    return i[pick], j[pick], dist[pick], q[pick]
 
 
 def _closest_vertex(p: np.ndarray, radius: float) -> int | None:
@@ -343,6 +350,14 @@ def _closest_vertex(p: np.ndarray, radius: float) -> int | None:
         return None
     best = dist == dist.min()
     return int(i[best].min())
+
+
+def keeps_clearance(ring: np.ndarray, clearance: float = CLEARANCE) -> bool:
+    """Whether every vertex of ``ring`` (M, 2) is at least ``clearance`` from the edges not ending
+    at it: ``min_clearance(ring) >= clearance``, asked of the vertices within ``clearance`` only
+    (the least distance itself needs every vertex-edge pair when nothing is near: O(M^2))."""
+    p = np.asarray(ring, dtype=np.float64)
+    return len(p) < 4 or not len(close_vertex_edges(p, clearance)[0])
 
 
 def min_clearance(ring: np.ndarray) -> float:
@@ -576,7 +591,7 @@ def corresponding_rings(rings: list[np.ndarray], clearance: float = CLEARANCE,
 def _clean(sec: np.ndarray, clearance: float) -> bool:
     """Every ring of ``sec`` a simple polygon keeping ``clearance`` (as a loft's body needs)."""
     return bool(np.all(shapely.is_valid(shapely.polygons(sec)))) and \
-        min(min_clearance(s) for s in sec) >= clearance
+        all(keeps_clearance(s, clearance) for s in sec)
 
 
 def _resampled(own: list[tuple[np.ndarray, np.ndarray]], ref_t: np.ndarray, clearance: float) -> np.ndarray:
@@ -971,14 +986,20 @@ def square_flaw(sections: np.ndarray) -> int | None:
     """A point of the first of ``sections`` (n, M, 2) that is not a clean outline: two consecutive
     points closer than :data:`CLEARANCE` (rule GEM111), a vertex that close to another edge, or a
     crossing (:func:`_flaw_point`); None when every section is clean."""
+    flaw = _first_flaw(sections)
+    return None if flaw is None else flaw[1]
+
+
+def _first_flaw(sections: np.ndarray) -> tuple[int, int] | None:
+    """(section, point) of :func:`square_flaw`'s flaw, or None."""
     gaps = np.linalg.norm(np.roll(sections, -1, axis=1) - sections, axis=2)
     valid = shapely.is_valid(shapely.polygons(sections))
-    for ring, gap, ok in zip(sections, gaps, valid):
+    for k, (ring, gap, ok) in enumerate(zip(sections, gaps, valid)):
         if gap.min() <= CLEARANCE:
-            return int(np.argmin(gap))
+            return k, int(np.argmin(gap))
         at = _closest_vertex(ring, CLEARANCE) if ok else _flaw_point(ring)
         if at is not None:
-            return at
+            return k, at
     return None
 
 
@@ -993,25 +1014,25 @@ def _backwards(stations: np.ndarray, sections: np.ndarray, tan_skew: float) -> i
 def _untwist_square(stations: np.ndarray, sec: np.ndarray, tan_skew: float,
                     max_share: float = 0.15) -> np.ndarray:
     """The skewed deck's fitted sections ``sec`` (J, M, 2) at ``stations`` without the points at
-    which its cut square to the alignment (:func:`square_cut`, what an IfcSectionedSolidHorizontal
-    carries) is not a clean outline (:func:`square_flaw`) or a point's polyline runs backwards
-    (:func:`_backwards`).  A square section mixes points of fitted sections metres apart
-    (d = s + w tan), so outlines whose small notches differ from section to section can fold there
-    although each fitted section and their blends are clean: as in :func:`_untwist`, a point there
-    is dropped from every section (:func:`_drop_near`), at most ``max_share`` of them, each
-    leaving the fitted sections clean.  ``sec`` itself when that does not make the cut clean
-    (the deck is then written as its tessellated loft, with all its points)."""
+    which its cut square to the alignment through the whole deck (:func:`skewed_cut`, the one
+    IfcSectionedSolidHorizontal the IFC writer makes of it) is not a clean outline
+    (:func:`_cut_flaw`) or a point's polyline runs backwards (:func:`_backwards`).  A square
+    section mixes points of fitted sections metres apart (d = s + w tan), so outlines whose small
+    notches differ from section to section can fold there although each fitted section and their
+    blends are clean: as in :func:`_untwist`, a point there is dropped from every section
+    (:func:`_drop_near`), at most ``max_share`` of them, each leaving the fitted sections clean.
+    ``sec`` itself when that does not make the cut clean (the deck is then written as its
+    tessellated loft, one closed solid with all its points)."""
     out = sec
     for _ in range(int(max_share * sec.shape[1]) + 1):
         along, sections, keys = _interpolated(stations, out)     # the loft's, as the IFC writer cuts it
         at = _backwards(along, sections, tan_skew)
         if at is None:
-            cut = square_cut(along, sections, tan_skew, keys)
-            if cut is None:
-                return sec
-            at = square_flaw(cut[1])
+            at = _cut_flaw(along, sections, tan_skew, keys)
             if at is None:
                 return out
+            if at < 0:
+                return sec
         room = out.shape[1] > 8 and out.shape[1] > (1 - max_share) * sec.shape[1]
         dropped = _drop_near(out, at) if room else None
         # a dropped point's neighbours are joined by a chord: keep the fitted sections clean
@@ -1019,6 +1040,32 @@ def _untwist_square(stations: np.ndarray, sec: np.ndarray, tan_skew: float,
             return sec
         out = dropped
     return sec
+
+
+def _cut_flaw(stations: np.ndarray, sections: np.ndarray, tan_skew: float, keys: np.ndarray) -> int | None:
+    """The point to drop so that the skewed loft's whole-deck cut (:func:`skewed_cut`) becomes
+    clean: None when it is clean, -1 when no point can make it so.  Inside the deck the flawed
+    point itself; where the cut meets an end face, the end point it has just passed (an end
+    outline's notch tip brings the end-face segment close to the points on it), unless the
+    end-face segment is too short for the points not reached yet (a deck's thin edge at an acute
+    corner: one dropped point would not make room)."""
+    cut = skewed_cut(stations, sections, tan_skew, keys)
+    if cut is None:
+        return -1
+    flaw = _first_flaw(cut[1])
+    if flaw is None:
+        return None
+    k, at = flaw
+    D, ring = float(cut[0][k]), cut[1][k]
+    d = skew_coordinates(stations[[0, -1]], sections[[0, -1]], tan_skew)[..., 0]
+    on_face = (d[0] > D) | (d[1] < D)
+    if not on_face.any():
+        return at
+    gap = np.linalg.norm(np.roll(ring, -1, axis=0) - ring, axis=1)
+    if np.count_nonzero((gap <= 2 * CLEARANCE) & on_face & np.roll(on_face, -1)) > 2:
+        return -1
+    end = d[0] if D - d[0].min() < d[1].max() - D else d[1]
+    return int(np.argmin(np.abs(end - D)))
 
 
 def add_bodies(elements: list[Element], contexts: list[SlabContext]) -> list[Alignment]:
@@ -1052,7 +1099,7 @@ def _set_body(el: Element, loft: Loft) -> None:
     every consumer than the slices it replaces."""
     keys = loft.sections[loft.key_indices]            # the sections the IFC carries
     ok = all(shapely.is_valid(shapely.Polygon(s)) for s in keys) and \
-        min(min_clearance(s) for s in keys) >= CLEARANCE
+        all(keeps_clearance(s) for s in keys)
     if ok:
         el.body = loft
     elif "loft_fallback_slices" not in el.flags:

@@ -70,7 +70,7 @@ from ..model import Alignment, BridgeModel, Element, Extrusion
 from ..params import DECK, SCHEMA
 from ..progress import ProgressCallback, report
 from .guids import GuidMaker
-from .skewed import square_deck, whole_sections
+from .skewed import whole_sections
 
 __all__ = ["SCHEMAS", "write_ifc", "build_ifc"]
 
@@ -336,12 +336,10 @@ class _Builder:
         IfcSectionedSolidHorizontal; a skewed deck's fitted sections lie in its skewed cut planes,
         which that solid cannot place (its sections stand square to the directrix), so it is the
         loft re-cut square to the alignment through the whole deck, its skewed ends swept as its
-        faces (:func:`.skewed.whole_sections`), else re-cut inside the deck plus the two end
-        wedges as closed IfcTriangulatedFaceSets (:mod:`.skewed`), or None when those sections
-        would not keep the clearance (the deck is then tessellated).  The mixed items make the
-        representation 'SurfaceOrSolidModel', the one type whose rule
-        (IfcShapeRepresentationTypes) admits a solid model beside tessellated items; the wedges are face sets, not IfcFacetedBreps, because the
-        Alignment-based View lists tessellated items but no breps (rule IFC431)."""
+        faces (:func:`.skewed.whole_sections`), or None when those sections would not be clean
+        outlines.  The deck is then its tessellated loft, one closed IfcTriangulatedFaceSet: a
+        square-cut solid plus two end wedges would be three items meeting on two joint faces
+        inside the deck (counted by every surface sample), and a Body's items are not one solid."""
         body = el.body
         if not body.tan_skew:
             keys = body.key_indices
@@ -349,13 +347,9 @@ class _Builder:
                                                                body.sections[keys])]
         al = next(a for a in self.model.alignments if a.name == body.alignment)
         whole = whole_sections(body, al)
-        if whole is not None:
-            return "AdvancedSweptSolid", [self.sectioned_solid(el, curve, *whole)]
-        square = square_deck(body, al)
-        if square is None:
+        if whole is None:
             return None
-        return "SurfaceOrSolidModel", [self.sectioned_solid(el, curve, square.stations, square.sections),
-                                       *(self.tessellation(*w) for w in square.wedges)]
+        return "AdvancedSweptSolid", [self.sectioned_solid(el, curve, *whole)]
 
     def body_shape(self, el: Element, ring) -> Any:
         """The one solid of ``el`` for the Alignment-based View: the deck along its alignment as an
