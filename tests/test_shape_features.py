@@ -12,7 +12,7 @@ from clouds import ccw_exterior, ring_points
 from bridgetwin_core.geometry import polygon_area
 from bridgetwin_core.fit.shape_features import (
     FOUR_PI, bretschneider_area, classify_section, fit_circle, largest_quadrilateral,
-    oriented_bounding_rectangle, section_polygon, shape_features,
+    oriented_bounding_rectangle, polygon_features, section_polygon, shape_features,
 )
 
 
@@ -167,3 +167,27 @@ def test_stray_mask_drops_strays_and_keeps_two_separate_faces():
     assert mask[:3000].mean() > 0.995
     assert not mask[3000:].any()
     assert stray_mask(body[:15]).all()                                  # too few to judge: keep all
+
+
+@pytest.mark.parametrize("angle", [0.0, 27.0])
+def test_rounded_end_wall_scanned_from_one_side_is_closed_with_its_semicircle(angle):
+    # one end and parts of both long faces seen (a scanner off one end, the far end hidden):
+    # the hidden end is the seen end's semicircle, not a chord across the faces' ends
+    rng = np.random.default_rng(11)
+    wall = shapely.affinity.rotate(LineString([(-0.6, 0), (0.6, 0)]).buffer(0.45, quad_segs=64), angle,
+                                   origin=(0, 0))
+    pts = scan_outline(wall, rng, views=(angle - 150.0, angle + 150.0, angle + 180.0))
+    a = np.radians(angle)
+    along = pts @ np.array([np.cos(a), np.sin(a)])
+    pts = pts[along < 0.5]                       # the far end and the faces next to it hidden
+    sec = section_polygon(pts)
+    assert sec.open and sec.completion == "stadium"
+    assert classify_section(polygon_features(sec.polygon)) == "other"
+    assert sec.polygon.symmetric_difference(wall).area < 0.12 * wall.area
+
+
+@pytest.mark.parametrize("name", ["octagon", "square_1m", "chamfered_rect", "circle_r0.5"])
+def test_other_open_sections_are_not_closed_as_rounded_ends(name):
+    rng = np.random.default_rng(zlib.crc32(name.encode()))
+    pts = scan_outline(SHAPES[name], rng, views=(200.0, 160.0))
+    assert section_polygon(pts).completion != "stadium"

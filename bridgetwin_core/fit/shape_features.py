@@ -437,6 +437,84 @@ def _rectangle_supported(pts: np.ndarray, corners: np.ndarray) -> bool:
     return covered >= 2
 
 
+#: A rounded-end section's points lie on its outline within this (m) + STADIUM_REL x its radius
+#: (median distance; 95 % within 3 x that).
+STADIUM_TOL, STADIUM_REL = 0.004, 0.01
+#: A rounded end's points lie on its semicircle within STADIUM_ARC_TOL (m) + STADIUM_ARC_REL x
+#: its radius (robust sigma of the radial residuals; an octagon's chamfers give about 6 % of the
+#: half-thickness, a rectangle's end face has no points beyond its corners' circle centres), and
+#: one end at least covers STADIUM_ARC_DEG of its semicircle (a partly seen end only must not
+#: contradict it).
+STADIUM_ARC_TOL, STADIUM_ARC_REL, STADIUM_ARC_DEG = 0.006, 0.02, 60.0
+#: Fewest points on each long face (and on a rounded end) a rounded-end completion needs.
+STADIUM_MIN_POINTS = 10
+
+
+def _face_offset(v: np.ndarray, side: str) -> float:
+    """The robust position of the outermost dense face of coordinates ``v`` on ``side``."""
+    q = float(np.percentile(v, 1.0 if side == "low" else 99.0))
+    sel = v[np.abs(v - q) < 0.01]
+    return float(np.median(sel)) if len(sel) >= 5 else q
+
+
+def stadium_completion(pts: np.ndarray, corners: np.ndarray) -> Polygon | None:
+    """The rounded-end wall section (a stadium: two parallel faces, semicircular ends of the
+    wall's half-thickness) that an open scan supports, or None.
+
+    The hidden end of a wall scanned from one side is closed with the semicircle the seen end
+    has (the class's shape, as a modeller closes it), centred where the long faces' points end,
+    instead of with a chord.  ``corners``: the best-fit rectangle (:func:`best_fit_rectangle`),
+    whose long side gives the wall's direction.  At least one end must be a scanned semicircle
+    (points beyond the faces' end on a circle of the half-thickness, to the noise, over
+    STADIUM_ARC_DEG of it) and every point must lie on the stadium's outline."""
+    sides = np.roll(corners, -1, axis=0) - corners
+    long = sides[int(np.argmax(np.linalg.norm(sides, axis=1)))]
+    ax = long / max(float(np.linalg.norm(long)), 1e-12)
+    nrm = np.array([-ax[1], ax[0]])
+    u, v = pts @ ax, pts @ nrm
+    v_lo, v_hi = _face_offset(v, "low"), _face_offset(v, "high")
+    r, vc = 0.5 * (v_hi - v_lo), 0.5 * (v_lo + v_hi)
+    if r < OPEN_BAND_WIDTH or np.ptp(u) < 2.0 * r:
+        return None
+    tol = STADIUM_TOL + STADIUM_REL * r
+    arc_tol = STADIUM_ARC_TOL + STADIUM_ARC_REL * r
+    for face in (v_lo, v_hi):
+        if np.count_nonzero(np.abs(v - face) <= 3 * tol) < STADIUM_MIN_POINTS:
+            return None
+    # the end circles' centres: the farthest a point's circle of radius r through it reaches
+    # (a face point's is at the point, a rounded end's at the circle's centre)
+    reach = np.sqrt(np.maximum(r * r - (v - vc) ** 2, 0.0))
+    c_hi = float(np.percentile(u - reach, 99.0))
+    c_lo = float(np.percentile(u + reach, 1.0))
+    ends, arcs = [c_lo, c_hi], 0
+    for k, sign in ((1, 1.0), (0, -1.0)):
+        beyond = sign * (u - ends[k]) > 0.1 * r
+        if np.count_nonzero(beyond) < STADIUM_MIN_POINTS:
+            continue
+        # the centre from the points off the faces' tangents (where r^2 - dv^2 is well posed)
+        dv = v[beyond] - vc
+        mid = np.abs(dv) < 0.9 * r
+        if np.count_nonzero(mid) >= STADIUM_MIN_POINTS:
+            ends[k] = float(np.median(u[beyond][mid] - sign * reach[beyond][mid]))
+        du = u[beyond] - ends[k]
+        res = np.hypot(du, dv) - r
+        ang = np.degrees(np.arctan2(dv, np.abs(du)))
+        span = np.unique(np.floor((ang + 90.0) / 10.0).astype(int))
+        if 1.4826 * float(np.median(np.abs(res))) > arc_tol:
+            return None                      # an end of another shape (a chamfer, a face)
+        arcs += int(10.0 * len(span) >= STADIUM_ARC_DEG)
+    c_lo, c_hi = ends
+    if not arcs or c_hi - c_lo < 0.5 * r:
+        return None
+    local = shapely.LineString([(c_lo, vc), (c_hi, vc)]).buffer(r, quad_segs=16)
+    ring = np.asarray(local.exterior.coords)[:-1]
+    poly = Polygon(np.outer(ring[:, 0], ax) + np.outer(ring[:, 1], nrm))
+    d = shapely.distance(shapely.points(pts), poly.exterior)
+    if float(np.median(d)) > tol or float(np.mean(d <= 3 * tol)) < 0.95:
+        return None
+    return poly
+
+
 def unsupported_length(poly: Polygon, points2d: np.ndarray, *, distance: float = 0.03) -> float:
     """Length (m) of the outline of ``poly`` farther than ``distance`` from every point.
 
@@ -485,6 +563,9 @@ def section_polygon(points2d, *, max_edge: float | None = None, simplify: float 
     if _rectangle_supported(pts, corners):
         rect = refine_quadrilateral(pts, corners)
         return SectionPolygon(Polygon(rect), open=True, completion="rectangle", band_width=band)
+    stadium = stadium_completion(pts, corners)
+    if stadium is not None:
+        return SectionPolygon(stadium, open=True, completion="stadium", band_width=band)
     convex = Polygon(convex_ring(pts))
     if band < OPEN_BAND_WIDTH:              # still a band: fill it
         poly = convex
