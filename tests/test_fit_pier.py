@@ -440,3 +440,40 @@ def test_output_slice_on_an_outline_edge_keeps_its_outline_under_a_tiny_move():
         for d in (-1e-12, 1e-12, -1e-9, 1e-9):
             assert np.array_equal(out.owner(z_mid + d), ref)
         assert np.all(np.diff(ref) >= 0) and ref[0] == 0 and ref[-1] == 15
+
+
+def _one_sided_flare(rng, n=6000, drop=0.0):
+    """A 1.0 x 0.65 m column 6 m high whose long side grows to 1.5 m (quadratically) over its
+    top 1.5 m, scanned from one side: the -x end face (which flares too) is hidden."""
+    bands = np.r_[0.0, np.linspace(4.5, 6.0, 16)]
+    parts = []
+    for a, b in zip(bands[:-1], bands[1:]):
+        w = 1.0 + 0.5 * ((0.5 * (a + b) - 4.5) / 1.5) ** 2 if a >= 4.5 else 1.0
+        k = int(n * (b - a) / 6.0)
+        parts.append(scan_prism(box(-w / 2, -0.325, w / 2, 0.325), a, b, k, rng, views=(-90, -20)))
+    pts = np.vstack(parts)
+    return pts[rng.random(len(pts)) >= drop]
+
+
+def test_flared_column_follows_its_faces_and_mirrors_the_hidden_one():
+    """A flared column's faces are followed along the height (thin slices where they move), and
+    the hidden end face grows as the seen one does (a column flares symmetrically): the top
+    section is the full flared width, not the seen half of the flare."""
+    rng = np.random.default_rng(44)
+    pts = _one_sided_flare(rng)
+    el = fit_pier(Cluster("pier", "pier_f1", pts), slices=20)
+    assert el.psets["Pset_PierShape"]["ShapeClass"] == "quadrilateral"
+    assert "pier_flare_sliced" in el.flags
+    props = el.slice_properties
+    assert props[0]["Area"] == pytest.approx(0.65, rel=0.05)
+    top = props[-1]
+    w_top = 1.0 + 0.5 * ((top["Elevation"] + 0.5 * top["Height"] - 4.5) / 1.5) ** 2
+    assert top["Area"] == pytest.approx(w_top * 0.65, rel=0.06)
+    # dropping 1 % of the points hardly moves the flare (thin slices, smooth face profiles)
+    other = fit_pier(Cluster("pier", "pier_f1", pts[np.random.default_rng(45).random(len(pts)) >= 0.01]),
+                     slices=20)
+    for z in (1.0, 4.8, 5.5, 5.95):
+        def area(e):
+            return next(sp["Area"] for sp in e.slice_properties
+                        if sp["Elevation"] <= z <= sp["Elevation"] + sp["Height"])
+        assert abs(area(el) - area(other)) < 0.01 * area(el)

@@ -695,6 +695,168 @@ def _flare_slices(pts: np.ndarray, edges: np.ndarray, areas: np.ndarray, max_edg
 
 
 # --------------------------------------------------------------------------------------------
+# quadrilateral piers whose faces curve along the height (flared columns)
+# --------------------------------------------------------------------------------------------
+
+#: Knot spacing (m, at least) of a face's offset profile along the height, the fewest face points
+#: per knot, and the weight of the profile's curvature penalty (per knot, m of offset).
+FACE_KNOT, FACE_KNOT_POINTS, FACE_SMOOTH = 0.15, 12, 0.3
+#: Face points farther than this (m) + 3 robust sigma off a face's profile are not on it.
+FACE_TRIM = 0.01
+#: The most a flared section's faces may move (m) within one thin output slice.
+FACE_STEP = 0.01
+
+
+def _reference_quad(recs: list[dict], quads: list) -> np.ndarray | None:
+    """The CCW quadrilateral of the outline slice with the most points among those read as one."""
+    ok = [i for i, q in enumerate(quads) if q is not None]
+    if not ok:
+        return None
+    q = quads[max(ok, key=lambda i: (recs[i]["n"], -i))]
+    return q if polygon_area(q) > 0 else q[::-1]
+
+
+def _hat_basis(z: np.ndarray, knots: np.ndarray) -> np.ndarray:
+    """(N, K) linear-interpolation (hat) basis of heights ``z`` over sorted ``knots``."""
+    t = np.clip((z - knots[0]) / (knots[1] - knots[0]), 0.0, len(knots) - 1 - 1e-12)
+    i = np.floor(t).astype(np.int64)
+    f = t - i
+    b = np.zeros((len(z), len(knots)))
+    rows = np.arange(len(z))
+    b[rows, i] = 1.0 - f
+    b[rows, i + 1] = f
+    return b
+
+
+def _profile_fit(z: np.ndarray, off: np.ndarray, knots: np.ndarray, prior: float) -> np.ndarray | None:
+    """Offsets at ``knots`` of a smooth profile through (z, off): least squares with a
+    curvature penalty (a straight face costs nothing; knots without points follow the line of
+    their neighbours), trimmed of points off the face twice.  None with too few points."""
+    k = len(knots)
+    d2 = np.diff(np.eye(k), 2, axis=0) * FACE_SMOOTH * np.sqrt(len(z) / k)
+    ridge = 1e-3 * np.eye(k)
+    keep = np.ones(len(z), dtype=bool)
+    coef = np.full(k, prior)
+    for _ in range(3):
+        if keep.sum() < FACE_KNOT_POINTS:
+            return None
+        b = _hat_basis(z[keep], knots)
+        a = np.vstack([b, d2, ridge])
+        rhs = np.r_[off[keep], np.zeros(len(d2)), 1e-3 * np.full(k, prior)]
+        coef = np.linalg.lstsq(a, rhs, rcond=None)[0]
+        res = off - _hat_basis(z, knots) @ coef
+        sig = 1.4826 * float(np.median(np.abs(res[keep])))
+        keep = np.abs(res) <= FACE_TRIM + 3.0 * sig
+    return coef
+
+
+def _face_points(e: np.ndarray, side: np.ndarray, s: int, reach: float) -> np.ndarray:
+    """The points (mask) on side ``s`` away from its corners: off its current plane by less than
+    ``reach`` and between a tenth and nine tenths of the way from one neighbouring side to the
+    other (a neighbouring face's points near the corner are not on it)."""
+    a, b = -e[:, s - 1], -e[:, (s + 1) % 4]
+    t = a / np.maximum(a + b, 1e-9)
+    return (side == s) & (np.abs(e[:, s]) < reach) & (t > 0.1) & (t < 0.9)
+
+
+def _knot_weight(z: np.ndarray, knots: np.ndarray) -> np.ndarray:
+    """(K,) how far each knot's profile rests on a face's own points: the points' hat weights at
+    the knot over FACE_KNOT_POINTS, at most 1 (a continuous share: one point more or less
+    moves it by a little, where a count threshold would flip the whole knot)."""
+    return np.minimum(_hat_basis(z, knots).sum(axis=0) / FACE_KNOT_POINTS, 1.0) if len(z) else \
+        np.zeros(len(knots))
+
+
+def _face_profiles(pts: np.ndarray, quad: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The outward normals (4, 2) of the reference quadrilateral's sides, the knots and the
+    side offsets at the knots (4, K): each side's plane moved along the height to follow its
+    points.  Where a side has no points (scanned from one side) it grows as its opposite side
+    does (a column flares symmetrically).  None when no side has points to follow."""
+    d = np.roll(quad, -1, axis=0) - quad
+    n = np.column_stack([d[:, 1], -d[:, 0]]) / np.linalg.norm(d, axis=1)[:, None]
+    o_ref = np.einsum("ij,ij->i", n, quad)
+    z = pts[:, 2]
+    off = pts[:, :2] @ n.T                                          # (N, 4)
+    n_knots = int(np.clip(min(np.ptp(z) / FACE_KNOT, len(pts) / (4 * FACE_KNOT_POINTS)), 1, 40)) + 1
+    knots = np.linspace(float(z.min()), float(z.max()), max(n_knots, 2))
+    prof = np.tile(o_ref[:, None], (1, len(knots)))
+    weight = np.zeros((4, len(knots)))
+    reach = 0.5 * min(_quad_dims(quad))
+    for _ in range(2):
+        e = off - (_hat_basis(z, knots) @ prof.T)                  # offsets off the current planes
+        side = np.argmax(e, axis=1)
+        new = prof.copy()
+        for s in range(4):
+            sel = _face_points(e, side, s, reach)
+            got = _profile_fit(z[sel], off[sel, s], knots, float(o_ref[s])) if sel.any() else None
+            weight[s] = 0.0 if got is None else _knot_weight(z[sel], knots)
+            if got is not None:
+                new[s] = got
+        prof = new
+    if not weight.any():
+        return None
+    return n, knots, _mirror_unsupported(prof, weight, o_ref)
+
+
+def _mirror_unsupported(prof: np.ndarray, weight: np.ndarray, o_ref: np.ndarray) -> np.ndarray:
+    """The side profiles, each knot blended by its points' ``weight`` with the profile its
+    opposite side's growth there gives it (from the reference quadrilateral): a side without
+    points there grows as its opposite side does, one with enough keeps its own."""
+    out = prof.copy()
+    for s in range(4):
+        opp = (s + 2) % 4
+        mirrored = o_ref[s] + (prof[opp] - o_ref[opp])
+        w = np.where(weight[opp] > 0, weight[s], 1.0)
+        out[s] = w * prof[s] + (1.0 - w) * mirrored
+    return out
+
+
+def _quad_at(n: np.ndarray, offsets: np.ndarray) -> np.ndarray | None:
+    """The quadrilateral of side lines n_s . x = offsets_s (corner s between sides s - 1 and s)."""
+    out = []
+    for s in range(4):
+        a = np.array([n[s - 1], n[s]])
+        if abs(np.linalg.det(a)) < 1e-9:
+            return None
+        out.append(np.linalg.solve(a, np.array([offsets[s - 1], offsets[s]])))
+    q = np.array(out)
+    return q if polygon_area(q) > 0 and Polygon(q).is_valid else None
+
+
+def _profiled_slices(name: str, pts: np.ndarray, quad: np.ndarray, edges: np.ndarray,
+                     flags: list[str]) -> tuple[list[Extrusion], list[dict], np.ndarray] | None:
+    """A quadrilateral pier whose sides move non-linearly along the height (a flare) as slices
+    of the quadrilateral of its side profiles (:func:`_face_profiles`), each output slice cut
+    thinner where its sides move more than FACE_STEP over it; None without profiles."""
+    got = _face_profiles(pts, quad)
+    if got is None:
+        return None
+    n, knots, prof = got
+    z = pts[:, 2]
+    solids, props, ring, thin = [], [], None, False
+    for i in range(len(edges) - 1):
+        z0, z1 = float(edges[i]), float(edges[i + 1])
+        ends = np.array([[np.interp(zz, knots, prof[s]) for s in range(4)] for zz in (z0, z1)])
+        k = int(np.clip(np.ceil(np.abs(ends[1] - ends[0]).max() / FACE_STEP), 1, 8))
+        thin |= k > 1
+        cuts = np.linspace(z0, z1, k + 1)
+        for a, b in zip(cuts[:-1], cuts[1:]):
+            q = _quad_at(n, np.array([np.interp(0.5 * (a + b), knots, prof[s]) for s in range(4)]))
+            if q is None:
+                return None
+            ring = q
+            solid = _level_slice(q, float(a), float(b), f"{name} slice {len(solids)}")
+            solids.append(solid)
+            props.append({"Area": float(solid.profile.area), "Height": float(b - a),
+                          "PointCount": int(np.count_nonzero((z >= a) & (z < b))),
+                          "Elevation": float(a), "ShapeClass": "quadrilateral",
+                          "Outline": "face profiles"})
+    if thin:
+        flags.append("pier_flare_sliced")
+    return solids, props, ring
+
+
+# --------------------------------------------------------------------------------------------
 # the fitter
 # --------------------------------------------------------------------------------------------
 
@@ -746,13 +908,17 @@ def fit_pier(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.pier_slices,
     counts = np.bincount(np.clip(np.searchsorted(edges, np.minimum(z, z_lo), side="right") - 1,
                                  0, n_slices - 1), minlength=n_slices)
     z_mid = 0.5 * (edges[:-1] + edges[1:])
-    quads = prismatic = None
+    quads = prismatic = profiled = None
     growth = _section_growth(out)
     if shape_class == "quadrilateral":
         quads = _straight_quads(out.recs, z_mid)
         if quads is None and growth > HEAD_GROWTH:
             shape_class = "other"              # a head on a column (a hammerhead), not a flare
-    if cyl is None and quads is None:
+        elif quads is None:
+            # a flared column: its faces, followed along the height, not thick slices' hulls
+            ref = _reference_quad(out.recs, _slice_quads(out.recs))
+            profiled = None if ref is None else _profiled_slices(cluster.name, pts, ref, edges, flags)
+    if cyl is None and quads is None and profiled is None:
         # the section changes along the height other than linearly (a flare, a head, a
         # one-sided scan's noisy faces): the outlines as they are, slice by slice
         prismatic = _outlines_prismatic(out.recs, out.valid)
@@ -773,9 +939,12 @@ def fit_pier(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.pier_slices,
         return _cylinder_element(cluster, cyl, cone, top_gap, slices, pset_shape, flags)
 
     prism = _prism_model(out.recs, out.valid) if quads is None and prismatic else None
-    solids, props, ring = _stacked_slices(cluster.name, out, out.owner(z_mid), quads, prism, edges,
-                                          counts, z_mid, flags)
-    hammerhead_like = prismatic is False and quads is None
+    if profiled is not None:
+        solids, props, ring = profiled
+    else:
+        solids, props, ring = _stacked_slices(cluster.name, out, out.owner(z_mid), quads, prism,
+                                              edges, counts, z_mid, flags)
+    hammerhead_like = prismatic is False and quads is None and profiled is None
     if hammerhead_like and plane is None and len(solids) >= 3:
         solids, props = _with_flare(cluster.name, pts, edges, solids, props, max_edge, flags)
     if plane is not None:
