@@ -559,12 +559,21 @@ def _sweep(deck: np.ndarray | None, ax: np.ndarray, nrm: np.ndarray, rel_s: np.n
         return su, sz
     su_d, sz_d = float((deck[0] * ax[0] + deck[1] * ax[1]) / t), float(deck[2] / t)
     spans = [np.ptp(np.percentile(us - c * (ws - w0), [0.5, 99.5])) for c in (su, su_d)]
-    if spans[1] <= spans[0] + END_RANGE_TOL:
-        su = su_d
+    k = _agreement(spans[1] - spans[0], END_RANGE_TOL)
+    su = k * su_d + (1.0 - k) * su
     fixed = None if pick is None else _soffit_plane(u[pick], w[pick], z[pick], grade=sz_d)
-    if fixed is not None and fixed[2] <= res + SOFFIT_TOL + SOFFIT_REL * res:
-        sz = sz_d
-    return su, sz
+    k = 1.0 if fixed is None else _agreement(fixed[2] - res, SOFFIT_TOL + SOFFIT_REL * res)
+    return su, k * sz_d + (1.0 - k) * sz
+
+
+def _agreement(excess: float, tol: float) -> float:
+    """How far the deck's sweep is taken over the points' own (1: fully, 0: not at all) when it
+    fits them ``excess`` worse than theirs: fully within ``tol``, not beyond twice that, linearly
+    between - a continuous choice, so that a point more or less near the threshold does not
+    flip the sweep (a cap moved 34 mm under a 1 % drop)."""
+    if not np.isfinite(excess):
+        return 1.0 if excess < 0 else 0.0
+    return float(np.clip(2.0 - excess / max(tol, 1e-12), 0.0, 1.0))
 
 
 def _thinnest_direction(rel: np.ndarray, th0: float) -> float:
