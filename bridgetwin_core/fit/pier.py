@@ -698,9 +698,9 @@ def _flare_slices(pts: np.ndarray, edges: np.ndarray, areas: np.ndarray, max_edg
 # quadrilateral piers whose faces curve along the height (flared columns)
 # --------------------------------------------------------------------------------------------
 
-#: Knot spacing (m, at least) of a face's offset profile along the height, the fewest face points
-#: per knot, and the weight of the profile's curvature penalty (per knot, m of offset).
-FACE_KNOT, FACE_KNOT_POINTS, FACE_SMOOTH = 0.15, 12, 0.3
+#: Knot spacing (m, at least) of a face's offset profile along the height, the face points per
+#: knot that make it rest on them alone, and the weight of the profile's curvature penalty.
+FACE_KNOT, FACE_KNOT_POINTS, FACE_SMOOTH = 0.15, 8, 0.3
 #: Face points farther than this (m) + 3 robust sigma off a face's profile are not on it.
 FACE_TRIM = 0.01
 #: The most a flared section's faces may move (m) within one thin output slice.
@@ -777,8 +777,10 @@ def _face_profiles(pts: np.ndarray, quad: np.ndarray) -> tuple[np.ndarray, np.nd
     o_ref = np.einsum("ij,ij->i", n, quad)
     z = pts[:, 2]
     off = pts[:, :2] @ n.T                                          # (N, 4)
-    n_knots = int(np.clip(min(np.ptp(z) / FACE_KNOT, len(pts) / (4 * FACE_KNOT_POINTS)), 1, 40)) + 1
-    knots = np.linspace(float(z.min()), float(z.max()), max(n_knots, 2))
+    # the knots follow the height only: a count from the points too flips with a point dropped
+    # (sparse knots rest on the curvature penalty and their opposite side, see _knot_weight)
+    n_knots = int(np.clip(np.ptp(z) / FACE_KNOT, 1, 40)) + 1
+    knots = np.linspace(float(z.min()), float(z.max()), n_knots)
     prof = np.tile(o_ref[:, None], (1, len(knots)))
     weight = np.zeros((4, len(knots)))
     reach = 0.5 * min(_quad_dims(quad))
