@@ -858,6 +858,20 @@ def _profiled_slices(name: str, pts: np.ndarray, quad: np.ndarray, edges: np.nda
     return solids, props, ring
 
 
+def _slices_score(solids: list[Extrusion], pts: np.ndarray, n: int = 3000) -> float:
+    """Mean plan distance (m, each clipped at 0.1 m) of (a subsample of ~``n`` of) the points
+    to the outline of the vertical slice at their height (points beyond every slice: 0.1 m)."""
+    p = pts[stable_sample(pts, n)]
+    d = np.full(len(p), 0.1)
+    for sl in solids:
+        z0 = float(sl.origin[2])
+        sel = (p[:, 2] >= z0) & (p[:, 2] <= z0 + float(sl.depth))
+        if sel.any():
+            ring = Polygon(np.asarray(sl.profile.points) + np.asarray(sl.origin)[:2]).exterior
+            d[sel] = np.minimum(shapely.distance(ring, shapely.points(p[sel, :2])), 0.1)
+    return float(d.mean())
+
+
 # --------------------------------------------------------------------------------------------
 # the fitter
 # --------------------------------------------------------------------------------------------
@@ -919,8 +933,10 @@ def fit_pier(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.pier_slices,
         elif quads is None:
             # a flared column: its faces, followed along the height, not thick slices' hulls
             ref = _reference_quad(out.recs, _slice_quads(out.recs))
-            profiled = None if ref is None else _profiled_slices(cluster.name, pts, ref, edges, flags)
-    if cyl is None and quads is None and profiled is None:
+            profiled_flags: list[str] = []
+            profiled = None if ref is None else _profiled_slices(cluster.name, pts, ref, edges,
+                                                                 profiled_flags)
+    if cyl is None and quads is None:
         # the section changes along the height other than linearly (a flare, a head, a
         # one-sided scan's noisy faces): the outlines as they are, slice by slice
         prismatic = _outlines_prismatic(out.recs, out.valid)
@@ -941,14 +957,17 @@ def fit_pier(cluster: Cluster, *, slices: int = TWIN_DEFAULTS.pier_slices,
         return _cylinder_element(cluster, cyl, cone, top_gap, slices, pset_shape, flags)
 
     prism = _prism_model(out.recs, out.valid) if quads is None and prismatic else None
-    if profiled is not None:
-        solids, props, ring = profiled
-    else:
-        solids, props, ring = _stacked_slices(cluster.name, out, out.owner(z_mid), quads, prism,
-                                              edges, counts, z_mid, flags)
-    hammerhead_like = prismatic is False and quads is None and profiled is None
+    slice_flags: list[str] = []
+    solids, props, ring = _stacked_slices(cluster.name, out, out.owner(z_mid), quads, prism,
+                                          edges, counts, z_mid, slice_flags)
+    hammerhead_like = prismatic is False and quads is None
     if hammerhead_like and plane is None and len(solids) >= 3:
-        solids, props = _with_flare(cluster.name, pts, edges, solids, props, max_edge, flags)
+        solids, props = _with_flare(cluster.name, pts, edges, solids, props, max_edge, slice_flags)
+    if profiled is not None and _slices_score(profiled[0], pts) <= _slices_score(solids, pts):
+        # the faces followed along the height explain the points at least as well as the
+        # slices' outlines (a one-sided face's scatter can bias a profile: then the outlines)
+        (solids, props, ring), slice_flags = profiled, profiled_flags
+    flags.extend(slice_flags)
     if plane is not None:
         _add_sloped_top(cluster.name, ring, plane, z, z_lo, z_hi, solids, props)
         flags.append("pier_sloped_top")
