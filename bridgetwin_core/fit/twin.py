@@ -174,7 +174,7 @@ def _girders_over(cap: Cluster, clusters: ClusterSet) -> np.ndarray | None:
 def girder_context(cluster: Cluster, ctx: SlabContext | None) -> GirderContext | None:
     """The :class:`GirderContext` of a girder under the deck slab of ``ctx``: its span (index
     and length between the supports around the girder's middle station) and ``depth`` (slab
-    soffit above the girder's bottom face at its middle, m)."""
+    the least room under the slab soffit above the girder's bottom line, m: :func:`_girder_depth`)."""
     if ctx is None:
         return None
     pts = cluster.points
@@ -188,23 +188,39 @@ def girder_context(cluster: Cluster, ctx: SlabContext | None) -> GirderContext |
                          depth=_girder_depth(pts, centre, ctx.soffit))
 
 
+#: Stations along a girder at which the room under the slab is measured, and the share of its
+#: length left out at either end (the slab's end faces, a support's points).
+ROOM_STATIONS = 15
+ROOM_END_SHARE = 0.03
+
+
 def _girder_depth(pts: np.ndarray, centre: np.ndarray, soffit: SlabSoffit) -> float | None:
-    """Slab soffit above the bottom face of the girder points ``pts`` (N, 3) near their middle
-    (m), or None when too few points are there or the soffit is not above it."""
+    """The room under the slab above the girder points ``pts`` (N, 3): the least height of the
+    slab soffit above the girder's bottom line over its length (m), or None when too few points
+    are near its middle or the soffit is nowhere above it.  A girder is straight and its top
+    touches the slab where the room is least; on a vertical curve the soffit bows away from the
+    chord (9 cm over 35 m of a crest), so the room at the middle would over-state the depth and
+    name a span after the family's next deeper section."""
     try:
         frame = girder_frame(pts)
     except FitError:
         return None                       # not elongated: fit_girder says why
     xy = pts[:, :2] - centre[:2]
-    along = xy @ (frame.t[:2] / np.linalg.norm(frame.t[:2]))
+    th = frame.t[:2] / np.linalg.norm(frame.t[:2])
+    along = xy @ th
     mid = np.abs(along) <= max(1.5, 0.05 * np.ptp(along))
     if mid.sum() < 20:
         return None
     # the girder's bottom at its centre: the heights less the slope along it (a 4 % grade over
     # the middle 3 m would put the face's level 6 cm low at one end)
     bottom, _ = face_level(pts[mid, 2] - frame.slope * along[mid], "bottom")
-    z = float(soffit(centre[None, :2])[0])
-    return z - bottom if np.isfinite(z) and z > bottom else None
+    lo, hi = np.quantile(along, [0.005, 0.995])
+    inset = ROOM_END_SHARE * (hi - lo)
+    a = np.linspace(lo + inset, hi - inset, ROOM_STATIONS)
+    z = soffit(centre[None, :2] + a[:, None] * th[None, :])
+    room = z - (bottom + frame.slope * a)
+    room = room[np.isfinite(room) & (room > 0)]
+    return float(room.min()) if len(room) else None
 
 
 def span_section_vote(types: list[str], weights: list[float] | None = None, *, min_share: float = 0.5,
