@@ -147,6 +147,19 @@ def _ring_segments(ring: np.ndarray, *, ccw: bool) -> tuple[np.ndarray, ...]:
             np.ascontiguousarray(seg[:, 0]), np.ascontiguousarray(seg[:, 1]), 1.0 / lens ** 2, normals)
 
 
+def _scaled_segments(unit: tuple[np.ndarray, ...], width_scale: float, depth_scale: float
+                     ) -> tuple[np.ndarray, ...]:
+    """:func:`_ring_segments` of an outline scaled by ``width_scale`` across and ``depth_scale`` up
+    about the origin, from the unscaled outline's ``unit`` (built once per fit: a scale fit
+    steps 12 times per base, and positive scales keep the edges and their orientation)."""
+    ax, ay, sx, sy, _, _ = unit
+    sxs, sys_ = sx * width_scale, sy * depth_scale
+    lens2 = sxs * sxs + sys_ * sys_
+    lens = np.sqrt(lens2)
+    normals = np.column_stack([sys_ / lens, -sxs / lens])
+    return ax * width_scale, ay * depth_scale, sxs, sys_, 1.0 / lens2, normals
+
+
 def outline_distance(points2d: np.ndarray, key: bytes | tuple[np.ndarray, ...], *, closest: bool = True
                      ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
     """Exact distance of every point to a profile outline (``_section_key`` bytes, or its
@@ -607,14 +620,13 @@ def fit_scale(points2d: np.ndarray, base: GirderSection, shift: np.ndarray, *, s
     :func:`refine_placement`, a ridge keeping an unobserved scale at its start (width 1, depth
     ``start_depth_scale``: a soffit-only scan cannot see the depth).  ``max_depth``: the scaled
     section may not be deeper (the slab soffit above).  Returns ``(width_scale, depth_scale, shift)``."""
-    ring = np.asarray(base.profile, dtype=np.float64)
     lo, hi = VARIANT_SCALE_RANGE
     hi_d = hi if not max_depth else float(np.clip(max_depth / base.depth, lo, hi))
     prior = np.array([0.0, 0.0, 1.0, float(np.clip(start_depth_scale, lo, hi_d))])
     params = np.array([float(shift[0]), float(shift[1]), prior[2], prior[3]])    # tx, ty, sw, sd
-    ccw = polygon_area(ring) >= 0                         # positive scales keep the orientation
+    unit = _outline_segments(_section_key(base))          # positive scales keep the orientation
     for _ in range(iterations):
-        segments = _ring_segments(ring * params[2:], ccw=ccw)
+        segments = _scaled_segments(unit, params[2], params[3])
         normals = segments[5]
         p = points2d + params[:2]
         d, q, i = outline_distance(p, segments)
@@ -650,13 +662,12 @@ def _depth_scale_start(points2d: np.ndarray, base: GirderSection, shift: np.ndar
     nearest the points (trimmed mean distance)."""
     lo, hi = VARIANT_SCALE_RANGE
     hi_d = hi if not max_depth else float(np.clip(max_depth / base.depth, lo, hi))
-    ring = np.asarray(base.profile, dtype=np.float64)
     grid = np.arange(lo, hi_d + 1e-9, VARIANT_DEPTH_STEP)
     p = points2d + shift
-    ccw = polygon_area(ring) >= 0
     if not len(grid):
         return 1.0
-    res = _grid_trimmed_means(p, [_ring_segments(ring * [1.0, sd], ccw=ccw) for sd in grid])
+    unit = _outline_segments(_section_key(base))
+    res = _grid_trimmed_means(p, [_scaled_segments(unit, 1.0, sd) for sd in grid])
     return float(grid[int(np.argmin(res))])
 
 
