@@ -879,6 +879,97 @@ def _runner_up(fits: list[dict], chosen: dict) -> tuple[str, float] | None:
     return r["base"].name, r["shape"]
 
 
+#: A variant scales its section's outline up as a whole, so its flanges' heights scale with its
+#: depth; the members of a family (SY, WF, BT) share their bottom bulb or flange and differ in the
+#: web height.  So the vertical scale of the girder's lower part (the flange, seen whole even from
+#: one side) and its depth tell which member it is (a variant) of: the one whose depth times that
+#: scale is the girder's (:func:`_family_member`).  It decides when the girder's points reach
+#: FAMILY_SEEN x its depth (a strip of web or the bulb alone do not) and the depth is bounded (the
+#: room under the slab, or its top seen); FAMILY_LOW_POINTS of the points below half the visible
+#: depth are fitted.
+FAMILY_SEEN = 0.6
+FAMILY_LOW_POINTS = 600
+#: The flange scale is observed only when scaling the fitted lower part by FAMILY_PROBE up or down
+#: raises its residual by FAMILY_SENSITIVITY (m) at least: scanned from below, a bulb's upward
+#: faces are hidden and its soffit and vertical sides do not fix its height (flat to 0.2 mm).
+FAMILY_PROBE = 0.05
+FAMILY_SENSITIVITY = 0.0005
+#: A member's consistency is |log(girder depth / (its depth x the flange scale))|; when the runner-up's
+#: is within this of the best's the choice is weak (flag ``girder_family_margin_small``): the
+#: neighbours of a family are 6-14 % apart in depth, so the evidence is half of that at most.
+FAMILY_MARGIN_SMALL = 0.015
+
+
+def _family_member(points2d: np.ndarray, section: GirderSection, depth: float, shift: np.ndarray,
+                   cat: tuple[GirderSection, ...]) -> tuple[GirderSection, float, dict] | None:
+    """The member of ``section``'s family that points of a girder ``depth`` deep are (a variant
+    of): every member a scale within :data:`VARIANT_SCALE_RANGE` takes to ``depth`` is fitted
+    to the points of the lower part (its scales free); of those that explain them about as well
+    as the best (EQUIVALENT_RATIO), the one whose flange scale times its depth is nearest
+    ``depth``.  Returns ``(member, its flange scale, evidence properties)`` or None (too few
+    low points, the family has one member here, or the points do not fix the flange's height:
+    :data:`FAMILY_SENSITIVITY`)."""
+    lo, hi = VARIANT_SCALE_RANGE
+    members = [c for c in cat if c.family == section.family and c.has_profile and lo <= depth / c.depth <= hi]
+    low = points2d[points2d[:, 1] <= 0.5 * float(np.quantile(points2d[:, 1], 0.98))][:FAMILY_LOW_POINTS]
+    if len(members) < 2 or len(low) < 50:
+        return None
+    fits = []
+    for c in members:
+        sw, sd, sh = fit_scale(low, c, shift)
+        unit = _outline_segments(_section_key(c))
+        res = [_trimmed_mean(outline_distance(low + sh, _scaled_segments(unit, sw, sd * f), closest=False)[0])
+               for f in (1.0, 1.0 - FAMILY_PROBE, 1.0 + FAMILY_PROBE)]
+        if min(res[1:]) - res[0] < FAMILY_SENSITIVITY:
+            continue                          # this outline's lower part does not fix the scale
+        fits.append((abs(float(np.log(depth / (c.depth * sd)))), res[0], sd, c))
+    if not fits:
+        return None
+    cut = EQUIVALENT_RATIO * min(f[1] for f in fits) + EQUIVALENT_ABS
+    ok = sorted((f for f in fits if f[1] <= cut), key=lambda f: (f[0], f[3].depth))
+    misfit, _, sd, member = ok[0]
+    margin = ok[1][0] - misfit if len(ok) > 1 else float("inf")
+    evidence = dict(FamilyFlangeScale=sd, FamilyDepthMisfit=misfit, FamilyMargin=margin,
+                    FamilyRunnerUp=ok[1][3].name if len(ok) > 1 else "")
+    return member, sd, evidence
+
+
+def _family_check(points2d: np.ndarray, variant: VariantFit | None, best: dict, m: "_Measures",
+                  known_depth: float | None, cat: tuple[GirderSection, ...], flags: list[str]
+                  ) -> tuple[VariantFit | None, dict, dict]:
+    """The girder's choice (``variant`` when not None, else the catalogue ``best``) checked
+    against its family (:func:`_family_member`): when another member explains the flange and the
+    depth, the girder is refitted as that member (exact when its scales stay within
+    :data:`VARIANT_MIN_SCALE`, else a variant of it) if that explains the points nearly as well.
+    Returns ``(variant, best, evidence properties)``; ``flags`` gets ``girder_family_margin_small``."""
+    sec = variant.base if variant is not None else best["section"]
+    depth = variant.section.depth if variant is not None else sec.depth
+    shift = variant.shift if variant is not None else best["shift"]
+    residual = variant.residual if variant is not None else best["residual"]
+    if m.depth < FAMILY_SEEN * depth or (known_depth is None and m.depth < depth - ROOM_UNSEEN):
+        return variant, best, {}
+    found = _family_member(points2d, sec, depth, shift, cat)
+    if found is None:
+        return variant, best, {}
+    member, flange_scale, evidence = found
+    if evidence["FamilyMargin"] < FAMILY_MARGIN_SMALL:
+        flags.append("girder_family_margin_small")
+    if member.name == sec.name:
+        return variant, best, evidence
+    max_depth = None if known_depth is None else known_depth + VARIANT_DEPTH_SLACK
+    f = _fine_fit(points2d, member, shift, depth / member.depth, max_depth)
+    if f["residual"] > EQUIVALENT_RATIO * residual + EQUIVALENT_ABS:
+        return variant, best, evidence
+    evidence["FamilyReplaced"] = sec.name
+    if max(abs(f["sw"] - 1.0), abs(f["sd"] - 1.0)) <= VARIANT_MIN_SCALE:
+        r, sh, inl = match_section(points2d, member, shift=f["shift"])
+        return None, {"section": member, "residual": r, "shift": sh, "inliers": inl, "score": r}, evidence
+    v = VariantFit(base=member, section=scaled_section(member, f["sw"], f["sd"], f"{member.name} (variant)"),
+                   width_scale=f["sw"], depth_scale=f["sd"], residual=f["residual"], inliers=f["inliers"],
+                   shift=f["shift"], shape=f["shape"], runner_up=(sec.name, float("nan")))
+    return v, best, evidence
+
+
 @dataclass(frozen=True)
 class GirderContext:
     """Facts other fitters know about one girder, all optional.
@@ -942,6 +1033,12 @@ def fit_girder(cluster: Cluster, *, max_edge: float | None = None,
         # the span's section explains the points: a girder seen poorly (clutter, a strip of its
         # bottom flange) takes it rather than falling back to slices of what little was seen
         min_inliers = min(min_inliers, PREFERRED_MIN_INLIERS)
+    if variant is not None and not (variant.residual <= tolerance and variant.inliers >= min_inliers):
+        variant = None
+    evidence: dict = {}
+    if variant is not None or (best is not None and best["residual"] <= tolerance and best["inliers"] >= min_inliers):
+        variant, best, evidence = _family_check(match_pts, variant, best, m, known_depth, cat, flags)
+        pset.update(evidence)
     if variant is not None and variant.residual <= tolerance and variant.inliers >= min_inliers:
         solid = _placed_section(variant.section, fr, m, variant.shift, s, sx, sy, pset)
         pset.update(_variant_properties(variant, best))
