@@ -348,3 +348,43 @@ def test_a_girder_seen_whole_that_differs_keeps_its_own_section():
     c = Cluster("girder", "h", h_pts)
     own = fit_girder(c, context=GirderContext(depth=1.4))
     assert fit_girder_to_span(c, SpanSection("AASHTO Type VI"), own, context=GirderContext(depth=1.4)) is None
+
+
+@pytest.mark.parametrize("name,scales,neighbour", [("SY2", (1.0, 1.06), "SY3"), ("Y5", (0.96, 1.07), "Y6"),
+                                                   ("SY4", (0.956, 0.95), "SY3")])
+def test_variant_is_told_from_its_family_neighbour_by_its_flange(name, scales, neighbour):
+    # ``neighbour``: the family member as deep as the variant, which it was named after before
+    """A variant's outline is scaled as a whole, so its flange's height scales with its depth: a
+    6 % deeper SY2 is as deep as SY3 (which shares its bulb), but its bulb is 6 % taller.  The
+    flange's scale and the depth name the member it is a variant of; the evidence is recorded."""
+    ring = _variant_ring(name, *scales)
+    depth = float(ring[:, 1].max())
+    pts, _ = scan_girder(ring, 24.0, 8000, np.random.default_rng(71), mode="one_side")
+    el = fit_girder(Cluster("girder", "g", pts), context=GirderContext(span_length=24.0, depth=depth + 0.01))
+    p = el.psets["Pset_GirderProperties"]
+    assert p["GirderType"] == name and p["SectionMatch"] == "approximate"
+    assert p["VariantDepth"] == pytest.approx(depth, abs=0.015)
+    assert p["FamilyFlangeScale"] == pytest.approx(scales[1], abs=0.015)
+    assert p["FamilyMargin"] > 0.015 and p["FamilyRunnerUp"] != name
+    assert "girder_family_margin_small" not in el.flags
+
+
+def test_exact_section_keeps_its_name_and_an_unseen_flange_height_decides_nothing():
+    """An exact SY3 stays SY3 (flange scale 1); seen by its soffit and the vertical sides of its
+    bulb only (its upward faces hidden from below), the flange's height is not observed and the
+    family check records no evidence."""
+    from bridgetwin_core.fit.girder import _family_member
+
+    sec = get_section("SY3")
+    pts, t = scan_girder(sec.profile, 24.0, 8000, np.random.default_rng(72), mode="one_side")
+    el = fit_girder(Cluster("girder", "g", pts), context=GirderContext(span_length=24.0, depth=1.71))
+    p = el.psets["Pset_GirderProperties"]
+    assert p["GirderType"] == "SY3" and p["SectionMatch"] == "exact"
+    assert p["FamilyFlangeScale"] == pytest.approx(1.0, abs=0.01) and "FamilyReplaced" not in p
+    # soffit and the bulb's vertical side only: nothing fixes the bulb's height
+    rng = np.random.default_rng(73)
+    n = 3000
+    side = np.column_stack([np.full(n, 0.375), rng.uniform(0.03, 0.24, n)])
+    soffit = np.column_stack([rng.uniform(-0.34, 0.34, n), np.zeros(n)])
+    pts2d = np.concatenate([side, soffit]) + rng.normal(0, 0.002, (2 * n, 2))
+    assert _family_member(pts2d, sec, 1.7, np.zeros(2), load_catalogue()) is None

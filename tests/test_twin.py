@@ -129,6 +129,32 @@ def test_span_section_vote():
     assert span_section_vote(["Y6", "unmatched", "unmatched"]) is None  # one girder is no vote
     assert span_section_vote(["Y6", "Y6", "unmatched", "unmatched", "Y8"]) == "Y6"
     assert span_section_vote([]) is None
+    # one girder alone does not carry a span, however much of it is seen
+    assert span_section_vote(["SY4", "SY3", "unmatched"], [1.0, 0.1, 1.0]) is None
+
+
+def test_room_under_the_slab_is_its_least_height_along_the_girder():
+    """A straight girder under a deck on a crest curve touches the slab at its ends; the soffit
+    bows 9 cm above it at the middle.  The room is the least height over the girder (its depth),
+    not the height at its middle (which would name an SY3 span after SY4)."""
+    from bridgetwin_core.catalogue import get_section
+    from bridgetwin_core.fit.twin import _girder_depth
+
+    sec = get_section("SY3")
+    length = 30.0
+    pts, t = scan_girder(sec.profile, length, 8000, np.random.default_rng(5), mode="one_side")
+    th = t[:2] / np.linalg.norm(t[:2])
+    slope = t[2] / np.linalg.norm(t[:2])
+
+    def soffit(xy):                       # top of the girder plus a bow of 9 cm at its middle
+        a = (np.atleast_2d(xy)[:, :2] - START[:2]) @ th
+        u = np.clip(a / length, 0.0, 1.0)
+        return START[2] + slope * a + sec.depth + 0.09 * 4.0 * u * (1.0 - u)
+
+    centre = pts.mean(axis=0)
+    room = _girder_depth(pts, centre, soffit)
+    assert room == pytest.approx(sec.depth, abs=0.02)
+    assert _girder_depth(pts, centre, lambda xy: np.full(len(np.atleast_2d(xy)), np.nan)) is None
 
 
 def test_girders_of_a_span_are_voted_and_odd_ones_refitted():
