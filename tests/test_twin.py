@@ -312,3 +312,27 @@ def test_span_section_vote_weighs_the_girders_seen_whole():
     assert span_section_vote(types) is None
     assert span_section_vote(types, [1.0, 1.0, 0.3, 0.25, 0.3]) == "WF42G"
     assert span_section_vote(["Y4", "WF42G"], [0.3, 1.0]) is None            # one girder is no vote
+
+
+def test_a_span_records_its_family_evidence_and_a_weak_one_is_flagged():
+    """The girders of a span share one type, so their family evidence (FamilyMargin) is pooled
+    over the span, weighted by how much of each is seen; a small pooled margin flags the span."""
+    from bridgetwin_core.fit.twin import _record_span_margin
+    from bridgetwin_core.model import Element
+
+    def girder(margin, seen):
+        props = {"GirderType": "SY3", "CatalogueDepth": 1.7, "Depth": seen}
+        if margin is not None:
+            props["FamilyMargin"] = margin
+        return Element(kind="girder", name="g", cluster="g", solids=[], psets={"Pset_GirderProperties": props})
+
+    strong = [girder(0.05, 1.6), girder(0.04, 1.6), girder(None, 0.2)]
+    _record_span_margin(strong)
+    assert all(e.psets["Pset_GirderProperties"]["SpanFamilyMargin"] == pytest.approx(0.045) for e in strong)
+    assert not any("girder_span_margin_small" in e.flags for e in strong)
+    weak = [girder(0.005, 1.6), girder(0.01, 1.6), girder(0.2, 0.1)]   # the bulb-only one weighs little
+    _record_span_margin(weak)
+    assert all("girder_span_margin_small" in e.flags for e in weak)
+    none = [girder(None, 1.6)]
+    _record_span_margin(none)
+    assert "SpanFamilyMargin" not in none[0].psets["Pset_GirderProperties"]

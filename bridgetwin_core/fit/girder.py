@@ -43,6 +43,14 @@ depth).  Here the measured cross-section itself is matched:
    ones - not after the section nearest its depth (a 9 % deeper WF66G is as deep as a 4 %
    shallower WF74G); flagged ``girder_approximate_section`` with ``SectionMatch``
    "approximate" (else "exact"), its scales, depth, residuals and runner-up base as numbers.
+   **Within a family** (:func:`_family_check`): the members of SY, WF and BT families share
+   their bulb or bottom flange and differ in web height, and a variant's flanges scale with its
+   depth.  So where the points fix the lower part's height (its scale fit is sensitive to it),
+   the member whose depth times that flange scale is the girder's depth is the one it is (a
+   variant of); the girder is refitted as that member when it explains the points nearly as
+   well.  Evidence: ``FamilyFlangeScale``, ``FamilyDepthMisfit``, ``FamilyRunnerUp`` and
+   ``FamilyMargin`` (flag ``girder_family_margin_small``); a span pools its girders' margins
+   (:func:`span_family_margin`, ``SpanFamilyMargin``, flag ``girder_span_margin_small``).
 5. **Placement**: the best section (or variant) within ``tolerance`` is placed exactly by
    :func:`refine_placement` (a point-to-outline ICP whose offset varies linearly along the girder:
    soffit centre, plan direction and slope); its ends are the first and last points on the placed
@@ -1188,6 +1196,21 @@ def span_geometry(name: str, elements: list[Element]) -> SpanSection:
     sw = wmedian(np.array([sec.width_scale for sec, _ in secs]))
     sd = wmedian(np.array([sec.depth_scale for sec, _ in secs]))
     return SpanSection(name, sw, sd)
+
+
+def span_family_margin(elements: list[Element]) -> float | None:
+    """The evidence of a span's choice within its family: the mean (weighted by
+    :func:`visible_share`) of its girders' ``FamilyMargin`` (the runner-up member's depth misfit
+    less the chosen one's, :func:`_family_member`), None when no girder has one.  The girders of
+    a span share one type, so their evidence adds up: one girder's small margin is a weak vote,
+    a span's is a weak type."""
+    pset = KINDS["girder"].element_pset
+    pairs = [(float(e.psets[pset]["FamilyMargin"]), visible_share(e)) for e in elements
+             if np.isfinite(e.psets.get(pset, {}).get("FamilyMargin", np.nan))]
+    if not pairs:
+        return None
+    m, w = np.array(pairs).T
+    return float((m * w).sum() / w.sum())
 
 
 def fit_girder_to_span(cluster: Cluster, span: SpanSection, own: Element, *,

@@ -24,7 +24,7 @@ from ..progress import ProgressCallback, report
 from .alignment import add_bodies
 from .outliers import OutlierResult, find_outliers
 from .girder import (WHOLE_SHARE, GirderContext, SpanSection, fit_girder, fit_girder_to_span, girder_frame,
-                     girder_section_of, span_geometry, visible_share)
+                     girder_section_of, span_family_margin, span_geometry, visible_share, FAMILY_MARGIN_SMALL)
 from .pier import fit_pier
 from .piercap import face_level, fit_piercap
 from .slab import SlabAlignment, deck_hints, fit_slab_with_alignment
@@ -293,6 +293,7 @@ def _vote_girder_sections(girders: list[tuple[Cluster, GirderContext | None, int
         # the girders seen whole weigh most: the hidden ones take the type the visible ones support
         major = span_section_vote(types, [visible_share(elements[k]) for _, _, k in members])
         if major is None:
+            _record_span_margin([elements[k] for _, _, k in members])
             continue
         agree = sum(t == major for t in types)
         # the geometry (scales) the girders seen whole give the span's section
@@ -307,6 +308,22 @@ def _vote_girder_sections(girders: list[tuple[Cluster, GirderContext | None, int
             props = elements[k].psets.get(KINDS["girder"].element_pset)
             if props is not None:
                 props["SpanSectionVote"] = f"{major} {agree}/{len(members)}"
+        _record_span_margin([elements[k] for _, _, k in members])
+
+
+def _record_span_margin(span: list[Element]) -> None:
+    """Every girder of a span records its span's family evidence ``SpanFamilyMargin``
+    (:func:`.girder.span_family_margin`); a small one flags them ``girder_span_margin_small``."""
+    margin = span_family_margin(span)
+    if margin is None:
+        return
+    for el in span:
+        props = el.psets.get(KINDS["girder"].element_pset)
+        if props is None:
+            continue
+        props["SpanFamilyMargin"] = margin
+        if margin < FAMILY_MARGIN_SMALL and "girder_span_margin_small" not in el.flags:
+            el.flags.append("girder_span_margin_small")
 
 
 def _take_span_section(c: Cluster, ctx: GirderContext, k: int, former: str, geom: SpanSection,
