@@ -43,6 +43,14 @@ depth).  Here the measured cross-section itself is matched:
    ones - not after the section nearest its depth (a 9 % deeper WF66G is as deep as a 4 %
    shallower WF74G); flagged ``girder_approximate_section`` with ``SectionMatch``
    "approximate" (else "exact"), its scales, depth, residuals and runner-up base as numbers.
+   **Within a family** (:func:`_family_check`): the members of SY, WF and BT families share
+   their bulb or bottom flange and differ in web height, and a variant's flanges scale with its
+   depth.  So where the points fix the lower part's height (its scale fit is sensitive to it),
+   the member whose depth times that flange scale is the girder's depth is the one it is (a
+   variant of); the girder is refitted as that member when it explains the points nearly as
+   well.  Evidence: ``FamilyFlangeScale``, ``FamilyDepthMisfit``, ``FamilyRunnerUp`` and
+   ``FamilyMargin`` (flag ``girder_family_margin_small``); a span pools its girders' margins
+   (:func:`span_family_margin`, ``SpanFamilyMargin``, flag ``girder_span_margin_small``).
 5. **Placement**: the best section (or variant) within ``tolerance`` is placed exactly by
    :func:`refine_placement` (a point-to-outline ICP whose offset varies linearly along the girder:
    soffit centre, plan direction and slope); its ends are the first and last points on the placed
@@ -145,6 +153,19 @@ def _ring_segments(ring: np.ndarray, *, ccw: bool) -> tuple[np.ndarray, ...]:
     normals = np.column_stack([seg[:, 1], -seg[:, 0]]) / lens[:, None]
     return (np.ascontiguousarray(a[:, 0]), np.ascontiguousarray(a[:, 1]),
             np.ascontiguousarray(seg[:, 0]), np.ascontiguousarray(seg[:, 1]), 1.0 / lens ** 2, normals)
+
+
+def _scaled_segments(unit: tuple[np.ndarray, ...], width_scale: float, depth_scale: float
+                     ) -> tuple[np.ndarray, ...]:
+    """:func:`_ring_segments` of an outline scaled by ``width_scale`` across and ``depth_scale`` up
+    about the origin, from the unscaled outline's ``unit`` (built once per fit: a scale fit
+    steps 12 times per base, and positive scales keep the edges and their orientation)."""
+    ax, ay, sx, sy, _, _ = unit
+    sxs, sys_ = sx * width_scale, sy * depth_scale
+    lens2 = sxs * sxs + sys_ * sys_
+    lens = np.sqrt(lens2)
+    normals = np.column_stack([sys_ / lens, -sxs / lens])
+    return ax * width_scale, ay * depth_scale, sxs, sys_, 1.0 / lens2, normals
 
 
 def outline_distance(points2d: np.ndarray, key: bytes | tuple[np.ndarray, ...], *, closest: bool = True
@@ -607,14 +628,13 @@ def fit_scale(points2d: np.ndarray, base: GirderSection, shift: np.ndarray, *, s
     :func:`refine_placement`, a ridge keeping an unobserved scale at its start (width 1, depth
     ``start_depth_scale``: a soffit-only scan cannot see the depth).  ``max_depth``: the scaled
     section may not be deeper (the slab soffit above).  Returns ``(width_scale, depth_scale, shift)``."""
-    ring = np.asarray(base.profile, dtype=np.float64)
     lo, hi = VARIANT_SCALE_RANGE
     hi_d = hi if not max_depth else float(np.clip(max_depth / base.depth, lo, hi))
     prior = np.array([0.0, 0.0, 1.0, float(np.clip(start_depth_scale, lo, hi_d))])
     params = np.array([float(shift[0]), float(shift[1]), prior[2], prior[3]])    # tx, ty, sw, sd
-    ccw = polygon_area(ring) >= 0                         # positive scales keep the orientation
+    unit = _outline_segments(_section_key(base))          # positive scales keep the orientation
     for _ in range(iterations):
-        segments = _ring_segments(ring * params[2:], ccw=ccw)
+        segments = _scaled_segments(unit, params[2], params[3])
         normals = segments[5]
         p = points2d + params[:2]
         d, q, i = outline_distance(p, segments)
@@ -650,13 +670,12 @@ def _depth_scale_start(points2d: np.ndarray, base: GirderSection, shift: np.ndar
     nearest the points (trimmed mean distance)."""
     lo, hi = VARIANT_SCALE_RANGE
     hi_d = hi if not max_depth else float(np.clip(max_depth / base.depth, lo, hi))
-    ring = np.asarray(base.profile, dtype=np.float64)
     grid = np.arange(lo, hi_d + 1e-9, VARIANT_DEPTH_STEP)
     p = points2d + shift
-    ccw = polygon_area(ring) >= 0
     if not len(grid):
         return 1.0
-    res = _grid_trimmed_means(p, [_ring_segments(ring * [1.0, sd], ccw=ccw) for sd in grid])
+    unit = _outline_segments(_section_key(base))
+    res = _grid_trimmed_means(p, [_scaled_segments(unit, 1.0, sd) for sd in grid])
     return float(grid[int(np.argmin(res))])
 
 
@@ -868,6 +887,97 @@ def _runner_up(fits: list[dict], chosen: dict) -> tuple[str, float] | None:
     return r["base"].name, r["shape"]
 
 
+#: A variant scales its section's outline up as a whole, so its flanges' heights scale with its
+#: depth; the members of a family (SY, WF, BT) share their bottom bulb or flange and differ in the
+#: web height.  So the vertical scale of the girder's lower part (the flange, seen whole even from
+#: one side) and its depth tell which member it is (a variant) of: the one whose depth times that
+#: scale is the girder's (:func:`_family_member`).  It decides when the girder's points reach
+#: FAMILY_SEEN x its depth (a strip of web or the bulb alone do not) and the depth is bounded (the
+#: room under the slab, or its top seen); FAMILY_LOW_POINTS of the points below half the visible
+#: depth are fitted.
+FAMILY_SEEN = 0.6
+FAMILY_LOW_POINTS = 600
+#: The flange scale is observed only when scaling the fitted lower part by FAMILY_PROBE up or down
+#: raises its residual by FAMILY_SENSITIVITY (m) at least: scanned from below, a bulb's upward
+#: faces are hidden and its soffit and vertical sides do not fix its height (flat to 0.2 mm).
+FAMILY_PROBE = 0.05
+FAMILY_SENSITIVITY = 0.0005
+#: A member's consistency is |log(girder depth / (its depth x the flange scale))|; when the runner-up's
+#: is within this of the best's the choice is weak (flag ``girder_family_margin_small``): the
+#: neighbours of a family are 6-14 % apart in depth, so the evidence is half of that at most.
+FAMILY_MARGIN_SMALL = 0.015
+
+
+def _family_member(points2d: np.ndarray, section: GirderSection, depth: float, shift: np.ndarray,
+                   cat: tuple[GirderSection, ...]) -> tuple[GirderSection, float, dict] | None:
+    """The member of ``section``'s family that points of a girder ``depth`` deep are (a variant
+    of): every member a scale within :data:`VARIANT_SCALE_RANGE` takes to ``depth`` is fitted
+    to the points of the lower part (its scales free); of those that explain them about as well
+    as the best (EQUIVALENT_RATIO), the one whose flange scale times its depth is nearest
+    ``depth``.  Returns ``(member, its flange scale, evidence properties)`` or None (too few
+    low points, the family has one member here, or the points do not fix the flange's height:
+    :data:`FAMILY_SENSITIVITY`)."""
+    lo, hi = VARIANT_SCALE_RANGE
+    members = [c for c in cat if c.family == section.family and c.has_profile and lo <= depth / c.depth <= hi]
+    low = points2d[points2d[:, 1] <= 0.5 * float(np.quantile(points2d[:, 1], 0.98))][:FAMILY_LOW_POINTS]
+    if len(members) < 2 or len(low) < 50:
+        return None
+    fits = []
+    for c in members:
+        sw, sd, sh = fit_scale(low, c, shift)
+        unit = _outline_segments(_section_key(c))
+        res = [_trimmed_mean(outline_distance(low + sh, _scaled_segments(unit, sw, sd * f), closest=False)[0])
+               for f in (1.0, 1.0 - FAMILY_PROBE, 1.0 + FAMILY_PROBE)]
+        if min(res[1:]) - res[0] < FAMILY_SENSITIVITY:
+            continue                          # this outline's lower part does not fix the scale
+        fits.append((abs(float(np.log(depth / (c.depth * sd)))), res[0], sd, c))
+    if not fits:
+        return None
+    cut = EQUIVALENT_RATIO * min(f[1] for f in fits) + EQUIVALENT_ABS
+    ok = sorted((f for f in fits if f[1] <= cut), key=lambda f: (f[0], f[3].depth))
+    misfit, _, sd, member = ok[0]
+    margin = ok[1][0] - misfit if len(ok) > 1 else float("inf")
+    evidence = dict(FamilyFlangeScale=sd, FamilyDepthMisfit=misfit, FamilyMargin=margin,
+                    FamilyRunnerUp=ok[1][3].name if len(ok) > 1 else "")
+    return member, sd, evidence
+
+
+def _family_check(points2d: np.ndarray, variant: VariantFit | None, best: dict, m: "_Measures",
+                  known_depth: float | None, cat: tuple[GirderSection, ...], flags: list[str]
+                  ) -> tuple[VariantFit | None, dict, dict]:
+    """The girder's choice (``variant`` when not None, else the catalogue ``best``) checked
+    against its family (:func:`_family_member`): when another member explains the flange and the
+    depth, the girder is refitted as that member (exact when its scales stay within
+    :data:`VARIANT_MIN_SCALE`, else a variant of it) if that explains the points nearly as well.
+    Returns ``(variant, best, evidence properties)``; ``flags`` gets ``girder_family_margin_small``."""
+    sec = variant.base if variant is not None else best["section"]
+    depth = variant.section.depth if variant is not None else sec.depth
+    shift = variant.shift if variant is not None else best["shift"]
+    residual = variant.residual if variant is not None else best["residual"]
+    if m.depth < FAMILY_SEEN * depth or (known_depth is None and m.depth < depth - ROOM_UNSEEN):
+        return variant, best, {}
+    found = _family_member(points2d, sec, depth, shift, cat)
+    if found is None:
+        return variant, best, {}
+    member, flange_scale, evidence = found
+    if evidence["FamilyMargin"] < FAMILY_MARGIN_SMALL:
+        flags.append("girder_family_margin_small")
+    if member.name == sec.name:
+        return variant, best, evidence
+    max_depth = None if known_depth is None else known_depth + VARIANT_DEPTH_SLACK
+    f = _fine_fit(points2d, member, shift, depth / member.depth, max_depth)
+    if f["residual"] > EQUIVALENT_RATIO * residual + EQUIVALENT_ABS:
+        return variant, best, evidence
+    evidence["FamilyReplaced"] = sec.name
+    if max(abs(f["sw"] - 1.0), abs(f["sd"] - 1.0)) <= VARIANT_MIN_SCALE:
+        r, sh, inl = match_section(points2d, member, shift=f["shift"])
+        return None, {"section": member, "residual": r, "shift": sh, "inliers": inl, "score": r}, evidence
+    v = VariantFit(base=member, section=scaled_section(member, f["sw"], f["sd"], f"{member.name} (variant)"),
+                   width_scale=f["sw"], depth_scale=f["sd"], residual=f["residual"], inliers=f["inliers"],
+                   shift=f["shift"], shape=f["shape"], runner_up=(sec.name, float("nan")))
+    return v, best, evidence
+
+
 @dataclass(frozen=True)
 class GirderContext:
     """Facts other fitters know about one girder, all optional.
@@ -931,6 +1041,12 @@ def fit_girder(cluster: Cluster, *, max_edge: float | None = None,
         # the span's section explains the points: a girder seen poorly (clutter, a strip of its
         # bottom flange) takes it rather than falling back to slices of what little was seen
         min_inliers = min(min_inliers, PREFERRED_MIN_INLIERS)
+    if variant is not None and not (variant.residual <= tolerance and variant.inliers >= min_inliers):
+        variant = None
+    evidence: dict = {}
+    if variant is not None or (best is not None and best["residual"] <= tolerance and best["inliers"] >= min_inliers):
+        variant, best, evidence = _family_check(match_pts, variant, best, m, known_depth, cat, flags)
+        pset.update(evidence)
     if variant is not None and variant.residual <= tolerance and variant.inliers >= min_inliers:
         solid = _placed_section(variant.section, fr, m, variant.shift, s, sx, sy, pset)
         pset.update(_variant_properties(variant, best))
@@ -1080,6 +1196,21 @@ def span_geometry(name: str, elements: list[Element]) -> SpanSection:
     sw = wmedian(np.array([sec.width_scale for sec, _ in secs]))
     sd = wmedian(np.array([sec.depth_scale for sec, _ in secs]))
     return SpanSection(name, sw, sd)
+
+
+def span_family_margin(elements: list[Element]) -> float | None:
+    """The evidence of a span's choice within its family: the mean (weighted by
+    :func:`visible_share`) of its girders' ``FamilyMargin`` (the runner-up member's depth misfit
+    less the chosen one's, :func:`_family_member`), None when no girder has one.  The girders of
+    a span share one type, so their evidence adds up: one girder's small margin is a weak vote,
+    a span's is a weak type."""
+    pset = KINDS["girder"].element_pset
+    pairs = [(float(e.psets[pset]["FamilyMargin"]), visible_share(e)) for e in elements
+             if np.isfinite(e.psets.get(pset, {}).get("FamilyMargin", np.nan))]
+    if not pairs:
+        return None
+    m, w = np.array(pairs).T
+    return float((m * w).sum() / w.sum())
 
 
 def fit_girder_to_span(cluster: Cluster, span: SpanSection, own: Element, *,
