@@ -875,6 +875,145 @@ def mirror_complete_section(section: np.ndarray) -> tuple[np.ndarray, float]:
     return np.vstack([sec, np.column_stack([mw[keep], mh[keep]])]), width
 
 
+#: Offset columns (m) of the soffit bridging (:func:`bridge_soffit`), the widest run of columns
+#: (m) bridged, and the points that make a column's soffit scanned.
+BRIDGE_COLUMN = 0.05
+BRIDGE_MAX_GAP = 2.5
+BRIDGE_MIN_POINTS = 3
+
+
+def bridge_soffit(section: np.ndarray) -> tuple[np.ndarray, float]:
+    """A deck cross-section with its soffit bridged where it was not scanned.
+
+    ``section`` (N, 2) holds (offset, height), after :func:`mirror_complete_section`.  Where a
+    girder's top flange or a bearing shelf sits under the slab, or a wing's underside is seen
+    only at grazing angles, a run of offset columns shows the top alone: the concave hull then
+    cuts a notch there (up to the top, at times), and a different notch each time a few points
+    go (random s0: notches 0.2 m deep at both deck edges came and went when 1 % of the points
+    were dropped, moving the deck by 165 mm).  A deck's section is a slab between its top and
+    its soffit (every vertical line meets it in one stretch), and the soffit runs on between
+    what was seen of it: per ``BRIDGE_COLUMN`` column, the soffit is scanned where
+    BRIDGE_MIN_POINTS points lie MIRROR_ONE_SURFACE below the column's highest point; in every
+    run of at most BRIDGE_MAX_GAP of columns between two scanned ones, points are added every
+    TOP_STEP on the straight line between those columns' lowest points, where they lie
+    MIRROR_TOLERANCE below the column's own points; towards the deck's edges it is extended
+    (:func:`_extend_soffit`).  A scanned column is never changed.  Returns (the points plus the
+    added ones, the width bridged or extended in m)."""
+    sec = np.asarray(section, dtype=np.float64)
+    if len(sec) < 10:
+        return sec, 0.0
+    w, h = sec[:, 0], sec[:, 1]
+    w_lo = float(w.min())
+    n_col = int(np.ceil((float(w.max()) - w_lo) / BRIDGE_COLUMN)) + 1
+    if n_col < 3:
+        return sec, 0.0
+    col = np.clip(((w - w_lo) / BRIDGE_COLUMN).astype(np.int64), 0, n_col - 1)
+    lo = np.full(n_col, np.inf)
+    hi = np.full(n_col, -np.inf)
+    np.minimum.at(lo, col, h)
+    np.maximum.at(hi, col, h)
+    # a surface is BRIDGE_MIN_POINTS points: a lone stray point (a mixed pixel, a girder
+    # flange's point) is none
+    soffit_seen = np.bincount(col[h < hi[col] - MIRROR_ONE_SURFACE],
+                              minlength=n_col) >= BRIDGE_MIN_POINTS
+    added = []
+    pts, width = _bridge_runs(soffit_seen, lo, -1.0, w_lo)
+    added.append(pts)
+    pts, wd = _extend_soffit(soffit_seen, lo, hi, w_lo)
+    added.append(pts)
+    add = np.concatenate(added)
+    return (np.vstack([sec, add]) if len(add) else sec), width + wd
+
+
+#: The soffit is extended towards a deck edge (:func:`_extend_soffit`) by at most EXTEND_MAX (m),
+#: from the line through its last EXTEND_FIT (m) of scanned columns, where the deck there is at
+#: most EXTEND_MAX_DEPTH (m) deep (a slab or a wing, not a core).
+EXTEND_MAX = 1.0
+EXTEND_FIT = 1.0
+EXTEND_MAX_DEPTH = 0.5
+
+
+def _extend_soffit(seen: np.ndarray, lo: np.ndarray, hi: np.ndarray, w_lo: float
+                   ) -> tuple[np.ndarray, float]:
+    """Points (M, 2) continuing the soffit from its outermost scanned columns out under the
+    top, towards each deck edge, and the width (m) they cover.
+
+    Under a slab's edge the soffit is often unseen: the outer girder's top flange hides it from
+    below, the parapet the top, and no scanner beside the deck saw the fascia (random s40: the
+    soffit stopped 1.1 m before the edge, the top 0.35 m, and the hull cut the corner along a
+    diagonal, 17 mm mean error all along the deck).  A slab or a wing runs on to its edge: in
+    the columns beyond the outermost scanned soffit that show the top (up to EXTEND_MAX), the
+    soffit is the straight line through its last EXTEND_FIT of scanned columns, kept between
+    the depth there and half of it below the column's top; the hull's edge then stands at the
+    farthest scanned point.  Not under a core (deeper than EXTEND_MAX_DEPTH), and a column whose
+    soffit was scanned is never changed."""
+    none = (np.zeros((0, 2)), 0.0)
+    anchors = np.flatnonzero(seen)
+    if len(anchors) < 3:
+        return none
+    n_col, fit_n, max_n = len(seen), int(round(EXTEND_FIT / BRIDGE_COLUMN)), int(round(EXTEND_MAX / BRIDGE_COLUMN))
+    per = int(round(BRIDGE_COLUMN / TOP_STEP)) or 1
+    out_w, out_h, cols_done = [], [], 0
+    for end, step in ((anchors[0], -1), (anchors[-1], 1)):
+        near = anchors[np.abs(anchors - end) <= fit_n]
+        if len(near) < 3:
+            continue
+        depth = float(np.median(hi[near] - lo[near]))
+        if depth > EXTEND_MAX_DEPTH:
+            continue
+        cw = w_lo + (near + 0.5) * BRIDGE_COLUMN
+        slope, icpt = np.polyfit(cw, lo[near], 1)
+        run = []
+        for c in range(end + step, end + step * (max_n + 1), step):
+            if not 0 <= c < n_col or not np.isfinite(hi[c]):
+                break
+            run.append(c)
+        if not run:
+            continue
+        cols = np.repeat(np.asarray(run), per)
+        add_w = w_lo + (cols + (np.tile(np.arange(per), len(run)) + 0.5) / per) * BRIDGE_COLUMN
+        add_h = np.clip(slope * add_w + icpt, hi[cols] - depth, hi[cols] - 0.5 * depth)
+        keep = add_h < lo[cols] - MIRROR_TOLERANCE
+        out_w.append(add_w[keep])
+        out_h.append(add_h[keep])
+        cols_done += int(np.unique(cols[keep]).size)
+    if not out_w:
+        return none
+    return np.column_stack([np.concatenate(out_w), np.concatenate(out_h)]), cols_done * BRIDGE_COLUMN
+
+
+def _bridge_runs(seen: np.ndarray, extreme: np.ndarray, outward: float, w_lo: float
+                 ) -> tuple[np.ndarray, float]:
+    """The points (M, 2) bridging one surface (:func:`bridge_soffit`) across the runs of
+    unseen columns between ``seen`` ones, from the seen columns' ``extreme`` heights (highest
+    points for the top, ``outward`` +1; lowest for the soffit, -1), and the bridged width (m)."""
+    none = (np.zeros((0, 2)), 0.0)
+    anchors = np.flatnonzero(seen)
+    if len(anchors) < 2:
+        return none
+    n_col = len(seen)
+    right = np.searchsorted(anchors, np.arange(n_col), side="left")
+    inside = (right > 0) & (right < len(anchors)) & ~seen
+    a = anchors[np.clip(right - 1, 0, None)]
+    b = anchors[np.clip(right, None, len(anchors) - 1)]
+    inside &= (b - a - 1) * BRIDGE_COLUMN <= BRIDGE_MAX_GAP
+    gap = np.flatnonzero(inside)
+    if not len(gap):
+        return none
+    per = int(round(BRIDGE_COLUMN / TOP_STEP)) or 1
+    cols = np.repeat(gap, per)
+    add_w = w_lo + (cols + (np.tile(np.arange(per), len(gap)) + 0.5) / per) * BRIDGE_COLUMN
+    ca, cb = a[cols], b[cols]
+    wa, wb = w_lo + (ca + 0.5) * BRIDGE_COLUMN, w_lo + (cb + 0.5) * BRIDGE_COLUMN
+    add_h = extreme[ca] + (extreme[cb] - extreme[ca]) * (add_w - wa) / (wb - wa)
+    own = extreme[cols]
+    keep = ~np.isfinite(own) | ((add_h - own) * outward > MIRROR_TOLERANCE)
+    if not keep.any():
+        return none
+    return (np.column_stack([add_w[keep], add_h[keep]]),
+            float(np.unique(cols[keep]).size * BRIDGE_COLUMN))
+
+
 def _fmt(values) -> str:
     return ",".join(f"{float(x):.10g}" for x in np.ravel(values))
 
@@ -1136,6 +1275,7 @@ def _slice_hulls(sections: list, notes: list[str], name: str, max_edge: float | 
     for k in range(slices):
         if sections[k] is not None:
             sec, mirrored[k] = mirror_complete_section(sections[k])
+            sec, _ = bridge_soffit(sec)
             # reduced here as fit_hull reduces sections above GRID_MIN_POINTS points: its point
             # spacing, and so its hull length, then do not switch when a slice's count crosses
             # that threshold (1503 points -> 5.5 cm, 1485 -> 2.5 cm and a hull collapsed into a
@@ -1170,6 +1310,10 @@ def close_section(hull: Hull) -> Hull:
     poly = hull.polygon
     grown = poly.buffer(SECTION_CLOSING, join_style="mitre", mitre_limit=CLOSING_MITRE)
     closed = grown.buffer(-SECTION_CLOSING, join_style="mitre", mitre_limit=CLOSING_MITRE)
+    # with the section itself: a closing only adds, but the mitred erosion cuts the section's thin
+    # slivers (a hull run into a gap up to the far face) off as separate parts, and the whole
+    # closing was then thrown away, notches and all
+    closed = closed.union(poly)
     parts = [g for g in getattr(closed, "geoms", [closed]) if g.geom_type == "Polygon" and not g.is_empty]
     if not parts:
         return hull
