@@ -1230,6 +1230,10 @@ def _slice_sections(cuts: _Cuts, w: np.ndarray, h: np.ndarray, j: np.ndarray, sl
 TOP_COLUMN = 0.1
 TOP_MISSING = 0.1
 TOP_STEP = 0.02
+#: A column's top is also completed when fewer than TOP_MIN_POINTS of its points lie within
+#: TOP_BAND (m) of the fitted top surface (seen too sparsely to outline it).
+TOP_BAND = 0.03
+TOP_MIN_POINTS = 3
 
 
 def complete_top(w: np.ndarray, h: np.ndarray, top: np.ndarray
@@ -1242,7 +1246,10 @@ def complete_top(w: np.ndarray, h: np.ndarray, top: np.ndarray
     the whole deck (the vertical profile is its upper envelope, with the crossfall ``top``, a
     polynomial in w): across the slice's offset extent, in every TOP_COLUMN column that is
     empty or whose highest point is more than TOP_MISSING below that top, points of the top are
-    added every TOP_STEP.  A column showing its top is never changed.  Returns (w, h, the
+    added every TOP_STEP; also where fewer than TOP_MIN_POINTS points lie within TOP_BAND of it
+    (a top seen at grazing angles, 5-10 cm between points: the hull eroded V notches 8 cm deep
+    through its gaps, others each time 1 % of the points were dropped).  A column showing its
+    top densely is never changed.  Returns (w, h, the
     completed width in m)."""
     if len(w) < 10 or len(top) < 1:
         return w, h, 0.0
@@ -1255,6 +1262,10 @@ def complete_top(w: np.ndarray, h: np.ndarray, top: np.ndarray
     np.maximum.at(hi, col, h)
     centres = w_lo + (np.arange(n_col) + 0.5) * TOP_COLUMN
     missing = hi < np.polyval(top, centres) - TOP_MISSING
+    # a top seen only sparsely (grazing angles, far from the deck scanner) is no outline either:
+    # the hull erodes through the gaps between its points into the section's empty interior
+    near = np.abs(h - np.polyval(top, w)) <= TOP_BAND
+    missing |= np.bincount(col[near], minlength=n_col) < TOP_MIN_POINTS
     if not missing.any():
         return w, h, 0.0
     per = int(round(TOP_COLUMN / TOP_STEP))
