@@ -1023,7 +1023,9 @@ class _Cuts:
     """Where a deck's J slices are cut: ``edges`` (J + 1,) stations of the cuts (m) along the
     alignment, ``A`` (J + 1, 2) / ``Z`` (J + 1,) the alignment's plan point and height there,
     ``chords`` (J, 2) / ``chord_len`` (J,) / ``grades`` (J,) of the straight slices between them,
-    and the skew of the cuts (``tan_skew`` 0 = square; ``end_skews`` the two ends' skews, degrees)."""
+    and the skew of the cuts (``tan_skew`` 0 = square; ``end_skews`` the two ends' skews, degrees);
+    ``bend`` (N,): per point, how far (m) the vertical profile between its cut line's station
+    and its own departs from its slice's chord grade (0 on square cuts)."""
 
     edges: np.ndarray
     A: np.ndarray
@@ -1033,6 +1035,7 @@ class _Cuts:
     grades: np.ndarray
     tan_skew: float
     end_skews: list[float]
+    bend: np.ndarray | None = None
 
     @property
     def cos_skew(self) -> float:
@@ -1193,8 +1196,13 @@ def _alignment_and_cuts(cluster: Cluster, sample: np.ndarray, slices: int | None
     chord_len = np.hypot(chords[:, 0], chords[:, 1])
     grades = np.diff(Z) / np.maximum(chord_len, 1e-12)
     j = np.clip(((sigma - al.s_start) / (length / slices)).astype(np.int64), 0, slices - 1)
+    # On a skewed cut a point at offset w lies w tan(skew) along the alignment from where its cut
+    # line meets it, and the solid carries it there on the chord's grade: on a vertical curve the
+    # profile bends away from that line by (w tan)^2 / 2R, 2.5 cm at the edges of a 16 m wide 39
+    # degree skewed deck on an 810 m crest (random s36: error stripes along every cut).
+    bend = al.z(s) - al.z(sigma) - grades[j] * w * tan_skew if tan_skew else None
     cuts = _Cuts(edges=edges, A=A, Z=Z, chords=chords, chord_len=chord_len, grades=grades,
-                 tan_skew=tan_skew, end_skews=end_skews)
+                 tan_skew=tan_skew, end_skews=end_skews, bend=bend)
     return al, cuts, w, h, j, choice
 
 
@@ -1220,9 +1228,24 @@ def _slice_sections(cuts: _Cuts, w: np.ndarray, h: np.ndarray, j: np.ndarray, sl
         wk, hk, completed[k] = complete_top(w[idx], h[idx], top)
         # section coordinates in the (skewed) cut plane: along the cut, and the height above
         # the profile at the cut (the solid follows the chord's grade from there)
-        sections[k] = (np.column_stack([wk / cos_skew, hk + cuts.grades[k] * wk * tan_skew])
-                       if tan_skew else np.column_stack([wk, hk]))
+        if tan_skew:
+            hk = hk + cuts.grades[k] * wk * tan_skew + _bend_of(cuts.bend[idx], wk)
+            sections[k] = np.column_stack([wk / cos_skew, hk])
+        else:
+            sections[k] = np.column_stack([wk, hk])
     return sections, counts, notes, completed
+
+
+def _bend_of(bend: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """The profile's bend (:class:`_Cuts`) of a slice's section points ``w`` (M,): the first
+    ``len(bend)`` are its scanned points, with their own; the points completed after them take
+    it at their offset from the scanned ones'."""
+    n = len(bend)
+    if len(w) == n:
+        return bend
+    order = np.argsort(w[:n])
+    extra = np.interp(w[n:], w[:n][order], bend[order])
+    return np.concatenate([bend, extra])
 
 
 #: Offset columns (m) of the top completion, a column's top counts as unscanned when its highest
