@@ -916,6 +916,7 @@ def bridge_soffit(section: np.ndarray) -> tuple[np.ndarray, float]:
     # flange's point) is none
     soffit_seen = np.bincount(col[h < hi[col] - MIRROR_ONE_SURFACE],
                               minlength=n_col) >= BRIDGE_MIN_POINTS
+    _drop_implausible_edges(soffit_seen, lo, hi)
     added = []
     pts, width = _bridge_runs(soffit_seen, lo, -1.0, w_lo)
     added.append(pts)
@@ -925,10 +926,41 @@ def bridge_soffit(section: np.ndarray) -> tuple[np.ndarray, float]:
     return (np.vstack([sec, add]) if len(add) else sec), width + wd
 
 
+#: A soffit column within EDGE_COLUMNS of the section's end is its fascia; it anchors the soffit
+#: only when its depth is within EDGE_DEPTH_RANGE times the slab's depth beside it.
+EDGE_COLUMNS = 3
+EDGE_DEPTH_RANGE = (0.5, 1.5)
+
+
+def _drop_implausible_edges(seen: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+    """Unmark (in place) the outermost soffit columns of a section that are its fascia and
+    reach implausibly deep.  A fascia's lowest point is the soffit's corner only when its depth
+    is the slab's: mixed pixels trail off a scanned edge along the scanner's rays (random s25:
+    a 0.2 m slab's fascia reached 0.38 m down, and mirrored to the far edge it pulled the
+    bridged soffit 13 cm down over 1.7 m).  The soffit is then extended from the slab beside it
+    (:func:`_extend_soffit`)."""
+    filled = np.flatnonzero(np.isfinite(hi))
+    anchors = np.flatnonzero(seen)
+    if len(filled) == 0 or len(anchors) < 4:
+        return
+    fit_n = int(round(EXTEND_FIT / BRIDGE_COLUMN))
+    for end, edge in ((anchors[0], filled[0]), (anchors[-1], filled[-1])):
+        if abs(end - edge) > EDGE_COLUMNS:
+            continue
+        inner = anchors[(np.abs(anchors - end) > EDGE_COLUMNS) & (np.abs(anchors - end) <= fit_n)]
+        if len(inner) < 3:
+            continue
+        depth = float(np.median(hi[inner] - lo[inner]))
+        own = hi[end] - lo[end]
+        if not EDGE_DEPTH_RANGE[0] * depth <= own <= EDGE_DEPTH_RANGE[1] * depth:
+            near_edge = np.abs(anchors - end) <= EDGE_COLUMNS
+            seen[anchors[near_edge]] = False
+
+
 #: The soffit is extended towards a deck edge (:func:`_extend_soffit`) by at most EXTEND_MAX (m),
 #: from the line through its last EXTEND_FIT (m) of scanned columns, where the deck there is at
 #: most EXTEND_MAX_DEPTH (m) deep (a slab or a wing, not a core).
-EXTEND_MAX = 1.0
+EXTEND_MAX = 2.0
 EXTEND_FIT = 1.0
 EXTEND_MAX_DEPTH = 0.5
 
@@ -1201,9 +1233,30 @@ def _alignment_and_cuts(cluster: Cluster, sample: np.ndarray, slices: int | None
     # profile bends away from that line by (w tan)^2 / 2R, 2.5 cm at the edges of a 16 m wide 39
     # degree skewed deck on an 810 m crest (random s36: error stripes along every cut).
     bend = al.z(s) - al.z(sigma) - grades[j] * w * tan_skew if tan_skew else None
+    if tan_skew:
+        w = _skewed_offsets(al, A, chords / chord_len[:, None], pts[:, :2], sigma, j)
     cuts = _Cuts(edges=edges, A=A, Z=Z, chords=chords, chord_len=chord_len, grades=grades,
                  tan_skew=tan_skew, end_skews=end_skews, bend=bend)
     return al, cuts, w, h, j, choice
+
+
+def _skewed_offsets(al: SlabAlignment, A: np.ndarray, t: np.ndarray, xy: np.ndarray,
+                    sigma: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """The offsets (N,) that place the plan points ``xy`` where they are on a skewed deck's
+    straight slices: their distance left of their slice's chord (cut stations ``A``, unit chord
+    directions ``t``), less that of their cut line's foot on the alignment (station ``sigma``).
+
+    A point at offset w from a curved alignment lies w tan(skew) along it from its cut line's
+    foot, where the alignment has turned away from the straight slice by (w tan)^2 / 2R: 9 cm
+    at the edges of a 14.5 m wide 38 degree skewed deck on R 183 m (random s25), all along its
+    edges.  On a straight deck these are the offsets themselves."""
+    tj, aj = t[j], A[j]
+
+    def left(p):
+        d = p - aj
+        return tj[:, 0] * d[:, 1] - tj[:, 1] * d[:, 0]
+
+    return left(xy) - left(al.point_xy(sigma))
 
 
 def _slice_sections(cuts: _Cuts, w: np.ndarray, h: np.ndarray, j: np.ndarray, slices: int,
