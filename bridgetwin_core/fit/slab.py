@@ -47,6 +47,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+import shapely
 from shapely.geometry import Polygon
 from shapely.geometry.polygon import orient
 
@@ -1404,11 +1405,15 @@ def close_section(hull: Hull) -> Hull:
     parts = [g for g in getattr(closed, "geoms", [closed]) if g.geom_type == "Polygon" and not g.is_empty]
     if not parts:
         return hull
-    best = max(parts, key=lambda g: g.area)
-    best = Polygon(best.exterior).simplify(1e-3, preserve_topology=True)
-    if not best.is_valid or best.area < poly.area * (1.0 - 1e-9):
-        return hull
-    return replace(hull, polygon=orient(best, 1.0))
+    best = Polygon(max(parts, key=lambda g: g.area).exterior)
+    # simplifying the union's outline (vertices repeated where the two met) at times put a
+    # filled notch back: then it stays unsimplified
+    floor = poly.area * (1.0 - 1e-9)
+    simple = shapely.remove_repeated_points(best, 1e-7).simplify(1e-3, preserve_topology=True)
+    for cand, least in ((simple, max(floor, best.area * (1.0 - 1e-3))), (best, floor)):
+        if cand.geom_type == "Polygon" and cand.is_valid and cand.area >= least:
+            return replace(hull, polygon=orient(cand, 1.0))
+    return hull
 
 
 def _profile_sources(hulls: list, notes: list[str], mirrored: np.ndarray) -> np.ndarray:
