@@ -553,30 +553,28 @@ def _side_edges(s: np.ndarray, w: np.ndarray
     order = np.lexsort((w, i))
     bounds = np.searchsorted(i[order], np.arange(n_bins + 1))
     lines = _end_lines(s, w, envelope=False)
-    rows = []
-    for k in range(n_bins):
-        seg = order[bounds[k]:bounds[k + 1]]
-        if len(seg) < 10:
-            continue
-        ws = w[seg]
-        kth = min(SIDE_EXTREME, int(0.005 * (len(ws) - 1)))
-        lo_w, hi_w = ws[kth], ws[len(ws) - 1 - kth]
-        a = s.min() + k * length / n_bins
-        b = a + length / n_bins
-        st = float(np.mean(s[seg]))
-        for edge_w, side in ((lo_w, -0.5), (hi_w, 0.5)):
-            if lines is None:
-                inside = 0 < k < n_bins - 1
-            else:
-                (t0, s0, _), (t1, s1, _) = lines
-                inside = (a > s0 + t0 * edge_w + SIDE_END_MARGIN
-                          and b < s1 + t1 * edge_w - SIDE_END_MARGIN)
-            if inside:
-                rows.append((st, edge_w, side))
-    if len(rows) < 6 or len({r[2] for r in rows}) < 2:
+    # every bin at once (a Python loop over up to 400 bins cost 0.6 s a deck)
+    count = np.diff(bounds)
+    k = np.flatnonzero(count >= 10)
+    if not len(k):
         return None
-    out = np.asarray(rows, dtype=np.float64)
-    return out[:, 0], out[:, 1], out[:, 2]
+    ws = w[order]
+    kth = np.minimum(SIDE_EXTREME, (0.005 * (count[k] - 1)).astype(np.int64))
+    edge_w = np.column_stack([ws[bounds[k] + kth], ws[bounds[k + 1] - 1 - kth]])      # (K, 2)
+    st = np.bincount(i, weights=s, minlength=n_bins)[k] / count[k]
+    a = s.min() + k * length / n_bins
+    b = a + length / n_bins
+    if lines is None:
+        inside = np.repeat(((k > 0) & (k < n_bins - 1))[:, None], 2, axis=1)
+    else:
+        (t0, s0, _), (t1, s1, _) = lines
+        inside = ((a[:, None] > s0 + t0 * edge_w + SIDE_END_MARGIN)
+                  & (b[:, None] < s1 + t1 * edge_w - SIDE_END_MARGIN))
+    side = np.broadcast_to(np.array([-0.5, 0.5]), edge_w.shape)
+    rows = np.column_stack([np.repeat(st, 2), edge_w.ravel(), side.ravel()])[inside.ravel()]
+    if len(rows) < 6 or len(np.unique(rows[:, 2])) < 2:
+        return None
+    return rows[:, 0], rows[:, 1], rows[:, 2]
 
 
 def _left_normals(al: "SlabAlignment", s: np.ndarray) -> np.ndarray:
