@@ -204,6 +204,8 @@ class DeckHints:
 
     along: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     across: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    #: the plan centres (K, 2) of the caps of ``across``
+    across_at: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
 
 @dataclass(frozen=True)
@@ -393,16 +395,19 @@ def deck_hints(slab: np.ndarray, girders: list[np.ndarray], caps: list[np.ndarra
     lo, hi = slab[:, :2].min(axis=0) - 1.0, slab[:, :2].max(axis=0) + 1.0
 
     def axes(sets, ratio):
-        out = []
+        out, at = [], []
         for p in sets:
             if len(p) < 20 or not np.all((p[:, :2].mean(axis=0) >= lo) & (p[:, :2].mean(axis=0) <= hi)):
                 continue
             pa = principal_axes(p[:, :2])
             if pa.variances[0] >= ratio * ratio * max(pa.variances[1], 1e-12):
                 out.append(pa.major)
-        return np.asarray(out, dtype=np.float64).reshape(-1, 2)
+                at.append(pa.centre)
+        return (np.asarray(out, dtype=np.float64).reshape(-1, 2),
+                np.asarray(at, dtype=np.float64).reshape(-1, 2))
 
-    return DeckHints(along=axes(girders, 3.0), across=axes(caps, 1.5))
+    across, across_at = axes(caps, 1.5)
+    return DeckHints(along=axes(girders, 3.0)[0], across=across, across_at=across_at)
 
 
 #: The robust fits' weights: full up to max(3 sigma, floor), tapering linearly to none at
@@ -739,7 +744,28 @@ def _skews_alike(a: float, b: float) -> bool:
     return a * b > 0 and small >= SKEW_ALIKE_MIN_DEG and small >= SKEW_ALIKE_RATIO * large
 
 
-def _end_skew(s: np.ndarray, w: np.ndarray) -> tuple[float, list[float]]:
+def _support_skews(al: SlabAlignment, hints: DeckHints | None) -> np.ndarray:
+    """The skews (degrees, as the end skews: the turn from the alignment's left normal towards
+    its direction of travel) of the pier caps of ``hints``, each against the alignment where
+    it stands."""
+    if hints is None or not len(hints.across) or len(hints.across_at) != len(hints.across):
+        return np.zeros(0)
+    st, _ = al.station_offset(hints.across_at)
+    t = al.tangent_xy(st)
+    dn = hints.across[:, 1] * t[:, 0] - hints.across[:, 0] * t[:, 1]     # along the left normal
+    dt = np.einsum("ij,ij->i", hints.across, t)
+    dt = np.where(dn < 0, -dt, dt)
+    return np.degrees(np.arctan2(dt, np.abs(dn)))
+
+
+#: When the two ends' skews disagree, the pier caps (all within SUPPORT_SPREAD_DEG of their
+#: mean) decide for the end whose skew they share within SUPPORT_AGREEMENT_DEG.
+SUPPORT_SPREAD_DEG = 3.0
+SUPPORT_AGREEMENT_DEG = 3.0
+
+
+def _end_skew(s: np.ndarray, w: np.ndarray, supports: np.ndarray = np.zeros(0)
+              ) -> tuple[float, list[float]]:
     """tan of the deck ends' skew from their end lines (:func:`_end_lines`): (tan skew, [skew
     start, skew end] in degrees); tan skew is 0 for square ends or ends that disagree.
 
@@ -756,6 +782,15 @@ def _end_skew(s: np.ndarray, w: np.ndarray) -> tuple[float, list[float]]:
     se = [max(float(np.degrees(e)) / (1.0 + t * t), 0.1) for t, _, e in lines]
     if abs(angles[0] - angles[1]) > max(SKEW_AGREEMENT_DEG, 3.0 * float(np.hypot(*se))) \
             and not _skews_alike(*angles):
+        # one end misread (sparse, far, occluded: a 13 degree skewed deck's far end read 2.2
+        # and both ends were cut square, 1 m triangles short or over): the supports in between
+        # are set out on the same skew as the ends they carry
+        if len(supports) and np.ptp(supports) <= SUPPORT_SPREAD_DEG:
+            ref = float(np.mean(supports))
+            off = [abs(a - ref) for a in angles]
+            i = int(np.argmin(off))
+            if off[i] <= SUPPORT_AGREEMENT_DEG and abs(angles[i]) >= SKEW_ALIKE_MIN_DEG:
+                return float(np.tan(np.radians(angles[i]))), angles
         return 0.0, angles
     wts = 1.0 / np.square(se)
     skew = float(np.sum(wts * np.asarray(angles)) / np.sum(wts))
@@ -1215,7 +1250,7 @@ def _alignment_and_cuts(cluster: Cluster, sample: np.ndarray, slices: int | None
     h = pts[:, 2] - al.z(s)
     # Skewed ends: cut every slice parallel to them.  sigma is the station where the point's cut
     # line meets the alignment; the slices are equal intervals of sigma.
-    tan_skew, end_skews = _end_skew(s, w)
+    tan_skew, end_skews = _end_skew(s, w, _support_skews(al, hints))
     sigma = s - w * tan_skew if tan_skew else s
     if tan_skew:
         al.s_start, al.s_end = float(sigma.min()), float(sigma.max())
