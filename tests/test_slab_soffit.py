@@ -119,3 +119,18 @@ def test_a_beam_slab_deck_with_hidden_soffit_strips_barely_moves_when_points_dro
     assert max(moved) < 0.02                                   # measured: a few mm
     areas = np.array([Polygon(p).area for p in prof_a])
     assert np.all(np.abs(areas / SLAB.area - 1.0) < 0.04)     # no notches up to the top
+
+
+def test_pier_caps_decide_the_skew_when_the_two_ends_disagree():
+    from bridgetwin_core.fit.slab import _end_skew
+    rng = np.random.default_rng(5)
+    w = rng.uniform(-4.5, 4.5, 60000)
+    tan13 = np.tan(np.radians(13.0))
+    # the far end skewed 13 degrees, the near one read square (as a misread far end does)
+    s = rng.uniform(0.0, 1.0, len(w)) * (60.0 + w * tan13)
+    plain, angles = _end_skew(s, w)
+    assert plain == 0.0 and abs(angles[0]) < 1.0 and abs(angles[1] - 13.0) < 1.0
+    tan, _ = _end_skew(s, w, np.array([12.2, 13.1]))        # two caps set out on the skew
+    assert abs(np.degrees(np.arctan(tan)) - 13.0) < 1.0
+    tan, _ = _end_skew(s, w, np.array([4.0, 12.0]))         # caps that disagree tell nothing
+    assert tan == 0.0
