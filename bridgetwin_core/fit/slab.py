@@ -555,7 +555,10 @@ def _side_edges(s: np.ndarray, w: np.ndarray
     length = float(s.max() - s.min())
     n_bins = int(np.clip(length / SIDE_BIN, 5, 400))
     i = np.clip(((s - s.min()) / (length / n_bins)).astype(np.int64), 0, n_bins - 1)
-    order = np.lexsort((w, i))
+    # by bin, then offset: one sort of a single key (bin + offset's share of the width in
+    # [0, 1)), half the time of a two-key lexsort
+    span = float(np.ptp(w)) * (1.0 + 1e-9) + 1e-300
+    order = np.argsort(i + (w - float(w.min())) / span)
     bounds = np.searchsorted(i[order], np.arange(n_bins + 1))
     lines = _end_lines(s, w, envelope=False)
     # every bin at once (a Python loop over up to 400 bins cost 0.6 s a deck)
