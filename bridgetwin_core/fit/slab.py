@@ -915,7 +915,7 @@ def mirror_complete_section(section: np.ndarray) -> tuple[np.ndarray, float]:
 #: Offset columns (m) of the soffit bridging (:func:`bridge_soffit`), the widest run of columns
 #: (m) bridged, and the points that make a column's soffit scanned.
 BRIDGE_COLUMN = 0.05
-BRIDGE_MAX_GAP = 2.5
+BRIDGE_MAX_GAP = 10.0
 BRIDGE_MIN_POINTS = 3
 
 
