@@ -47,6 +47,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+import shapely
 from shapely.geometry import Polygon
 from shapely.geometry.polygon import orient
 
@@ -203,6 +204,8 @@ class DeckHints:
 
     along: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     across: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    #: the plan centres (K, 2) of the caps of ``across``
+    across_at: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
 
 @dataclass(frozen=True)
@@ -392,16 +395,19 @@ def deck_hints(slab: np.ndarray, girders: list[np.ndarray], caps: list[np.ndarra
     lo, hi = slab[:, :2].min(axis=0) - 1.0, slab[:, :2].max(axis=0) + 1.0
 
     def axes(sets, ratio):
-        out = []
+        out, at = [], []
         for p in sets:
             if len(p) < 20 or not np.all((p[:, :2].mean(axis=0) >= lo) & (p[:, :2].mean(axis=0) <= hi)):
                 continue
             pa = principal_axes(p[:, :2])
             if pa.variances[0] >= ratio * ratio * max(pa.variances[1], 1e-12):
                 out.append(pa.major)
-        return np.asarray(out, dtype=np.float64).reshape(-1, 2)
+                at.append(pa.centre)
+        return (np.asarray(out, dtype=np.float64).reshape(-1, 2),
+                np.asarray(at, dtype=np.float64).reshape(-1, 2))
 
-    return DeckHints(along=axes(girders, 3.0), across=axes(caps, 1.5))
+    across, across_at = axes(caps, 1.5)
+    return DeckHints(along=axes(girders, 3.0)[0], across=across, across_at=across_at)
 
 
 #: The robust fits' weights: full up to max(3 sigma, floor), tapering linearly to none at
@@ -549,33 +555,34 @@ def _side_edges(s: np.ndarray, w: np.ndarray
     length = float(s.max() - s.min())
     n_bins = int(np.clip(length / SIDE_BIN, 5, 400))
     i = np.clip(((s - s.min()) / (length / n_bins)).astype(np.int64), 0, n_bins - 1)
-    order = np.lexsort((w, i))
+    # by bin, then offset: one sort of a single key (bin + offset's share of the width in
+    # [0, 1)), half the time of a two-key lexsort
+    span = float(np.ptp(w)) * (1.0 + 1e-9) + 1e-300
+    order = np.argsort(i + (w - float(w.min())) / span)
     bounds = np.searchsorted(i[order], np.arange(n_bins + 1))
     lines = _end_lines(s, w, envelope=False)
-    rows = []
-    for k in range(n_bins):
-        seg = order[bounds[k]:bounds[k + 1]]
-        if len(seg) < 10:
-            continue
-        ws = w[seg]
-        kth = min(SIDE_EXTREME, int(0.005 * (len(ws) - 1)))
-        lo_w, hi_w = ws[kth], ws[len(ws) - 1 - kth]
-        a = s.min() + k * length / n_bins
-        b = a + length / n_bins
-        st = float(np.mean(s[seg]))
-        for edge_w, side in ((lo_w, -0.5), (hi_w, 0.5)):
-            if lines is None:
-                inside = 0 < k < n_bins - 1
-            else:
-                (t0, s0, _), (t1, s1, _) = lines
-                inside = (a > s0 + t0 * edge_w + SIDE_END_MARGIN
-                          and b < s1 + t1 * edge_w - SIDE_END_MARGIN)
-            if inside:
-                rows.append((st, edge_w, side))
-    if len(rows) < 6 or len({r[2] for r in rows}) < 2:
+    # every bin at once (a Python loop over up to 400 bins cost 0.6 s a deck)
+    count = np.diff(bounds)
+    k = np.flatnonzero(count >= 10)
+    if not len(k):
         return None
-    out = np.asarray(rows, dtype=np.float64)
-    return out[:, 0], out[:, 1], out[:, 2]
+    ws = w[order]
+    kth = np.minimum(SIDE_EXTREME, (0.005 * (count[k] - 1)).astype(np.int64))
+    edge_w = np.column_stack([ws[bounds[k] + kth], ws[bounds[k + 1] - 1 - kth]])      # (K, 2)
+    st = np.bincount(i, weights=s, minlength=n_bins)[k] / count[k]
+    a = s.min() + k * length / n_bins
+    b = a + length / n_bins
+    if lines is None:
+        inside = np.repeat(((k > 0) & (k < n_bins - 1))[:, None], 2, axis=1)
+    else:
+        (t0, s0, _), (t1, s1, _) = lines
+        inside = ((a[:, None] > s0 + t0 * edge_w + SIDE_END_MARGIN)
+                  & (b[:, None] < s1 + t1 * edge_w - SIDE_END_MARGIN))
+    side = np.broadcast_to(np.array([-0.5, 0.5]), edge_w.shape)
+    rows = np.column_stack([np.repeat(st, 2), edge_w.ravel(), side.ravel()])[inside.ravel()]
+    if len(rows) < 6 or len(np.unique(rows[:, 2])) < 2:
+        return None
+    return rows[:, 0], rows[:, 1], rows[:, 2]
 
 
 def _left_normals(al: "SlabAlignment", s: np.ndarray) -> np.ndarray:
@@ -740,7 +747,28 @@ def _skews_alike(a: float, b: float) -> bool:
     return a * b > 0 and small >= SKEW_ALIKE_MIN_DEG and small >= SKEW_ALIKE_RATIO * large
 
 
-def _end_skew(s: np.ndarray, w: np.ndarray) -> tuple[float, list[float]]:
+def _support_skews(al: SlabAlignment, hints: DeckHints | None) -> np.ndarray:
+    """The skews (degrees, as the end skews: the turn from the alignment's left normal towards
+    its direction of travel) of the pier caps of ``hints``, each against the alignment where
+    it stands."""
+    if hints is None or not len(hints.across) or len(hints.across_at) != len(hints.across):
+        return np.zeros(0)
+    st, _ = al.station_offset(hints.across_at)
+    t = al.tangent_xy(st)
+    dn = hints.across[:, 1] * t[:, 0] - hints.across[:, 0] * t[:, 1]     # along the left normal
+    dt = np.einsum("ij,ij->i", hints.across, t)
+    dt = np.where(dn < 0, -dt, dt)
+    return np.degrees(np.arctan2(dt, np.abs(dn)))
+
+
+#: When the two ends' skews disagree, the pier caps (all within SUPPORT_SPREAD_DEG of their
+#: mean) decide for the end whose skew they share within SUPPORT_AGREEMENT_DEG.
+SUPPORT_SPREAD_DEG = 3.0
+SUPPORT_AGREEMENT_DEG = 3.0
+
+
+def _end_skew(s: np.ndarray, w: np.ndarray, supports: np.ndarray = np.zeros(0)
+              ) -> tuple[float, list[float]]:
     """tan of the deck ends' skew from their end lines (:func:`_end_lines`): (tan skew, [skew
     start, skew end] in degrees); tan skew is 0 for square ends or ends that disagree.
 
@@ -757,6 +785,15 @@ def _end_skew(s: np.ndarray, w: np.ndarray) -> tuple[float, list[float]]:
     se = [max(float(np.degrees(e)) / (1.0 + t * t), 0.1) for t, _, e in lines]
     if abs(angles[0] - angles[1]) > max(SKEW_AGREEMENT_DEG, 3.0 * float(np.hypot(*se))) \
             and not _skews_alike(*angles):
+        # one end misread (sparse, far, occluded: a 13 degree skewed deck's far end read 2.2
+        # and both ends were cut square, 1 m triangles short or over): the supports in between
+        # are set out on the same skew as the ends they carry
+        if len(supports) and np.ptp(supports) <= SUPPORT_SPREAD_DEG:
+            ref = float(np.mean(supports))
+            off = [abs(a - ref) for a in angles]
+            i = int(np.argmin(off))
+            if off[i] <= SUPPORT_AGREEMENT_DEG and abs(angles[i]) >= SKEW_ALIKE_MIN_DEG:
+                return float(np.tan(np.radians(angles[i]))), angles
         return 0.0, angles
     wts = 1.0 / np.square(se)
     skew = float(np.sum(wts * np.asarray(angles)) / np.sum(wts))
@@ -875,6 +912,177 @@ def mirror_complete_section(section: np.ndarray) -> tuple[np.ndarray, float]:
     return np.vstack([sec, np.column_stack([mw[keep], mh[keep]])]), width
 
 
+#: Offset columns (m) of the soffit bridging (:func:`bridge_soffit`), the widest run of columns
+#: (m) bridged, and the points that make a column's soffit scanned.
+BRIDGE_COLUMN = 0.05
+BRIDGE_MAX_GAP = 10.0
+BRIDGE_MIN_POINTS = 3
+
+
+def bridge_soffit(section: np.ndarray) -> tuple[np.ndarray, float]:
+    """A deck cross-section with its soffit bridged where it was not scanned.
+
+    ``section`` (N, 2) holds (offset, height), after :func:`mirror_complete_section`.  Where a
+    girder's top flange or a bearing shelf sits under the slab, or a wing's underside is seen
+    only at grazing angles, a run of offset columns shows the top alone: the concave hull then
+    cuts a notch there (up to the top, at times), and a different notch each time a few points
+    go (random s0: notches 0.2 m deep at both deck edges came and went when 1 % of the points
+    were dropped, moving the deck by 165 mm).  A deck's section is a slab between its top and
+    its soffit (every vertical line meets it in one stretch), and the soffit runs on between
+    what was seen of it: per ``BRIDGE_COLUMN`` column, the soffit is scanned where
+    BRIDGE_MIN_POINTS points lie MIRROR_ONE_SURFACE below the column's highest point; in every
+    run of at most BRIDGE_MAX_GAP of columns between two scanned ones, points are added every
+    TOP_STEP on the straight line between those columns' lowest points, where they lie
+    MIRROR_TOLERANCE below the column's own points; towards the deck's edges it is extended
+    (:func:`_extend_soffit`).  A scanned column is never changed.  Returns (the points plus the
+    added ones, the width bridged or extended in m)."""
+    sec = np.asarray(section, dtype=np.float64)
+    if len(sec) < 10:
+        return sec, 0.0
+    w, h = sec[:, 0], sec[:, 1]
+    w_lo = float(w.min())
+    n_col = int(np.ceil((float(w.max()) - w_lo) / BRIDGE_COLUMN)) + 1
+    if n_col < 3:
+        return sec, 0.0
+    col = np.clip(((w - w_lo) / BRIDGE_COLUMN).astype(np.int64), 0, n_col - 1)
+    lo = np.full(n_col, np.inf)
+    hi = np.full(n_col, -np.inf)
+    np.minimum.at(lo, col, h)
+    np.maximum.at(hi, col, h)
+    # a surface is BRIDGE_MIN_POINTS points: a lone stray point (a mixed pixel, a girder
+    # flange's point) is none
+    soffit_seen = np.bincount(col[h < hi[col] - MIRROR_ONE_SURFACE],
+                              minlength=n_col) >= BRIDGE_MIN_POINTS
+    _drop_implausible_edges(soffit_seen, lo, hi)
+    added = []
+    pts, width = _bridge_runs(soffit_seen, lo, -1.0, w_lo)
+    added.append(pts)
+    pts, wd = _extend_soffit(soffit_seen, lo, hi, w_lo)
+    added.append(pts)
+    add = np.concatenate(added)
+    return (np.vstack([sec, add]) if len(add) else sec), width + wd
+
+
+#: A soffit column within EDGE_COLUMNS of the section's end is its fascia; it anchors the soffit
+#: only when its depth is within EDGE_DEPTH_RANGE times the slab's depth beside it.
+EDGE_COLUMNS = 3
+EDGE_DEPTH_RANGE = (0.5, 1.5)
+
+
+def _drop_implausible_edges(seen: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+    """Unmark (in place) the outermost soffit columns of a section that are its fascia and
+    reach implausibly deep.  A fascia's lowest point is the soffit's corner only when its depth
+    is the slab's: mixed pixels trail off a scanned edge along the scanner's rays (random s25:
+    a 0.2 m slab's fascia reached 0.38 m down, and mirrored to the far edge it pulled the
+    bridged soffit 13 cm down over 1.7 m).  The soffit is then extended from the slab beside it
+    (:func:`_extend_soffit`)."""
+    filled = np.flatnonzero(np.isfinite(hi))
+    anchors = np.flatnonzero(seen)
+    if len(filled) == 0 or len(anchors) < 4:
+        return
+    fit_n = int(round(EXTEND_FIT / BRIDGE_COLUMN))
+    for end, edge in ((anchors[0], filled[0]), (anchors[-1], filled[-1])):
+        if abs(end - edge) > EDGE_COLUMNS:
+            continue
+        inner = anchors[(np.abs(anchors - end) > EDGE_COLUMNS) & (np.abs(anchors - end) <= fit_n)]
+        if len(inner) < 3:
+            continue
+        depth = float(np.median(hi[inner] - lo[inner]))
+        own = hi[end] - lo[end]
+        if not EDGE_DEPTH_RANGE[0] * depth <= own <= EDGE_DEPTH_RANGE[1] * depth:
+            near_edge = np.abs(anchors - end) <= EDGE_COLUMNS
+            seen[anchors[near_edge]] = False
+
+
+#: The soffit is extended towards a deck edge (:func:`_extend_soffit`) by at most EXTEND_MAX (m),
+#: from the line through its last EXTEND_FIT (m) of scanned columns, where the deck there is at
+#: most EXTEND_MAX_DEPTH (m) deep (a slab or a wing, not a core).
+EXTEND_MAX = 2.0
+EXTEND_FIT = 1.0
+EXTEND_MAX_DEPTH = 0.5
+
+
+def _extend_soffit(seen: np.ndarray, lo: np.ndarray, hi: np.ndarray, w_lo: float
+                   ) -> tuple[np.ndarray, float]:
+    """Points (M, 2) continuing the soffit from its outermost scanned columns out under the
+    top, towards each deck edge, and the width (m) they cover.
+
+    Under a slab's edge the soffit is often unseen: the outer girder's top flange hides it from
+    below, the parapet the top, and no scanner beside the deck saw the fascia (random s40: the
+    soffit stopped 1.1 m before the edge, the top 0.35 m, and the hull cut the corner along a
+    diagonal, 17 mm mean error all along the deck).  A slab or a wing runs on to its edge: in
+    the columns beyond the outermost scanned soffit that show the top (up to EXTEND_MAX), the
+    soffit is the straight line through its last EXTEND_FIT of scanned columns, kept between
+    the depth there and half of it below the column's top; the hull's edge then stands at the
+    farthest scanned point.  Not under a core (deeper than EXTEND_MAX_DEPTH), and a column whose
+    soffit was scanned is never changed."""
+    none = (np.zeros((0, 2)), 0.0)
+    anchors = np.flatnonzero(seen)
+    if len(anchors) < 3:
+        return none
+    n_col, fit_n, max_n = len(seen), int(round(EXTEND_FIT / BRIDGE_COLUMN)), int(round(EXTEND_MAX / BRIDGE_COLUMN))
+    per = int(round(BRIDGE_COLUMN / TOP_STEP)) or 1
+    out_w, out_h, cols_done = [], [], 0
+    for end, step in ((anchors[0], -1), (anchors[-1], 1)):
+        near = anchors[np.abs(anchors - end) <= fit_n]
+        if len(near) < 3:
+            continue
+        depth = float(np.median(hi[near] - lo[near]))
+        if depth > EXTEND_MAX_DEPTH:
+            continue
+        cw = w_lo + (near + 0.5) * BRIDGE_COLUMN
+        slope, icpt = np.polyfit(cw, lo[near], 1)
+        run = []
+        for c in range(end + step, end + step * (max_n + 1), step):
+            if not 0 <= c < n_col or not np.isfinite(hi[c]):
+                break
+            run.append(c)
+        if not run:
+            continue
+        cols = np.repeat(np.asarray(run), per)
+        add_w = w_lo + (cols + (np.tile(np.arange(per), len(run)) + 0.5) / per) * BRIDGE_COLUMN
+        add_h = np.clip(slope * add_w + icpt, hi[cols] - depth, hi[cols] - 0.5 * depth)
+        keep = add_h < lo[cols] - MIRROR_TOLERANCE
+        out_w.append(add_w[keep])
+        out_h.append(add_h[keep])
+        cols_done += int(np.unique(cols[keep]).size)
+    if not out_w:
+        return none
+    return np.column_stack([np.concatenate(out_w), np.concatenate(out_h)]), cols_done * BRIDGE_COLUMN
+
+
+def _bridge_runs(seen: np.ndarray, extreme: np.ndarray, outward: float, w_lo: float
+                 ) -> tuple[np.ndarray, float]:
+    """The points (M, 2) bridging one surface (:func:`bridge_soffit`) across the runs of
+    unseen columns between ``seen`` ones, from the seen columns' ``extreme`` heights (highest
+    points for the top, ``outward`` +1; lowest for the soffit, -1), and the bridged width (m)."""
+    none = (np.zeros((0, 2)), 0.0)
+    anchors = np.flatnonzero(seen)
+    if len(anchors) < 2:
+        return none
+    n_col = len(seen)
+    right = np.searchsorted(anchors, np.arange(n_col), side="left")
+    inside = (right > 0) & (right < len(anchors)) & ~seen
+    a = anchors[np.clip(right - 1, 0, None)]
+    b = anchors[np.clip(right, None, len(anchors) - 1)]
+    inside &= (b - a - 1) * BRIDGE_COLUMN <= BRIDGE_MAX_GAP
+    gap = np.flatnonzero(inside)
+    if not len(gap):
+        return none
+    per = int(round(BRIDGE_COLUMN / TOP_STEP)) or 1
+    cols = np.repeat(gap, per)
+    add_w = w_lo + (cols + (np.tile(np.arange(per), len(gap)) + 0.5) / per) * BRIDGE_COLUMN
+    ca, cb = a[cols], b[cols]
+    wa, wb = w_lo + (ca + 0.5) * BRIDGE_COLUMN, w_lo + (cb + 0.5) * BRIDGE_COLUMN
+    add_h = extreme[ca] + (extreme[cb] - extreme[ca]) * (add_w - wa) / (wb - wa)
+    own = extreme[cols]
+    keep = ~np.isfinite(own) | ((add_h - own) * outward > MIRROR_TOLERANCE)
+    if not keep.any():
+        return none
+    return (np.column_stack([add_w[keep], add_h[keep]]),
+            float(np.unique(cols[keep]).size * BRIDGE_COLUMN))
+
+
 def _fmt(values) -> str:
     return ",".join(f"{float(x):.10g}" for x in np.ravel(values))
 
@@ -884,7 +1092,9 @@ class _Cuts:
     """Where a deck's J slices are cut: ``edges`` (J + 1,) stations of the cuts (m) along the
     alignment, ``A`` (J + 1, 2) / ``Z`` (J + 1,) the alignment's plan point and height there,
     ``chords`` (J, 2) / ``chord_len`` (J,) / ``grades`` (J,) of the straight slices between them,
-    and the skew of the cuts (``tan_skew`` 0 = square; ``end_skews`` the two ends' skews, degrees)."""
+    and the skew of the cuts (``tan_skew`` 0 = square; ``end_skews`` the two ends' skews, degrees);
+    ``bend`` (N,): per point, how far (m) the vertical profile between its cut line's station
+    and its own departs from its slice's chord grade (0 on square cuts)."""
 
     edges: np.ndarray
     A: np.ndarray
@@ -894,6 +1104,7 @@ class _Cuts:
     grades: np.ndarray
     tan_skew: float
     end_skews: list[float]
+    bend: np.ndarray | None = None
 
     @property
     def cos_skew(self) -> float:
@@ -1042,7 +1253,7 @@ def _alignment_and_cuts(cluster: Cluster, sample: np.ndarray, slices: int | None
     h = pts[:, 2] - al.z(s)
     # Skewed ends: cut every slice parallel to them.  sigma is the station where the point's cut
     # line meets the alignment; the slices are equal intervals of sigma.
-    tan_skew, end_skews = _end_skew(s, w)
+    tan_skew, end_skews = _end_skew(s, w, _support_skews(al, hints))
     sigma = s - w * tan_skew if tan_skew else s
     if tan_skew:
         al.s_start, al.s_end = float(sigma.min()), float(sigma.max())
@@ -1054,9 +1265,35 @@ def _alignment_and_cuts(cluster: Cluster, sample: np.ndarray, slices: int | None
     chord_len = np.hypot(chords[:, 0], chords[:, 1])
     grades = np.diff(Z) / np.maximum(chord_len, 1e-12)
     j = np.clip(((sigma - al.s_start) / (length / slices)).astype(np.int64), 0, slices - 1)
+    # On a skewed cut a point at offset w lies w tan(skew) along the alignment from where its cut
+    # line meets it, and the solid carries it there on the chord's grade: on a vertical curve the
+    # profile bends away from that line by (w tan)^2 / 2R, 2.5 cm at the edges of a 16 m wide 39
+    # degree skewed deck on an 810 m crest (random s36: error stripes along every cut).
+    bend = al.z(s) - al.z(sigma) - grades[j] * w * tan_skew if tan_skew else None
+    if tan_skew:
+        w = _skewed_offsets(al, A, chords / chord_len[:, None], pts[:, :2], sigma, j)
     cuts = _Cuts(edges=edges, A=A, Z=Z, chords=chords, chord_len=chord_len, grades=grades,
-                 tan_skew=tan_skew, end_skews=end_skews)
+                 tan_skew=tan_skew, end_skews=end_skews, bend=bend)
     return al, cuts, w, h, j, choice
+
+
+def _skewed_offsets(al: SlabAlignment, A: np.ndarray, t: np.ndarray, xy: np.ndarray,
+                    sigma: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """The offsets (N,) that place the plan points ``xy`` where they are on a skewed deck's
+    straight slices: their distance left of their slice's chord (cut stations ``A``, unit chord
+    directions ``t``), less that of their cut line's foot on the alignment (station ``sigma``).
+
+    A point at offset w from a curved alignment lies w tan(skew) along it from its cut line's
+    foot, where the alignment has turned away from the straight slice by (w tan)^2 / 2R: 9 cm
+    at the edges of a 14.5 m wide 38 degree skewed deck on R 183 m (random s25), all along its
+    edges.  On a straight deck these are the offsets themselves."""
+    tj, aj = t[j], A[j]
+
+    def left(p):
+        d = p - aj
+        return tj[:, 0] * d[:, 1] - tj[:, 1] * d[:, 0]
+
+    return left(xy) - left(al.point_xy(sigma))
 
 
 def _slice_sections(cuts: _Cuts, w: np.ndarray, h: np.ndarray, j: np.ndarray, slices: int,
@@ -1081,9 +1318,24 @@ def _slice_sections(cuts: _Cuts, w: np.ndarray, h: np.ndarray, j: np.ndarray, sl
         wk, hk, completed[k] = complete_top(w[idx], h[idx], top)
         # section coordinates in the (skewed) cut plane: along the cut, and the height above
         # the profile at the cut (the solid follows the chord's grade from there)
-        sections[k] = (np.column_stack([wk / cos_skew, hk + cuts.grades[k] * wk * tan_skew])
-                       if tan_skew else np.column_stack([wk, hk]))
+        if tan_skew:
+            hk = hk + cuts.grades[k] * wk * tan_skew + _bend_of(cuts.bend[idx], wk)
+            sections[k] = np.column_stack([wk / cos_skew, hk])
+        else:
+            sections[k] = np.column_stack([wk, hk])
     return sections, counts, notes, completed
+
+
+def _bend_of(bend: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """The profile's bend (:class:`_Cuts`) of a slice's section points ``w`` (M,): the first
+    ``len(bend)`` are its scanned points, with their own; the points completed after them take
+    it at their offset from the scanned ones'."""
+    n = len(bend)
+    if len(w) == n:
+        return bend
+    order = np.argsort(w[:n])
+    extra = np.interp(w[n:], w[:n][order], bend[order])
+    return np.concatenate([bend, extra])
 
 
 #: Offset columns (m) of the top completion, a column's top counts as unscanned when its highest
@@ -1091,6 +1343,10 @@ def _slice_sections(cuts: _Cuts, w: np.ndarray, h: np.ndarray, j: np.ndarray, sl
 TOP_COLUMN = 0.1
 TOP_MISSING = 0.1
 TOP_STEP = 0.02
+#: A column's top is also completed when fewer than TOP_MIN_POINTS of its points lie within
+#: TOP_BAND (m) of the fitted top surface (seen too sparsely to outline it).
+TOP_BAND = 0.03
+TOP_MIN_POINTS = 3
 
 
 def complete_top(w: np.ndarray, h: np.ndarray, top: np.ndarray
@@ -1103,7 +1359,10 @@ def complete_top(w: np.ndarray, h: np.ndarray, top: np.ndarray
     the whole deck (the vertical profile is its upper envelope, with the crossfall ``top``, a
     polynomial in w): across the slice's offset extent, in every TOP_COLUMN column that is
     empty or whose highest point is more than TOP_MISSING below that top, points of the top are
-    added every TOP_STEP.  A column showing its top is never changed.  Returns (w, h, the
+    added every TOP_STEP; also where fewer than TOP_MIN_POINTS points lie within TOP_BAND of it
+    (a top seen at grazing angles, 5-10 cm between points: the hull eroded V notches 8 cm deep
+    through its gaps, others each time 1 % of the points were dropped).  A column showing its
+    top densely is never changed.  Returns (w, h, the
     completed width in m)."""
     if len(w) < 10 or len(top) < 1:
         return w, h, 0.0
@@ -1116,6 +1375,10 @@ def complete_top(w: np.ndarray, h: np.ndarray, top: np.ndarray
     np.maximum.at(hi, col, h)
     centres = w_lo + (np.arange(n_col) + 0.5) * TOP_COLUMN
     missing = hi < np.polyval(top, centres) - TOP_MISSING
+    # a top seen only sparsely (grazing angles, far from the deck scanner) is no outline either:
+    # the hull erodes through the gaps between its points into the section's empty interior
+    near = np.abs(h - np.polyval(top, w)) <= TOP_BAND
+    missing |= np.bincount(col[near], minlength=n_col) < TOP_MIN_POINTS
     if not missing.any():
         return w, h, 0.0
     per = int(round(TOP_COLUMN / TOP_STEP))
@@ -1136,6 +1399,7 @@ def _slice_hulls(sections: list, notes: list[str], name: str, max_edge: float | 
     for k in range(slices):
         if sections[k] is not None:
             sec, mirrored[k] = mirror_complete_section(sections[k])
+            sec, _ = bridge_soffit(sec)
             # reduced here as fit_hull reduces sections above GRID_MIN_POINTS points: its point
             # spacing, and so its hull length, then do not switch when a slice's count crosses
             # that threshold (1503 points -> 5.5 cm, 1485 -> 2.5 cm and a hull collapsed into a
@@ -1170,14 +1434,22 @@ def close_section(hull: Hull) -> Hull:
     poly = hull.polygon
     grown = poly.buffer(SECTION_CLOSING, join_style="mitre", mitre_limit=CLOSING_MITRE)
     closed = grown.buffer(-SECTION_CLOSING, join_style="mitre", mitre_limit=CLOSING_MITRE)
+    # with the section itself: a closing only adds, but the mitred erosion cuts the section's thin
+    # slivers (a hull run into a gap up to the far face) off as separate parts, and the whole
+    # closing was then thrown away, notches and all
+    closed = closed.union(poly)
     parts = [g for g in getattr(closed, "geoms", [closed]) if g.geom_type == "Polygon" and not g.is_empty]
     if not parts:
         return hull
-    best = max(parts, key=lambda g: g.area)
-    best = Polygon(best.exterior).simplify(1e-3, preserve_topology=True)
-    if not best.is_valid or best.area < poly.area * (1.0 - 1e-9):
-        return hull
-    return replace(hull, polygon=orient(best, 1.0))
+    best = Polygon(max(parts, key=lambda g: g.area).exterior)
+    # simplifying the union's outline (vertices repeated where the two met) at times put a
+    # filled notch back: then it stays unsimplified
+    floor = poly.area * (1.0 - 1e-9)
+    simple = shapely.remove_repeated_points(best, 1e-7).simplify(1e-3, preserve_topology=True)
+    for cand, least in ((simple, max(floor, best.area * (1.0 - 1e-3))), (best, floor)):
+        if cand.geom_type == "Polygon" and cand.is_valid and cand.area >= least:
+            return replace(hull, polygon=orient(cand, 1.0))
+    return hull
 
 
 def _profile_sources(hulls: list, notes: list[str], mirrored: np.ndarray) -> np.ndarray:
