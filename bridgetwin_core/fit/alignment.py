@@ -42,7 +42,7 @@ if TYPE_CHECKING:                    # twin builds the contexts and imports this
     from .twin import SlabContext
 
 __all__ = ["fit_horizontal", "fit_vertical", "fit_deck_alignment", "deck_loft", "slices_loft",
-           "corresponding_rings", "open_narrow", "keeps_clearance", "min_clearance", "add_bodies", "skew_coordinates",
+           "corresponding_rings", "canonical_ring", "open_narrow", "keeps_clearance", "min_clearance", "add_bodies", "skew_coordinates",
            "square_cut", "skewed_cut", "square_flaw", "SQUARE_TOLERANCE", "WEDGE_MARGIN"]
 
 #: Largest distance (m) of a fitted layout from the curve it approximates before it gets more pieces.
@@ -91,6 +91,13 @@ FEATURE_REACH = 0.1
 #: :func:`min_clearance` looks for its least distance within this (m) first (an R-tree query), and
 #: computes every vertex-edge distance only when nothing is that close.
 _CLEARANCE_PROBE = 0.01
+#: An outline vertex within this (m) of the line through its neighbours (or of its predecessor) is
+#: no vertex of the shape: far below any scanned feature, far above the float noise of points
+#: computed on a line (:func:`canonical_ring`).
+COLLINEAR = 1e-6
+#: The direction whose least vertex starts a canonical ring: generic (no deck edge is square to
+#: it), so two vertices tie for it only by coincidence.
+_START = np.array([1.0, 0.3183])
 _SAMPLES = 801
 #: Largest distance (m) between a skewed loft's polyline and its linear interpolation between the
 #: sections square to the alignment that replace its skewed ones (:func:`square_cut`).
@@ -291,6 +298,29 @@ def open_narrow(ring: np.ndarray, clearance: float = CLEARANCE) -> np.ndarray:
             break
         out = _push_apart(np.delete(out, at, axis=0), clearance)
     return out
+
+
+def canonical_ring(ring: np.ndarray, tol: float = COLLINEAR) -> np.ndarray:
+    """``ring`` (M, 2) as its shape alone: without repeated vertices and vertices on a straight
+    line through their neighbours (within ``tol``), starting at its least vertex along
+    :data:`_START`.  The slab fitter adds bridged-soffit and completed-top points on straight
+    lines: a 1e-9 m move of the input (or a permuted input) kept or dropped some of them, or
+    started the hull elsewhere, and the lofts' correspondence (which follows vertices) moved the
+    deck by 36 mm though every slice's outline was the same to 1e-9 m."""
+    r = np.asarray(ring, dtype=np.float64)
+    while len(r) > 3:
+        r = r[np.linalg.norm(r - np.roll(r, 1, axis=0), axis=1) > tol]
+        a, c = np.roll(r, 1, axis=0), np.roll(r, -1, axis=0)
+        ac = c - a
+        dev = np.abs(ac[:, 0] * (r - a)[:, 1] - ac[:, 1] * (r - a)[:, 0]) / \
+            np.maximum(np.linalg.norm(ac, axis=1), 1e-12)
+        flat = dev < tol
+        if not flat.any() or len(r) - flat.sum() < 3:
+            break
+        flat[1:] &= ~flat[:-1]           # never two neighbours at once: each keeps its line
+        flat[-1] &= not flat[0]
+        r = r[~flat]
+    return np.roll(r, -int(np.argmin(r @ _START)), axis=0)
 
 
 def _push_apart(ring: np.ndarray, clearance: float, target: float = 1.5) -> np.ndarray:
@@ -569,8 +599,8 @@ def corresponding_rings(rings: list[np.ndarray], clearance: float = CLEARANCE,
     closer than :data:`MIN_SPACING` on any ring are merged (no nearly duplicate points), and
     points that are straight on every ring dropped (:func:`_drop_flat`).
     """
-    rings = [np.asarray(r, dtype=np.float64) for r in rings]
-    ref = rings[int(np.argsort([len(r) for r in rings])[len(rings) // 2])]
+    rings = [canonical_ring(r) for r in rings]
+    ref = rings[int(np.argsort([len(r) for r in rings], kind="stable")[len(rings) // 2])]
     seg = np.linalg.norm(np.roll(ref, -1, axis=0) - ref, axis=1)
     perimeter = float(seg.sum())
     ref_t = np.concatenate([[0.0], np.cumsum(seg)[:-1]]) / perimeter     # each vertex's parameter
@@ -741,7 +771,7 @@ def _clean_profiles(el: Element) -> None:
 
 def slices_loft(el: Element) -> Loft:
     """One loft through the mid sections of the stacked slices of ``el`` (and both end sections)."""
-    rings2 = [open_narrow(profile_ring(e.profile)) for e in el.solids]
+    rings2 = [open_narrow(canonical_ring(profile_ring(e.profile))) for e in el.solids]
     rings2 = [rings2[0]] + rings2 + [rings2[-1]]
     sec = corresponding_rings(rings2)
     frames = [(e, 0.0) for e in el.solids[:1]] + [(e, 0.5) for e in el.solids] + \
@@ -779,7 +809,7 @@ def _key_sections(el: Element, al: Alignment, fitted, profiles: list[np.ndarray]
             ring = ring * np.array([np.sqrt(1.0 + tan_skew * tan_skew), 1.0])
         ring = shapely.Polygon(ring)
         ring = np.asarray(shapely.orient_polygons(ring).exterior.coords)[:-1]
-        rings.append(open_narrow(ring))
+        rings.append(open_narrow(canonical_ring(ring)))
     mids = [0.5 * (p["Station"] + p["StationEnd"]) for p in props]
     key_s = np.array([props[0]["Station"]] + mids + [props[-1]["StationEnd"]])
     key_st = key_s - s_start + d0
