@@ -612,8 +612,10 @@ def _fit_profile(al: SlabAlignment, s: np.ndarray, w: np.ndarray, z: np.ndarray,
     n_sb = int(np.clip(round(length / 0.5), 1, max(4 * n_slices, 8)))
     ds = length / n_sb if length > 0 else 1.0
     i_s = np.clip(((s - al.s_start) / ds).astype(np.int64), 0, n_sb - 1)
-    w_lo = float(np.min(w))
-    i_w = ((w - w_lo) / 0.5).astype(np.int64)
+    # the offset cells from the alignment, not from the outermost point: which point of the
+    # sample is outermost changes when a point is moved by 1e-9 m or dropped, and moved every cell
+    i_w = np.floor(w / 0.5).astype(np.int64)
+    i_w -= int(i_w.min())
     key = i_s * (int(i_w.max()) + 1) + i_w
     order = np.lexsort((z, key))
     ks = key[order]
@@ -1419,6 +1421,8 @@ def _slice_hulls(sections: list, notes: list[str], name: str, max_edge: float | 
 SECTION_CLOSING = 0.15
 #: Mitre limit of the closing: corners sharper than about 60 degrees are bevelled.
 CLOSING_MITRE = 2.0
+#: Grid (m) of the closing's snap-rounded union with the section: far below any feature.
+OVERLAY_GRID = 1e-9
 
 
 def close_section(hull: Hull) -> Hull:
@@ -1437,7 +1441,10 @@ def close_section(hull: Hull) -> Hull:
     # with the section itself: a closing only adds, but the mitred erosion cuts the section's thin
     # slivers (a hull run into a gap up to the far face) off as separate parts, and the whole
     # closing was then thrown away, notches and all
-    closed = closed.union(poly)
+    # snap-rounded (OVERLAY_GRID): the closing shares most edges with the section to float noise,
+    # and GEOS's plain overlay then at times returned the section alone (its filled notches
+    # gone: random-s2's end slice 86 mm off when only the points' order changed)
+    closed = shapely.union(closed, poly, grid_size=OVERLAY_GRID)
     parts = [g for g in getattr(closed, "geoms", [closed]) if g.geom_type == "Polygon" and not g.is_empty]
     if not parts:
         return hull
