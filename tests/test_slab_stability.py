@@ -72,3 +72,59 @@ def test_dropping_one_percent_of_a_skewed_slab_moves_it_by_millimetres():
     assert float(np.linalg.norm(al_a.point_xy(mid) - al_b.point_xy(mid))) < 0.005
     moved = [Polygon(p).hausdorff_distance(Polygon(q)) for p, q in zip(prof_a, prof_b)]
     assert np.median(moved) < 0.015 and max(moved) < 0.04      # measured 7 mm median, 14 max (hull noise)
+
+
+def _with_collinear_points(ring: np.ndarray, rng, start: int) -> np.ndarray:
+    """``ring`` with points inserted on some of its edges (a repeated one too), each off its line by
+    at most 1e-10 m, started at vertex ``start``: the same outline with other vertices."""
+    out = []
+    for i, p in enumerate(ring):
+        out.append(p)
+        q = ring[(i + 1) % len(ring)]
+        for f in rng.choice([0.25, 0.5, 0.8], size=int(rng.integers(0, 3)), replace=False):
+            out.append(p + f * (q - p) + rng.normal(0, 1e-10 / 2 ** 0.5, 2))
+        if i == 2:
+            out.append(p.copy())
+    return np.roll(np.asarray(out), -start, axis=0)
+
+
+def test_loft_sections_follow_the_outline_not_its_collinear_points_or_start():
+    """The slab fitter adds bridged-soffit and completed-top points on straight lines; a 1e-9 m
+    move of the input kept or dropped some of them and started a hull elsewhere, and the deck loft
+    moved 36 mm (random-s0) though every slice's outline was the same."""
+    from bridgetwin_core.fit.alignment import canonical_ring, corresponding_rings
+    base = np.asarray(CANTILEVER.exterior.coords)[:-1]
+    rings = [base * np.array([1.0 + 0.01 * k, 1.0 - 0.02 * k]) for k in range(5)]
+    rng = np.random.default_rng(4)
+    other = [_with_collinear_points(r, rng, start=k + 1) for k, r in enumerate(rings)]
+    for r, o in zip(rings, other):
+        assert len(o) > len(r)
+        assert np.allclose(canonical_ring(o), canonical_ring(r), atol=1e-8)
+    a, b = corresponding_rings(rings), corresponding_rings(other)
+    assert a.shape == b.shape
+    assert np.abs(a - b).max() < 1e-6
+
+
+def test_a_1e9_m_move_or_permutation_leaves_the_slab_where_it_was():
+    deck = Deck(CANTILEVER, radius=300.0, length=30.0, grade=0.03, heading=np.radians(20.0))
+    pts = deck.scan(120000, np.random.default_rng(41))
+    d = np.random.default_rng(42).normal(size=pts.shape)
+    moved = pts + 1e-9 * d / np.linalg.norm(d, axis=1, keepdims=True)
+    permuted = pts[np.random.default_rng(43).permutation(len(pts))]
+    a, al_a, prof_a = fit_slab_with_alignment(Cluster("slab", "deck", pts), slices=8)
+    for other in (moved, permuted):
+        b, al_b, prof_b = fit_slab_with_alignment(Cluster("slab", "deck", other), slices=8)
+        assert np.abs(al_a.profile - al_b.profile).max() < 1e-6
+        hd = [Polygon(p).hausdorff_distance(Polygon(q)) for p, q in zip(prof_a, prof_b)]
+        assert max(hd) < 1e-4                    # measured 1e-9 m: the same outlines
+
+
+def test_closing_is_the_same_for_every_start_of_the_section():
+    from bridgetwin_core.fit.hull import Hull
+    notch = [(-0.9, 0.0), (-0.85, -0.06), (-0.8, 0.0)]
+    ring = np.array([(-5.0, 0.0), (-5.0, -0.2), (-3.0, -0.3), (-2.2, -1.1), (2.2, -1.1), (3.0, -0.3),
+                     (5.0, -0.2), (5.0, 0.0)] + notch[::-1])
+    areas = [close_section(Hull(polygon=Polygon(np.roll(ring, -k, axis=0)), length=0.04, spacing=0.01,
+                                n_points=0, n_used=0)).polygon.area for k in range(len(ring))]
+    assert max(areas) - min(areas) < 1e-9
+    assert min(areas) > Polygon(ring).area + 0.002           # the notch filled every time
