@@ -300,10 +300,10 @@ def open_narrow(ring: np.ndarray, clearance: float = CLEARANCE) -> np.ndarray:
     return out
 
 
-def canonical_ring(ring: np.ndarray, tol: float = COLLINEAR) -> np.ndarray:
+def canonical_ring(ring: np.ndarray, tol: float = COLLINEAR, restart: bool = True) -> np.ndarray:
     """``ring`` (M, 2) as its shape alone: without repeated vertices and vertices on a straight
-    line through their neighbours (within ``tol``), starting at its least vertex along
-    :data:`_START`.  The slab fitter adds bridged-soffit and completed-top points on straight
+    line through their neighbours (within ``tol``), starting (``restart``) at its least vertex
+    along :data:`_START`.  The slab fitter adds bridged-soffit and completed-top points on straight
     lines: a 1e-9 m move of the input (or a permuted input) kept or dropped some of them, or
     started the hull elsewhere, and the lofts' correspondence (which follows vertices) moved the
     deck by 36 mm though every slice's outline was the same to 1e-9 m."""
@@ -320,7 +320,7 @@ def canonical_ring(ring: np.ndarray, tol: float = COLLINEAR) -> np.ndarray:
         flat[1:] &= ~flat[:-1]           # never two neighbours at once: each keeps its line
         flat[-1] &= not flat[0]
         r = r[~flat]
-    return np.roll(r, -int(np.argmin(r @ _START)), axis=0)
+    return np.roll(r, -int(np.argmin(r @ _START)), axis=0) if restart else r
 
 
 def _push_apart(ring: np.ndarray, clearance: float, target: float = 1.5) -> np.ndarray:
@@ -599,7 +599,7 @@ def corresponding_rings(rings: list[np.ndarray], clearance: float = CLEARANCE,
     closer than :data:`MIN_SPACING` on any ring are merged (no nearly duplicate points), and
     points that are straight on every ring dropped (:func:`_drop_flat`).
     """
-    rings = [canonical_ring(r) for r in rings]
+    rings = [canonical_ring(r, restart=False) for r in rings]
     ref = rings[int(np.argsort([len(r) for r in rings], kind="stable")[len(rings) // 2])]
     seg = np.linalg.norm(np.roll(ref, -1, axis=0) - ref, axis=1)
     perimeter = float(seg.sum())
@@ -771,7 +771,7 @@ def _clean_profiles(el: Element) -> None:
 
 def slices_loft(el: Element) -> Loft:
     """One loft through the mid sections of the stacked slices of ``el`` (and both end sections)."""
-    rings2 = [open_narrow(canonical_ring(profile_ring(e.profile))) for e in el.solids]
+    rings2 = [open_narrow(canonical_ring(profile_ring(e.profile), restart=False)) for e in el.solids]
     rings2 = [rings2[0]] + rings2 + [rings2[-1]]
     sec = corresponding_rings(rings2)
     frames = [(e, 0.0) for e in el.solids[:1]] + [(e, 0.5) for e in el.solids] + \
