@@ -614,8 +614,8 @@ def _fit_profile(al: SlabAlignment, s: np.ndarray, w: np.ndarray, z: np.ndarray,
     i_s = np.clip(((s - al.s_start) / ds).astype(np.int64), 0, n_sb - 1)
     # the offset cells from the alignment, not from the outermost point: which point of the
     # sample is outermost changes when a point is moved by 1e-9 m or dropped, and moved every cell
-    i_w = np.floor(w / 0.5).astype(np.int64)
-    i_w -= int(i_w.min())
+    w_lo = float(np.min(w))
+    i_w = ((w - w_lo) / 0.5).astype(np.int64)
     key = i_s * (int(i_w.max()) + 1) + i_w
     order = np.lexsort((z, key))
     ks = key[order]
