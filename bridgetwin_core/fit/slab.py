@@ -612,8 +612,9 @@ def _fit_profile(al: SlabAlignment, s: np.ndarray, w: np.ndarray, z: np.ndarray,
     n_sb = int(np.clip(round(length / 0.5), 1, max(4 * n_slices, 8)))
     ds = length / n_sb if length > 0 else 1.0
     i_s = np.clip(((s - al.s_start) / ds).astype(np.int64), 0, n_sb - 1)
-    # the offset cells from the alignment, not from the outermost point: which point of the
-    # sample is outermost changes when a point is moved by 1e-9 m or dropped, and moved every cell
+    # NB the cells start at the sample's outermost offset, which a 1e-9 m move can swap (random-s2:
+    # the profile 0.15 mm off); anchoring them at the alignment removed that, but the slice hulls
+    # then amplified the changed profile elsewhere (see the commit that reverted it)
     w_lo = float(np.min(w))
     i_w = ((w - w_lo) / 0.5).astype(np.int64)
     key = i_s * (int(i_w.max()) + 1) + i_w
