@@ -310,11 +310,7 @@ def canonical_ring(ring: np.ndarray, tol: float = COLLINEAR, restart: bool = Tru
     r = np.asarray(ring, dtype=np.float64)
     while len(r) > 3:
         r = r[np.linalg.norm(r - np.roll(r, 1, axis=0), axis=1) > tol]
-        a, c = np.roll(r, 1, axis=0), np.roll(r, -1, axis=0)
-        ac = c - a
-        dev = np.abs(ac[:, 0] * (r - a)[:, 1] - ac[:, 1] * (r - a)[:, 0]) / \
-            np.maximum(np.linalg.norm(ac, axis=1), 1e-12)
-        flat = dev < tol
+        flat = _bend(r[None]) < tol
         if not flat.any() or len(r) - flat.sum() < 3:
             break
         flat[1:] &= ~flat[:-1]           # never two neighbours at once: each keeps its line

@@ -957,12 +957,9 @@ def bridge_soffit(section: np.ndarray) -> tuple[np.ndarray, float]:
     soffit_seen = np.bincount(col[h < hi[col] - MIRROR_ONE_SURFACE],
                               minlength=n_col) >= BRIDGE_MIN_POINTS
     _drop_implausible_edges(soffit_seen, lo, hi)
-    added = []
-    pts, width = _bridge_runs(soffit_seen, lo, -1.0, w_lo)
-    added.append(pts)
-    pts, wd = _extend_soffit(soffit_seen, lo, hi, w_lo)
-    added.append(pts)
-    add = np.concatenate(added)
+    bridged, width = _bridge_runs(soffit_seen, lo, -1.0, w_lo)
+    extended, wd = _extend_soffit(soffit_seen, lo, hi, w_lo)
+    add = np.concatenate([bridged, extended])
     return (np.vstack([sec, add]) if len(add) else sec), width + wd
 
 
