@@ -518,20 +518,61 @@ def _side_parabola(cu: np.ndarray, cv: np.ndarray, side: np.ndarray, scale: floa
     centreline, the side term is the width.  The curvature is dropped (a straight deck) unless
     it is CURVATURE_SIGNIFICANCE standard errors from zero: occluded or sparse stretches of an
     edge (a parapet on it, a shadow) scatter it by decimetres, and a free quadratic term gave
-    straight decks radii of 400 m."""
+    straight decks radii of 400 m.  When the two sides' own curvatures contradict each other
+    (:func:`_edge_side`), the curve's shape comes from the cleaner side alone."""
     x = cu / scale
     A = np.column_stack([x * x, x, np.ones_like(x), side])
-    coef = _robust_lstsq(A, cv, floor=0.02)
-    r = cv - A @ coef
+    use = _edge_side(x, cv, side)
+    shape = np.ones(len(x), dtype=bool) if use is None else side == use
+    coef = _robust_lstsq(A[shape][:, [0, 1, 2]] if use is not None else A, cv[shape], floor=0.02)
+    r = cv[shape] - (A[shape][:, :3] @ coef[:3] if use is not None else A @ coef)
     sig = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+    cols = A[shape][:, :3] if use is not None else A
     try:
-        se = sig * float(np.sqrt(np.linalg.inv(A.T @ A)[0, 0]))
+        se = sig * float(np.sqrt(np.linalg.inv(cols.T @ cols)[0, 0]))
     except np.linalg.LinAlgError:
         se = np.inf
     if not abs(coef[0]) > CURVATURE_SIGNIFICANCE * se:
-        line = _robust_lstsq(A[:, 1:], cv, floor=0.02)
-        coef = np.concatenate([[0.0], line])
+        coef = np.concatenate([[0.0], _robust_lstsq(A[:, 1:], cv, floor=0.02)])
+    elif use is not None:
+        # the cleaner side fixes the shape; both sides still give the centre and the width
+        rest = cv - A[:, :2] @ coef[:2]
+        coef = np.concatenate([coef[:2], _robust_lstsq(A[:, 2:], rest, floor=0.02)])
     return np.array([coef[0] / scale ** 2, coef[1] / scale, coef[2]])
+
+
+#: The share of the larger curvature by which a deck's two edges may differ (offset curves).
+EDGE_CURVATURE_SPREAD = 0.5
+
+
+def _edge_side(x: np.ndarray, v: np.ndarray, side: np.ndarray) -> float | None:
+    """The side (-0.5 / +0.5) whose edge alone should set the deck's plan shape, or None to use
+    both.  Each side is fitted alone; when their curvatures differ by more than
+    CURVATURE_SIGNIFICANCE combined standard errors, one side is not the deck's edge over its
+    length (the far side of a deck scanned from one side, where the 'edge' is wherever the scan
+    gave out: a straight 21 m skewed deck read a 17 m radius), and the side with the smaller
+    scatter about its own curve is kept."""
+    fits = []
+    for sd in (-0.5, 0.5):
+        m = side == sd
+        if np.count_nonzero(m) < 6:
+            return None
+        A = np.column_stack([x[m] ** 2, x[m], np.ones(np.count_nonzero(m))])
+        c = _robust_lstsq(A, v[m], floor=0.02)
+        r = v[m] - A @ c
+        sig = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+        try:
+            se = max(sig, 1e-3) * float(np.sqrt(np.linalg.inv(A.T @ A)[0, 0]))
+        except np.linalg.LinAlgError:
+            return None
+        fits.append((c[0], se, sig, sd))
+    (a0, se0, sig0, s0), (a1, se1, sig1, s1) = fits
+    # a curved deck's two edges are offset curves: their curvatures differ by about width / R
+    # (the preset 'curved': radii 231 and 241 m), so only a larger gap is a contradiction
+    allowed = CURVATURE_SIGNIFICANCE * float(np.hypot(se0, se1)) + EDGE_CURVATURE_SPREAD * max(abs(a0), abs(a1))
+    if abs(a0 - a1) <= allowed:
+        return None
+    return s0 if sig0 <= sig1 else s1
 
 
 #: Station bins of the side-edge refinement (m), and the margin (m) kept from the end faces.
