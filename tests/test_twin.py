@@ -336,3 +336,47 @@ def test_a_span_records_its_family_evidence_and_a_weak_one_is_flagged():
     none = [girder(None, 1.6)]
     _record_span_margin(none)
     assert "SpanFamilyMargin" not in none[0].psets["Pset_GirderProperties"]
+
+
+def _girder_ends(el):
+    s = el.solids[0]
+    return np.array([s.origin, s.origin + s.sweep])
+
+
+def test_a_girder_too_sparse_to_fit_takes_its_span_mates_type_and_slot(mini_seed3_clusters,
+                                                                       mini_seed3_model):
+    """An outer girder of the mini bridge cut down to 60 scattered points (far from a deck-top
+    scanner) cannot be fitted alone; the bridge still twins, and that girder is its span mates'
+    type at its own slot: its ends within 5 cm of where the full scan put them."""
+    name = "girder_s1_g1"
+    rng = np.random.default_rng(5)
+    clusters = []
+    for c in mini_seed3_clusters.clusters:
+        if c.name == name:
+            c = dataclasses.replace(c, points=c.points[rng.choice(len(c.points), 60, replace=False)])
+        clusters.append(c)
+    sparse = ClusterSet(clusters, origin=mini_seed3_clusters.origin, source=mini_seed3_clusters.source)
+    with pytest.raises(FitError):          # alone, it cannot be fitted
+        from bridgetwin_core.fit.girder import fit_girder
+        fit_girder([c for c in clusters if c.name == name][0])
+    model = twin(sparse)
+    full = {e.name: e for e in mini_seed3_model.by_kind("girder")}
+    got = {e.name: e for e in model.by_kind("girder")}
+    assert sorted(got) == sorted(full)
+    placed = got[name]
+    assert "girder_from_span" in placed.flags
+    pset = placed.psets["Pset_GirderProperties"]
+    assert pset["GirderType"] == full["girder_s1_g2"].psets["Pset_GirderProperties"]["GirderType"]
+    assert "not fitted alone" in pset["PlacedFromSpan"]
+    assert np.abs(_girder_ends(placed) - _girder_ends(full[name])).max() < 0.05
+    assert any(f"{name}: girder_from_span" in w for w in model.warnings)
+
+
+def test_a_sparse_girder_with_no_span_mate_is_left_out_with_a_warning(bridge):
+    stray = Cluster("girder", "girder_s9_g1", np.random.default_rng(4).uniform(0, 1, (40, 3)) + [20.0, 0, 9.0],
+                    "bridge/girder_s9_g1.ply")
+    clusters = ClusterSet(list(bridge.clusters) + [stray], origin=bridge.origin, source="bridge")
+    model = twin(clusters, TwinParameters(slices=5))
+    assert not model.by_kind("girder")
+    left_out = [w for w in model.warnings if "left out" in w]
+    assert len(left_out) == 1 and "girder_s9_g1" in left_out[0]

@@ -25,6 +25,7 @@ from .alignment import add_bodies
 from .outliers import OutlierResult, find_outliers
 from .girder import (WHOLE_SHARE, GirderContext, SpanSection, fit_girder, fit_girder_to_span, girder_frame,
                      girder_section_of, span_family_margin, span_geometry, visible_share, FAMILY_MARGIN_SMALL)
+from .girder_span import place_from_span
 from .pier import fit_pier
 from .piercap import face_level, fit_piercap
 from .slab import SlabAlignment, deck_hints, fit_slab_with_alignment
@@ -576,19 +577,47 @@ def _fit_girders(clusters: ClusterSet, run: _Runner, contexts: list[SlabContext]
     """Append the girder elements to ``elements``, then vote each span's section and extend the
     girder ends to the span's end line (that time counts as the girders')."""
     girders: list[tuple[Cluster, GirderContext | None, int]] = []
+    sparse: list[tuple[Cluster, GirderContext | None, FitError]] = []
     for c in clusters.by_label("girder"):
         ctx = girder_context(c, _nearest_context(c, contexts))
-        elements.append(run(c, fit_girder, c, max_edge=params.max_edge, slices=params.girder_slices,
-                            context=ctx))
+        try:
+            elements.append(run(c, fit_girder, c, max_edge=params.max_edge,
+                                slices=params.girder_slices, context=ctx))
+        except FitError as exc:
+            sparse.append((c, ctx, exc))
+            run.done += c.n_points
+            continue
         girders.append((c, ctx, len(elements) - 1))
-    if not girders:
+    if not girders and not sparse:
         return
     t0 = time.perf_counter()
     _vote_girder_sections(girders, elements, max_edge=params.max_edge, slices=params.girder_slices)
     caps = [e for e in elements if e.kind == "piercap"]
     for members in _girder_spans(girders).values():
         extend_girder_ends(elements, [k for _, _, k in members], caps)
+    # after the ends: a sparse girder's ends come from its mates' end lines
+    _place_sparse_girders(sparse, girders, elements, run)
     run.timings["girder"] += time.perf_counter() - t0
+
+
+def _place_sparse_girders(sparse: list[tuple[Cluster, GirderContext | None, FitError]],
+                          girders: list[tuple[Cluster, GirderContext | None, int]],
+                          elements: list[Element], run: _Runner) -> None:
+    """Each girder that could not be fitted alone, placed from the fitted girders of its span
+    (:func:`.girder_span.place_from_span`) and appended to ``elements``; one with no fitted span
+    mate is left out with a warning in ``run.skipped`` (a few dozen points of one far girder
+    must not lose the bridge)."""
+    spans = _girder_spans(girders)
+    for c, ctx, exc in sparse:
+        key = (ctx.slab, ctx.span_index) if ctx is not None else None
+        mates = [elements[k] for _, _, k in spans.get(key, [])]
+        why = f"not fitted alone: {exc.message}"
+        el = place_from_span(c.points, c.name, mates, why)
+        if el is None:
+            run.skipped.append(f"{exc.message}: left out of the model (no fitted girder in its "
+                               f"span to place it from)")
+            continue
+        elements.append(el)
 
 
 def _record_filter(elements: list[Element], filtered: dict[str, OutlierResult]) -> str | None:
