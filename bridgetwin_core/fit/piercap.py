@@ -53,6 +53,9 @@ MIN_BEARING = 0.02
 SEAT_INSET = 0.05
 #: Girder points over the footprint (at least) that make girders bearing on the cap.
 SEAT_MIN_POINTS = 20
+#: Plan cell (m) and least points in it over which one girder bottom under a level top is read
+#: (:func:`_seat_floor`): a bearing is about as wide as a bottom flange.
+SEAT_CELL, SEAT_CELL_POINTS = 0.5, 8
 #: An integral crosshead's side faces are scanned up to the soffit where the girders do not shadow
 #: them: the number of envelope bins (at least) within this height (m) under the soffit that
 #: makes the soffit the top of a cap without girders on it.
@@ -391,6 +394,26 @@ def _seat(girders: np.ndarray | None, pts: np.ndarray) -> np.ndarray | None:
     if on.sum() < SEAT_MIN_POINTS or on.sum() < 0.9 * known.sum():
         return None
     return over[on]
+
+
+def _seat_floor(seat: np.ndarray) -> float:
+    """The lowest girder bottom (m) over a cap among the girder points ``seat`` (N, 3) bearing on
+    it: the least over SEAT_CELL plan cells (of SEAT_CELL_POINTS points at least) of each cell's
+    2nd percentile.  One percentile over all the points is the level of the girders with the most
+    points over the cap (their webs and flanges): under a cross-fall the girders sit at different
+    levels, and a level top must clear the lowest of them."""
+    ij = np.floor((seat[:, :2] - seat[:, :2].min(axis=0)) / SEAT_CELL).astype(np.int64)
+    _, inv, count = np.unique(ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1], return_inverse=True,
+                              return_counts=True)
+    inv = inv.ravel()
+    keep = count[inv] >= SEAT_CELL_POINTS
+    if not keep.any():
+        return float(np.percentile(seat[:, 2], 2))
+    order = np.lexsort((seat[keep, 2], inv[keep]))
+    cell, z = inv[keep][order], seat[keep, 2][order]
+    start = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1]])
+    n = np.diff(np.r_[start, len(cell)])
+    return float(np.min(z[start + np.floor(0.02 * (n - 1)).astype(np.int64)]))
 
 
 def _framed(girders: np.ndarray | None, pts: np.ndarray) -> bool:
@@ -945,7 +968,7 @@ def _levels(cluster: Cluster, above: _Above) -> tuple[float, bool, float, bool, 
         ceiling = above.ceiling
         if above.seat is not None:
             # on bearings: the soffit is no bound, the girders' bottoms are
-            gap = float(np.percentile(above.seat[:, 2], 2)) - top
+            gap = _seat_floor(above.seat) - top
             if gap < MIN_BEARING:
                 top, top_source, gap = top - (MIN_BEARING - gap), "girder_seat", MIN_BEARING
         elif ceiling is not None and np.isfinite(ceiling) and (
