@@ -82,6 +82,11 @@ SOFFIT_TOL, SOFFIT_REL = 0.003, 0.25
 #: Envelope bins off the soffit line that a flat soffit's stretch runs on over.
 SOFFIT_GAP = 3
 
+#: A hidden top line rising more than this (m) over the cap's length is not level, and the
+#: elevation candidate's score may be up to SLOPED_TOP_ODDS x the plan's (a level top) to be
+#: kept; otherwise it must be under LEVEL_TOP_ODDS x (:func:`_elevation_odds`).
+LEVEL_TOP_RISE, SLOPED_TOP_ODDS, LEVEL_TOP_ODDS = 0.04, 2.0, 0.9
+
 #: Candidate axes / shears whose spread of the points is within this (m) of the least are equally
 #: good: the middle of them is taken (see :func:`.stable.plateau_argmin`).
 PLATEAU_TOL = 0.002
@@ -923,7 +928,7 @@ def fit_piercap(cluster: Cluster, *, max_edge: float | None = None, ceiling: flo
     if elev is not None and not elev.rectangular:
         plan_score = _prism_score(hull.polygon, bottom, top, pts)
         elev_score = _score(elev.solid, pts)
-        if elev_score < 0.9 * plan_score:
+        if elev_score < _elevation_odds(elev, top_face) * plan_score:
             chosen, mode = elev, "elevation"
     solid = chosen.solid
     flags = list(hull.flags)
@@ -945,6 +950,19 @@ def fit_piercap(cluster: Cluster, *, max_edge: float | None = None, ceiling: flo
     }
     return Element(kind="piercap", name=cluster.name, cluster=cluster.name, solids=[solid],
                    psets={KINDS["piercap"].element_pset: pset}, flags=flags)
+
+
+def _elevation_odds(elev: _Candidate, top_face: bool) -> float:
+    """How much worse (a factor on the plan candidate's point score) the elevation candidate's
+    may be and still be kept.  Both fit the side faces' points alike, so the scores, which only
+    measure the points' distances, cannot see a hidden top: a plan prism's level top over a top
+    line that rises more than LEVEL_TOP_RISE over the cap (a cap under a cross-fall) stands its
+    side faces above where they were scanned at the low end, which no point contradicts.  There
+    the elevation is kept unless its outline is grossly worse (SLOPED_TOP_ODDS); otherwise it must
+    be clearly better (LEVEL_TOP_ODDS)."""
+    if not top_face and abs(elev.top_slope) * elev.length > LEVEL_TOP_RISE:
+        return SLOPED_TOP_ODDS
+    return LEVEL_TOP_ODDS
 
 
 def _levels(cluster: Cluster, above: _Above) -> tuple[float, bool, float, bool, str, float]:
