@@ -420,3 +420,32 @@ def test_unscanned_soffit_under_ragged_side_edges_takes_the_deck_grade():
         su, sz = _sweep(deck_direction(angle, shear, grade), ax, nrm, rel, pts, centre, w0, w1 - w0,
                         float(np.ptp(rel @ ax)))
         assert sz == pytest.approx(grade, abs=0.002), seed
+
+
+def test_level_bottom_cap_under_a_cross_fall_keeps_its_sloped_top():
+    """A cap with a level soffit whose hidden top follows the deck's cross-fall, under girders on
+    bearings that step down with it: every point lies as near a level plan prism (its side faces
+    reach where the sides were scanned) as the elevation, so the scores tie; the top line's rise
+    makes the elevation the fit, and a level top would clear the lowest girder, not the 2nd
+    percentile of all the girder points (those of the high girders)."""
+    from bridgetwin_core.fit.piercap import _seat_floor
+    rng = np.random.default_rng(31)
+    L, zb, slope = 8.0, 6.0, -0.04
+    top = lambda u: zb + 1.5 + slope * u            # noqa: E731
+    elev = [(-L / 2, zb), (L / 2, zb), (L / 2, top(L / 2)), (-L / 2, top(-L / 2))]
+    angle = np.radians(25.0)
+    pts, truth = prism_cap(40000, rng, elev, width=1.6, grade=0.0, angle=angle)
+    ax = np.array([np.cos(angle), np.sin(angle)])
+    centre = np.array([12.0, 4.0]) + 0.8 * np.array([ax[1], -ax[0]])   # the cap's plan centre
+    girders = np.vstack([girders_across(rng, centre, angle, [off], top(off) + 0.1, n=1500 if off > 0 else 4500)
+                         for off in (-3.0, -1.0, 1.0, 3.0)])
+    el = fit_piercap(Cluster("piercap", "cap", pts), girders=girders)
+    pset = el.psets["Pset_PierCapProperties"]
+    assert pset["GirdersOnCap"] is True
+    assert pset["ExtrusionMode"] == "elevation"
+    assert pset["TopSlope"] == pytest.approx(slope, abs=0.01) or pset["TopSlope"] == pytest.approx(-slope, abs=0.01)
+    assert mean_surface_distance(el.solids[0], truth) < 0.01
+    assert mean_surface_distance(truth, el.solids[0], seed=1) < 0.01
+    # the girders' webs reach 1 m up from their bottoms: the floor is the lowest girder's bottom
+    assert _seat_floor(girders) == pytest.approx(top(3.0) + 0.1, abs=0.02)
+    assert np.percentile(girders[:, 2], 2) > top(3.0) + 0.2
