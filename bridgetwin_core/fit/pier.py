@@ -716,11 +716,17 @@ def _reference_quad(recs: list[dict], quads: list) -> np.ndarray | None:
     return q if polygon_area(q) > 0 else q[::-1]
 
 
-def _hat_basis(z: np.ndarray, knots: np.ndarray) -> np.ndarray:
-    """(N, K) linear-interpolation (hat) basis of heights ``z`` over sorted ``knots``."""
+def _hat_weights(z: np.ndarray, knots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each height's knot interval ``i`` and its share ``f`` of the way to knot i + 1 (over sorted,
+    evenly spaced ``knots``, clamped to the ends): the two non-zero hat weights are 1 - f and f."""
     t = np.clip((z - knots[0]) / (knots[1] - knots[0]), 0.0, len(knots) - 1 - 1e-12)
     i = np.floor(t).astype(np.int64)
-    f = t - i
+    return i, t - i
+
+
+def _hat_basis(z: np.ndarray, knots: np.ndarray) -> np.ndarray:
+    """(N, K) linear-interpolation (hat) basis of heights ``z`` over sorted ``knots``."""
+    i, f = _hat_weights(z, knots)
     b = np.zeros((len(z), len(knots)))
     rows = np.arange(len(z))
     b[rows, i] = 1.0 - f
@@ -728,23 +734,37 @@ def _hat_basis(z: np.ndarray, knots: np.ndarray) -> np.ndarray:
     return b
 
 
+def _hat_normal(z: np.ndarray, y: np.ndarray, k: int, knots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """B'B (K, K, tridiagonal) and B'y of the hat basis B of ``z`` without forming B: each point
+    adds to the two knots of its interval only (the dense basis made the solve most of a flared
+    pier's fit)."""
+    i, f = _hat_weights(z, knots)
+    g = 1.0 - f
+    diag = np.bincount(i, g * g, minlength=k + 1)[:k] + np.r_[0.0, np.bincount(i, f * f, minlength=k)[:k - 1]]
+    off = np.bincount(i, g * f, minlength=k)[:k - 1]
+    btb = np.diag(diag) + np.diag(off, 1) + np.diag(off, -1)
+    bty = np.bincount(i, g * y, minlength=k + 1)[:k] + np.r_[0.0, np.bincount(i, f * y, minlength=k)[:k - 1]]
+    return btb, bty
+
+
 def _profile_fit(z: np.ndarray, off: np.ndarray, knots: np.ndarray, prior: float) -> np.ndarray | None:
     """Offsets at ``knots`` of a smooth profile through (z, off): least squares with a
     curvature penalty (a straight face costs nothing; knots without points follow the line of
-    their neighbours), trimmed of points off the face twice.  None with too few points."""
+    their neighbours), trimmed of points off the face twice.  None with too few points.
+
+    Solved by its normal equations (K x K, K <= 41 knots; the penalty and a small ridge towards
+    ``prior`` keep them well conditioned)."""
     k = len(knots)
     d2 = np.diff(np.eye(k), 2, axis=0) * FACE_SMOOTH * np.sqrt(len(z) / k)
-    ridge = 1e-3 * np.eye(k)
+    penalty = d2.T @ d2 + 1e-6 * np.eye(k)
     keep = np.ones(len(z), dtype=bool)
     coef = np.full(k, prior)
     for _ in range(3):
         if keep.sum() < FACE_KNOT_POINTS:
             return None
-        b = _hat_basis(z[keep], knots)
-        a = np.vstack([b, d2, ridge])
-        rhs = np.r_[off[keep], np.zeros(len(d2)), 1e-3 * np.full(k, prior)]
-        coef = np.linalg.lstsq(a, rhs, rcond=None)[0]
-        res = off - _hat_basis(z, knots) @ coef
+        btb, bty = _hat_normal(z[keep], off[keep], k, knots)
+        coef = np.linalg.solve(btb + penalty, bty + 1e-6 * prior)
+        res = off - np.interp(z, knots, coef)
         sig = 1.4826 * float(np.median(np.abs(res[keep])))
         keep = np.abs(res) <= FACE_TRIM + 3.0 * sig
     return coef
