@@ -477,3 +477,28 @@ def test_flared_column_follows_its_faces_and_mirrors_the_hidden_one():
             return next(sp["Area"] for sp in e.slice_properties
                         if sp["Elevation"] <= z <= sp["Elevation"] + sp["Height"])
         assert abs(area(el) - area(other)) < 0.01 * area(el)
+
+
+def test_face_profile_normal_equations_match_the_dense_least_squares():
+    """The face profile's penalised fit, solved by its K x K normal equations, gives the
+    offsets of the dense (points + penalty + ridge) least squares it replaces, outliers and
+    empty knots included."""
+    from bridgetwin_core.fit.pier import FACE_SMOOTH, _hat_basis, _profile_fit
+    rng = np.random.default_rng(41)
+    for n, height in ((40, 0.6), (900, 3.0), (2500, 6.0)):
+        z = rng.uniform(0.0, height, n)
+        z = z[(z < 0.3 * height) | (z > 0.5 * height)]              # knots without points
+        knots = np.linspace(z.min(), z.max(), int(np.clip(np.ptp(z) / 0.15, 1, 40)) + 1)
+        off = 0.4 + 0.02 * z + rng.normal(0, 0.003, len(z)) + 0.1 * (rng.random(len(z)) < 0.05)
+        got = _profile_fit(z, off, knots, 0.4)
+        k = len(knots)
+        d2 = np.diff(np.eye(k), 2, axis=0) * FACE_SMOOTH * np.sqrt(len(z) / k)
+        keep = np.ones(len(z), dtype=bool)
+        for _ in range(3):
+            a = np.vstack([_hat_basis(z[keep], knots), d2, 1e-3 * np.eye(k)])
+            rhs = np.r_[off[keep], np.zeros(len(d2)), 1e-3 * np.full(k, 0.4)]
+            ref = np.linalg.lstsq(a, rhs, rcond=None)[0]
+            res = off - _hat_basis(z, knots) @ ref
+            keep = np.abs(res) <= 0.01 + 3.0 * 1.4826 * np.median(np.abs(res[keep]))
+        assert np.allclose(got, ref, atol=1e-9)
+        assert np.allclose(got, 0.4 + 0.02 * knots, atol=0.01)      # the face's true offsets
