@@ -82,9 +82,9 @@ SOFFIT_TOL, SOFFIT_REL = 0.003, 0.25
 #: Envelope bins off the soffit line that a flat soffit's stretch runs on over.
 SOFFIT_GAP = 3
 
-#: A hidden top line rising more than this (m) over the cap's length is not level, and the
-#: elevation candidate's score may be up to SLOPED_TOP_ODDS x the plan's (a level top) to be
-#: kept; otherwise it must be under LEVEL_TOP_ODDS x (:func:`_elevation_odds`).
+#: A hidden top line rising more than twice this (m) over the cap's length is not level, and
+#: the elevation candidate's score may be up to SLOPED_TOP_ODDS x the plan's (a level top) to be
+#: kept; one rising less than this must score under LEVEL_TOP_ODDS x (:func:`_elevation_odds`).
 LEVEL_TOP_RISE, SLOPED_TOP_ODDS, LEVEL_TOP_ODDS = 0.04, 2.0, 0.9
 
 #: Candidate axes / shears whose spread of the points is within this (m) of the least are equally
@@ -959,10 +959,12 @@ def _elevation_odds(elev: _Candidate, top_face: bool) -> float:
     line that rises more than LEVEL_TOP_RISE over the cap (a cap under a cross-fall) stands its
     side faces above where they were scanned at the low end, which no point contradicts.  There
     the elevation is kept unless its outline is grossly worse (SLOPED_TOP_ODDS); otherwise it must
-    be clearly better (LEVEL_TOP_ODDS)."""
-    if not top_face and abs(elev.top_slope) * elev.length > LEVEL_TOP_RISE:
-        return SLOPED_TOP_ODDS
-    return LEVEL_TOP_ODDS
+    be clearly better (LEVEL_TOP_ODDS), and between one and two LEVEL_TOP_RISE the factor moves
+    linearly from one to the other (a continuous threshold, not a switch on the rise)."""
+    if top_face:
+        return LEVEL_TOP_ODDS
+    k = float(np.clip(abs(elev.top_slope) * elev.length / LEVEL_TOP_RISE - 1.0, 0.0, 1.0))
+    return LEVEL_TOP_ODDS + k * (SLOPED_TOP_ODDS - LEVEL_TOP_ODDS)
 
 
 def _levels(cluster: Cluster, above: _Above) -> tuple[float, bool, float, bool, str, float]:
