@@ -53,6 +53,9 @@ MIN_BEARING = 0.02
 SEAT_INSET = 0.05
 #: Girder points over the footprint (at least) that make girders bearing on the cap.
 SEAT_MIN_POINTS = 20
+#: Plan cell (m) and least points in it over which one girder bottom under a level top is read
+#: (:func:`_seat_floor`): a bearing is about as wide as a bottom flange.
+SEAT_CELL, SEAT_CELL_POINTS = 0.5, 8
 #: An integral crosshead's side faces are scanned up to the soffit where the girders do not shadow
 #: them: the number of envelope bins (at least) within this height (m) under the soffit that
 #: makes the soffit the top of a cap without girders on it.
@@ -78,6 +81,11 @@ SOFFIT_REACH = 0.04
 SOFFIT_TOL, SOFFIT_REL = 0.003, 0.25
 #: Envelope bins off the soffit line that a flat soffit's stretch runs on over.
 SOFFIT_GAP = 3
+
+#: A hidden top line rising more than twice this (m) over the cap's length is not level, and
+#: the elevation candidate's score may be up to SLOPED_TOP_ODDS x the plan's (a level top) to be
+#: kept; one rising less than this must score under LEVEL_TOP_ODDS x (:func:`_elevation_odds`).
+LEVEL_TOP_RISE, SLOPED_TOP_ODDS, LEVEL_TOP_ODDS = 0.04, 2.0, 0.9
 
 #: Candidate axes / shears whose spread of the points is within this (m) of the least are equally
 #: good: the middle of them is taken (see :func:`.stable.plateau_argmin`).
@@ -391,6 +399,26 @@ def _seat(girders: np.ndarray | None, pts: np.ndarray) -> np.ndarray | None:
     if on.sum() < SEAT_MIN_POINTS or on.sum() < 0.9 * known.sum():
         return None
     return over[on]
+
+
+def _seat_floor(seat: np.ndarray) -> float:
+    """The lowest girder bottom (m) over a cap among the girder points ``seat`` (N, 3) bearing on
+    it: the least over SEAT_CELL plan cells (of SEAT_CELL_POINTS points at least) of each cell's
+    2nd percentile.  One percentile over all the points is the level of the girders with the most
+    points over the cap (their webs and flanges): under a cross-fall the girders sit at different
+    levels, and a level top must clear the lowest of them."""
+    ij = np.floor((seat[:, :2] - seat[:, :2].min(axis=0)) / SEAT_CELL).astype(np.int64)
+    _, inv, count = np.unique(ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1], return_inverse=True,
+                              return_counts=True)
+    inv = inv.ravel()
+    keep = count[inv] >= SEAT_CELL_POINTS
+    if not keep.any():
+        return float(np.percentile(seat[:, 2], 2))
+    order = np.lexsort((seat[keep, 2], inv[keep]))
+    cell, z = inv[keep][order], seat[keep, 2][order]
+    start = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1]])
+    n = np.diff(np.r_[start, len(cell)])
+    return float(np.min(z[start + np.floor(0.02 * (n - 1)).astype(np.int64)]))
 
 
 def _framed(girders: np.ndarray | None, pts: np.ndarray) -> bool:
@@ -900,7 +928,7 @@ def fit_piercap(cluster: Cluster, *, max_edge: float | None = None, ceiling: flo
     if elev is not None and not elev.rectangular:
         plan_score = _prism_score(hull.polygon, bottom, top, pts)
         elev_score = _score(elev.solid, pts)
-        if elev_score < 0.9 * plan_score:
+        if elev_score < _elevation_odds(elev, top_face) * plan_score:
             chosen, mode = elev, "elevation"
     solid = chosen.solid
     flags = list(hull.flags)
@@ -924,6 +952,21 @@ def fit_piercap(cluster: Cluster, *, max_edge: float | None = None, ceiling: flo
                    psets={KINDS["piercap"].element_pset: pset}, flags=flags)
 
 
+def _elevation_odds(elev: _Candidate, top_face: bool) -> float:
+    """How much worse (a factor on the plan candidate's point score) the elevation candidate's
+    may be and still be kept.  Both fit the side faces' points alike, so the scores, which only
+    measure the points' distances, cannot see a hidden top: a plan prism's level top over a top
+    line that rises more than LEVEL_TOP_RISE over the cap (a cap under a cross-fall) stands its
+    side faces above where they were scanned at the low end, which no point contradicts.  There
+    the elevation is kept unless its outline is grossly worse (SLOPED_TOP_ODDS); otherwise it must
+    be clearly better (LEVEL_TOP_ODDS), and between one and two LEVEL_TOP_RISE the factor moves
+    linearly from one to the other (a continuous threshold, not a switch on the rise)."""
+    if top_face:
+        return LEVEL_TOP_ODDS
+    k = float(np.clip(abs(elev.top_slope) * elev.length / LEVEL_TOP_RISE - 1.0, 0.0, 1.0))
+    return LEVEL_TOP_ODDS + k * (SLOPED_TOP_ODDS - LEVEL_TOP_ODDS)
+
+
 def _levels(cluster: Cluster, above: _Above) -> tuple[float, bool, float, bool, str, float]:
     """The checked cap's bottom level, whether its bottom face was scanned, its top level,
     whether its top face was scanned, where the top comes from and the bearing gap under the
@@ -945,7 +988,7 @@ def _levels(cluster: Cluster, above: _Above) -> tuple[float, bool, float, bool, 
         ceiling = above.ceiling
         if above.seat is not None:
             # on bearings: the soffit is no bound, the girders' bottoms are
-            gap = float(np.percentile(above.seat[:, 2], 2)) - top
+            gap = _seat_floor(above.seat) - top
             if gap < MIN_BEARING:
                 top, top_source, gap = top - (MIN_BEARING - gap), "girder_seat", MIN_BEARING
         elif ceiling is not None and np.isfinite(ceiling) and (
