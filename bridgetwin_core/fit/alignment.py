@@ -110,6 +110,9 @@ WEDGE_MARGIN = 0.05
 CORNER = 0.01
 #: ... and starts at most this much (m) farther in where a section nearer the corner is not clean.
 CORNER_REACH = 0.1
+#: An end-face segment holding fewer than this many CLEARANCEs per point waiting on it spreads
+#: them over the whole cut outline beyond the reached points (:func:`_along_cut`)
+FACE_ROOM = 1.5
 
 
 # --------------------------------------------------------------------------------------------------
@@ -795,6 +798,11 @@ def _key_sections(el: Element, al: Alignment, fitted, profiles: list[np.ndarray]
     fitter's chord shift removed) at its mid station, the end slices' at the deck ends; ``d0`` is
     the distance along ``al`` of station ``s_start``."""
     props = el.slice_properties
+    # the writer cuts a skewed deck square to its alignment, where x (along the cut line) shrinks
+    # by the skew's cosine: so much more clearance here keeps CLEARANCE there (random-s63: points
+    # 1.03 mm apart along the cut line were 0.84 mm in every square section, and the deck fell
+    # back to a mesh)
+    clearance = CLEARANCE * np.sqrt(1.0 + tan_skew * tan_skew)
     rings = []
     for k, (p, pr) in enumerate(zip(profiles, props)):
         L = pr["StationEnd"] - pr["Station"]
@@ -805,11 +813,11 @@ def _key_sections(el: Element, al: Alignment, fitted, profiles: list[np.ndarray]
             ring = ring * np.array([np.sqrt(1.0 + tan_skew * tan_skew), 1.0])
         ring = shapely.Polygon(ring)
         ring = np.asarray(shapely.orient_polygons(ring).exterior.coords)[:-1]
-        rings.append(open_narrow(canonical_ring(ring)))
+        rings.append(open_narrow(canonical_ring(ring), clearance))
     mids = [0.5 * (p["Station"] + p["StationEnd"]) for p in props]
     key_s = np.array([props[0]["Station"]] + mids + [props[-1]["StationEnd"]])
     key_st = key_s - s_start + d0
-    sec = corresponding_rings([rings[0]] + rings + [rings[-1]])
+    sec = corresponding_rings([rings[0]] + rings + [rings[-1]], clearance)
     # the sections were measured from the fitted curve: add back where the layout departs from it
     # (lateral and vertical), so the deck is where it was fitted whatever the layout's residual
     th = al.heading(key_st)
@@ -953,10 +961,30 @@ def _on_end_face(at: np.ndarray, D: float, end: np.ndarray, later: np.ndarray) -
         # on its ends, which are at the run's neighbours when one has just been reached, but
         # MIN_SPACING from them: the edge to a neighbour cuts that much off the deck's end edge
         seg = float(np.linalg.norm(c2 - c1))
+        if seg <= FACE_ROOM * CLEARANCE * (len(run) + 1):
+            out[run] = _along_cut(np.stack([out[j], c1, c2, out[k]]), len(run))
+            continue
         gap = min(MIN_SPACING / seg, 1.0 / (len(run) + 1)) if seg > 0 else 0.5
         t = np.linspace(gap, 1.0 - gap, len(run)) if len(run) > 1 else np.array([0.5])
         out[run] = c1 + t[:, None] * (c2 - c1)
     return out
+
+
+def _along_cut(path: np.ndarray, n: int) -> np.ndarray:
+    """(n, 2) points along ``path`` (4, 2: the reached neighbour before a run, the end-face
+    segment's ends, the reached neighbour after it) about evenly by length, the path's corners
+    among them (no chord across a corner brings two points closer than their spacing), its ends
+    excluded.  Near an acute corner the end-face segment is a thin edge's depth and cannot hold
+    every point that waits on it 1 mm apart (random-s63: 62 points on 46 mm); the outline edges
+    from the neighbours to it are the deck's own faces cut by the same plane (the deck there is
+    its end section's prism), so points on them keep the section's shape."""
+    step = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    ideal = (n + 1) * step / max(float(step.sum()), 1e-300)
+    q = np.floor(ideal).astype(int)                  # intervals per piece, largest remainders first
+    q[np.argsort(q - ideal)[:n + 1 - int(q.sum())]] += 1
+    pts = [path[p] + np.outer(np.arange(1, q[p] + 1) / q[p], path[p + 1] - path[p])
+           for p in range(3) if q[p]]
+    return np.concatenate(pts)[:n]
 
 
 def skewed_cut(stations: np.ndarray, sections: np.ndarray, tan_skew: float,
