@@ -319,3 +319,50 @@ def test_a_deck_with_no_clean_sectioned_solid_is_one_closed_tessellated_solid(tm
     r = subprocess.run([sys.executable, "-m", "ifcopenshell.validate", "--rules", str(path)],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, (r.stdout + r.stderr)[-3000:]
+
+
+def _thin_edged_model(tan: float, n_top: int = 60, tip: float = 0.06) -> BridgeModel:
+    """A 40 m prismatic skewed deck whose cantilever tips are ``tip`` thick and whose top carries
+    2 ``n_top`` points (a scanned top keeps many): near an acute corner the end face is the tip's
+    depth, too short for the ~120 points waiting on it 1 mm apart."""
+    s = np.sqrt(1 + tan * tan)
+    half, core = 5.0 * s, 3.2 * s
+    u = np.linspace(0.0, 1.0, n_top, endpoint=False)[:, None]
+    top = np.concatenate([(1 - u) * [half, 0.0] + u * [0.0, 0.12], (1 - u[::-1]) * [-half, 0.0] + u[::-1] * [0.0, 0.12]])
+    ring = np.concatenate([[[-core + 0.3, -0.85], [core - 0.3, -0.85], [core, -0.55], [core, -0.4],
+                            [half, -tip]], top, [[-half, -tip], [-core, -0.4], [-core, -0.55]]])
+    al = Alignment("deck alignment", [HorizontalSegment("LINE", np.array([0.0, 0.0]), 0.1, 0.0, 0.0, 60.0)],
+                   [VerticalSegment("CONSTANTGRADIENT", 0.0, 60.0, 6.5, 0.01, 0.01)], start_station=0.0,
+                   residuals={})
+    stations = np.linspace(8.0, 48.0, 41)
+    sections = np.stack([ring] * len(stations))
+    rings = np.stack([section_points(al, np.full(len(ring), st), ring[:, 0], ring[:, 1], tan) for st in stations])
+    loft = Loft(rings=rings, sections=sections, stations=stations, alignment=al.name,
+                keys=np.arange(0, 41, 5), tan_skew=tan)
+    return BridgeModel([Element("slab", "slab_deck", "slab_deck", [], body=loft)], name="Thin-edged deck",
+                       alignments=[al])
+
+
+@pytest.mark.parametrize("skew", [20.0, 35.0])
+def test_a_thin_edged_acute_corner_is_swept_into_the_one_solid(skew):
+    """Points waiting on an end face too short for them spread over the whole cut outline beyond
+    the reached points (its corners kept): every whole-deck section is clean, the solid starts
+    within CORNER_REACH of each acute corner, and every point lies on the loft."""
+    from bridgetwin_core.fit.alignment import CORNER, CORNER_REACH
+    model = _thin_edged_model(float(np.tan(np.radians(skew))))
+    loft, al = model.elements[0].body, model.alignments[0]
+    ring = loft.sections[0]
+    assert shapely.is_valid(shapely.Polygon(ring)) and min_clearance(ring) > 0.05
+    whole = whole_sections(loft, al)
+    assert whole is not None
+    stations, sections = whole
+    d = loft_coordinates(loft)[..., 0]
+    assert stations[0] - d[0].min() <= CORNER + CORNER_REACH + 1e-9
+    assert d[-1].max() - stations[-1] <= CORNER + CORNER_REACH + 1e-9
+    for s in sections:
+        assert shapely.is_valid(shapely.Polygon(s)) and min_clearance(s) >= CLEARANCE
+        assert np.linalg.norm(np.roll(s, -1, axis=0) - s, axis=1).min() > CLEARANCE      # GEM111
+    assert _end_face_distance(loft, al, stations, sections) < 0.001
+    area = shapely.area(shapely.polygons(sections))
+    lv, lf = loft_mesh(loft)
+    assert np.trapz(area, stations) == pytest.approx(mesh_volume(lv, lf), rel=0.01)
