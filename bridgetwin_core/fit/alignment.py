@@ -1009,7 +1009,7 @@ def skewed_cut(stations: np.ndarray, sections: np.ndarray, tan_skew: float,
     past = 3 * CLEARANCE * abs(float(tan_skew))
     inner = np.arange(len(d)) if keys is None else np.asarray(keys)
     inner = inner[(inner > 0) & (inner < len(d) - 1)]
-    passes = np.concatenate([d[inner].ravel(), _past_reach(d[0], past), -_past_reach(-d[-1], past)])
+    passes = np.concatenate([d[inner].ravel(), d[0] + past, d[-1] - past])
     candidates = np.unique(np.concatenate([[lo, hi], passes[(passes > lo) & (passes < hi)]]))
     values = _at(dwy, candidates)
     for c, D in enumerate(candidates):
@@ -1021,17 +1021,6 @@ def skewed_cut(stations: np.ndarray, sections: np.ndarray, tan_skew: float,
         return None
     keep = a + _simplified(candidates[a:b], values[a:b], tol)
     return candidates[keep], values[keep]
-
-
-def _past_reach(end: np.ndarray, past: float) -> np.ndarray:
-    """Distances ``past`` beyond each cluster of an end section's distances ``end`` (M,) (values
-    chained by gaps under 2 ``past``): a section just after one point is reached but just before
-    a next one is (an outline edge nearly parallel to the cut line, reached at nearly the same
-    distance) has the end-face segment within a fraction of a millimetre of that edge
-    (random-s3: 0.48 mm), so the section is taken past the whole cluster."""
-    s = np.sort(end)
-    last = np.append(np.flatnonzero(np.diff(s) >= 2 * past), len(s) - 1)
-    return s[last] + past
 
 
 def _clean_ends(candidates: np.ndarray, values: np.ndarray) -> tuple[int, int]:
