@@ -111,8 +111,9 @@ CORNER = 0.01
 #: ... and starts at most this much (m) farther in where a section nearer the corner is not clean.
 CORNER_REACH = 0.1
 #: An end-face segment holding fewer than this many CLEARANCEs per point waiting on it spreads
-#: them over the whole cut outline beyond the reached points (:func:`_along_cut`)
-FACE_ROOM = 1.5
+#: them over the whole cut outline beyond the reached points (:func:`_along_cut`); only where
+#: the segment cannot hold them: that outline can fold back along the segment (random-s68 at 1.5)
+FACE_ROOM = 1.1
 
 
 # --------------------------------------------------------------------------------------------------
