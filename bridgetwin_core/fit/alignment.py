@@ -894,7 +894,9 @@ def _simplified(candidates: np.ndarray, values: np.ndarray, tol: float) -> np.nd
             continue
         f = (candidates[a + 1:b] - candidates[a]) / (candidates[b] - candidates[a])
         off = values[a + 1:b] - (values[a] + f[:, None, None] * (values[b] - values[a]))
-        err = np.einsum("cmk,cmk->cm", off, off).max(axis=1)        # squared distances
+        # squared distances, as einsum's sum of the two products (its call overhead was most of
+        # the cut's time: one split per kept section)
+        err = (off[..., 0] * off[..., 0] + off[..., 1] * off[..., 1]).max(axis=1)
         k = int(np.argmax(err))
         if err[k] > tol * tol:
             m = a + 1 + k
@@ -931,16 +933,13 @@ def square_cut(stations: np.ndarray, sections: np.ndarray, tan_skew: float,
 
 def _run_bounds(later: np.ndarray) -> list[tuple[int, int]]:
     """(first, last) indices of every cyclic run of True in ``later`` (M,), not all True."""
-    m = len(later)
     starts = np.flatnonzero(later & ~np.roll(later, 1))
-    ends = np.flatnonzero(later & ~np.roll(later, -1))
+    if not len(starts):
+        return []
+    ends = np.flatnonzero(later & ~np.roll(later, -1))       # sorted
     # pair each run's start with the first end at or after it, cyclically
-    ends_sorted = np.sort(ends)
-    out = []
-    for a in starts:
-        k = np.searchsorted(ends_sorted, a)
-        out.append((int(a), int(ends_sorted[k % len(ends_sorted)]) if m else 0))
-    return out
+    last = ends[np.searchsorted(ends, starts) % len(ends)]
+    return list(zip(starts.tolist(), last.tolist()))
 
 
 def _on_end_face(at: np.ndarray, D: float, end: np.ndarray, later: np.ndarray) -> np.ndarray:
@@ -1013,7 +1012,9 @@ def skewed_cut(stations: np.ndarray, sections: np.ndarray, tan_skew: float,
     passes = np.concatenate([d[inner].ravel(), d[0] + past, d[-1] - past])
     candidates = np.unique(np.concatenate([[lo, hi], passes[(passes > lo) & (passes < hi)]]))
     values = _at(dwy, candidates)
-    for c, D in enumerate(candidates):
+    # only candidates between an end's nearest and farthest point have points waiting on its face
+    for c in np.flatnonzero((candidates < d[0].max()) | (candidates > d[-1].min())):
+        D = candidates[c]
         for ring, later in ((dwy[0], d[0] > D), (dwy[-1], d[-1] < D)):
             if later.any():
                 values[c] = _on_end_face(values[c], D, ring, later)
