@@ -961,7 +961,10 @@ def _on_end_face(at: np.ndarray, D: float, end: np.ndarray, later: np.ndarray) -
         # on its ends, which are at the run's neighbours when one has just been reached, but
         # MIN_SPACING from them: the edge to a neighbour cuts that much off the deck's end edge
         seg = float(np.linalg.norm(c2 - c1))
-        if seg <= FACE_ROOM * CLEARANCE * (len(run) + 1):
+        # the neighbours' edges to the end face are the deck's own faces only while the deck is
+        # its end section's prism there: both neighbours still where the end section has them
+        prism = max(np.linalg.norm(out[j] - end[j, 1:]), np.linalg.norm(out[k] - end[k, 1:])) <= SQUARE_TOLERANCE
+        if prism and seg <= FACE_ROOM * CLEARANCE * (len(run) + 1):
             out[run] = _along_cut(np.stack([out[j], c1, c2, out[k]]), len(run))
             continue
         gap = min(MIN_SPACING / seg, 1.0 / (len(run) + 1)) if seg > 0 else 0.5
