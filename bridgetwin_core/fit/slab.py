@@ -555,20 +555,13 @@ def _side_edges(s: np.ndarray, w: np.ndarray
     length = float(s.max() - s.min())
     n_bins = int(np.clip(length / SIDE_BIN, 5, 400))
     i = np.clip(((s - s.min()) / (length / n_bins)).astype(np.int64), 0, n_bins - 1)
-    # by bin, then offset: one sort of a single key (bin + offset's share of the width in
-    # [0, 1)), half the time of a two-key lexsort
-    span = float(np.ptp(w)) * (1.0 + 1e-9) + 1e-300
-    order = np.argsort(i + (w - float(w.min())) / span)
-    bounds = np.searchsorted(i[order], np.arange(n_bins + 1))
     lines = _end_lines(s, w, envelope=False)
-    # every bin at once (a Python loop over up to 400 bins cost 0.6 s a deck)
-    count = np.diff(bounds)
+    count = np.bincount(i, minlength=n_bins)
     k = np.flatnonzero(count >= 10)
     if not len(k):
         return None
-    ws = w[order]
     kth = np.minimum(SIDE_EXTREME, (0.005 * (count[k] - 1)).astype(np.int64))
-    edge_w = np.column_stack([ws[bounds[k] + kth], ws[bounds[k + 1] - 1 - kth]])      # (K, 2)
+    edge_w = _kth_extremes(i, w, n_bins, k, kth)                                       # (K, 2)
     st = np.bincount(i, weights=s, minlength=n_bins)[k] / count[k]
     a = s.min() + k * length / n_bins
     b = a + length / n_bins
@@ -583,6 +576,39 @@ def _side_edges(s: np.ndarray, w: np.ndarray
     if len(rows) < 6 or len(np.unique(rows[:, 2])) < 2:
         return None
     return rows[:, 0], rows[:, 1], rows[:, 2]
+
+
+#: Offset cells per station bin of the extremes' preselection (:func:`_kth_extremes`).
+EXTREME_CELLS = 256
+
+
+def _kth_extremes(i: np.ndarray, w: np.ndarray, n_bins: int, k: np.ndarray, kth: np.ndarray
+                  ) -> np.ndarray:
+    """Per station bin ``k`` (of bins ``i`` (N,) in [0, n_bins)) its ``kth``-lowest and
+    ``kth``-highest offset (K, 2) (kth 0: the extreme), as a sort of every point by bin and
+    offset gives them.  Only the points that can be among a bin's SIDE_EXTREME + 1 lowest or
+    highest are sorted: those in the bin's offset cells (EXTREME_CELLS over the width) up to
+    the first cell that holds that many from either side.  A deck of 0.3 M points keeps a few
+    thousand, and the sort of all of them was most of the side edges' time."""
+    need = SIDE_EXTREME + 1
+    w0 = float(w.min())
+    span = float(np.ptp(w)) * (1.0 + 1e-9) + 1e-300
+    cell = np.minimum((w - w0) / span * EXTREME_CELLS, EXTREME_CELLS - 1).astype(np.int64)
+    hist = np.bincount(i * EXTREME_CELLS + cell, minlength=n_bins * EXTREME_CELLS
+                       ).reshape(n_bins, EXTREME_CELLS)
+    up = np.cumsum(hist, axis=1)
+    down = np.cumsum(hist[:, ::-1], axis=1)[:, ::-1]
+    # the last cell of the low side / first of the high side (every cell of a sparse bin)
+    lo_cell = np.where(up[:, -1] >= need, np.argmax(up >= need, axis=1), EXTREME_CELLS - 1)
+    hi_cell = np.where(down[:, 0] >= need,
+                       EXTREME_CELLS - 1 - np.argmax(down[:, ::-1] >= need, axis=1), 0)
+    pick = np.flatnonzero((cell <= lo_cell[i]) | (cell >= hi_cell[i]))
+    ip, wp = i[pick], w[pick]
+    # by bin, then offset: one sort of a single key (bin + offset's share of the width in [0, 1))
+    order = np.argsort(ip + (wp - w0) / span)
+    bounds = np.searchsorted(ip[order], np.arange(n_bins + 1))
+    ws = wp[order]
+    return np.column_stack([ws[bounds[k] + kth], ws[bounds[k + 1] - 1 - kth]])
 
 
 def _left_normals(al: "SlabAlignment", s: np.ndarray) -> np.ndarray:
@@ -689,21 +715,21 @@ def _end_lines(s: np.ndarray, w: np.ndarray, envelope: bool = True
     keep = (w > lo_w + 0.05 * width) & (w < hi_w - 0.05 * width)
     ww, ss = w[keep], s[keep]
     b = np.floor((ww - lo_w) / 0.25).astype(np.int64)
-    order = np.argsort(b, kind="stable")
-    bs = b[order]
-    so = ss[order]
-    first = np.flatnonzero(np.r_[True, bs[1:] != bs[:-1]])
-    count = np.diff(np.r_[first, len(bs)])
-    s_lo = np.minimum.reduceat(so, first)
-    s_hi = np.maximum.reduceat(so, first)
+    # per bin its lowest and highest station (unbuffered ufunc.at: no sort of every point)
+    count = np.bincount(b)
+    s_lo = np.full(len(count), np.inf)
+    s_hi = np.full(len(count), -np.inf)
+    np.minimum.at(s_lo, b, ss)
+    np.maximum.at(s_hi, b, ss)
     big = count > 20
     if big.sum() < 4:
         return None
-    wc = (bs[first[big]] + 0.5) * 0.25 + lo_w
+    wc = (np.flatnonzero(big) + 0.5) * 0.25 + lo_w
+    s_lo, s_hi = s_lo[big], s_hi[big]
     A = np.column_stack([wc, np.ones_like(wc)])
     spread = float(np.sqrt(np.sum((wc - wc.mean()) ** 2)))
     out = []
-    for ends, outward in ((s_lo[big], -1.0), (s_hi[big], 1.0)):
+    for ends, outward in ((s_lo, -1.0), (s_hi, 1.0)):
         coef = _robust_lstsq(A, ends, floor=0.1)
         r = ends - A @ coef
         # the scatter of the bins about the robust line: a sparsely scanned end's is decimetres
