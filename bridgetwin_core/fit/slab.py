@@ -110,12 +110,19 @@ class SlabAlignment:
         return 2.0 * a * x + b
 
     def to_uv(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        rel = np.asarray(xy, dtype=np.float64)[..., :2] - self.origin
-        return rel @ self.axis, rel @ self.normal
+        # per column (no (N, 2) copy and matrix product: a fifth of a deck's station time)
+        xy = np.asarray(xy, dtype=np.float64)
+        x, y = xy[..., 0] - self.origin[0], xy[..., 1] - self.origin[1]
+        ax, ay = float(self.axis[0]), float(self.axis[1])
+        return x * ax + y * ay, y * ax - x * ay
 
     def foot(self, u: np.ndarray, v: np.ndarray, iterations: int = 6) -> np.ndarray:
-        """The parameter x of the foot point on the parabola of each (u, v) (Newton steps)."""
-        a = self.coeffs[0]
+        """The parameter x of the foot point on the parabola of each (u, v) (Newton steps; on a
+        straight alignment the foot in closed form, which the first step is)."""
+        a, b, c = (float(t) for t in self.coeffs)
+        if a == 0.0:
+            return (np.asarray(u, dtype=np.float64) + b * (np.asarray(v, dtype=np.float64) - c)) \
+                / (1.0 + b * b)
         x = np.array(u, dtype=np.float64, copy=True)
         for _ in range(iterations):
             f = self._f(x)
@@ -493,23 +500,40 @@ def _fit_alignment(points: np.ndarray, sample: np.ndarray, where: str,
     # (radial) end faces truncate the point band asymmetrically, with the largest leverage on the
     # quadratic term (R = 200 m came out as ~260 m).  Refine: fit the parabola to the deck's two
     # side edges, where no end face truncates them, a few times.
-    # every point: a bin's extreme offsets from a sample scatter by the sample's spacing
-    for _ in range(3):
-        s, w = al.station_offset(points[:, :2])
+    # Every point: a bin's extreme offsets from a sample scatter by the sample's spacing (a first
+    # step on the sample left the next one 0.3 m off instead of 10 mm).  The edge points are
+    # scanned points (a bin's extremes), fixed in plan: the steps converge fast, and stop once
+    # one moves the centreline by less than SIDE_CONVERGED.
+    xy_all = points[:, :2]
+    for step in range(SIDE_STEPS):
+        s, w = al.station_offset(xy_all)
         sides = _side_edges(s, w)
         if sides is None:
             break
-        st, ew, side = sides
-        edge = al.point_xy(st) + ew[:, None] * _left_normals(al, st)
-        rel = edge - origin
-        al = _alignment_from(origin, axis, _side_parabola(rel @ axis, rel @ normal, side, scale),
-                             u_range)
+        rel = xy_all[sides[0]] - origin
+        new = _alignment_from(origin, axis, _side_parabola(rel @ axis, rel @ normal, sides[1], scale),
+                              u_range)
+        moved = _centreline_move(al, new)
+        al = new
+        if step and moved < SIDE_CONVERGED:
+            break
     al.direction_source, al.direction_reason = direction.source, direction.reason
     return al
 
 
-#: The curvature of the side-edge fit is kept only when it is this many standard errors from 0.
+#: The curvature of the side-edge fit is kept only when it is this many standard errors from 0
+#: (:func:`_side_parabola`: fading in over one standard error either side).
 CURVATURE_SIGNIFICANCE = 3.0
+#: At most SIDE_STEPS side-edge refinements; they stop once one moves the centreline by less
+#: than SIDE_CONVERGED (m) anywhere along the deck.
+SIDE_STEPS = 4
+SIDE_CONVERGED = 1e-4
+
+
+def _centreline_move(a: SlabAlignment, b: SlabAlignment) -> float:
+    """How far (m) the centreline of ``b`` lies from that of ``a`` (same frame) over the deck."""
+    x = np.linspace(*a.x_range, 17)
+    return float(np.max(np.abs(b._f(x) - a._f(x))))
 
 
 def _side_parabola(cu: np.ndarray, cv: np.ndarray, side: np.ndarray, scale: float) -> np.ndarray:
@@ -528,9 +552,15 @@ def _side_parabola(cu: np.ndarray, cv: np.ndarray, side: np.ndarray, scale: floa
         se = sig * float(np.sqrt(np.linalg.inv(A.T @ A)[0, 0]))
     except np.linalg.LinAlgError:
         se = np.inf
-    if not abs(coef[0]) > CURVATURE_SIGNIFICANCE * se:
-        line = _robust_lstsq(A[:, 1:], cv, floor=0.02)
-        coef = np.concatenate([[0.0], line])
+    # kept in full from CURVATURE_SIGNIFICANCE + 1 standard errors, none below
+    # CURVATURE_SIGNIFICANCE - 1, scaled in between: a keep-or-drop switch at one threshold
+    # flipped between refinement steps (and when 1 % of the points went), 25 mm at a deck's end
+    keep = float(np.clip((abs(coef[0]) / se - CURVATURE_SIGNIFICANCE + 1.0) / 2.0, 0.0, 1.0)) \
+        if se > 0 else 1.0
+    if keep < 1.0:
+        a = keep * coef[0]
+        line = _robust_lstsq(A[:, 1:], cv - a * x * x, floor=0.02)
+        coef = np.concatenate([[a], line])
     return np.array([coef[0] / scale ** 2, coef[1] / scale, coef[2]])
 
 
@@ -544,14 +574,17 @@ SIDE_END_MARGIN = 0.5
 SIDE_EXTREME = 5
 
 
-def _side_edges(s: np.ndarray, w: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """The deck's side edges in (station, offset): per SIDE_BIN station bin the right (lowest)
-    and the left (highest) offset but SIDE_EXTREME points (0.5 % of a small bin's), kept where the bin lies inside both end faces
-    at that offset (the end faces as fitted lines s = s0 + w tan(skew), SIDE_END_MARGIN inside).
-    A skewed or radial end face truncates the bins it crosses on one side only: their middle
-    pulled the centreline (a 38 degree skewed slab got a radius of 400 m).  Returns (station,
-    offset, side +-0.5) of every kept edge point, or None when fewer than 6 are kept."""
+def _side_edges(s: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The deck's side edges: per SIDE_BIN station bin the point of the right (lowest) and the
+    left (highest) offset but SIDE_EXTREME points (0.5 % of a small bin's), kept where the bin
+    lies inside both end faces at that offset (the end faces as fitted lines s = s0 + w
+    tan(skew), SIDE_END_MARGIN inside).  A skewed or radial end face truncates the bins it
+    crosses on one side only: their middle pulled the centreline (a 38 degree skewed slab got a
+    radius of 400 m).  The edge is that point itself, not its offset at the bin's mean station:
+    on an alignment turned by an angle from the edge, a bin's extreme lies at one of its ends,
+    half a bin from its mean, and the refinement crept towards the edge by a fraction of the
+    error per step (11 mm off after three).  Returns (index into ``s``, side +-0.5) of every
+    kept edge point, or None when fewer than 6 are kept."""
     length = float(s.max() - s.min())
     n_bins = int(np.clip(length / SIDE_BIN, 5, 400))
     i = np.clip(((s - s.min()) / (length / n_bins)).astype(np.int64), 0, n_bins - 1)
@@ -561,8 +594,8 @@ def _side_edges(s: np.ndarray, w: np.ndarray
     if not len(k):
         return None
     kth = np.minimum(SIDE_EXTREME, (0.005 * (count[k] - 1)).astype(np.int64))
-    edge_w = _kth_extremes(i, w, n_bins, k, kth)                                       # (K, 2)
-    st = np.bincount(i, weights=s, minlength=n_bins)[k] / count[k]
+    edge = _kth_extremes(i, w, n_bins, k, kth)                                         # (K, 2)
+    edge_w = w[edge]
     a = s.min() + k * length / n_bins
     b = a + length / n_bins
     if lines is None:
@@ -571,11 +604,10 @@ def _side_edges(s: np.ndarray, w: np.ndarray
         (t0, s0, _), (t1, s1, _) = lines
         inside = ((a[:, None] > s0 + t0 * edge_w + SIDE_END_MARGIN)
                   & (b[:, None] < s1 + t1 * edge_w - SIDE_END_MARGIN))
-    side = np.broadcast_to(np.array([-0.5, 0.5]), edge_w.shape)
-    rows = np.column_stack([np.repeat(st, 2), edge_w.ravel(), side.ravel()])[inside.ravel()]
-    if len(rows) < 6 or len(np.unique(rows[:, 2])) < 2:
+    side = np.broadcast_to(np.array([-0.5, 0.5]), edge_w.shape).ravel()[inside.ravel()]
+    if len(side) < 6 or len(np.unique(side)) < 2:
         return None
-    return rows[:, 0], rows[:, 1], rows[:, 2]
+    return edge.ravel()[inside.ravel()], side
 
 
 #: Offset cells per station bin of the extremes' preselection (:func:`_kth_extremes`).
@@ -584,9 +616,9 @@ EXTREME_CELLS = 256
 
 def _kth_extremes(i: np.ndarray, w: np.ndarray, n_bins: int, k: np.ndarray, kth: np.ndarray
                   ) -> np.ndarray:
-    """Per station bin ``k`` (of bins ``i`` (N,) in [0, n_bins)) its ``kth``-lowest and
-    ``kth``-highest offset (K, 2) (kth 0: the extreme), as a sort of every point by bin and
-    offset gives them.  Only the points that can be among a bin's SIDE_EXTREME + 1 lowest or
+    """Per station bin ``k`` (of bins ``i`` (N,) in [0, n_bins)) the point (index, (K, 2)) of
+    its ``kth``-lowest and ``kth``-highest offset ``w`` (kth 0: the extreme), as a sort of every
+    point by bin and offset gives them.  Only the points that can be among a bin's SIDE_EXTREME + 1 lowest or
     highest are sorted: those in the bin's offset cells (EXTREME_CELLS over the width) up to
     the first cell that holds that many from either side.  A deck of 0.3 M points keeps a few
     thousand, and the sort of all of them was most of the side edges' time."""
@@ -607,13 +639,8 @@ def _kth_extremes(i: np.ndarray, w: np.ndarray, n_bins: int, k: np.ndarray, kth:
     # by bin, then offset: one sort of a single key (bin + offset's share of the width in [0, 1))
     order = np.argsort(ip + (wp - w0) / span)
     bounds = np.searchsorted(ip[order], np.arange(n_bins + 1))
-    ws = wp[order]
-    return np.column_stack([ws[bounds[k] + kth], ws[bounds[k + 1] - 1 - kth]])
-
-
-def _left_normals(al: "SlabAlignment", s: np.ndarray) -> np.ndarray:
-    t = al.tangent_xy(s)
-    return np.column_stack([-t[:, 1], t[:, 0]])
+    at = pick[order]
+    return np.column_stack([at[bounds[k] + kth], at[bounds[k + 1] - 1 - kth]])
 
 
 def _alignment_from(origin: np.ndarray, axis: np.ndarray, coeffs: np.ndarray,
