@@ -316,15 +316,25 @@ def _depth_cells(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ij = np.floor(points[:, :2] / SECTION_CELL).astype(np.int64)
     lo = ij.min(axis=0)
     rel = ij - lo
-    key = rel[:, 0] * (int(rel[:, 1].max()) + 1) + rel[:, 1]
-    order = np.argsort(key)          # any order within a cell: only its extremes count
-    ks, z = key[order], points[order, 2]
-    first = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
-    count = np.diff(np.r_[first, len(ks)])
-    depth = np.maximum.reduceat(z, first) - np.minimum.reduceat(z, first)
-    centre = (ij[order[first]] + 0.5) * SECTION_CELL
-    ok = (count >= 5) & (depth > SECTION_MIN_DEPTH)
-    return centre[ok], depth[ok]
+    ny = int(rel[:, 1].max()) + 1
+    key = rel[:, 0] * ny + rel[:, 1]
+    size = int(key.max()) + 1
+    if size > 8 * len(key) + 1_000_000:        # a sparse plan box: one sort of the keys
+        key = np.unique(key, return_inverse=True)[1]
+        cells = np.unique(rel[:, 0] * ny + rel[:, 1])
+        size = len(cells)
+    else:
+        cells = np.arange(size)
+    # per cell its count and extremes (unbuffered ufunc.at: no sort of every point)
+    count = np.bincount(key, minlength=size)
+    z_hi = np.full(size, -np.inf)
+    z_lo = np.full(size, np.inf)
+    np.maximum.at(z_hi, key, points[:, 2])
+    np.minimum.at(z_lo, key, points[:, 2])
+    ok = (count >= 5) & (z_hi - z_lo > SECTION_MIN_DEPTH)
+    c = cells[ok]
+    centre = (np.column_stack([c // ny, c % ny]) + lo + 0.5) * SECTION_CELL
+    return centre, (z_hi - z_lo)[ok]
 
 
 def _section_scatter(xy: np.ndarray, depth: np.ndarray, direction: np.ndarray) -> float:
