@@ -9,7 +9,12 @@ from bridgetwin_core.fit import slab as S
 from bridgetwin_core.fit.slab import _depth_cells
 from bridgetwin_core.fit.stable import stable_sample
 from clouds import Deck
-from test_slab_stability import CANTILEVER
+from shapely.geometry import Polygon
+from shapely.geometry.polygon import orient
+
+# a cantilevered deck section (offset, height above the profile), m
+CANTILEVER = orient(Polygon([(-5.0, 0.0), (-5.0, -0.2), (-3.0, -0.3), (-2.2, -1.1), (2.2, -1.1),
+                             (3.0, -0.3), (5.0, -0.2), (5.0, 0.0), (0.0, 0.12)]), 1.0)
 
 
 def _kth_by_sort(i, w, n_bins, k, kth):
