@@ -54,15 +54,15 @@ def test_soffit_is_bridged_under_girder_flanges_and_extended_to_the_edges():
 
 def test_a_soffit_seen_in_narrow_stripes_only_is_extended_to_the_edge_at_its_depth():
     # closely spaced girders: the soffit is seen only in 0.1 m stripes between them, and not at
-    # all over the last 2.6 m before the right edge (nor the fascia): too few columns near the
+    # all over the last 1.8 m before the right edge (nor the fascia): too few columns near the
     # last stripe for a line through them
-    stripes = np.array([-3.0, -1.8, -0.6, 0.6, 1.4])
+    stripes = np.array([-3.0, -1.0, 0.9, 2.2])
     hidden = lambda w: np.min(np.abs(w[:, None] - stripes[None, :]), axis=1) > 0.05
     pts = _ring_points(hidden, n=20000, seed=4)
     pts = pts[~((pts[:, 0] > HALF - 0.02) & (pts[:, 1] < FALL * HALF - 0.05))]
     out, width = bridge_soffit(pts)
     added = out[len(pts):]
-    right = added[added[:, 0] > 1.5]
+    right = added[added[:, 0] > 2.3]
     assert len(right) and right[:, 0].max() > HALF - 0.1           # out to the edge
     # at the slab's depth below the top, not up on a diagonal to the top's edge
     assert np.max(np.abs(right[:, 1] - (FALL * right[:, 0] - DEPTH))) < 0.02

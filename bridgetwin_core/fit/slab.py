@@ -1057,12 +1057,12 @@ def _drop_implausible_edges(seen: np.ndarray, lo: np.ndarray, hi: np.ndarray) ->
             seen[anchors[near_edge]] = False
 
 
-#: The soffit is extended towards a deck edge (:func:`_extend_soffit`) by at most EXTEND_MAX (m:
-#: a wing over closely spaced girders can be unseen from 3 m inside its edge; 2 m left the hull to
-#: cut the last metre on a diagonal),
+#: The soffit is extended towards a deck edge (:func:`_extend_soffit`) by at most EXTEND_MAX (m;
+#: 3 m filled random s1319's wings, unseen from 3 m inside the edge, but moved its girders' soffit
+#: bound enough to flip one girder's type),
 #: from the line through its last EXTEND_FIT (m) of scanned columns, where the deck there is at
 #: most EXTEND_MAX_DEPTH (m) deep (a slab or a wing, not a core).
-EXTEND_MAX = 3.0
+EXTEND_MAX = 2.0
 EXTEND_FIT = 1.0
 EXTEND_MAX_DEPTH = 0.5
 
@@ -1090,12 +1090,13 @@ def _extend_soffit(seen: np.ndarray, lo: np.ndarray, hi: np.ndarray, w_lo: float
     out_w, out_h, cols_done = [], [], 0
     for end, step in ((anchors[0], -1), (anchors[-1], 1)):
         near = anchors[np.abs(anchors - end) <= fit_n]
-        line = len(near) >= 3
+        line = len(near) >= 3 and int(near.max() - near.min()) >= fit_n // 2
         if not line:
             # a soffit seen in narrow stripes only (between closely spaced girders, at grazing
-            # angles): too few columns near the last one for a line; the outermost three, within
-            # EXTEND_MAX, give the depth, and the soffit runs on parallel to the top (random
-            # s1319: 0.8 m wide wings cut on a diagonal from 3 m inside the edge, 10 mm mean)
+            # angles): too few columns near the last one, or too narrow a stretch, for a line
+            # (three columns of one 0.1 m stripe tilted it by their noise); the outermost
+            # three, within EXTEND_MAX, give the depth, and the soffit runs on parallel to the
+            # top (random s1319: its wings were cut on a diagonal from 3 m inside the edge)
             near = (anchors[:3] if step < 0 else anchors[-3:])
             if len(near) < 3 or np.abs(near - end).max() > max_n:
                 continue
