@@ -110,12 +110,19 @@ class SlabAlignment:
         return 2.0 * a * x + b
 
     def to_uv(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        rel = np.asarray(xy, dtype=np.float64)[..., :2] - self.origin
-        return rel @ self.axis, rel @ self.normal
+        # per column (no (N, 2) copy and matrix product: a fifth of a deck's station time)
+        xy = np.asarray(xy, dtype=np.float64)
+        x, y = xy[..., 0] - self.origin[0], xy[..., 1] - self.origin[1]
+        ax, ay = float(self.axis[0]), float(self.axis[1])
+        return x * ax + y * ay, y * ax - x * ay
 
     def foot(self, u: np.ndarray, v: np.ndarray, iterations: int = 6) -> np.ndarray:
-        """The parameter x of the foot point on the parabola of each (u, v) (Newton steps)."""
-        a = self.coeffs[0]
+        """The parameter x of the foot point on the parabola of each (u, v) (Newton steps; on a
+        straight alignment the foot in closed form, which the first step is)."""
+        a, b, c = (float(t) for t in self.coeffs)
+        if a == 0.0:
+            return (np.asarray(u, dtype=np.float64) + b * (np.asarray(v, dtype=np.float64) - c)) \
+                / (1.0 + b * b)
         x = np.array(u, dtype=np.float64, copy=True)
         for _ in range(iterations):
             f = self._f(x)
@@ -309,15 +316,25 @@ def _depth_cells(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ij = np.floor(points[:, :2] / SECTION_CELL).astype(np.int64)
     lo = ij.min(axis=0)
     rel = ij - lo
-    key = rel[:, 0] * (int(rel[:, 1].max()) + 1) + rel[:, 1]
-    order = np.argsort(key)          # any order within a cell: only its extremes count
-    ks, z = key[order], points[order, 2]
-    first = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
-    count = np.diff(np.r_[first, len(ks)])
-    depth = np.maximum.reduceat(z, first) - np.minimum.reduceat(z, first)
-    centre = (ij[order[first]] + 0.5) * SECTION_CELL
-    ok = (count >= 5) & (depth > SECTION_MIN_DEPTH)
-    return centre[ok], depth[ok]
+    ny = int(rel[:, 1].max()) + 1
+    key = rel[:, 0] * ny + rel[:, 1]
+    size = int(key.max()) + 1
+    if size > 8 * len(key) + 1_000_000:        # a sparse plan box: one sort of the keys
+        key = np.unique(key, return_inverse=True)[1]
+        cells = np.unique(rel[:, 0] * ny + rel[:, 1])
+        size = len(cells)
+    else:
+        cells = np.arange(size)
+    # per cell its count and extremes (unbuffered ufunc.at: no sort of every point)
+    count = np.bincount(key, minlength=size)
+    z_hi = np.full(size, -np.inf)
+    z_lo = np.full(size, np.inf)
+    np.maximum.at(z_hi, key, points[:, 2])
+    np.minimum.at(z_lo, key, points[:, 2])
+    ok = (count >= 5) & (z_hi - z_lo > SECTION_MIN_DEPTH)
+    c = cells[ok]
+    centre = (np.column_stack([c // ny, c % ny]) + lo + 0.5) * SECTION_CELL
+    return centre, (z_hi - z_lo)[ok]
 
 
 def _section_scatter(xy: np.ndarray, depth: np.ndarray, direction: np.ndarray) -> float:
@@ -493,23 +510,40 @@ def _fit_alignment(points: np.ndarray, sample: np.ndarray, where: str,
     # (radial) end faces truncate the point band asymmetrically, with the largest leverage on the
     # quadratic term (R = 200 m came out as ~260 m).  Refine: fit the parabola to the deck's two
     # side edges, where no end face truncates them, a few times.
-    # every point: a bin's extreme offsets from a sample scatter by the sample's spacing
-    for _ in range(3):
-        s, w = al.station_offset(points[:, :2])
+    # Every point: a bin's extreme offsets from a sample scatter by the sample's spacing (a first
+    # step on the sample left the next one 0.3 m off instead of 10 mm).  The edge points are
+    # scanned points (a bin's extremes), fixed in plan: the steps converge fast, and stop once
+    # one moves the centreline by less than SIDE_CONVERGED.
+    xy_all = points[:, :2]
+    for step in range(SIDE_STEPS):
+        s, w = al.station_offset(xy_all)
         sides = _side_edges(s, w)
         if sides is None:
             break
-        st, ew, side = sides
-        edge = al.point_xy(st) + ew[:, None] * _left_normals(al, st)
-        rel = edge - origin
-        al = _alignment_from(origin, axis, _side_parabola(rel @ axis, rel @ normal, side, scale),
-                             u_range)
+        rel = xy_all[sides[0]] - origin
+        new = _alignment_from(origin, axis, _side_parabola(rel @ axis, rel @ normal, sides[1], scale),
+                              u_range)
+        moved = _centreline_move(al, new)
+        al = new
+        if step and moved < SIDE_CONVERGED:
+            break
     al.direction_source, al.direction_reason = direction.source, direction.reason
     return al
 
 
-#: The curvature of the side-edge fit is kept only when it is this many standard errors from 0.
+#: The curvature of the side-edge fit is kept only when it is this many standard errors from 0
+#: (:func:`_side_parabola`: fading in over one standard error either side).
 CURVATURE_SIGNIFICANCE = 3.0
+#: At most SIDE_STEPS side-edge refinements; they stop once one moves the centreline by less
+#: than SIDE_CONVERGED (m) anywhere along the deck.
+SIDE_STEPS = 4
+SIDE_CONVERGED = 1e-4
+
+
+def _centreline_move(a: SlabAlignment, b: SlabAlignment) -> float:
+    """How far (m) the centreline of ``b`` lies from that of ``a`` (same frame) over the deck."""
+    x = np.linspace(*a.x_range, 17)
+    return float(np.max(np.abs(b._f(x) - a._f(x))))
 
 
 def _side_parabola(cu: np.ndarray, cv: np.ndarray, side: np.ndarray, scale: float) -> np.ndarray:
@@ -532,12 +566,21 @@ def _side_parabola(cu: np.ndarray, cv: np.ndarray, side: np.ndarray, scale: floa
         se = sig * float(np.sqrt(np.linalg.inv(cols.T @ cols)[0, 0]))
     except np.linalg.LinAlgError:
         se = np.inf
-    if not abs(coef[0]) > CURVATURE_SIGNIFICANCE * se:
-        coef = np.concatenate([[0.0], _robust_lstsq(A[:, 1:], cv, floor=0.02)])
-    elif use is not None:
+    # kept in full from CURVATURE_SIGNIFICANCE + 1 standard errors, none below
+    # CURVATURE_SIGNIFICANCE - 1, scaled in between: a keep-or-drop switch at one threshold
+    # flipped between refinement steps (and when 1 % of the points went), 25 mm at a deck's end
+    keep = float(np.clip((abs(coef[0]) / se - CURVATURE_SIGNIFICANCE + 1.0) / 2.0, 0.0, 1.0)) \
+        if se > 0 else 1.0
+    a = keep * coef[0]
+    if use is None:
+        if keep < 1.0:
+            coef = np.concatenate([[a], _robust_lstsq(A[:, 1:], cv - a * x * x, floor=0.02)])
+    else:
         # the cleaner side fixes the shape; both sides still give the centre and the width
-        rest = cv - A[:, :2] @ coef[:2]
-        coef = np.concatenate([coef[:2], _robust_lstsq(A[:, 2:], rest, floor=0.02)])
+        b = coef[1] if keep >= 1.0 else _robust_lstsq(A[shape][:, 1:3], cv[shape] - a * x[shape] ** 2,
+                                                      floor=0.02)[0]
+        rest = cv - a * x * x - b * x
+        coef = np.concatenate([[a, b], _robust_lstsq(A[:, 2:], rest, floor=0.02)])
     return np.array([coef[0] / scale ** 2, coef[1] / scale, coef[2]])
 
 
@@ -585,32 +628,28 @@ SIDE_END_MARGIN = 0.5
 SIDE_EXTREME = 5
 
 
-def _side_edges(s: np.ndarray, w: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """The deck's side edges in (station, offset): per SIDE_BIN station bin the right (lowest)
-    and the left (highest) offset but SIDE_EXTREME points (0.5 % of a small bin's), kept where the bin lies inside both end faces
-    at that offset (the end faces as fitted lines s = s0 + w tan(skew), SIDE_END_MARGIN inside).
-    A skewed or radial end face truncates the bins it crosses on one side only: their middle
-    pulled the centreline (a 38 degree skewed slab got a radius of 400 m).  Returns (station,
-    offset, side +-0.5) of every kept edge point, or None when fewer than 6 are kept."""
+def _side_edges(s: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The deck's side edges: per SIDE_BIN station bin the point of the right (lowest) and the
+    left (highest) offset but SIDE_EXTREME points (0.5 % of a small bin's), kept where the bin
+    lies inside both end faces at that offset (the end faces as fitted lines s = s0 + w
+    tan(skew), SIDE_END_MARGIN inside).  A skewed or radial end face truncates the bins it
+    crosses on one side only: their middle pulled the centreline (a 38 degree skewed slab got a
+    radius of 400 m).  The edge is that point itself, not its offset at the bin's mean station:
+    on an alignment turned by an angle from the edge, a bin's extreme lies at one of its ends,
+    half a bin from its mean, and the refinement crept towards the edge by a fraction of the
+    error per step (11 mm off after three).  Returns (index into ``s``, side +-0.5) of every
+    kept edge point, or None when fewer than 6 are kept."""
     length = float(s.max() - s.min())
     n_bins = int(np.clip(length / SIDE_BIN, 5, 400))
     i = np.clip(((s - s.min()) / (length / n_bins)).astype(np.int64), 0, n_bins - 1)
-    # by bin, then offset: one sort of a single key (bin + offset's share of the width in
-    # [0, 1)), half the time of a two-key lexsort
-    span = float(np.ptp(w)) * (1.0 + 1e-9) + 1e-300
-    order = np.argsort(i + (w - float(w.min())) / span)
-    bounds = np.searchsorted(i[order], np.arange(n_bins + 1))
     lines = _end_lines(s, w, envelope=False)
-    # every bin at once (a Python loop over up to 400 bins cost 0.6 s a deck)
-    count = np.diff(bounds)
+    count = np.bincount(i, minlength=n_bins)
     k = np.flatnonzero(count >= 10)
     if not len(k):
         return None
-    ws = w[order]
     kth = np.minimum(SIDE_EXTREME, (0.005 * (count[k] - 1)).astype(np.int64))
-    edge_w = np.column_stack([ws[bounds[k] + kth], ws[bounds[k + 1] - 1 - kth]])      # (K, 2)
-    st = np.bincount(i, weights=s, minlength=n_bins)[k] / count[k]
+    edge = _kth_extremes(i, w, n_bins, k, kth)                                         # (K, 2)
+    edge_w = w[edge]
     a = s.min() + k * length / n_bins
     b = a + length / n_bins
     if lines is None:
@@ -619,16 +658,43 @@ def _side_edges(s: np.ndarray, w: np.ndarray
         (t0, s0, _), (t1, s1, _) = lines
         inside = ((a[:, None] > s0 + t0 * edge_w + SIDE_END_MARGIN)
                   & (b[:, None] < s1 + t1 * edge_w - SIDE_END_MARGIN))
-    side = np.broadcast_to(np.array([-0.5, 0.5]), edge_w.shape)
-    rows = np.column_stack([np.repeat(st, 2), edge_w.ravel(), side.ravel()])[inside.ravel()]
-    if len(rows) < 6 or len(np.unique(rows[:, 2])) < 2:
+    side = np.broadcast_to(np.array([-0.5, 0.5]), edge_w.shape).ravel()[inside.ravel()]
+    if len(side) < 6 or len(np.unique(side)) < 2:
         return None
-    return rows[:, 0], rows[:, 1], rows[:, 2]
+    return edge.ravel()[inside.ravel()], side
 
 
-def _left_normals(al: "SlabAlignment", s: np.ndarray) -> np.ndarray:
-    t = al.tangent_xy(s)
-    return np.column_stack([-t[:, 1], t[:, 0]])
+#: Offset cells per station bin of the extremes' preselection (:func:`_kth_extremes`).
+EXTREME_CELLS = 256
+
+
+def _kth_extremes(i: np.ndarray, w: np.ndarray, n_bins: int, k: np.ndarray, kth: np.ndarray
+                  ) -> np.ndarray:
+    """Per station bin ``k`` (of bins ``i`` (N,) in [0, n_bins)) the point (index, (K, 2)) of
+    its ``kth``-lowest and ``kth``-highest offset ``w`` (kth 0: the extreme), as a sort of every
+    point by bin and offset gives them.  Only the points that can be among a bin's SIDE_EXTREME + 1 lowest or
+    highest are sorted: those in the bin's offset cells (EXTREME_CELLS over the width) up to
+    the first cell that holds that many from either side.  A deck of 0.3 M points keeps a few
+    thousand, and the sort of all of them was most of the side edges' time."""
+    need = SIDE_EXTREME + 1
+    w0 = float(w.min())
+    span = float(np.ptp(w)) * (1.0 + 1e-9) + 1e-300
+    cell = np.minimum((w - w0) / span * EXTREME_CELLS, EXTREME_CELLS - 1).astype(np.int64)
+    hist = np.bincount(i * EXTREME_CELLS + cell, minlength=n_bins * EXTREME_CELLS
+                       ).reshape(n_bins, EXTREME_CELLS)
+    up = np.cumsum(hist, axis=1)
+    down = np.cumsum(hist[:, ::-1], axis=1)[:, ::-1]
+    # the last cell of the low side / first of the high side (every cell of a sparse bin)
+    lo_cell = np.where(up[:, -1] >= need, np.argmax(up >= need, axis=1), EXTREME_CELLS - 1)
+    hi_cell = np.where(down[:, 0] >= need,
+                       EXTREME_CELLS - 1 - np.argmax(down[:, ::-1] >= need, axis=1), 0)
+    pick = np.flatnonzero((cell <= lo_cell[i]) | (cell >= hi_cell[i]))
+    ip, wp = i[pick], w[pick]
+    # by bin, then offset: one sort of a single key (bin + offset's share of the width in [0, 1))
+    order = np.argsort(ip + (wp - w0) / span)
+    bounds = np.searchsorted(ip[order], np.arange(n_bins + 1))
+    at = pick[order]
+    return np.column_stack([at[bounds[k] + kth], at[bounds[k + 1] - 1 - kth]])
 
 
 def _alignment_from(origin: np.ndarray, axis: np.ndarray, coeffs: np.ndarray,
@@ -730,21 +796,21 @@ def _end_lines(s: np.ndarray, w: np.ndarray, envelope: bool = True
     keep = (w > lo_w + 0.05 * width) & (w < hi_w - 0.05 * width)
     ww, ss = w[keep], s[keep]
     b = np.floor((ww - lo_w) / 0.25).astype(np.int64)
-    order = np.argsort(b, kind="stable")
-    bs = b[order]
-    so = ss[order]
-    first = np.flatnonzero(np.r_[True, bs[1:] != bs[:-1]])
-    count = np.diff(np.r_[first, len(bs)])
-    s_lo = np.minimum.reduceat(so, first)
-    s_hi = np.maximum.reduceat(so, first)
+    # per bin its lowest and highest station (unbuffered ufunc.at: no sort of every point)
+    count = np.bincount(b)
+    s_lo = np.full(len(count), np.inf)
+    s_hi = np.full(len(count), -np.inf)
+    np.minimum.at(s_lo, b, ss)
+    np.maximum.at(s_hi, b, ss)
     big = count > 20
     if big.sum() < 4:
         return None
-    wc = (bs[first[big]] + 0.5) * 0.25 + lo_w
+    wc = (np.flatnonzero(big) + 0.5) * 0.25 + lo_w
+    s_lo, s_hi = s_lo[big], s_hi[big]
     A = np.column_stack([wc, np.ones_like(wc)])
     spread = float(np.sqrt(np.sum((wc - wc.mean()) ** 2)))
     out = []
-    for ends, outward in ((s_lo[big], -1.0), (s_hi[big], 1.0)):
+    for ends, outward in ((s_lo, -1.0), (s_hi, 1.0)):
         coef = _robust_lstsq(A, ends, floor=0.1)
         r = ends - A @ coef
         # the scatter of the bins about the robust line: a sparsely scanned end's is decimetres
@@ -1035,7 +1101,9 @@ def _drop_implausible_edges(seen: np.ndarray, lo: np.ndarray, hi: np.ndarray) ->
             seen[anchors[near_edge]] = False
 
 
-#: The soffit is extended towards a deck edge (:func:`_extend_soffit`) by at most EXTEND_MAX (m),
+#: The soffit is extended towards a deck edge (:func:`_extend_soffit`) by at most EXTEND_MAX (m;
+#: 3 m filled random s1319's wings, unseen from 3 m inside the edge, but moved its girders' soffit
+#: bound enough to flip one girder's type),
 #: from the line through its last EXTEND_FIT (m) of scanned columns, where the deck there is at
 #: most EXTEND_MAX_DEPTH (m) deep (a slab or a wing, not a core).
 EXTEND_MAX = 2.0
@@ -1066,13 +1134,21 @@ def _extend_soffit(seen: np.ndarray, lo: np.ndarray, hi: np.ndarray, w_lo: float
     out_w, out_h, cols_done = [], [], 0
     for end, step in ((anchors[0], -1), (anchors[-1], 1)):
         near = anchors[np.abs(anchors - end) <= fit_n]
-        if len(near) < 3:
-            continue
+        line = len(near) >= 3 and int(near.max() - near.min()) >= fit_n // 2
+        if not line:
+            # a soffit seen in narrow stripes only (between closely spaced girders, at grazing
+            # angles): too few columns near the last one, or too narrow a stretch, for a line
+            # (three columns of one 0.1 m stripe tilted it by their noise); the outermost
+            # three, within EXTEND_MAX, give the depth, and the soffit runs on parallel to the
+            # top (random s1319: its wings were cut on a diagonal from 3 m inside the edge)
+            near = (anchors[:3] if step < 0 else anchors[-3:])
+            if len(near) < 3 or np.abs(near - end).max() > max_n:
+                continue
         depth = float(np.median(hi[near] - lo[near]))
         if depth > EXTEND_MAX_DEPTH:
             continue
         cw = w_lo + (near + 0.5) * BRIDGE_COLUMN
-        slope, icpt = np.polyfit(cw, lo[near], 1)
+        slope, icpt = np.polyfit(cw, lo[near], 1) if line else (0.0, -np.inf)
         run = []
         for c in range(end + step, end + step * (max_n + 1), step):
             if not 0 <= c < n_col or not np.isfinite(hi[c]):
