@@ -157,6 +157,42 @@ def test_room_under_the_slab_is_its_least_height_along_the_girder():
     assert _girder_depth(pts, centre, lambda xy: np.full(len(np.atleast_2d(xy)), np.nan)) is None
 
 
+def test_room_is_robust_to_slices_of_the_soffit_estimated_low():
+    """The soffit estimate is per deck slice; a third of them bridged 4 cm low (a hidden soffit)
+    must not cap the girder's depth at their height (it named exact Y8 spans after Y7): the room
+    is the median height less the alignment's bow, plus its least bow, and their scatter is the
+    room's tolerance.  On a crest the least room is still where the girder touches."""
+    from bridgetwin_core.catalogue import get_section
+    from bridgetwin_core.fit.twin import _girder_room
+
+    sec = get_section("Y8")
+    length = 30.0
+    pts, t = scan_girder(sec.profile, length, 8000, np.random.default_rng(7), mode="one_side")
+    th = t[:2] / np.linalg.norm(t[:2])
+    slope = t[2] / np.linalg.norm(t[:2])
+
+    class Alignment:                      # stations along the girder, a 9 cm crest over it
+        def station_offset(self, xy):
+            a = (np.atleast_2d(xy)[:, :2] - START[:2]) @ th
+            return a, np.zeros(len(a))
+
+        def z(self, a):
+            u = np.clip(np.asarray(a) / length, 0.0, 1.0)
+            return START[2] + slope * np.asarray(a) + sec.depth + 0.09 * 4.0 * u * (1.0 - u)
+
+    class Soffit:
+        alignment = Alignment()
+
+        def __call__(self, xy):
+            a, _ = self.alignment.station_offset(xy)
+            return self.alignment.z(a) - np.where(a < length / 3.0, 0.04, 0.0)
+
+    room = _girder_room(pts, pts.mean(axis=0), Soffit())
+    assert room is not None
+    assert room.depth == pytest.approx(sec.depth, abs=0.02)       # the stations skip 3 % at either end
+    assert 0.0 < room.tolerance < 0.03
+
+
 def test_girders_of_a_span_are_voted_and_odd_ones_refitted():
     """Three Y6 girders seen whole and one whose web top is hidden and whose context depth is
     20 cm off (it matches Y8 alone): the span's vote refits it as Y6.  A girder of another span

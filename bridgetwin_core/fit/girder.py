@@ -521,7 +521,7 @@ def room_cost(section_depth: float, visible_depth: float, known_depth: float | N
 def rank_sections(points2d: np.ndarray, *, depth: float, bottom_flange_width: float,
                   span_length: float | None, catalogue: Iterable[GirderSection],
                   known_depth: float | None = None, shifts: Mapping[str, np.ndarray] | None = None,
-                  iterations: int = 5) -> list[dict]:
+                  iterations: int = 5, depth_tolerance: float = 0.0) -> list[dict]:
     """Score every catalogue section with a profile against cross-section points (soffit-centre frame).
 
     ``depth`` is the visible depth, ``known_depth`` the true one when another fitter knows it (the
@@ -529,12 +529,13 @@ def rank_sections(points2d: np.ndarray, *, depth: float, bottom_flange_width: fl
     by score (lower is better).  The depth and span terms only order sections that explain the
     points about equally well (see EQUIVALENT_RATIO); the others rank after them.  ``shifts``
     (section name -> shift, e.g. from a coarser ranking) start the ICP of those sections;
-    ``iterations``: ICP steps at most.
+    ``iterations``: ICP steps at most; ``depth_tolerance``: how far the room's estimate scatters
+    (m): a section up to that much deeper than ``known_depth`` (+ 2 cm) still fits.
     """
     cands = [s for s in catalogue if s.has_profile]
     # the visible depth bounds the section from below; from above the visible depth + 0.6 m,
     # or the room under the slab when the context gives it (a strip of web says little)
-    deepest = depth + 0.6 if not known_depth else max(depth + 0.6, known_depth + VARIANT_DEPTH_SLACK)
+    deepest = depth + 0.6 if not known_depth else max(depth + 0.6, known_depth + VARIANT_DEPTH_SLACK + depth_tolerance)
     near = [s for s in cands
             if s.depth >= depth - 0.15 and s.depth <= deepest
             and (s.bottom_flange_width is None or abs(s.bottom_flange_width - bottom_flange_width) <= 0.25)]
@@ -548,7 +549,7 @@ def rank_sections(points2d: np.ndarray, *, depth: float, bottom_flange_width: fl
             score += DEPTH_WEIGHT * max(0.0, hidden_web - 0.05)
         else:
             # the girder cannot reach into the slab; it may sit on a haunch a few cm below it
-            score += CONTEXT_DEEPER_WEIGHT * max(0.0, s.depth - known_depth - 0.02)
+            score += CONTEXT_DEEPER_WEIGHT * max(0.0, s.depth - known_depth - 0.02 - depth_tolerance)
             score += CONTEXT_SHALLOWER_WEIGHT * max(0.0, known_depth - s.depth)
             score += room_cost(s.depth, depth, known_depth)
         if span_length:
@@ -796,14 +797,14 @@ def _fine_fit(points2d: np.ndarray, base: GirderSection, shift0: np.ndarray, sd0
 
 def _variant_candidates(points2d: np.ndarray, bases: list[tuple[GirderSection, np.ndarray]],
                         known_depth: float | None, depths: tuple[float, ...] = (), *,
-                        grid_first: bool = True, floor: float = np.inf) -> list[dict]:
+                        grid_first: bool = True, floor: float = np.inf, depth_tolerance: float = 0.0) -> list[dict]:
     """The scaled fit of every base section (with its catalogue shift), started at scale 1, at the
     depth the context gives (the points often do not see the top), at ``depths`` and, for the
     first base (``grid_first``), at the best of a grid of depth scales
     (:func:`_depth_scale_start`): every start on COARSE_POINTS points (:func:`_coarse_start`),
     the best one continued on all (:func:`_fine_fit`) for the bases whose coarse residual is
     within :data:`VARIANT_PRUNE_RATIO` of the best (and of ``floor``, another base's)."""
-    max_depth = None if known_depth is None else known_depth + VARIANT_DEPTH_SLACK
+    max_depth = None if known_depth is None else known_depth + VARIANT_DEPTH_SLACK + depth_tolerance
     coarse = points2d[:COARSE_POINTS]
     targets = tuple(depths) + ((known_depth,) if known_depth else ())
     starts = []
@@ -834,7 +835,8 @@ def _variant_choice(fits: list[dict], known_depth: float | None, visible_depth: 
 
 def fit_variant(points2d: np.ndarray, ranked: list[dict], catalogue: Iterable[GirderSection], *,
                 known_depth: float | None = None, preferred: Iterable[str] = (),
-                candidates: int = FINE_CANDIDATES, visible_depth: float = np.inf) -> VariantFit | None:
+                candidates: int = FINE_CANDIDATES, visible_depth: float = np.inf,
+                depth_tolerance: float = 0.0) -> VariantFit | None:
     """The best scaled outline of the ``candidates`` best-ranked sections (the preferred ones and
     the best's family neighbours that reach its depth, :func:`_variant_bases`), or None when the
     best catalogue section ``ranked[0]`` is as good: a variant must be scaled by more than
@@ -850,16 +852,17 @@ def fit_variant(points2d: np.ndarray, ranked: list[dict], catalogue: Iterable[Gi
     best = ranked[0]
     # the best section's scaled fit gives the girder's depth; the other bases start there (the
     # context depth may include a haunch, and a fit started far off stops in a local minimum)
-    first = _variant_candidates(points2d, [(best["section"], best["shift"])], known_depth)
+    first = _variant_candidates(points2d, [(best["section"], best["shift"])], known_depth,
+                                depth_tolerance=depth_tolerance)
     # the points seldom see a girder's top: a catalogue section deeper than the room under the
     # slab is no match, and a variant that explains the points no worse (and fits) is taken
-    misfit = known_depth is not None and best["section"].depth > known_depth + VARIANT_DEPTH_SLACK
+    misfit = known_depth is not None and best["section"].depth > known_depth + VARIANT_DEPTH_SLACK + depth_tolerance
     if not misfit and max(abs(first[0]["sw"] - 1.0), abs(first[0]["sd"] - 1.0)) <= VARIANT_MIN_SCALE:
         return None        # the best section, free to scale, keeps its size: the points are it
     depths = (first[0]["depth"],) + ((known_depth,) if known_depth else ())
     bases = _variant_bases(ranked, cat, preferred, candidates, depths, points2d)[1:]
     fits = first + _variant_candidates(points2d, bases, known_depth, (first[0]["depth"],), grid_first=False,
-                                       floor=first[0]["coarse"])
+                                       floor=first[0]["coarse"], depth_tolerance=depth_tolerance)
     fits = [f for f in fits if max(abs(f["sw"] - 1.0), abs(f["sd"] - 1.0)) > VARIANT_MIN_SCALE]
     if not fits:
         return None
@@ -943,8 +946,8 @@ def _family_member(points2d: np.ndarray, section: GirderSection, depth: float, s
 
 
 def _family_check(points2d: np.ndarray, variant: VariantFit | None, best: dict, m: "_Measures",
-                  known_depth: float | None, cat: tuple[GirderSection, ...], flags: list[str]
-                  ) -> tuple[VariantFit | None, dict, dict]:
+                  known_depth: float | None, cat: tuple[GirderSection, ...], flags: list[str],
+                  depth_tolerance: float = 0.0) -> tuple[VariantFit | None, dict, dict]:
     """The girder's choice (``variant`` when not None, else the catalogue ``best``) checked
     against its family (:func:`_family_member`): when another member explains the flange and the
     depth, the girder is refitted as that member (exact when its scales stay within
@@ -964,7 +967,7 @@ def _family_check(points2d: np.ndarray, variant: VariantFit | None, best: dict, 
         flags.append("girder_family_margin_small")
     if member.name == sec.name:
         return variant, best, evidence
-    max_depth = None if known_depth is None else known_depth + VARIANT_DEPTH_SLACK
+    max_depth = None if known_depth is None else known_depth + VARIANT_DEPTH_SLACK + depth_tolerance
     f = _fine_fit(points2d, member, shift, depth / member.depth, max_depth)
     if f["residual"] > EQUIVALENT_RATIO * residual + EQUIVALENT_ABS:
         return variant, best, evidence
@@ -990,6 +993,7 @@ class GirderContext:
 
     span_length: float | None = None
     depth: float | None = None
+    depth_tolerance: float = 0.0
     preferred_sections: tuple[str, ...] = ()
     slab: str | None = None
     span_index: int | None = None
@@ -1025,7 +1029,7 @@ def fit_girder(cluster: Cluster, *, max_edge: float | None = None,
     context = context or GirderContext()
     cat = tuple(load_catalogue() if catalogue is None else catalogue)
     common = dict(depth=m.depth, bottom_flange_width=m.bottom_flange_width,
-                  span_length=span, known_depth=known_depth)
+                  span_length=span, known_depth=known_depth, depth_tolerance=g.depth_tolerance)
     ranked = _rank_coarse_to_fine(match_pts, cat, common)
     preferred = {str(n) for n in context.preferred_sections}
     if preferred and ranked and ranked[0]["section"].name not in preferred:
@@ -1036,7 +1040,7 @@ def fit_girder(cluster: Cluster, *, max_edge: float | None = None,
     pset = {"Length": length, "Slope": fr.slope, "BottomFlangeWidth": m.bottom_flange_width,
             "Depth": m.depth, "SpanLength": span}
     variant = fit_variant(match_pts, ranked, cat, known_depth=known_depth, preferred=preferred,
-                          visible_depth=m.depth)
+                          visible_depth=m.depth, depth_tolerance=g.depth_tolerance)
     if best is not None and best["section"].name in preferred:
         # the span's section explains the points: a girder seen poorly (clutter, a strip of its
         # bottom flange) takes it rather than falling back to slices of what little was seen
@@ -1045,7 +1049,8 @@ def fit_girder(cluster: Cluster, *, max_edge: float | None = None,
         variant = None
     evidence: dict = {}
     if variant is not None or (best is not None and best["residual"] <= tolerance and best["inliers"] >= min_inliers):
-        variant, best, evidence = _family_check(match_pts, variant, best, m, known_depth, cat, flags)
+        variant, best, evidence = _family_check(match_pts, variant, best, m, known_depth, cat, flags,
+                                                 g.depth_tolerance)
         pset.update(evidence)
     if variant is not None and variant.residual <= tolerance and variant.inliers >= min_inliers:
         solid = _placed_section(variant.section, fr, m, variant.shift, s, sx, sy, pset)
@@ -1083,6 +1088,7 @@ class _Prepared:
     span: float
     known_depth: float | None      # None when the girder is seen deeper than the context allows
     flags: list[str]
+    depth_tolerance: float = 0.0   # how far the context depth's estimate scatters (m)
 
 
 def _prepare(cluster: Cluster, slices, tolerance: float, context: GirderContext | None) -> _Prepared:
@@ -1105,7 +1111,8 @@ def _prepare(cluster: Cluster, slices, tolerance: float, context: GirderContext 
     context = context or GirderContext()
     known_depth = _positive(context.depth)
     flags: list[str] = []
-    if known_depth is not None and m.depth > known_depth + CONTEXT_DEPTH_SLACK:
+    tol = max(0.0, float(context.depth_tolerance))
+    if known_depth is not None and m.depth > known_depth + CONTEXT_DEPTH_SLACK + tol:
         # the girder is seen deeper than the context allows: the slab soffit estimate is off
         known_depth = None
         flags.append("girder_context_depth_ignored")
@@ -1113,7 +1120,7 @@ def _prepare(cluster: Cluster, slices, tolerance: float, context: GirderContext 
     match_pts = sec_pts[stable_sample(sec_pts, MATCH_POINTS, salt=12345)]   # order-free subset
     return _Prepared(frame=fr, m=m, s=s, sx=sx, sy=sy, sec_pts=sec_pts, match_pts=match_pts,
                      length=length, span=_positive(context.span_length) or length,
-                     known_depth=known_depth, flags=flags)
+                     known_depth=known_depth, flags=flags, depth_tolerance=tol if known_depth is not None else 0.0)
 
 
 #: A girder seen over at least this share of its section's depth is seen whole: its own fit
@@ -1226,7 +1233,7 @@ def fit_girder_to_span(cluster: Cluster, span: SpanSection, own: Element, *,
     gives it their type and geometry.  Flag ``girder_span_section``."""
     g = _prepare(cluster, slices, tolerance, context)
     sec = span.section(catalogue)
-    if g.known_depth is not None and sec.depth > g.known_depth + CONTEXT_DEPTH_SLACK:
+    if g.known_depth is not None and sec.depth > g.known_depth + CONTEXT_DEPTH_SLACK + g.depth_tolerance:
         return None
     residual, shift, inliers = match_section(g.match_pts, sec)
     p = own.psets.get(KINDS["girder"].element_pset, {})

@@ -184,8 +184,10 @@ def girder_context(cluster: Cluster, ctx: SlabContext | None) -> GirderContext |
     s_g = float(ctx.alignment.station_offset(centre[None, :2])[0][0])
     st = ctx.support_stations
     i = int(np.clip(np.searchsorted(st, s_g) - 1, 0, len(st) - 2))
+    room = _girder_room(pts, centre, ctx.soffit)
     return GirderContext(slab=ctx.slab, span_index=i, span_length=float(st[i + 1] - st[i]),
-                         depth=_girder_depth(pts, centre, ctx.soffit))
+                         depth=None if room is None else room.depth,
+                         depth_tolerance=0.0 if room is None else room.tolerance)
 
 
 #: Stations along a girder at which the room under the slab is measured, and the share of its
@@ -194,13 +196,39 @@ ROOM_STATIONS = 15
 ROOM_END_SHARE = 0.03
 
 
-def _girder_depth(pts: np.ndarray, centre: np.ndarray, soffit: SlabSoffit) -> float | None:
-    """The room under the slab above the girder points ``pts`` (N, 3): the least height of the
-    slab soffit above the girder's bottom line over its length (m), or None when too few points
-    are near its middle or the soffit is nowhere above it.  A girder is straight and its top
-    touches the slab where the room is least; on a vertical curve the soffit bows away from the
-    chord (9 cm over 35 m of a crest), so the room at the middle would over-state the depth and
-    name a span after the family's next deeper section."""
+@dataclasses.dataclass(frozen=True)
+class Room:
+    """The room under the slab above a girder's bottom line (m): ``depth`` its robust least
+    height, ``tolerance`` how far the soffit estimate scatters about it (half the inter-quartile
+    range of the stations' heights less the alignment's bow)."""
+
+    depth: float
+    tolerance: float
+
+
+def _bow(a: np.ndarray, z: np.ndarray, plan: np.ndarray, soffit: Callable) -> np.ndarray:
+    """How far the soffit ``z`` at the girder's stations ``a`` (plan points ``plan``) bows above
+    their chord (a straight girder under a vertical curve): from the deck's alignment when
+    ``soffit`` has one (:class:`SlabSoffit`: the rest is its profile, nominally one section),
+    else from a quadratic fit of ``z``."""
+    al = getattr(soffit, "alignment", None)
+    if al is not None:
+        zs = np.asarray(al.z(al.station_offset(plan)[0]), dtype=np.float64)
+    elif len(a) >= 3:
+        zs = np.polyval(np.polyfit(a, z, 2), a)
+    else:
+        return np.zeros_like(a)
+    return zs - np.polyval(np.polyfit(a, zs, 1), a) if len(a) >= 2 else np.zeros_like(a)
+
+
+def _girder_room(pts: np.ndarray, centre: np.ndarray, soffit: Callable) -> Room | None:
+    """The :class:`Room` under the slab above the girder points ``pts`` (N, 3), or None when too
+    few points are near its middle or the soffit is nowhere above it.  A girder is straight and
+    its top touches the slab where the room is least: on a vertical curve the soffit bows away
+    from the chord (9 cm over 35 m of a crest), so that bow is taken out, and its least value
+    added to the median of the rest.  The rest is the soffit estimate per deck slice, whose slices
+    scatter by a few cm (a hidden soffit bridged low): their least value would cap a span at the
+    family's next shallower section, their median and spread (a tolerance) bound it."""
     try:
         frame = girder_frame(pts)
     except FitError:
@@ -217,10 +245,23 @@ def _girder_depth(pts: np.ndarray, centre: np.ndarray, soffit: SlabSoffit) -> fl
     lo, hi = np.quantile(along, [0.005, 0.995])
     inset = ROOM_END_SHARE * (hi - lo)
     a = np.linspace(lo + inset, hi - inset, ROOM_STATIONS)
-    z = soffit(centre[None, :2] + a[:, None] * th[None, :])
+    plan = centre[None, :2] + a[:, None] * th[None, :]
+    z = soffit(plan)
+    ok = np.isfinite(z) & (z - (bottom + frame.slope * a) > 0)
+    if not ok.any():
+        return None
+    a, z, plan = a[ok], z[ok], plan[ok]
     room = z - (bottom + frame.slope * a)
-    room = room[np.isfinite(room) & (room > 0)]
-    return float(room.min()) if len(room) else None
+    bow = _bow(a, z, plan, soffit)
+    rest = room - bow
+    q1, q2, q3 = np.quantile(rest, [0.25, 0.5, 0.75])
+    return Room(depth=float(q2 + bow.min()), tolerance=float(0.5 * (q3 - q1)))
+
+
+def _girder_depth(pts: np.ndarray, centre: np.ndarray, soffit: Callable) -> float | None:
+    """The robust least room under the slab above a girder (:func:`_girder_room`), m, or None."""
+    room = _girder_room(pts, centre, soffit)
+    return None if room is None else room.depth
 
 
 def span_section_vote(types: list[str], weights: list[float] | None = None, *, min_share: float = 0.5,
