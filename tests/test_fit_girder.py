@@ -140,6 +140,26 @@ def test_placement_is_exact_despite_skewed_coverage_and_strays(mode):
     assert p["Length"] == pytest.approx(length, abs=0.02)
 
 
+def test_a_lone_point_past_the_end_on_the_top_flange_does_not_lengthen_the_girder():
+    """A mislabelled slab point 1.4 m beyond the girder's start, at its top flange's level (on
+    the outline's extension): the end window must reach past it to the girder's first points,
+    so the gap drops it (it made a skewed span's girder 1.2-1.5 m long, 27-51 mm model->truth)."""
+    rng = np.random.default_rng(17)
+    sec = get_section("BT-72")
+    length = 22.0
+    pts, t = scan_girder(sec.profile, length, 12000, rng, mode="one_side", slope=0.015)
+    h = np.cross([0.0, 0.0, 1.0], t)
+    h /= np.linalg.norm(h)
+    v = np.cross(t, h)
+    top = sec.profile[np.argmax(sec.profile[:, 1])]
+    stray = START - 1.4 * t + top[0] * h + (top[1] - 0.01) * v
+    el = fit_girder(Cluster("girder", "g", np.vstack([pts, stray[None, :]])))
+    solid, = el.solids
+    assert el.psets["Pset_GirderProperties"]["GirderType"] == "BT-72"
+    assert np.linalg.norm(solid.origin - START) < 0.05
+    assert solid.depth == pytest.approx(length, abs=0.05)
+
+
 def test_context_depth_shallower_than_the_visible_girder_is_ignored():
     rng = np.random.default_rng(43)
     pts, _ = scan_girder(get_section("WF42G").profile, 25.0, 8000, rng, mode="one_side")

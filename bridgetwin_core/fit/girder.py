@@ -317,11 +317,15 @@ def _girder_ends(section: GirderSection, s: np.ndarray, points2d: np.ndarray, a:
                  ) -> tuple[float, float]:
     """First and last station of the points on the placed outline (within 3 cm): strays beyond
     the ends (mixed pixels, a pier cap's points) do not lengthen the girder.  A run of points
-    separated from the rest by more than ``gap`` m at an end is dropped too."""
+    separated from the rest by more than ``gap`` m at an end is dropped too.  The end windows
+    reach ``margin`` m past the 0.5 % station quantiles, not past the extreme points: a lone
+    mislabelled slab point 1.5 m beyond a girder's end, on its top flange's level, would be
+    the only point in a window anchored at it (and so taken as the end)."""
     key = _section_key(section)
     lo, hi = float(s.min()), float(s.max())
+    q_lo, q_hi = np.quantile(s, [0.005, 0.995])
     ends = []
-    for sel in (np.flatnonzero(s <= lo + margin), np.flatnonzero(s >= hi - margin)):
+    for sel in (np.flatnonzero(s <= q_lo + margin), np.flatnonzero(s >= q_hi - margin)):
         off = a + np.outer(s[sel] - s_mid, b)
         d, _, _ = outline_distance(points2d[sel] - off, key, closest=False)
         ends.append(np.sort(s[sel][d <= 0.03]))
