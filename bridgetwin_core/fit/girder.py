@@ -421,6 +421,12 @@ class GirderFrame:
     slope: float
 
 
+#: Points per station bin of the soffit line, at least (bins are 0.5 m long at most): the lowest
+#: band of a bin (the soffit) needs 10 points, and a sparse far scan (760 points over 15.6 m, 25
+#: a bin) had none, so the PCA axis of a one-side scan stood, 1 degree off (27 cm at the ends).
+FRAME_BIN_POINTS = 150
+
+
 def girder_frame(points: np.ndarray) -> GirderFrame:
     """The :class:`GirderFrame` of a girder cluster's points (N, 3)."""
     c = points.mean(axis=0)
@@ -446,7 +452,7 @@ def girder_frame(points: np.ndarray) -> GirderFrame:
         sh = xy @ d
         perp = np.array([-d[1], d[0]])
         cross = xy @ perp
-        n_bins = int(np.clip(run / 0.5, 4, 40))
+        n_bins = int(np.clip(min(run / 0.5, len(points) / FRAME_BIN_POINTS), 4, 40))
         edges = np.linspace(sh.min(), sh.max(), n_bins + 1)
         idx = np.clip(np.searchsorted(edges, sh, side="right") - 1, 0, n_bins - 1)
         st, zs, cs = _station_soffit(idx, n_bins, sh, z, cross, z_order)
