@@ -67,6 +67,8 @@ depth).  Here the measured cross-section itself is matched:
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+from collections import OrderedDict
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Iterable, Mapping
@@ -427,8 +429,28 @@ class GirderFrame:
 FRAME_BIN_POINTS = 150
 
 
+#: Frames of the last few point sets: the room under the slab (fit/twin), the fit and the span
+#: vote's refits all frame the same cluster (a third of the girders' time went to framing).
+_FRAMES: "OrderedDict[bytes, GirderFrame]" = OrderedDict()
+FRAME_CACHE = 64
+
+
 def girder_frame(points: np.ndarray) -> GirderFrame:
-    """The :class:`GirderFrame` of a girder cluster's points (N, 3)."""
+    """The :class:`GirderFrame` of a girder cluster's points (N, 3); the same points (by value)
+    give the same frame object, computed once (:data:`FRAME_CACHE` kept)."""
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    key = hashlib.blake2b(points.tobytes(), digest_size=16).digest() + str(points.shape).encode()
+    frame = _FRAMES.get(key)
+    if frame is None:
+        frame = _girder_frame(points)
+        _FRAMES[key] = frame
+        while len(_FRAMES) > FRAME_CACHE:
+            _FRAMES.popitem(last=False)
+    return frame
+
+
+def _girder_frame(points: np.ndarray) -> GirderFrame:
+    """:func:`girder_frame` computed."""
     c = points.mean(axis=0)
     xy = points[:, :2] - c[:2]
     d = principal_axis(xy)
@@ -472,6 +494,8 @@ def girder_frame(points: np.ndarray) -> GirderFrame:
     h = np.cross([0.0, 0.0, 1.0], t)
     h /= np.linalg.norm(h)
     v = np.cross(t, h)
+    for a in (c, t, h, v):
+        a.flags.writeable = False         # shared by every caller of the cached frame
     return GirderFrame(c=c, t=t, h=h, v=v, slope=float(slope))
 
 
