@@ -253,6 +253,23 @@ def test_variant_seen_from_one_side_under_a_slab_is_named_after_its_base(name, s
     assert voted.psets["Pset_GirderProperties"]["GirderType"] == name
 
 
+@pytest.mark.parametrize("name, scales", [("SY4", (0.963, 0.95)), ("SY3", (1.0, 1.0)), ("WF50G", (1.0, 1.0))])
+def test_far_noisy_scan_tells_a_variant_from_an_exact_section(name, scales):
+    """A far scan (6 mm more noise): an exact section's residual is then several mm.  A 5 %
+    variant still explains its points better than noise can (the paired test), and an exact
+    section stays exact: the noise's bias toward a narrower outline does not make it a variant."""
+    rng = np.random.default_rng(63)
+    ring = _variant_ring(name, *scales)
+    depth = float(ring[:, 1].max())
+    pts, _ = scan_girder(ring, 24.0, 10000, rng, mode="full")
+    pts = pts + rng.normal(0.0, 0.006, pts.shape)
+    el = fit_girder(Cluster("girder", "g", pts), context=GirderContext(depth=depth + 0.01))
+    p = el.psets["Pset_GirderProperties"]
+    exact = scales == (1.0, 1.0)
+    assert p["GirderType"] == name
+    assert p["SectionMatch"] == ("exact" if exact else "approximate")
+
+
 def test_exact_section_is_not_a_variant():
     rng = np.random.default_rng(62)
     pts, _ = scan_girder(get_section("WF58G").profile, 24.0, 10000, rng, mode="one_side")
