@@ -610,19 +610,10 @@ def rank_sections(points2d: np.ndarray, *, depth: float, bottom_flange_width: fl
 #: across and up, by at most this much (the family's next size is usually 10-20 % deeper).
 VARIANT_SCALE_RANGE = (0.85, 1.15)
 #: A scaled outline is a variant (not the catalogue section itself) when a scale is off 1 by more
-#: than this and it explains the points better than the scan noise can (:func:`variant_gain_z`
-#: above VARIANT_GAIN_Z).  Exact sections scanned with noise scale by well under 1 %.
+#: than this and it explains the points clearly better: residual below VARIANT_GAIN x the
+#: catalogue section's.  Exact sections scanned with noise scale by well under 1 %.
 VARIANT_MIN_SCALE = 0.015
-#: Two scales fitted to points scanned off an exact section lower their mean distance by about
-#: the noise over the root of the point count; a variant lowers it systematically.  A fixed ratio
-#: of the residuals ignores the noise: a far scan's exact residual is 3-5 mm, and a 5 % variant
-#: explained 2000 points 1.5 mm better yet was named after the exact neighbour of its depth.
-VARIANT_GAIN_Z = 4.0
-#: Noise also biases a scaled fit: points scattered past a thin flange's tip are nearer a slightly
-#: narrower outline, so an exact section scanned with 7 mm noise is explained 0.4 mm (6 %) better
-#: by a 3 % narrower one, and significantly so over 2000 points.  A variant's mean gain must also
-#: exceed this share of the catalogue section's residual (which is about the noise).
-VARIANT_NOISE_SHARE = 0.08
+VARIANT_GAIN = 0.8
 #: Besides the best, the sections whose catalogue residual is within VARIANT_BALLPARK x the best's
 #: + EQUIVALENT_ABS get a scale fit (a variant's catalogue residual is 2-5 x an exact match's).
 VARIANT_BALLPARK = 2.0
@@ -666,15 +657,12 @@ def scaled_section(base: GirderSection, width_scale: float, depth_scale: float,
 
 
 def fit_scale(points2d: np.ndarray, base: GirderSection, shift: np.ndarray, *, start_depth_scale: float = 1.0,
-              max_depth: float | None = None, iterations: int = 12, free_scales: bool = True
-              ) -> tuple[float, float, np.ndarray]:
+              max_depth: float | None = None, iterations: int = 12) -> tuple[float, float, np.ndarray]:
     """Width and depth scale of ``base``'s outline (and the translation) that put the points on
     it: Gauss-Newton on point-to-line residuals (the nearest edge's normal), trimmed like
     :func:`refine_placement`, a ridge keeping an unobserved scale at its start (width 1, depth
     ``start_depth_scale``: a soffit-only scan cannot see the depth).  ``max_depth``: the scaled
-    section may not be deeper (the slab soffit above); ``free_scales=False`` fits the translation
-    alone (scales 1 and ``start_depth_scale``: the same fit of the unscaled outline, to compare a
-    variant with).  Returns ``(width_scale, depth_scale, shift)``."""
+    section may not be deeper (the slab soffit above).  Returns ``(width_scale, depth_scale, shift)``."""
     lo, hi = VARIANT_SCALE_RANGE
     hi_d = hi if not max_depth else float(np.clip(max_depth / base.depth, lo, hi))
     prior = np.array([0.0, 0.0, 1.0, float(np.clip(start_depth_scale, lo, hi_d))])
@@ -693,8 +681,6 @@ def fit_scale(points2d: np.ndarray, base: GirderSection, shift: np.ndarray, *, s
         r = ((p[inl] - q[inl]) * n).sum(axis=1)
         jac = np.column_stack([n[:, 0], n[:, 1], -n[:, 0] * q0[:, 0], -n[:, 1] * q0[:, 1]])
         ridge = VARIANT_RIDGE * len(jac) * np.diag([0.0, 0.0, 1.0, 1.0])
-        if not free_scales:
-            jac = jac * np.array([1.0, 1.0, 0.0, 0.0])
         rhs = -(jac.T @ r) - ridge @ (params - prior)
         step = np.linalg.solve(jac.T @ jac + ridge + 1e-9 * np.eye(4), rhs)
         new = params + np.clip(step, -0.05, 0.05)
@@ -888,7 +874,7 @@ def fit_variant(points2d: np.ndarray, ranked: list[dict], catalogue: Iterable[Gi
     """The best scaled outline of the ``candidates`` best-ranked sections (the preferred ones and
     the best's family neighbours that reach its depth, :func:`_variant_bases`), or None when the
     best catalogue section ``ranked[0]`` is as good: a variant must be scaled by more than
-    :data:`VARIANT_MIN_SCALE` and explain the points better than the noise can (:data:`VARIANT_GAIN_Z`), or no
+    :data:`VARIANT_MIN_SCALE` and explain the points clearly better (:data:`VARIANT_GAIN`), or no
     worse when the catalogue section is deeper than the room the context gives (slab soffit above
     the girder soffit + :data:`VARIANT_DEPTH_SLACK`).  Family-aware: the base is chosen by shape
     (:func:`_variant_choice`), a preferred section's family wins when it explains the points about
@@ -920,34 +906,13 @@ def fit_variant(points2d: np.ndarray, ranked: list[dict], catalogue: Iterable[Gi
     liked = ([f for f in alike if f["base"].name in preferred]
              or [f for f in alike if f["base"].family in {s.family for s in cat if s.name in preferred}])
     f = _variant_choice(liked, known_depth, visible_depth) if liked else top
-    if not (variant_gain_z(points2d, best, f) > VARIANT_GAIN_Z or (misfit and f["residual"] <= best["residual"])):
+    if not (f["residual"] < VARIANT_GAIN * best["residual"] or (misfit and f["residual"] <= best["residual"])):
         return None
     return VariantFit(base=f["base"],
                       section=scaled_section(f["base"], f["sw"], f["sd"], f"{f['base'].name} (variant)"),
                       width_scale=f["sw"], depth_scale=f["sd"], residual=f["residual"],
                       inliers=f["inliers"], shift=f["shift"], shape=f["shape"],
                       runner_up=_runner_up(fits, f))
-
-
-def variant_gain_z(points2d: np.ndarray, best: dict, fit: dict) -> float:
-    """How much better the scaled fit ``fit`` (base, sw, sd, shift) explains the points than the
-    catalogue section ``best`` (section, shift), in standard errors: the mean of the per-point
-    differences of their distances (each capped at :data:`VARIANT_SHAPE_CAP`, so strays count
-    alike) over the differences' standard deviation / sqrt(N), both outlines placed alike.  A paired test: the points' noise
-    is common to both, the systematic part of the misfit is what a variant removes.  0 when the
-    gain is no more than :data:`VARIANT_NOISE_SHARE` of the section's residual."""
-    # the catalogue section placed by the same point-to-line fit (translation alone): the ranking's
-    # point-to-point ICP stops a little short, which the scaled fit would be credited with
-    _, _, shift0 = fit_scale(points2d, best["section"], best["shift"], free_scales=False)
-    d0 = outline_distance(points2d + shift0, _section_key(best["section"]), closest=False)[0]
-    var = scaled_section(fit["base"], fit["sw"], fit["sd"])
-    d1 = outline_distance(points2d + fit["shift"], _section_key(var), closest=False)[0]
-    diff = np.minimum(d0, VARIANT_SHAPE_CAP) - np.minimum(d1, VARIANT_SHAPE_CAP)
-    gain = float(np.mean(diff))
-    if gain <= VARIANT_NOISE_SHARE * _trimmed_mean(d0):
-        return 0.0                        # no more than the noise's bias can give
-    se = float(np.std(diff)) / np.sqrt(max(len(diff), 1))
-    return gain / max(se, 1e-6)
 
 
 def _runner_up(fits: list[dict], chosen: dict) -> tuple[str, float] | None:
