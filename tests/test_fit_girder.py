@@ -140,6 +140,26 @@ def test_placement_is_exact_despite_skewed_coverage_and_strays(mode):
     assert p["Length"] == pytest.approx(length, abs=0.02)
 
 
+def test_a_lone_point_past_the_end_on_the_top_flange_does_not_lengthen_the_girder():
+    """A mislabelled slab point 1.4 m beyond the girder's start, at its top flange's level (on
+    the outline's extension): the end window must reach past it to the girder's first points,
+    so the gap drops it (it made a skewed span's girder 1.2-1.5 m long, 27-51 mm model->truth)."""
+    rng = np.random.default_rng(17)
+    sec = get_section("BT-72")
+    length = 22.0
+    pts, t = scan_girder(sec.profile, length, 12000, rng, mode="one_side", slope=0.015)
+    h = np.cross([0.0, 0.0, 1.0], t)
+    h /= np.linalg.norm(h)
+    v = np.cross(t, h)
+    top = sec.profile[np.argmax(sec.profile[:, 1])]
+    stray = START - 1.4 * t + top[0] * h + (top[1] - 0.01) * v
+    el = fit_girder(Cluster("girder", "g", np.vstack([pts, stray[None, :]])))
+    solid, = el.solids
+    assert el.psets["Pset_GirderProperties"]["GirderType"] == "BT-72"
+    assert np.linalg.norm(solid.origin - START) < 0.05
+    assert solid.depth == pytest.approx(length, abs=0.05)
+
+
 def test_context_depth_shallower_than_the_visible_girder_is_ignored():
     rng = np.random.default_rng(43)
     pts, _ = scan_girder(get_section("WF42G").profile, 25.0, 8000, rng, mode="one_side")
@@ -231,6 +251,23 @@ def test_variant_seen_from_one_side_under_a_slab_is_named_after_its_base(name, s
     voted = fit_girder(Cluster("girder", "g", pts),
                        context=GirderContext(depth=depth + 0.01, preferred_sections=(name,)))
     assert voted.psets["Pset_GirderProperties"]["GirderType"] == name
+
+
+@pytest.mark.parametrize("name, scales", [("SY4", (0.963, 0.95)), ("SY3", (1.0, 1.0)), ("WF50G", (1.0, 1.0))])
+def test_far_noisy_scan_tells_a_variant_from_an_exact_section(name, scales):
+    """A far scan (6 mm more noise): an exact section's residual is then several mm.  A 5 %
+    variant still explains its points better than noise can (the paired test), and an exact
+    section stays exact: the noise's bias toward a narrower outline does not make it a variant."""
+    rng = np.random.default_rng(63)
+    ring = _variant_ring(name, *scales)
+    depth = float(ring[:, 1].max())
+    pts, _ = scan_girder(ring, 24.0, 10000, rng, mode="full")
+    pts = pts + rng.normal(0.0, 0.006, pts.shape)
+    el = fit_girder(Cluster("girder", "g", pts), context=GirderContext(depth=depth + 0.01))
+    p = el.psets["Pset_GirderProperties"]
+    exact = scales == (1.0, 1.0)
+    assert p["GirderType"] == name
+    assert p["SectionMatch"] == ("exact" if exact else "approximate")
 
 
 def test_exact_section_is_not_a_variant():
