@@ -586,6 +586,9 @@ def _side_parabola(cu: np.ndarray, cv: np.ndarray, side: np.ndarray, scale: floa
 
 #: The share of the larger curvature by which a deck's two edges may differ (offset curves).
 EDGE_CURVATURE_SPREAD = 0.5
+#: An edge whose scatter about its own curve is this many times the other's is not trusted
+#: for the deck's shape when the two disagree.
+EDGE_SCATTER_RATIO = 3.0
 
 
 def _edge_side(x: np.ndarray, v: np.ndarray, side: np.ndarray) -> float | None:
@@ -593,8 +596,8 @@ def _edge_side(x: np.ndarray, v: np.ndarray, side: np.ndarray) -> float | None:
     both.  Each side is fitted alone; when their curvatures differ by more than
     CURVATURE_SIGNIFICANCE combined standard errors, one side is not the deck's edge over its
     length (the far side of a deck scanned from one side, where the 'edge' is wherever the scan
-    gave out: a straight 21 m skewed deck read a 17 m radius), and the side with the smaller
-    scatter about its own curve is kept."""
+    gave out: a straight 21 m skewed deck read a 17 m radius), and the side whose scatter about
+    its own curve is under 1 / EDGE_SCATTER_RATIO of the other's is kept."""
     fits = []
     for sd in (-0.5, 0.5):
         m = side == sd
@@ -615,7 +618,12 @@ def _edge_side(x: np.ndarray, v: np.ndarray, side: np.ndarray) -> float | None:
     allowed = CURVATURE_SIGNIFICANCE * float(np.hypot(se0, se1)) + EDGE_CURVATURE_SPREAD * max(abs(a0), abs(a1))
     if abs(a0 - a1) <= allowed:
         return None
-    return s0 if sig0 <= sig1 else s1
+    # two edges alike in scatter that disagree say nothing about the curve (a barrel-shaped
+    # outline: the joint fit finds no significant curvature); only a clearly cleaner edge wins
+    clean, dirty = sorted(((sig0, s0), (sig1, s1)))
+    if dirty[0] < EDGE_SCATTER_RATIO * max(clean[0], 0.002):
+        return None
+    return clean[1]
 
 
 #: Station bins of the side-edge refinement (m), and the margin (m) kept from the end faces.
