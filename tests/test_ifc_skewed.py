@@ -117,6 +117,18 @@ def _end_face_distance(loft, al, stations, sections) -> float:
     return float(point_to_mesh_distance(world, lv, lf).max())
 
 
+def _assert_clean_sections(loft, al, stations, sections):
+    """Every section valid, 1 mm clear of itself, no GEM111 repeats, on the end faces, and the
+    sections' solid has the loft's volume (the area of each integrated along the alignment)."""
+    for s in sections:
+        assert shapely.is_valid(shapely.Polygon(s)) and min_clearance(s) >= CLEARANCE
+        assert np.linalg.norm(np.roll(s, -1, axis=0) - s, axis=1).min() > CLEARANCE      # GEM111
+    assert _end_face_distance(loft, al, stations, sections) < 0.001
+    area = shapely.area(shapely.polygons(sections))
+    lv, lf = loft_mesh(loft)
+    assert np.trapz(area, stations) == pytest.approx(mesh_volume(lv, lf), rel=0.01)
+
+
 def test_whole_deck_sections_sweep_the_skewed_ends_on_the_loft():
     """Past an end's nearest point along the alignment, the points the deck does not reach yet lie
     on its end face: every section is a clean outline with the loft's point count, covers the deck
@@ -130,14 +142,7 @@ def test_whole_deck_sections_sweep_the_skewed_ends_on_the_loft():
     assert stations[0] == pytest.approx(d[0].min(), abs=0.02)
     assert stations[-1] == pytest.approx(d[-1].max(), abs=0.02)
     assert np.all(np.diff(stations) > 0) and sections.shape[1] == loft.sections.shape[1]
-    for s in sections:
-        assert shapely.is_valid(shapely.Polygon(s)) and min_clearance(s) >= CLEARANCE
-        assert np.linalg.norm(np.roll(s, -1, axis=0) - s, axis=1).min() > CLEARANCE      # GEM111
-    assert _end_face_distance(loft, al, stations, sections) < 0.001
-    # the sections' solid has the loft's volume: the area of each, integrated along the alignment
-    area = shapely.area(shapely.polygons(sections))
-    lv, lf = loft_mesh(loft)
-    assert np.trapz(area, stations) == pytest.approx(mesh_volume(lv, lf), rel=0.01)
+    _assert_clean_sections(loft, al, stations, sections)
 
 
 def test_skewed_deck_is_one_sectioned_solid(synthetic):
@@ -359,10 +364,4 @@ def test_a_thin_edged_acute_corner_is_swept_into_the_one_solid(skew):
     d = loft_coordinates(loft)[..., 0]
     assert stations[0] - d[0].min() <= CORNER + CORNER_REACH + 1e-9
     assert d[-1].max() - stations[-1] <= CORNER + CORNER_REACH + 1e-9
-    for s in sections:
-        assert shapely.is_valid(shapely.Polygon(s)) and min_clearance(s) >= CLEARANCE
-        assert np.linalg.norm(np.roll(s, -1, axis=0) - s, axis=1).min() > CLEARANCE      # GEM111
-    assert _end_face_distance(loft, al, stations, sections) < 0.001
-    area = shapely.area(shapely.polygons(sections))
-    lv, lf = loft_mesh(loft)
-    assert np.trapz(area, stations) == pytest.approx(mesh_volume(lv, lf), rel=0.01)
+    _assert_clean_sections(loft, al, stations, sections)
