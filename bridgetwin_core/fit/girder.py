@@ -569,7 +569,7 @@ def rank_sections(points2d: np.ndarray, *, depth: float, bottom_flange_width: fl
     cands = [s for s in catalogue if s.has_profile]
     # the visible depth bounds the section from below; from above the visible depth + 0.6 m,
     # or the room under the slab when the context gives it (a strip of web says little)
-    deepest = depth + 0.6 if not known_depth else max(depth + 0.6, known_depth + VARIANT_DEPTH_SLACK + depth_tolerance)
+    deepest = depth + 0.6 if not known_depth else max(depth + 0.6, _room_limit(known_depth, depth_tolerance))
     near = [s for s in cands
             if s.depth >= depth - 0.15 and s.depth <= deepest
             and (s.bottom_flange_width is None or abs(s.bottom_flange_width - bottom_flange_width) <= 0.25)]
@@ -624,6 +624,12 @@ VARIANT_RIDGE = 1e-3
 #: deeper by VARIANT_DEPTH_SLACK (the soffit estimate, crossfall over the flange)
 #: (a catalogue section deeper than that does not fit the room; a shallower one may sit on a haunch).
 VARIANT_DEPTH_SLACK = 0.02
+
+
+def _room_limit(known_depth: float | None, depth_tolerance: float = 0.0) -> float | None:
+    """The deepest section (m) the room under the slab ``known_depth`` admits: the room plus
+    VARIANT_DEPTH_SLACK plus how far the room's estimate scatters; None without a room."""
+    return None if known_depth is None else known_depth + VARIANT_DEPTH_SLACK + depth_tolerance
 
 
 @dataclass(frozen=True)
@@ -838,7 +844,7 @@ def _variant_candidates(points2d: np.ndarray, bases: list[tuple[GirderSection, n
     (:func:`_depth_scale_start`): every start on COARSE_POINTS points (:func:`_coarse_start`),
     the best one continued on all (:func:`_fine_fit`) for the bases whose coarse residual is
     within :data:`VARIANT_PRUNE_RATIO` of the best (and of ``floor``, another base's)."""
-    max_depth = None if known_depth is None else known_depth + VARIANT_DEPTH_SLACK + depth_tolerance
+    max_depth = _room_limit(known_depth, depth_tolerance)
     coarse = points2d[:COARSE_POINTS]
     targets = tuple(depths) + ((known_depth,) if known_depth else ())
     starts = []
@@ -890,7 +896,7 @@ def fit_variant(points2d: np.ndarray, ranked: list[dict], catalogue: Iterable[Gi
                                 depth_tolerance=depth_tolerance)
     # the points seldom see a girder's top: a catalogue section deeper than the room under the
     # slab is no match, and a variant that explains the points no worse (and fits) is taken
-    misfit = known_depth is not None and best["section"].depth > known_depth + VARIANT_DEPTH_SLACK + depth_tolerance
+    misfit = known_depth is not None and best["section"].depth > _room_limit(known_depth, depth_tolerance)
     if not misfit and max(abs(first[0]["sw"] - 1.0), abs(first[0]["sd"] - 1.0)) <= VARIANT_MIN_SCALE:
         return None        # the best section, free to scale, keeps its size: the points are it
     depths = (first[0]["depth"],) + ((known_depth,) if known_depth else ())
@@ -1001,7 +1007,7 @@ def _family_check(points2d: np.ndarray, variant: VariantFit | None, best: dict, 
         flags.append("girder_family_margin_small")
     if member.name == sec.name:
         return variant, best, evidence
-    max_depth = None if known_depth is None else known_depth + VARIANT_DEPTH_SLACK + depth_tolerance
+    max_depth = _room_limit(known_depth, depth_tolerance)
     f = _fine_fit(points2d, member, shift, depth / member.depth, max_depth)
     if f["residual"] > EQUIVALENT_RATIO * residual + EQUIVALENT_ABS:
         return variant, best, evidence

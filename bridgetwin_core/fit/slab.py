@@ -557,15 +557,9 @@ def _side_parabola(cu: np.ndarray, cv: np.ndarray, side: np.ndarray, scale: floa
     x = cu / scale
     A = np.column_stack([x * x, x, np.ones_like(x), side])
     use = _edge_side(x, cv, side)
-    shape = np.ones(len(x), dtype=bool) if use is None else side == use
-    coef = _robust_lstsq(A[shape][:, [0, 1, 2]] if use is not None else A, cv[shape], floor=0.02)
-    r = cv[shape] - (A[shape][:, :3] @ coef[:3] if use is not None else A @ coef)
-    sig = 1.4826 * float(np.median(np.abs(r - np.median(r))))
-    cols = A[shape][:, :3] if use is not None else A
-    try:
-        se = sig * float(np.sqrt(np.linalg.inv(cols.T @ cols)[0, 0]))
-    except np.linalg.LinAlgError:
-        se = np.inf
+    # one edge alone has no width term
+    shape, cols = (slice(None), A) if use is None else (side == use, A[:, :3])
+    coef, _, se = _fit_scatter(cols[shape], cv[shape])
     # kept in full from CURVATURE_SIGNIFICANCE + 1 standard errors, none below
     # CURVATURE_SIGNIFICANCE - 1, scaled in between: a keep-or-drop switch at one threshold
     # flipped between refinement steps (and when 1 % of the points went), 25 mm at a deck's end
@@ -582,6 +576,20 @@ def _side_parabola(cu: np.ndarray, cv: np.ndarray, side: np.ndarray, scale: floa
         rest = cv - a * x * x - b * x
         coef = np.concatenate([[a, b], _robust_lstsq(A[:, 2:], rest, floor=0.02)])
     return np.array([coef[0] / scale ** 2, coef[1] / scale, coef[2]])
+
+
+def _fit_scatter(A: np.ndarray, y: np.ndarray, sig_floor: float = 0.0) -> tuple[np.ndarray, float, float]:
+    """The robust fit ``A @ coef ~ y`` (:func:`_robust_lstsq`), its residuals' scatter (MAD
+    sigma, m) and the standard error of ``coef[0]`` from that scatter (at least ``sig_floor``;
+    inf when ``A`` is singular)."""
+    coef = _robust_lstsq(A, y, floor=0.02)
+    r = y - A @ coef
+    sig = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+    try:
+        se = max(sig, sig_floor) * float(np.sqrt(np.linalg.inv(A.T @ A)[0, 0]))
+    except np.linalg.LinAlgError:
+        se = np.inf
+    return coef, sig, se
 
 
 #: The share of the larger curvature by which a deck's two edges may differ (offset curves).
@@ -604,12 +612,8 @@ def _edge_side(x: np.ndarray, v: np.ndarray, side: np.ndarray) -> float | None:
         if np.count_nonzero(m) < 6:
             return None
         A = np.column_stack([x[m] ** 2, x[m], np.ones(np.count_nonzero(m))])
-        c = _robust_lstsq(A, v[m], floor=0.02)
-        r = v[m] - A @ c
-        sig = 1.4826 * float(np.median(np.abs(r - np.median(r))))
-        try:
-            se = max(sig, 1e-3) * float(np.sqrt(np.linalg.inv(A.T @ A)[0, 0]))
-        except np.linalg.LinAlgError:
+        c, sig, se = _fit_scatter(A, v[m], sig_floor=1e-3)
+        if not np.isfinite(se):
             return None
         fits.append((c[0], se, sig, sd))
     (a0, se0, sig0, s0), (a1, se1, sig1, s1) = fits

@@ -556,17 +556,24 @@ class _Runner:
         report(self.progress, "twin", self.done / self.total)
         return out
 
+    def attempt(self, c: Cluster, fn: Callable[..., Any], *args, **kwargs) -> tuple[Any, FitError | None]:
+        """As a call, but a cluster that cannot be fitted gives (None, the FitError naming it)
+        instead of failing the bridge; its points count as done."""
+        try:
+            return self(c, fn, *args, **kwargs), None
+        except FitError as exc:
+            self.done += c.n_points
+            return None, exc
+
     def optional(self, c: Cluster, fn: Callable[..., Any], *args, **kwargs) -> Any:
         """As a call, but a cluster that cannot be fitted is left out (None) with a warning in
         ``skipped`` instead of failing the bridge: for an element the others do not build on (a
         pier: a few dozen points of a short pier far from the scanner must not lose the deck)."""
-        try:
-            return self(c, fn, *args, **kwargs)
-        except FitError as exc:
+        out, exc = self.attempt(c, fn, *args, **kwargs)
+        if exc is not None:
             msg = exc.message if c.name in exc.message else f"{c.label} cluster {c.name!r}: {exc.message}"
             self.skipped.append(f"{msg}: left out of the model")
-            self.done += c.n_points
-            return None
+        return out
 
     def _fail(self, c: Cluster, exc: FitError) -> FitError:
         msg = exc.message
@@ -621,13 +628,12 @@ def _fit_girders(clusters: ClusterSet, run: _Runner, contexts: list[SlabContext]
     sparse: list[tuple[Cluster, GirderContext | None, FitError]] = []
     for c in clusters.by_label("girder"):
         ctx = girder_context(c, _nearest_context(c, contexts))
-        try:
-            elements.append(run(c, fit_girder, c, max_edge=params.max_edge,
-                                slices=params.girder_slices, context=ctx))
-        except FitError as exc:
+        el, exc = run.attempt(c, fit_girder, c, max_edge=params.max_edge,
+                              slices=params.girder_slices, context=ctx)
+        if exc is not None:
             sparse.append((c, ctx, exc))
-            run.done += c.n_points
             continue
+        elements.append(el)
         girders.append((c, ctx, len(elements) - 1))
     if not girders and not sparse:
         return
